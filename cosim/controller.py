@@ -1,0 +1,120 @@
+"""The Controller interface: named, sized, united ports and parameters.
+
+Index: `Port`, `Param`, `Controller`, `registered`, `resolve_controller`.
+
+A controller declares its ports and parameters, gets ``reset(params, dt=...)``
+once before step 0 and ``step(t, inputs) -> outputs`` every period, and keeps
+all of its state inside itself. It never imports transport or orchestrator
+code, so the same object runs inline, in a node process or in a unit test::
+
+    ctrl = Admittance()
+    ctrl.reset({"Md": 5.0, "Dd": 31.3, "Kd": 100.0, "P": 5000.0, "D": 150.0, "M": 2.0}, dt=1e-3)
+    out = ctrl.step(0.0, {"x": 0.0, "v": 0.0, "F_b": 0.0})
+
+Ports of size 1 carry Python floats; larger ports carry 1-D numpy arrays of
+that size (the orchestrator reuses the arrays it passes in: copy what you keep).
+Port sizes may depend on parameters, so `inputs` and `outputs` are read after
+`reset`.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from typing import Any, ClassVar, Mapping
+
+
+@dataclass(frozen=True)
+class Port:
+    """A controller port: name, number of scalars, SI unit ("" if dimensionless)."""
+
+    name: str
+    size: int = 1
+    unit: str = ""
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class Param:
+    """A controller parameter: name, default (None: required), SI unit, meaning."""
+
+    name: str
+    default: Any = None
+    unit: str = ""
+    description: str = ""
+
+
+class Controller:
+    """Base class of every control law.
+
+    Subclasses set `parameters` (a class attribute) and, in `reset`, the
+    instance attributes `inputs` and `outputs` (tuples of `Port`).
+    """
+
+    parameters: ClassVar[tuple[Param, ...]] = ()
+    inputs: tuple[Port, ...] = ()
+    outputs: tuple[Port, ...] = ()
+
+    def reset(self, params: Mapping[str, Any], *, dt: float) -> None:
+        """Take parameters (defaults already merged) and the period `dt` in s."""
+        raise NotImplementedError
+
+    def step(self, t: float, inputs: Mapping[str, Any]) -> Mapping[str, Any]:
+        """Compute outputs at simulation time `t` (s) from `inputs` by port name."""
+        raise NotImplementedError
+
+    @classmethod
+    def merged_params(cls, given: Mapping[str, Any]) -> dict[str, Any]:
+        """Defaults overlaid with `given`; raise KeyError/ValueError naming the problem."""
+        names = {p.name for p in cls.parameters}
+        unknown = sorted(set(given) - names)
+        if unknown:
+            raise KeyError(
+                f"unknown parameter(s) {', '.join(unknown)}; valid: {', '.join(sorted(names)) or 'none'}"
+            )
+        merged = {p.name: p.default for p in cls.parameters}
+        merged.update(given)
+        missing = sorted(k for k, v in merged.items() if v is None)
+        if missing:
+            raise ValueError(f"missing required parameter(s) {', '.join(missing)}")
+        return merged
+
+
+#: Short names usable as `type:` in a scenario.
+_REGISTRY: dict[str, str] = {
+    "admittance": "controllers.admittance:Admittance",
+    "cartesian_admittance": "controllers.admittance:CartesianAdmittance",
+    "human_arm": "controllers.human:HumanArm",
+    "teleop_master": "controllers.teleop:TeleopMaster",
+    "teleop_slave": "controllers.teleop:TeleopSlave",
+    "aob": "controllers.aob:AOB",
+    "opspace": "controllers.opspace:OpSpace",
+    "sac_hybrid": "controllers.hybrid:SACHybrid",
+    "conventional_hybrid": "controllers.hybrid:ConventionalHybrid",
+    "decentralized": "controllers.decentralized:Decentralized",
+    "pd": "controllers.pd:PD",
+}
+
+
+def registered() -> dict[str, str]:
+    """Registered short names and the `module:Class` each stands for."""
+    return dict(_REGISTRY)
+
+
+def resolve_controller(type_name: str) -> type[Controller]:
+    """The class named by a short name or ``module:Class``; ValueError if none."""
+    target = _REGISTRY.get(type_name, type_name)
+    if ":" not in target:
+        raise ValueError(
+            f"unknown controller type {type_name!r}; registered: {', '.join(sorted(_REGISTRY))}, "
+            "or give module:Class"
+        )
+    module_name, _, cls_name = target.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ValueError(f"cannot import {module_name!r} for controller type {type_name!r}: {exc}")
+    cls = getattr(module, cls_name, None)
+    if not (isinstance(cls, type) and issubclass(cls, Controller)):
+        raise ValueError(f"{target!r} is not a cosim.controller.Controller subclass")
+    return cls

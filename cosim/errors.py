@@ -1,0 +1,55 @@
+"""The project's error types.
+
+Index: `CosimError`, `ScenarioError`, `FMUError`, `Diverged`, `PeerError`.
+
+Every error a user can cause is a `CosimError` carrying ``where`` (file:line and
+YAML path, or instance and simulation time), ``what`` went wrong and the ``fix``.
+Only `cosim.cli` prints them and maps them to exit codes (2 user error, 3
+diverged).
+"""
+
+from __future__ import annotations
+
+
+class CosimError(Exception):
+    """A user-facing error: where it happened, what happened, how to fix it."""
+
+    exit_code = 2
+
+    def __init__(self, what: str, *, where: str = "", fix: str = "") -> None:
+        self.what = what
+        self.where = where
+        self.fix = fix
+        super().__init__(self.message())
+
+    def message(self) -> str:
+        text = f"{self.where}: {self.what}" if self.where else self.what
+        if self.fix:
+            text += f"\n  fix: {self.fix}"
+        return text
+
+
+class ScenarioError(CosimError):
+    """One or more problems in a scenario file, all reported at once."""
+
+    def __init__(self, problems: list[CosimError]) -> None:
+        self.problems = list(problems)
+        what = "\n".join(p.message() for p in self.problems)
+        super().__init__(what)
+
+    def message(self) -> str:
+        return "\n".join(p.message() for p in self.problems)
+
+
+class FMUError(CosimError):
+    """An FMU call failed, or an FMU file is unusable."""
+
+
+class Diverged(CosimError):
+    """A signal became NaN, inf or left its scenario limit; the run stopped."""
+
+    exit_code = 3
+
+
+class PeerError(CosimError):
+    """A peer process vanished, hung or never appeared."""
