@@ -1,0 +1,327 @@
+"""Built-in robot models as pinocchio models, and the robot FMU's build resources.
+
+Index: `MODELS`, `TOOL_FRAME`, `load_model`, `tool_frame_id`, `puma560`, `d2m2`,
+`planar3`, `hydraulic6`, `robot_resources`, `robot_model_description`,
+`model_text`.
+
+Every built-in model is a serial chain returned as a `pin.Model` with an
+operational frame named ``"tool"`` (`TOOL_FRAME`) on the last joint: the
+end-effector point and the frame of the wrist force/torque sensor of the
+``robot`` FMU (docs/fmus.md). Every number carries its source; where a paper
+gives none (D2M2, the planar 3-DOF arm) the chosen values sit in one table
+at the top of the function and are marked as our choice.
+
+Controllers load their own model through `load_model`, so a scenario can give
+the plant FMU one model and the controller another (the papers' model
+mismatch) just by naming two models or two URDF files.
+
+The ``robot`` FMU gets its model at build time: `robot_resources` (called by
+`cosim.build.build_fmu("robot", options=...)`) writes ``resources/model.txt``
+(`model_text`) and a ``modelDescription.xml`` sized for the model's n joints
+(`robot_model_description`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import uuid
+from pathlib import Path
+from typing import Callable, Mapping
+
+import numpy as np
+import pinocchio as pin
+
+#: Name of the end-effector (tool) frame of every built-in model.
+TOOL_FRAME = "tool"
+
+_GRAVITY = 9.81  # m/s^2, standard gravity rounded as in the papers' simulations
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _rot_x(alpha: float) -> np.ndarray:
+    return pin.utils.rotate("x", alpha)
+
+
+def _inertia(mass: float, com, diag) -> pin.Inertia:
+    """Spatial inertia from mass (kg), centre of mass (m) and principal moments
+    about the centre of mass (kg m^2, axes of the link frame)."""
+    return pin.Inertia(float(mass), np.asarray(com, float), np.diag(np.asarray(diag, float)))
+
+
+def _rod(mass: float, length: float, axis: int, radius: float = 0.02) -> pin.Inertia:
+    """A uniform solid cylinder of `length` along link axis `axis` (0, 1, 2),
+    its centre of mass at mid length: I_axial = m r^2 / 2,
+    I_transverse = m (3 r^2 + L^2) / 12."""
+    com = np.zeros(3)
+    com[axis] = length / 2
+    transverse = mass * (3 * radius**2 + length**2) / 12
+    diag = np.full(3, transverse)
+    diag[axis] = mass * radius**2 / 2
+    return _inertia(mass, com, diag)
+
+
+def _chain(name: str, joints, tool: pin.SE3) -> pin.Model:
+    """A serial pin.Model from (joint_model, placement, inertia) triples and
+    the tool frame's placement on the last joint."""
+    model = pin.Model()
+    model.name = name
+    parent, frame = 0, 0
+    for k, (jmodel, placement, inertia) in enumerate(joints, start=1):
+        parent = model.addJoint(parent, jmodel, placement, f"joint{k}")
+        frame = model.addJointFrame(parent, frame)
+        model.appendBodyToJoint(parent, inertia, pin.SE3.Identity())
+        frame = model.addBodyFrame(f"link{k}", parent, pin.SE3.Identity(), frame)
+    model.addFrame(pin.Frame(TOOL_FRAME, parent, frame, tool, pin.FrameType.OP_FRAME))
+    model.gravity = pin.Motion(np.array([0, 0, -_GRAVITY, 0, 0, 0]))
+    return model
+
+
+# --------------------------------------------------------------------------- models
+
+
+def puma560() -> pin.Model:
+    """Unimation PUMA 560, Armstrong-Khatib-Burdick (1986) parameters.
+
+    Returns
+    -------
+    pin.Model
+        6 revolute joints, SI units, tool frame at the wrist centre (the
+        origin of link frame 6).
+
+    Notes
+    -----
+    Kinematics (modified DH: alpha_{i-1}, a_{i-1}, d_i) and inertial data
+    (mass, centre of mass in link frame i, principal moments about the centre
+    of mass) as in Corke's Robotics Toolbox ``mdl_puma560akb`` / ``puma560akb.py``,
+    which transcribes B. Armstrong, O. Khatib, J. Burdick, "The explicit
+    dynamic model and inertial parameters of the PUMA 560 arm", ICRA 1986.
+    Link 1's mass is 0 there (AKB give only its inertia about axis 1, 0.35
+    kg m^2). Motor armature inertia, gear ratios and friction are left out:
+    the FMU's joint friction parameters stand in for the latter. The base
+    frame is AKB's frame 0, whose origin is on axis 1 at the height of the
+    shoulder (not the floor). The robot of seeds 000 and 003.
+    """
+    # alpha_{i-1} [rad], a_{i-1} [m], d_i [m]   (mdl_puma560akb)
+    dh = [
+        (0.0, 0.0, 0.0),
+        (-math.pi / 2, 0.0, 0.2435),
+        (0.0, 0.4318, -0.0934),
+        (math.pi / 2, -0.0203, 0.4331),
+        (-math.pi / 2, 0.0, 0.0),
+        (math.pi / 2, 0.0, 0.0),
+    ]
+    mass = [0.0, 17.4, 4.8, 0.82, 0.34, 0.09]  # kg
+    com = [  # m, in link frame i
+        (0.0, 0.0, 0.0),
+        (0.068, 0.006, -0.016),
+        (0.0, -0.070, 0.014),
+        (0.0, 0.0, -0.019),
+        (0.0, 0.0, 0.0),
+        (0.0, 0.0, 0.032),
+    ]
+    inertia = [  # Ixx, Iyy, Izz about the centre of mass, kg m^2
+        (0.0, 0.0, 0.35),
+        (0.13, 0.524, 0.539),
+        (0.066, 0.0125, 0.066),
+        (1.8e-3, 1.8e-3, 1.3e-3),
+        (0.3e-3, 0.3e-3, 0.4e-3),
+        (0.15e-3, 0.15e-3, 0.04e-3),
+    ]
+    joints = []
+    for (alpha, a, d), m, c, i in zip(dh, mass, com, inertia):
+        placement = pin.SE3(_rot_x(alpha), np.array([a, 0.0, 0.0]) + _rot_x(alpha) @ np.array([0.0, 0.0, d]))
+        joints.append((pin.JointModelRZ(), placement, _inertia(m, c, i)))
+    return _chain("puma560", joints, pin.SE3.Identity())
+
+
+def d2m2() -> pin.Model:
+    """D2M2 surgical slave (seed 001, Fig. 2): one prismatic, four revolute joints.
+
+    Returns
+    -------
+    pin.Model
+        Joint 1 prismatic along the vertical z axis; joints 2 and 3 revolute
+        about z (SCARA-like); joints 4 and 5 a wrist (about x, then y) holding
+        the 0.40 m medical instrument, whose tip is the tool frame.
+
+    Notes
+    -----
+    Seed 001 gives the structure ("the first joint is prismatic and the
+    others are revolute with scara-like disposition", direct drive, low
+    friction, gravity mechanically compensated) and the instrument's 40 cm
+    height, but no link data (they are in its ref. [10]). Every number in
+    the table below except the instrument length is OUR CHOICE: plausible
+    values for a light direct-drive table-top arm. The virtual parallelogram
+    of Fig. 2 is not modelled: the chain is a plain serial one. Gravity is
+    pinocchio's default; the paper's robot compensates it mechanically, which
+    a controller does by gravity compensation from this model.
+    """
+    # ---- our choice (no numbers in seed 001), except L_TOOL -------------------
+    column_height = 0.30          # m, base to the SCARA plane at q1 = 0
+    l2, l3 = 0.25, 0.25           # m, the two SCARA links
+    m1, m2, m3 = 4.0, 1.5, 1.0    # kg, carriage on the prismatic axis, SCARA links
+    m4, m5 = 0.3, 0.2             # kg, wrist bodies
+    l_tool = 0.40                 # m, medical instrument height (seed 001, Fig. 1 caption)
+    m_tool = 0.1                  # kg, instrument ("the weight of the medical instrument is small")
+    # ---------------------------------------------------------------------------
+    carriage = _inertia(m1, (0, 0, 0), (0.02, 0.02, 0.02))
+    wrist5 = _rod(m_tool, -l_tool, 2, radius=0.004) + _inertia(m5, (0, 0, 0), (1e-4, 1e-4, 1e-4))
+    joints = [
+        (pin.JointModelPZ(), pin.SE3(np.eye(3), np.array([0, 0, column_height])), carriage),
+        (pin.JointModelRZ(), pin.SE3.Identity(), _rod(m2, l2, 0)),
+        (pin.JointModelRZ(), pin.SE3(np.eye(3), np.array([l2, 0, 0])), _rod(m3, l3, 0)),
+        (pin.JointModelRX(), pin.SE3(np.eye(3), np.array([l3, 0, 0])), _inertia(m4, (0, 0, 0), (1e-4, 1e-4, 1e-4))),
+        (pin.JointModelRY(), pin.SE3.Identity(), wrist5),
+    ]
+    return _chain("d2m2", joints, pin.SE3(np.eye(3), np.array([0, 0, -l_tool])))
+
+
+def planar3() -> pin.Model:
+    """Planar 3-DOF arm in the vertical x-z plane (seed 002, Fig. 5).
+
+    Returns
+    -------
+    pin.Model
+        3 revolute joints about y; at q = 0 the arm points along +x; the tool
+        frame is at the tip of link 3.
+
+    Notes
+    -----
+    Seed 002 shows the arm (Fig. 5: three links, the external force along x)
+    but gives no link lengths or masses in its text. The table below is OUR
+    CHOICE: uniform rods of 0.5, 0.4 and 0.2 m and 5, 3 and 1 kg. Gravity acts
+    in the plane (-z), as the paper's PD with gravity compensation implies.
+    The rotation about +y turns +x towards -z, so a positive q lowers the arm.
+    """
+    # ---- our choice (no numbers in seed 002) ----------------------------------
+    lengths = (0.5, 0.4, 0.2)   # m
+    masses = (5.0, 3.0, 1.0)    # kg
+    # ---------------------------------------------------------------------------
+    joints, offset = [], 0.0
+    for length, mass in zip(lengths, masses):
+        joints.append((pin.JointModelRY(), pin.SE3(np.eye(3), np.array([offset, 0, 0])), _rod(mass, length, 0)))
+        offset = length
+    return _chain("planar3", joints, pin.SE3(np.eye(3), np.array([lengths[-1], 0, 0])))
+
+
+def hydraulic6() -> pin.Model:
+    """6-DOF hydraulic manipulator of seed 004 (Table 1, Fig. 2).
+
+    Returns
+    -------
+    pin.Model
+        Joint 1 revolute about the vertical z axis (the column), joint 2
+        revolute about x (shoulder), joint 3 prismatic along the arm
+        (telescopic, hydraulic cylinder, along y at q = 0), joints 4-6 a
+        revolute wrist (vane actuators): roll about the arm axis y, pitch
+        about x, roll about y; tool frame at the tip of link 6.
+
+    Notes
+    -----
+    The paper says the first three joints are driven by hydraulic cylinders
+    and that "the first two d.o.f. are revolute, but driven by linear
+    actuators" with a non-linear relation to the joint angle, which reads as:
+    joint 3 is prismatic (a cylinder acting directly). Table 1 (mass m_i,
+    length l_i, J_ix, J_iy, J_iz) is badly garbled by OCR; the readable
+    numbers are 1.2, 0.322, 27.8, 22.34, "OOS" (0.05), 2.33, 0.33, 0.26,
+    1.142, 0.14, 2.98, 2.98, 0.004, .0007, 0.004, .0009, 0.004, .0009, 3.701,
+    1.21. OUR READING (one plausible assignment, not certain):
+
+    - l1 = 1.2 m (column), l2 = 0.322 m (shoulder offset), l3 = 1.142 m
+      (arm; the task's y = 1.14 m matches it), l4 = 0.14 m, l5 = 0.05 m
+      (the "OOS"), l6 = 0.05 m (not readable; set equal to l5);
+    - m2 = 27.8 kg, m3 = 22.34 kg, m4 = 2.33 kg, m5 = 0.33 kg, m6 = 0.26 kg;
+      m1 does not matter for the dynamics (link 1 only turns about its own
+      vertical axis), only J1z = 3.701 kg m^2 does;
+    - link 3: J3x = J3z = 2.98 kg m^2 (about the centre of mass, transverse;
+      a 22.34 kg, 1.142 m rod gives 2.4, so the reading is consistent); its
+      axial moment is not readable: 0.298 kg m^2 (a tenth, our choice);
+      link 2: J2x = 1.21 kg m^2 (about its joint axis), J2y = J2z = 1.21;
+    - links 4-6: J = (0.004, 0.004, 0.0007), (0.004, 0.004, 0.0009),
+      (0.004, 0.004, 0.0009) kg m^2 (transverse, transverse, axial).
+
+    Centres of mass are at mid length of each link (our choice). Actuator
+    dynamics (order-3 cylinder and vane models, eq. 1) are not part of the
+    rigid-body model; the payload of seed 004 is the FMU's payload parameter.
+    """
+    # ---- our reading of Table 1 (see Notes) -----------------------------------
+    l1, l2, l3, l4, l5, l6 = 1.2, 0.322, 1.142, 0.14, 0.05, 0.05   # m
+    m1, m2, m3, m4, m5, m6 = 0.0, 27.8, 22.34, 2.33, 0.33, 0.26    # kg
+    j1z = 3.701                                                     # kg m^2
+    j2 = 1.21                                                       # kg m^2
+    j3 = 2.98                                                       # kg m^2
+    j4, j5, j6 = (0.004, 0.004, 0.0007), (0.004, 0.004, 0.0009), (0.004, 0.004, 0.0009)
+    # ---------------------------------------------------------------------------
+    y = np.array([0.0, 1.0, 0.0])
+    joints = [
+        (pin.JointModelRZ(), pin.SE3.Identity(), _inertia(m1, (0, 0, l1 / 2), (0.0, 0.0, j1z))),
+        (pin.JointModelRX(), pin.SE3(np.eye(3), np.array([0, 0, l1])), _inertia(m2, l2 / 2 * y, (j2, j2, j2))),
+        (pin.JointModelPY(), pin.SE3(np.eye(3), l2 * y), _inertia(m3, l3 / 2 * y, (j3, 0.1 * j3, j3))),
+        (pin.JointModelRY(), pin.SE3(np.eye(3), l3 * y), _inertia(m4, l4 / 2 * y, (j4[0], j4[2], j4[1]))),
+        (pin.JointModelRX(), pin.SE3(np.eye(3), l4 * y), _inertia(m5, l5 / 2 * y, (j5[0], j5[2], j5[1]))),
+        (pin.JointModelRY(), pin.SE3(np.eye(3), l5 * y), _inertia(m6, l6 / 2 * y, (j6[0], j6[2], j6[1]))),
+    ]
+    return _chain("hydraulic6", joints, pin.SE3(np.eye(3), l6 * y))
+
+
+#: Built-in model name -> function returning a fresh pin.Model.
+MODELS: dict[str, Callable[[], pin.Model]] = {
+    "puma560": puma560,
+    "d2m2": d2m2,
+    "planar3": planar3,
+    "hydraulic6": hydraulic6,
+}
+
+
+def load_model(name_or_urdf: str) -> pin.Model:
+    """A built-in model by name, or a robot from a URDF file.
+
+    Parameters
+    ----------
+    name_or_urdf : str
+        A key of `MODELS` (``"puma560"``, ``"d2m2"``, ``"planar3"``,
+        ``"hydraulic6"``) or the path of a file ending in ``.urdf``, parsed by
+        `pin.buildModelFromUrdf` (fixed base).
+
+    Returns
+    -------
+    pin.Model
+        A new model; the caller may change it.
+
+    Raises
+    ------
+    ValueError
+        For an unknown name or a URDF file that does not exist.
+    """
+    if name_or_urdf.endswith(".urdf"):
+        path = Path(name_or_urdf)
+        if not path.is_file():
+            raise ValueError(f"URDF file {name_or_urdf!r} not found")
+        return pin.buildModelFromUrdf(str(path))
+    try:
+        return MODELS[name_or_urdf]()
+    except KeyError:
+        raise ValueError(
+            f"unknown robot model {name_or_urdf!r}: use one of {', '.join(MODELS)} or a path ending in .urdf"
+        ) from None
+
+
+def tool_frame_id(model: pin.Model, tool: str | None = None) -> int:
+    """Id of the end-effector frame: `tool` if given, else ``"tool"`` if the
+    model has it, else the last frame attached to the last joint.
+
+    Raises
+    ------
+    ValueError
+        If `tool` names no frame of the model.
+    """
+    name = tool if tool is not None else TOOL_FRAME
+    if model.existFrame(name):
+        return model.getFrameId(name)
+    if tool is not None:
+        raise ValueError(f"model {model.name!r} has no frame {tool!r}")
+    last = model.njoints - 1
+    return max(k for k, f in enumerate(model.frames) if f.parentJoint == last)
