@@ -1,0 +1,195 @@
+"""Tests of the `contact` FMU: planar penalty surfaces (seed 000, Table 1 stiffnesses).
+
+Coupled runs use the project's mass1d FMU and the contact FMU stepped together in a
+plain Python loop (explicit, Jacobi-style coupling: each FMU sees the other's outputs
+of the previous communication point).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+from fmpy.fmi2 import FMU2Slave
+from fmpy.validation import validate_fmu
+
+from cosim.build import build_fmu
+
+# Seed 000, Table 1: object stiffnesses in N/m, by the FMU's preset number.
+TABLE1 = {1: ("sponge", 300.0), 2: ("book", 3000.0), 3: ("desk", 6000.0)}
+
+
+class Slave:
+    """An FMI 2.0 co-simulation instance addressed by variable name."""
+
+    def __init__(self, name: str, instance: str, params: dict[str, float | int] | None = None) -> None:
+        built = build_fmu(name)
+        md = read_model_description(str(built.fmu_path))
+        self.vars = {v.name: v for v in md.modelVariables}
+        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(built.unzipdir),
+                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=instance)
+        self.fmu.instantiate()
+        self.fmu.setupExperiment(startTime=0.0)
+        self.fmu.enterInitializationMode()
+        for k, val in (params or {}).items():
+            self.set(k, val)
+        self.fmu.exitInitializationMode()
+        self.t = 0.0
+
+    def set(self, name: str, value: float | int) -> None:
+        v = self.vars[name]
+        if v.type == "Real":
+            self.fmu.setReal([v.valueReference], [float(value)])
+        else:
+            self.fmu.setInteger([v.valueReference], [int(value)])
+
+    def get(self, name: str) -> float:
+        v = self.vars[name]
+        if v.type == "Real":
+            return self.fmu.getReal([v.valueReference])[0]
+        return self.fmu.getInteger([v.valueReference])[0]
+
+    def step(self, h: float, k: int) -> None:
+        self.fmu.doStep(currentCommunicationPoint=k * h, communicationStepSize=h)
+
+    def free(self) -> None:
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+def run_mass_on_wall(*, M: float, F: float, x0: float, v0: float, h: float, steps: int,
+                     contact: dict[str, float | int]) -> np.ndarray:
+    """Couple mass1d and contact (1-D: x -> p[1], v -> v[1], F[1] -> F_ext); rows t, x, v, F_ext."""
+    mass = Slave("mass1d", "mass", {"M": M, "x0": x0, "v0": v0})
+    wall = Slave("contact", "wall", contact)
+    mass.set("F", F)
+    out = np.empty((steps + 1, 4))
+    for k in range(steps + 1):
+        x, v = mass.get("x"), mass.get("v")
+        wall.set("p[1]", x)
+        wall.set("v[1]", v)
+        f = wall.get("F[1]")
+        out[k] = (k * h, x, v, f)
+        if k == steps:
+            break
+        mass.set("F_ext", f)
+        mass.step(h, k)
+        wall.step(h, k)
+    mass.free()
+    wall.free()
+    return out
+
+
+def test_contact_fmu_validates() -> None:
+    assert validate_fmu(str(build_fmu("contact").fmu_path)) == []
+
+
+def test_force_law_sign_and_unilateral() -> None:
+    """The default surface is a wall at x = 0.02 m facing -x: pushes back, never pulls."""
+    wall = Slave("contact", "wall", {"s1_K": 1000.0, "s1_D": 20.0})
+    for x, v, expected in [
+        (0.01, 0.0, 0.0),                          # in front of the wall: no force
+        (0.021, 0.0, -1000.0 * 0.001),             # 1 mm inside: -K delta (pushes to -x)
+        (0.021, 0.01, -(1.0 + 20.0 * 0.01)),       # moving in: damping adds
+        (0.021, -0.1, 0.0),                        # leaving fast: K d + D dd/dt < 0 -> clipped to 0
+    ]:
+        wall.set("p[1]", x)
+        wall.set("v[1]", v)
+        assert wall.get("F[1]") == pytest.approx(expected, abs=1e-12)
+        assert wall.get("F[1]") <= 0.0  # the wall never pulls the end-effector towards +x
+        assert wall.get("delta[1]") == pytest.approx(max(0.0, x - 0.02), abs=1e-15)
+    wall.free()
+
+
+def test_presets_are_table1() -> None:
+    wall = Slave("contact", "wall")
+    wall.set("p[1]", 0.03)  # 10 mm inside
+    for preset, (_, K) in TABLE1.items():
+        wall.set("s1_preset", preset)
+        assert wall.get("K_eff[1]") == K
+        assert wall.get("f_n[1]") == pytest.approx(K * 0.01, rel=1e-12)
+    wall.set("s1_preset", 0)
+    wall.set("s1_K", 1234.0)  # a scenario event changing the stiffness mid-run
+    assert wall.get("f_n[1]") == pytest.approx(12.34, rel=1e-12)
+    wall.set("n_surfaces", 0)  # free space: no surface at all
+    assert wall.get("F[1]") == 0.0
+    wall.free()
+
+
+def test_friction_opposes_sliding() -> None:
+    """A floor z = 0 (normal +z), mu = 0.5: |F_t| = mu f_n against the sliding direction."""
+    floor = Slave("contact", "floor", {"s1_point[1]": 0.0, "s1_normal[1]": 0.0, "s1_normal[3]": 1.0,
+                                       "s1_K": 1000.0, "s1_D": 0.0, "s1_mu": 0.5})
+    floor.set("p[3]", -0.002)
+    floor.set("v[1]", 0.3)
+    floor.set("v[2]", -0.4)
+    fn = 2.0
+    assert floor.get("F[3]") == pytest.approx(fn)
+    assert floor.get("F[1]") == pytest.approx(-0.5 * fn * 0.6)
+    assert floor.get("F[2]") == pytest.approx(0.5 * fn * 0.8)
+    floor.set("v[1]", 0.0005)  # below v_eps = 1 mm/s: regularised, proportional to speed
+    floor.set("v[2]", 0.0)
+    assert floor.get("F[1]") == pytest.approx(-0.5 * fn * 0.5)
+    floor.free()
+
+
+@pytest.mark.parametrize("preset", sorted(TABLE1))
+def test_pressed_mass_settles_at_F_over_K(preset: int) -> None:
+    """mass1d pushed into the wall with F = 3 N settles at penetration F / K.
+
+    At rest (v = 0) the explicit coupling is exact: the wall returns K delta, so the
+    equilibrium is delta = F / K with no discretisation error. The damping gives
+    zeta = D / (2 sqrt(K M)) >= 0.5, so after 3 s the transient e^(-zeta w t) is below
+    1e-6 of the initial one for the softest surface; 1e-6 relative is what is asserted.
+    """
+    M, F = 2.0, 3.0
+    K = TABLE1[preset][1]
+    D = 2.0 * 0.7 * math.sqrt(K * M)  # zeta = 0.7
+    h = 1e-3
+    out = run_mass_on_wall(M=M, F=F, x0=0.0, v0=0.0, h=h, steps=3000,
+                           contact={"s1_preset": preset, "s1_D": D})
+    delta = out[-1, 1] - 0.02
+    assert delta == pytest.approx(F / K, rel=1e-6)
+    assert out[-1, 3] == pytest.approx(-F, rel=1e-6)
+
+
+def restitution_linear_contact(zeta: float) -> float:
+    """Coefficient of restitution of a linear spring-damper contact that cannot pull.
+
+    The penetration of a mass hitting the surface at speed v0 is
+    delta(t) = v0/wd e^(-zeta w t) sin(wd t). The force K delta + D ddelta/dt reaches
+    zero (and the mass leaves, the force being clipped at 0) when
+    tan(wd t*) = -2 zeta sqrt(1 - zeta^2) / (1 - 2 zeta^2), before delta returns to 0;
+    the exit speed is |ddelta/dt(t*)|, so e = e^(-zeta w t*) |cos(wd t*) - zeta w/wd sin(wd t*)|.
+    """
+    s = math.sqrt(1.0 - zeta * zeta)
+    phi = math.atan2(-2.0 * zeta * s, 1.0 - 2.0 * zeta * zeta) % math.pi  # wd t* in (pi/2, pi)
+    tau = phi / s  # w t*
+    return math.exp(-zeta * tau) * abs(math.cos(phi) - zeta / s * math.sin(phi))
+
+
+def test_bounce_loses_the_energy_damping_predicts() -> None:
+    """A 2 kg mass hits the book (3000 N/m) at 0.5 m/s with zeta = 0.3.
+
+    Expected: kinetic energy after/before = e^2 with e from the closed form above.
+    Tolerance: holding the contact force over a step acts as a delay of h/2, a
+    negative damping of about K h / 2 = 0.15 N.s/m at h = 0.1 ms against D = 46.5 N.s/m
+    (0.3 % of zeta), which moves e by about 0.3 %; 1 % is asserted. The speed after
+    the bounce is exact free flight (no force once out of contact).
+    """
+    M, K, zeta, v0, h = 2.0, 3000.0, 0.3, 0.5, 1e-4
+    D = 2.0 * zeta * math.sqrt(K * M)
+    out = run_mass_on_wall(M=M, F=0.0, x0=0.0, v0=v0, h=h, steps=int(0.2 / h),
+                           contact={"s1_K": K, "s1_D": D})
+    assert out[:, 1].max() > 0.02            # it did hit the wall
+    v_after = out[-1, 2]
+    assert v_after < 0.0 and out[-1, 3] == 0.0  # bounced back and left the surface
+    e = restitution_linear_contact(zeta)
+    assert -v_after / v0 == pytest.approx(e, rel=0.01)
+    energy_ratio = (0.5 * M * v_after**2) / (0.5 * M * v0**2)
+    assert energy_ratio == pytest.approx(e * e, rel=0.02)
+    # The no-pull clipping matters: a spring-damper that could pull would give the
+    # textbook e = exp(-zeta pi / sqrt(1 - zeta^2)) = 0.372, far from the 0.451 found.
+    assert -v_after / v0 - math.exp(-zeta * math.pi / math.sqrt(1 - zeta**2)) > 0.05
