@@ -1,0 +1,1 @@
+../../hydraulic_cylinder/sources/model.c
