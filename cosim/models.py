@@ -26,6 +26,7 @@ from __future__ import annotations
 import hashlib
 import math
 import uuid
+from xml.sax.saxutils import quoteattr
 from pathlib import Path
 from typing import Callable, Mapping
 
@@ -325,3 +326,294 @@ def tool_frame_id(model: pin.Model, tool: str | None = None) -> int:
         raise ValueError(f"model {model.name!r} has no frame {tool!r}")
     last = model.njoints - 1
     return max(k for k, f in enumerate(model.frames) if f.parentJoint == last)
+
+
+# --------------------------------------------------------------------------- robot FMU resources
+
+#: Format version of resources/model.txt, checked by fmus/robot/sources/model.c.
+MODEL_TEXT_VERSION = 1
+
+_NO_LIMIT = 1e10  # N m or N: the torque limit used when a model gives none
+
+
+def _joint_axis(model: pin.Model, j: int) -> tuple[str, np.ndarray]:
+    """("R" or "P", unit axis in the joint frame) of 1-DOF joint j, or ValueError."""
+    jmodel = model.joints[j]
+    name = model.names[j]
+    if jmodel.nq != 1 or jmodel.nv != 1:
+        raise ValueError(
+            f"joint {name!r} ({jmodel.shortname()}) has nq={jmodel.nq}, nv={jmodel.nv}: the robot FMU "
+            "takes 1-DOF revolute and prismatic joints only (a URDF 'continuous' joint becomes a "
+            "2-coordinate joint in pinocchio: give it type 'revolute' with limits)"
+        )
+    jdata = jmodel.createData()
+    jmodel.calc(jdata, np.zeros(1))
+    s = np.asarray(jdata.S).reshape(6)
+    lin, ang = s[:3], s[3:]
+    if np.linalg.norm(ang) < 1e-12 and abs(np.linalg.norm(lin) - 1) < 1e-9:
+        return "P", lin
+    if np.linalg.norm(lin) < 1e-12 and abs(np.linalg.norm(ang) - 1) < 1e-9:
+        return "R", ang
+    raise ValueError(f"joint {name!r} ({jmodel.shortname()}) is neither revolute nor prismatic")
+
+
+def _check_serial(model: pin.Model) -> None:
+    if model.njoints < 2:
+        raise ValueError(f"model {model.name!r} has no joints")
+    for j in range(1, model.njoints):
+        if model.parents[j] != j - 1:
+            raise ValueError(
+                f"model {model.name!r} is not a serial chain: joint {model.names[j]!r} hangs on "
+                f"{model.names[model.parents[j]]!r}, not on the joint before it"
+            )
+
+
+def _fmt(values) -> str:
+    return " ".join(repr(float(v)) for v in np.asarray(values, float).ravel())
+
+
+def model_text(model: pin.Model, *, tool: str | None = None) -> str:
+    """The robot FMU's resources/model.txt for a serial pinocchio model.
+
+    Parameters
+    ----------
+    model : pin.Model
+        A serial chain of 1-DOF revolute and prismatic joints.
+    tool : str, optional
+        Name of the end-effector frame (default: see `tool_frame_id`).
+
+    Returns
+    -------
+    str
+        Line-oriented text, numbers in SI units, printed to round-trip
+        (``repr`` of the double)::
+
+            cosim-robot-model 1
+            name <model name>
+            joints <n>
+            joint <R|P> <axis 3> <placement R 9 row-major> <placement p 3> \
+<mass> <com 3> <inertia about com: xx xy xz yy yz zz>
+            ... (n joint lines, base to tip)
+            tool <R 9 row-major> <p 3>
+            gravity <g 3>
+
+        A joint's placement is pinocchio's ``model.jointPlacements[j]`` (the
+        joint frame in its parent joint's frame at q = 0), the inertia is
+        ``model.inertias[j]`` in the joint frame, the tool placement is the
+        end-effector frame in the last joint's frame.
+
+    Raises
+    ------
+    ValueError
+        If the model is not a serial chain of 1-DOF revolute or prismatic joints.
+    """
+    _check_serial(model)
+    fid = tool_frame_id(model, tool)
+    frame = model.frames[fid]
+    last = model.njoints - 1
+    if frame.parentJoint != last:
+        raise ValueError(f"end-effector frame {frame.name!r} is not attached to the last joint {model.names[last]!r}")
+    lines = [f"cosim-robot-model {MODEL_TEXT_VERSION}", f"name {model.name or 'robot'}", f"joints {last}"]
+    for j in range(1, last + 1):
+        kind, axis = _joint_axis(model, j)
+        placement, inertia = model.jointPlacements[j], model.inertias[j]
+        i3 = inertia.inertia
+        lines.append(
+            f"joint {kind} {_fmt(axis)} {_fmt(placement.rotation)} {_fmt(placement.translation)} "
+            f"{_fmt([inertia.mass])} {_fmt(inertia.lever)} "
+            f"{_fmt([i3[0, 0], i3[0, 1], i3[0, 2], i3[1, 1], i3[1, 2], i3[2, 2]])}"
+        )
+    lines.append(f"tool {_fmt(frame.placement.rotation)} {_fmt(frame.placement.translation)}")
+    lines.append(f"gravity {_fmt(model.gravity.linear)}")
+    return "\n".join(lines) + "\n"
+
+
+_UNITS = {
+    # name: BaseUnit attributes
+    "rad": 'rad="1"',
+    "rad/s": 'rad="1" s="-1"',
+    "rad/s2": 'rad="1" s="-2"',
+    "m": 'm="1"',
+    "m/s": 'm="1" s="-1"',
+    "m/s2": 'm="1" s="-2"',
+    "N": 'kg="1" m="1" s="-2"',
+    "N.m": 'kg="1" m="2" s="-2"',
+    "N.m.s/rad": 'kg="1" m="2" s="-1" rad="-1"',
+    "N.s/m": 'kg="1" s="-1"',
+    "kg": 'kg="1"',
+    "1": "",
+}
+
+
+def robot_model_description(model: pin.Model, *, tool: str | None = None, guid_source: str = "") -> str:
+    """The robot FMU's modelDescription.xml for a model with n joints.
+
+    Parameters
+    ----------
+    model : pin.Model
+        A serial chain (see `model_text`); gives n, the units per joint
+        (rad or m) and the default torque limits and friction.
+    tool : str, optional
+        End-effector frame name, as in `model_text`.
+    guid_source : str
+        Text hashed into the GUID (the model text), so two models never
+        share a GUID.
+
+    Returns
+    -------
+    str
+        FMI 2.0 co-simulation model description; value references are
+        contiguous per vector (``q[k]`` is ``vr(q[1]) + k - 1``), which the C
+        model relies on. The variables are listed in docs/fmus.md.
+    """
+    _check_serial(model)
+    tool_frame_id(model, tool)
+    n = model.njoints - 1
+    kinds = [_joint_axis(model, j)[0] for j in range(1, n + 1)]
+    rev = [k == "R" for k in kinds]
+
+    def per_joint(r_unit: str, p_unit: str) -> list[str]:
+        return [r_unit if r else p_unit for r in rev]
+
+    effort = np.asarray(model.effortLimit, float)
+    tau_max = [float(e) if np.isfinite(e) and 0 < e < _NO_LIMIT else _NO_LIMIT for e in effort]
+    damping = np.asarray(getattr(model, "damping", np.zeros(n)), float)
+    friction = np.asarray(getattr(model, "friction", np.zeros(n)), float)
+    g = model.gravity.linear
+
+    variables = []  # (name, causality, variability, unit, start, description, kind)
+
+    def vec(name, causality, variability, units, starts, description, kind="Real"):
+        for k, (u, s) in enumerate(zip(units, starts), start=1):
+            variables.append((f"{name}[{k}]", causality, variability, u, s, description, kind))
+
+    none = [None] * max(n, 9)
+    vec("tau", "input", "continuous", per_joint("N.m", "N"), [0.0] * n,
+        "joint torque (revolute, N m) or force (prismatic, N) from the actuator")
+    vec("F_ext", "input", "continuous", ["N"] * 3 + ["N.m"] * 3, [0.0] * 6,
+        "external wrench on the end-effector: force then torque about the end-effector point, base frame")
+    vec("q", "output", "continuous", per_joint("rad", "m"), none, "joint position")
+    vec("qd", "output", "continuous", per_joint("rad/s", "m/s"), none, "joint velocity")
+    vec("qdd", "output", "continuous", per_joint("rad/s2", "m/s2"), none, "joint acceleration (forward dynamics, ABA)")
+    vec("p", "output", "continuous", ["m"] * 3, none, "end-effector position in the base frame")
+    vec("R", "output", "continuous", ["1"] * 9, none, "end-effector orientation: rotation matrix of the tool frame in the base frame, row-major")
+    vec("v", "output", "continuous", ["m/s"] * 3, none, "end-effector linear velocity, base frame")
+    vec("w", "output", "continuous", ["rad/s"] * 3, none, "end-effector angular velocity, base frame")
+    vec("F_wrist", "output", "continuous", ["N"] * 3 + ["N.m"] * 3, none,
+        "wrist F/T sensor: wrench the tool side (payload, environment) exerts on the last link, tool frame, about the tool point")
+    vec("F_base", "output", "continuous", ["N"] * 3 + ["N.m"] * 3, none,
+        "base F/T sensor (seed 002 eq. 5-6): wrench the robot exerts on its mounting, base frame, about the base origin")
+    vec("m_payload", "parameter", "tunable", ["kg"], [0.0], "payload point mass on the last link (seed 004)")
+    vec("c_payload", "parameter", "tunable", ["m"] * 3, [0.0] * 3, "payload centre of mass in the tool frame")
+    vec("b_visc", "parameter", "tunable", per_joint("N.m.s/rad", "N.s/m"), damping, "viscous joint friction coefficient")
+    vec("f_coulomb", "parameter", "tunable", per_joint("N.m", "N"), friction, "Coulomb joint friction level")
+    vec("v_coulomb", "parameter", "tunable", ["1"], [1e-3],
+        "velocity scale of the smoothed Coulomb friction f_c tanh(qd / v_coulomb), rad/s or m/s")
+    vec("tau_max", "parameter", "tunable", per_joint("N.m", "N"), tau_max, "actuator torque/force limit (symmetric)")
+    vec("g", "parameter", "tunable", ["m/s2"] * 3, g, "gravity acceleration vector in the base frame")
+    vec("noise_force", "parameter", "tunable", ["N"], [0.0], "standard deviation of Gaussian noise on the F/T force outputs")
+    vec("noise_torque", "parameter", "tunable", ["N.m"], [0.0], "standard deviation of Gaussian noise on the F/T torque outputs")
+    vec("q0", "parameter", "fixed", per_joint("rad", "m"), [0.0] * n, "initial joint position")
+    vec("qd0", "parameter", "fixed", per_joint("rad/s", "m/s"), [0.0] * n, "initial joint velocity")
+    vec("substeps", "parameter", "fixed", [None], [4], "RK4 sub-steps per communication step", kind="Integer")
+    vec("seed", "parameter", "fixed", [None], [1], "seed of the F/T noise generator", kind="Integer")
+    # scalars were registered as "name[1]": drop the index
+    scalars = {"m_payload", "v_coulomb", "noise_force", "noise_torque", "substeps", "seed"}
+    variables = [(v[0][:-3] if v[0][:-3] in scalars else v[0],) + v[1:] for v in variables]
+
+    used_units = sorted({v[3] for v in variables if v[3]} | set(per_joint("N.m", "N")))
+    out = [
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        "<!-- Generated by cosim.models.robot_model_description: do not edit by hand. -->",
+        "<fmiModelDescription",
+        '  fmiVersion="2.0"',
+        '  modelName="robot"',
+        f'  guid="{{{_guid(guid_source or model_text(model, tool=tool))}}}"',
+        f'  description="Serial rigid-body robot {model.name or "robot"} ({n} joints): ABA forward dynamics, '
+        'RK4, wrist and base F/T sensors"',
+        '  generationTool="cosim"',
+        '  variableNamingConvention="structured"',
+        '  numberOfEventIndicators="0">',
+        "",
+        '  <CoSimulation modelIdentifier="robot" canHandleVariableCommunicationStepSize="true"/>',
+        "",
+        "  <UnitDefinitions>",
+    ]
+    for u in used_units:
+        out.append(f'    <Unit name="{u}"><BaseUnit {_UNITS[u]}/></Unit>'.replace("<BaseUnit />", "<BaseUnit/>"))
+    out += [
+        "  </UnitDefinitions>",
+        "",
+        '  <DefaultExperiment startTime="0" stopTime="1" stepSize="0.001"/>',
+        "",
+        "  <ModelVariables>",
+    ]
+    index = {}
+    for vr, (name, causality, variability, unit, start, description, kind) in enumerate(variables):
+        index[name] = vr + 1
+        initial = ' initial="calculated"' if causality == "output" else ""
+        attrs = f' unit="{unit}"' if unit else ""
+        if start is not None:
+            attrs += f' start="{int(start)}"' if kind == "Integer" else f' start="{float(start)!r}"'
+        if kind == "Integer":
+            attrs += ' min="1"' if name == "substeps" else ""
+        out += [
+            f"    <!-- index {vr + 1} -->",
+            f'    <ScalarVariable name="{name}" valueReference="{vr}" causality="{causality}" '
+            f'variability="{variability}"{initial} description={quoteattr(description)}>',
+            f"      <{kind}{attrs}/>",
+            "    </ScalarVariable>",
+        ]
+    inputs = " ".join(str(index[v[0]]) for v in variables if v[1] == "input")
+    outputs = [v[0] for v in variables if v[1] == "output"]
+    feedthrough = ("qdd[", "F_wrist[", "F_base[")
+    out += ["  </ModelVariables>", "", "  <ModelStructure>", "    <Outputs>"]
+    for name in outputs:
+        deps = inputs if name.startswith(feedthrough) else ""
+        out.append(f'      <Unknown index="{index[name]}" dependencies="{deps}"/>')
+    out += ["    </Outputs>", "    <InitialUnknowns>"]
+    for name in outputs:
+        out.append(f'      <Unknown index="{index[name]}"/>')
+    out += ["    </InitialUnknowns>", "  </ModelStructure>", "</fmiModelDescription>", ""]
+    return "\n".join(out)
+
+
+def _guid(text: str) -> str:
+    """A GUID derived from the model text (SHA-256, first 16 bytes)."""
+    return str(uuid.UUID(bytes=hashlib.sha256(text.encode()).digest()[:16]))
+
+
+def robot_resources(options: Mapping[str, str]) -> dict[str, bytes]:
+    """Generated files of the ``robot`` FMU for build options.
+
+    Parameters
+    ----------
+    options : mapping of str to str
+        ``{"model": name}`` with a name of `MODELS`, or ``{"urdf": path}``
+        for a serial URDF; optionally ``"tool"``: the end-effector frame name.
+
+    Returns
+    -------
+    dict of str to bytes
+        ``"resources/model.txt"`` (`model_text`) and ``"modelDescription.xml"``
+        (`robot_model_description`), relative to the FMU root.
+
+    Raises
+    ------
+    ValueError
+        For unknown or conflicting options, an unknown model, a missing URDF
+        or a model the FMU cannot take (not serial, not 1-DOF joints).
+    """
+    unknown = sorted(set(options) - {"model", "urdf", "tool"})
+    if unknown:
+        raise ValueError(f"unknown robot option(s) {', '.join(unknown)}: use 'model' or 'urdf', and optionally 'tool'")
+    if ("model" in options) == ("urdf" in options):
+        raise ValueError("give exactly one of 'model' (one of " + ", ".join(MODELS) + ") and 'urdf' (a path)")
+    source = options.get("model") or options["urdf"]
+    if "urdf" in options and not source.endswith(".urdf"):
+        raise ValueError(f"urdf option {source!r} does not end in .urdf")
+    model = load_model(source)
+    tool = options.get("tool")
+    text = model_text(model, tool=tool)
+    xml = robot_model_description(model, tool=tool, guid_source=text)
+    return {"resources/model.txt": text.encode(), "modelDescription.xml": xml.encode()}

@@ -1,0 +1,505 @@
+/* robot: a serial rigid-body robot of n 1-DOF joints (revolute or prismatic).
+ *
+ * The kinematic and inertial data come from resources/model.txt, written at
+ * build time by cosim.models.model_text from a pinocchio model (docs/fmus.md).
+ * Conventions are pinocchio's: a spatial motion is (linear, angular), a
+ * spatial force (force, torque); each joint i has a frame whose placement in
+ * its parent joint's frame is place[i] * M_J(q_i); body data are expressed in
+ * the joint frame; the base frame is pinocchio's universe frame.
+ *
+ * Forward dynamics: Featherstone's articulated-body algorithm (ABA, R.
+ * Featherstone, Rigid Body Dynamics Algorithms, 2008, Table 7.1), in the
+ * link frames, gravity as a fictitious base acceleration a_0 = -g.
+ * Sensors: a recursive Newton-Euler pass (RNEA) with the accelerations from
+ * ABA gives the force every joint transmits; the base sensor reads minus the
+ * force transmitted through joint 1 (the wrench the robot exerts on its
+ * mounting, seed 002 eq. 5-6), the wrist sensor the wrench that the tool
+ * side (payload and environment) exerts on the last link.
+ *
+ * Integrator: classical fourth-order Runge-Kutta on (q, qd), `substeps`
+ * equal sub-steps per communication step, inputs held constant over the step
+ * (zero-order hold; F_ext held constant in the base frame). RK4 is not
+ * symplectic: its energy error per unit time shrinks like dt^4, so a
+ * conservative robot slowly loses (or gains) energy; docs/fmus.md gives the
+ * drift measured on the PUMA 560.
+ */
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include "cosim_model.h"
+
+/* The number of joints follows from the contiguous value references of the
+ * generated model description (cosim.models.robot_model_description). */
+#define NJ (VR_qd_1 - VR_q_1)
+#define MODEL_TEXT_VERSION 1
+
+typedef struct { double R[9]; double p[3]; } SE3;  /* x_parent = R x_child + p */
+
+typedef struct {
+    /* model (constant after model_init) */
+    int prismatic[NJ];
+    double axis[NJ][3];
+    SE3 place[NJ];
+    double mass[NJ], com[NJ][3], Ic[NJ][9];
+    SE3 tool;
+    /* state */
+    double q[NJ], qd[NJ];
+    double noise[12];          /* standard normal draws for F_wrist, F_base */
+    uint64_t rng;
+    /* workspace */
+    double I[NJ][36];          /* spatial inertia in the joint frame, payload included on the last link */
+    double Ip[36];             /* payload's spatial inertia in the last joint frame */
+    double tau[NJ];            /* effective joint force: limited input minus friction */
+    SE3 X[NJ], oM[NJ];         /* joint frame in parent frame; in base frame */
+    double v[NJ][6], c[NJ][6], a[NJ][6], IA[NJ][36], pA[NJ][6], U[NJ][6], D[NJ], u[NJ];
+    double fext[6];            /* external wrench in the last joint frame */
+    double f[NJ][6];           /* force transmitted through joint i, joint i frame */
+    double qdd[NJ];
+} Robot;
+
+/* ------------------------------------------------------------------ 3-vectors, SE3 */
+
+static void cross(const double a[3], const double b[3], double out[3]) {
+    double x = a[1] * b[2] - a[2] * b[1], y = a[2] * b[0] - a[0] * b[2], z = a[0] * b[1] - a[1] * b[0];
+    out[0] = x; out[1] = y; out[2] = z;
+}
+
+static void mat3_vec(const double R[9], const double x[3], double y[3]) {
+    double a = R[0] * x[0] + R[1] * x[1] + R[2] * x[2];
+    double b = R[3] * x[0] + R[4] * x[1] + R[5] * x[2];
+    double c = R[6] * x[0] + R[7] * x[1] + R[8] * x[2];
+    y[0] = a; y[1] = b; y[2] = c;
+}
+
+static void mat3T_vec(const double R[9], const double x[3], double y[3]) {
+    double a = R[0] * x[0] + R[3] * x[1] + R[6] * x[2];
+    double b = R[1] * x[0] + R[4] * x[1] + R[7] * x[2];
+    double c = R[2] * x[0] + R[5] * x[1] + R[8] * x[2];
+    y[0] = a; y[1] = b; y[2] = c;
+}
+
+static void se3_mul(const SE3 *A, const SE3 *B, SE3 *out) {  /* out = A * B */
+    SE3 r;
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            r.R[3 * i + j] = A->R[3 * i] * B->R[j] + A->R[3 * i + 1] * B->R[3 + j] + A->R[3 * i + 2] * B->R[6 + j];
+    mat3_vec(A->R, B->p, r.p);
+    for (int i = 0; i < 3; i++) r.p[i] += A->p[i];
+    *out = r;
+}
+
+/* motion from parent to child coordinates: m_child = X^-1 m_parent */
+static void motion_inv(const SE3 *X, const double mp[6], double mc[6]) {
+    double t[3];
+    cross(X->p, mp + 3, t);
+    for (int i = 0; i < 3; i++) t[i] = mp[i] - t[i];
+    mat3T_vec(X->R, t, mc);
+    mat3T_vec(X->R, mp + 3, mc + 3);
+}
+
+/* force from child to parent coordinates: f_parent = X^* f_child */
+static void force_act(const SE3 *X, const double fc[6], double fp[6]) {
+    double t[3];
+    mat3_vec(X->R, fc, fp);
+    mat3_vec(X->R, fc + 3, fp + 3);
+    cross(X->p, fp, t);
+    for (int i = 0; i < 3; i++) fp[3 + i] += t[i];
+}
+
+/* force from parent to child coordinates */
+static void force_inv(const SE3 *X, const double fp[6], double fc[6]) {
+    double t[3];
+    cross(X->p, fp, t);
+    for (int i = 0; i < 3; i++) t[i] = fp[3 + i] - t[i];
+    mat3T_vec(X->R, fp, fc);
+    mat3T_vec(X->R, t, fc + 3);
+}
+
+/* spatial cross products: motion x motion and motion x* force */
+static void cross_m(const double v[6], const double m[6], double out[6]) {
+    double a[3], b[3];
+    cross(v + 3, m, a);
+    cross(v, m + 3, b);
+    for (int i = 0; i < 3; i++) out[i] = a[i] + b[i];
+    cross(v + 3, m + 3, out + 3);
+}
+
+static void cross_f(const double v[6], const double f[6], double out[6]) {
+    double a[3], b[3];
+    cross(v + 3, f, out);
+    cross(v + 3, f + 3, a);
+    cross(v, f, b);
+    for (int i = 0; i < 3; i++) out[3 + i] = a[i] + b[i];
+}
+
+static void mat6_vec(const double A[36], const double x[6], double y[6]) {
+    for (int i = 0; i < 6; i++) {
+        double s = 0.0;
+        for (int j = 0; j < 6; j++) s += A[6 * i + j] * x[j];
+        y[i] = s;
+    }
+}
+
+/* IAp += X^{-T} Ia X^{-1}: an articulated inertia moved to the parent frame.
+ * With Y = X^{-1} (parent -> child motion, Y = [[R^T, -R^T [p]x], [0, R^T]]),
+ * the parent-frame inertia is Y^T Ia Y. */
+static void inertia_to_parent(const SE3 *X, const double Ia[36], double IAp[36]) {
+    double Y[36] = {0}, T[36];
+    double px[9] = {0, -X->p[2], X->p[1], X->p[2], 0, -X->p[0], -X->p[1], X->p[0], 0};
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) {
+            double rt = X->R[3 * j + i];  /* R^T(i, j) */
+            double rpx = -(X->R[i] * px[j] + X->R[3 + i] * px[3 + j] + X->R[6 + i] * px[6 + j]);
+            Y[6 * i + j] = rt;
+            Y[6 * (i + 3) + j + 3] = rt;
+            Y[6 * i + j + 3] = rpx;   /* -R^T [p]x */
+        }
+    for (int i = 0; i < 6; i++)          /* T = Ia Y */
+        for (int j = 0; j < 6; j++) {
+            double s = 0.0;
+            for (int k = 0; k < 6; k++) s += Ia[6 * i + k] * Y[6 * k + j];
+            T[6 * i + j] = s;
+        }
+    for (int i = 0; i < 6; i++)          /* IAp += Y^T T */
+        for (int j = 0; j < 6; j++) {
+            double s = 0.0;
+            for (int k = 0; k < 6; k++) s += Y[6 * k + i] * T[6 * k + j];
+            IAp[6 * i + j] += s;
+        }
+}
+
+/* spatial inertia (6x6, motion (v, w) -> force (f, n)) of a body of mass m,
+ * centre of mass c and rotational inertia Ic about c, added into I */
+static void add_inertia(double I[36], double m, const double c[3], const double Ic[9]) {
+    double cx[9] = {0, -c[2], c[1], c[2], 0, -c[0], -c[1], c[0], 0};
+    for (int i = 0; i < 3; i++) {
+        I[6 * i + i] += m;
+        for (int j = 0; j < 3; j++) {
+            double cxcx = 0.0;
+            for (int k = 0; k < 3; k++) cxcx += cx[3 * i + k] * cx[3 * k + j];
+            I[6 * i + j + 3] -= m * cx[3 * i + j];
+            I[6 * (i + 3) + j] += m * cx[3 * i + j];
+            I[6 * (i + 3) + j + 3] += Ic[3 * i + j] - m * cxcx;
+        }
+    }
+}
+
+/* ------------------------------------------------------------------ noise */
+
+static uint64_t splitmix64(uint64_t *s) {  /* S. Vigna's splitmix64 */
+    uint64_t z = (*s += 0x9E3779B97F4A7C15ULL);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
+    return z ^ (z >> 31);
+}
+
+static double uniform01(uint64_t *s) {  /* in (0, 1]: 53 random bits */
+    return ((double)(splitmix64(s) >> 11) + 1.0) * (1.0 / 9007199254740992.0);
+}
+
+static void draw_noise(Robot *r) {  /* Box-Muller, two normals per pair of uniforms */
+    for (int k = 0; k < 12; k += 2) {
+        double rad = sqrt(-2.0 * log(uniform01(&r->rng))), th = 6.283185307179586 * uniform01(&r->rng);
+        r->noise[k] = rad * cos(th);
+        r->noise[k + 1] = rad * sin(th);
+    }
+}
+
+/* ------------------------------------------------------------------ dynamics */
+
+/* Spatial inertias from the model and the (tunable) payload. */
+static void update_inertias(ModelInstance *m, Robot *r) {
+    for (int i = 0; i < NJ; i++) {
+        memset(r->I[i], 0, sizeof r->I[i]);
+        add_inertia(r->I[i], r->mass[i], r->com[i], r->Ic[i]);
+    }
+    double cp[3], zero[9] = {0};
+    mat3_vec(r->tool.R, &m->r[VR_c_payload_1], cp);
+    for (int i = 0; i < 3; i++) cp[i] += r->tool.p[i];
+    memset(r->Ip, 0, sizeof r->Ip);
+    add_inertia(r->Ip, m->r[VR_m_payload], cp, zero);
+    for (int k = 0; k < 36; k++) r->I[NJ - 1][k] += r->Ip[k];
+}
+
+/* Effective joint forces: input limited to +-tau_max, minus viscous and
+ * smoothed Coulomb friction f_c tanh(qd / v_coulomb) (a sign function if
+ * v_coulomb <= 0). */
+static void joint_forces(const ModelInstance *m, Robot *r, const double *qd) {
+    double vc = m->r[VR_v_coulomb];
+    for (int i = 0; i < NJ; i++) {
+        double lim = fabs(m->r[VR_tau_max_1 + i]), t = m->r[VR_tau_1 + i];
+        t = t > lim ? lim : (t < -lim ? -lim : t);
+        double fc = m->r[VR_f_coulomb_1 + i];
+        double coul = vc > 0.0 ? tanh(qd[i] / vc) : (qd[i] > 0.0) - (qd[i] < 0.0);
+        r->tau[i] = t - m->r[VR_b_visc_1 + i] * qd[i] - fc * coul;
+    }
+}
+
+/* Joint transforms and forward kinematics at q. */
+static void kinematics(Robot *r, const double *q) {
+    for (int i = 0; i < NJ; i++) {
+        const double *a = r->axis[i];
+        SE3 J;
+        if (r->prismatic[i]) {
+            memcpy(J.R, (double[9]){1, 0, 0, 0, 1, 0, 0, 0, 1}, sizeof J.R);
+            for (int k = 0; k < 3; k++) J.p[k] = a[k] * q[i];
+        } else {  /* Rodrigues: R = I + sin q [a]x + (1 - cos q) [a]x^2 */
+            double s = sin(q[i]), cm = 1.0 - cos(q[i]);
+            double ax[9] = {0, -a[2], a[1], a[2], 0, -a[0], -a[1], a[0], 0};
+            for (int u = 0; u < 3; u++)
+                for (int w = 0; w < 3; w++) {
+                    double ax2 = a[u] * a[w] - (u == w);
+                    J.R[3 * u + w] = (u == w) + s * ax[3 * u + w] + cm * ax2;
+                }
+            J.p[0] = J.p[1] = J.p[2] = 0.0;
+        }
+        se3_mul(&r->place[i], &J, &r->X[i]);
+        if (i == 0) r->oM[0] = r->X[0];
+        else se3_mul(&r->oM[i - 1], &r->X[i], &r->oM[i]);
+    }
+}
+
+/* External wrench: F_ext (base frame, about the end-effector point) in the
+ * last joint frame, about its origin. Needs kinematics(). */
+static void external_wrench(const ModelInstance *m, Robot *r) {
+    const SE3 *oM = &r->oM[NJ - 1];
+    const double *F = &m->r[VR_F_ext_1];
+    double pe[3], fo[6];
+    mat3_vec(oM->R, r->tool.p, pe);
+    for (int k = 0; k < 3; k++) pe[k] += oM->p[k];
+    cross(pe, F, fo + 3);
+    for (int k = 0; k < 3; k++) { fo[k] = F[k]; fo[3 + k] += F[3 + k]; }
+    force_inv(oM, fo, r->fext);
+}
+
+static void S_times(const Robot *r, int i, double s, double out[6]) {  /* out = S_i s */
+    memset(out, 0, 6 * sizeof(double));
+    for (int k = 0; k < 3; k++) out[(r->prismatic[i] ? 0 : 3) + k] = r->axis[i][k] * s;
+}
+
+static double S_dot(const Robot *r, int i, const double x[6]) {  /* S_i^T x */
+    const double *y = x + (r->prismatic[i] ? 0 : 3);
+    return r->axis[i][0] * y[0] + r->axis[i][1] * y[1] + r->axis[i][2] * y[2];
+}
+
+/* ABA: joint accelerations r->qdd at (q, qd) under r->tau, r->fext and
+ * gravity g; leaves link velocities r->v and accelerations r->a (including
+ * the fictitious -g) for the sensors. */
+static void aba(const ModelInstance *m, Robot *r, const double *q, const double *qd) {
+    kinematics(r, q);
+    external_wrench(m, r);
+    for (int i = 0; i < NJ; i++) {  /* pass 1: velocities, bias terms */
+        double vJ[6], h[6];
+        S_times(r, i, qd[i], vJ);
+        if (i == 0) memcpy(r->v[0], vJ, sizeof vJ);
+        else {
+            motion_inv(&r->X[i], r->v[i - 1], r->v[i]);
+            for (int k = 0; k < 6; k++) r->v[i][k] += vJ[k];
+        }
+        cross_m(r->v[i], vJ, r->c[i]);
+        memcpy(r->IA[i], r->I[i], sizeof r->IA[i]);
+        mat6_vec(r->I[i], r->v[i], h);
+        cross_f(r->v[i], h, r->pA[i]);
+    }
+    for (int k = 0; k < 6; k++) r->pA[NJ - 1][k] -= r->fext[k];
+    for (int i = NJ - 1; i >= 0; i--) {  /* pass 2: articulated inertias */
+        double *IA = r->IA[i], *U = r->U[i];
+        int off = r->prismatic[i] ? 0 : 3;
+        for (int row = 0; row < 6; row++)
+            U[row] = IA[6 * row + off] * r->axis[i][0] + IA[6 * row + off + 1] * r->axis[i][1]
+                   + IA[6 * row + off + 2] * r->axis[i][2];
+        r->D[i] = S_dot(r, i, U);
+        r->u[i] = r->tau[i] - S_dot(r, i, r->pA[i]);
+        if (i > 0) {
+            double Ia[36], pa[6], t[6], pp[6];
+            double invD = 1.0 / r->D[i];
+            for (int row = 0; row < 6; row++)
+                for (int col = 0; col < 6; col++) Ia[6 * row + col] = IA[6 * row + col] - U[row] * U[col] * invD;
+            mat6_vec(Ia, r->c[i], t);
+            for (int k = 0; k < 6; k++) pa[k] = r->pA[i][k] + t[k] + U[k] * r->u[i] * invD;
+            inertia_to_parent(&r->X[i], Ia, r->IA[i - 1]);
+            force_act(&r->X[i], pa, pp);
+            for (int k = 0; k < 6; k++) r->pA[i - 1][k] += pp[k];
+        }
+    }
+    double a0[6] = {-m->r[VR_g_1], -m->r[VR_g_1 + 1], -m->r[VR_g_1 + 2], 0, 0, 0};
+    for (int i = 0; i < NJ; i++) {  /* pass 3: accelerations */
+        double ap[6];
+        motion_inv(&r->X[i], i == 0 ? a0 : r->a[i - 1], ap);
+        for (int k = 0; k < 6; k++) ap[k] += r->c[i][k];
+        r->qdd[i] = (r->u[i] - (r->U[i][0] * ap[0] + r->U[i][1] * ap[1] + r->U[i][2] * ap[2]
+                               + r->U[i][3] * ap[3] + r->U[i][4] * ap[4] + r->U[i][5] * ap[5])) / r->D[i];
+        double sq[6];
+        S_times(r, i, r->qdd[i], sq);
+        for (int k = 0; k < 6; k++) r->a[i][k] = ap[k] + sq[k];
+    }
+}
+
+/* Joint accelerations of the state derivative (one ABA evaluation). */
+static void derivative(ModelInstance *m, Robot *r, const double *q, const double *qd, double *qdd) {
+    joint_forces(m, r, qd);
+    aba(m, r, q, qd);
+    memcpy(qdd, r->qdd, sizeof r->qdd);
+}
+
+/* ------------------------------------------------------------------ model file */
+
+static int read_doubles(FILE *fp, double *x, int n) {
+    for (int k = 0; k < n; k++)
+        if (fscanf(fp, "%lf", &x[k]) != 1) return 1;
+    return 0;
+}
+
+static int load_model(ModelInstance *m, Robot *r) {
+    char path[4200], word[64], kind[8];
+    int version = 0, n = 0;
+    snprintf(path, sizeof path, "%s/model.txt", m->resource_dir);
+    FILE *fp = fopen(path, "r");
+    if (!fp) {
+        model_log(m, fmi2Error, "cannot open %s", path);
+        return 1;
+    }
+    int bad = fscanf(fp, "%63s %d", word, &version) != 2 || strcmp(word, "cosim-robot-model") != 0
+              || version != MODEL_TEXT_VERSION;
+    if (!bad) bad = fscanf(fp, "%63s %*s %63s %d", word, word, &n) != 3 || strcmp(word, "joints") != 0;
+    if (!bad && n != NJ) {
+        model_log(m, fmi2Error, "%s has %d joints but the model description %d: rebuild the FMU", path, n, NJ);
+        fclose(fp);
+        return 1;
+    }
+    for (int i = 0; !bad && i < NJ; i++) {
+        double in[6];
+        bad = fscanf(fp, "%63s %7s", word, kind) != 2 || strcmp(word, "joint") != 0
+              || read_doubles(fp, r->axis[i], 3) || read_doubles(fp, r->place[i].R, 9)
+              || read_doubles(fp, r->place[i].p, 3) || read_doubles(fp, &r->mass[i], 1)
+              || read_doubles(fp, r->com[i], 3) || read_doubles(fp, in, 6);
+        r->prismatic[i] = kind[0] == 'P';
+        double Ic[9] = {in[0], in[1], in[2], in[1], in[3], in[4], in[2], in[4], in[5]};
+        memcpy(r->Ic[i], Ic, sizeof Ic);
+    }
+    if (!bad) bad = fscanf(fp, "%63s", word) != 1 || strcmp(word, "tool") != 0
+                    || read_doubles(fp, r->tool.R, 9) || read_doubles(fp, r->tool.p, 3);
+    fclose(fp);
+    if (bad) {
+        model_log(m, fmi2Error, "%s is not a cosim robot model (format %d): rebuild the FMU", path,
+                  MODEL_TEXT_VERSION);
+        return 1;
+    }
+    return 0;
+}
+
+/* ------------------------------------------------------------------ FMI model interface */
+
+int model_init(ModelInstance *m) {
+    if (m->i[VR_substeps] < 1) {
+        model_log(m, fmi2Error, "substeps must be at least 1, got %d", m->i[VR_substeps]);
+        return 1;
+    }
+    Robot *r = (Robot *)calloc(1, sizeof(Robot));
+    if (!r) {
+        model_log(m, fmi2Error, "out of memory");
+        return 1;
+    }
+    m->state = r;
+    if (load_model(m, r) != 0) return 1;
+    for (int i = 0; i < NJ; i++) {
+        r->q[i] = m->r[VR_q0_1 + i];
+        r->qd[i] = m->r[VR_qd0_1 + i];
+    }
+    r->rng = (uint64_t)(int64_t)m->i[VR_seed];
+    draw_noise(r);
+    return 0;
+}
+
+void model_outputs(ModelInstance *m) {
+    Robot *r = (Robot *)m->state;
+    if (!r) return;
+    update_inertias(m, r);
+    joint_forces(m, r, r->qd);
+    aba(m, r, r->q, r->qd);
+    for (int i = 0; i < NJ; i++) {
+        m->r[VR_q_1 + i] = r->q[i];
+        m->r[VR_qd_1 + i] = r->qd[i];
+        m->r[VR_qdd_1 + i] = r->qdd[i];
+    }
+    /* RNEA backward pass with the ABA accelerations: f_i = I a + v x* I v - f_ext */
+    for (int i = 0; i < NJ; i++) {
+        double h[6], b[6];
+        mat6_vec(r->I[i], r->a[i], r->f[i]);
+        mat6_vec(r->I[i], r->v[i], h);
+        cross_f(r->v[i], h, b);
+        for (int k = 0; k < 6; k++) r->f[i][k] += b[k];
+    }
+    for (int k = 0; k < 6; k++) r->f[NJ - 1][k] -= r->fext[k];
+    for (int i = NJ - 1; i > 0; i--) {
+        double fp[6];
+        force_act(&r->X[i], r->f[i], fp);
+        for (int k = 0; k < 6; k++) r->f[i - 1][k] += fp[k];
+    }
+    double sf = m->r[VR_noise_force], st = m->r[VR_noise_torque];
+    double fb[6];
+    force_act(&r->X[0], r->f[0], fb);
+    for (int k = 0; k < 6; k++)
+        m->r[VR_F_base_1 + k] = -fb[k] + (k < 3 ? sf : st) * r->noise[6 + k];
+    /* wrist: the tool side's wrench on the last link = f_ext - (I_p a + v x* I_p v) */
+    const int n = NJ - 1;
+    double fl[6], h[6], b[6], ft[6];
+    mat6_vec(r->Ip, r->a[n], fl);
+    mat6_vec(r->Ip, r->v[n], h);
+    cross_f(r->v[n], h, b);
+    for (int k = 0; k < 6; k++) fl[k] = r->fext[k] - fl[k] - b[k];
+    force_inv(&r->tool, fl, ft);
+    for (int k = 0; k < 6; k++) m->r[VR_F_wrist_1 + k] = ft[k] + (k < 3 ? sf : st) * r->noise[k];
+    /* end-effector pose and twist in the base frame */
+    SE3 oT;
+    se3_mul(&r->oM[n], &r->tool, &oT);
+    for (int k = 0; k < 3; k++) m->r[VR_p_1 + k] = oT.p[k];
+    for (int k = 0; k < 9; k++) m->r[VR_R_1 + k] = oT.R[k];
+    double vt[3], wt[3];
+    cross(r->v[n] + 3, r->tool.p, vt);
+    for (int k = 0; k < 3; k++) vt[k] += r->v[n][k];
+    mat3_vec(r->oM[n].R, vt, &m->r[VR_v_1]);
+    mat3_vec(r->oM[n].R, r->v[n] + 3, wt);
+    memcpy(&m->r[VR_w_1], wt, sizeof wt);
+}
+
+int model_step(ModelInstance *m, double h) {
+    Robot *r = (Robot *)m->state;
+    int ns = m->i[VR_substeps];
+    double dt = h / ns;
+    double q1[NJ], v1[NJ], k1q[NJ], k1v[NJ], k2q[NJ], k2v[NJ], k3q[NJ], k3v[NJ], k4v[NJ];
+    update_inertias(m, r);
+    for (int s = 0; s < ns; s++) {
+        double *q = r->q, *qd = r->qd;
+        memcpy(k1q, qd, sizeof k1q);
+        derivative(m, r, q, qd, k1v);
+        for (int i = 0; i < NJ; i++) { q1[i] = q[i] + 0.5 * dt * k1q[i]; v1[i] = qd[i] + 0.5 * dt * k1v[i]; }
+        memcpy(k2q, v1, sizeof k2q);
+        derivative(m, r, q1, v1, k2v);
+        for (int i = 0; i < NJ; i++) { q1[i] = q[i] + 0.5 * dt * k2q[i]; v1[i] = qd[i] + 0.5 * dt * k2v[i]; }
+        memcpy(k3q, v1, sizeof k3q);
+        derivative(m, r, q1, v1, k3v);
+        for (int i = 0; i < NJ; i++) { q1[i] = q[i] + dt * k3q[i]; v1[i] = qd[i] + dt * k3v[i]; }
+        derivative(m, r, q1, v1, k4v);
+        for (int i = 0; i < NJ; i++) {
+            q[i] += dt / 6.0 * (k1q[i] + 2.0 * k2q[i] + 2.0 * k3q[i] + v1[i]);
+            qd[i] += dt / 6.0 * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i]);
+        }
+    }
+    for (int i = 0; i < NJ; i++) {
+        if (!isfinite(r->q[i]) || !isfinite(r->qd[i])) {
+            model_log(m, fmi2Error, "joint %d diverged (q = %g, qd = %g) at t = %g s: reduce the step or raise substeps",
+                      i + 1, r->q[i], r->qd[i], m->time);
+            return 1;
+        }
+    }
+    draw_noise(r);
+    return 0;
+}
+
+void model_free(ModelInstance *m) {
+    free(m->state);
+    m->state = NULL;
+}
