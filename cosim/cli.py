@@ -1,0 +1,302 @@
+"""The `cosim` command.
+
+Index: `main`, and one ``_cmd_<name>(args) -> int`` per subcommand.
+
+Only this module prints, configures logging and maps errors to exit codes:
+0 success, 2 a user error (`CosimError`: bad scenario, unknown variable,
+missing FMU, vanished peer), 3 a diverged run. Tracebacks only with --debug.
+Heavy imports (fmpy, zenoh, pinocchio) happen inside the commands that need
+them, so ``cosim --help`` is instant.
+
+Examples::
+
+    cosim run scenarios/admittance_1dof.yaml
+    cosim run scenarios/admittance_1dof.yaml --set controllers.adm.parameters.corrected=true
+    cosim check scenarios/admittance_1dof.yaml
+    cosim fmu list
+    cosim fmu build mass1d --out mass1d.fmu
+    cosim fmu info mass1d
+    cosim trace info traces/admittance_1dof.mcap
+    cosim trace export traces/admittance_1dof.mcap --csv out/
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+
+from . import __version__
+from .errors import CosimError
+
+
+def _progress_printer():
+    """A one-line progress bar on stderr, shown for runs longer than a second."""
+    t0 = time.perf_counter()
+    shown = [False]
+
+    def show(k: int, n: int) -> None:
+        elapsed = time.perf_counter() - t0
+        if not sys.stderr.isatty() or (elapsed < 1.0 and not shown[0]):
+            return
+        shown[0] = True
+        frac = k / n if n else 1.0
+        bar = "#" * int(30 * frac)
+        eta = elapsed / frac - elapsed if frac > 0 else 0.0
+        sys.stderr.write(f"\r[{bar:<30}] {100 * frac:5.1f}%  step {k}/{n}  eta {eta:5.1f} s ")
+        if k >= n:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+    def done() -> None:
+        if shown[0]:
+            sys.stderr.write("\n")
+
+    show.done = done
+    return show
+
+
+def _print_summary(result, extra: str = "") -> None:
+    print(f"status:           {result.status}" + (f" ({result.message})" if result.message else ""))
+    print(f"steps:            {result.steps}")
+    print(f"simulated time:   {result.sim_time:.6g} s")
+    print(f"wall time:        {result.wall_time:.3f} s")
+    print(f"real-time factor: {result.real_time_factor:.1f}")
+    print(f"trace:            {result.trace_path or '(not recorded)'}")
+    if extra:
+        print(extra)
+
+
+def _cmd_run(args) -> int:
+    from .errors import Diverged
+    from .orchestrator import run
+    from .scenario import load_scenario
+
+    scenario = load_scenario(args.scenario, overrides=args.set)
+    progress = None if args.no_progress else _progress_printer()
+    try:
+        result = run(scenario, out=args.out, record=not args.no_record, progress=progress)
+    except Diverged as exc:
+        if progress:
+            progress.done()
+        print(f"error: {exc.message()}", file=sys.stderr)
+        if getattr(exc, "result", None):
+            _print_summary(exc.result)
+        return exc.exit_code
+    if progress:
+        progress.done()
+    _print_summary(result)
+    return 0
+
+
+def _cmd_check(args) -> int:
+    from .scenario import load_scenario
+    from .wiring import build_wiring, resolve_system
+
+    scenario = load_scenario(args.scenario, overrides=args.set)
+    system = resolve_system(scenario)
+    wiring = build_wiring(scenario, system)
+    print(f"{args.scenario}: ok")
+    print(f"  {len(scenario.plants)} plant(s), {len(scenario.controllers)} controller(s), "
+          f"{len(scenario.connections)} connection(s) of which {len(wiring.links)} with a link")
+    print(f"  {scenario.run.n_steps} steps of {scenario.run.h_ns / 1e6:g} ms, {scenario.run.algorithm}, "
+          f"mode {scenario.run.mode}, seed {scenario.run.seed}")
+    for lw in wiring.links:
+        print(f"  link {lw.name}: lookahead {lw.spec.min_delay_steps(scenario.run.h_ns)} step(s)")
+    return 0
+
+
+def _build_options(args) -> dict[str, str]:
+    opts = {}
+    if getattr(args, "model", None):
+        opts["model"] = args.model
+    if getattr(args, "urdf", None):
+        opts["urdf"] = args.urdf
+    for item in getattr(args, "option", None) or []:
+        k, sep, v = item.partition("=")
+        if not sep:
+            raise CosimError(f"--option {item!r} is not KEY=VALUE", fix="for example --option model=puma560")
+        opts[k] = v
+    return opts
+
+
+def _cmd_fmu_list(args) -> int:
+    from fmpy import read_model_description
+
+    from .build import fmu_source_dir, project_fmus
+
+    for name in project_fmus():
+        md = read_model_description(str(fmu_source_dir(name) / "modelDescription.xml"))
+        print(f"{name:20s} {md.description or ''}")
+    return 0
+
+
+def _cmd_fmu_build(args) -> int:
+    from fmpy.validation import validate_fmu
+
+    from .build import build_fmu
+
+    built = build_fmu(args.name, options=_build_options(args), out=args.out)
+    target = args.out or built.fmu_path
+    problems = validate_fmu(str(target))
+    print(f"built {args.name} -> {target}")
+    if problems:
+        print("fmpy.validation found problems:", *problems, sep="\n  ")
+        return 2
+    print("fmpy.validation: no problems")
+    return 0
+
+
+def _cmd_fmu_info(args) -> int:
+    from .fmu import locate
+
+    info = locate(args.fmu, options=_build_options(args))
+    print(f"{info.model_name} (FMI {info.fmi_version}, co-simulation, identifier {info.model_identifier})")
+    print(f"source: {info.source}")
+    rows = [("name", "causality", "variability", "type", "unit", "start", "description")]
+    for v in info.variables:
+        rows.append((v.name, v.causality, v.variability, v.type, v.unit or "-", v.start if v.start is not None
+                     else "-", v.description))
+    widths = [max(len(str(r[i])) for r in rows) for i in range(6)]
+    for r in rows:
+        print("  " + "  ".join(str(c).ljust(w) for c, w in zip(r[:6], widths)) + "  " + r[6])
+    return 0
+
+
+def _cmd_trace_info(args) -> int:
+    from .trace import trace_info
+
+    info = trace_info(args.file)
+    print(f"{'trace:':14s}{info.path}")
+    print(f"{'status:':14s}{info.status}" + ("" if info.readable_to_end else " (file ends mid-record)"))
+    st = info.metadata.get("cosim.status", {})
+    if st.get("message"):
+        print(f"{'message:':14s}{st['message']}")
+    if info.start_ns is not None:
+        print(f"{'span:':14s}{info.start_ns / 1e9:.6g} s .. {info.end_ns / 1e9:.6g} s")
+    meta = info.metadata.get("cosim", {})
+    for key in ("scenario_file", "seed", "h_ns", "algorithm", "mode", "started", "versions"):
+        if key in meta:
+            print(f"{key + ":":14s}{meta[key]}")
+    print("channels:")
+    for topic, ch in sorted(info.channels.items()):
+        print(f"  {topic:40s} {ch.count:8d} messages  fields: {', '.join(ch.fields)}")
+    return 0
+
+
+def _cmd_trace_export(args) -> int:
+    from .trace import export_csv
+
+    files = export_csv(args.file, args.csv)
+    for f in files:
+        print(f"wrote {f}")
+    return 0
+
+
+def _cmd_analyze_aob_margins(args) -> int:
+    import numpy as np
+
+    from . import analysis
+
+    try:
+        lo, hi, step = (float(x) for x in args.dks.split(":"))
+    except ValueError:
+        raise CosimError(f"--dks {args.dks!r} is not START:STOP:STEP", fix="for example --dks 0:2000:50")
+    dks = np.arange(lo, hi + step / 2, step)
+    params = analysis.aob_params_from_scenario(args.scenario, controller=args.controller)
+    rows = analysis.aob_margins(params, dks)
+    print(analysis.format_margins_table(rows))
+    analysis.plot_margins(rows, args.png)
+    print(f"wrote {args.png}")
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="cosim",
+        description="Co-simulation of robot force control and teleoperation: FMU plants, Python "
+                    "controllers, delayed links, MCAP traces.\n\n" + __doc__.split("Examples::", 1)[1],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"cosim {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logs")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("run", help="run a scenario and write its MCAP trace")
+    p.add_argument("scenario", help="scenario YAML file")
+    p.add_argument("--out", help="trace path (default: the scenario's record.path)")
+    p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE",
+                   help="override a scenario field, e.g. --set run.stop_time=2 (repeatable)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-record", action="store_true", help="run without writing a trace")
+    p.set_defaults(execute=_cmd_run)
+
+    p = sub.add_parser("check", help="validate a scenario against its FMUs and controllers, run nothing")
+    p.add_argument("scenario")
+    p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE")
+    p.set_defaults(execute=_cmd_check)
+
+    fmu = sub.add_parser("fmu", help="build, list and inspect FMUs").add_subparsers(dest="fmu_command",
+                                                                                     metavar="ACTION")
+    p = fmu.add_parser("list", help="list the project's source FMUs")
+    p.set_defaults(execute=_cmd_fmu_list)
+    for name, fn, helptext in (("build", _cmd_fmu_build, "build a project FMU into a standalone .fmu"),
+                               ("info", _cmd_fmu_info, "print every variable of an FMU")):
+        p = fmu.add_parser(name, help=helptext)
+        if name == "build":
+            p.add_argument("name", help="project FMU name (cosim fmu list)")
+            p.add_argument("--out", help="write the .fmu here (default: only the cache)")
+        else:
+            p.add_argument("fmu", help="project FMU name or path to an .fmu")
+        p.add_argument("--model", help="robot: a built-in model (puma560, d2m2, planar3, hydraulic6)")
+        p.add_argument("--urdf", help="robot: a serial URDF file")
+        p.add_argument("--option", action="append", metavar="KEY=VALUE", help="other build options")
+        p.set_defaults(execute=fn)
+
+    trace = sub.add_parser("trace", help="inspect and export MCAP traces").add_subparsers(dest="trace_command",
+                                                                                         metavar="ACTION")
+    p = trace.add_parser("info", help="channels, message counts, time span, metadata, status")
+    p.add_argument("file")
+    p.set_defaults(execute=_cmd_trace_info)
+    p = trace.add_parser("export", help="export a trace, one CSV per channel")
+    p.add_argument("file")
+    p.add_argument("--csv", required=True, metavar="DIR", help="folder for the CSV files")
+    p.set_defaults(execute=_cmd_trace_export)
+
+    analyze = sub.add_parser("analyze", help="controller design analyses").add_subparsers(
+        dest="analyze_command", metavar="ANALYSIS")
+    p = analyze.add_parser("aob-margins", help="AOB gain/phase margins under a stiffness mismatch "
+                                               "(seed 000 eq. 47-57, Fig. 4)")
+    p.add_argument("scenario", help="scenario with an aob controller")
+    p.add_argument("--dks", default="0:2000:50", help="stiffness mismatch range START:STOP:STEP in N/m")
+    p.add_argument("--controller", help="which aob controller (default: the only one)")
+    p.add_argument("--png", default="aob_margins.png", help="plot file")
+    p.set_defaults(execute=_cmd_analyze_aob_margins)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the `cosim` console script; returns the exit status."""
+    parser = _parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.debug else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+    execute = getattr(args, "execute", None)
+    if execute is None:
+        parser.parse_args((argv or sys.argv[1:]) + ["--help"])
+        return 2
+    try:
+        return execute(args)
+    except CosimError as exc:
+        if args.debug:
+            raise
+        print(f"error: {exc.message()}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,381 @@
+"""One FMU instance over fmpy, FMI 2.0 and 3.0 co-simulation, with a fast step path.
+
+Index: `Variable`, `FMUInfo`, `read_info`, `locate`, `FMUInstance`.
+
+`read_info` turns fmpy's model description into frozen data (variables by
+name, with causality, variability, type, unit and start). `FMUInstance` runs
+the FMI state machine in the order of fmpy's ``simulateCS``: instantiate,
+setup/enter initialization, start values, exit initialization, then the step
+loop. Names are resolved to value references and ctypes arrays are allocated
+once in `bind`; each step then makes three raw C calls (set inputs, doStep,
+get outputs) on preallocated numpy buffers, with no per-call wrappers. Every
+call's status goes through one check (`_check`), which raises `FMUError`
+naming the instance, the simulation time and the FMU's last log lines.
+"""
+
+from __future__ import annotations
+
+import collections
+import ctypes
+import logging
+import os
+from ctypes import POINTER, byref, c_double, c_int, c_size_t, c_uint, c_void_p
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .errors import FMUError
+
+log = logging.getLogger("cosim.fmu")
+
+_STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
+_REAL_TYPES = ("Real", "Float64", "Float32")
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One model variable as the model description declares it."""
+
+    name: str
+    vr: int
+    type: str
+    causality: str
+    variability: str
+    initial: str | None
+    unit: str
+    start: str | None
+    description: str
+
+
+@dataclass(frozen=True)
+class FMUInfo:
+    """What an FMU is: where it lives, its FMI version and its variables."""
+
+    source: str
+    unzipdir: Path
+    fmi_version: str
+    model_name: str
+    model_identifier: str
+    guid: str
+    variables: tuple[Variable, ...]
+
+    def variable(self, name: str) -> Variable | None:
+        for v in self.variables:
+            if v.name == name:
+                return v
+        return None
+
+    def port(self, name: str) -> tuple[Variable, ...]:
+        """The variables of port `name`: the scalar itself, or name[1]..name[n]."""
+        v = self.variable(name)
+        if v is not None:
+            return (v,)
+        group = []
+        while (v := self.variable(f"{name}[{len(group) + 1}]")) is not None:
+            group.append(v)
+        return tuple(group)
+
+    def port_names(self, causalities: Sequence[str]) -> list[str]:
+        """Port names (vector groups collapsed to their base name) of these causalities."""
+        names: list[str] = []
+        for v in self.variables:
+            if v.causality not in causalities:
+                continue
+            base = v.name.split("[", 1)[0] if v.name.endswith("]") else v.name
+            if base not in names:
+                names.append(base)
+        return names
+
+
+def _address(dll, name: str) -> int:
+    """Address of an exported C function, to wrap in a prototype of our own."""
+    return ctypes.cast(getattr(dll, name), c_void_p).value
+
+
+def _unit_of(var) -> str:
+    if getattr(var, "unit", None):
+        return var.unit
+    declared = getattr(var, "declaredType", None)
+    return getattr(declared, "unit", None) or ""
+
+
+def read_info(unzipdir: str | os.PathLike, *, source: str = "") -> FMUInfo:
+    """Read an extracted FMU's model description; FMUError if it cannot co-simulate."""
+    from fmpy import read_model_description
+
+    unzipdir = Path(unzipdir)
+    try:
+        md = read_model_description(str(unzipdir))
+    except Exception as exc:  # fmpy raises bare Exception for invalid XML
+        raise FMUError(f"cannot read the model description of {source or unzipdir}: {exc}")
+    if md.coSimulation is None:
+        raise FMUError(
+            f"{source or unzipdir} has no co-simulation interface (model exchange only)",
+            fix="export the FMU for co-simulation",
+        )
+    variables = tuple(
+        Variable(
+            name=v.name,
+            vr=int(v.valueReference),
+            type=v.type,
+            causality=v.causality or "local",
+            variability=v.variability or "continuous",
+            initial=v.initial,
+            unit=_unit_of(v),
+            start=None if v.start is None else str(v.start),
+            description=v.description or "",
+        )
+        for v in md.modelVariables
+    )
+    return FMUInfo(
+        source=source or str(unzipdir),
+        unzipdir=unzipdir,
+        fmi_version=md.fmiVersion,
+        model_name=md.modelName,
+        model_identifier=md.coSimulation.modelIdentifier,
+        guid=md.guid,
+        variables=variables,
+    )
+
+
+def locate(fmu: str, *, base_dir: str | os.PathLike = ".", options: Mapping[str, str] | None = None) -> FMUInfo:
+    """An FMU by project name (built from fmus/) or by path (relative to `base_dir`)."""
+    from . import build
+
+    path = Path(base_dir) / fmu
+    if fmu.endswith(".fmu") or path.is_file():
+        if not path.is_file():
+            raise FMUError(f"FMU file {path} does not exist", fix="check the path (relative to the scenario file)")
+        return read_info(build.extract_fmu(path), source=str(path))
+    built = build.build_fmu(fmu, options=options)
+    return read_info(built.unzipdir, source=fmu)
+
+
+class FMUInstance:
+    """A running FMU: state machine, start values and a preallocated step path.
+
+    Parameters
+    ----------
+    info : FMUInfo
+        What to instantiate.
+    instance_name : str
+        The name used in messages and logs (the scenario's plant name).
+    """
+
+    def __init__(self, info: FMUInfo, instance_name: str) -> None:
+        self.info = info
+        self.name = instance_name
+        self.t = 0.0
+        self.log_lines: collections.deque[str] = collections.deque(maxlen=20)
+        self._log = logging.getLogger(f"cosim.fmu.{instance_name}")
+        self._fmi3 = info.fmi_version.startswith("3")
+        self._slave = None
+        self._n_in = self._n_out = 0
+
+    # -- logging -----------------------------------------------------------
+    def _on_log(self, status: int, category: str, message: str) -> None:
+        line = f"[{_STATUS.get(status, status)}] {category}: {message}"
+        self.log_lines.append(line)
+        self._log.log(logging.WARNING if status >= 1 else logging.DEBUG, "%s %s", self.name, line)
+
+    def _check(self, status: int, call: str) -> None:
+        """The single status check: Warning is logged, Discard or worse raises."""
+        if status == 0:
+            return
+        if status == 1:
+            self._log.warning("%s: %s returned Warning at t = %.9g s", self.name, call, self.t)
+            return
+        lines = "\n    ".join(self.log_lines) or "(the FMU logged nothing)"
+        raise FMUError(
+            f"{call} returned {_STATUS.get(status, status)} at t = {self.t:.9g} s; the FMU's log:\n    {lines}",
+            where=f"plant {self.name!r}",
+            fix="check the plant's parameters and inputs near that time",
+        )
+
+    # -- state machine -----------------------------------------------------
+    def setup(self, start_values: Mapping[str, Any], *, start_time: float = 0.0, stop_time: float | None = None) -> None:
+        """Instantiate, set start values and initialise, as fmpy's simulateCS does."""
+        info = self.info
+        kwargs = dict(
+            guid=info.guid,
+            unzipDirectory=str(info.unzipdir),
+            modelIdentifier=info.model_identifier,
+            instanceName=self.name,
+        )
+        try:
+            if self._fmi3:
+                from fmpy.fmi3 import FMU3Slave
+
+                slave = FMU3Slave(**kwargs)
+            else:
+                from fmpy.fmi2 import FMU2Slave
+
+                slave = FMU2Slave(**kwargs)
+        except Exception as exc:
+            raise FMUError(f"cannot load the FMU's binary: {exc}", where=f"plant {self.name!r}",
+                           fix="rebuild the FMU for this platform")
+        self._slave = slave
+        self.t = start_time
+        try:
+            if self._fmi3:
+                def log3(env, status, category, message):
+                    self._on_log(status, (category or b"").decode(errors="replace"),
+                                 (message or b"").decode(errors="replace"))
+
+                slave.instantiate(logMessage=log3, loggingOn=False)
+                slave.enterInitializationMode(startTime=start_time, stopTime=stop_time)
+            else:
+                slave.instantiate(callbacks=self._fmi2_callbacks(), loggingOn=False)
+                slave.setupExperiment(startTime=start_time, stopTime=stop_time)
+                slave.enterInitializationMode()
+        except FMUError:
+            raise
+        except Exception as exc:
+            raise FMUError(f"initialisation failed: {exc}\n    " + "\n    ".join(self.log_lines),
+                           where=f"plant {self.name!r}", fix="check the plant's parameters")
+        for name, value in start_values.items():
+            self.set_value(name, value)
+        try:
+            slave.exitInitializationMode()
+        except Exception as exc:
+            raise FMUError(f"exitInitializationMode failed: {exc}\n    " + "\n    ".join(self.log_lines),
+                           where=f"plant {self.name!r}", fix="check the plant's parameters and start values")
+
+    def _fmi2_callbacks(self):
+        from fmpy.fmi2 import (
+            calloc,
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+            free,
+        )
+        from fmpy.logging import addLoggerProxy
+
+        def log2(env, instance, status, category, message):
+            self._on_log(status, (category or b"").decode(errors="replace"),
+                         (message or b"").decode(errors="replace"))
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(log2)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(byref(cb))
+        self._callbacks = cb  # keep the C callbacks alive
+        return cb
+
+    def set_value(self, name: str, value: Any) -> None:
+        """Set one variable by name (slow path: start values and events)."""
+        var = self.info.variable(name)
+        if var is None:
+            raise FMUError(f"no variable {name!r}", where=f"plant {self.name!r}")
+        s = self._slave
+        if var.type in _REAL_TYPES:
+            (s.setFloat64 if self._fmi3 else s.setReal)([var.vr], [float(value)])
+        elif var.type in ("Integer", "Int32", "Enumeration"):
+            (s.setInt32 if self._fmi3 else s.setInteger)([var.vr], [int(value)])
+        elif var.type == "Boolean":
+            s.setBoolean([var.vr], [bool(value)])
+        elif var.type == "String":
+            s.setString([var.vr], [str(value)])
+        else:
+            raise FMUError(f"cannot set {name!r} of type {var.type}", where=f"plant {self.name!r}")
+
+    def get_value(self, name: str) -> float:
+        var = self.info.variable(name)
+        s = self._slave
+        if var.type in _REAL_TYPES:
+            return (s.getFloat64 if self._fmi3 else s.getReal)([var.vr])[0]
+        return (s.getInt32 if self._fmi3 else s.getInteger)([var.vr])[0]
+
+    # -- fast path -----------------------------------------------------------
+    def bind(self, inputs: Sequence[int], outputs: Sequence[int], *,
+             y: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Preallocate the step path for these Real value references.
+
+        Returns the input and output buffers (numpy float64); write inputs into
+        the first before `write_inputs`, read outputs from the second after
+        `read_outputs`. `y`, if given, is a contiguous float64 array (for
+        example a slice of the run's signal vector) the outputs are written to.
+        """
+        self.u = np.zeros(len(inputs))
+        if y is None:
+            y = np.zeros(len(outputs))
+        if y.shape != (len(outputs),) or y.dtype != np.float64 or not y.flags.c_contiguous:
+            raise ValueError("y must be a contiguous float64 array of one element per output")
+        self.y = y
+        self._n_in, self._n_out = len(inputs), len(outputs)
+        self._vr_in = (c_uint * max(1, len(inputs)))(*inputs)
+        self._vr_out = (c_uint * max(1, len(outputs)))(*outputs)
+        self._p_u = self.u.ctypes.data_as(POINTER(c_double))
+        self._p_y = self.y.ctypes.data_as(POINTER(c_double))
+        dll = self._slave.dll
+        comp = self._slave.component
+        self._c = comp
+        prefix = "fmi3" if self._fmi3 else "fmi2"
+        set_name = f"{prefix}SetFloat64" if self._fmi3 else "fmi2SetReal"
+        get_name = f"{prefix}GetFloat64" if self._fmi3 else "fmi2GetReal"
+        # own function pointer objects, so fmpy's argtypes on the shared ones stay untouched
+        value_io = ctypes.CFUNCTYPE(c_int, c_void_p, POINTER(c_uint), c_size_t, POINTER(c_double),
+                                    *((c_size_t,) if self._fmi3 else ()))
+        self._raw_set = value_io(_address(dll, set_name))
+        self._raw_get = value_io(_address(dll, get_name))
+        if self._fmi3:
+            self._raw_step = ctypes.CFUNCTYPE(c_int, c_void_p, c_double, c_double, ctypes.c_bool,
+                                              POINTER(ctypes.c_bool), POINTER(ctypes.c_bool),
+                                              POINTER(ctypes.c_bool), POINTER(c_double))(_address(dll, "fmi3DoStep"))
+            self._ev, self._term, self._early = ctypes.c_bool(), ctypes.c_bool(), ctypes.c_bool()
+            self._last = c_double()
+            self._step_args = (byref(self._ev), byref(self._term), byref(self._early), byref(self._last))
+        else:
+            self._raw_step = ctypes.CFUNCTYPE(c_int, c_void_p, c_double, c_double, c_int)(_address(dll, "fmi2DoStep"))
+        self.read_outputs()
+        return self.u, self.y
+
+    def write_inputs(self) -> None:
+        """Push the input buffer into the FMU (one C call)."""
+        if self._n_in:
+            if self._fmi3:
+                status = self._raw_set(self._c, self._vr_in, self._n_in, self._p_u, self._n_in)
+            else:
+                status = self._raw_set(self._c, self._vr_in, self._n_in, self._p_u)
+            if status:
+                self._check(status, "setReal")
+
+    def read_outputs(self) -> None:
+        """Pull the FMU's outputs into the output buffer (one C call)."""
+        if self._n_out:
+            if self._fmi3:
+                status = self._raw_get(self._c, self._vr_out, self._n_out, self._p_y, self._n_out)
+            else:
+                status = self._raw_get(self._c, self._vr_out, self._n_out, self._p_y)
+            if status:
+                self._check(status, "getReal")
+
+    def do_step(self, t: float, h: float) -> None:
+        """doStep from `t` over `h` seconds; raise FMUError on Discard, Error or Fatal."""
+        self.t = t
+        if self._fmi3:
+            status = self._raw_step(self._c, t, h, True, *self._step_args)
+            if not status and self._term.value:
+                raise FMUError(f"the FMU asked to terminate at t = {t:.9g} s", where=f"plant {self.name!r}")
+        else:
+            status = self._raw_step(self._c, t, h, 1)
+        if status:
+            self._check(status, "doStep")
+
+    def close(self) -> None:
+        """Terminate and free the instance (safe to call twice)."""
+        s, self._slave = self._slave, None
+        if s is None:
+            return
+        try:
+            s.terminate()
+        except Exception:
+            pass
+        try:
+            s.freeInstance()
+        except Exception:
+            pass

@@ -1,0 +1,293 @@
+"""The master algorithm: build the run state, step plants and controllers, record.
+
+Index: `run`, `RunResult`, `RunState`, `make_run_state`.
+
+`run(scenario)` reads as DESIGN.md's data flow. Before step 0 it resolves the
+FMUs and controllers, checks the wiring, instantiates everything and opens the
+trace. Then, for each macro step k (t_k = k h, integer ns, never summed):
+
+1. events due at k set unconnected plant inputs (their Y slots) and tunable
+   parameters;
+2. links whose source is a plant take the plant outputs at t_k (push);
+3. controllers, in topological order over zero-delay connections: links into
+   the controller release what is due at t_k, the controller steps if k is a
+   multiple of its period (else its outputs hold), links out of it push;
+4. the divergence check (NaN, inf, scenario limits) and the record at t_k;
+5. links into plants release, and plants step from t_k to t_k + h: Jacobi
+   (every plant reads the outputs of t_k) or Gauss-Seidel (in order, each
+   reading the outputs its predecessors just produced).
+
+A zero-delay connection is a buffer copy (an index into Y); a link with a
+delay of d steps gives a value sent at t_{k-d}. Everything a run changes lives
+in `RunState`; the Scenario and the Wiring are never modified.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .errors import CosimError, Diverged
+from .fmu import FMUInstance
+from .links import Link
+from .scenario import Scenario
+from .trace import TraceWriter
+from .wiring import System, Wiring, build_wiring, resolve_system
+
+log = logging.getLogger("cosim.run")
+
+
+@dataclass
+class RunResult:
+    """How a run ended."""
+
+    status: str               # complete | diverged | interrupted
+    steps: int                # macro steps taken
+    sim_time: float           # s
+    wall_time: float          # s
+    trace_path: str | None
+    message: str = ""
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.sim_time / self.wall_time if self.wall_time > 0 else float("inf")
+
+
+@dataclass
+class RunState:
+    """Everything that changes during a run (the Scenario never does)."""
+
+    Y: np.ndarray
+    k: int = 0
+    links: list[Link] = field(default_factory=list)
+    plants: list[FMUInstance] = field(default_factory=list)
+    controllers: list = field(default_factory=list)
+
+
+def make_run_state(scenario: Scenario, system: System, wiring: Wiring) -> RunState:
+    """Size every buffer and instantiate every FMU and link, before step 0."""
+    state = RunState(Y=wiring.initial.copy())
+    h_ns = scenario.run.h_ns
+    state.links = [Link(lw.spec, h_ns=h_ns, width=lw.width, seed=lw.seed) for lw in wiring.links]
+    stop = scenario.run.stop_ns * 1e-9
+    try:
+        for pw in wiring.plants:
+            inst = FMUInstance(system.plants[pw.name], pw.name)
+            state.plants.append(inst)
+            inst.setup(dict(pw.start_values), start_time=0.0, stop_time=stop)
+            # outputs are written straight into Y by the FMU
+            inst.bind(pw.in_vrs, pw.out_vrs, y=state.Y[pw.out_start:pw.out_start + len(pw.out_vrs)])
+    except BaseException:
+        for inst in state.plants:
+            inst.close()
+        raise
+    state.controllers = [system.controllers[cw.name] for cw in wiring.controllers]
+    return state
+
+
+def _first_bad(Y: np.ndarray, wiring: Wiring) -> tuple[str, float] | None:
+    bad = np.flatnonzero(~np.isfinite(Y))
+    if bad.size:
+        return wiring.slot_names[bad[0]], float(Y[bad[0]])
+    if wiring.limit_idx.size:
+        vals = Y[wiring.limit_idx]
+        out = np.flatnonzero((vals < wiring.limit_lo) | (vals > wiring.limit_hi))
+        if out.size:
+            i = out[0]
+            return (f"{wiring.slot_names[wiring.limit_idx[i]]} (limit [{wiring.limit_lo[i]:g}, "
+                    f"{wiring.limit_hi[i]:g}])", float(vals[i]))
+    return None
+
+
+def run(
+    scenario: Scenario,
+    *,
+    out: str | None = None,
+    record: bool = True,
+    progress: Callable[[int, int], None] | None = None,
+    system: System | None = None,
+) -> RunResult:
+    """Run a scenario inline and write its trace.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A validated scenario (`cosim.scenario.load_scenario`).
+    out : str, optional
+        Trace path; default the scenario's ``record.path``.
+    record : bool
+        False runs without a trace (benchmarks).
+    progress : callable, optional
+        Called as ``progress(k, n_steps)`` about four times a second.
+    system : System, optional
+        Already resolved FMUs and controllers (`cosim.wiring.resolve_system`).
+
+    Returns
+    -------
+    RunResult
+        Raises `Diverged` (after finishing the trace) if a signal diverged.
+    """
+    if scenario.run.mode != "inline":
+        raise CosimError(f"run.mode {scenario.run.mode!r} is not available yet: only inline runs",
+                         where=f"{scenario.file}: run.mode", fix="use run.mode: inline")
+    system = system or resolve_system(scenario)
+    wiring = build_wiring(scenario, system)
+    trace_path = out or scenario.record.path
+    state = make_run_state(scenario, system, wiring)
+    writer = None
+    try:
+        if record:
+            writer = TraceWriter(trace_path, metadata={
+                "scenario": scenario.text, "scenario_file": str(scenario.file), "seed": str(scenario.run.seed),
+                "h_ns": str(scenario.run.h_ns), "stop_ns": str(scenario.run.stop_ns),
+                "algorithm": scenario.run.algorithm, "mode": scenario.run.mode})
+        with writer if writer else _NoTrace() as w:
+            return _loop(scenario, wiring, state, w if writer else None, progress, trace_path if writer else None)
+    finally:
+        for inst in state.plants:
+            inst.close()
+
+
+class _NoTrace:
+    def __enter__(self):
+        return None
+
+    def __exit__(self, *exc):
+        return None
+
+
+def _loop(sc: Scenario, wiring: Wiring, state: RunState, writer: TraceWriter | None,
+          progress, trace_path: str | None) -> RunResult:
+    Y = state.Y
+    n_steps, h_ns = sc.run.n_steps, sc.run.h_ns
+    h = h_ns * 1e-9
+    gauss_seidel = sc.run.algorithm == "gauss-seidel"
+    links = state.links
+    link_w = wiring.links
+    plants = state.plants
+    pws = wiring.plants
+    order = [plants[i] for i in wiring.plant_order]
+    order_w = [pws[i] for i in wiring.plant_order]
+    # controller tables, resolved once
+    ctrl_rows = []
+    for cw, ctrl in zip(wiring.controllers, state.controllers):
+        bufs = {name: (idx, scalar, None if scalar else np.empty(len(idx))) for name, idx, scalar in cw.inputs}
+        ctrl_rows.append((cw, ctrl, {n: 0.0 for n in bufs}, bufs,
+                          [(name, start, size) for name, start, size in cw.outputs]))
+    plant_links = [(links[i], link_w[i].src_idx) for i in wiring.plant_links]
+    plant_in_links = [(links[i], Y[link_w[i].out_start:link_w[i].out_start + link_w[i].width])
+                      for i in wiring.plant_in_links]
+    link_out = [Y[lw.out_start:lw.out_start + lw.width] for lw in link_w]
+    const_events = list(wiring.const_events)
+    param_events = list(wiring.param_events)
+    by_name = {p.name: p for p in plants}
+    channels = []
+    if writer is not None:
+        for ch in wiring.channels:
+            cid, template = writer.add_channel(ch.topic, ch.fields, ch.sizes, ch.units)
+            channels.append((cid, template, ch.idx))
+    every = wiring.record_every
+    t_wall0 = time.perf_counter()
+    next_progress = t_wall0 + 0.25
+    status, message, k = "complete", "", 0
+    gather = np.take
+
+    try:
+        for k in range(n_steps + 1):
+            t = k * h
+            # 1. events
+            while const_events and const_events[0][0] == k:
+                _, slot, value = const_events.pop(0)
+                Y[slot] = value
+            # 2. plant-sourced links take the outputs of t_k
+            for link, src in plant_links:
+                link.push(k, Y[src])
+            # 3. controllers
+            for cw, ctrl, inputs, bufs, outs in ctrl_rows:
+                for li in cw.in_links:
+                    links[li].release(k, link_out[li])
+                if k % cw.period:
+                    continue
+                for name, (idx, scalar, buf) in bufs.items():
+                    if scalar:
+                        inputs[name] = Y[idx[0]]
+                    else:
+                        gather(Y, idx, out=buf)
+                        inputs[name] = buf
+                result = ctrl.step(t, inputs)
+                try:
+                    for name, start, size in outs:
+                        if size == 1:
+                            Y[start] = result[name]
+                        else:
+                            Y[start:start + size] = result[name]
+                except KeyError as exc:
+                    raise CosimError(f"controller {cw.name!r} returned no output {exc.args[0]!r} at t = {t:.9g} s",
+                                     where=f"controller {cw.name!r}",
+                                     fix="return every output port from step()") from None
+                for li in cw.out_links:
+                    links[li].push(k, Y[link_w[li].src_idx])
+            # 4. divergence check and record
+            bad = None if np.isfinite(Y).all() and not wiring.limit_idx.size else _first_bad(Y, wiring)
+            if bad is not None:
+                name, value = bad
+                status = "diverged"
+                message = f"{name} = {value:g} at t = {t:.9g} s"
+                break
+            if writer is not None and k % every == 0:
+                now = time.time_ns()
+                t_ns = k * h_ns
+                for cid, template, idx in channels:
+                    writer.write(cid, t_ns, (template % tuple(Y[idx].tolist())).encode(), now)
+                if k & 255 == 0:
+                    writer.maybe_flush()
+            if progress is not None and k & 63 == 0:
+                now_w = time.perf_counter()
+                if now_w >= next_progress:
+                    progress(k, n_steps)
+                    next_progress = now_w + 0.25
+            if k == n_steps:
+                break
+            # 5. plants step from t_k to t_k + h
+            for link, out_view in plant_in_links:
+                link.release(k, out_view)
+            while param_events and param_events[0][0] == k:
+                _, plant, var, value = param_events.pop(0)
+                by_name[plant].set_value(var, value)
+            if gauss_seidel:
+                for inst, pw in zip(order, order_w):
+                    gather(Y, pw.in_idx, out=inst.u)
+                    inst.write_inputs()
+                    inst.do_step(t, h)
+                    inst.read_outputs()
+            else:
+                for inst, pw in zip(plants, pws):
+                    gather(Y, pw.in_idx, out=inst.u)
+                for inst in plants:
+                    inst.write_inputs()
+                    inst.do_step(t, h)
+                for inst in plants:
+                    inst.read_outputs()
+    except KeyboardInterrupt:
+        status, message = "interrupted", f"interrupted by the user at t = {k * h:.9g} s"
+    wall = time.perf_counter() - t_wall0
+    if progress is not None:
+        progress(k, n_steps)
+    state.k = k
+    result = RunResult(status, k, k * h, wall, trace_path, message)
+    if writer is not None:
+        writer.set_status(status, message=message, steps=str(k), t_end_ns=str(k * h_ns))
+    if status == "diverged":
+        exc = Diverged(f"the run diverged: {message}", where=sc.file,
+                       fix="check gains, delays and limits" + (f"; the trace up to that step is {trace_path}"
+                                                                 if trace_path else ""))
+        exc.result = result
+        raise exc
+    if status == "interrupted":
+        raise KeyboardInterrupt
+    return result

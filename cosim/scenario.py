@@ -1,0 +1,620 @@
+"""Scenario YAML -> validated, immutable `Scenario` (errors carry file:line and YAML path).
+
+Index: `load_scenario`, `parse_scenario`, `apply_overrides`, `Scenario`, `RunSpec`,
+`PlantSpec`, `ControllerSpec`, `ConnectionSpec`, `EventSpec`, `RecordSpec`,
+`Endpoint`, `seconds_to_ns`, `delay_steps`.
+
+Loading is in two stages, both before anything runs. `parse_scenario` checks
+the document itself: known keys, types, names, times on the step grid. Then
+`cosim.wiring.build_wiring` checks it against the FMUs and controllers it
+names (variables, causality, units, sizes, double wiring, zero-delay cycles).
+Each stage collects every problem and raises one `ScenarioError`.
+
+All times are converted once to integer nanoseconds (``round(seconds * 1e9)``);
+a delay becomes ``ceil(delay_ns / h_ns)`` steps in integer arithmetic, so 35 ms
+at h = 0.7 ms is exactly 50 steps.
+"""
+
+from __future__ import annotations
+
+import difflib
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import yaml
+
+from .errors import CosimError, ScenarioError
+
+# ---------------------------------------------------------------------------
+# YAML with line numbers
+
+Path_ = tuple  # a YAML path: ("plants", 0, "fmu")
+
+
+class _Doc:
+    """A parsed YAML document and the line of every node, by YAML path."""
+
+    def __init__(self, file: str, data: Any, lines: dict[Path_, int]) -> None:
+        self.file = file
+        self.data = data
+        self.lines = lines
+
+    def where(self, path: Path_) -> str:
+        p = tuple(path)
+        while p and p not in self.lines:
+            p = p[:-1]
+        line = self.lines.get(p, 1)
+        loc = "--set" if line == -1 else f"{self.file}:{line}"
+        return f"{loc}: {format_path(path)}" if path else loc
+
+
+def format_path(path: Iterable[Any]) -> str:
+    """("plants", 0, "fmu") -> "plants[0].fmu"."""
+    out = ""
+    for seg in path:
+        out += f"[{seg}]" if isinstance(seg, int) else (f".{seg}" if out else str(seg))
+    return out
+
+
+def _construct(node: yaml.Node, path: Path_, lines: dict[Path_, int], loader: yaml.SafeLoader) -> Any:
+    lines[path] = node.start_mark.line + 1
+    if isinstance(node, yaml.MappingNode):
+        out: dict[Any, Any] = {}
+        for key_node, value_node in node.value:
+            key = loader.construct_object(key_node, deep=True)
+            if key in out:
+                raise CosimError(f"duplicate key {key!r}", where=f"{{file}}:{key_node.start_mark.line + 1}: "
+                                 f"{format_path(path + (key,))}", fix="keep one of them")
+            out[key] = _construct(value_node, path + (key,), lines, loader)
+            lines[path + (key,)] = key_node.start_mark.line + 1
+        return out
+    if isinstance(node, yaml.SequenceNode):
+        return [_construct(v, path + (i,), lines, loader) for i, v in enumerate(node.value)]
+    return loader.construct_object(node, deep=True)
+
+
+def _load_yaml(text: str, file: str) -> _Doc:
+    loader = yaml.SafeLoader(text)
+    try:
+        node = loader.get_single_node()
+        lines: dict[Path_, int] = {}
+        data = {} if node is None else _construct(node, (), lines, loader)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = f":{mark.line + 1}" if mark else ""
+        raise ScenarioError([CosimError(f"invalid YAML: {getattr(exc, 'problem', exc)}", where=f"{file}{line}",
+                                        fix="fix the YAML syntax")])
+    except CosimError as exc:
+        exc.where = exc.where.replace("{file}", file)
+        raise ScenarioError([exc])
+    finally:
+        loader.dispose()
+    if not isinstance(data, dict):
+        raise ScenarioError([CosimError("a scenario is a mapping with plants, connections, run, ...",
+                                        where=f"{file}:1", fix="see docs/scenarios.md")])
+    return _Doc(file, data, lines)
+
+
+# ---------------------------------------------------------------------------
+# --set PATH=VALUE
+
+
+def apply_overrides(doc: _Doc, overrides: Iterable[str]) -> list[CosimError]:
+    """Apply ``PATH=VALUE`` overrides in place; list items go by name or [index]."""
+    problems = []
+    for item in overrides:
+        path_text, sep, value_text = item.partition("=")
+        if not sep or not path_text:
+            problems.append(CosimError(f"--set {item!r} is not PATH=VALUE", where="--set",
+                                       fix="for example --set run.stop_time=2 or --set plants.mass.parameters.M=3"))
+            continue
+        value = yaml.safe_load(value_text) if value_text.strip() else ""
+        segments = []
+        for part in path_text.replace("]", "").replace("[", ".").split("."):
+            if part:
+                segments.append(int(part) if part.isdigit() else part)
+        node: Any = doc.data
+        real_path: list[Any] = []
+        ok = True
+        for i, seg in enumerate(segments):
+            last = i == len(segments) - 1
+            if isinstance(node, list):
+                if isinstance(seg, str):
+                    idx = next((j for j, it in enumerate(node) if isinstance(it, dict) and it.get("name") == seg), None)
+                    if idx is None:
+                        names = [it.get("name") for it in node if isinstance(it, dict)]
+                        problems.append(CosimError(f"--set {path_text}: no item named {seg!r} in "
+                                                   f"{format_path(real_path)}", where="--set",
+                                                   fix=f"use one of {', '.join(map(str, names))}"))
+                        ok = False
+                        break
+                    seg = idx
+                if not 0 <= seg < len(node):
+                    problems.append(CosimError(f"--set {path_text}: index {seg} out of range", where="--set"))
+                    ok = False
+                    break
+            elif not isinstance(node, dict):
+                problems.append(CosimError(f"--set {path_text}: {format_path(real_path)} is not a mapping",
+                                           where="--set"))
+                ok = False
+                break
+            real_path.append(seg)
+            if last:
+                node[seg] = value
+            else:
+                if isinstance(node, dict) and seg not in node:
+                    node[seg] = {}
+                node = node[seg]
+        if ok:
+            doc.lines[tuple(real_path)] = -1
+    return problems
+
+
+# ---------------------------------------------------------------------------
+# The immutable scenario
+
+
+def seconds_to_ns(seconds: float) -> int:
+    """Seconds -> integer nanoseconds, rounded once."""
+    return int(round(float(seconds) * 1e9))
+
+
+def delay_steps(delay_ns: int, h_ns: int) -> int:
+    """ceil(delay_ns / h_ns) in integers: 35 ms at 0.7 ms -> 50."""
+    return -(-delay_ns // h_ns)
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """``instance.port`` or ``instance.port[i]`` (1-based element of a vector port)."""
+
+    instance: str
+    port: str
+    element: int | None = None
+
+    def __str__(self) -> str:
+        return f"{self.instance}.{self.port}" + (f"[{self.element}]" if self.element else "")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    stop_ns: int
+    h_ns: int
+    n_steps: int
+    algorithm: str
+    order: tuple[str, ...]
+    seed: int
+    mode: str
+    limits: tuple[tuple[Endpoint, float, float], ...]
+    timeout_s: float
+
+
+@dataclass(frozen=True)
+class PlantSpec:
+    name: str
+    fmu: str
+    build: tuple[tuple[str, str], ...]
+    parameters: tuple[tuple[str, Any], ...]
+    where: str
+
+    def params(self) -> dict[str, Any]:
+        return dict(self.parameters)
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    name: str
+    type: str
+    parameters: tuple[tuple[str, Any], ...]
+    period: int
+    process: str
+    where: str
+
+    def params(self) -> dict[str, Any]:
+        return {k: _thaw(v) for k, v in self.parameters}
+
+
+@dataclass(frozen=True)
+class ConnectionSpec:
+    src: Endpoint
+    dst: Endpoint
+    link: Any  # cosim.links.LinkSpec or None for a zero-delay buffer copy
+    where: str
+
+
+@dataclass(frozen=True)
+class EventSpec:
+    step: int
+    target: Endpoint
+    value: float
+    where: str
+
+
+@dataclass(frozen=True)
+class RecordSpec:
+    path: str
+    variables: tuple[Endpoint, ...] | None  # None: everything
+    every: int
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario. Never changes after loading (run state lives elsewhere)."""
+
+    file: str
+    base_dir: str
+    text: str
+    name: str
+    description: str
+    run: RunSpec
+    plants: tuple[PlantSpec, ...]
+    controllers: tuple[ControllerSpec, ...]
+    connections: tuple[ConnectionSpec, ...]
+    events: tuple[EventSpec, ...]
+    record: RecordSpec
+    stations: tuple[tuple[str, tuple[str, ...]], ...]
+    lines: Mapping[Path_, int] = field(repr=False, compare=False, default_factory=dict)
+
+    @property
+    def h(self) -> float:
+        return self.run.h_ns * 1e-9
+
+
+def _freeze(value: Any) -> Any:
+    if isinstance(value, dict):
+        return _FrozenDict((k, _freeze(v)) for k, v in value.items())
+    if isinstance(value, list):
+        return tuple(_freeze(v) for v in value)
+    return value
+
+
+class _FrozenDict(tuple):
+    """A mapping frozen as a tuple of pairs (hashable, immutable)."""
+
+    def __new__(cls, items):
+        return super().__new__(cls, tuple(items))
+
+
+def _thaw(value: Any) -> Any:
+    if isinstance(value, _FrozenDict):
+        return {k: _thaw(v) for k, v in value}
+    if isinstance(value, tuple):
+        return [_thaw(v) for v in value]
+    return value
+
+
+# ---------------------------------------------------------------------------
+# Parsing
+
+_TOP_KEYS = {"name", "description", "run", "plants", "controllers", "connections", "events", "record", "stations"}
+_RUN_KEYS = {"stop_time", "step", "algorithm", "order", "seed", "mode", "limits", "timeout"}
+_PLANT_KEYS = {"name", "fmu", "build", "parameters"}
+_CONTROLLER_KEYS = {"name", "type", "parameters", "period", "process"}
+_CONNECTION_KEYS = {"from", "to", "delay", "link"}
+_EVENT_KEYS = {"at", "set"}
+_RECORD_KEYS = {"path", "variables", "every"}
+_ALGORITHMS = ("jacobi", "gauss-seidel")
+_MODES = ("inline", "lockstep", "realtime")
+
+
+class _Problems(list):
+    def add(self, doc: _Doc, path: Path_, what: str, fix: str = "") -> None:
+        self.append(CosimError(what, where=doc.where(path), fix=fix))
+
+
+def _suggest(name: str, valid: Iterable[str]) -> str:
+    valid = sorted(valid)
+    close = difflib.get_close_matches(str(name), valid, n=1)
+    hint = f"did you mean {close[0]!r}? " if close else ""
+    return f"{hint}valid: {', '.join(valid)}"
+
+
+def _check_keys(doc: _Doc, probs: _Problems, data: Any, allowed: set[str], path: Path_) -> dict:
+    if not isinstance(data, dict):
+        probs.add(doc, path, f"{format_path(path) or 'the document'} must be a mapping",
+                  fix=f"give a mapping with keys {', '.join(sorted(allowed))}")
+        return {}
+    for key in data:
+        if key not in allowed:
+            probs.add(doc, path + (key,), f"unknown key {key!r}", fix=_suggest(key, allowed))
+    return data
+
+
+def _number(doc, probs, value, path, *, positive=False, minimum=None) -> float | None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        probs.add(doc, path, f"{format_path(path)} must be a number, got {value!r}", fix="give a number in SI units")
+        return None
+    if positive and not value > 0:
+        probs.add(doc, path, f"{format_path(path)} must be positive, got {value}", fix="give a positive number")
+        return None
+    if minimum is not None and value < minimum:
+        probs.add(doc, path, f"{format_path(path)} must be at least {minimum}, got {value}")
+        return None
+    return float(value)
+
+
+def _endpoint(doc, probs, text, path) -> Endpoint | None:
+    if not isinstance(text, str) or "." not in text:
+        probs.add(doc, path, f"{format_path(path)} must be 'instance.port', got {text!r}",
+                  fix="for example 'mass.x' or 'robot.q[2]'")
+        return None
+    inst, _, port = text.partition(".")
+    element = None
+    if port.endswith("]") and "[" in port:
+        base, _, idx = port[:-1].partition("[")
+        if idx.isdigit() and int(idx) >= 1:
+            port, element = base, int(idx)
+    return Endpoint(inst, port, element)
+
+
+def _named_items(doc, probs, items, path, allowed) -> list[dict]:
+    if items is None:
+        return []
+    if not isinstance(items, list):
+        probs.add(doc, path, f"{format_path(path)} must be a list", fix="give a list of mappings with a name each")
+        return []
+    out = []
+    seen: dict[str, int] = {}
+    for i, item in enumerate(items):
+        item = _check_keys(doc, probs, item, allowed, path + (i,))
+        name = item.get("name")
+        if not isinstance(name, str) or not name.isidentifier():
+            probs.add(doc, path + (i, "name"), f"{format_path(path + (i,))} needs a name (letters, digits, _)",
+                      fix="add name: <identifier>")
+            continue
+        if name in seen:
+            probs.add(doc, path + (i, "name"), f"duplicate name {name!r} (also {format_path(path + (seen[name],))})",
+                      fix="give every plant and controller its own name")
+            continue
+        seen[name] = i
+        out.append((i, item))
+    return out
+
+
+def parse_scenario(text: str, *, file: str = "<string>", overrides: Iterable[str] = ()) -> Scenario:
+    """Parse and check a scenario document; raise ScenarioError listing every problem."""
+    doc = _load_yaml(text, file)
+    probs = _Problems(apply_overrides(doc, overrides))
+    data = _check_keys(doc, probs, doc.data, _TOP_KEYS, ())
+    base_dir = str(Path(file).resolve().parent) if os.path.exists(file) else os.getcwd()
+
+    # run --------------------------------------------------------------
+    run = _check_keys(doc, probs, data.get("run", {}), _RUN_KEYS, ("run",))
+    stop = _number(doc, probs, run.get("stop_time", 1.0), ("run", "stop_time"), positive=True)
+    step = _number(doc, probs, run.get("step", 0.001), ("run", "step"), positive=True)
+    h_ns = seconds_to_ns(step) if step else 1_000_000
+    if step and h_ns < 1:
+        probs.add(doc, ("run", "step"), "run.step is below 1 ns", fix="give the macro step in seconds, e.g. 0.001")
+        h_ns = 1
+    stop_ns = seconds_to_ns(stop) if stop else h_ns
+    if stop and stop_ns % h_ns:
+        probs.add(doc, ("run", "stop_time"), f"run.stop_time = {stop} s is not a whole number of steps of {step} s",
+                  fix=f"use {stop_ns // h_ns * h_ns / 1e9:g} or {(stop_ns // h_ns + 1) * h_ns / 1e9:g}")
+    algorithm = run.get("algorithm", "jacobi")
+    if algorithm not in _ALGORITHMS:
+        probs.add(doc, ("run", "algorithm"), f"unknown algorithm {algorithm!r}", fix=_suggest(algorithm, _ALGORITHMS))
+    mode = run.get("mode", "inline")
+    if mode not in _MODES:
+        probs.add(doc, ("run", "mode"), f"unknown mode {mode!r}", fix=_suggest(mode, _MODES))
+    seed = run.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        probs.add(doc, ("run", "seed"), f"run.seed must be a non-negative integer, got {seed!r}")
+        seed = 0
+    timeout = _number(doc, probs, run.get("timeout", 10.0), ("run", "timeout"), positive=True) or 10.0
+    order = run.get("order", [])
+    if not isinstance(order, list) or not all(isinstance(o, str) for o in order):
+        probs.add(doc, ("run", "order"), "run.order must be a list of plant names")
+        order = []
+
+    # plants -----------------------------------------------------------
+    plants = []
+    for i, item in _named_items(doc, probs, data.get("plants"), ("plants",), _PLANT_KEYS):
+        fmu = item.get("fmu")
+        if not isinstance(fmu, str) or not fmu:
+            probs.add(doc, ("plants", i, "fmu"), f"plant {item['name']!r} needs fmu: a project FMU name or a path",
+                      fix="for example fmu: mass1d or fmu: path/to/model.fmu")
+            continue
+        if fmu.endswith(".fmu") and not (Path(base_dir) / fmu).is_file():
+            probs.add(doc, ("plants", i, "fmu"), f"FMU file {fmu!r} does not exist (looked in {base_dir})",
+                      fix="give a path relative to the scenario file")
+        params = item.get("parameters", {}) or {}
+        if not isinstance(params, dict):
+            probs.add(doc, ("plants", i, "parameters"), "parameters must be a mapping of variable: value")
+            params = {}
+        build = item.get("build", {}) or {}
+        if not isinstance(build, dict):
+            probs.add(doc, ("plants", i, "build"), "build must be a mapping of option: value", fix="e.g. build: {model: puma560}")
+            build = {}
+        plants.append(PlantSpec(item["name"], fmu, tuple((str(k), str(v)) for k, v in build.items()),
+                                tuple((str(k), _freeze(v)) for k, v in params.items()), doc.where(("plants", i))))
+    if not plants:
+        probs.add(doc, ("plants",), "a scenario needs at least one plant", fix="add plants: [{name: ..., fmu: ...}]")
+
+    # controllers ------------------------------------------------------
+    controllers = []
+    for i, item in _named_items(doc, probs, data.get("controllers"), ("controllers",), _CONTROLLER_KEYS):
+        ctype = item.get("type")
+        if not isinstance(ctype, str):
+            probs.add(doc, ("controllers", i, "type"), f"controller {item['name']!r} needs type:",
+                      fix="a registered short name (cosim controllers) or module:Class")
+            continue
+        period = item.get("period", 1)
+        if isinstance(period, bool) or not isinstance(period, int) or period < 1:
+            hint = ""
+            if isinstance(period, float) and period > 0:
+                hint = f" ({period} s at h = {h_ns / 1e9:g} s would be period: {period * 1e9 / h_ns:g})"
+            probs.add(doc, ("controllers", i, "period"),
+                      f"period must be a whole number of macro steps, got {period!r}{hint}",
+                      fix="give period: N, the controller runs every N macro steps")
+            period = 1
+        process = item.get("process", "inline")
+        if process not in ("inline", "separate"):
+            probs.add(doc, ("controllers", i, "process"), f"process must be inline or separate, got {process!r}")
+        params = item.get("parameters", {}) or {}
+        if not isinstance(params, dict):
+            probs.add(doc, ("controllers", i, "parameters"), "parameters must be a mapping of name: value")
+            params = {}
+        controllers.append(ControllerSpec(item["name"], ctype, tuple((str(k), _freeze(v)) for k, v in params.items()),
+                                          period, process, doc.where(("controllers", i))))
+    names = [p.name for p in plants] + [c.name for c in controllers]
+    dup = {n for n in names if names.count(n) > 1}
+    for n in sorted(dup):
+        probs.add(doc, ("controllers",), f"name {n!r} is used by a plant and a controller",
+                  fix="give every plant and controller its own name")
+    plant_names = [p.name for p in plants]
+    for j, o in enumerate(order):
+        if o not in plant_names:
+            probs.add(doc, ("run", "order", j), f"run.order names unknown plant {o!r}", fix=_suggest(o, plant_names))
+    if algorithm == "gauss-seidel" and order and sorted(order) != sorted(plant_names):
+        probs.add(doc, ("run", "order"), "run.order must list every plant exactly once",
+                  fix=f"list {', '.join(plant_names)}")
+
+    # connections -------------------------------------------------------
+    from .links import link_spec_from_yaml
+
+    connections = []
+    items = data.get("connections", []) or []
+    if not isinstance(items, list):
+        probs.add(doc, ("connections",), "connections must be a list of {from, to}")
+        items = []
+    for i, item in enumerate(items):
+        item = _check_keys(doc, probs, item, _CONNECTION_KEYS, ("connections", i))
+        if not item:
+            continue
+        src = _endpoint(doc, probs, item.get("from"), ("connections", i, "from"))
+        dst = _endpoint(doc, probs, item.get("to"), ("connections", i, "to"))
+        if "delay" in item and "link" in item:
+            probs.add(doc, ("connections", i), "give delay or link, not both", fix="put the delay inside link:")
+        raw = item.get("link", item.get("delay"))
+        link = None
+        if raw is not None:
+            key = "link" if "link" in item else "delay"
+            if not (isinstance(raw, (int, float)) and not isinstance(raw, bool) and raw == 0):
+                try:
+                    link = link_spec_from_yaml(raw, base_dir=base_dir)
+                except ValueError as exc:
+                    probs.add(doc, ("connections", i, key), str(exc), fix="see docs/links.md")
+        if src and dst:
+            connections.append(ConnectionSpec(src, dst, link, doc.where(("connections", i))))
+
+    # events ------------------------------------------------------------
+    events = []
+    items = data.get("events", []) or []
+    if not isinstance(items, list):
+        probs.add(doc, ("events",), "events must be a list of {at, set}")
+        items = []
+    for i, item in enumerate(items):
+        item = _check_keys(doc, probs, item, _EVENT_KEYS, ("events", i))
+        at = _number(doc, probs, item.get("at"), ("events", i, "at"), minimum=0.0)
+        sets = item.get("set")
+        if not isinstance(sets, dict) or not sets:
+            probs.add(doc, ("events", i, "set"), "set must map 'instance.variable' to a value",
+                      fix="for example set: {mass.F_ext: 1.0}")
+            continue
+        if at is None:
+            continue
+        at_ns = seconds_to_ns(at)
+        if at_ns % h_ns:
+            probs.add(doc, ("events", i, "at"), f"event time {at} s is not on the step grid of {h_ns / 1e9:g} s",
+                      fix=f"use {at_ns // h_ns * h_ns / 1e9:g} or {(at_ns // h_ns + 1) * h_ns / 1e9:g}")
+            continue
+        for target, value in sets.items():
+            ep = _endpoint(doc, probs, target, ("events", i, "set", target))
+            v = _number(doc, probs, value, ("events", i, "set", target))
+            if ep and v is not None:
+                events.append(EventSpec(at_ns // h_ns, ep, v, doc.where(("events", i, "set", target))))
+
+    # limits ------------------------------------------------------------
+    limits = []
+    raw_limits = run.get("limits", {}) or {}
+    if not isinstance(raw_limits, dict):
+        probs.add(doc, ("run", "limits"), "run.limits maps 'instance.port' to a bound or [low, high]")
+        raw_limits = {}
+    for target, bound in raw_limits.items():
+        ep = _endpoint(doc, probs, target, ("run", "limits", target))
+        if isinstance(bound, (int, float)) and not isinstance(bound, bool) and bound > 0:
+            lo, hi = -float(bound), float(bound)
+        elif (isinstance(bound, list) and len(bound) == 2 and all(isinstance(b, (int, float)) for b in bound)
+              and bound[0] < bound[1]):
+            lo, hi = float(bound[0]), float(bound[1])
+        else:
+            probs.add(doc, ("run", "limits", target), f"limit {bound!r} is neither a positive bound nor [low, high]",
+                      fix="for example mass.x: 1.0 or mass.x: [-0.1, 0.5]")
+            continue
+        if ep:
+            limits.append((ep, lo, hi))
+
+    # record ------------------------------------------------------------
+    rec = _check_keys(doc, probs, data.get("record", {}) or {}, _RECORD_KEYS, ("record",))
+    stem = Path(file).stem if file != "<string>" else "run"
+    rec_path = rec.get("path", os.path.join("traces", f"{stem}.mcap"))
+    if not isinstance(rec_path, str):
+        probs.add(doc, ("record", "path"), "record.path must be a file path")
+        rec_path = os.path.join("traces", f"{stem}.mcap")
+    variables = rec.get("variables", "all")
+    rec_vars: tuple[Endpoint, ...] | None = None
+    if variables != "all":
+        if not isinstance(variables, list):
+            probs.add(doc, ("record", "variables"), "record.variables is 'all' or a list of 'instance.variable'")
+        else:
+            rec_vars = tuple(e for j, v in enumerate(variables)
+                             if (e := _endpoint(doc, probs, v, ("record", "variables", j))))
+    every = rec.get("every", 1)
+    if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+        probs.add(doc, ("record", "every"), f"record.every must be a whole number of steps >= 1, got {every!r}")
+        every = 1
+
+    # stations ----------------------------------------------------------
+    stations = []
+    raw_st = data.get("stations", {}) or {}
+    if not isinstance(raw_st, dict):
+        probs.add(doc, ("stations",), "stations maps a station name to a list of plants and controllers")
+        raw_st = {}
+    placed: dict[str, str] = {}
+    for st, members in raw_st.items():
+        if not isinstance(members, list):
+            probs.add(doc, ("stations", st), f"station {st!r} must list plant and controller names")
+            continue
+        for j, m in enumerate(members):
+            if m not in names:
+                probs.add(doc, ("stations", st, j), f"station {st!r} names unknown instance {m!r}",
+                          fix=_suggest(m, names))
+            elif m in placed:
+                probs.add(doc, ("stations", st, j), f"{m!r} is in stations {placed[m]!r} and {st!r}",
+                          fix="put every instance in one station")
+            else:
+                placed[m] = st
+        stations.append((str(st), tuple(str(m) for m in members)))
+
+    if probs:
+        raise ScenarioError(list(probs))
+    return Scenario(
+        file=file,
+        base_dir=base_dir,
+        text=text,
+        name=str(data.get("name", stem)),
+        description=str(data.get("description", "")),
+        run=RunSpec(stop_ns, h_ns, stop_ns // h_ns, algorithm, tuple(order), seed, mode, tuple(limits), timeout),
+        plants=tuple(plants),
+        controllers=tuple(controllers),
+        connections=tuple(connections),
+        events=tuple(events),
+        record=RecordSpec(rec_path, rec_vars, every),
+        stations=tuple(stations),
+        lines=dict(doc.lines),
+    )
+
+
+def load_scenario(path: str | os.PathLike, *, overrides: Iterable[str] = ()) -> Scenario:
+    """Read and parse a scenario file; ScenarioError if missing or invalid."""
+    path = str(path)
+    try:
+        text = Path(path).read_text()
+    except FileNotFoundError:
+        raise ScenarioError([CosimError(f"scenario file {path} does not exist", where=path,
+                                        fix="check the path; scenarios/ holds the shipped ones")])
+    except OSError as exc:
+        raise ScenarioError([CosimError(f"cannot read {path}: {exc.strerror}", where=path)])
+    return parse_scenario(text, file=path, overrides=overrides)

@@ -1,0 +1,278 @@
+"""MCAP traces: writing while the run goes, reading back, summaries, CSV export.
+
+Index: `TraceWriter`, `read_trace`, `trace_info`, `export_csv`, `TraceInfo`,
+`STATUS_TOPIC`.
+
+One JSON channel per plant (``/plants/<name>``), controller
+(``/controllers/<name>``) and delayed link (``/links/<src>-><dst>``), each with
+a JSON Schema listing its fields and their units, so Foxglove plots a trace
+without set-up. Log time is simulation time in ns, publish time the wall
+clock. A metadata record ``cosim`` holds the scenario text, seed and package
+versions; ``cosim.status`` (written when the writer closes) holds how the run
+ended: complete, diverged, interrupted or incomplete. A run killed before it
+closes leaves no status record; readers report it as ``unfinished``.
+
+Messages are formatted from a per-channel template (``'{"x":%r,"v":%r}'``)
+over Python floats: valid JSON for finite values, which the orchestrator
+checks before it records. Chunks are zstd-compressed and flushed every couple
+of seconds, so a run that crashes leaves a readable prefix.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import platform
+import time
+from dataclasses import dataclass, field
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from typing import Iterator, Sequence
+
+from mcap.stream_reader import StreamReader
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import CompressionType, Writer
+
+from .errors import CosimError
+
+STATUS_TOPIC = "cosim.status"
+_FLUSH_EVERY_S = 2.0
+
+
+def package_versions() -> dict[str, str]:
+    """Versions of the packages a trace depends on."""
+    out = {"python": platform.python_version()}
+    for pkg in ("cosim", "fmpy", "numpy", "scipy", "control", "mcap", "eclipse-zenoh", "pin"):
+        try:
+            out[pkg] = importlib_metadata.version(pkg)
+        except importlib_metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def json_schema(title: str, fields: Sequence[str], sizes: Sequence[int], units: Sequence[str]) -> bytes:
+    props = {}
+    for name, size, unit in zip(fields, sizes, units):
+        desc = f"unit: {unit}" if unit else "dimensionless"
+        if size == 1:
+            props[name] = {"type": "number", "description": desc}
+        else:
+            props[name] = {"type": "array", "items": {"type": "number"}, "minItems": size, "maxItems": size,
+                           "description": desc}
+    return json.dumps({"title": title, "type": "object", "properties": props,
+                       "required": list(fields)}).encode()
+
+
+def message_template(fields: Sequence[str], sizes: Sequence[int]) -> str:
+    """A %-template that formats a flat tuple of floats as the channel's JSON."""
+    parts = []
+    for name, size in zip(fields, sizes):
+        key = json.dumps(name).replace("%", "%%")
+        parts.append(f"{key}:%r" if size == 1 else f"{key}:[" + ",".join(["%r"] * size) + "]")
+    return "{" + ",".join(parts) + "}"
+
+
+class TraceWriter:
+    """Writes one run's MCAP; a context manager that always finishes the file.
+
+    Parameters
+    ----------
+    path : path
+        The .mcap to write (its folder is created).
+    metadata : mapping of str to str
+        Written as the ``cosim`` metadata record (scenario text, seed, ...).
+    """
+
+    def __init__(self, path: str | os.PathLike, *, metadata: dict[str, str]) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "wb")
+        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library=f"cosim {package_versions().get('cosim', '')}")
+        meta = {"versions": json.dumps(package_versions()), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+        meta.update(metadata)
+        self._writer.add_metadata("cosim", meta)
+        self.status = "interrupted"
+        self.status_info: dict[str, str] = {}
+        self._next_flush = time.monotonic() + _FLUSH_EVERY_S
+        self.n_messages = 0
+        self._closed = False
+
+    def add_channel(self, topic: str, fields: Sequence[str], sizes: Sequence[int], units: Sequence[str]):
+        """Register a channel; return (channel id, message template)."""
+        schema_id = self._writer.register_schema(
+            name=topic.strip("/").replace("/", "."), encoding=SchemaEncoding.JSONSchema,
+            data=json_schema(topic, fields, sizes, units))
+        channel_id = self._writer.register_channel(topic=topic, message_encoding=MessageEncoding.JSON,
+                                                   schema_id=schema_id)
+        return channel_id, message_template(fields, sizes)
+
+    def write(self, channel_id: int, log_time_ns: int, data: bytes, publish_time_ns: int) -> None:
+        self._writer.add_message(channel_id, log_time_ns, data, publish_time_ns)
+        self.n_messages += 1
+
+    def maybe_flush(self) -> None:
+        """Close the current chunk if a couple of seconds passed (keeps a killed run readable)."""
+        now = time.monotonic()
+        if now >= self._next_flush:
+            self._writer.flush()
+            self._next_flush = now + _FLUSH_EVERY_S
+
+    def set_status(self, status: str, **info: str) -> None:
+        self.status = status
+        self.status_info = {k: str(v) for k, v in info.items()}
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._writer.add_metadata(STATUS_TOPIC, {"status": self.status, **self.status_info,
+                                                     "messages": str(self.n_messages)})
+            self._writer.finish()
+        finally:
+            self._file.close()
+
+    def __enter__(self) -> "TraceWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None and self.status in ("complete", "interrupted"):
+            self.set_status("interrupted", message=f"{exc_type.__name__}: {exc}")
+        self.close()
+
+
+# ---------------------------------------------------------------------------
+# reading
+
+
+@dataclass
+class ChannelInfo:
+    topic: str
+    count: int = 0
+    first_ns: int | None = None
+    last_ns: int | None = None
+    fields: list[str] = field(default_factory=list)
+
+
+@dataclass
+class TraceInfo:
+    path: str
+    channels: dict[str, ChannelInfo]
+    metadata: dict[str, dict[str, str]]
+    status: str
+    readable_to_end: bool
+
+    @property
+    def start_ns(self) -> int | None:
+        starts = [c.first_ns for c in self.channels.values() if c.first_ns is not None]
+        return min(starts) if starts else None
+
+    @property
+    def end_ns(self) -> int | None:
+        ends = [c.last_ns for c in self.channels.values() if c.last_ns is not None]
+        return max(ends) if ends else None
+
+
+def _open(path: str | os.PathLike):
+    p = Path(path)
+    if not p.is_file():
+        raise CosimError(f"trace {p} does not exist", where=str(p), fix="give the path of an .mcap file")
+    return open(p, "rb")
+
+
+def read_trace(path: str | os.PathLike, *, topics: Sequence[str] | None = None,
+               start_ns: int | None = None, end_ns: int | None = None) -> Iterator[tuple[str, int, dict]]:
+    """Yield (topic, log time ns, decoded JSON) in log-time order over [start_ns, end_ns).
+
+    A trace whose writer never finished (a killed run) is read sequentially up
+    to its last complete chunk.
+    """
+    from mcap.exceptions import McapError
+    from mcap.reader import NonSeekingReader, make_reader
+
+    with _open(path) as f:
+        try:
+            reader = make_reader(f)
+            it = reader.iter_messages(topics=topics, start_time=start_ns, end_time=end_ns)
+            first = next(it, None)
+        except (McapError, Exception):
+            f.seek(0)
+            reader = NonSeekingReader(f, validate_crcs=False)
+            it = reader.iter_messages(topics=topics, start_time=start_ns, end_time=end_ns)
+            first = None
+            try:
+                for schema, channel, message in it:
+                    yield channel.topic, message.log_time, json.loads(message.data)
+            except (McapError, EOFError, Exception):
+                return
+            return
+        if first is not None:
+            schema, channel, message = first
+            yield channel.topic, message.log_time, json.loads(message.data)
+        for schema, channel, message in it:
+            yield channel.topic, message.log_time, json.loads(message.data)
+
+
+def trace_info(path: str | os.PathLike) -> TraceInfo:
+    """Channels, counts, time span, metadata and status of a trace."""
+    from mcap.records import Channel as McapChannel
+    from mcap.records import Message, Metadata, Schema
+
+    channels: dict[int, ChannelInfo] = {}
+    meta: dict[str, dict[str, str]] = {}
+    schemas: dict[int, bytes] = {}
+    to_end = True
+    with _open(path) as f:
+        try:
+            for record in StreamReader(f).records:  # every record, chunk contents included
+                if isinstance(record, Schema):
+                    schemas[record.id] = record.data
+                elif isinstance(record, McapChannel):
+                    ch = ChannelInfo(record.topic)
+                    try:
+                        ch.fields = list(json.loads(schemas.get(record.schema_id, b"{}")).get("properties", {}))
+                    except ValueError:
+                        pass
+                    channels.setdefault(record.id, ch)
+                elif isinstance(record, Message):
+                    ch = channels[record.channel_id]
+                    ch.count += 1
+                    t = record.log_time
+                    ch.first_ns = t if ch.first_ns is None else min(ch.first_ns, t)
+                    ch.last_ns = t if ch.last_ns is None else max(ch.last_ns, t)
+                elif isinstance(record, Metadata):
+                    meta[record.name] = dict(record.metadata)
+        except Exception:
+            to_end = False
+    status = meta.get(STATUS_TOPIC, {}).get("status", "unfinished")
+    return TraceInfo(str(path), {c.topic: c for c in channels.values()}, meta, status, to_end)
+
+
+def export_csv(path: str | os.PathLike, out_dir: str | os.PathLike) -> list[Path]:
+    """Write one CSV per channel (time in s, then one column per scalar); return the files."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files: dict[str, tuple] = {}
+    written = []
+    try:
+        for topic, t_ns, msg in read_trace(path):
+            if topic not in files:
+                name = topic.strip("/").replace("/", "__").replace(">", "").replace("-", "_") + ".csv"
+                fh = open(out / name, "w", newline="")
+                w = csv.writer(fh)
+                header = ["t"]
+                for k, v in msg.items():
+                    header += [f"{k}[{i + 1}]" for i in range(len(v))] if isinstance(v, list) else [k]
+                w.writerow(header)
+                files[topic] = (fh, w)
+                written.append(out / name)
+            row = [repr(t_ns / 1e9)]
+            for v in msg.values():
+                row += [repr(x) for x in v] if isinstance(v, list) else [repr(v)]
+            files[topic][1].writerow(row)
+    finally:
+        for fh, _ in files.values():
+            fh.close()
+    return written

@@ -1,0 +1,526 @@
+"""Wiring: a Scenario checked against its FMUs and controllers, as index tables.
+
+Index: `System`, `Wiring`, `PlantWiring`, `ControllerWiring`, `LinkWiring`,
+`Channel`, `resolve_system`, `build_wiring`.
+
+Every signal of a run lives in one float64 vector Y (the run state's). Each
+plant output, controller output, link output and each unconnected plant input
+(a constant an event may change) has a slot in Y. A plant's inputs are
+gathered from Y by an index array, so a zero-delay connection is a plain
+buffer copy; a connection with a link reads the link's output slot. Everything
+here is built and checked once before step 0, then frozen (like a Drake
+diagram): existence of every instance and port (closest name offered),
+direction (into an input, out of an output), size, unit, double wiring and
+zero-delay cycles between controllers.
+"""
+
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .controller import Controller, Port, resolve_controller
+from .errors import CosimError, ScenarioError
+from .fmu import FMUInfo, Variable, locate
+from .links import LinkSpec, link_seed
+from .scenario import Endpoint, Scenario
+
+_REAL = ("Real", "Float64", "Float32")
+
+
+@dataclass(frozen=True)
+class System:
+    """The instances a scenario names: FMU descriptions and reset controllers."""
+
+    plants: dict[str, FMUInfo]
+    controllers: dict[str, Controller]
+
+
+def _suggest(name: str, valid: list[str]) -> str:
+    close = difflib.get_close_matches(name, valid, n=1)
+    return (f"did you mean {close[0]!r}? " if close else "") + f"valid: {', '.join(valid) or 'none'}"
+
+
+def resolve_system(scenario: Scenario) -> System:
+    """Build or locate every FMU and reset every controller; ScenarioError if any fails."""
+    problems: list[CosimError] = []
+    plants: dict[str, FMUInfo] = {}
+    for p in scenario.plants:
+        try:
+            plants[p.name] = locate(p.fmu, base_dir=scenario.base_dir, options=dict(p.build))
+        except CosimError as exc:
+            problems.append(CosimError(exc.what, where=f"{p.where}.fmu", fix=exc.fix))
+    controllers: dict[str, Controller] = {}
+    for c in scenario.controllers:
+        try:
+            cls = resolve_controller(c.type)
+        except ValueError as exc:
+            problems.append(CosimError(str(exc), where=f"{c.where}.type",
+                                       fix="see docs/controllers.md for the registered types"))
+            continue
+        try:
+            params = cls.merged_params(c.params())
+            ctrl = cls()
+            ctrl.reset(params, dt=c.period * scenario.h)
+        except (KeyError, ValueError, TypeError) as exc:
+            msg = exc.args[0] if exc.args else str(exc)
+            problems.append(CosimError(f"controller {c.name!r} ({c.type}): {msg}", where=f"{c.where}.parameters",
+                                       fix=f"parameters of {c.type}: "
+                                           + ", ".join(f"{q.name} [{q.unit or '-'}]" for q in cls.parameters)))
+            continue
+        controllers[c.name] = ctrl
+    if problems:
+        raise ScenarioError(problems)
+    return System(plants, controllers)
+
+
+@dataclass(frozen=True)
+class PlantWiring:
+    name: str
+    in_vrs: tuple[int, ...]
+    in_idx: np.ndarray        # Y index of each Real input
+    out_vrs: tuple[int, ...]
+    out_start: int            # outputs occupy Y[out_start : out_start + len(out_vrs)]
+    start_values: tuple[tuple[str, Any], ...]
+
+
+@dataclass(frozen=True)
+class ControllerWiring:
+    name: str
+    period: int
+    inputs: tuple[tuple[str, np.ndarray, bool], ...]    # (port, Y indices, is_scalar)
+    outputs: tuple[tuple[str, int, int], ...]           # (port, start, size)
+    in_links: tuple[int, ...]                           # links released before it reads
+    out_links: tuple[int, ...]                          # links pushed after it runs
+
+
+@dataclass(frozen=True)
+class LinkWiring:
+    name: str                 # "src->dst", the trace topic's tail
+    spec: LinkSpec
+    seed: int
+    src_idx: np.ndarray
+    out_start: int
+    width: int
+    source: str               # instance whose outputs it carries
+    unit: str
+
+
+@dataclass(frozen=True)
+class Channel:
+    """One trace channel: fields (a vector port is one array field) over Y slots."""
+
+    topic: str
+    fields: tuple[str, ...]
+    sizes: tuple[int, ...]      # 1: a number; n > 1: an array of n numbers
+    units: tuple[str, ...]
+    idx: np.ndarray             # Y slots, concatenated in field order
+
+
+def _channel(topic: str, entries: list[tuple[str, str, int]]) -> Channel:
+    """Group (scalar name, unit, slot) entries; name[1..n] runs become one array field."""
+    fields, sizes, units, idx = [], [], [], []
+    for name, unit, slot in entries:
+        base, _, rest = name.partition("[")
+        element = rest[:-1] if rest.endswith("]") else ""
+        if element.isdigit() and fields and fields[-1] == base and int(element) == sizes[-1] + 1:
+            sizes[-1] += 1
+        else:
+            fields.append(base if element == "1" else name)
+            sizes.append(1)
+            units.append(unit)
+        idx.append(slot)
+    return Channel(topic, tuple(fields), tuple(sizes), tuple(units), np.array(idx, dtype=np.intp))
+
+
+@dataclass(frozen=True)
+class Wiring:
+    """Index tables of one scenario: sizes, slots, order. Frozen before step 0."""
+
+    n_slots: int
+    slot_names: tuple[str, ...]
+    initial: np.ndarray                                  # Y at step 0 before anything runs
+    plants: tuple[PlantWiring, ...]
+    plant_order: tuple[int, ...]                         # Gauss-Seidel order (indices into plants)
+    controllers: tuple[ControllerWiring, ...]            # topological order
+    links: tuple[LinkWiring, ...]
+    plant_links: tuple[int, ...]                         # links whose source is a plant (pushed at step start)
+    plant_in_links: tuple[int, ...]                      # links released before plants step
+    const_events: tuple[tuple[int, int, float], ...]     # (step, slot, value), sorted
+    param_events: tuple[tuple[int, str, str, float], ...]  # (step, plant, variable, value), sorted
+    limit_idx: np.ndarray
+    limit_lo: np.ndarray
+    limit_hi: np.ndarray
+    channels: tuple[Channel, ...]
+    record_every: int
+
+
+class _Builder:
+    def __init__(self, scenario: Scenario, system: System) -> None:
+        self.sc = scenario
+        self.sys = system
+        self.problems: list[CosimError] = []
+        self.slot_names: list[str] = []
+        self.units: list[str] = []
+        self.initial: list[float] = []
+        self.out_slots: dict[str, dict[str, tuple[int, int]]] = {}   # instance -> port -> (start, size)
+        self.out_units: dict[str, dict[str, str]] = {}
+
+    def err(self, where: str, what: str, fix: str = "") -> None:
+        self.problems.append(CosimError(what, where=where, fix=fix))
+
+    def new_slots(self, names: list[str], units: list[str], values: list[float]) -> int:
+        start = len(self.slot_names)
+        self.slot_names += names
+        self.units += units
+        self.initial += values
+        return start
+
+    # -- ports -------------------------------------------------------------
+    def plant_port(self, name: str, port: str, *, outputs: bool) -> tuple[Variable, ...]:
+        info = self.sys.plants[name]
+        vars_ = tuple(v for v in info.port(port) if v.type in _REAL)
+        return vars_
+
+    def port_names(self, inst: str, *, outputs: bool) -> list[str]:
+        if inst in self.sys.plants:
+            return self.sys.plants[inst].port_names(["output"] if outputs else ["input"])
+        ctrl = self.sys.controllers[inst]
+        return [p.name for p in (ctrl.outputs if outputs else ctrl.inputs)]
+
+    def instance_exists(self, ep: Endpoint, where: str) -> bool:
+        names = list(self.sys.plants) + list(self.sys.controllers)
+        if ep.instance not in names:
+            self.err(where, f"unknown instance {ep.instance!r} in {ep}", _suggest(ep.instance, names))
+            return False
+        return True
+
+    def source(self, ep: Endpoint, where: str) -> tuple[np.ndarray, str] | None:
+        """Y indices and unit of an output endpoint."""
+        if not self.instance_exists(ep, where):
+            return None
+        ports = self.out_slots[ep.instance]
+        if ep.port not in ports:
+            inputs = self.port_names(ep.instance, outputs=False)
+            if ep.port in inputs:
+                self.err(where, f"{ep} is an input; a connection goes from an output",
+                         f"outputs of {ep.instance}: {', '.join(ports)}")
+            else:
+                self.err(where, f"{ep.instance!r} has no output {ep.port!r}", _suggest(ep.port, list(ports)))
+            return None
+        start, size = ports[ep.port]
+        unit = self.out_units[ep.instance][ep.port]
+        if ep.element is not None:
+            if ep.element > size:
+                self.err(where, f"{ep}: element {ep.element} of a port of size {size}", f"use 1..{size}")
+                return None
+            return np.array([start + ep.element - 1]), unit
+        return np.arange(start, start + size), unit
+
+    def sink(self, ep: Endpoint, where: str) -> tuple[int, str] | None:
+        """Size and unit of an input endpoint (without element selection)."""
+        if not self.instance_exists(ep, where):
+            return None
+        if ep.instance in self.sys.plants:
+            inputs = self.port_names(ep.instance, outputs=False)
+            vars_ = self.plant_port(ep.instance, ep.port, outputs=False)
+            ok = bool(vars_) and all(v.causality == "input" for v in vars_)
+            size = len(vars_)
+            unit = vars_[0].unit if vars_ else ""
+        else:
+            ctrl = self.sys.controllers[ep.instance]
+            inputs = [p.name for p in ctrl.inputs]
+            port = next((p for p in ctrl.inputs if p.name == ep.port), None)
+            ok = port is not None
+            size, unit = (port.size, port.unit) if port else (0, "")
+        if not ok:
+            if ep.port in self.port_names(ep.instance, outputs=True):
+                self.err(where, f"{ep} is an output; a connection goes into an input",
+                         f"inputs of {ep.instance}: {', '.join(inputs) or 'none'}")
+            else:
+                self.err(where, f"{ep.instance!r} has no input {ep.port!r}", _suggest(ep.port, inputs))
+            return None
+        if ep.element is not None:
+            if ep.element > size:
+                self.err(where, f"{ep}: element {ep.element} of a port of size {size}", f"use 1..{size}")
+                return None
+            return 1, unit
+        return size, unit
+
+
+def _controller_order(names: list[str], edges: set[tuple[str, str]]) -> list[str] | None:
+    """Topological order of controllers over zero-delay edges; None if cyclic."""
+    order, done, busy = [], set(), set()
+
+    def visit(n: str) -> bool:
+        if n in done:
+            return True
+        if n in busy:
+            return False
+        busy.add(n)
+        for a, b in edges:
+            if b == n and not visit(a):
+                return False
+        busy.discard(n)
+        done.add(n)
+        order.append(n)
+        return True
+
+    for n in names:
+        if not visit(n):
+            return None
+    return order
+
+
+def build_wiring(scenario: Scenario, system: System) -> Wiring:
+    """Check every connection, event, limit and record entry; return the index tables."""
+    sc, b = scenario, _Builder(scenario, system)
+    plant_specs = {p.name: p for p in sc.plants}
+
+    # plant outputs and parameter checks
+    for p in sc.plants:
+        info = system.plants[p.name]
+        outs = [v for v in info.variables if v.causality == "output" and v.type in _REAL]
+        start = b.new_slots([f"{p.name}.{v.name}" for v in outs], [v.unit for v in outs], [0.0] * len(outs))
+        b.out_slots[p.name] = {}
+        b.out_units[p.name] = {}
+        for port in info.port_names(["output"]):
+            vars_ = b.plant_port(p.name, port, outputs=True)
+            if vars_:
+                first = outs.index(vars_[0])
+                if [outs.index(v) for v in vars_] != list(range(first, first + len(vars_))):
+                    b.err(p.where, f"{p.fmu}: the elements of output {port!r} are not listed in order",
+                          f"list {port}[1]..{port}[{len(vars_)}] one after another in modelDescription.xml")
+                b.out_slots[p.name][port] = (start + first, len(vars_))
+                b.out_units[p.name][port] = vars_[0].unit
+        for name, value in p.parameters:
+            var = info.variable(name)
+            where = f"{p.where}.parameters.{name}"
+            settable = [v.name for v in info.variables
+                        if v.variability != "constant" and (v.causality in ("parameter", "input")
+                                                            or v.initial in ("exact", "approx"))]
+            if var is None:
+                b.err(where, f"plant {p.name!r} ({p.fmu}) has no variable {name!r}", _suggest(name, settable))
+            elif name not in settable:
+                b.err(where, f"{p.name}.{name} ({var.causality}, {var.variability}) cannot be set before the run",
+                      f"settable: {', '.join(settable)}")
+            elif isinstance(value, (tuple, list)) or (isinstance(value, str) and var.type != "String"):
+                b.err(where, f"{p.name}.{name} takes one {var.type} value, got {value!r}")
+    for c in sc.controllers:
+        ctrl = system.controllers[c.name]
+        b.out_slots[c.name] = {}
+        b.out_units[c.name] = {}
+        for port in ctrl.outputs:
+            start = b.new_slots([f"{c.name}.{port.name}" + (f"[{i + 1}]" if port.size > 1 else "")
+                                 for i in range(port.size)], [port.unit] * port.size, [0.0] * port.size)
+            b.out_slots[c.name][port.name] = (start, port.size)
+            b.out_units[c.name][port.name] = port.unit
+
+    # connections
+    wired: dict[tuple[str, str, int], str] = {}
+    sources_of: dict[tuple[str, str], list[tuple[int | None, np.ndarray]]] = {}
+    links: list[LinkWiring] = []
+    zero_edges: set[tuple[str, str]] = set()
+    link_consumer: list[str] = []
+    for ci, conn in enumerate(sc.connections):
+        src = b.source(conn.src, f"{conn.where}.from")
+        dst = b.sink(conn.dst, f"{conn.where}.to")
+        if src is None or dst is None:
+            continue
+        idx, src_unit = src
+        size, dst_unit = dst
+        if len(idx) != size:
+            b.err(conn.where, f"size mismatch: {conn.src} has {len(idx)} element(s), {conn.dst} takes {size}",
+                  "connect ports of the same size, or pick one element with port[i]")
+            continue
+        if src_unit and dst_unit and src_unit != dst_unit:
+            b.err(conn.where, f"unit mismatch: {conn.src} is in {src_unit}, {conn.dst} expects {dst_unit}",
+                  "connect ports of the same unit (SI everywhere)")
+            continue
+        elements = [conn.dst.element] if conn.dst.element else list(range(1, size + 1))
+        clash = False
+        for e in elements:
+            key = (conn.dst.instance, conn.dst.port, e)
+            if key in wired:
+                b.err(conn.where, f"{conn.dst} is already wired ({wired[key]})", "wire every input once")
+                clash = True
+            wired[key] = conn.where
+        if clash:
+            continue
+        if conn.link is not None:
+            li = len(links)
+            out_start = b.new_slots([f"link:{conn.src}->{conn.dst}" + (f"[{i + 1}]" if len(idx) > 1 else "")
+                                     for i in range(len(idx))], [src_unit] * len(idx), [0.0] * len(idx))
+            own = getattr(conn.link, "seed", None)
+            links.append(LinkWiring(f"{conn.src}->{conn.dst}", conn.link,
+                                    link_seed(sc.run.seed, index=ci, own_seed=own), idx, out_start, len(idx),
+                                    conn.src.instance, src_unit))
+            link_consumer.append(conn.dst.instance)
+            idx = np.arange(out_start, out_start + len(idx))
+            if conn.link.min_delay_steps(sc.run.h_ns) == 0:
+                zero_edges.add((conn.src.instance, conn.dst.instance))
+        else:
+            zero_edges.add((conn.src.instance, conn.dst.instance))
+        sources_of.setdefault((conn.dst.instance, conn.dst.port), []).append((conn.dst.element, idx))
+
+    def gathered(inst: str, port: str, size: int, defaults: list[float], label: str) -> np.ndarray:
+        """Y indices feeding one input port; unconnected elements get a constant slot."""
+        out = np.full(size, -1, dtype=np.intp)
+        for element, idx in sources_of.get((inst, port), []):
+            if element is None:
+                out[:] = idx
+            else:
+                out[element - 1] = idx[0]
+        for i in range(size):
+            if out[i] < 0:
+                out[i] = b.new_slots([f"{label}" + (f"[{i + 1}]" if size > 1 else "")], [""], [defaults[i]])
+        return out
+
+    # plant inputs
+    plants: list[PlantWiring] = []
+    input_slot: dict[str, int] = {}
+    for p in sc.plants:
+        info = system.plants[p.name]
+        params = p.params()
+        ins = [v for v in info.variables if v.causality == "input" and v.type in _REAL]
+        in_idx = np.zeros(len(ins), dtype=np.intp)
+        for port in info.port_names(["input"]):
+            vars_ = b.plant_port(p.name, port, outputs=False)
+            if not vars_:
+                continue
+            defaults = [float(params.get(v.name, v.start or 0.0)) for v in vars_]
+            idx = gathered(p.name, port, len(vars_), defaults, f"{p.name}.{port}")
+            for v, i in zip(vars_, idx):
+                in_idx[ins.index(v)] = i
+                input_slot[f"{p.name}.{v.name}"] = int(i)
+        outs = [v for v in info.variables if v.causality == "output" and v.type in _REAL]
+        out_start = b.out_slots[p.name][info.port_names(["output"])[0]][0] if outs else 0
+        plants.append(PlantWiring(p.name, tuple(v.vr for v in ins), in_idx, tuple(v.vr for v in outs), out_start,
+                                  p.parameters))
+
+    # controllers: inputs must all be wired
+    order = _controller_order([c.name for c in sc.controllers],
+                              {(a, z) for a, z in zero_edges if a in system.controllers and z in system.controllers})
+    if order is None:
+        b.err(sc.file, "the controllers form a zero-delay loop (an algebraic loop)",
+              "put a delay of at least one step on one connection of the loop")
+        order = [c.name for c in sc.controllers]
+    specs = {c.name: c for c in sc.controllers}
+    controllers: list[ControllerWiring] = []
+    for name in order:
+        ctrl, c = system.controllers[name], specs[name]
+        inputs = []
+        for port in ctrl.inputs:
+            if (name, port.name) not in sources_of:
+                b.err(c.where, f"input {name}.{port.name} ({port.unit or 'no unit'}) is not connected",
+                      f"add a connection: {{from: <instance>.<output>, to: {name}.{port.name}}}")
+                continue
+            idx = gathered(name, port.name, port.size, [0.0] * port.size, f"{name}.{port.name}")
+            inputs.append((port.name, idx, port.size == 1))
+        controllers.append(ControllerWiring(
+            name, c.period, tuple(inputs),
+            tuple((p.name, *b.out_slots[name][p.name]) for p in ctrl.outputs),
+            tuple(i for i, cons in enumerate(link_consumer) if cons == name),
+            tuple(i for i, lw in enumerate(links) if lw.source == name)))
+    plant_links = tuple(i for i, lw in enumerate(links) if lw.source in system.plants)
+    plant_in_links = tuple(i for i, cons in enumerate(link_consumer) if cons in system.plants)
+
+    # events
+    const_events, param_events = [], []
+    for ev in sc.events:
+        if ev.target.instance not in system.plants:
+            names = list(system.plants)
+            b.err(ev.where, f"events set plant inputs or tunable parameters; {ev.target.instance!r} is not a plant",
+                  _suggest(ev.target.instance, names))
+            continue
+        info = system.plants[ev.target.instance]
+        vname = ev.target.port + (f"[{ev.target.element}]" if ev.target.element else "")
+        var = info.variable(vname)
+        tunable = [v.name for v in info.variables if v.causality == "parameter" and v.variability == "tunable"]
+        free_inputs = [n.split(".", 1)[1] for n in input_slot if n.startswith(ev.target.instance + ".")
+                       and b.slot_names[input_slot[n]] == n]
+        if var is not None and var.causality == "input" and var.type in _REAL:
+            key = f"{ev.target.instance}.{vname}"
+            slot = input_slot[key]
+            if b.slot_names[slot] != key:
+                b.err(ev.where, f"{key} is connected, so an event cannot set it",
+                      "set an unconnected input or a tunable parameter")
+                continue
+            const_events.append((ev.step, slot, ev.value))
+        elif var is not None and vname in tunable:
+            param_events.append((ev.step, ev.target.instance, vname, ev.value))
+        else:
+            b.err(ev.where, f"{ev.target} is neither an unconnected input nor a tunable parameter",
+                  f"settable by events: {', '.join(free_inputs + tunable) or 'nothing'}")
+
+    # limits
+    limit_idx, lo, hi = [], [], []
+    for ep, low, high in sc.run.limits:
+        src = b.source(ep, f"{sc.file}: run.limits.{ep}")
+        if src is not None:
+            limit_idx += list(src[0])
+            lo += [low] * len(src[0])
+            hi += [high] * len(src[0])
+
+    # record channels: one per plant, controller and link
+    wanted = None
+    if sc.record.variables is not None:
+        wanted = {}
+        for ep in sc.record.variables:
+            if b.instance_exists(ep, f"{sc.file}: record.variables"):
+                wanted.setdefault(ep.instance, set()).add(ep.port)
+    channels: list[Channel] = []
+    for pw in plants:
+        info = system.plants[pw.name]
+        outs = [v for v in info.variables if v.causality == "output" and v.type in _REAL]
+        ins = [v for v in info.variables if v.causality == "input" and v.type in _REAL]
+        entries = []
+        for v, i in [(v, pw.out_start + j) for j, v in enumerate(outs)] + list(zip(ins, pw.in_idx)):
+            base = v.name.split("[", 1)[0]
+            if wanted is None or (pw.name in wanted and (v.name in wanted[pw.name] or base in wanted[pw.name])):
+                entries.append((v.name, v.unit, int(i)))
+        if entries:
+            channels.append(_channel(f"/plants/{pw.name}", entries))
+    for cw in controllers:
+        entries = []
+        ctrl = system.controllers[cw.name]
+        for port, start, size in cw.outputs:
+            if wanted is not None and port not in wanted.get(cw.name, ()):
+                continue
+            unit = next(p.unit for p in ctrl.outputs if p.name == port)
+            entries += [(port + (f"[{i + 1}]" if size > 1 else ""), unit, start + i) for i in range(size)]
+        if entries:
+            channels.append(_channel(f"/controllers/{cw.name}", entries))
+    for lw in links:
+        if wanted is not None and lw.source not in wanted:
+            continue
+        channels.append(_channel(f"/links/{lw.name}", [("value" + (f"[{i + 1}]" if lw.width > 1 else ""), lw.unit,
+                                                        lw.out_start + i) for i in range(lw.width)]))
+
+    # gauss-seidel order
+    names = [p.name for p in sc.plants]
+    plant_order = tuple(names.index(n) for n in sc.run.order) if sc.run.order else tuple(range(len(names)))
+
+    if b.problems:
+        raise ScenarioError(b.problems)
+    return Wiring(
+        n_slots=len(b.slot_names),
+        slot_names=tuple(b.slot_names),
+        initial=np.array(b.initial, dtype=float),
+        plants=tuple(plants),
+        plant_order=plant_order,
+        controllers=tuple(controllers),
+        links=tuple(links),
+        plant_links=plant_links,
+        plant_in_links=plant_in_links,
+        const_events=tuple(sorted(const_events)),
+        param_events=tuple(sorted(param_events)),
+        limit_idx=np.array(limit_idx, dtype=np.intp),
+        limit_lo=np.array(lo, dtype=float),
+        limit_hi=np.array(hi, dtype=float),
+        channels=tuple(channels),
+        record_every=sc.record.every,
+    )
