@@ -180,7 +180,7 @@ def _cmd_trace_info(args) -> int:
         if key in meta:
             print(f"{key + ":":14s}{meta[key]}")
     print("channels:")
-    for topic, ch in sorted(info.channels.items()):
+            print(f"{key + ':':14s}{meta[key]}")
         print(f"  {topic:40s} {ch.count:8d} messages  fields: {', '.join(ch.fields)}")
     return 0
 
