@@ -178,9 +178,9 @@ def _cmd_trace_info(args) -> int:
     meta = info.metadata.get("cosim", {})
     for key in ("scenario_file", "seed", "h_ns", "algorithm", "mode", "started", "versions"):
         if key in meta:
-            print(f"{key + ":":14s}{meta[key]}")
-    print("channels:")
             print(f"{key + ':':14s}{meta[key]}")
+    print("channels:")
+    for topic, ch in sorted(info.channels.items()):
         print(f"  {topic:40s} {ch.count:8d} messages  fields: {', '.join(ch.fields)}")
     return 0
 
