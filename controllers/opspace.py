@@ -1,0 +1,502 @@
+"""Operational-space task control and the trocar null-space robot (seed 001, seed 000).
+
+Index: `OpSpaceTerms`, `operational_space`, `task_space_torque`,
+`null_space_projector`, `trocar_projection`, `trocar_distance`, `OpSpace`.
+
+The task is the 3-D position of a point of the robot (the instrument tip).
+With the dynamically consistent pseudo-inverse J+ = M^-1 J^T Lambda
+(seed 001 eq. 9) the joint dynamics M qdd + v + g = tau (eq. 2) read, in
+task space, Lambda Xdd + V + g_t = F (eq. 3-8), and the command
+F = F_e + V + g_t + Lambda f* (eq. 12; seed 000 eq. 10) leaves each Cartesian
+axis a unit mass, Xdd = f* (eq. 11; seed 000 eq. 9). `task_space_torque` is
+that feedback linearisation, shared with the force controllers (aob).
+
+A second, virtual robot lives in the task's null space (seed 001 Sec. IV): its
+end-effector P_null is the point of the instrument closest to the trocar
+(eq. 41-42), controlled in x and y towards the trocar, so the instrument
+pivots about it; the distance d_tr (eq. 43) measures how well it does. Its
+torque (eq. 47), with the task's induced force removed (eq. 48), is projected
+into the task's null space and added to the task torque (eq. 49).
+
+Every dynamic quantity (M, v, g, J, Jdot qd) comes from pinocchio.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import pinocchio as pin
+from scipy.linalg import cho_factor, cho_solve
+
+from cosim.controller import Controller, Param, Port
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+@dataclass
+class OpSpaceTerms:
+    """Operational-space terms of one point at one (q, qd); shapes for m task rows, n joints.
+
+    Attributes
+    ----------
+    x : numpy.ndarray, shape (3,)
+        Position of the point in the base frame, m.
+    xd : numpy.ndarray, shape (m,)
+        Task velocity J qd, m/s.
+    J : numpy.ndarray, shape (m, n)
+        Task Jacobian (linear rows, base-frame axes).
+    Jdot_qd : numpy.ndarray, shape (m,)
+        Jdot qd, m/s^2 (the task acceleration at qdd = 0).
+    Lambda : numpy.ndarray, shape (m, m)
+        Task inertia (J M^-1 J^T)^-1, kg (eq. 5 of seed 001).
+    Jpinv : numpy.ndarray, shape (n, m)
+        Dynamically consistent pseudo-inverse M^-1 J^T Lambda (eq. 9).
+    V : numpy.ndarray, shape (m,)
+        Task Coriolis/centripetal force Jpinv^T v - Lambda Jdot qd, N (eq. 6).
+    g : numpy.ndarray, shape (m,)
+        Task gravity force Jpinv^T g(q), N (eq. 8); zero without gravity.
+    g_q : numpy.ndarray, shape (n,)
+        Joint gravity torque g(q), N.m or N; zero without gravity.
+    """
+
+    x: np.ndarray
+    xd: np.ndarray
+    J: np.ndarray
+    Jdot_qd: np.ndarray
+    Lambda: np.ndarray
+    Jpinv: np.ndarray
+    V: np.ndarray
+    g: np.ndarray
+    g_q: np.ndarray
+
+
+def _skew(r: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+
+
+def _joint_space(model: pin.Model, data: pin.Data, q: np.ndarray, qd: np.ndarray, gravity: bool):
+    """M (Cholesky factor), v and g from pinocchio, then kinematics at (q, qd, qdd = 0)."""
+    M = pin.crba(model, data, q)
+    M = np.triu(M) + np.triu(M, 1).T  # crba fills the upper triangle
+    nle = pin.nonLinearEffects(model, data, q, qd).copy()
+    g_q = pin.computeGeneralizedGravity(model, data, q).copy()
+    v = nle - g_q
+    g = g_q if gravity else np.zeros(model.nv)
+    # kinematics last: the dynamics calls above overwrite data.v and data.a
+    pin.forwardKinematics(model, data, q, qd, np.zeros(model.nv))
+    pin.computeJointJacobians(model, data, q)
+    pin.updateFramePlacements(model, data)
+    return cho_factor(M), v, g
+
+
+def _point_terms(
+    model: pin.Model,
+    data: pin.Data,
+    chol: Any,
+    v: np.ndarray,
+    g: np.ndarray,
+    qd: np.ndarray,
+    *,
+    frame_id: int,
+    offset: np.ndarray,
+    axes: Sequence[int],
+) -> OpSpaceTerms:
+    """Operational-space terms of the point fixed to `frame_id`'s body at `offset`
+    (base-frame axes, m) from the frame origin; kinematics at (q, qd) must be up to date."""
+    J6 = pin.getFrameJacobian(model, data, frame_id, _LWA)
+    vel = pin.getFrameVelocity(model, data, frame_id, _LWA)
+    acc = pin.getFrameClassicalAcceleration(model, data, frame_id, _LWA)
+    w = vel.angular
+    # body-fixed point p = o + r:  v_p = v_o + w x r,  a_p = a_o + alpha x r + w x (w x r)
+    J3 = J6[:3] - _skew(offset) @ J6[3:]
+    a3 = acc.linear + np.cross(acc.angular, offset) + np.cross(w, np.cross(w, offset))
+    rows = list(axes)
+    J, Jdot_qd = J3[rows], a3[rows]
+    MinvJT = cho_solve(chol, J.T)
+    Lambda = np.linalg.inv(J @ MinvJT)
+    Jpinv = MinvJT @ Lambda
+    x = data.oMf[frame_id].translation + offset
+    return OpSpaceTerms(
+        x=x,
+        xd=J @ qd,
+        J=J,
+        Jdot_qd=Jdot_qd,
+        Lambda=Lambda,
+        Jpinv=Jpinv,
+        V=Jpinv.T @ v - Lambda @ Jdot_qd,
+        g=Jpinv.T @ g,
+        g_q=g,
+    )
+
+
+def operational_space(
+    model: pin.Model,
+    data: pin.Data,
+    q: np.ndarray,
+    qd: np.ndarray,
+    *,
+    frame_id: int,
+    axes: Sequence[int] = (0, 1, 2),
+    offset: np.ndarray | None = None,
+    gravity: bool = True,
+) -> OpSpaceTerms:
+    """Operational-space terms (J, Lambda, J+, V, g_t) of a point of the robot.
+
+    Parameters
+    ----------
+    model, data : pin.Model, pin.Data
+        The controller's robot model and its workspace.
+    q : numpy.ndarray, shape (model.nq,)
+        Joint positions, rad or m.
+    qd : numpy.ndarray, shape (model.nv,)
+        Joint velocities, rad/s or m/s.
+    frame_id : int
+        Frame whose body carries the point.
+    axes : sequence of int
+        Task rows among the base-frame x, y, z (0, 1, 2).
+    offset : numpy.ndarray, shape (3,), optional
+        The point minus the frame origin, base-frame axes, m; default zero.
+    gravity : bool
+        Include g(q) of the model (False: g = 0, as for seed 001's
+        mechanically compensated D2M2).
+
+    Returns
+    -------
+    OpSpaceTerms
+        The terms at (q, qd); `data` holds the kinematics at (q, qd, qdd = 0).
+
+    Notes
+    -----
+    Implements eq. (4)-(9) of seed 001 (eq. 4-7 of seed 000) with the
+    dynamically consistent pseudo-inverse of eq. (9).
+    """
+    chol, v, g = _joint_space(model, data, q, qd, gravity)
+    r = np.zeros(3) if offset is None else np.asarray(offset, dtype=float)
+    return _point_terms(model, data, chol, v, g, np.asarray(qd, dtype=float), frame_id=frame_id, offset=r, axes=axes)
+
+
+def task_space_torque(
+    model: pin.Model,
+    data: pin.Data,
+    q: np.ndarray,
+    qd: np.ndarray,
+    a_task: np.ndarray,
+    *,
+    frame_id: int,
+    axes: Sequence[int] = (0, 1, 2),
+    F_e: np.ndarray | None = None,
+    gravity: bool = True,
+) -> np.ndarray:
+    """Joint torque that makes each task axis a unit mass: Xdd = a_task.
+
+    Parameters
+    ----------
+    model, data : pin.Model, pin.Data
+        The controller's robot model and its workspace.
+    q, qd : numpy.ndarray, shape (n,)
+        Joint positions (rad or m) and velocities (rad/s or m/s).
+    a_task : numpy.ndarray, shape (len(axes),)
+        Desired task acceleration f*, m/s^2.
+    frame_id : int
+        End-effector frame (its origin is the task point).
+    axes : sequence of int
+        Task rows among the base-frame x, y, z.
+    F_e : numpy.ndarray, shape (len(axes),), optional
+        Estimated contact force that the end effector applies to the
+        environment, N (seed 000 eq. 8 sign); added so that it does not
+        disturb the unit mass. Default: none.
+    gravity : bool
+        Compensate the model's gravity.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,)
+        tau = J^T (F_e + V + Lambda a_task) + g(q), N.m or N per joint.
+
+    Notes
+    -----
+    Implements eq. (12) with eq. (7) of seed 001 (eq. 10 of seed 000), the
+    feedback linearisation behind eq. (40). Gravity is compensated in joint
+    space, g(q) = J^T g_t + (I - J^T J+^T) g: the task part is eq. (8)'s g_t,
+    the rest keeps gravity out of the null space too (a redundant arm's
+    null-space motions would otherwise sag; seed 001's D2M2 compensates all
+    of g mechanically). Either way Xdd = a_task exactly.
+
+    Examples
+    --------
+    >>> from cosim.models import load_model, tool_frame_id
+    >>> model = load_model("d2m2"); data = model.createData()
+    >>> q = np.array([0.0, -0.5, 1.0, 0.0, 0.0]); qd = np.zeros(5)
+    >>> tau = task_space_torque(model, data, q, qd, np.zeros(3), frame_id=tool_frame_id(model))
+    >>> tau.shape
+    (5,)
+    """
+    terms = operational_space(model, data, q, qd, frame_id=frame_id, axes=axes, gravity=gravity)
+    F = terms.V + terms.Lambda @ np.asarray(a_task, dtype=float)
+    if F_e is not None:
+        F = F + np.asarray(F_e, dtype=float)
+    return terms.J.T @ F + terms.g_q
+
+
+def null_space_projector(terms: OpSpaceTerms) -> np.ndarray:
+    """Projector I - J^T J+^T of joint torques into the task's null space.
+
+    Parameters
+    ----------
+    terms : OpSpaceTerms
+        The task's terms (J and the dynamically consistent J+).
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, n)
+        N^T; a torque N^T tau_0 causes no task acceleration.
+
+    Notes
+    -----
+    Implements the projection of eq. (49) of seed 001.
+    """
+    return np.eye(terms.J.shape[1]) - terms.J.T @ terms.Jpinv.T
+
+
+def trocar_projection(p_tool: Any, p_init: Any, p_trocar: Any) -> tuple[np.ndarray, float]:
+    """The trocar's projection P_null onto the instrument line, and rho.
+
+    Parameters
+    ----------
+    p_tool : array_like, shape (3,)
+        Instrument tip (task end-effector), m.
+    p_init : array_like, shape (3,)
+        Starting point of the instrument (where it leaves the robot), m.
+    p_trocar : array_like, shape (3,)
+        Trocar point, m.
+
+    Returns
+    -------
+    p_null : numpy.ndarray, shape (3,)
+        P_tool + (P_init - P_tool) rho, m.
+    rho : float
+        -(P_tool - P_trocar).(P_init - P_tool) / |P_init - P_tool|^2: 0 at the
+        tip, 1 at the instrument's start.
+
+    Notes
+    -----
+    Implements eq. (41)-(42) of seed 001.
+    """
+    p_tool, p_init, p_trocar = (np.asarray(p, dtype=float) for p in (p_tool, p_init, p_trocar))
+    u = p_init - p_tool
+    rho = -float(np.dot(p_tool - p_trocar, u)) / float(np.dot(u, u))
+    return p_tool + u * rho, rho
+
+
+def trocar_distance(p_tool: Any, p_init: Any, p_trocar: Any) -> float:
+    """Shortest distance d_tr between the instrument line and the trocar, m.
+
+    Parameters
+    ----------
+    p_tool, p_init, p_trocar : array_like, shape (3,)
+        Instrument tip, instrument start and trocar point, m.
+
+    Returns
+    -------
+    float
+        |(P_init - P_tool) x (P_tool - P_trocar)| / |P_init - P_tool|, m.
+
+    Notes
+    -----
+    Implements eq. (43) of seed 001.
+    """
+    p_tool, p_init, p_trocar = (np.asarray(p, dtype=float) for p in (p_tool, p_init, p_trocar))
+    u = p_init - p_tool
+    return float(np.linalg.norm(np.cross(u, p_tool - p_trocar)) / np.linalg.norm(u))
+
+
+def critically_damped_gains(tau: float) -> tuple[float, float]:
+    """Gains K1 = 1/tau^2 (1/s^2), K2 = 2/tau (1/s) of a critically damped unit mass.
+
+    Parameters
+    ----------
+    tau : float
+        Desired time constant, s (> 0).
+
+    Returns
+    -------
+    tuple of float
+        (K1, K2): f* = K1 (x_d - x) + K2 (v_d - v) + a_d gives the double pole -1/tau.
+
+    Notes
+    -----
+    Implements eq. (11) of seed 000.
+    """
+    if not tau > 0.0:
+        raise ValueError(f"time constant tau = {tau} s; expected > 0")
+    return 1.0 / tau**2, 2.0 / tau
+
+
+def _vector(name: str, value: Any, size: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.size != size:
+        raise ValueError(f"OpSpace: {name} has {arr.size} values; expected {size}")
+    return arr
+
+
+def _load(model: Any) -> pin.Model:
+    if isinstance(model, pin.Model):
+        return model
+    from cosim.models import load_model  # lazy: robot data only when a name is given
+
+    return load_model(str(model))
+
+
+def _tool_id(model: pin.Model, tool: str) -> int:
+    from cosim.models import tool_frame_id
+
+    return tool_frame_id(model, tool or None)
+
+
+def _joint_unit(model: pin.Model) -> str:
+    """'rad' or 'm' if all joints agree, '' (rad or m per joint) otherwise."""
+    kinds = {"m" if j.shortname().startswith("JointModelP") else "rad" for j in model.joints[1:]}
+    return kinds.pop() if len(kinds) == 1 else ""
+
+
+class OpSpace(Controller):
+    """Operational-space position control of the tool with the trocar null-space robot.
+
+    Ports
+    -----
+    inputs: q (n, rad or m), qd (n, rad/s or m/s): joint state;
+    with ``command: x_des``: x_des (3, m), v_des (3, m/s);
+    with ``command: f_star``: f_star (3, m/s^2), the desired task acceleration
+    before the damping -K2 Xdot (an AOB output, eq. 40);
+    with ``use_F_e: true``: F_e (3, N), the contact force the tool applies to
+    the environment (base frame).
+    outputs: tau (n, N.m or N): joint torques; x (3, m), xd (3, m/s): task
+    position and velocity; x_des (3, m): the reference (not with f_star); with a trocar:
+    P_null (3, m), the null robot's end-effector (eq. 41), and d_tr (m), the
+    instrument-trocar distance (eq. 43).
+
+    Notes
+    -----
+    Implements eq. (40) of seed 001 with the task acceleration f* of a
+    critically damped PD (seed 000 eq. 11) or given from outside, and the
+    null-space robot of eq. (41)-(49): tau = tau_t + (I - J^T J+^T) tau_null,
+    tau_t = J^T (F_e + V_t + Lambda_t f*_t) + g(q),
+    tau_null = J_null^T (F_e,null + V_null - F_i,null + Lambda_null f*_null),
+    F_i,null = the x, y rows of Lambda_t f*_t (eq. 48). V_null and
+    Lambda_null are those of the virtual robot (its point P_null fixed on the
+    instrument, Jacobian J_null), footnote 7's reading of eq. (47). Gravity is
+    compensated once, in joint space (g(q) = J^T g_t + N^T g: eq. 8's g_t plus
+    its null-space remainder), standing in for the D2M2's mechanical
+    compensation; eq. (47)'s g_null is then zero. The null robot's reference is
+    the trocar, at rest; ``joint_damping`` adds -D qd to tau_null (it damps
+    what neither robot controls, e.g. the PUMA's sixth joint).
+    """
+
+    parameters = (
+        Param("model", "d2m2", "", "robot model of the controller: built-in name or .urdf path"),
+        Param("tool", "", "", "end-effector frame ('' = the model's tool frame)"),
+        Param("command", "target", "", "'target' (x_target, optional circle), 'x_des' or 'f_star' inputs"),
+        Param("x_target", (), "m", "task target (3); empty: hold the first measured position"),
+        Param("circle_radius", 0.0, "m", "radius of a circle in the x-y plane starting at x_target"),
+        Param("circle_frequency", 0.0, "Hz", "revolutions per second on the circle"),
+        Param("tau_task", 0.05, "s", "task time constant: K1 = 1/tau^2, K2 = 2/tau (seed 000 eq. 11)"),
+        Param("K2", 5.0, "1/s", "damping -K2 Xdot added to f_star (seed 001 eq. 40, Table I: 5)"),
+        Param("gravity", True, "", "compensate the model's gravity (seed 001's D2M2 does it mechanically)"),
+        Param("use_F_e", False, "", "add the measured contact force F_e (input port) to the command"),
+        Param("trocar", (), "m", "trocar point (3); empty: no null-space robot"),
+        Param("instrument_base", (0.0, 0.0, 0.4), "m", "P_init, the instrument start, in the tool frame"),
+        Param("null_axes", (0, 1), "", "base-frame rows the null robot controls (seed 001: x, y)"),
+        Param("tau_null", 0.0035, "s", "null-space time constant (seed 001 Table I: 0.0035)"),
+        Param("compensate_induced", True, "", "remove the induced force F_i,null of eq. 48"),
+        Param("joint_damping", 0.0, "N.m.s/rad", "joint damping added to the null-space torque"),
+    )
+
+    def reset(self, params: Mapping[str, Any], *, dt: float) -> None:
+        p = self.merged_params(params)
+        self.model = _load(p["model"])
+        self.data = self.model.createData()
+        self.frame_id = _tool_id(self.model, str(p["tool"]))
+        n = self.model.nv
+        self.command = str(p["command"])
+        if self.command not in ("target", "x_des", "f_star"):
+            raise ValueError(f"OpSpace: command {self.command!r}; expected 'target', 'x_des' or 'f_star'")
+        xt = p["x_target"]
+        self._x_target = _vector("x_target", xt, 3) if len(xt) else None
+        self.radius, self.omega = float(p["circle_radius"]), 2.0 * np.pi * float(p["circle_frequency"])
+        self.K1, self.K2_pd = critically_damped_gains(float(p["tau_task"]))
+        self.K2 = float(p["K2"])
+        self.gravity, self.use_F_e = bool(p["gravity"]), bool(p["use_F_e"])
+        self.trocar = _vector("trocar", p["trocar"], 3) if len(p["trocar"]) else None
+        self.instrument_base = _vector("instrument_base", p["instrument_base"], 3)
+        if self.trocar is not None and not np.linalg.norm(self.instrument_base) > 0.0:
+            raise ValueError("OpSpace: instrument_base is the tool point itself; the instrument needs a length")
+        self.null_axes = tuple(int(a) for a in p["null_axes"])
+        if not set(self.null_axes) <= {0, 1, 2} or len(set(self.null_axes)) != len(self.null_axes):
+            raise ValueError(f"OpSpace: null_axes {self.null_axes}; expected distinct rows among 0, 1, 2")
+        self.K1_null, self.K2_null = critically_damped_gains(float(p["tau_null"]))
+        self.compensate_induced = bool(p["compensate_induced"])
+        self.joint_damping = float(p["joint_damping"])
+        unit = _joint_unit(self.model)
+        rate = f"{unit}/s" if unit else ""
+        inputs = [Port("q", n, unit, "joint positions"), Port("qd", n, rate, "joint velocities")]
+        if self.command == "x_des":
+            inputs += [Port("x_des", 3, "m"), Port("v_des", 3, "m/s")]
+        elif self.command == "f_star":
+            inputs += [Port("f_star", 3, "m/s2")]
+        if self.use_F_e:
+            inputs.append(Port("F_e", 3, "N", "contact force the tool applies to the environment"))
+        self.inputs = tuple(inputs)
+        outputs = [Port("tau", n, "", "joint torques (N.m or N)"), Port("x", 3, "m"), Port("xd", 3, "m/s")]
+        if self.command != "f_star":
+            outputs.append(Port("x_des", 3, "m", "task reference"))
+        if self.trocar is not None:
+            outputs += [Port("P_null", 3, "m"), Port("d_tr", 1, "m")]
+        self.outputs = tuple(outputs)
+
+    def _reference(self, t: float, inputs: Mapping[str, Any], x: np.ndarray):
+        """Desired position, velocity, acceleration of the task (m, m/s, m/s^2)."""
+        if self.command == "x_des":
+            return np.asarray(inputs["x_des"], dtype=float), np.asarray(inputs["v_des"], dtype=float), np.zeros(3)
+        if self._x_target is None:
+            self._x_target = x.copy()
+        r, w = self.radius, self.omega
+        c, s = np.cos(w * t), np.sin(w * t)
+        x_d = self._x_target + r * np.array([c - 1.0, s, 0.0])
+        v_d = r * w * np.array([-s, c, 0.0])
+        a_d = -r * w * w * np.array([c, s, 0.0])
+        return x_d, v_d, a_d
+
+    def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
+        q = np.asarray(inputs["q"], dtype=float).reshape(-1)
+        qd = np.asarray(inputs["qd"], dtype=float).reshape(-1)
+        model, data = self.model, self.data
+        chol, v, g = _joint_space(model, data, q, qd, self.gravity)
+        task = _point_terms(model, data, chol, v, g, qd, frame_id=self.frame_id, offset=np.zeros(3), axes=(0, 1, 2))
+        F_e = np.asarray(inputs["F_e"], dtype=float) if self.use_F_e else np.zeros(3)
+        out: dict[str, Any] = {"x": task.x, "xd": task.xd}
+        if self.command == "f_star":
+            f_t = np.asarray(inputs["f_star"], dtype=float) - self.K2 * task.xd
+        else:
+            x_d, v_d, a_d = self._reference(t, inputs, task.x)
+            f_t = a_d + self.K2_pd * (v_d - task.xd) + self.K1 * (x_d - task.x)
+            out["x_des"] = x_d
+        tau = task.J.T @ (F_e + task.V + task.Lambda @ f_t) + task.g_q
+        tau_null = -self.joint_damping * qd
+        if self.trocar is not None:
+            oMf = data.oMf[self.frame_id]
+            p_init = oMf.act(self.instrument_base)
+            p_null, _ = trocar_projection(task.x, p_init, self.trocar)
+            axes = self.null_axes
+            null = _point_terms(model, data, chol, v, g, qd, frame_id=self.frame_id, offset=p_null - task.x, axes=axes)
+            f_null = self.K1_null * (self.trocar[list(axes)] - null.x[list(axes)]) - self.K2_null * null.xd
+            F_null = F_e[list(axes)] + null.V + null.Lambda @ f_null
+            if self.compensate_induced:
+                F_null = F_null - (task.Lambda @ f_t)[list(axes)]
+            tau_null = tau_null + null.J.T @ F_null
+            out["P_null"] = p_null
+            out["d_tr"] = trocar_distance(task.x, p_init, self.trocar)
+        tau = tau + null_space_projector(task) @ tau_null
+        out["tau"] = tau
+        return out
