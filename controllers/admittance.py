@@ -1,22 +1,101 @@
 """Admittance control with a force/torque sensor at the robot's base (seed 002).
 
-Index: `corrected_stiffness`, `Admittance`.
+Index: `admittance_zoh`, `corrected_stiffness_matrix`, `corrected_stiffness`,
+`load_robot_model`, `base_wrench`, `Admittance`, `CartesianAdmittance`.
 
-The outer admittance loop turns the base force F_b into a position set-point
-x_d; an inner PD position loop (eq. 7) tracks it. Law (13) uses the desired
-stiffness K_d directly and ends with the stiffness of K_d in series with P
-(eq. 17); law (18) replaces K_d by K_d P / (P - K_d) so that the series
-combination is exactly K_d.
+The outer admittance loop turns the base force F_b into a set-point x_d; an
+inner position loop tracks it. Law (13) / (24) uses the desired stiffness K_d
+directly and ends with K_d in series with the position loop's stiffness
+(eq. 17, eq. 26); law (18) / (28) replaces K_d by a corrected stiffness so that
+the series combination is K_d (exactly for one DOF, to first order for the
+Cartesian case).
+
+The one-DOF `Admittance` and the Cartesian `CartesianAdmittance` share the two
+pieces of the design: `admittance_zoh` (exact zero-order-hold integration of
+M_a e'' + D_a e' + K e = F over one period) and `corrected_stiffness_matrix`
+(the first-order solution of eq. 27; the scalar `corrected_stiffness` of
+eq. 18 is its n = 1, J = 1 case).
 """
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
-from scipy.linalg import expm
+import pinocchio as pin
+from scipy.linalg import eigh, expm
 
 from cosim.controller import Controller, Param, Port
+
+
+def admittance_zoh(Ma: np.ndarray, Da: np.ndarray, K: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation of an n-DOF admittance.
+
+    Parameters
+    ----------
+    Ma, Da, K : ndarray, shape (n, n)
+        Inertia (kg or kg.m2), damping (N.s/m or N.m.s/rad) and stiffness
+        (N/m or N.m/rad) of Ma e'' + Da e' + K e = F, with e = x_d - x_0.
+    dt : float
+        Period, s.
+
+    Returns
+    -------
+    Ad : ndarray, shape (2n, 2n)
+    Bd : ndarray, shape (2n, n)
+        s[k+1] = Ad s[k] + Bd F[k] for the state s = (e, e') and F held over the
+        period.
+
+    Notes
+    -----
+    Implements the integration of eq. (13), (18), (24) and (28) of seed 002;
+    the matrix exponential makes it exact for frozen matrices and any `dt`.
+    """
+    Ma, Da, K = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (Ma, Da, K))
+    n = Ma.shape[0]
+    Minv = np.linalg.inv(Ma)
+    block = np.zeros((3 * n, 3 * n))
+    block[:n, n : 2 * n] = np.eye(n) * dt
+    block[n : 2 * n, :n] = -Minv @ K * dt
+    block[n : 2 * n, n : 2 * n] = -Minv @ Da * dt
+    block[n : 2 * n, 2 * n :] = Minv * dt
+    E = expm(block)
+    return E[: 2 * n, : 2 * n], E[: 2 * n, 2 * n :]
+
+
+def corrected_stiffness_matrix(Kd: np.ndarray, P: np.ndarray, J: np.ndarray) -> np.ndarray:
+    """Outer-loop stiffness that makes the closed loop's stiffness Kd to first order.
+
+    Parameters
+    ----------
+    Kd : ndarray, shape (m, m)
+        Desired Cartesian stiffness (N/m, N.m/rad).
+    P : ndarray, shape (n, n)
+        Joint stiffness of the inner PD position loop (N.m/rad).
+    J : ndarray, shape (m, n)
+        Task Jacobian at the set-point q_d.
+
+    Returns
+    -------
+    ndarray, shape (m, m)
+        K' = Kd + Kd J (P - J^T Kd J)^-1 J^T Kd, so that
+        Kd (f(q) - x0) = K' (x_d - x0) with q the first-order solution of
+        eq. (27) about q_d; equivalently K'^-1 + J P^-1 J^T = Kd^-1 (springs
+        in series).
+
+    Notes
+    -----
+    Implements the first-order solution of eq. (27) used in eq. (28) of seed
+    002; requires J^T Kd J < P (the paper's condition below eq. 28).
+    """
+    Kd, P, J = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (Kd, P, J))
+    S = P - J.T @ Kd @ J
+    if np.min(np.linalg.eigvalsh(0.5 * (S + S.T))) <= 0.0:
+        raise ValueError(
+            "P - J^T Kd J is not positive definite: the position loop's gain P must exceed the "
+            "desired stiffness Kd seen in joint space (eq. 27-28 of seed 002)"
+        )
+    return Kd + Kd @ J @ np.linalg.solve(S, J.T @ Kd)
 
 
 def corrected_stiffness(Kd: float, P: float) -> float:
@@ -36,11 +115,12 @@ def corrected_stiffness(Kd: float, P: float) -> float:
 
     Notes
     -----
-    Implements the stiffness term of eq. (18) of seed 002.
+    Implements the stiffness term of eq. (18) of seed 002, as the n = 1,
+    J = 1 case of `corrected_stiffness_matrix` (exact for one DOF).
     """
     if not Kd < P:
         raise ValueError(f"Kd = {Kd} N/m must be below P = {P} N/m for the corrected law (18)")
-    return Kd * P / (P - Kd)
+    return float(corrected_stiffness_matrix([[Kd]], [[P]], [[1.0]])[0, 0])
 
 
 class Admittance(Controller):
@@ -56,7 +136,7 @@ class Admittance(Controller):
     Implements eq. (7) (PD with velocity feed-forward), eq. (13) (admittance
     (M_d - M) x_d'' + D_d x_d' + K_d (x_d - x_0) = F_b) and, with
     ``corrected: true``, eq. (18) of seed 002. The admittance ODE is
-    discretised exactly for a zero-order-hold F_b (matrix exponential), so it
+    discretised exactly for a zero-order-hold F_b (`admittance_zoh`), so it
     holds for any period. The paper requires M_d > M (eq. 12); M_d < M is
     accepted and gives the unstable loop the paper warns of.
     """
@@ -80,13 +160,9 @@ class Admittance(Controller):
         Kd, P = float(p["Kd"]), float(p["P"])
         K = corrected_stiffness(Kd, P) if p["corrected"] else Kd
         self.P, self.D, self.x0 = P, float(p["D"]), float(p["x0"])
-        # state (e, v_d) with e = x_d - x0:  e' = v_d,  v_d' = (F_b - Dd v_d - K e) / m_a
-        A = np.array([[0.0, 1.0], [-K / m_a, -float(p["Dd"]) / m_a]])
-        B = np.array([[0.0], [1.0 / m_a]])
-        block = np.zeros((3, 3))
-        block[:2, :2], block[:2, 2:] = A * dt, B * dt
-        E = expm(block)
-        self.Ad, self.Bd = E[:2, :2], E[:2, 2]
+        # state (e, v_d) with e = x_d - x0:  m_a v_d' + Dd v_d + K e = F_b
+        Ad, Bd = admittance_zoh([[m_a]], [[float(p["Dd"])]], [[K]], dt)
+        self.Ad, self.Bd = Ad, Bd[:, 0]
         self.state = np.zeros(2)
         self.inputs = (Port("x", 1, "m"), Port("v", 1, "m/s"), Port("F_b", 1, "N"))
         self.outputs = (Port("F", 1, "N"), Port("x_d", 1, "m"), Port("v_d", 1, "m/s"))
@@ -97,3 +173,225 @@ class Admittance(Controller):
         F = -self.P * (inputs["x"] - x_d) - self.D * (inputs["v"] - v_d)
         self.state = self.Ad @ self.state + self.Bd * inputs["F_b"]
         return {"F": F, "x_d": x_d, "v_d": v_d}
+
+
+def load_robot_model(model: Any) -> pin.Model:
+    """A pinocchio model from a `cosim.models` name, a URDF path or a model.
+
+    Parameters
+    ----------
+    model : str or pinocchio.Model
+        A name or URDF path understood by ``cosim.models.load_model``, or a
+        ready `pinocchio.Model` (returned as is; tests and scripts use this).
+
+    Returns
+    -------
+    pinocchio.Model
+    """
+    if isinstance(model, pin.Model):
+        return model
+    from cosim.models import load_model  # lazy: only controllers given a name need it
+
+    return load_model(str(model))
+
+
+def base_wrench(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray, a: np.ndarray,
+                fext: Sequence[pin.Force] | None = None) -> np.ndarray:
+    """Wrench the robot exerts on its base sensor, world frame at the root.
+
+    Parameters
+    ----------
+    model, data : pinocchio.Model, pinocchio.Data
+    q, v, a : ndarray, shape (model.nq,), (model.nv,), (model.nv,)
+        Joint positions (rad), velocities (rad/s), accelerations (rad/s2).
+    fext : sequence of pinocchio.Force, optional
+        External forces on each joint's body, in the joint's frame.
+
+    Returns
+    -------
+    ndarray, shape (6,)
+        (force N, moment N.m) about the world origin: F_b of eq. (5) of seed
+        002, so that F_b = -g_b at rest without external force.
+    """
+    if fext is None:
+        pin.rnea(model, data, q, v, a)
+    else:
+        pin.rnea(model, data, q, v, a, fext)
+    total = np.zeros(6)
+    for i in range(1, model.njoints):
+        if model.parents[i] == 0:
+            total -= data.liMi[i].act(data.f[i]).vector
+    return total
+
+
+_TASKS = {"planar": (0, 1, 5), "position": (0, 1, 2)}
+
+
+class CartesianAdmittance(Controller):
+    """Cartesian admittance from a base F/T sensor on a joint PD loop, seed 002 Fig. 4.
+
+    Ports
+    -----
+    inputs: q (n, rad), dq (n, rad/s): joint state; F_b (3, N), M_b (3, N.m):
+    force and moment the robot exerts on its base sensor, world frame, about
+    the robot's root.
+    outputs: tau (n, N.m): joint torques (eq. 25); p, p_d (m): end-effector
+    position and its admittance set-point (x, y for ``task: planar``, x, y, z
+    for ``task: position``); phi, phi_d (rad): orientation about z and its
+    set-point (``task: planar`` only).
+
+    Notes
+    -----
+    Implements eq. (24) (``corrected: false``) or eq. (28) (``corrected:
+    true``, eq. 27 solved to first order by `corrected_stiffness_matrix`) of
+    seed 002 as the outer loop, integrated by `admittance_zoh` with the
+    matrices frozen over one period, and eq. (25) (joint PD with gravity
+    compensation; D from the double-diagonalisation design with damping
+    factor ``zeta``) as the inner loop. q_d = f^-1(x_d) by Newton steps from
+    the previous q_d. Lambda_c, mu_1 and g_b of eq. (21) come from pinocchio's
+    RNEA base wrench. The task must have as many coordinates as the robot has
+    joints (the paper's non-redundant case).
+    """
+
+    parameters = (
+        Param("model", "planar3", "", "robot model: cosim.models name, URDF path or pinocchio.Model"),
+        Param("frame", "", "", "end-effector frame (empty: the model's last frame)"),
+        Param("task", "planar", "", "'planar': (x, y, phi about z); 'position': (x, y, z)"),
+        Param("Md", (5.0, 5.0, 5.0), "kg | kg.m2", "desired inertia, diagonal (Table III of seed 002)"),
+        Param("Dd", (31.3, 31.3, 9.9), "N.s/m | N.m.s/rad", "desired damping, diagonal (Table III)"),
+        Param("Kd", (100.0, 100.0, 10.0), "N/m | N.m/rad", "desired stiffness, diagonal (Table III)"),
+        Param("P", (5.0e3, 5.0e3, 1.0e3), "N.m/rad", "joint PD stiffness, diagonal (Table II set L)"),
+        Param("zeta", 0.7, "", "damping factor of the double-diagonalisation design of D"),
+        Param("x0", (), "m | rad", "virtual equilibrium (empty: the task pose at the first step)"),
+        Param("corrected", False, "", "use law (28) instead of (24)"),
+        Param("g_b_at", "q", "", "evaluate the gravity base wrench g_b at 'q' (measured) or 'q_d' (eq. 24)"),
+        Param("ik_iterations", 2, "", "Newton steps per period for q_d = f^-1(x_d)"),
+    )
+
+    def reset(self, params: Mapping[str, Any], *, dt: float) -> None:
+        p = self.merged_params(params)
+        self.model = load_robot_model(p["model"])
+        self.data = self.model.createData()
+        self.n = self.model.nv
+        if p["task"] not in _TASKS:
+            raise ValueError(f"task {p['task']!r} unknown; valid: {', '.join(_TASKS)}")
+        self.task = p["task"]
+        self.rows = list(_TASKS[self.task])
+        if len(self.rows) != self.n:
+            raise ValueError(f"task {self.task!r} has {len(self.rows)} coordinates but the model has "
+                             f"{self.n} joints; seed 002 eq. (19-28) is for the non-redundant case")
+        frame = p["frame"] or self.model.frames[len(self.model.frames) - 1].name
+        if not self.model.existFrame(frame):
+            raise ValueError(f"frame {frame!r} not in the model")
+        self.fid = self.model.getFrameId(frame)
+        diag = {}
+        for name in ("Md", "Dd", "Kd", "P"):
+            vals = np.asarray(p[name], dtype=float)
+            if vals.shape != (self.n,):
+                raise ValueError(f"{name} needs {self.n} diagonal values, found {vals.shape}")
+            diag[name] = np.diag(vals)
+        self.Md, self.Dd, self.Kd, self.P = diag["Md"], diag["Dd"], diag["Kd"], diag["P"]
+        self.zeta, self.corrected, self.dt = float(p["zeta"]), bool(p["corrected"]), dt
+        self.ik_iterations = int(p["ik_iterations"])
+        if p["g_b_at"] not in ("q", "q_d"):
+            raise ValueError(f"g_b_at must be 'q' or 'q_d', found {p['g_b_at']!r}")
+        self.g_b_at_q_d = p["g_b_at"] == "q_d"
+        self.x0 = np.asarray(p["x0"], dtype=float) if len(p["x0"]) else None
+        self.q_d = None
+        self.s = np.zeros(2 * self.n)  # (x_d - x0, x_d')
+        self._zero = np.zeros(self.n)
+        k = 2 if self.task == "planar" else 3
+        self.inputs = (Port("q", self.n, "rad"), Port("dq", self.n, "rad/s"),
+                       Port("F_b", 3, "N"), Port("M_b", 3, "N.m"))
+        outs = [Port("tau", self.n, "N.m"), Port("p", k, "m"), Port("p_d", k, "m")]
+        if self.task == "planar":
+            outs += [Port("phi", 1, "rad"), Port("phi_d", 1, "rad")]
+        self.outputs = tuple(outs)
+
+    # -- kinematics ---------------------------------------------------------
+    def task_pose(self, q: np.ndarray) -> np.ndarray:
+        """Task coordinates f(q): (x, y, phi) or (x, y, z), eq. (19)."""
+        pin.forwardKinematics(self.model, self.data, q)
+        M = pin.updateFramePlacement(self.model, self.data, self.fid)
+        if self.task == "planar":
+            return np.array([M.translation[0], M.translation[1], np.arctan2(M.rotation[1, 0], M.rotation[0, 0])])
+        return M.translation.copy()
+
+    def task_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """Task Jacobian J(q) = df/dq, shape (n, n)."""
+        J6 = pin.computeFrameJacobian(self.model, self.data, q, self.fid, pin.LOCAL_WORLD_ALIGNED)
+        return J6[self.rows, :]
+
+    def _inverse_kinematics(self, x: np.ndarray, q: np.ndarray) -> np.ndarray:
+        for _ in range(self.ik_iterations):
+            err = x - self.task_pose(q)
+            q = q + np.linalg.solve(self.task_jacobian(q), err)
+        return q
+
+    def _transport(self, p_ee: np.ndarray) -> np.ndarray:
+        """J_b^-T, shape (n, 6): a base wrench about the root moved to the end-effector, task rows."""
+        T = np.eye(6)
+        px, py, pz = p_ee
+        T[3:, :3] = -np.array([[0.0, -pz, py], [pz, 0.0, -px], [-py, px, 0.0]])  # m_p = m - p x f
+        return T[self.rows, :]
+
+    # -- control ------------------------------------------------------------
+    def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
+        model, data, n = self.model, self.data, self.n
+        q = np.array(inputs["q"], dtype=float).reshape(n)
+        dq = np.array(inputs["dq"], dtype=float).reshape(n)
+        F_b = np.concatenate([np.ravel(inputs["F_b"]), np.ravel(inputs["M_b"])]).astype(float)
+        x = self.task_pose(q)
+        if self.q_d is None:
+            self.q_d = q.copy()
+            if self.x0 is None:
+                self.x0 = x.copy()
+            self.s[:n] = x - self.x0
+        x_d = self.x0 + self.s[:n]
+        self.q_d = self._inverse_kinematics(x_d, self.q_d)
+        J = self.task_jacobian(self.q_d)
+        qd_dot = np.linalg.solve(J, self.s[n:])
+
+        # inner loop, eq. (25): tau = P (q_d - q) + D (q_d' - q') + g(q)
+        Mq = pin.crba(model, data, q)
+        Mq = np.triu(Mq) + np.triu(Mq, 1).T
+        w2, V = eigh(self.P, Mq)  # V^T M V = I, V^T P V = diag(w2)
+        Q = Mq @ V
+        D = Q @ np.diag(2.0 * self.zeta * np.sqrt(w2)) @ Q.T
+        g = pin.computeGeneralizedGravity(model, data, q)
+        tau = self.P @ (self.q_d - q) + D @ (qd_dot - dq) + g
+
+        # outer loop, eq. (24)/(28) at (q_d, q_d')
+        q_d = self.q_d
+        Tb = self._transport(self._ee_position(q_d))
+        W0 = base_wrench(model, data, q_d, self._zero, self._zero)  # = -g_b(q_d)
+        Wv = base_wrench(model, data, q_d, qd_dot, self._zero)      # = -C_1 q_d' - g_b
+        Mc = np.empty((6, n))
+        for j in range(n):
+            Mc[:, j] = -(base_wrench(model, data, q_d, self._zero, np.eye(n)[j]) - W0)
+        Jinv = np.linalg.inv(J)
+        Lc = Mc @ Jinv  # Lambda_c = M_c J^-1, eq. (21)
+        Jdot_qdot = self._jdot_qdot(q_d, qd_dot)
+        mu1_xdot = -(Wv - W0) - Lc @ Jdot_qdot  # mu_1 x_d' = (C_1 - M_c J^-1 J') q_d'
+        Ma = self.Md - Tb @ Lc
+        g_b = -W0 if self.g_b_at_q_d else -base_wrench(model, data, q, self._zero, self._zero)
+        rhs = Tb @ (F_b + g_b + mu1_xdot)
+        K = corrected_stiffness_matrix(self.Kd, self.P, J) if self.corrected else self.Kd
+        Ad, Bd = admittance_zoh(Ma, self.Dd, K, self.dt)
+        self.s = Ad @ self.s + Bd @ rhs
+
+        k = 2 if self.task == "planar" else 3
+        out = {"tau": tau, "p": x[:k], "p_d": x_d[:k]}
+        if self.task == "planar":
+            out["phi"], out["phi_d"] = float(x[2]), float(x_d[2])
+        return out
+
+    def _ee_position(self, q: np.ndarray) -> np.ndarray:
+        pin.forwardKinematics(self.model, self.data, q)
+        return pin.updateFramePlacement(self.model, self.data, self.fid).translation.copy()
+
+    def _jdot_qdot(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """J'(q, q') q' in task coordinates: the frame's classical acceleration at zero q''."""
+        pin.forwardKinematics(self.model, self.data, q, v, self._zero)
+        acc = pin.getFrameClassicalAcceleration(self.model, self.data, self.fid, pin.LOCAL_WORLD_ALIGNED)
+        return acc.vector[self.rows]

@@ -1,0 +1,170 @@
+"""Cartesian admittance with a base F/T sensor (seed 002, eq. 19-28) and its shared one-DOF core.
+
+The planar 3-DOF robot of seed 002 Fig. 5 has no published link data; the test builds its own
+(lengths 0.5, 0.4, 0.3 m; masses 1.5, 1.0, 0.5 kg; uniform rods; gravity along -y), light
+enough that Lambda_d - J_b^-T Lambda_c stays positive definite with Table III's 5 kg (the
+Cartesian form of the paper's condition M_d > M, eq. 12). The plant is pin.aba integrated with
+semi-implicit Euler at 0.5 ms; the base wrench it reports is pin.rnea's root force with the
+external force included, i.e. eq. (5).
+"""
+
+from __future__ import annotations
+
+import control
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from controllers.admittance import (
+    Admittance,
+    CartesianAdmittance,
+    admittance_zoh,
+    base_wrench,
+    corrected_stiffness,
+    corrected_stiffness_matrix,
+)
+
+TABLE_III = {"Md": (5.0, 5.0, 5.0), "Dd": (31.3, 31.3, 9.9), "Kd": (100.0, 100.0, 10.0)}
+GAINS_L = (5.0e3, 5.0e3, 1.0e3)  # Table II set "L", N.m/rad
+
+
+def planar3(lengths=(0.5, 0.4, 0.3), masses=(1.5, 1.0, 0.5)) -> pin.Model:
+    model = pin.Model()
+    model.gravity = pin.Motion(np.array([0.0, -9.81, 0.0, 0.0, 0.0, 0.0]))
+    parent, place = 0, pin.SE3.Identity()
+    for i, (l, m) in enumerate(zip(lengths, masses)):
+        j = model.addJoint(parent, pin.JointModelRZ(), place, f"joint{i + 1}")
+        rod = np.diag([1e-5, m * l**2 / 12, m * l**2 / 12])
+        model.appendBodyToJoint(j, pin.Inertia(m, np.array([l / 2, 0.0, 0.0]), rod), pin.SE3.Identity())
+        parent, place = j, pin.SE3(np.eye(3), np.array([l, 0.0, 0.0]))
+    model.addFrame(pin.Frame("ee", parent, 0, place, pin.FrameType.OP_FRAME))
+    return model
+
+
+Q0 = np.array([np.pi / 2, -np.pi / 2, 0.0])  # elbow configuration, tool pointing along +x
+
+
+def simulate(params, *, T, dt=1e-3, substeps=2, Fx=1.0, t_step=0.1):
+    """Closed loop: controller every dt, plant (pin.aba) every dt/substeps; 1 N step in x at t_step."""
+    model = planar3()
+    data = model.createData()
+    ctrl = CartesianAdmittance()
+    ctrl.reset({"model": model, "frame": "ee", **TABLE_III, "P": GAINS_L, **params}, dt=dt)
+    fid = model.getFrameId("ee")
+    jee = model.frames[fid].parentJoint
+    q, v, a = Q0.copy(), np.zeros(3), np.zeros(3)
+    fext = [pin.Force.Zero() for _ in range(model.njoints)]
+    rows = []
+    for k in range(int(round(T / dt))):
+        t = k * dt
+        F = np.array([Fx if t >= t_step else 0.0, 0.0, 0.0])
+        pin.forwardKinematics(model, data, q)
+        p = pin.updateFramePlacement(model, data, fid).translation
+        fext[jee] = data.oMi[jee].actInv(pin.Force(F, np.cross(p, F)))
+        W = base_wrench(model, data, q, v, a, fext)
+        out = ctrl.step(t, {"q": q, "dq": v, "F_b": W[:3], "M_b": W[3:]})
+        for _ in range(substeps):
+            a = pin.aba(model, data, q, v, out["tau"], fext)
+            v = v + a * dt / substeps
+            q = q + v * dt / substeps
+        rows.append(np.concatenate([[t], out["p"], [out["phi"]], out["p_d"], [out["phi_d"]]]))
+    return np.array(rows), ctrl
+
+
+def test_admittance_zoh_matches_python_control_c2d():
+    Ma, Da, K, dt = np.diag([2.0, 3.0]), np.array([[10.0, 1.0], [1.0, 5.0]]), np.diag([100.0, 40.0]), 2e-3
+    Minv = np.linalg.inv(Ma)
+    A = np.block([[np.zeros((2, 2)), np.eye(2)], [-Minv @ K, -Minv @ Da]])
+    B = np.vstack([np.zeros((2, 2)), Minv])
+    sysd = control.c2d(control.ss(A, B, np.eye(4), np.zeros((4, 2))), dt, method="zoh")
+    Ad, Bd = admittance_zoh(Ma, Da, K, dt)
+    np.testing.assert_allclose(Ad, sysd.A, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(Bd, sysd.B, rtol=1e-10, atol=1e-12)
+
+
+def test_scalar_correction_is_the_matrix_correction_with_unit_jacobian():
+    # eq. (18): K' = Kd P / (P - Kd); the Cartesian first-order form reduces to it exactly.
+    assert corrected_stiffness(100.0, 5000.0) == pytest.approx(100.0 * 5000.0 / 4900.0, rel=1e-12)
+    with pytest.raises(ValueError, match="must be below P"):
+        corrected_stiffness(6000.0, 5000.0)
+
+
+def test_matrix_correction_gives_springs_in_series():
+    rng = np.random.default_rng(2)
+    J = rng.normal(size=(3, 3))
+    Kd, P = np.diag([100.0, 100.0, 10.0]), np.diag(GAINS_L)
+    Kc = corrected_stiffness_matrix(Kd, P, J)
+    # K'^-1 + J P^-1 J^T = Kd^-1: the corrected outer spring in series with the joint springs is Kd.
+    np.testing.assert_allclose(np.linalg.inv(Kc) + J @ np.linalg.inv(P) @ J.T, np.linalg.inv(Kd), rtol=1e-9, atol=1e-15)
+    with pytest.raises(ValueError, match="not positive definite"):
+        corrected_stiffness_matrix(np.diag([1e4, 1e4, 1e4]), P, np.eye(3))
+
+
+def test_one_dof_admittance_uses_the_shared_discretisation():
+    ctrl = Admittance()
+    ctrl.reset({"M": 2.0, "Md": 5.0, "Dd": 31.3, "Kd": 100.0, "P": 5000.0, "D": 150.0, "corrected": True}, dt=1e-3)
+    Ad, Bd = admittance_zoh([[3.0]], [[31.3]], [[corrected_stiffness(100.0, 5000.0)]], 1e-3)
+    np.testing.assert_array_equal(ctrl.Ad, Ad)
+    np.testing.assert_array_equal(ctrl.Bd, Bd[:, 0])
+
+
+def test_base_wrench_at_rest_is_minus_gravity():
+    model = planar3()
+    data = model.createData()
+    z = np.zeros(3)
+    W = base_wrench(model, data, Q0, z, z)
+    # the robot pushes down on its base with its weight, 3 kg * 9.81 m/s2
+    assert W[1] == pytest.approx(-3.0 * 9.81, rel=1e-12)
+    assert W[0] == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.fixture(scope="module")
+def steady_states():
+    """Steady states after 8 s (slowest desired mode, phi: 1/(zeta w) = 1 s) of a 1 N step in x."""
+    out = {}
+    for corrected in (False, True):
+        rows, ctrl = simulate({"corrected": corrected}, T=8.0)
+        J = ctrl.task_jacobian(ctrl.q_d)
+        out[corrected] = (rows[-1, 1:4] - rows[0, 1:4], rows[-1, 4:7] - rows[0, 1:4], J, ctrl)
+    return out
+
+
+def test_law_24_ends_with_kd_in_series_with_the_joint_loop(steady_states):
+    dx, dx_d, J, ctrl = steady_states[False]
+    F = np.array([1.0, 0.0, 0.0])
+    joint_compliance = J @ np.linalg.inv(ctrl.P) @ J.T @ F  # eq. (26) to first order: (5e-5, -7e-5, -1e-4)
+    expected = np.linalg.solve(ctrl.Kd, F) + joint_compliance
+    # Tolerance 10 % of the position loop's own deflection: what is left is second order
+    # (J_b^-T evaluated at q_d instead of q moves the force's lever arm by that deflection).
+    assert np.linalg.norm(dx - expected) < 0.1 * np.linalg.norm(joint_compliance)
+    # and the set-point itself obeys (19): x_d - x0 = Kd^-1 F
+    np.testing.assert_allclose(dx_d[:2], [0.01, 0.0], atol=1e-6)
+
+
+def test_law_28_removes_the_position_loops_static_error_to_first_order(steady_states):
+    dx, dx_d, J, ctrl = steady_states[True]
+    F = np.array([1.0, 0.0, 0.0])
+    joint_compliance = J @ np.linalg.inv(ctrl.P) @ J.T @ F
+    # eq. (26-28) solved to first order: the robot (not x_d) ends at Kd^-1 F = (0.01, 0, 0).
+    # Same 10 % tolerance as above; the uncorrected law misses by 100 % of joint_compliance.
+    assert np.linalg.norm(dx - np.linalg.solve(ctrl.Kd, F)) < 0.1 * np.linalg.norm(joint_compliance)
+    # x_d is offset by minus the joint loop's deflection instead
+    np.testing.assert_allclose(dx_d, np.linalg.solve(ctrl.Kd, F) - joint_compliance, atol=2e-5)
+
+
+def test_transient_follows_the_desired_impedance_in_x():
+    # Desired x response of (19): 5 x'' + 31.3 x' + 100 x = 1 N step. The closed loop with set L
+    # must stay within 5 % of the 1 cm step of it over the first 1.5 s (paper Fig. 6-7: "similar").
+    rows, _ = simulate({"corrected": True}, T=1.6)
+    t = rows[:, 0]
+    sys = control.tf([1.0], [5.0, 31.3, 100.0])
+    mask = t >= 0.1
+    _, y = control.step_response(sys, T=t[mask] - 0.1)
+    dx = rows[mask, 1] - rows[0, 1]
+    assert np.max(np.abs(dx - y)) < 0.05 * 0.01
+
+
+def test_rejects_gains_of_the_wrong_size():
+    ctrl = CartesianAdmittance()
+    with pytest.raises(ValueError, match="P needs 3 diagonal values"):
+        ctrl.reset({"model": planar3(), "frame": "ee", **TABLE_III, "P": (5e3, 5e3)}, dt=1e-3)
