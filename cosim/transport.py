@@ -1,0 +1,617 @@
+"""Zenoh transport: session configuration, key names, message codec, liveliness.
+
+Index:
+
+- Session: `open_session`, `session_config`, `listening_endpoints`,
+  `declare_sample_publisher`, `wait_for_subscriber`.
+- Keys: `sample_key`, `sample_pattern`, `control_key`, `alive_key`, `alive_pattern`, `check_name`.
+- Codec (encode and decode side by side): `SampleMsg` / `encode_sample` /
+  `decode_sample`, `ControlMsg` / `ControlKind` / `encode_control` /
+  `decode_control`, `decode` (either kind). A message of another run decodes to
+  None, so a subscriber ignores it.
+- Subscribing: `subscribe_samples`, `subscribe_control` (decode and filter by run).
+- Liveliness: `declare_alive`, `AliveWatcher` (reports a node's disappearance).
+
+The embedded default is a Zenoh peer listening on ``tcp/127.0.0.1:0`` (a port
+the OS chooses, so two runs on one host never collide; `listening_endpoints`
+tells which), multicast scouting off, and a lease of `DEFAULT_LEASE_MS` instead
+of Zenoh's 10 s, so a hung peer is noticed quickly (a killed one is noticed at
+once: its TCP connection closes). ``listen``/``connect`` endpoints reach other
+hosts or a router. See docs/links.md.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import re
+import struct
+import threading
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+import numpy as np
+import zenoh
+
+from cosim.errors import PeerError
+
+__all__ = [
+    "DEFAULT_LISTEN", "DEFAULT_LEASE_MS", "open_session", "session_config",
+    "listening_endpoints", "declare_sample_publisher", "wait_for_subscriber",
+    "check_name", "sample_key", "sample_pattern", "control_key", "alive_key", "alive_pattern",
+    "SampleMsg", "encode_sample", "decode_sample", "ControlKind", "ControlMsg",
+    "encode_control", "decode_control", "decode", "subscribe_samples",
+    "subscribe_control", "declare_alive", "AliveWatcher",
+]
+
+#: Where a session listens when no ``listen`` endpoint is given.
+DEFAULT_LISTEN = "tcp/127.0.0.1:0"
+#: Lease of a Zenoh link, ms: a peer silent this long is declared gone (Zenoh's
+#: default is 10 000 ms). Keep-alives go out every lease / 4.
+DEFAULT_LEASE_MS = 1000
+#: How long `open_session` tries to reach its ``connect`` endpoints, s.
+DEFAULT_CONNECT_TIMEOUT_S = 5.0
+
+KEY_ROOT = "cosim"
+_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.\-]*")
+
+
+# --------------------------------------------------------------------------- session
+
+def session_config(*, listen: Iterable[str] = (), connect: Iterable[str] = (),
+                   lease_ms: int = DEFAULT_LEASE_MS,
+                   connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S) -> zenoh.Config:
+    """Build the Zenoh configuration of a cosim session.
+
+    Parameters
+    ----------
+    listen : iterable of str
+        Endpoints to listen on, e.g. ``"tcp/0.0.0.0:7447"``; empty means
+        `DEFAULT_LISTEN` (loopback, OS-chosen port).
+    connect : iterable of str
+        Endpoints of peers or a router to connect to, e.g. ``"tcp/10.0.0.2:7447"``.
+    lease_ms : int
+        Link lease, ms; a peer silent for this long is considered gone.
+    connect_timeout_s : float
+        How long opening the session tries the ``connect`` endpoints, s,
+        before it fails.
+
+    Returns
+    -------
+    zenoh.Config
+        Peer mode, multicast scouting off, admin space on (for
+        `listening_endpoints`).
+    """
+    listen = list(listen) or [DEFAULT_LISTEN]
+    connect = list(connect)
+    if lease_ms <= 0:
+        raise ValueError(f"lease_ms: {lease_ms} is not positive; give a lease in ms, e.g. 1000")
+    config = zenoh.Config()
+    config.insert_json5("mode", json.dumps("peer"))
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("listen/endpoints", json.dumps(listen))
+    config.insert_json5("connect/endpoints", json.dumps(connect))
+    if connect:
+        config.insert_json5("connect/timeout_ms", json.dumps({"peer": int(connect_timeout_s * 1000)}))
+        config.insert_json5("connect/exit_on_failure", json.dumps({"peer": True}))
+    config.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
+    config.insert_json5("transport/link/tx/keep_alive", "4")
+    config.insert_json5("adminspace/enabled", "true")
+    return config
+
+
+def open_session(*, listen: Iterable[str] = (), connect: Iterable[str] = (),
+                 lease_ms: int = DEFAULT_LEASE_MS,
+                 connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S) -> zenoh.Session:
+    """Open a Zenoh session configured by `session_config`.
+
+    Parameters
+    ----------
+    listen, connect, lease_ms, connect_timeout_s
+        See `session_config`.
+
+    Returns
+    -------
+    zenoh.Session
+        Close it with ``session.close()`` (or use it as a context manager).
+
+    Raises
+    ------
+    PeerError
+        An endpoint is malformed, cannot be bound, or no ``connect`` endpoint
+        answered within ``connect_timeout_s``.
+    """
+    listen, connect = tuple(listen), tuple(connect)
+    config = session_config(listen=listen, connect=connect, lease_ms=lease_ms,
+                            connect_timeout_s=connect_timeout_s)
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError as exc:
+        raise PeerError(f"cannot open a Zenoh session: {exc}",
+                        where=f"listen={list(listen) or [DEFAULT_LISTEN]} connect={list(connect)}",
+                        fix="check the endpoints (e.g. tcp/127.0.0.1:7447) and that the peer "
+                            "or router you connect to is running") from None
+
+
+def listening_endpoints(session: zenoh.Session, *, timeout_s: float = 2.0) -> tuple[str, ...]:
+    """Return the endpoints a session actually listens on (with the OS-chosen ports).
+
+    Parameters
+    ----------
+    session : zenoh.Session
+        A session opened by `open_session` (admin space on).
+    timeout_s : float
+        How long to wait for the admin space's answer, s.
+
+    Returns
+    -------
+    tuple of str
+        E.g. ``("tcp/127.0.0.1:36061",)``: what another process passes as ``connect``.
+    """
+    zid = str(session.zid())
+    for reply in session.get(f"@/{zid}/peer", timeout=timeout_s):
+        if reply.ok is not None:
+            return tuple(json.loads(reply.ok.payload.to_bytes())["locators"])
+    raise PeerError("the Zenoh admin space did not report the session's locators",
+                    where=f"session {zid}", fix="open the session with cosim.transport.open_session")
+
+
+def declare_sample_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
+    """Declare a publisher with the QoS of a step-loop signal.
+
+    Parameters
+    ----------
+    session : zenoh.Session
+        The session.
+    key : str
+        Its key, from `sample_key` or `control_key`.
+
+    Returns
+    -------
+    zenoh.Publisher
+        Express (sent at once, not batched), reliable, blocking on congestion
+        (a sample is never dropped by the transport; loss is the link model's).
+    """
+    return session.declare_publisher(key, express=True,
+                                     congestion_control=zenoh.CongestionControl.BLOCK,
+                                     reliability=zenoh.Reliability.RELIABLE,
+                                     priority=zenoh.Priority.REAL_TIME)
+
+
+def wait_for_subscriber(publisher: zenoh.Publisher, *, timeout_s: float) -> bool:
+    """Wait until some subscriber matches a publisher.
+
+    Parameters
+    ----------
+    publisher : zenoh.Publisher
+        The publisher.
+    timeout_s : float
+        The longest wait, s.
+
+    Returns
+    -------
+    bool
+        True if a subscriber matched within the timeout.
+    """
+    matched = threading.Event()
+    listener = publisher.declare_matching_listener(
+        lambda status: matched.set() if status.matching else None)
+    try:
+        return publisher.matching_status.matching or matched.wait(timeout_s)
+    finally:
+        listener.undeclare()
+
+
+# ------------------------------------------------------------------------------- keys
+
+def check_name(name: str, *, what: str) -> str:
+    """Return ``name`` if it can be one chunk of a cosim key, else raise ValueError.
+
+    Parameters
+    ----------
+    name : str
+        A run id, node name or port name.
+    what : str
+        What it names, for the message ("run", "node", "port").
+
+    Returns
+    -------
+    str
+        The name, unchanged: letters, digits, ``_``, ``.``, ``-``; not
+        starting with ``.``/``-``; so no ``/``, wildcard or ``@``.
+    """
+    if not isinstance(name, str) or not _NAME.fullmatch(name):
+        raise ValueError(f"{what}: {name!r} cannot be part of a Zenoh key; use letters, digits, "
+                         f"'_', '.' and '-' (not first), e.g. 'master_1'")
+    return name
+
+
+def sample_key(run: str, node: str, port: str) -> str:
+    """Return the key of a node's port: ``cosim/<run>/<node>/<port>``."""
+    return "/".join((KEY_ROOT, check_name(run, what="run"), check_name(node, what="node"),
+                     check_name(port, what="port")))
+
+
+def sample_pattern(run: str, *, node: str | None = None) -> str:
+    """Return the key expression of every port of ``node`` (or of every node) of a run."""
+    node_chunk = "*" if node is None else check_name(node, what="node")
+    return f"{KEY_ROOT}/{check_name(run, what='run')}/{node_chunk}/*"
+
+
+def control_key(run: str, node: str) -> str:
+    """Return the key a node sends control messages on: ``cosim/<run>/@control/<node>``.
+
+    ``@control`` is a verbatim chunk: ``cosim/<run>/**`` does not match it,
+    so sample subscribers never see control traffic.
+    """
+    return f"{KEY_ROOT}/{check_name(run, what='run')}/@control/{check_name(node, what='node')}"
+
+
+def alive_key(run: str, node: str) -> str:
+    """Return a node's liveliness token key: ``cosim/<run>/@alive/<node>``."""
+    return f"{KEY_ROOT}/{check_name(run, what='run')}/@alive/{check_name(node, what='node')}"
+
+
+def alive_pattern(run: str) -> str:
+    """Return the key expression matching every liveliness token of a run."""
+    return f"{KEY_ROOT}/{check_name(run, what='run')}/@alive/*"
+
+
+# ------------------------------------------------------------------------------ codec
+#
+# Every message: header <2sBB = magic b"cz", codec version, message type; then the
+# run id as u8 length + UTF-8; then the body of its type. Little-endian throughout.
+
+_MAGIC = b"cz"
+_VERSION = 1
+_HEADER = struct.Struct("<2sBB")
+_TYPE_SAMPLE = 1
+_TYPE_CONTROL = 2
+_SAMPLE_BODY = struct.Struct("<qqqqBI")    # k, t_ns, seq, wall_ns, flags, n
+_CONTROL_BODY = struct.Struct("<Bqq")      # kind, k, t_ns
+_FLAG_DROPPED = 1
+
+
+def _encode_run(run: str) -> bytes:
+    raw = run.encode()
+    if len(raw) > 255:
+        raise ValueError(f"run: id of {len(raw)} bytes; keep it under 256")
+    return bytes((len(raw),)) + raw
+
+
+def _decode_header(data: bytes, expected_type: int) -> tuple[str, int]:
+    """Return (run id, offset of the body); raise PeerError if malformed."""
+    if len(data) < _HEADER.size + 1:
+        raise _malformed(data, "too short")
+    magic, version, mtype = _HEADER.unpack_from(data, 0)
+    if magic != _MAGIC or version != _VERSION:
+        raise _malformed(data, f"magic {magic!r} version {version}, expected {_MAGIC!r} "
+                               f"version {_VERSION}")
+    if mtype != expected_type:
+        raise _malformed(data, f"message type {mtype}, expected {expected_type}")
+    n = data[_HEADER.size]
+    start = _HEADER.size + 1
+    return bytes(data[start:start + n]).decode(), start + n
+
+
+def _malformed(data: bytes, why: str) -> PeerError:
+    return PeerError(f"malformed cosim message ({why}, {len(data)} bytes)",
+                     fix="run the same cosim version on every host of the run")
+
+
+def _message_type(data: bytes) -> int:
+    if len(data) < _HEADER.size:
+        raise _malformed(data, "too short")
+    return _HEADER.unpack_from(data, 0)[2]
+
+
+@dataclass(frozen=True)
+class SampleMsg:
+    """A port's sample on the wire.
+
+    Attributes
+    ----------
+    run : str
+        Run id.
+    k : int
+        Step at which it was sent.
+    t_ns : int
+        Simulation send time, ns (``k * h_ns``).
+    seq : int
+        The link's sequence number.
+    wall_ns : int
+        Sender's wall clock at send (``time.time_ns()``), ns; realtime
+        compensation uses it; 0 if not set.
+    dropped : bool
+        A null message: the link lost this sample, only the clock advances.
+    value : numpy.ndarray, shape (n,)
+        The payload, float64 (read-only view onto the received bytes).
+    """
+
+    run: str
+    k: int
+    t_ns: int
+    seq: int
+    wall_ns: int
+    dropped: bool
+    value: np.ndarray
+
+
+def encode_sample(run: str, *, k: int, t_ns: int, seq: int, value: np.ndarray,
+                  wall_ns: int = 0, dropped: bool = False) -> bytes:
+    """Encode a sample message (see `SampleMsg` for the fields).
+
+    Returns
+    -------
+    bytes
+        Header, run id, ``<qqqqBI`` body, then ``n`` float64 values.
+    """
+    payload = np.ascontiguousarray(value, dtype="<f8").reshape(-1)
+    return b"".join((_HEADER.pack(_MAGIC, _VERSION, _TYPE_SAMPLE), _encode_run(run),
+                     _SAMPLE_BODY.pack(k, t_ns, seq, wall_ns,
+                                       _FLAG_DROPPED if dropped else 0, payload.size),
+                     payload.tobytes()))
+
+
+def decode_sample(data: bytes, *, run: str) -> SampleMsg | None:
+    """Decode a sample message; None if it belongs to another run.
+
+    Parameters
+    ----------
+    data : bytes
+        What `encode_sample` produced.
+    run : str
+        The receiver's run id.
+
+    Returns
+    -------
+    SampleMsg or None
+
+    Raises
+    ------
+    PeerError
+        The bytes are not a cosim sample message of this codec version.
+    """
+    msg_run, offset = _decode_header(data, _TYPE_SAMPLE)
+    if msg_run != run:
+        return None
+    k, t_ns, seq, wall_ns, flags, n = _SAMPLE_BODY.unpack_from(data, offset)
+    offset += _SAMPLE_BODY.size
+    if len(data) != offset + 8 * n:
+        raise _malformed(data, f"{n} values announced, {len(data) - offset} payload bytes")
+    value = np.frombuffer(data, dtype="<f8", count=n, offset=offset)
+    return SampleMsg(msg_run, k, t_ns, seq, wall_ns, bool(flags & _FLAG_DROPPED), value)
+
+
+class ControlKind(enum.IntEnum):
+    """What a control message says."""
+
+    READY = 1       #: a node is up, wired and waiting for START
+    START = 2       #: the orchestrator starts the run (k = first step)
+    STEP_DONE = 3   #: a node finished step k
+    STOP = 4        #: stop at step k (text: why)
+    ERROR = 5       #: a node failed (text: the error's message)
+
+
+@dataclass(frozen=True)
+class ControlMsg:
+    """A control message: start/stop/ready/step-done/error of one node.
+
+    Attributes
+    ----------
+    run : str
+        Run id.
+    kind : ControlKind
+        What it says.
+    node : str
+        The node that sends it.
+    k : int
+        The step it refers to.
+    t_ns : int
+        Simulation time of that step, ns.
+    text : str
+        Free text (a STOP reason, an ERROR message), may be empty.
+    """
+
+    run: str
+    kind: ControlKind
+    node: str
+    k: int = 0
+    t_ns: int = 0
+    text: str = ""
+
+
+def encode_control(msg: ControlMsg) -> bytes:
+    """Encode a control message.
+
+    Returns
+    -------
+    bytes
+        Header, run id, ``<Bqq`` (kind, k, t_ns), node (u8 length + UTF-8),
+        text (u16 length + UTF-8).
+    """
+    node = msg.node.encode()
+    text = msg.text.encode()[:65535]
+    return b"".join((_HEADER.pack(_MAGIC, _VERSION, _TYPE_CONTROL), _encode_run(msg.run),
+                     _CONTROL_BODY.pack(int(msg.kind), msg.k, msg.t_ns),
+                     bytes((len(node),)), node, struct.pack("<H", len(text)), text))
+
+
+def decode_control(data: bytes, *, run: str) -> ControlMsg | None:
+    """Decode a control message; None if it belongs to another run.
+
+    Raises
+    ------
+    PeerError
+        The bytes are not a cosim control message of this codec version.
+    """
+    msg_run, offset = _decode_header(data, _TYPE_CONTROL)
+    if msg_run != run:
+        return None
+    try:
+        kind, k, t_ns = _CONTROL_BODY.unpack_from(data, offset)
+        offset += _CONTROL_BODY.size
+        n = data[offset]
+        node = bytes(data[offset + 1:offset + 1 + n]).decode()
+        offset += 1 + n
+        (m,) = struct.unpack_from("<H", data, offset)
+        text = bytes(data[offset + 2:offset + 2 + m]).decode()
+        return ControlMsg(msg_run, ControlKind(kind), node, k, t_ns, text)
+    except (struct.error, IndexError, ValueError) as exc:
+        raise _malformed(data, str(exc)) from None
+
+
+def decode(data: bytes, *, run: str) -> SampleMsg | ControlMsg | None:
+    """Decode a sample or control message, whichever it is; None for another run."""
+    mtype = _message_type(data)
+    if mtype == _TYPE_SAMPLE:
+        return decode_sample(data, run=run)
+    return decode_control(data, run=run)
+
+
+# ------------------------------------------------------------------------ subscribing
+
+def subscribe_samples(session: zenoh.Session, key: str, *, run: str,
+                      on_sample: Callable[[str, SampleMsg], None]) -> zenoh.Subscriber:
+    """Subscribe to sample messages of one run.
+
+    Parameters
+    ----------
+    session : zenoh.Session
+        The session.
+    key : str
+        A key or key expression (e.g. ``sample_key(run, node, "*")``).
+    run : str
+        Only this run's messages reach ``on_sample``; others are ignored.
+    on_sample : callable (key: str, msg: SampleMsg) -> None
+        Called on Zenoh's thread for every message (keep it short; hand the
+        message to the step loop, e.g. through a queue).
+
+    Returns
+    -------
+    zenoh.Subscriber
+        Undeclare it (or close the session) to stop.
+
+    Notes
+    -----
+    A callback rather than a blocking ``recv()``: on loopback a Python
+    callback answers in about 60 µs, a ``recv()`` loop in about 300 µs.
+    """
+    def callback(sample: zenoh.Sample) -> None:
+        msg = decode_sample(sample.payload.to_bytes(), run=run)
+        if msg is not None:
+            on_sample(str(sample.key_expr), msg)
+
+    return session.declare_subscriber(key, callback)
+
+
+def subscribe_control(session: zenoh.Session, run: str, *,
+                      on_control: Callable[[ControlMsg], None]) -> zenoh.Subscriber:
+    """Subscribe to every control message of one run (others are ignored).
+
+    Parameters
+    ----------
+    session : zenoh.Session
+        The session.
+    run : str
+        The run id.
+    on_control : callable (msg: ControlMsg) -> None
+        Called on Zenoh's thread for every message.
+
+    Returns
+    -------
+    zenoh.Subscriber
+    """
+    def callback(sample: zenoh.Sample) -> None:
+        msg = decode_control(sample.payload.to_bytes(), run=run)
+        if msg is not None:
+            on_control(msg)
+
+    return session.declare_subscriber(f"{KEY_ROOT}/{check_name(run, what='run')}/@control/*",
+                                      callback)
+
+
+# ------------------------------------------------------------------------- liveliness
+
+def declare_alive(session: zenoh.Session, *, run: str, node: str) -> zenoh.LivelinessToken:
+    """Declare a node's liveliness token ``cosim/<run>/@alive/<node>``.
+
+    Returns
+    -------
+    zenoh.LivelinessToken
+        Alive as long as it is not undeclared and the session lives; peers
+        see it vanish when the process dies or its lease expires.
+    """
+    return session.liveliness().declare_token(alive_key(run, node))
+
+
+class AliveWatcher:
+    """Track which nodes of a run are alive and report their disappearance.
+
+    Parameters
+    ----------
+    session : zenoh.Session
+        The session.
+    run : str
+        The run id.
+    on_lost : callable (node: str) -> None, optional
+        Called on Zenoh's thread when a node's token vanishes.
+
+    Notes
+    -----
+    A killed process's token vanishes as soon as its TCP connection closes;
+    a hung process's after the lease (`DEFAULT_LEASE_MS`).
+    """
+
+    def __init__(self, session: zenoh.Session, *, run: str,
+                 on_lost: Callable[[str], None] | None = None) -> None:
+        self._prefix = alive_pattern(run)[:-1]
+        self._on_lost = on_lost
+        self._cond = threading.Condition()
+        self._alive: set[str] = set()
+        #: node -> time.monotonic_ns() when its token vanished.
+        self.lost: dict[str, int] = {}
+        self._sub = session.liveliness().declare_subscriber(alive_pattern(run), self._event,
+                                                            history=True)
+
+    def _event(self, sample: zenoh.Sample) -> None:
+        node = str(sample.key_expr)[len(self._prefix):]
+        gone = sample.kind == zenoh.SampleKind.DELETE
+        with self._cond:
+            if gone:
+                self._alive.discard(node)
+                self.lost[node] = time.monotonic_ns()
+            else:
+                self._alive.add(node)
+                self.lost.pop(node, None)
+            self._cond.notify_all()
+        if gone and self._on_lost is not None:
+            self._on_lost(node)
+
+    @property
+    def alive(self) -> frozenset[str]:
+        """The nodes whose token is present now."""
+        with self._cond:
+            return frozenset(self._alive)
+
+    def wait_alive(self, nodes: Iterable[str], *, timeout_s: float) -> bool:
+        """Wait until all ``nodes`` are alive; True if they are within ``timeout_s``."""
+        wanted = set(nodes)
+        with self._cond:
+            return self._cond.wait_for(lambda: wanted <= self._alive, timeout_s)
+
+    def wait_lost(self, node: str, *, timeout_s: float) -> bool:
+        """Wait until ``node`` has vanished; True if it did within ``timeout_s``."""
+        with self._cond:
+            return self._cond.wait_for(lambda: node in self.lost, timeout_s)
+
+    def close(self) -> None:
+        """Stop watching."""
+        self._sub.undeclare()
+
+    def __enter__(self) -> AliveWatcher:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
