@@ -1,0 +1,49 @@
+"""Tests of controllers.human: the human arm impedance holding the master."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers.human import HumanArm
+
+
+def test_defaults_by_hand():
+    arm = HumanArm()
+    arm.reset({"center": 0.05}, dt=1e-3)
+    out = arm.step(0.3, {"x_m": 0.02, "v_m": 0.5})
+    # F_h = 200 (0.05 - 0.02) - 8 * 0.5 = 6 - 4 = 2 N
+    assert isinstance(out["F"], float)
+    assert out["F"] == pytest.approx(2.0, abs=1e-12)
+    assert out["x_i"] == pytest.approx(0.05, abs=1e-15)
+
+
+def test_sine_intent_per_axis():
+    arm = HumanArm()
+    arm.reset(
+        {"n": 2, "K_h": 100.0, "D_h": 0.0, "center": [0.0, 1.0], "amplitude": [0.1, 0.2],
+         "frequency": [1.0, 0.5], "phase": [0.0, np.pi / 2]},
+        dt=1e-3,
+    )
+    assert [(p.name, p.size, p.unit) for p in arm.outputs] == [("F", 2, "N"), ("x_i", 2, "m")]
+    out = arm.step(0.25, {"x_m": np.zeros(2), "v_m": np.zeros(2)})
+    # axis 1: 0.1 sin(2 pi 0.25) = 0.1; axis 2: 1 + 0.2 sin(pi 0.25 + pi / 2) = 1 + 0.2 cos(pi / 4)
+    x_i = np.array([0.1, 1.0 + 0.2 * np.cos(np.pi / 4)])
+    np.testing.assert_allclose(out["x_i"], x_i, atol=1e-15)
+    np.testing.assert_allclose(out["F"], 100.0 * x_i, atol=1e-12)
+
+
+def test_waypoints_interpolate_linearly_and_hold_at_the_ends():
+    arm = HumanArm()
+    arm.reset({"waypoints": [[0.0, 0.0], [1.0, 0.1], [3.0, -0.1]], "amplitude": 5.0, "frequency": 1.0}, dt=1e-3)
+    intents = [arm.step(t, {"x_m": 0.0, "v_m": 0.0})["x_i"] for t in (-1.0, 0.5, 2.0, 2.5, 9.0)]
+    np.testing.assert_allclose(intents, [0.0, 0.05, 0.0, -0.05, -0.1], atol=1e-15)  # sine ignored
+
+
+def test_bad_waypoints_are_named():
+    with pytest.raises(ValueError, match="strictly increasing"):
+        HumanArm().reset({"waypoints": [[0.0, 0.0], [0.0, 1.0]]}, dt=1e-3)
+    with pytest.raises(ValueError, match=r"expected rows \[t, x_1 .. x_n\] with n = 2"):
+        HumanArm().reset({"n": 2, "waypoints": [[0.0, 0.0]]}, dt=1e-3)
+    with pytest.raises(ValueError, match="amplitude has 3 values"):
+        HumanArm().reset({"n": 2, "amplitude": [1.0, 2.0, 3.0]}, dt=1e-3)
