@@ -1,0 +1,683 @@
+"""Active Observer (AOB-1) force control per Cartesian axis (seeds 000 and 001).
+
+Index: `force_axis_model`, `position_axis_model`, `deadtime_discretization`,
+`reference_poles`, `state_feedback_gain`, `augment`, `steady_kalman_gain`,
+`riccati_step`, `adapt_feedback_gain`, `AxisDesign`, `design_axis`,
+`StiffnessRLS`, `AOB`.
+
+Each axis is the unit mass of `controllers.feedback_linearization` with a
+velocity feedback K2; in contact with a spring Ks the force y obeys
+``y'' + K2 y' = Ks u(t - Td)`` (seed 000 eq. 14, seed 001 eq. 15). The
+deadtime Td = (d-1) h + tau' adds d delayed-input states (seed 000 eq. 18-27).
+An AOB-1 Kalman filter estimates those states and the active state p, an
+equivalent input disturbance (eq. 28-38), and the command is
+``u = r - [L_r 1] [x_r_hat; p_hat]`` with ``r = L_r1 f_d`` (eq. 30, Fig. 2);
+L_r places a critically damped pair with time constant tau and the deadtime
+poles at z = 0 (eq. 39-43). With ``mode: position`` the same class runs seed
+001's null-space position loop on the plant 1/s^2 (eq. 44-46).
+
+The design functions return arrays for one axis; `AOB` stacks axes along a
+leading dimension and steps them all with array operations.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import control
+import numpy as np
+from scipy.linalg import expm
+
+from cosim.controller import Controller, Param, Port
+
+
+def force_axis_model(Ks: float, K2: float) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous force model of one axis: states (y, y'), input u.
+
+    Parameters
+    ----------
+    Ks : float
+        System stiffness used in the design, Ks,n (N/m), > 0.
+    K2 : float
+        Velocity feedback of the unit-mass axis (1/s), >= 0.
+
+    Returns
+    -------
+    A : ndarray, shape (2, 2)
+    B : ndarray, shape (2, 1)
+        ``x' = A x + B u(t - Td)`` with x = (force N, force rate N/s) and u
+        the commanded acceleration (m/s^2).
+
+    Notes
+    -----
+    Implements eq. (15) of seed 000 (eq. (16) of seed 001).
+    """
+    if not Ks > 0:
+        raise ValueError(f"Ks must be > 0 N/m, found {Ks}")
+    if not K2 >= 0:
+        raise ValueError(f"K2 must be >= 0 1/s, found {K2}")
+    return np.array([[0.0, 1.0], [0.0, -float(K2)]]), np.array([[0.0], [float(Ks)]])
+
+
+def position_axis_model() -> tuple[np.ndarray, np.ndarray]:
+    """Continuous model of one null-space position axis, the plant 1/s^2.
+
+    Returns
+    -------
+    A : ndarray, shape (2, 2)
+    B : ndarray, shape (2, 1)
+        States (x m, x' m/s), input f_star (m/s^2).
+
+    Notes
+    -----
+    Implements eq. (46) of seed 001; it is `force_axis_model` with Ks = 1
+    and K2 = 0.
+    """
+    return force_axis_model(1.0, 0.0)
+
+
+def deadtime_discretization(
+    A: np.ndarray, B: np.ndarray, *, h: float, Td: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Discretise ``x' = A x + B u(t - Td)`` with the delayed inputs as states.
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+    B : ndarray, shape (n, 1)
+        Continuous model.
+    h : float
+        Sampling time (s), > 0.
+    Td : float
+        Deadtime (s), > 0; Td = (d-1) h + tau' with 0 < tau' <= h.
+
+    Returns
+    -------
+    Phi_r : ndarray, shape (n + d, n + d)
+    Gamma_r : ndarray, shape (n + d,)
+    C_r : ndarray, shape (n + d,)
+        ``x_r,k = Phi_r x_r,k-1 + Gamma_r u_k-1``, ``y_k = C_r x_r,k`` with
+        ``x_r,k = [x_k, u_k-d, ..., u_k-1]``.
+
+    Notes
+    -----
+    Implements eq. (17)-(26) of seed 000 (eq. (18)-(27) of seed 001). phi(t)
+    and the integral of phi(s) B come from one matrix exponential of the
+    block matrix [[A, B], [0, 0]] t, so the result holds for K2 = 0 (the
+    closed form of eq. 27 divides by K2). For d = 1 the term Gamma_0 u_k-1
+    multiplies the current input and goes into Gamma_r.
+    """
+    A = np.atleast_2d(np.asarray(A, dtype=float))
+    B = np.asarray(B, dtype=float).reshape(A.shape[0], 1)
+    if not h > 0:
+        raise ValueError(f"h must be > 0 s, found {h}")
+    if not Td > 0:
+        raise ValueError(f"Td must be > 0 s (0 < tau' <= h, eq. 19), found {Td}")
+    n = A.shape[0]
+    d = max(1, math.ceil(Td / h - 1e-9))
+    tau_p = Td - (d - 1) * h
+
+    def phi_gamma(t: float) -> tuple[np.ndarray, np.ndarray]:
+        block = np.zeros((n + 1, n + 1))
+        block[:n, :n], block[:n, n:] = A * t, B * t
+        E = expm(block)
+        return E[:n, :n], E[:n, n]
+
+    Phi1, _ = phi_gamma(h)
+    phi_rest, Gamma0 = phi_gamma(h - tau_p)
+    _, int_tau = phi_gamma(tau_p)
+    Gamma1 = phi_rest @ int_tau
+    m = n + d
+    Phi_r = np.zeros((m, m))
+    Gamma_r = np.zeros(m)
+    Phi_r[:n, :n] = Phi1
+    Phi_r[:n, n] = Gamma1
+    if d >= 2:
+        Phi_r[:n, n + 1] = Gamma0
+        for i in range(d - 1):
+            Phi_r[n + i, n + i + 1] = 1.0
+    else:
+        Gamma_r[:n] = Gamma0
+    Gamma_r[-1] = 1.0
+    C_r = np.zeros(m)
+    C_r[0] = 1.0
+    return Phi_r, Gamma_r, C_r
+
+
+def reference_poles(*, tau: float, h: float, n_dead: int) -> np.ndarray:
+    """Closed-loop poles: a critically damped pair and n_dead poles at z = 0.
+
+    Parameters
+    ----------
+    tau : float
+        Closed-loop time constant (s), > 0.
+    h : float
+        Sampling time (s).
+    n_dead : int
+        Number of deadtime states (d).
+
+    Returns
+    -------
+    ndarray, shape (2 + n_dead,)
+        ``[exp(-h/tau), exp(-h/tau), 0, ..., 0]``.
+
+    Notes
+    -----
+    Implements eq. (41)-(43) of seed 000 for zeta = 1, omega_n = 1/tau: the
+    characteristic polynomial z^2 + a1 z + a2 with a1 = -2 exp(-h/tau),
+    a2 = exp(-2 h/tau), times z^d.
+    """
+    if not tau > 0:
+        raise ValueError(f"tau must be > 0 s, found {tau}")
+    z = math.exp(-h / tau)
+    return np.concatenate([[z, z], np.zeros(n_dead)])
+
+
+def state_feedback_gain(Phi_r: np.ndarray, Gamma_r: np.ndarray, poles: np.ndarray) -> np.ndarray:
+    """State feedback L_r by Ackermann's formula.
+
+    Parameters
+    ----------
+    Phi_r : ndarray, shape (m, m)
+    Gamma_r : ndarray, shape (m,)
+        Discrete model of `deadtime_discretization`.
+    poles : ndarray, shape (m,)
+        Desired eigenvalues of Phi_r - Gamma_r L_r.
+
+    Returns
+    -------
+    ndarray, shape (m,)
+        L_r.
+
+    Notes
+    -----
+    Implements eq. (39)-(40) of seed 000 with `control.acker`.
+    """
+    Gamma_col = np.asarray(Gamma_r, dtype=float).reshape(-1, 1)
+    W = control.ctrb(Phi_r, Gamma_col)
+    if np.linalg.matrix_rank(W) < Phi_r.shape[0]:
+        raise ValueError("the deadtime model (Phi_r, Gamma_r) is not reachable: check Ks > 0 and Td")
+    return np.asarray(control.acker(Phi_r, Gamma_col, poles), dtype=float).ravel()
+
+
+def augment(
+    Phi_r: np.ndarray, Gamma_r: np.ndarray, C_r: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The AOB-1 model: x_r plus the active state p entering at the input.
+
+    Parameters
+    ----------
+    Phi_r, Gamma_r, C_r : ndarray
+        Shapes (m, m), (m,), (m,).
+
+    Returns
+    -------
+    Phi_n : ndarray, shape (m + 1, m + 1)
+        ``[[Phi_r, Gamma_r], [0, 1]]``.
+    Gamma_n : ndarray, shape (m + 1,)
+        ``[Gamma_r; 0]``.
+    C_a : ndarray, shape (m + 1,)
+        ``[C_r, 0]``.
+
+    Notes
+    -----
+    Implements eq. (28), (33) and (37) of seed 000 (eq. (29), (34), (38) of
+    seed 001).
+    """
+    m = Phi_r.shape[0]
+    Phi_n = np.zeros((m + 1, m + 1))
+    Phi_n[:m, :m], Phi_n[:m, m], Phi_n[m, m] = Phi_r, Gamma_r, 1.0
+    return Phi_n, np.append(Gamma_r, 0.0), np.append(C_r, 0.0)
+
+
+def steady_kalman_gain(
+    Phi_n: np.ndarray, C_a: np.ndarray, Q: np.ndarray, R: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Steady-state AOB filter gain K (eq. 34) and a-priori covariance P1.
+
+    Parameters
+    ----------
+    Phi_n : ndarray, shape (m, m)
+        Augmented open-loop matrix (eq. 37).
+    C_a : ndarray, shape (m,)
+        Output row (eq. 33).
+    Q : ndarray, shape (m, m)
+        System noise matrix Q_k (eq. 38).
+    R : float
+        Measurement noise R_k.
+
+    Returns
+    -------
+    K : ndarray, shape (m,)
+        Filter gain ``P1 C^T (C P1 C^T + R)^-1`` of eq. (34).
+    P1 : ndarray, shape (m, m)
+        A-priori covariance, the fixed point of eq. (35)-(36).
+
+    Notes
+    -----
+    Implements the steady state of eq. (34)-(36) of seed 000 with
+    `control.dlqe`. python-control's dlqe returns the *predictor* gain
+    ``L = Phi_n P1 C^T (C P1 C^T + R)^-1`` of the one-step estimator
+    x_e[n+1] = A x_e[n] + L (y[n] - C x_e[n]) and the a-priori P1; the AOB
+    update x_k = x_pred + K (y_k - C x_pred) needs the filter gain, computed
+    here from P1 (so L = Phi_n K, which the tests check).
+    """
+    m = Phi_n.shape[0]
+    C = np.asarray(C_a, dtype=float).reshape(1, m)
+    _, P1, _ = control.dlqe(Phi_n, np.eye(m), C, Q, np.array([[float(R)]]))
+    P1 = np.asarray(P1)
+    K = (P1 @ C.T).ravel() / ((C @ P1 @ C.T).item() + float(R))
+    return K, P1
+
+
+def riccati_step(
+    P: np.ndarray, Phi_n: np.ndarray, C_a: np.ndarray, Q: np.ndarray, R: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """One step of the AOB Kalman recursion, for a stack of axes.
+
+    Parameters
+    ----------
+    P : ndarray, shape (..., m, m)
+        Mean square error P_k-1 (a posteriori).
+    Phi_n : ndarray, shape (..., m, m)
+        Augmented open-loop matrix.
+    C_a : ndarray, shape (m,)
+        Output row, shared by the axes.
+    Q : ndarray, shape (..., m, m)
+        System noise matrix.
+    R : ndarray, shape (...)
+        Measurement noise.
+
+    Returns
+    -------
+    K : ndarray, shape (..., m)
+        Kalman gain K_k.
+    P : ndarray, shape (..., m, m)
+        P_k.
+
+    Notes
+    -----
+    Implements eq. (34)-(36) of seed 000 (eq. (35)-(37) of seed 001) as the
+    paper writes them: P1 = Phi P Phi^T + Q, K = P1 C^T (C P1 C^T + R)^-1,
+    P = P1 - K C P1.
+    """
+    P1 = Phi_n @ P @ np.swapaxes(Phi_n, -1, -2) + Q
+    P1C = P1 @ C_a
+    K = P1C / (P1C @ C_a + R)[..., None]
+    P_new = P1 - K[..., :, None] * (C_a @ P1)[..., None, :]
+    return K, P_new
+
+
+def adapt_feedback_gain(L_r: np.ndarray, *, Ks: np.ndarray, Ks_new: np.ndarray, n_core: int = 2) -> np.ndarray:
+    """L_r for a new stiffness without re-running Ackermann.
+
+    Parameters
+    ----------
+    L_r : ndarray, shape (..., m)
+        Gain designed (or last adapted) for stiffness Ks.
+    Ks, Ks_new : ndarray, shape (...)
+        Old and new stiffness (N/m).
+    n_core : int
+        Number of core (non-deadtime) states.
+
+    Returns
+    -------
+    ndarray, shape (..., m)
+        The core gains times Ks / Ks_new; the deadtime gains unchanged.
+
+    Notes
+    -----
+    Implements eq. (64)-(65) of seed 000. A stiffness change scales Gamma_0
+    and Gamma_1 by Ks_new / Ks (eq. 61); in the coordinates x / (Ks_new/Ks)
+    the model is the old one, so the closed-loop poles stay where they were.
+    """
+    ratio = np.asarray(Ks, dtype=float) / np.asarray(Ks_new, dtype=float)
+    out = np.array(L_r, dtype=float)
+    out[..., :n_core] *= np.asarray(ratio)[..., None]
+    return out
+
+
+@dataclass(frozen=True)
+class AxisDesign:
+    """The design of one AOB axis (arrays are for one axis).
+
+    Attributes: Phi_r (m, m), Gamma_r (m,), C_r (m,), L_r (m,), Phi_n,
+    Gamma_n, C_a, Q (m+1 sized), R, K (steady filter gain, m+1), P1
+    (steady a-priori covariance), n_core (2), d (deadtime states).
+    """
+
+    Phi_r: np.ndarray
+    Gamma_r: np.ndarray
+    C_r: np.ndarray
+    L_r: np.ndarray
+    Phi_n: np.ndarray
+    Gamma_n: np.ndarray
+    C_a: np.ndarray
+    Q: np.ndarray
+    R: float
+    K: np.ndarray
+    P1: np.ndarray
+    n_core: int
+    d: int
+
+
+def aob_noise_matrix(*, Q11: float, Qii: float, Qp: float, n: int) -> np.ndarray:
+    """Diagonal Q_k: Q11 for the first state, Qii for the others, Qp for p.
+
+    Parameters
+    ----------
+    Q11, Qii, Qp : float
+        Variances (units of the state squared), >= 0.
+    n : int
+        Size of the augmented state (m + 1).
+
+    Returns
+    -------
+    ndarray, shape (n, n)
+
+    Notes
+    -----
+    Implements eq. (38) and (59) of seed 000 (eq. (39) and Table I of seed 001).
+    """
+    q = np.full(n, float(Qii))
+    q[0], q[-1] = float(Q11), float(Qp)
+    if np.any(q < 0):
+        raise ValueError(f"Q entries must be >= 0, found Q11={Q11}, Qii={Qii}, Qp={Qp}")
+    return np.diag(q)
+
+
+def design_axis(
+    *, Ks: float, K2: float, tau: float, h: float, Td: float, Q11: float, Qii: float, Qp: float, R: float
+) -> AxisDesign:
+    """Design one AOB axis: discretise, place poles, solve the Kalman gain.
+
+    Parameters
+    ----------
+    Ks : float
+        Design stiffness Ks,n (N/m); 1 for the position design.
+    K2 : float
+        Velocity feedback (1/s); 0 for the position design.
+    tau : float
+        Closed-loop time constant (s).
+    h : float
+        Sampling time (s).
+    Td : float
+        Deadtime (s).
+    Q11, Qii, Qp : float
+        Diagonal of the system noise matrix (eq. 38).
+    R : float
+        Measurement noise (eq. 34), > 0.
+
+    Returns
+    -------
+    AxisDesign
+
+    Notes
+    -----
+    Implements eq. (17)-(43) of seed 000: `deadtime_discretization`,
+    `state_feedback_gain` for `reference_poles`, `augment`,
+    `steady_kalman_gain`.
+    """
+    if not R > 0:
+        raise ValueError(f"R must be > 0, found {R}")
+    A, B = force_axis_model(Ks, K2)
+    Phi_r, Gamma_r, C_r = deadtime_discretization(A, B, h=h, Td=Td)
+    d = Phi_r.shape[0] - 2
+    L_r = state_feedback_gain(Phi_r, Gamma_r, reference_poles(tau=tau, h=h, n_dead=d))
+    Phi_n, Gamma_n, C_a = augment(Phi_r, Gamma_r, C_r)
+    Q = aob_noise_matrix(Q11=Q11, Qii=Qii, Qp=Qp, n=Phi_n.shape[0])
+    K, P1 = steady_kalman_gain(Phi_n, C_a, Q, R)
+    return AxisDesign(Phi_r, Gamma_r, C_r, L_r, Phi_n, Gamma_n, C_a, Q, float(R), K, P1, 2, d)
+
+
+class StiffnessRLS:
+    """Recursive least squares estimate of a spring, f = Ks x + c, per axis.
+
+    Parameters
+    ----------
+    n : int
+        Number of axes.
+    forgetting : float
+        Forgetting factor lambda in (0, 1].
+    P0 : tuple of float
+        Initial covariance diagonal for (Ks (N/m)^2, c N^2).
+    P_max : float
+        Bound on the trace of the covariance (keeps it from winding up when
+        the position stops changing).
+    Ks0 : float or ndarray
+        Initial stiffness estimate (N/m).
+
+    Notes
+    -----
+    Not an equation of the seeds: seed 000 Section 8.3 asks for an on-line
+    stiffness estimate from force and position data ([6] of that paper) and
+    leaves the method open. This is standard RLS with exponential forgetting
+    on the regressor (x, 1); c = -Ks x_wall absorbs the unknown contact
+    position. Only samples flagged as in contact update the estimate.
+    """
+
+    def __init__(
+        self, n: int, *, forgetting: float = 0.995, P0: tuple[float, float] = (1e10, 1e6),
+        P_max: float = 1e12, Ks0: float | np.ndarray = 0.0,
+    ) -> None:
+        if not 0 < forgetting <= 1:
+            raise ValueError(f"forgetting must be in (0, 1], found {forgetting}")
+        self.forgetting, self.P_max = float(forgetting), float(P_max)
+        self.theta = np.zeros((n, 2))
+        self.theta[:, 0] = Ks0
+        self.P = np.zeros((n, 2, 2))
+        self.P[:, 0, 0], self.P[:, 1, 1] = P0
+        self._phi = np.ones((n, 2))
+
+    @property
+    def Ks(self) -> np.ndarray:
+        """Current stiffness estimates (N/m), shape (n,)."""
+        return self.theta[:, 0]
+
+    def update(self, f: np.ndarray, x: np.ndarray, in_contact: np.ndarray) -> np.ndarray:
+        """Fold in one sample per axis; return the stiffness estimates (N/m).
+
+        Parameters
+        ----------
+        f : ndarray, shape (n,)
+            Measured force (N).
+        x : ndarray, shape (n,)
+            Measured position (m).
+        in_contact : ndarray of bool, shape (n,)
+            Axes whose sample is used.
+        """
+        phi = self._phi
+        phi[:, 0] = x
+        Pphi = np.einsum("aij,aj->ai", self.P, phi)
+        gain = Pphi / (self.forgetting + np.einsum("ai,ai->a", phi, Pphi))[:, None]
+        err = f - np.einsum("ai,ai->a", phi, self.theta)
+        use = np.asarray(in_contact, dtype=bool)
+        self.theta += np.where(use[:, None], gain * err[:, None], 0.0)
+        P_new = (self.P - gain[:, :, None] * Pphi[:, None, :]) / self.forgetting
+        trace = P_new[:, 0, 0] + P_new[:, 1, 1]
+        P_new *= np.minimum(1.0, self.P_max / trace)[:, None, None]
+        self.P = np.where(use[:, None, None], P_new, self.P)
+        return self.theta[:, 0]
+
+
+class AOB(Controller):
+    """AOB-1 force (or position) control of ``axes`` unit-mass Cartesian axes.
+
+    Ports (n = ``axes``; size-1 ports carry floats)
+    -----
+    mode ``force`` (seed 000, seed 001 task space):
+      inputs: f (N, n) measured contact force, positive when the axis pushes
+      into the environment; v (m/s, n) axis velocity, present if any K2 != 0;
+      x (m, n) axis position, present if ``adapt``; f_d (N, n) desired force,
+      present if ``f_d_input`` (else the parameter ``f_d``).
+      outputs: a (m/s^2, n) commanded acceleration f_star of the unit-mass
+      axis, ``u - K2 v`` (seed 001 eq. 40), to feed
+      `controllers.feedback_linearization.linearizing_force`; u (m/s^2, n)
+      the AOB command of eq. (30) alone, for a plant whose own inner loop
+      applies the damping K2 (eq. 14 exactly); f_hat (N, n)
+      the AOB force estimate (the F_e_hat of seed 001 eq. 40); p_hat (m/s^2,
+      n) the active state; Ks_hat (N/m, n) the stiffness in use.
+    mode ``position`` (seed 001 null space, plant 1/s^2, eq. 44-46):
+      inputs: x (m, n), x_d (m, n) if ``f_d_input`` (else parameter ``f_d`` is
+      the position set-point, m); v (m/s, n) if K2 != 0.
+      outputs: a (m/s^2, n), u (m/s^2, n), x_hat (m, n), p_hat (m/s^2, n).
+
+    Notes
+    -----
+    Implements eq. (28)-(43) and (64)-(65) of seed 000 and eq. (29)-(40) and
+    (44)-(46) of seed 001. Per step: prediction with the open-loop augmented
+    model and the applied command (equal to the closed-loop prediction of
+    eq. 31 when u is the AOB's own), correction with K_k from eq. (34)-(36)
+    (``kalman: online``) or its steady state (``kalman: steady``), command
+    ``u = L_r1 f_d - [L_r 1] x_hat``. The deadtime Td is not in the
+    controller: the scenario must put it between controller and plant (links
+    of Td/h steps on top of the zero-order hold). With ``adapt`` the
+    stiffness comes from `StiffnessRLS` on (f, x) in contact (|f| >
+    f_contact), clipped to [Ks, Ks_max]; the nominal Ks in free space. When
+    it moves by more than ``adapt_tol`` (relative), L_r is rescaled by eq.
+    (65) and Gamma_0, Gamma_1 in Phi_r by eq. (61); the controller never sees
+    the environment's true stiffness. With ``kalman: steady`` the gains K are
+    not re-solved on adaptation (use ``online`` for the paper's scheme).
+    """
+
+    parameters = (
+        Param("axes", 1, "", "number of Cartesian axes n"),
+        Param("mode", "force", "", "force (seed 000 plant Ks/(s(s+K2))) or position (seed 001 1/s^2)"),
+        Param("Ks", 100.0, "N/m", "design (nominal, free-space) stiffness Ks,n; scalar or per axis"),
+        Param("K2", None, "1/s", "velocity feedback of the unit-mass axis; scalar or per axis"),
+        Param("tau", None, "s", "closed-loop time constant; scalar or per axis"),
+        Param("Td", None, "s", "deadtime between command and measurement, beyond the zero-order hold"),
+        Param("Q11", None, "", "Q entry of the first state (force N^2 or position m^2)"),
+        Param("Qii", None, "", "Q entries of the other x_r states"),
+        Param("Qp", None, "", "Q entry of the active state p"),
+        Param("R", None, "", "measurement noise variance (N^2 or m^2)"),
+        Param("kalman", "online", "", "online (eq. 34-36 every step, P0 = Q) or steady"),
+        Param("f_d", 0.0, "N", "desired force (position mode: set-point, m); scalar or per axis"),
+        Param("f_d_input", False, "", "take the desired force from the input port f_d (x_d)"),
+        Param("adapt", False, "", "on-line stiffness estimation and adaptation (needs input x)"),
+        Param("forgetting", 0.995, "", "RLS forgetting factor"),
+        Param("f_contact", 0.5, "N", "force above which an axis counts as in contact"),
+        Param("Ks_max", 1e5, "N/m", "upper clip of the stiffness estimate"),
+        Param("adapt_tol", 0.05, "", "relative stiffness change that triggers an eq. 65 update"),
+    )
+
+    def reset(self, params: Mapping[str, Any], *, dt: float) -> None:
+        p = self.merged_params(params)
+        n = int(p["axes"])
+        if n < 1:
+            raise ValueError(f"axes must be >= 1, found {p['axes']}")
+        mode = p["mode"]
+        if mode not in ("force", "position"):
+            raise ValueError(f"mode must be 'force' or 'position', found {mode!r}")
+        if mode == "position":
+            if "Ks" in params:
+                raise ValueError("Ks has no meaning in position mode: the plant is 1/s^2 (seed 001 eq. 44)")
+            if p["adapt"]:
+                raise ValueError("adapt needs mode 'force': stiffness adaptation acts on the force loop")
+            p["Ks"] = 1.0
+        if p["kalman"] not in ("online", "steady"):
+            raise ValueError(f"kalman must be 'online' or 'steady', found {p['kalman']!r}")
+
+        def per_axis(name: str) -> np.ndarray:
+            value = np.asarray(p[name], dtype=float)
+            try:
+                return np.array(np.broadcast_to(value, (n,)), dtype=float)
+            except ValueError:
+                raise ValueError(f"{name} must be a scalar or a list of {n} values, found {p[name]!r}")
+
+        Ks, K2, tau = per_axis("Ks"), per_axis("K2"), per_axis("tau")
+        Q11, Qii, Qp, R = per_axis("Q11"), per_axis("Qii"), per_axis("Qp"), per_axis("R")
+        designs = [
+            design_axis(Ks=Ks[i], K2=K2[i], tau=tau[i], h=dt, Td=float(p["Td"]),
+                        Q11=Q11[i], Qii=Qii[i], Qp=Qp[i], R=R[i])
+            for i in range(n)
+        ]
+        self.designs = tuple(designs)
+        stack = lambda name: np.stack([getattr(d, name) for d in designs])  # noqa: E731
+        self.Phi_n, self.Gamma_n = stack("Phi_n"), stack("Gamma_n")
+        self.C_a = designs[0].C_a
+        self.Q, self.R = stack("Q"), R
+        self.L = np.concatenate([stack("L_r"), np.ones((n, 1))], axis=1)  # [L_r 1], eq. (30)
+        self.K = stack("K")
+        self.P = self.Q.copy()  # P0 = Q (seed 000 Section 8.1)
+        self.m = self.Phi_n.shape[1]
+        self.n_core = designs[0].n_core
+        self.x_hat = np.zeros((n, self.m))
+        self.u_prev = np.zeros(n)
+        self.K2 = K2
+        self.Ks_design = Ks.copy()
+        self.Ks_now = Ks.copy()
+        self.f_d = per_axis("f_d")
+        self.online = p["kalman"] == "online"
+        self.mode, self.n = mode, n
+        self.f_d_input, self.adapt = bool(p["f_d_input"]), bool(p["adapt"])
+        self.use_v = bool(np.any(K2 != 0))
+        self.f_contact, self.Ks_max = float(p["f_contact"]), float(p["Ks_max"])
+        self.adapt_tol = float(p["adapt_tol"])
+        self.rls = StiffnessRLS(n, forgetting=float(p["forgetting"]), Ks0=Ks) if self.adapt else None
+        self._pred = np.zeros((n, self.m))
+
+        y, yu = ("f", "N") if mode == "force" else ("x", "m")
+        ref = "f_d" if mode == "force" else "x_d"
+        inputs = [Port(y, n, yu)]
+        if self.use_v:
+            inputs.append(Port("v", n, "m/s"))
+        if self.adapt:
+            inputs.append(Port("x", n, "m"))
+        if self.f_d_input:
+            inputs.append(Port(ref, n, yu))
+        self.inputs = tuple(inputs)
+        self._y, self._ref = y, ref
+        self._hat = "f_hat" if mode == "force" else "x_hat"
+        outputs = [Port("a", n, "m/s^2"), Port("u", n, "m/s^2"), Port(self._hat, n, yu),
+                   Port("p_hat", n, "m/s^2")]
+        if mode == "force":
+            outputs.append(Port("Ks_hat", n, "N/m"))
+        self.outputs = tuple(outputs)
+
+    def _adapt_stiffness(self, f: np.ndarray, x: np.ndarray) -> None:
+        """Eq. (61) and (65) of seed 000 for axes whose stiffness estimate moved."""
+        contact = np.abs(f) > self.f_contact
+        est = self.rls.update(f, x, contact)
+        target = np.where(contact, np.clip(est, self.Ks_design, self.Ks_max), self.Ks_design)
+        moved = np.abs(target - self.Ks_now) > self.adapt_tol * self.Ks_now
+        if not np.any(moved):
+            return
+        Ks_new = np.where(moved, target, self.Ks_now)
+        self.L = adapt_feedback_gain(self.L, Ks=self.Ks_now, Ks_new=Ks_new, n_core=self.n_core)
+        nc = self.n_core
+        # Gamma_1 and Gamma_0 (columns nc, nc+1 of the core rows) scale with Ks (eq. 61)
+        # (for d = 1 column nc+1 is the p column, whose core rows hold Gamma_0, as does Gamma_n)
+        scale = Ks_new / self.Ks_now
+        self.Phi_n[:, :nc, nc:nc + 2] *= scale[:, None, None]
+        self.Gamma_n[:, :nc] *= scale[:, None]
+        self.Ks_now = Ks_new
+
+    def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
+        n = self.n
+        y = np.broadcast_to(np.asarray(inputs[self._y], dtype=float), (n,))
+        if self.adapt:
+            self._adapt_stiffness(y, np.broadcast_to(np.asarray(inputs["x"], dtype=float), (n,)))
+        # prediction with the augmented model and the command applied last step (eq. 28/31)
+        pred = self._pred
+        np.einsum("aij,aj->ai", self.Phi_n, self.x_hat, out=pred)
+        pred += self.Gamma_n * self.u_prev[:, None]
+        if self.online:
+            self.K, self.P = riccati_step(self.P, self.Phi_n, self.C_a, self.Q, self.R)
+        innovation = y - pred[:, 0]
+        np.multiply(self.K, innovation[:, None], out=self.x_hat)
+        self.x_hat += pred
+        f_d = self.f_d if not self.f_d_input else np.broadcast_to(
+            np.asarray(inputs[self._ref], dtype=float), (n,))
+        r = self.L[:, 0] * f_d  # r = L_r1 f_d (Fig. 2)
+        u = r - np.einsum("ai,ai->a", self.L, self.x_hat)  # eq. (30)
+        self.u_prev[:] = u
+        a = u - self.K2 * np.asarray(inputs["v"], dtype=float) if self.use_v else u.copy()
+        out: dict[str, Any] = {"a": a, "u": u.copy(), self._hat: self.x_hat[:, 0].copy(), "p_hat": self.x_hat[:, -1].copy()}
+        if self.mode == "force":
+            out["Ks_hat"] = self.Ks_now.copy()
+        if n == 1:
+            out = {k: float(v[0]) for k, v in out.items()}
+        return out
