@@ -540,8 +540,10 @@ def declare_alive(session: zenoh.Session, *, run: str, node: str) -> zenoh.Livel
     Returns
     -------
     zenoh.LivelinessToken
-        Alive as long as it is not undeclared and the session lives; peers
-        see it vanish when the process dies or its lease expires.
+        Alive as long as it is referenced (Zenoh undeclares a token that is
+        garbage-collected: keep it in a variable), not undeclared, and the
+        session lives; peers see it vanish when the process dies or its
+        lease expires.
     """
     return session.liveliness().declare_token(alive_key(run, node))
 

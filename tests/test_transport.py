@@ -1,0 +1,230 @@
+"""Tests of cosim.transport: codec round trips, keys, real Zenoh sessions on loopback, liveliness."""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim import transport as T
+from cosim.errors import PeerError
+
+ROOT = Path(__file__).resolve().parents[1]
+LEASE_MS = 500      # short lease: a silent peer is gone after 0.5 s
+
+
+# ------------------------------------------------------------------------------ codec
+
+@pytest.mark.parametrize("value", [np.zeros(0), np.array([1.5]), np.linspace(-1, 1, 7),
+                                   np.array([np.nan, np.inf, -0.0, 1e-300])])
+@pytest.mark.parametrize("dropped", [False, True])
+def test_sample_round_trip(value, dropped):
+    data = T.encode_sample("run-1", k=123, t_ns=123 * 700_000, seq=99, value=value,
+                           wall_ns=1_700_000_000_123_456_789, dropped=dropped)
+    msg = T.decode_sample(data, run="run-1")
+    assert (msg.run, msg.k, msg.t_ns, msg.seq) == ("run-1", 123, 86_100_000, 99)
+    assert msg.wall_ns == 1_700_000_000_123_456_789 and msg.dropped is dropped
+    assert msg.value.dtype == np.float64
+    np.testing.assert_array_equal(msg.value, value)
+    again = T.decode(data, run="run-1")
+    assert isinstance(again, T.SampleMsg) and again.seq == 99
+    np.testing.assert_array_equal(again.value, value)
+
+
+def test_sample_of_64_bytes_is_compact():
+    data = T.encode_sample("r", k=0, t_ns=0, seq=0, value=np.zeros(8))
+    # 4 header + 2 run id + 37 body + 64 payload.
+    assert len(data) == 4 + 2 + 37 + 64
+
+
+@pytest.mark.parametrize("kind", list(T.ControlKind))
+def test_control_round_trip(kind):
+    msg = T.ControlMsg("run-1", kind, "slave_station", k=5_000, t_ns=5_000_000_000,
+                       text="peer 'master' vanished — stopping")
+    data = T.encode_control(msg)
+    assert T.decode_control(data, run="run-1") == msg
+    assert T.decode(data, run="run-1") == msg
+
+
+def test_messages_of_another_run_decode_to_none():
+    sample = T.encode_sample("run-A", k=1, t_ns=1, seq=1, value=np.ones(2))
+    control = T.encode_control(T.ControlMsg("run-A", T.ControlKind.START, "orch"))
+    assert T.decode_sample(sample, run="run-B") is None
+    assert T.decode_control(control, run="run-B") is None
+    assert T.decode(sample, run="run-AA") is None
+
+
+@pytest.mark.parametrize("data, match", [
+    (b"xx\x01\x01\x01r", "magic b'xx'"),
+    (b"cz\x01", "too short"),
+    (T.encode_sample("r", k=1, t_ns=1, seq=1, value=np.ones(3))[:-8], "3 values announced, 16"),
+    (T.encode_control(T.ControlMsg("r", T.ControlKind.STOP, "n"))[:-3], "malformed"),
+])
+def test_malformed_messages_raise_peer_error(data, match):
+    with pytest.raises(PeerError, match=match):
+        T.decode(data, run="r")
+
+
+def test_decoding_the_wrong_type_raises():
+    with pytest.raises(PeerError, match="message type 1, expected 2"):
+        T.decode_control(T.encode_sample("r", k=1, t_ns=1, seq=1, value=np.ones(1)), run="r")
+
+
+# ------------------------------------------------------------------------------- keys
+
+def test_keys():
+    assert T.sample_key("run7", "master", "x") == "cosim/run7/master/x"
+    assert T.sample_pattern("run7", node="master") == "cosim/run7/master/*"
+    assert T.sample_pattern("run7") == "cosim/run7/*/*"
+    assert T.control_key("run7", "orch") == "cosim/run7/@control/orch"
+    assert T.alive_key("run7", "slave") == "cosim/run7/@alive/slave"
+    assert T.alive_pattern("run7") == "cosim/run7/@alive/*"
+
+
+@pytest.mark.parametrize("bad", ["", "a/b", "*", "@alive", "-x", "a b", "q[1]"])
+def test_names_that_cannot_be_key_chunks_are_rejected(bad):
+    with pytest.raises(ValueError, match="node: .* cannot be part of a Zenoh key"):
+        T.sample_key("run", bad, "port")
+
+
+def test_session_config_defaults():
+    config = T.session_config()
+    get = lambda key: json.loads(config.get_json(key))  # noqa: E731
+    assert get("mode") == "peer"
+    assert get("scouting/multicast/enabled") is False
+    assert get("listen/endpoints") == ["tcp/127.0.0.1:0"]
+    assert get("transport/link/tx/lease") == T.DEFAULT_LEASE_MS
+    assert get("connect/endpoints") == []
+    with pytest.raises(ValueError, match="lease_ms: 0 is not positive"):
+        T.session_config(lease_ms=0)
+
+
+# --------------------------------------------------------------- sessions on loopback
+
+@pytest.fixture
+def pair():
+    """Two sessions in this process; b connects to a's OS-chosen loopback port."""
+    a = T.open_session(lease_ms=LEASE_MS)
+    endpoints = T.listening_endpoints(a)
+    b = T.open_session(connect=endpoints, lease_ms=LEASE_MS)
+    yield a, b, endpoints
+    b.close()
+    a.close()
+
+
+def test_two_sessions_get_different_os_chosen_ports(pair):
+    a, b, endpoints = pair
+    assert endpoints[0].startswith("tcp/127.0.0.1:") and not endpoints[0].endswith(":0")
+    assert T.listening_endpoints(b) != endpoints
+
+
+def test_sample_published_on_one_session_arrives_decoded_on_the_other(pair):
+    a, b, _ = pair
+    got: queue.Queue = queue.Queue()
+    sub = T.subscribe_samples(b, T.sample_pattern("run1", node="plant"), run="run1",
+                        on_sample=lambda key, msg: got.put((key, msg)))
+    pub = T.declare_sample_publisher(a, T.sample_key("run1", "plant", "q"))
+    assert T.wait_for_subscriber(pub, timeout_s=2.0)
+    pub.put(T.encode_sample("other", k=1, t_ns=1, seq=1, value=np.full(3, -1.0)))
+    pub.put(T.encode_sample("run1", k=7, t_ns=7_000_000, seq=3, value=np.array([1.0, 2.0, 3.0])))
+    pub.put(T.encode_sample("other", k=2, t_ns=2, seq=2, value=np.full(3, -1.0)))
+    pub.put(T.encode_sample("run1", k=8, t_ns=8_000_000, seq=4, value=np.array([4.0, 5.0, 6.0])))
+    key, first = got.get(timeout=2.0)
+    _, second = got.get(timeout=2.0)
+    assert key == "cosim/run1/plant/q"
+    assert (first.k, first.seq, first.value.tolist()) == (7, 3, [1.0, 2.0, 3.0])
+    assert (second.k, second.seq, second.value.tolist()) == (8, 4, [4.0, 5.0, 6.0])
+    time.sleep(0.1)
+    assert got.empty()                                  # the other run's two were ignored
+
+
+def test_control_messages_are_filtered_by_run(pair):
+    a, b, _ = pair
+    got: queue.Queue = queue.Queue()
+    sub = T.subscribe_control(b, "run1", on_control=got.put)
+    pub = T.declare_sample_publisher(a, T.control_key("run1", "orch"))
+    assert T.wait_for_subscriber(pub, timeout_s=2.0)
+    pub.put(T.encode_control(T.ControlMsg("run2", T.ControlKind.STOP, "orch")))
+    pub.put(T.encode_control(T.ControlMsg("run1", T.ControlKind.START, "orch", k=0)))
+    assert got.get(timeout=2.0).kind == T.ControlKind.START
+    time.sleep(0.1)
+    assert got.empty()
+
+
+def test_liveliness_loss_is_seen_within_a_second_after_close():
+    a = T.open_session(lease_ms=LEASE_MS)
+    b = T.open_session(connect=T.listening_endpoints(a), lease_ms=LEASE_MS)
+    lost: queue.Queue = queue.Queue()
+    with T.AliveWatcher(a, run="run1", on_lost=lost.put) as watcher:
+        tokens = [T.declare_alive(b, run="run1", node="slave"),
+                  T.declare_alive(b, run="run2", node="intruder")]  # another run: not seen
+        assert watcher.wait_alive(["slave"], timeout_s=2.0)
+        time.sleep(0.2)
+        assert watcher.alive == {"slave"} and not watcher.lost
+        t0 = time.monotonic_ns()
+        b.close()
+        assert watcher.wait_lost("slave", timeout_s=1.0)
+        assert (watcher.lost["slave"] - t0) < 1_000_000_000
+        assert lost.get(timeout=1.0) == "slave" and watcher.alive == frozenset()
+        del tokens
+    a.close()
+
+
+def test_connecting_to_nobody_raises_peer_error():
+    with pytest.raises(PeerError, match="cannot open a Zenoh session") as err:
+        T.open_session(connect=["tcp/127.0.0.1:1"], connect_timeout_s=0.3)
+    assert "tcp/127.0.0.1:1" in err.value.where and "running" in err.value.fix
+
+
+# ------------------------------------------------------------- a real second process
+
+ECHO_PEER = textwrap.dedent("""
+    import sys, threading
+    import numpy as np
+    from cosim import transport as T
+    endpoint, run = sys.argv[1], sys.argv[2]
+    s = T.open_session(connect=[endpoint], lease_ms=%d)
+    pub = T.declare_sample_publisher(s, T.sample_key(run, "echo", "y"))
+    def echo(key, msg):
+        pub.put(T.encode_sample(run, k=msg.k, t_ns=msg.t_ns, seq=msg.seq + 1,
+                                value=2.0 * msg.value))
+    sub = T.subscribe_samples(s, T.sample_key(run, "orch", "u"), run=run, on_sample=echo)
+    token = T.declare_alive(s, run=run, node="echo")
+    threading.Event().wait()
+""" % LEASE_MS)
+
+
+def test_across_processes_samples_flow_and_sigkill_is_seen_within_a_second():
+    a = T.open_session(lease_ms=LEASE_MS)
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    child = subprocess.Popen([sys.executable, "-c", ECHO_PEER, T.listening_endpoints(a)[0],
+                              "run9"], env=env)
+    try:
+        got: queue.Queue = queue.Queue()
+        sub = T.subscribe_samples(a, T.sample_key("run9", "echo", "y"), run="run9",
+                            on_sample=lambda key, msg: got.put(msg))
+        with T.AliveWatcher(a, run="run9") as watcher:
+            assert watcher.wait_alive(["echo"], timeout_s=20.0)
+            pub = T.declare_sample_publisher(a, T.sample_key("run9", "orch", "u"))
+            assert T.wait_for_subscriber(pub, timeout_s=5.0)
+            pub.put(T.encode_sample("run9", k=4, t_ns=4_000, seq=10, value=np.arange(8.0)))
+            msg = got.get(timeout=5.0)
+            assert (msg.k, msg.seq) == (4, 11) and msg.value.tolist() == (2 * np.arange(8.0)).tolist()
+            assert watcher.alive == {"echo"} and not watcher.lost
+            t0 = time.monotonic_ns()
+            child.send_signal(signal.SIGKILL)
+            assert watcher.wait_lost("echo", timeout_s=1.0)
+            assert watcher.lost["echo"] - t0 < 1_000_000_000
+    finally:
+        child.kill()
+        child.wait()
+        a.close()
