@@ -236,3 +236,75 @@ def test_ports_follow_the_parameters():
 def test_bad_parameters_are_named(params, match):
     with pytest.raises(ValueError, match=match):
         OpSpace().reset(params, dt=1e-3)
+
+
+# ---------------------------------------------------------------- against the project's robot FMU
+
+
+class RobotFMU:
+    """The project's robot FMU (d2m2), driven through fmpy's raw FMI 2.0 calls."""
+
+    def __init__(self, q0, name="robot"):
+        from fmpy import read_model_description
+        from fmpy.fmi2 import FMU2Slave
+
+        from cosim.build import build_fmu
+
+        built = build_fmu("robot", options={"model": "d2m2"})
+        md = read_model_description(str(built.fmu_path))
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        n = len(q0)
+        self.vq, self.vqd, self.vtau = ([vr[f"{s}[{i}]"] for i in range(1, n + 1)] for s in ("q", "qd", "tau"))
+        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(built.unzipdir),
+                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        self.fmu.instantiate()
+        self.fmu.setupExperiment(startTime=0.0)
+        self.fmu.enterInitializationMode()
+        self.fmu.setReal([vr[f"q0[{i}]"] for i in range(1, n + 1)], list(q0))
+        self.fmu.exitInitializationMode()
+
+    def run(self, ctrl, *, T, h):
+        outs = []
+        try:
+            for k in range(round(T / h)):
+                q, qd = np.array(self.fmu.getReal(self.vq)), np.array(self.fmu.getReal(self.vqd))
+                out = ctrl.step(k * h, {"q": q, "qd": qd})
+                outs.append({key: np.copy(val) for key, val in out.items()})
+                self.fmu.setReal(self.vtau, list(out["tau"]))
+                self.fmu.doStep(k * h, h)
+        finally:
+            self.fmu.terminate()
+            self.fmu.freeInstance()
+        return outs
+
+
+H_SEED001 = 0.7e-3  # s, seed 001's sampling time
+
+
+def test_robot_fmu_circle_with_the_trocar():
+    # the closed-loop case above on the robot FMU (RK4, gravity on), at seed 001's h = 0.7 ms
+    ctrl = OpSpace()
+    ctrl.reset({"circle_radius": 0.01, "circle_frequency": 0.5, "trocar": TROCAR.tolist()}, dt=H_SEED001)
+    outs = RobotFMU(Q0).run(ctrl, T=2.0, h=H_SEED001)
+    err = np.array([o["x"] - o["x_des"] for o in outs])[300:]  # after 0.21 s
+    d_tr = np.array([o["d_tr"] for o in outs])
+    assert np.all(np.sqrt((err**2).mean(axis=0)) < 0.087e-3)  # 10x below seed 001 eq. 50
+    assert d_tr.mean() < 0.262e-3  # 10x below seed 001's 2.62 mm
+
+
+def test_robot_fmu_model_mismatch_gives_the_static_offset_by_hand():
+    # The controller's d2m2 is 30 % heavier (every mass and inertia) than the plant's. Holding
+    # the start pose, the prismatic (z) axis over-compensates gravity by 0.3 m g (m = all 7.1 kg)
+    # while its task inertia is 1.3 m, so the PD (K1 = 1/tau^2) settles with
+    # e_z = x_z - x_d,z = 0.3 g tau^2 / 1.3 = 5.66 mm above the target.
+    model = load_model("d2m2")
+    for i in range(1, model.njoints):
+        inertia = model.inertias[i]
+        model.inertias[i] = pin.Inertia(1.3 * inertia.mass, inertia.lever, 1.3 * inertia.inertia)
+    ctrl = OpSpace()
+    ctrl.reset({"model": model, "tau_task": 0.05, "trocar": TROCAR.tolist()}, dt=H_SEED001)
+    outs = RobotFMU(Q0, name="robot_mismatch").run(ctrl, T=1.5, h=H_SEED001)  # 30 time constants
+    e_z = outs[-1]["x"][2] - outs[-1]["x_des"][2]
+    # 1e-6: the instrument stays vertical on the trocar, so z is decoupled from the other rows
+    # and the transient has decayed (exp(-30) times 30^2); what is left is RK4 / round-off
+    assert e_z == pytest.approx(0.3 * 9.81 * 0.05**2 / 1.3, rel=1e-6)
