@@ -142,31 +142,46 @@ static void mat6_vec(const double A[36], const double x[6], double y[6]) {
     }
 }
 
-/* IAp += X^{-T} Ia X^{-1}: an articulated inertia moved to the parent frame.
- * With Y = X^{-1} (parent -> child motion, Y = [[R^T, -R^T [p]x], [0, R^T]]),
- * the parent-frame inertia is Y^T Ia Y. */
+/* R M R^T for a 3x3 block M of a 6x6 matrix (row stride 6) into out (3x3) */
+static void rotate_block(const double R[9], const double *M, double out[9]) {
+    double T[9];
+    for (int i = 0; i < 3; i++)          /* T = R M */
+        for (int j = 0; j < 3; j++)
+            T[3 * i + j] = R[3 * i] * M[j] + R[3 * i + 1] * M[6 + j] + R[3 * i + 2] * M[12 + j];
+    for (int i = 0; i < 3; i++)          /* out = T R^T */
+        for (int j = 0; j < 3; j++)
+            out[3 * i + j] = T[3 * i] * R[3 * j] + T[3 * i + 1] * R[3 * j + 1] + T[3 * i + 2] * R[3 * j + 2];
+}
+
+/* IAp += Y^T Ia Y: an articulated inertia moved to the parent frame, with
+ * Y = X^{-1} = [[R^T, -R^T P], [0, R^T]] (parent -> child motion), P = [p]x.
+ * With A', B', C' the blocks of Ia rotated by R (M' = R M R^T), W = P A',
+ * Q = P B', Z = P W^T, the product is
+ *     [[A',        B' + W^T          ],
+ *      [B'^T + W,  C' + Q + Q^T + Z^T]]
+ * (Featherstone 2008, eq. 2.66, written for the (linear, angular) order). */
 static void inertia_to_parent(const SE3 *X, const double Ia[36], double IAp[36]) {
-    double Y[36] = {0}, T[36];
-    double px[9] = {0, -X->p[2], X->p[1], X->p[2], 0, -X->p[0], -X->p[1], X->p[0], 0};
+    double A[9], B[9], C[9], W[9], Q[9], Z[9];
+    rotate_block(X->R, Ia, A);
+    rotate_block(X->R, Ia + 3, B);
+    rotate_block(X->R, Ia + 21, C);
+    for (int j = 0; j < 3; j++) {        /* columns: W = p x A'_j, Q = p x B'_j */
+        double a[3] = {A[j], A[3 + j], A[6 + j]}, b[3] = {B[j], B[3 + j], B[6 + j]}, wa[3], qb[3];
+        cross(X->p, a, wa);
+        cross(X->p, b, qb);
+        for (int i = 0; i < 3; i++) { W[3 * i + j] = wa[i]; Q[3 * i + j] = qb[i]; }
+    }
+    for (int j = 0; j < 3; j++) {        /* Z's column j = p x (row j of W) */
+        double z[3];
+        cross(X->p, W + 3 * j, z);
+        for (int i = 0; i < 3; i++) Z[3 * i + j] = z[i];
+    }
     for (int i = 0; i < 3; i++)
         for (int j = 0; j < 3; j++) {
-            double rt = X->R[3 * j + i];  /* R^T(i, j) */
-            double rpx = -(X->R[i] * px[j] + X->R[3 + i] * px[3 + j] + X->R[6 + i] * px[6 + j]);
-            Y[6 * i + j] = rt;
-            Y[6 * (i + 3) + j + 3] = rt;
-            Y[6 * i + j + 3] = rpx;   /* -R^T [p]x */
-        }
-    for (int i = 0; i < 6; i++)          /* T = Ia Y */
-        for (int j = 0; j < 6; j++) {
-            double s = 0.0;
-            for (int k = 0; k < 6; k++) s += Ia[6 * i + k] * Y[6 * k + j];
-            T[6 * i + j] = s;
-        }
-    for (int i = 0; i < 6; i++)          /* IAp += Y^T T */
-        for (int j = 0; j < 6; j++) {
-            double s = 0.0;
-            for (int k = 0; k < 6; k++) s += Y[6 * k + i] * T[6 * k + j];
-            IAp[6 * i + j] += s;
+            IAp[6 * i + j] += A[3 * i + j];
+            IAp[6 * i + j + 3] += B[3 * i + j] + W[3 * j + i];
+            IAp[6 * (i + 3) + j] += B[3 * j + i] + W[3 * i + j];
+            IAp[6 * (i + 3) + j + 3] += C[3 * i + j] + Q[3 * i + j] + Q[3 * j + i] + Z[3 * j + i];
         }
 }
 
@@ -232,8 +247,8 @@ static void joint_forces(const ModelInstance *m, Robot *r, const double *qd) {
         double lim = fabs(m->r[VR_tau_max_1 + i]), t = m->r[VR_tau_1 + i];
         t = t > lim ? lim : (t < -lim ? -lim : t);
         double fc = m->r[VR_f_coulomb_1 + i];
-        double coul = vc > 0.0 ? tanh(qd[i] / vc) : (qd[i] > 0.0) - (qd[i] < 0.0);
-        r->tau[i] = t - m->r[VR_b_visc_1 + i] * qd[i] - fc * coul;
+        if (fc != 0.0) t -= fc * (vc > 0.0 ? tanh(qd[i] / vc) : (qd[i] > 0.0) - (qd[i] < 0.0));
+        r->tau[i] = t - m->r[VR_b_visc_1 + i] * qd[i];
     }
 }
 
