@@ -156,3 +156,22 @@ def test_model_description_is_sized_for_the_model(name, tmp_path):
     assert vr["qd[1]"] - vr["q[1]"] == n
     other = models.robot_model_description(models.load_model("planar3" if name != "planar3" else "puma560"))
     assert md.guid not in other
+
+
+def test_hydraulic6_reaches_the_seed004_task_points():
+    """Seed 004's straight-line task from A = (0, 1.14, 1.342) m to B = (-0.31, 1.14,
+    1.65) m with q4 = 0, q5 = -1.57, q6 = 0 is inside our reading of Table 1's
+    workspace (q1, q2, q3 solved by least squares to 1e-8 m)."""
+    from scipy.optimize import least_squares
+
+    model = models.hydraulic6()
+    data = model.createData()
+    tool = models.tool_frame_id(model)
+    for target in ([0.0, 1.14, 1.342], [-0.31, 1.14, 1.65]):
+        def residual(x):
+            pin.framesForwardKinematics(model, data, np.array([x[0], x[1], x[2], 0.0, -1.57, 0.0]))
+            return data.oMf[tool].translation - target
+
+        sol = least_squares(residual, [0.0, 0.1, -0.3])
+        assert np.max(np.abs(sol.fun)) < 1e-8
+        assert -1.2 < sol.x[2] < 0.0  # the telescope retracted by less than the arm's length
