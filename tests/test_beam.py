@@ -147,3 +147,15 @@ def test_no_contact_off_the_beam_and_never_pulls() -> None:
     beam.set("v[3]", 10.0)  # leaving fast: the damping term would pull; clipped to 0
     assert beam.get("F[3]") == 0.0
     beam.free()
+
+
+def test_every_variable_is_documented() -> None:
+    """docs/fmus_environments.md's table for beam lists every variable of the FMU."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "fmus_environments.md").read_text()
+    section = text.split("### beam\n", 1)[1].split("\n### ", 1)[0]
+    for v in read_model_description(str(build_fmu("beam").fmu_path)).modelVariables:
+        base = re.sub(r"\[\d+\]$", "", re.sub(r"^wp[1-4]\[", "wp<w>[", re.sub(r"^s[1-4]_", "s<n>_", v.name)))
+        assert f"| `{base}" in section, f"{v.name} is not documented"

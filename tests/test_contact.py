@@ -193,3 +193,15 @@ def test_bounce_loses_the_energy_damping_predicts() -> None:
     # The no-pull clipping matters: a spring-damper that could pull would give the
     # textbook e = exp(-zeta pi / sqrt(1 - zeta^2)) = 0.372, far from the 0.451 found.
     assert -v_after / v0 - math.exp(-zeta * math.pi / math.sqrt(1 - zeta**2)) > 0.05
+
+
+def test_every_variable_is_documented() -> None:
+    """docs/fmus_environments.md's table for contact lists every variable of the FMU."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "fmus_environments.md").read_text()
+    section = text.split("### contact\n", 1)[1].split("\n### ", 1)[0]
+    for v in read_model_description(str(build_fmu("contact").fmu_path)).modelVariables:
+        base = re.sub(r"\[\d+\]$", "", re.sub(r"^wp[1-4]\[", "wp<w>[", re.sub(r"^s[1-4]_", "s<n>_", v.name)))
+        assert f"| `{base}" in section, f"{v.name} is not documented"

@@ -137,3 +137,15 @@ def test_workspace_bounds_stop_the_tip() -> None:
     assert out[:, 1].max() < bound + static + 0.4 * math.sqrt(m / K_ws)
     assert np.all(np.abs(out[:, 2:4]) < 1e-9)  # y and z stay put
     assert out[-1, 1] == pytest.approx(bound + static, rel=1e-3)
+
+
+def test_every_variable_is_documented() -> None:
+    """docs/fmus_environments.md's table for haptic lists every variable of the FMU."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "fmus_environments.md").read_text()
+    section = text.split("### haptic\n", 1)[1].split("\n### ", 1)[0]
+    for v in read_model_description(str(build_fmu("haptic").fmu_path)).modelVariables:
+        base = re.sub(r"\[\d+\]$", "", re.sub(r"^wp[1-4]\[", "wp<w>[", re.sub(r"^s[1-4]_", "s<n>_", v.name)))
+        assert f"| `{base}" in section, f"{v.name} is not documented"

@@ -148,3 +148,15 @@ def test_coupled_mode_drives_a_joint_like_the_standalone_model() -> None:
     act.free()
     mass.free()
     np.testing.assert_allclose(x, ref[:, 0], rtol=0, atol=0.01 * np.abs(ref[:, 0]).max())
+
+
+@pytest.mark.parametrize("name", KINDS)
+def test_every_variable_is_documented(name: str) -> None:
+    """docs/fmus_environments.md's table for the actuator lists every variable, unit included."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "fmus_environments.md").read_text()
+    section = text.split(f"### {name}\n", 1)[1].split("\n### ", 1)[0]
+    for v in read_model_description(str(build_fmu(name).fmu_path)).modelVariables:
+        unit = v.unit if v.type == "Real" else "—"
+        assert f"| `{v.name}` | {v.causality}" in section and f"| {unit} |" in section, v.name
