@@ -516,13 +516,18 @@ class AOB(Controller):
       axis, ``u - K2 v`` (seed 001 eq. 40), to feed
       `controllers.feedback_linearization.linearizing_force`; u (m/s^2, n)
       the AOB command of eq. (30) alone, for a plant whose own inner loop
-      applies the damping K2 (eq. 14 exactly); f_hat (N, n)
+      applies the damping K2 (eq. 14 exactly); F (N, n) the command force of
+      an axis of inertia ``mass`` in contact, ``mass a + f_hat`` (seed 001
+      eq. 12 for one mass with V = g = 0: the environment's push back, -f,
+      is cancelled with its estimate), to drive a mass plant directly;
+      f_hat (N, n)
       the AOB force estimate (the F_e_hat of seed 001 eq. 40); p_hat (m/s^2,
       n) the active state; Ks_hat (N/m, n) the stiffness in use.
     mode ``position`` (seed 001 null space, plant 1/s^2, eq. 44-46):
       inputs: x (m, n), x_d (m, n) if ``f_d_input`` (else parameter ``f_d`` is
       the position set-point, m); v (m/s, n) if K2 != 0.
-      outputs: a (m/s^2, n), u (m/s^2, n), x_hat (m, n), p_hat (m/s^2, n).
+      outputs: a (m/s^2, n), u (m/s^2, n), F = mass a (N, n), x_hat (m, n),
+      p_hat (m/s^2, n).
 
     Notes
     -----
@@ -561,6 +566,7 @@ class AOB(Controller):
         Param("f_contact", 0.5, "N", "force above which an axis counts as in contact"),
         Param("Ks_max", 1e5, "N/m", "upper clip of the stiffness estimate"),
         Param("adapt_tol", 0.05, "", "relative stiffness change that triggers an eq. 65 update"),
+        Param("mass", 1.0, "kg", "axis inertia for the output F (the Lambda of a one-mass axis)"),
     )
 
     def reset(self, params: Mapping[str, Any], *, dt: float) -> None:
@@ -616,6 +622,7 @@ class AOB(Controller):
         self.use_v = bool(np.any(K2 != 0))
         self.f_contact, self.Ks_max = float(p["f_contact"]), float(p["Ks_max"])
         self.adapt_tol = float(p["adapt_tol"])
+        self.mass = per_axis("mass")
         self.rls = StiffnessRLS(n, forgetting=float(p["forgetting"]), Ks0=Ks) if self.adapt else None
         self._pred = np.zeros((n, self.m))
 
@@ -631,8 +638,8 @@ class AOB(Controller):
         self.inputs = tuple(inputs)
         self._y, self._ref = y, ref
         self._hat = "f_hat" if mode == "force" else "x_hat"
-        outputs = [Port("a", n, "m/s^2"), Port("u", n, "m/s^2"), Port(self._hat, n, yu),
-                   Port("p_hat", n, "m/s^2")]
+        outputs = [Port("a", n, "m/s^2"), Port("u", n, "m/s^2"), Port("F", n, "N"),
+                   Port(self._hat, n, yu), Port("p_hat", n, "m/s^2")]
         if mode == "force":
             outputs.append(Port("Ks_hat", n, "N/m"))
         self.outputs = tuple(outputs)
@@ -675,7 +682,9 @@ class AOB(Controller):
         u = r - np.einsum("ai,ai->a", self.L, self.x_hat)  # eq. (30)
         self.u_prev[:] = u
         a = u - self.K2 * np.asarray(inputs["v"], dtype=float) if self.use_v else u.copy()
-        out: dict[str, Any] = {"a": a, "u": u.copy(), self._hat: self.x_hat[:, 0].copy(), "p_hat": self.x_hat[:, -1].copy()}
+        F = self.mass * a + self.x_hat[:, 0] if self.mode == "force" else self.mass * a
+        out: dict[str, Any] = {"a": a, "u": u.copy(), "F": F, self._hat: self.x_hat[:, 0].copy(),
+                               "p_hat": self.x_hat[:, -1].copy()}
         if self.mode == "force":
             out["Ks_hat"] = self.Ks_now.copy()
         if n == 1:

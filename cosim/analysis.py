@@ -1,0 +1,334 @@
+"""Stability analysis of AOB force loops under a stiffness mismatch (seed 000).
+
+Index: `MarginRow`, `design_from_params`, `loop_transfer_function`,
+`closed_loop_matrix`, `aob_margins`, `critical_mismatch`,
+`format_margins_table`, `plot_margins`, `aob_params_from_scenario`.
+
+The AOB of `controllers.aob` is designed for a stiffness Ks; the real
+environment has Ks + dKs. Breaking the loop at the plant input gives the loop
+transfer function of seed 000 eq. (47)-(57); its gain and phase margins (by
+`control.stability_margins`) and the closed-loop eigenvalues say up to which
+dKs the loop stays stable (Fig. 4 of seed 000).
+
+CLI (in cosim/cli.py)::
+
+    params = aob_params_from_scenario(path)
+    rows = aob_margins(params, np.arange(0, 2000 + 50, 50))
+    text = format_margins_table(rows); plot_margins(rows, png_path)
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import control
+import numpy as np
+
+from controllers.aob import AOB, AxisDesign, design_axis
+from cosim.errors import CosimError
+
+
+@dataclass(frozen=True)
+class MarginRow:
+    """One line of the margin table.
+
+    Attributes
+    ----------
+    dKs : float
+        Stiffness mismatch (N/m): the plant has Ks + dKs.
+    gain_margin : float
+        Gain margin (ratio, not dB; inf if the phase never crosses -180 deg).
+    phase_margin : float
+        Phase margin (deg; inf if the gain never crosses 1).
+    stable : bool
+        All closed-loop eigenvalues strictly inside the unit circle.
+    """
+
+    dKs: float
+    gain_margin: float
+    phase_margin: float
+    stable: bool
+
+
+_DESIGN_KEYS = ("Ks", "K2", "tau", "Td", "Q11", "Qii", "Qp", "R")
+
+
+def design_from_params(params: Mapping[str, Any], *, axis: int = 0) -> AxisDesign:
+    """The AOB design of one axis from controller parameters plus ``h``.
+
+    Parameters
+    ----------
+    params : Mapping
+        AOB parameters (see `controllers.aob.AOB.parameters`) and ``h``, the
+        sampling time (s); per-axis lists are allowed.
+    axis : int
+        Which axis of per-axis lists to use.
+
+    Returns
+    -------
+    AxisDesign
+    """
+    missing = [k for k in ("h",) + _DESIGN_KEYS if k not in params and k != "Ks"]
+    if missing:
+        raise CosimError(f"AOB parameters lack {', '.join(missing)}", fix="give every AOB design parameter and h")
+
+    def value(name: str, default: float | None = None) -> float:
+        v = params.get(name, default)
+        arr = np.atleast_1d(np.asarray(v, dtype=float))
+        return float(arr[axis] if arr.size > 1 else arr[0])
+
+    return design_axis(
+        Ks=value("Ks", 100.0), K2=value("K2"), tau=value("tau"), h=value("h"), Td=value("Td"),
+        Q11=value("Q11"), Qii=value("Qii"), Qp=value("Qp"), R=value("R"),
+    )
+
+
+def _true_plant(design: AxisDesign, ratio: float) -> tuple[np.ndarray, np.ndarray]:
+    """Phi_r and Gamma_r of the real plant with stiffness ratio (Ks + dKs) / Ks (eq. 61-62)."""
+    nc = design.n_core
+    Phi = design.Phi_r.copy()
+    Gamma = design.Gamma_r.copy()
+    Phi[:nc, nc:nc + (2 if design.d >= 2 else 1)] *= ratio  # Gamma_1, Gamma_0
+    Gamma[:nc] *= ratio  # Gamma_0 when d = 1 (zero otherwise)
+    return Phi, Gamma
+
+
+def loop_transfer_function(design: AxisDesign, *, dKs: float, Ks: float) -> control.StateSpace:
+    """Loop transfer function of the AOB loop broken at the plant input.
+
+    Parameters
+    ----------
+    design : AxisDesign
+        The nominal design (for stiffness Ks).
+    dKs : float
+        Stiffness mismatch (N/m); Ks + dKs must be > 0.
+    Ks : float
+        The design stiffness (N/m).
+
+    Returns
+    -------
+    control.StateSpace
+        Discrete system (dt = True: frequencies in rad/sample) from the plant
+        input u_k to the fed-back signal v_k = [L_r 1] x_hat_k; the loop
+        closes with u = -v.
+
+    Notes
+    -----
+    Implements eq. (47)-(57) of seed 000 with the real plant Phi_r + dPhi
+    (eq. 61-62) and the AOB estimate of eq. (51) (r = 0, prediction with
+    Phi_c = Phi_n - Gamma [L_r 1]). States are (x_k, x_hat_k-1) instead of
+    the paper's (x_hat, e): a similarity transform of eq. (53), without the
+    real plant's p, which no input reaches (it would add a cancelled pole at
+    z = 1).
+    """
+    ratio = (Ks + dKs) / Ks
+    if not ratio > 0:
+        raise ValueError(f"Ks + dKs must be > 0 N/m, found {Ks + dKs}")
+    Phi, Gamma = _true_plant(design, ratio)
+    m = Phi.shape[0]
+    L = np.append(design.L_r, 1.0)
+    Phi_c = design.Phi_n - np.outer(design.Gamma_n, L)
+    K = design.K.reshape(-1, 1)
+    IKC = np.eye(m + 1) - K @ design.C_a.reshape(1, -1)
+    A = np.block([[Phi, np.zeros((m, m + 1))], [K @ design.C_r.reshape(1, -1), IKC @ Phi_c]])
+    B = np.concatenate([Gamma, np.zeros(m + 1)]).reshape(-1, 1)
+    C = np.hstack([(L @ K) * design.C_r, L @ IKC @ Phi_c]).reshape(1, -1)
+    return control.ss(A, B, C, np.zeros((1, 1)), True)
+
+
+def closed_loop_matrix(lti: control.StateSpace) -> np.ndarray:
+    """State matrix of the loop closed with u = -v (eq. 53 with the loop closed)."""
+    return lti.A - lti.B @ lti.C
+
+
+def _margins(lti: control.StateSpace) -> tuple[float, float, bool]:
+    """Gain margin (ratio), phase margin (deg), closed-loop stability by eigenvalues."""
+    with warnings.catch_warnings():
+        # The loop has 11 states; stability_margins' 'poly' method finds its polynomial badly
+        # conditioned, says so and falls back to its 'frd' method by itself. The result agrees
+        # with the eigenvalue test to 0.1 N/m in dKs (tests/test_analysis.py).
+        warnings.filterwarnings("ignore", message=".*stability_margins.*")
+        warnings.filterwarnings("ignore", message=".*Badly conditioned filter coefficients.*")
+        gm, pm, *_ = control.stability_margins(lti)
+    stable = bool(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(lti)))) < 1.0)
+    gm = float(gm) if gm is not None and np.isfinite(gm) else math.inf
+    pm = float(pm) if pm is not None and np.isfinite(pm) else math.inf
+    return gm, pm, stable
+
+
+def aob_margins(params: Mapping[str, Any], dks: np.ndarray) -> list[MarginRow]:
+    """Gain and phase margins of the AOB loop for each stiffness mismatch.
+
+    Parameters
+    ----------
+    params : Mapping
+        AOB controller parameters plus ``h`` (s), as returned by
+        `aob_params_from_scenario`.
+    dks : ndarray, shape (k,)
+        Stiffness mismatches dKs (N/m).
+
+    Returns
+    -------
+    list of MarginRow
+        One row per dKs: (dKs, gain margin (ratio), phase margin (deg),
+        stable by the closed-loop eigenvalues).
+
+    Notes
+    -----
+    Implements the analysis of seed 000 Section 8.2 (Fig. 4) on eq. (57).
+    """
+    design = design_from_params(params)
+    Ks = float(np.atleast_1d(np.asarray(params.get("Ks", 100.0), dtype=float))[0])
+    rows = []
+    for dk in np.asarray(dks, dtype=float):
+        gm, pm, stable = _margins(loop_transfer_function(design, dKs=float(dk), Ks=Ks))
+        rows.append(MarginRow(float(dk), gm, pm, stable))
+    return rows
+
+
+def critical_mismatch(params: Mapping[str, Any], *, dks_max: float = 1e5, tol: float = 0.1) -> dict[str, float]:
+    """The smallest dKs > 0 at which the loop goes unstable, two ways.
+
+    Parameters
+    ----------
+    params : Mapping
+        AOB parameters plus ``h``.
+    dks_max : float
+        Upper end of the search (N/m).
+    tol : float
+        Bisection tolerance (N/m).
+
+    Returns
+    -------
+    dict
+        ``gm0``: gain margin at dKs = 0; ``from_margin``: Ks (gm0 - 1), where
+        the gain margin reaches 1 (the plant's gain scales with Ks + dKs and
+        nothing else in the loop does); ``from_eigenvalues``: bisection on the
+        largest closed-loop eigenvalue modulus (nan if stable up to dks_max).
+    """
+    design = design_from_params(params)
+    Ks = float(np.atleast_1d(np.asarray(params.get("Ks", 100.0), dtype=float))[0])
+
+    def stable(dk: float) -> bool:
+        lti = loop_transfer_function(design, dKs=dk, Ks=Ks)
+        return bool(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(lti)))) < 1.0)
+
+    gm0, _, _ = _margins(loop_transfer_function(design, dKs=0.0, Ks=Ks))
+    lo, hi = 0.0, float(dks_max)
+    if stable(hi):
+        crit = math.nan
+    else:
+        while hi - lo > tol:
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+        crit = 0.5 * (lo + hi)
+    return {"gm0": gm0, "from_margin": Ks * (gm0 - 1.0), "from_eigenvalues": crit}
+
+
+def format_margins_table(rows: Sequence[MarginRow]) -> str:
+    """The margin table as aligned text, gain margin in dB.
+
+    Parameters
+    ----------
+    rows : sequence of MarginRow
+
+    Returns
+    -------
+    str
+        Columns dKs (N/m), GM (dB), PM (deg), stable; one line per row.
+    """
+    lines = [f"{'dKs [N/m]':>10} {'GM [dB]':>9} {'PM [deg]':>9}  stable"]
+    for r in rows:
+        gm_db = 20 * math.log10(r.gain_margin) if math.isfinite(r.gain_margin) and r.gain_margin > 0 else math.inf
+        lines.append(f"{r.dKs:10.1f} {gm_db:9.2f} {r.phase_margin:9.2f}  {'yes' if r.stable else 'NO'}")
+    return "\n".join(lines)
+
+
+def plot_margins(rows: Sequence[MarginRow], path: str | Path) -> Path:
+    """Write a PNG of gain margin (dB) and phase margin (deg) against dKs, like Fig. 4.
+
+    Parameters
+    ----------
+    rows : sequence of MarginRow
+    path : str or Path
+        Output PNG file.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    dks = [r.dKs for r in rows]
+    gm = [20 * math.log10(r.gain_margin) if math.isfinite(r.gain_margin) else np.nan for r in rows]
+    pm = [r.phase_margin if math.isfinite(r.phase_margin) else np.nan for r in rows]
+    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(6, 6))
+    ax1.plot(dks, gm)
+    ax1.axhline(0.0, color="k", lw=0.8)
+    ax1.set_ylabel("gain margin [dB]")
+    ax1.set_title("(a) Gain margin")
+    ax2.plot(dks, pm)
+    ax2.axhline(0.0, color="k", lw=0.8)
+    ax2.set_ylabel("phase margin [deg]")
+    ax2.set_xlabel("dKs [N/m]")
+    ax2.set_title("(b) Phase margin")
+    fig.tight_layout()
+    out = Path(path)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
+def aob_params_from_scenario(path: str, controller: str | None = None) -> dict[str, Any]:
+    """Parameters of the ``type: aob`` controller in a scenario, plus ``h``.
+
+    Parameters
+    ----------
+    path : str
+        Scenario YAML file.
+    controller : str, optional
+        Name of the controller; None: the only one of type aob.
+
+    Returns
+    -------
+    dict
+        The controller's parameters with the defaults merged, and ``h`` (s),
+        its period: ``period`` (steps) times ``run.step``.
+
+    Raises
+    ------
+    CosimError
+        The file is missing or invalid (a ScenarioError with file:line), has
+        no aob controller, several and none chosen, or bad parameters.
+    """
+    from cosim.scenario import load_scenario
+
+    scenario = load_scenario(path)
+    aobs = {c.name: c for c in scenario.controllers if c.type == "aob"}
+    if controller is not None:
+        if controller not in aobs:
+            raise CosimError(f"no controller {controller!r} of type aob (found: {', '.join(aobs) or 'none'})",
+                             where=str(path), fix="name a controller with type: aob")
+        spec = aobs[controller]
+    elif len(aobs) == 1:
+        spec = next(iter(aobs.values()))
+    elif not aobs:
+        raise CosimError("the scenario has no controller of type aob", where=str(path),
+                         fix="add a controller with type: aob, or pick another scenario")
+    else:
+        raise CosimError(f"several controllers of type aob: {', '.join(aobs)}", where=str(path),
+                         fix="choose one with --controller NAME")
+    try:
+        params = AOB.merged_params(spec.params())
+    except (KeyError, ValueError) as exc:
+        raise CosimError(f"controller {spec.name!r}: {exc.args[0]}", where=spec.where)
+    params["h"] = spec.period * scenario.run.h_ns * 1e-9
+    return params
