@@ -7,48 +7,23 @@ import math
 import numpy as np
 import pytest
 from fmpy import read_model_description
-from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
 
 from cosim.build import build_fmu
+from cosim.fmu import FMUInstance, locate
 
 
-class Slave:
-    """An FMI 2.0 co-simulation instance addressed by variable name."""
+def open_fmu(name: str, instance: str, params: dict[str, float | int] | None = None) -> FMUInstance:
+    """Build project FMU `name`, instantiate it with start values `params` and initialise it."""
+    fmu = FMUInstance(locate(name), instance)
+    fmu.setup(params or {})
+    fmu.bind([], [])
+    return fmu
 
-    def __init__(self, name: str, instance: str, params: dict[str, float | int] | None = None) -> None:
-        built = build_fmu(name)
-        md = read_model_description(str(built.fmu_path))
-        self.vars = {v.name: v for v in md.modelVariables}
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(built.unzipdir),
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=instance)
-        self.fmu.instantiate()
-        self.fmu.setupExperiment(startTime=0.0)
-        self.fmu.enterInitializationMode()
-        for k, val in (params or {}).items():
-            self.set(k, val)
-        self.fmu.exitInitializationMode()
-        self.t = 0.0
 
-    def set(self, name: str, value: float | int) -> None:
-        v = self.vars[name]
-        if v.type == "Real":
-            self.fmu.setReal([v.valueReference], [float(value)])
-        else:
-            self.fmu.setInteger([v.valueReference], [int(value)])
-
-    def get(self, name: str) -> float:
-        v = self.vars[name]
-        if v.type == "Real":
-            return self.fmu.getReal([v.valueReference])[0]
-        return self.fmu.getInteger([v.valueReference])[0]
-
-    def step(self, h: float, k: int) -> None:
-        self.fmu.doStep(currentCommunicationPoint=k * h, communicationStepSize=h)
-
-    def free(self) -> None:
-        self.fmu.terminate()
-        self.fmu.freeInstance()
+def start(fmu: FMUInstance, name: str) -> float:
+    """The start (default) value of variable `name` from the model description."""
+    return float(fmu.info.variable(name).start)
 
 
 E, RHO, L, WIDTH, THICK = 70e9, 2700.0, 0.5, 0.05, 0.005  # the FMU's defaults (docs/fmus_environments.md)
@@ -59,14 +34,14 @@ def test_beam_fmu_validates() -> None:
     assert validate_fmu(str(build_fmu("beam").fmu_path)) == []
 
 
-def settle_probe(xi: float, depth: float, *, n_modes: int = 4, t_end: float = 1.0) -> Slave:
+def settle_probe(xi: float, depth: float, *, n_modes: int = 4, t_end: float = 1.0) -> FMUInstance:
     """A probe held still at xi along the beam, depth below the undeflected surface."""
-    beam = Slave("beam", "beam", {"n_modes": n_modes, "zeta": 0.5})
-    beam.set("p[1]", xi)
-    beam.set("p[3]", -depth)
+    beam = open_fmu("beam", "beam", {"n_modes": n_modes, "zeta": 0.5})
+    beam.set_value("p[1]", xi)
+    beam.set_value("p[3]", -depth)
     h = 1e-3
     for k in range(int(t_end / h)):
-        beam.step(h, k)
+        beam.do_step(k * h, h)
     return beam
 
 
@@ -79,14 +54,14 @@ def test_static_tip_deflection_is_FL3_over_3EI() -> None:
     tip, P L^2 / (2 E I), converges more slowly in the modes; 2 % is asserted for it.
     """
     beam = settle_probe(L, 0.01)
-    F = beam.get("F[3]")
-    assert beam.get("in_contact") == 1 and F > 1.0           # pressed with several newtons
-    assert beam.get("w_c") == pytest.approx(beam.get("w_tip"))  # the contact is at the tip
-    assert -beam.get("w_tip") / F == pytest.approx(L**3 / (3.0 * EI), rel=0.01)
-    assert -math.tan(beam.get("theta")) / F == pytest.approx(L**2 / (2.0 * EI), rel=0.02)
+    F = beam.get_value("F[3]")
+    assert beam.get_value("in_contact") == 1 and F > 1.0           # pressed with several newtons
+    assert beam.get_value("w_c") == pytest.approx(beam.get_value("w_tip"))  # the contact is at the tip
+    assert -beam.get_value("w_tip") / F == pytest.approx(L**3 / (3.0 * EI), rel=0.01)
+    assert -math.tan(beam.get_value("theta")) / F == pytest.approx(L**2 / (2.0 * EI), rel=0.02)
     # the force on the tip is along the deflected surface normal (-sin theta, 0, cos theta)
-    assert beam.get("F[1]") == pytest.approx(-beam.get("f_n") * math.sin(beam.get("theta")), rel=1e-9)
-    beam.free()
+    assert beam.get_value("F[1]") == pytest.approx(-beam.get_value("f_n") * math.sin(beam.get_value("theta")), rel=1e-9)
+    beam.close()
 
 
 def test_stiffness_seen_from_the_robot_varies_with_position() -> None:
@@ -94,12 +69,12 @@ def test_stiffness_seen_from_the_robot_varies_with_position() -> None:
     desired x_c) a static load sees 3 E I / xi^3 (cantilever loaded at xi): within
     1 % with 8 modes (the interior point converges more slowly than the tip)."""
     beam = settle_probe(0.2, 0.002, n_modes=8)
-    F = beam.get("F[3]")
-    assert -beam.get("w_c") / F == pytest.approx(0.2**3 / (3.0 * EI), rel=0.01)
-    assert beam.get("k_point") == pytest.approx(3.0 * EI / 0.2**3, rel=0.01)
-    assert beam.get("xi") == pytest.approx(0.2)
-    assert beam.get("k_eq") == pytest.approx(0.2**2 * beam.get("k_point"), rel=1e-12)
-    beam.free()
+    F = beam.get_value("F[3]")
+    assert -beam.get_value("w_c") / F == pytest.approx(0.2**3 / (3.0 * EI), rel=0.01)
+    assert beam.get_value("k_point") == pytest.approx(3.0 * EI / 0.2**3, rel=0.01)
+    assert beam.get_value("xi") == pytest.approx(0.2)
+    assert beam.get_value("k_eq") == pytest.approx(0.2**2 * beam.get_value("k_point"), rel=1e-12)
+    beam.close()
 
 
 def test_first_natural_frequency_from_free_vibration() -> None:
@@ -112,14 +87,14 @@ def test_first_natural_frequency_from_free_vibration() -> None:
     error and the shift of single crossings by the higher modes (2.5 % of the
     amplitude in mode 2) far below 1 %.
     """
-    beam = Slave("beam", "beam", {"n_modes": 4, "zeta": 0.0, "w0_tip": 1e-3})
+    beam = open_fmu("beam", "beam", {"n_modes": 4, "zeta": 0.0, "w0_tip": 1e-3})
     h, steps = 2e-4, 7500
     w = np.empty(steps + 1)
     for k in range(steps + 1):
-        w[k] = beam.get("w_tip")
+        w[k] = beam.get_value("w_tip")
         if k < steps:
-            beam.step(h, k)
-    beam.free()
+            beam.do_step(k * h, h)
+    beam.close()
     assert w[0] == pytest.approx(1e-3)
     up = np.nonzero((w[:-1] < 0.0) & (w[1:] >= 0.0))[0]
     t_cross = (up + w[up] / (w[up] - w[up + 1])) * h
@@ -132,21 +107,21 @@ def test_first_natural_frequency_from_free_vibration() -> None:
 
 
 def test_no_contact_off_the_beam_and_never_pulls() -> None:
-    beam = Slave("beam", "beam")
+    beam = open_fmu("beam", "beam")
     for p, expect_contact in [((0.3, 0.0, -0.001), True), ((0.3, 0.03, -0.001), False),
                               ((0.6, 0.0, -0.001), False), ((-0.1, 0.0, -0.001), False),
                               ((0.3, 0.0, 0.001), False)]:
         for k in range(3):
-            beam.set(f"p[{k + 1}]", p[k])
+            beam.set_value(f"p[{k + 1}]", p[k])
         # read a Real first: fmus/common's fmi2GetInteger does not refresh the outputs
-        assert beam.get("F[3]") >= 0.0
-        assert beam.get("in_contact") == int(expect_contact)
-        assert (beam.get("F[3]") > 0.0) == expect_contact
-    beam.set("p[3]", -0.001)
-    beam.set("p[1]", 0.3)
-    beam.set("v[3]", 10.0)  # leaving fast: the damping term would pull; clipped to 0
-    assert beam.get("F[3]") == 0.0
-    beam.free()
+        assert beam.get_value("F[3]") >= 0.0
+        assert beam.get_value("in_contact") == int(expect_contact)
+        assert (beam.get_value("F[3]") > 0.0) == expect_contact
+    beam.set_value("p[3]", -0.001)
+    beam.set_value("p[1]", 0.3)
+    beam.set_value("v[3]", 10.0)  # leaving fast: the damping term would pull; clipped to 0
+    assert beam.get_value("F[3]") == 0.0
+    beam.close()
 
 
 def test_every_variable_is_documented() -> None:

@@ -12,73 +12,48 @@ import math
 import numpy as np
 import pytest
 from fmpy import read_model_description
-from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
 
 from cosim.build import build_fmu
+from cosim.fmu import FMUInstance, locate
 
 # Seed 000, Table 1: object stiffnesses in N/m, by the FMU's preset number.
 TABLE1 = {1: ("sponge", 300.0), 2: ("book", 3000.0), 3: ("desk", 6000.0)}
 
 
-class Slave:
-    """An FMI 2.0 co-simulation instance addressed by variable name."""
+def open_fmu(name: str, instance: str, params: dict[str, float | int] | None = None) -> FMUInstance:
+    """Build project FMU `name`, instantiate it with start values `params` and initialise it."""
+    fmu = FMUInstance(locate(name), instance)
+    fmu.setup(params or {})
+    fmu.bind([], [])
+    return fmu
 
-    def __init__(self, name: str, instance: str, params: dict[str, float | int] | None = None) -> None:
-        built = build_fmu(name)
-        md = read_model_description(str(built.fmu_path))
-        self.vars = {v.name: v for v in md.modelVariables}
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(built.unzipdir),
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=instance)
-        self.fmu.instantiate()
-        self.fmu.setupExperiment(startTime=0.0)
-        self.fmu.enterInitializationMode()
-        for k, val in (params or {}).items():
-            self.set(k, val)
-        self.fmu.exitInitializationMode()
-        self.t = 0.0
 
-    def set(self, name: str, value: float | int) -> None:
-        v = self.vars[name]
-        if v.type == "Real":
-            self.fmu.setReal([v.valueReference], [float(value)])
-        else:
-            self.fmu.setInteger([v.valueReference], [int(value)])
-
-    def get(self, name: str) -> float:
-        v = self.vars[name]
-        if v.type == "Real":
-            return self.fmu.getReal([v.valueReference])[0]
-        return self.fmu.getInteger([v.valueReference])[0]
-
-    def step(self, h: float, k: int) -> None:
-        self.fmu.doStep(currentCommunicationPoint=k * h, communicationStepSize=h)
-
-    def free(self) -> None:
-        self.fmu.terminate()
-        self.fmu.freeInstance()
+def start(fmu: FMUInstance, name: str) -> float:
+    """The start (default) value of variable `name` from the model description."""
+    return float(fmu.info.variable(name).start)
 
 
 def run_mass_on_wall(*, M: float, F: float, x0: float, v0: float, h: float, steps: int,
                      contact: dict[str, float | int]) -> np.ndarray:
     """Couple mass1d and contact (1-D: x -> p[1], v -> v[1], F[1] -> F_ext); rows t, x, v, F_ext."""
-    mass = Slave("mass1d", "mass", {"M": M, "x0": x0, "v0": v0})
-    wall = Slave("contact", "wall", contact)
-    mass.set("F", F)
+    mass = open_fmu("mass1d", "mass", {"M": M, "x0": x0, "v0": v0})
+    wall = open_fmu("contact", "wall", contact)
+    mass.set_value("F", F)
     out = np.empty((steps + 1, 4))
     for k in range(steps + 1):
-        x, v = mass.get("x"), mass.get("v")
-        wall.set("p[1]", x)
-        wall.set("v[1]", v)
-        f = wall.get("F[1]")
+        x, v = mass.get_value("x"), mass.get_value("v")
+        wall.set_value("p[1]", x)
+        wall.set_value("v[1]", v)
+        f = wall.get_value("F[1]")
         out[k] = (k * h, x, v, f)
         if k == steps:
             break
-        mass.set("F_ext", f)
-        mass.step(h, k)
-        wall.step(h, k)
-    mass.free()
-    wall.free()
+        mass.set_value("F_ext", f)
+        mass.do_step(k * h, h)
+        wall.do_step(k * h, h)
+    mass.close()
+    wall.close()
     return out
 
 
@@ -88,51 +63,51 @@ def test_contact_fmu_validates() -> None:
 
 def test_force_law_sign_and_unilateral() -> None:
     """The default surface is a wall at x = 0.02 m facing -x: pushes back, never pulls."""
-    wall = Slave("contact", "wall", {"s1_K": 1000.0, "s1_D": 20.0})
+    wall = open_fmu("contact", "wall", {"s1_K": 1000.0, "s1_D": 20.0})
     for x, v, expected in [
         (0.01, 0.0, 0.0),                          # in front of the wall: no force
         (0.021, 0.0, -1000.0 * 0.001),             # 1 mm inside: -K delta (pushes to -x)
         (0.021, 0.01, -(1.0 + 20.0 * 0.01)),       # moving in: damping adds
         (0.021, -0.1, 0.0),                        # leaving fast: K d + D dd/dt < 0 -> clipped to 0
     ]:
-        wall.set("p[1]", x)
-        wall.set("v[1]", v)
-        assert wall.get("F[1]") == pytest.approx(expected, abs=1e-12)
-        assert wall.get("F[1]") <= 0.0  # the wall never pulls the end-effector towards +x
-        assert wall.get("delta[1]") == pytest.approx(max(0.0, x - 0.02), abs=1e-15)
-    wall.free()
+        wall.set_value("p[1]", x)
+        wall.set_value("v[1]", v)
+        assert wall.get_value("F[1]") == pytest.approx(expected, abs=1e-12)
+        assert wall.get_value("F[1]") <= 0.0  # the wall never pulls the end-effector towards +x
+        assert wall.get_value("delta[1]") == pytest.approx(max(0.0, x - 0.02), abs=1e-15)
+    wall.close()
 
 
 def test_presets_are_table1() -> None:
-    wall = Slave("contact", "wall")
-    wall.set("p[1]", 0.03)  # 10 mm inside
+    wall = open_fmu("contact", "wall")
+    wall.set_value("p[1]", 0.03)  # 10 mm inside
     for preset, (_, K) in TABLE1.items():
-        wall.set("s1_preset", preset)
-        assert wall.get("K_eff[1]") == K
-        assert wall.get("f_n[1]") == pytest.approx(K * 0.01, rel=1e-12)
-    wall.set("s1_preset", 0)
-    wall.set("s1_K", 1234.0)  # a scenario event changing the stiffness mid-run
-    assert wall.get("f_n[1]") == pytest.approx(12.34, rel=1e-12)
-    wall.set("n_surfaces", 0)  # free space: no surface at all
-    assert wall.get("F[1]") == 0.0
-    wall.free()
+        wall.set_value("s1_preset", preset)
+        assert wall.get_value("K_eff[1]") == K
+        assert wall.get_value("f_n[1]") == pytest.approx(K * 0.01, rel=1e-12)
+    wall.set_value("s1_preset", 0)
+    wall.set_value("s1_K", 1234.0)  # a scenario event changing the stiffness mid-run
+    assert wall.get_value("f_n[1]") == pytest.approx(12.34, rel=1e-12)
+    wall.set_value("n_surfaces", 0)  # free space: no surface at all
+    assert wall.get_value("F[1]") == 0.0
+    wall.close()
 
 
 def test_friction_opposes_sliding() -> None:
     """A floor z = 0 (normal +z), mu = 0.5: |F_t| = mu f_n against the sliding direction."""
-    floor = Slave("contact", "floor", {"s1_point[1]": 0.0, "s1_normal[1]": 0.0, "s1_normal[3]": 1.0,
+    floor = open_fmu("contact", "floor", {"s1_point[1]": 0.0, "s1_normal[1]": 0.0, "s1_normal[3]": 1.0,
                                        "s1_K": 1000.0, "s1_D": 0.0, "s1_mu": 0.5})
-    floor.set("p[3]", -0.002)
-    floor.set("v[1]", 0.3)
-    floor.set("v[2]", -0.4)
+    floor.set_value("p[3]", -0.002)
+    floor.set_value("v[1]", 0.3)
+    floor.set_value("v[2]", -0.4)
     fn = 2.0
-    assert floor.get("F[3]") == pytest.approx(fn)
-    assert floor.get("F[1]") == pytest.approx(-0.5 * fn * 0.6)
-    assert floor.get("F[2]") == pytest.approx(0.5 * fn * 0.8)
-    floor.set("v[1]", 0.0005)  # below v_eps = 1 mm/s: regularised, proportional to speed
-    floor.set("v[2]", 0.0)
-    assert floor.get("F[1]") == pytest.approx(-0.5 * fn * 0.5)
-    floor.free()
+    assert floor.get_value("F[3]") == pytest.approx(fn)
+    assert floor.get_value("F[1]") == pytest.approx(-0.5 * fn * 0.6)
+    assert floor.get_value("F[2]") == pytest.approx(0.5 * fn * 0.8)
+    floor.set_value("v[1]", 0.0005)  # below v_eps = 1 mm/s: regularised, proportional to speed
+    floor.set_value("v[2]", 0.0)
+    assert floor.get_value("F[1]") == pytest.approx(-0.5 * fn * 0.5)
+    floor.close()
 
 
 @pytest.mark.parametrize("preset", sorted(TABLE1))

@@ -7,61 +7,36 @@ import math
 import numpy as np
 import pytest
 from fmpy import read_model_description
-from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
 
 from cosim.build import build_fmu
+from cosim.fmu import FMUInstance, locate
 
 
-class Slave:
-    """An FMI 2.0 co-simulation instance addressed by variable name."""
-
-    def __init__(self, name: str, instance: str, params: dict[str, float | int] | None = None) -> None:
-        built = build_fmu(name)
-        md = read_model_description(str(built.fmu_path))
-        self.vars = {v.name: v for v in md.modelVariables}
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(built.unzipdir),
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=instance)
-        self.fmu.instantiate()
-        self.fmu.setupExperiment(startTime=0.0)
-        self.fmu.enterInitializationMode()
-        for k, val in (params or {}).items():
-            self.set(k, val)
-        self.fmu.exitInitializationMode()
-        self.t = 0.0
-
-    def set(self, name: str, value: float | int) -> None:
-        v = self.vars[name]
-        if v.type == "Real":
-            self.fmu.setReal([v.valueReference], [float(value)])
-        else:
-            self.fmu.setInteger([v.valueReference], [int(value)])
-
-    def get(self, name: str) -> float:
-        v = self.vars[name]
-        if v.type == "Real":
-            return self.fmu.getReal([v.valueReference])[0]
-        return self.fmu.getInteger([v.valueReference])[0]
-
-    def step(self, h: float, k: int) -> None:
-        self.fmu.doStep(currentCommunicationPoint=k * h, communicationStepSize=h)
-
-    def free(self) -> None:
-        self.fmu.terminate()
-        self.fmu.freeInstance()
+def open_fmu(name: str, instance: str, params: dict[str, float | int] | None = None) -> FMUInstance:
+    """Build project FMU `name`, instantiate it with start values `params` and initialise it."""
+    fmu = FMUInstance(locate(name), instance)
+    fmu.setup(params or {})
+    fmu.bind([], [])
+    return fmu
 
 
-def run(dev: Slave, *, h: float, steps: int, F_fb: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> np.ndarray:
+def start(fmu: FMUInstance, name: str) -> float:
+    """The start (default) value of variable `name` from the model description."""
+    return float(fmu.info.variable(name).start)
+
+
+def run(dev: FMUInstance, *, h: float, steps: int, F_fb: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> np.ndarray:
     """Step the device; rows t, p[1..3], x_d[1..3], F_applied[1..3]."""
     for k in range(3):
-        dev.set(f"F_fb[{k + 1}]", F_fb[k])
+        dev.set_value(f"F_fb[{k + 1}]", F_fb[k])
     names = [f"p[{k}]" for k in (1, 2, 3)] + [f"x_d[{k}]" for k in (1, 2, 3)] + [f"F_applied[{k}]" for k in (1, 2, 3)]
     out = np.empty((steps + 1, 10))
     for k in range(steps + 1):
         out[k, 0] = k * h
-        out[k, 1:] = [dev.get(n) for n in names]
+        out[k, 1:] = [dev.get_value(n) for n in names]
         if k < steps:
-            dev.step(h, k)
+            dev.do_step(k * h, h)
     return out
 
 
@@ -82,11 +57,11 @@ def test_free_tip_follows_a_slow_circle() -> None:
     and below the stated tolerance of 0.5 mm.
     """
     r, T, h = 0.05, 4.0, 1e-3
-    dev = Slave("haptic", "master", {"intent": 2, "radius": r, "period": T, "F_c": 0.0})
+    dev = open_fmu("haptic", "master", {"intent": 2, "radius": r, "period": T, "F_c": 0.0})
     out = run(dev, h=h, steps=int(6.0 / h))
-    dev.free()
-    m = dev_default(dev, "m_d") + dev_default(dev, "m_h")
-    b, B, K = dev_default(dev, "b_d"), dev_default(dev, "B_h"), dev_default(dev, "K_h")
+    dev.close()
+    m = start(dev, "m_d") + start(dev, "m_h")
+    b, B, K = start(dev, "b_d"), start(dev, "B_h"), start(dev, "K_h")
     s = 2j * math.pi / T
     e_expected = r * abs((m * s * s + b * s) / (m * s * s + (B + b) * s + K))
     last = out[:, 0] >= 6.0 - T
@@ -98,25 +73,21 @@ def test_free_tip_follows_a_slow_circle() -> None:
     assert np.ptp(out[last, 2]) == pytest.approx(2 * r, rel=0.01)
 
 
-def dev_default(dev: Slave, name: str) -> float:
-    return float(dev.vars[name].start)
-
-
 def test_force_saturates_at_the_peak_force() -> None:
     """|F_applied| <= F_max = 8.5 N (Phantom Premium 1.5 peak), direction kept."""
-    dev = Slave("haptic", "master", {"intent": 0})
+    dev = open_fmu("haptic", "master", {"intent": 0})
     for F, expected in [((3.0, 4.0, 0.0), (3.0, 4.0, 0.0)),
                         ((30.0, 40.0, 0.0), (5.1, 6.8, 0.0)),
                         ((0.0, 0.0, -100.0), (0.0, 0.0, -8.5))]:
         for k in range(3):
-            dev.set(f"F_fb[{k + 1}]", F[k])
-        got = [dev.get(f"F_applied[{k}]") for k in (1, 2, 3)]
+            dev.set_value(f"F_fb[{k + 1}]", F[k])
+        got = [dev.get_value(f"F_applied[{k}]") for k in (1, 2, 3)]
         np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
-        assert dev.get("saturated") == (np.linalg.norm(F) > 8.5)
+        assert dev.get_value("saturated") == (np.linalg.norm(F) > 8.5)
     # and the tip moves as if pushed by 8.5 N: hold intent, steady offset F_max / K_h
     out = run(dev, h=1e-3, steps=2000, F_fb=(0.0, 0.0, -100.0))
-    assert out[-1, 3] == pytest.approx(-8.5 / dev_default(dev, "K_h"), rel=1e-3)
-    dev.free()
+    assert out[-1, 3] == pytest.approx(-8.5 / start(dev, "K_h"), rel=1e-3)
+    dev.close()
 
 
 def test_workspace_bounds_stop_the_tip() -> None:
@@ -126,13 +97,13 @@ def test_workspace_bounds_stop_the_tip() -> None:
     overshoot v sqrt(m / K_ws) (2.1 mm); damping only makes it less."""
     bound = 0.195 / 2
     x_goal = bound + 0.2
-    dev = Slave("haptic", "master", {"intent": 1, "n_wp": 2, "wp_t[1]": 0.0, "wp_t[2]": 0.5,
+    dev = open_fmu("haptic", "master", {"intent": 1, "n_wp": 2, "wp_t[1]": 0.0, "wp_t[2]": 0.5,
                                      "wp2[1]": x_goal})
     out = run(dev, h=1e-3, steps=2000)
-    dev.free()
-    K_h, K_ws = dev_default(dev, "K_h"), dev_default(dev, "K_ws")
+    dev.close()
+    K_h, K_ws = start(dev, "K_h"), start(dev, "K_ws")
     assert out[-1, 4] == pytest.approx(x_goal)
-    m = dev_default(dev, "m_d") + dev_default(dev, "m_h")
+    m = start(dev, "m_d") + start(dev, "m_h")
     static = K_h * 0.2 / (K_h + K_ws)
     assert out[:, 1].max() < bound + static + 0.4 * math.sqrt(m / K_ws)
     assert np.all(np.abs(out[:, 2:4]) < 1e-9)  # y and z stay put

@@ -6,66 +6,42 @@ import control
 import numpy as np
 import pytest
 from fmpy import read_model_description
-from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
 
 from cosim.build import build_fmu
+from cosim.fmu import FMUInstance, locate
 
 KINDS = ("hydraulic_cylinder", "hydraulic_vane")
 
 
-class Slave:
-    """An FMI 2.0 co-simulation instance addressed by variable name."""
-
-    def __init__(self, name: str, instance: str, params: dict[str, float | int] | None = None) -> None:
-        built = build_fmu(name)
-        md = read_model_description(str(built.fmu_path))
-        self.vars = {v.name: v for v in md.modelVariables}
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(built.unzipdir),
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=instance)
-        self.fmu.instantiate()
-        self.fmu.setupExperiment(startTime=0.0)
-        self.fmu.enterInitializationMode()
-        for k, val in (params or {}).items():
-            self.set(k, val)
-        self.fmu.exitInitializationMode()
-
-    def set(self, name: str, value: float | int) -> None:
-        v = self.vars[name]
-        if v.type == "Real":
-            self.fmu.setReal([v.valueReference], [float(value)])
-        else:
-            self.fmu.setInteger([v.valueReference], [int(value)])
-
-    def get(self, name: str) -> float:
-        return self.fmu.getReal([self.vars[name].valueReference])[0]
-
-    def start(self, name: str) -> float:
-        return float(self.vars[name].start)
-
-    def step(self, h: float, k: int) -> None:
-        self.fmu.doStep(currentCommunicationPoint=k * h, communicationStepSize=h)
-
-    def free(self) -> None:
-        self.fmu.terminate()
-        self.fmu.freeInstance()
+def open_fmu(name: str, instance: str, params: dict[str, float | int] | None = None) -> FMUInstance:
+    """Build project FMU `name`, instantiate it with start values `params` and initialise it."""
+    fmu = FMUInstance(locate(name), instance)
+    fmu.setup(params or {})
+    fmu.bind([], [])
+    return fmu
 
 
-def eq1_matrices(act: Slave) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def start(fmu: FMUInstance, name: str) -> float:
+    """The start (default) value of variable `name` from the model description."""
+    return float(fmu.info.variable(name).start)
+
+
+def eq1_matrices(act: FMUInstance) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A, b, f of seed 004 eq. 1 from the FMU's default parameters (see model.c)."""
-    disp, M, B, beta, V, Kq, Kce = (act.start(n) for n in ("disp", "M", "B", "beta", "V_t", "K_q", "K_ce"))
+    disp, M, B, beta, V, Kq, Kce = (start(act, n) for n in ("disp", "M", "B", "beta", "V_t", "K_q", "K_ce"))
     c = 4.0 * beta / V
     A = np.array([[0.0, 1.0, 0.0], [0.0, -B / M, disp / M], [0.0, -c * disp, -c * Kce]])
     return A, np.array([[0.0], [0.0], [c * Kq]]), np.array([[0.0], [-1.0 / M], [0.0]])
 
 
-def run(act: Slave, *, u: float, h: float, steps: int) -> np.ndarray:
-    act.set("u", u)
+def run(act: FMUInstance, *, u: float, h: float, steps: int) -> np.ndarray:
+    act.set_value("u", u)
     out = np.empty((steps + 1, 3))
     for k in range(steps + 1):
-        out[k] = act.get("x"), act.get("v"), act.get("p")
+        out[k] = act.get_value("x"), act.get_value("v"), act.get_value("p")
         if k < steps:
-            act.step(h, k)
+            act.do_step(k * h, h)
     return out
 
 
@@ -82,11 +58,11 @@ def test_small_step_matches_linear_model(name: str) -> None:
     step input (matrix exponential). The FMU integrates with RK4 at dt |lambda| <= 0.1,
     whose phase error is below 1e-5 per radian; 1e-4 of each signal's peak is asserted.
     """
-    act = Slave(name, "act")
+    act = open_fmu(name, "act")
     h, steps = 1e-3, 200
-    u = 0.2 * act.start("u_max")
+    u = 0.2 * start(act, "u_max")
     out = run(act, u=u, h=h, steps=steps)
-    act.free()
+    act.close()
     A, b, _ = eq1_matrices(act)
     t = np.arange(steps + 1) * h
     ref = control.forced_response(control.ss(A, b, np.eye(3), np.zeros((3, 1))), T=t, U=np.full_like(t, u)).y.T
@@ -107,18 +83,18 @@ def test_saturation_limits_current_and_speed(name: str) -> None:
     slowest pole of the (v, p) subsystem, 1/25 s for the vane) the residual transient
     is below 1e-6 of v.
     """
-    big, at_limit = Slave(name, "big"), Slave(name, "limit")
-    um = big.start("u_max")
+    big, at_limit = open_fmu(name, "big"), open_fmu(name, "limit")
+    um = start(big, "u_max")
     a = run(big, u=10.0 * um, h=1e-3, steps=1000)
-    assert big.get("u_sat") == um
-    big.set("u", -10.0 * um)
-    assert big.get("u_sat") == -um
+    assert big.get_value("u_sat") == um
+    big.set_value("u", -10.0 * um)
+    assert big.get_value("u_sat") == -um
     b = run(at_limit, u=um, h=1e-3, steps=1000)
     np.testing.assert_array_equal(a, b)
-    disp, B, Kq, Kce = (big.start(n) for n in ("disp", "B", "K_q", "K_ce"))
+    disp, B, Kq, Kce = (start(big, n) for n in ("disp", "B", "K_q", "K_ce"))
     assert a[-1, 1] == pytest.approx(Kq * um / (disp + Kce * B / disp), rel=1e-6)
-    big.free()
-    at_limit.free()
+    big.close()
+    at_limit.close()
 
 
 def test_coupled_mode_drives_a_joint_like_the_standalone_model() -> None:
@@ -127,26 +103,26 @@ def test_coupled_mode_drives_a_joint_like_the_standalone_model() -> None:
     one step, an error of order omega_h h = 0.004 in phase; 1 % of the peak is asserted.
     """
     h, steps = 1e-5, 5000
-    ref_act = Slave("hydraulic_cylinder", "ref")
-    u = 0.2 * ref_act.start("u_max")
-    M = ref_act.start("M")
+    ref_act = open_fmu("hydraulic_cylinder", "ref")
+    u = 0.2 * start(ref_act, "u_max")
+    M = start(ref_act, "M")
     ref = run(ref_act, u=u, h=h, steps=steps)
-    ref_act.free()
-    act = Slave("hydraulic_cylinder", "act", {"mode": 1})
-    mass = Slave("mass1d", "joint", {"M": M})
-    act.set("u", u)
+    ref_act.close()
+    act = open_fmu("hydraulic_cylinder", "act", {"mode": 1})
+    mass = open_fmu("mass1d", "joint", {"M": M})
+    act.set_value("u", u)
     x = np.empty(steps + 1)
     for k in range(steps + 1):
-        act.set("x_load", mass.get("x"))
-        act.set("v_load", mass.get("v"))
-        x[k] = act.get("x")
+        act.set_value("x_load", mass.get_value("x"))
+        act.set_value("v_load", mass.get_value("v"))
+        x[k] = act.get_value("x")
         if k == steps:
             break
-        mass.set("F", act.get("tau"))
-        mass.step(h, k)
-        act.step(h, k)
-    act.free()
-    mass.free()
+        mass.set_value("F", act.get_value("tau"))
+        mass.do_step(k * h, h)
+        act.do_step(k * h, h)
+    act.close()
+    mass.close()
     np.testing.assert_allclose(x, ref[:, 0], rtol=0, atol=0.01 * np.abs(ref[:, 0]).max())
 
 
