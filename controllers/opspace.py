@@ -1,15 +1,18 @@
 """Operational-space task control and the trocar null-space robot (seed 001, seed 000).
 
 Index: `OpSpaceTerms`, `operational_space`, `task_space_torque`,
-`null_space_projector`, `trocar_projection`, `trocar_distance`, `OpSpace`.
+`null_space_projector`, `trocar_projection`, `trocar_distance`,
+`critically_damped_gains`, `OpSpace`.
 
 The task is the 3-D position of a point of the robot (the instrument tip).
 With the dynamically consistent pseudo-inverse J+ = M^-1 J^T Lambda
 (seed 001 eq. 9) the joint dynamics M qdd + v + g = tau (eq. 2) read, in
 task space, Lambda Xdd + V + g_t = F (eq. 3-8), and the command
-F = F_e + V + g_t + Lambda f* (eq. 12; seed 000 eq. 10) leaves each Cartesian
-axis a unit mass, Xdd = f* (eq. 11; seed 000 eq. 9). `task_space_torque` is
-that feedback linearisation, shared with the force controllers (aob).
+F = -F_e + V + g_t + Lambda f* (eq. 12; seed 000 eq. 10) leaves each
+Cartesian axis a unit mass, Xdd = f* (eq. 11; seed 000 eq. 9). The algebra
+is `controllers.feedback_linearization` (shared with the aob controller);
+this module feeds it M, J, Jdot qd, v and g from pinocchio
+(`operational_space`, `task_space_torque`).
 
 A second, virtual robot lives in the task's null space (seed 001 Sec. IV): its
 end-effector P_null is the point of the instrument closest to the trocar
@@ -17,8 +20,6 @@ end-effector P_null is the point of the instrument closest to the trocar
 pivots about it; the distance d_tr (eq. 43) measures how well it does. Its
 torque (eq. 47), with the task's induced force removed (eq. 48), is projected
 into the task's null space and added to the task torque (eq. 49).
-
-Every dynamic quantity (M, v, g, J, Jdot qd) comes from pinocchio.
 """
 
 from __future__ import annotations
@@ -28,8 +29,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 import pinocchio as pin
-from scipy.linalg import cho_factor, cho_solve
 
+from controllers.feedback_linearization import linearizing_force, operational_space_terms
 from cosim.controller import Controller, Param, Port
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -50,7 +51,7 @@ class OpSpaceTerms:
     Jdot_qd : numpy.ndarray, shape (m,)
         Jdot qd, m/s^2 (the task acceleration at qdd = 0).
     Lambda : numpy.ndarray, shape (m, m)
-        Task inertia (J M^-1 J^T)^-1, kg (eq. 5 of seed 001).
+        Task inertia (J+)^T M J+ = (J M^-1 J^T)^-1, kg (eq. 5 of seed 001).
     Jpinv : numpy.ndarray, shape (n, m)
         Dynamically consistent pseudo-inverse M^-1 J^T Lambda (eq. 9).
     V : numpy.ndarray, shape (m,)
@@ -77,7 +78,7 @@ def _skew(r: np.ndarray) -> np.ndarray:
 
 
 def _joint_space(model: pin.Model, data: pin.Data, q: np.ndarray, qd: np.ndarray, gravity: bool):
-    """M (Cholesky factor), v and g from pinocchio, then kinematics at (q, qd, qdd = 0)."""
+    """M, v and g from pinocchio, then the kinematics at (q, qd, qdd = 0)."""
     M = pin.crba(model, data, q)
     M = np.triu(M) + np.triu(M, 1).T  # crba fills the upper triangle
     nle = pin.nonLinearEffects(model, data, q, qd).copy()
@@ -88,13 +89,13 @@ def _joint_space(model: pin.Model, data: pin.Data, q: np.ndarray, qd: np.ndarray
     pin.forwardKinematics(model, data, q, qd, np.zeros(model.nv))
     pin.computeJointJacobians(model, data, q)
     pin.updateFramePlacements(model, data)
-    return cho_factor(M), v, g
+    return M, v, g
 
 
 def _point_terms(
     model: pin.Model,
     data: pin.Data,
-    chol: Any,
+    M: np.ndarray,
     v: np.ndarray,
     g: np.ndarray,
     qd: np.ndarray,
@@ -114,19 +115,16 @@ def _point_terms(
     a3 = acc.linear + np.cross(acc.angular, offset) + np.cross(w, np.cross(w, offset))
     rows = list(axes)
     J, Jdot_qd = J3[rows], a3[rows]
-    MinvJT = cho_solve(chol, J.T)
-    Lambda = np.linalg.inv(J @ MinvJT)
-    Jpinv = MinvJT @ Lambda
-    x = data.oMf[frame_id].translation + offset
+    Lambda, V, g_x, Jpinv = operational_space_terms(M, J, Jdot_qd, v, g)
     return OpSpaceTerms(
-        x=x,
+        x=data.oMf[frame_id].translation + offset,
         xd=J @ qd,
         J=J,
         Jdot_qd=Jdot_qd,
         Lambda=Lambda,
         Jpinv=Jpinv,
-        V=Jpinv.T @ v - Lambda @ Jdot_qd,
-        g=Jpinv.T @ g,
+        V=V,
+        g=g_x,
         g_q=g,
     )
 
@@ -160,7 +158,7 @@ def operational_space(
         The point minus the frame origin, base-frame axes, m; default zero.
     gravity : bool
         Include g(q) of the model (False: g = 0, as for seed 001's
-        mechanically compensated D2M2).
+        mechanically compensated D2M2 when the plant has no gravity).
 
     Returns
     -------
@@ -169,12 +167,14 @@ def operational_space(
 
     Notes
     -----
-    Implements eq. (4)-(9) of seed 001 (eq. 4-7 of seed 000) with the
-    dynamically consistent pseudo-inverse of eq. (9).
+    Implements eq. (4)-(9) of seed 001 (eq. 4-7 of seed 000): M (crba), v and
+    g (nonLinearEffects, computeGeneralizedGravity), J and Jdot qd (frame
+    Jacobian and classical acceleration at qdd = 0) from pinocchio, the
+    algebra from `controllers.feedback_linearization.operational_space_terms`.
     """
-    chol, v, g = _joint_space(model, data, q, qd, gravity)
+    M, v, g = _joint_space(model, data, q, qd, gravity)
     r = np.zeros(3) if offset is None else np.asarray(offset, dtype=float)
-    return _point_terms(model, data, chol, v, g, np.asarray(qd, dtype=float), frame_id=frame_id, offset=r, axes=axes)
+    return _point_terms(model, data, M, v, g, np.asarray(qd, dtype=float), frame_id=frame_id, offset=r, axes=axes)
 
 
 def task_space_torque(
@@ -186,7 +186,7 @@ def task_space_torque(
     *,
     frame_id: int,
     axes: Sequence[int] = (0, 1, 2),
-    F_e: np.ndarray | None = None,
+    F_e_hat: np.ndarray | None = None,
     gravity: bool = True,
 ) -> np.ndarray:
     """Joint torque that makes each task axis a unit mass: Xdd = a_task.
@@ -203,26 +203,27 @@ def task_space_torque(
         End-effector frame (its origin is the task point).
     axes : sequence of int
         Task rows among the base-frame x, y, z.
-    F_e : numpy.ndarray, shape (len(axes),), optional
-        Estimated contact force that the end effector applies to the
-        environment, N (seed 000 eq. 8 sign); added so that it does not
-        disturb the unit mass. Default: none.
+    F_e_hat : numpy.ndarray, shape (len(axes),), optional
+        Estimate of the force the environment applies to the tool, N, base
+        frame (the sign of `linearizing_force`); cancelled so that it does
+        not disturb the unit mass. Default: none.
     gravity : bool
         Compensate the model's gravity.
 
     Returns
     -------
     numpy.ndarray, shape (n,)
-        tau = J^T (F_e + V + Lambda a_task) + g(q), N.m or N per joint.
+        tau = J^T F_c + (I - J^T J+^T) g(q), N.m or N per joint, with
+        F_c = -F_e_hat + V + g_t + Lambda a_task.
 
     Notes
     -----
     Implements eq. (12) with eq. (7) of seed 001 (eq. 10 of seed 000), the
-    feedback linearisation behind eq. (40). Gravity is compensated in joint
-    space, g(q) = J^T g_t + (I - J^T J+^T) g: the task part is eq. (8)'s g_t,
-    the rest keeps gravity out of the null space too (a redundant arm's
-    null-space motions would otherwise sag; seed 001's D2M2 compensates all
-    of g mechanically). Either way Xdd = a_task exactly.
+    feedback linearisation behind eq. (40). The second term adds the part of
+    gravity the task does not see, so that the whole of g(q) is compensated
+    (J^T g_t + N^T g = g): without it a redundant arm's null-space motions
+    sag (seed 001's D2M2 compensates all of g mechanically). It causes no
+    task acceleration, so Xdd = a_task either way.
 
     Examples
     --------
@@ -234,10 +235,8 @@ def task_space_torque(
     (5,)
     """
     terms = operational_space(model, data, q, qd, frame_id=frame_id, axes=axes, gravity=gravity)
-    F = terms.V + terms.Lambda @ np.asarray(a_task, dtype=float)
-    if F_e is not None:
-        F = F + np.asarray(F_e, dtype=float)
-    return terms.J.T @ F + terms.g_q
+    F_c = linearizing_force(terms.Lambda, terms.V, terms.g, np.asarray(a_task, dtype=float), F_e_hat=F_e_hat)
+    return terms.J.T @ F_c + null_space_projector(terms) @ terms.g_q
 
 
 def null_space_projector(terms: OpSpaceTerms) -> np.ndarray:
@@ -368,30 +367,35 @@ class OpSpace(Controller):
     -----
     inputs: q (n, rad or m), qd (n, rad/s or m/s): joint state;
     with ``command: x_des``: x_des (3, m), v_des (3, m/s);
-    with ``command: f_star``: f_star (3, m/s^2), the desired task acceleration
-    before the damping -K2 Xdot (an AOB output, eq. 40);
-    with ``use_F_e: true``: F_e (3, N), the contact force the tool applies to
-    the environment (base frame).
+    with ``command: f_star``: f_star (3, m/s^2), the task acceleration f*_t
+    itself (the output ``a`` of `controllers.aob.AOB`, which already holds
+    eq. 40's -K2 Xdot);
+    with ``use_f_hat: true``: f_hat (3, N), the estimated contact force,
+    positive when the tool pushes into the environment (the aob's ``f_hat``,
+    eq. 40's F_e_hat), base frame.
     outputs: tau (n, N.m or N): joint torques; x (3, m), xd (3, m/s): task
-    position and velocity; x_des (3, m): the reference (not with f_star); with a trocar:
-    P_null (3, m), the null robot's end-effector (eq. 41), and d_tr (m), the
-    instrument-trocar distance (eq. 43).
+    position and velocity; x_des (3, m): the reference (not with f_star);
+    with a trocar: P_null (3, m), the null robot's end-effector (eq. 41), and
+    d_tr (m), the instrument-trocar distance (eq. 43).
 
     Notes
     -----
-    Implements eq. (40) of seed 001 with the task acceleration f* of a
+    Implements eq. (40) of seed 001 with the task acceleration f*_t of a
     critically damped PD (seed 000 eq. 11) or given from outside, and the
     null-space robot of eq. (41)-(49): tau = tau_t + (I - J^T J+^T) tau_null,
-    tau_t = J^T (F_e + V_t + Lambda_t f*_t) + g(q),
-    tau_null = J_null^T (F_e,null + V_null - F_i,null + Lambda_null f*_null),
-    F_i,null = the x, y rows of Lambda_t f*_t (eq. 48). V_null and
-    Lambda_null are those of the virtual robot (its point P_null fixed on the
-    instrument, Jacobian J_null), footnote 7's reading of eq. (47). Gravity is
-    compensated once, in joint space (g(q) = J^T g_t + N^T g: eq. 8's g_t plus
-    its null-space remainder), standing in for the D2M2's mechanical
-    compensation; eq. (47)'s g_null is then zero. The null robot's reference is
-    the trocar, at rest; ``joint_damping`` adds -D qd to tau_null (it damps
-    what neither robot controls, e.g. the PUMA's sixth joint).
+    tau_t = J^T (f_hat + V_t + g_t + Lambda_t f*_t),
+    tau_null = J_null^T (f_hat,null + V_null - F_i,null + Lambda_null f*_null) + g(q),
+    F_i,null = the x, y rows of Lambda_t f*_t (eq. 48), f*_null the
+    critically damped PD (time constant tau_null) of P_null's x, y towards
+    the trocar's, at rest. V_null and Lambda_null are those of the virtual
+    robot (its point P_null fixed on the instrument, Jacobian J_null),
+    footnote 7's reading of eq. (47). The joint gravity g(q) in tau_null
+    replaces eq. (47)'s g_null: projected, it is the part of gravity the task
+    does not compensate, so that all of g(q) is (J^T g_t + N^T g = g),
+    standing in for the D2M2's mechanical compensation. ``joint_damping``
+    adds -D qd to tau_null (it damps what neither robot controls, e.g. the
+    PUMA's sixth joint). Xdot is not low-pass filtered (the paper filters
+    it; the controller sees the plant's exact qd).
     """
 
     parameters = (
@@ -402,9 +406,8 @@ class OpSpace(Controller):
         Param("circle_radius", 0.0, "m", "radius of a circle in the x-y plane starting at x_target"),
         Param("circle_frequency", 0.0, "Hz", "revolutions per second on the circle"),
         Param("tau_task", 0.05, "s", "task time constant: K1 = 1/tau^2, K2 = 2/tau (seed 000 eq. 11)"),
-        Param("K2", 5.0, "1/s", "damping -K2 Xdot added to f_star (seed 001 eq. 40, Table I: 5)"),
         Param("gravity", True, "", "compensate the model's gravity (seed 001's D2M2 does it mechanically)"),
-        Param("use_F_e", False, "", "add the measured contact force F_e (input port) to the command"),
+        Param("use_f_hat", False, "", "add the contact force estimate f_hat (input port) to the command"),
         Param("trocar", (), "m", "trocar point (3); empty: no null-space robot"),
         Param("instrument_base", (0.0, 0.0, 0.4), "m", "P_init, the instrument start, in the tool frame"),
         Param("null_axes", (0, 1), "", "base-frame rows the null robot controls (seed 001: x, y)"),
@@ -425,14 +428,13 @@ class OpSpace(Controller):
         xt = p["x_target"]
         self._x_target = _vector("x_target", xt, 3) if len(xt) else None
         self.radius, self.omega = float(p["circle_radius"]), 2.0 * np.pi * float(p["circle_frequency"])
-        self.K1, self.K2_pd = critically_damped_gains(float(p["tau_task"]))
-        self.K2 = float(p["K2"])
-        self.gravity, self.use_F_e = bool(p["gravity"]), bool(p["use_F_e"])
+        self.K1, self.K2 = critically_damped_gains(float(p["tau_task"]))
+        self.gravity, self.use_f_hat = bool(p["gravity"]), bool(p["use_f_hat"])
         self.trocar = _vector("trocar", p["trocar"], 3) if len(p["trocar"]) else None
         self.instrument_base = _vector("instrument_base", p["instrument_base"], 3)
         if self.trocar is not None and not np.linalg.norm(self.instrument_base) > 0.0:
             raise ValueError("OpSpace: instrument_base is the tool point itself; the instrument needs a length")
-        self.null_axes = tuple(int(a) for a in p["null_axes"])
+        self.null_axes = [int(a) for a in p["null_axes"]]
         if not set(self.null_axes) <= {0, 1, 2} or len(set(self.null_axes)) != len(self.null_axes):
             raise ValueError(f"OpSpace: null_axes {self.null_axes}; expected distinct rows among 0, 1, 2")
         self.K1_null, self.K2_null = critically_damped_gains(float(p["tau_null"]))
@@ -445,8 +447,8 @@ class OpSpace(Controller):
             inputs += [Port("x_des", 3, "m"), Port("v_des", 3, "m/s")]
         elif self.command == "f_star":
             inputs += [Port("f_star", 3, "m/s2")]
-        if self.use_F_e:
-            inputs.append(Port("F_e", 3, "N", "contact force the tool applies to the environment"))
+        if self.use_f_hat:
+            inputs.append(Port("f_hat", 3, "N", "contact force estimate, positive into the environment"))
         self.inputs = tuple(inputs)
         outputs = [Port("tau", n, "", "joint torques (N.m or N)"), Port("x", 3, "m"), Port("xd", 3, "m/s")]
         if self.command != "f_star":
@@ -472,31 +474,30 @@ class OpSpace(Controller):
         q = np.asarray(inputs["q"], dtype=float).reshape(-1)
         qd = np.asarray(inputs["qd"], dtype=float).reshape(-1)
         model, data = self.model, self.data
-        chol, v, g = _joint_space(model, data, q, qd, self.gravity)
-        task = _point_terms(model, data, chol, v, g, qd, frame_id=self.frame_id, offset=np.zeros(3), axes=(0, 1, 2))
-        F_e = np.asarray(inputs["F_e"], dtype=float) if self.use_F_e else np.zeros(3)
+        M, v, g = _joint_space(model, data, q, qd, self.gravity)
+        task = _point_terms(model, data, M, v, g, qd, frame_id=self.frame_id, offset=np.zeros(3), axes=(0, 1, 2))
+        f_hat = np.asarray(inputs["f_hat"], dtype=float) if self.use_f_hat else np.zeros(3)
         out: dict[str, Any] = {"x": task.x, "xd": task.xd}
         if self.command == "f_star":
-            f_t = np.asarray(inputs["f_star"], dtype=float) - self.K2 * task.xd
+            f_t = np.asarray(inputs["f_star"], dtype=float)
         else:
             x_d, v_d, a_d = self._reference(t, inputs, task.x)
-            f_t = a_d + self.K2_pd * (v_d - task.xd) + self.K1 * (x_d - task.x)
+            f_t = a_d + self.K2 * (v_d - task.xd) + self.K1 * (x_d - task.x)
             out["x_des"] = x_d
-        tau = task.J.T @ (F_e + task.V + task.Lambda @ f_t) + task.g_q
-        tau_null = -self.joint_damping * qd
+        # linearizing_force takes the force ON the robot: -f_hat
+        tau = task.J.T @ linearizing_force(task.Lambda, task.V, task.g, f_t, F_e_hat=-f_hat)
+        tau_null = task.g_q - self.joint_damping * qd
         if self.trocar is not None:
-            oMf = data.oMf[self.frame_id]
-            p_init = oMf.act(self.instrument_base)
-            p_null, _ = trocar_projection(task.x, p_init, self.trocar)
             axes = self.null_axes
-            null = _point_terms(model, data, chol, v, g, qd, frame_id=self.frame_id, offset=p_null - task.x, axes=axes)
-            f_null = self.K1_null * (self.trocar[list(axes)] - null.x[list(axes)]) - self.K2_null * null.xd
-            F_null = F_e[list(axes)] + null.V + null.Lambda @ f_null
+            p_init = data.oMf[self.frame_id].act(self.instrument_base)
+            p_null, _ = trocar_projection(task.x, p_init, self.trocar)
+            null = _point_terms(model, data, M, v, g, qd, frame_id=self.frame_id, offset=p_null - task.x, axes=axes)
+            f_null = self.K1_null * (self.trocar[axes] - null.x[axes]) - self.K2_null * null.xd
+            F_null = linearizing_force(null.Lambda, null.V, np.zeros(len(axes)), f_null, F_e_hat=-f_hat[axes])
             if self.compensate_induced:
-                F_null = F_null - (task.Lambda @ f_t)[list(axes)]
+                F_null = F_null - (task.Lambda @ f_t)[axes]  # eq. 48
             tau_null = tau_null + null.J.T @ F_null
             out["P_null"] = p_null
             out["d_tr"] = trocar_distance(task.x, p_init, self.trocar)
-        tau = tau + null_space_projector(task) @ tau_null
-        out["tau"] = tau
+        out["tau"] = tau + null_space_projector(task) @ tau_null
         return out

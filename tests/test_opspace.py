@@ -18,6 +18,8 @@ from cosim.models import load_model, tool_frame_id
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 Q0 = np.array([0.05, -0.8, 1.6, 0.0, 0.0])  # d2m2: elbow bent (q3 = 1.6 rad), instrument vertical
+# the trocar 0.20 m above the tip of the d2m2 at Q0, on the (vertical) instrument
+TROCAR = np.array([0.25 * np.cos(-0.8) + 0.25 * np.cos(0.8), 0.0, 0.15])
 
 
 def task_acceleration(model, q, qd, tau, frame_id):
@@ -124,8 +126,8 @@ def test_pinocchio_terms_match_their_definitions():
 
 @pytest.mark.parametrize("name", ["d2m2", "puma560"])
 def test_task_space_torque_makes_each_axis_a_unit_mass(name):
-    # seed 001 eq. 11: Xdd = f*, also with gravity on and a contact force F_e that the torque
-    # compensates (the environment pushes the tool with -F_e, eq. 10 / seed 000 eq. 8)
+    # seed 001 eq. 11: Xdd = f*, also with gravity on and a contact force F_e on the tool that
+    # the torque cancels with its (here exact) estimate (eq. 10 and 12)
     model = load_model(name)
     data = model.createData()
     fid = tool_frame_id(model)
@@ -133,9 +135,9 @@ def test_task_space_torque_makes_each_axis_a_unit_mass(name):
     for _ in range(5):
         q, qd = random_state(model, rng)
         a_task, F_e = rng.normal(size=3), rng.normal(size=3) * 10.0
-        tau = task_space_torque(model, data, q, qd, a_task, frame_id=fid, F_e=F_e)
+        tau = task_space_torque(model, data, q, qd, a_task, frame_id=fid, F_e_hat=F_e)
         terms = operational_space(model, data, q, qd, frame_id=fid)
-        tau_env = terms.J.T @ (-F_e)
+        tau_env = terms.J.T @ F_e
         np.testing.assert_allclose(task_acceleration(model, q, qd, tau + tau_env, fid), a_task, atol=1e-9)
 
 
@@ -157,16 +159,23 @@ def test_controller_task_acceleration_is_the_pd_law_with_or_without_the_null_rob
     assert not np.allclose(accs[0], 0.0)
 
 
-def test_f_star_command_adds_the_K2_damping():
+def test_f_star_command_with_the_contact_estimate_is_a_unit_mass():
+    # command f_star (an AOB's output a) with f_hat (positive into the environment, eq. 40's
+    # F_e_hat): when the environment pushes the tool back with exactly -f_hat, Xdd = f_star,
+    # also with the null robot on
     model = load_model("d2m2")
     fid = tool_frame_id(model)
     qd = np.array([0.0, 0.3, -0.2, 0.1, 0.2])
     ctrl = OpSpace()
-    ctrl.reset({"command": "f_star", "K2": 5.0}, dt=1e-3)
-    assert [p.name for p in ctrl.inputs] == ["q", "qd", "f_star"]
-    f_in = np.array([0.5, -1.0, 2.0])
-    out = ctrl.step(0.0, {"q": Q0, "qd": qd, "f_star": f_in})
-    np.testing.assert_allclose(task_acceleration(model, Q0, qd, out["tau"], fid), f_in - 5.0 * out["xd"], atol=1e-9)
+    ctrl.reset({"command": "f_star", "use_f_hat": True, "trocar": TROCAR.tolist()}, dt=1e-3)
+    assert [p.name for p in ctrl.inputs] == ["q", "qd", "f_star", "f_hat"]
+    f_in, f_hat = np.array([0.5, -1.0, 2.0]), np.array([3.0, -2.0, 10.0])
+    out = ctrl.step(0.0, {"q": Q0, "qd": qd, "f_star": f_in, "f_hat": f_hat})
+    data = model.createData()
+    pin.computeJointJacobians(model, data, Q0)
+    pin.updateFramePlacements(model, data)
+    tau_env = pin.getFrameJacobian(model, data, fid, LWA)[:3].T @ (-f_hat)
+    np.testing.assert_allclose(task_acceleration(model, Q0, qd, out["tau"] + tau_env, fid), f_in, atol=1e-9)
 
 
 # ---------------------------------------------------------------- closed loop
@@ -192,9 +201,6 @@ def simulate(params, *, T, h=5e-4, plant="d2m2"):
     return np.array(err), np.array(d_tr)
 
 
-# the trocar 0.20 m above the tip of the d2m2 at Q0, on the (vertical) instrument
-TROCAR = np.array([0.25 * np.cos(-0.8) + 0.25 * np.cos(0.8), 0.0, 0.15])
-
 
 def test_closed_loop_circle_tracks_and_keeps_the_instrument_on_the_trocar():
     # tip on a 10 mm circle at 0.5 Hz about the trocar pivot, gravity on in plant and model.
@@ -215,8 +221,8 @@ def test_closed_loop_circle_tracks_and_keeps_the_instrument_on_the_trocar():
 
 def test_ports_follow_the_parameters():
     ctrl = OpSpace()
-    ctrl.reset({"command": "x_des", "use_F_e": True, "trocar": [0.3, 0.0, 0.1]}, dt=1e-3)
-    assert [(p.name, p.size) for p in ctrl.inputs] == [("q", 5), ("qd", 5), ("x_des", 3), ("v_des", 3), ("F_e", 3)]
+    ctrl.reset({"command": "x_des", "use_f_hat": True, "trocar": [0.3, 0.0, 0.1]}, dt=1e-3)
+    assert [(p.name, p.size) for p in ctrl.inputs] == [("q", 5), ("qd", 5), ("x_des", 3), ("v_des", 3), ("f_hat", 3)]
     assert [p.name for p in ctrl.outputs] == ["tau", "x", "xd", "x_des", "P_null", "d_tr"]
     ctrl.reset({"model": "puma560"}, dt=1e-3)
     assert ctrl.inputs[0].size == 6 and ctrl.inputs[0].unit == "rad"
