@@ -134,3 +134,29 @@ def test_every_variable_is_documented() -> None:
     for v in read_model_description(str(build_fmu("beam").fmu_path)).modelVariables:
         base = re.sub(r"\[\d+\]$", "", re.sub(r"^wp[1-4]\[", "wp<w>[", re.sub(r"^s[1-4]_", "s<n>_", v.name)))
         assert f"| `{base}" in section, f"{v.name} is not documented"
+
+
+def test_sliding_probe_feels_the_position_varying_stiffness() -> None:
+    """A probe 2 mm below the undeflected surface slides from xi = 0.1 m to 0.45 m at
+    0.05 m/s (8 modes, zeta = 0.3). Quasi-statically the force is depth times the
+    contact spring in series with the cantilever loaded at xi: 1 / (1 / K_c + xi^3 / (3 E I)).
+    The probe moves slowly against the beam's first period (0.06 s), so the dynamic
+    part of the force is small (0.4 % at the free end, where the beam is softest);
+    1 % is asserted at five points along the way.
+    """
+    beam = open_fmu("beam", "beam", {"n_modes": 8, "zeta": 0.3})
+    depth, speed, h = 0.002, 0.05, 1e-3
+    K_c = start(beam, "K_c")
+    beam.set_value("p[3]", -depth)
+    beam.set_value("v[1]", speed)
+    steps = int(0.35 / speed / h)
+    checks = {int(n * steps / 5) for n in range(1, 6)}
+    for k in range(steps + 1):
+        xi = 0.1 + speed * k * h
+        beam.set_value("p[1]", xi)
+        if k in checks:
+            expected = depth / (1.0 / K_c + xi**3 / (3.0 * EI))
+            assert beam.get_value("F[3]") == pytest.approx(expected, rel=0.01), f"xi = {xi:.3f} m"
+            assert beam.get_value("xi") == pytest.approx(xi)
+        beam.do_step(k * h, h)
+    beam.close()

@@ -120,3 +120,23 @@ def test_every_variable_is_documented() -> None:
     for v in read_model_description(str(build_fmu("haptic").fmu_path)).modelVariables:
         base = re.sub(r"\[\d+\]$", "", re.sub(r"^wp[1-4]\[", "wp<w>[", re.sub(r"^s[1-4]_", "s<n>_", v.name)))
         assert f"| `{base}" in section, f"{v.name} is not documented"
+
+
+@pytest.mark.parametrize("plane, a, b", [(0, 1, 2), (1, 2, 3), (2, 3, 1)])
+def test_figure_eight_intent(plane: int, a: int, b: int) -> None:
+    """intent 3: x_d = center + (r sin wt) e_a + (r/2 sin 2wt) e_b in the chosen plane."""
+    r, T, h = 0.04, 2.0, 1e-3
+    c = (0.01, -0.02, 0.03)
+    params = {"intent": 3, "radius": r, "period": T, "plane": plane}
+    params.update({f"center[{k + 1}]": c[k] for k in range(3)})
+    dev = open_fmu("haptic", "master", params)
+    for k in range(1500):
+        t = k * h
+        w = 2.0 * math.pi / T
+        expected = list(c)
+        expected[a - 1] += r * math.sin(w * t)
+        expected[b - 1] += 0.5 * r * math.sin(2.0 * w * t)
+        got = [dev.get_value(f"x_d[{j}]") for j in (1, 2, 3)]
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
+        dev.do_step(t, h)
+    dev.close()
