@@ -510,7 +510,7 @@ class AOB(Controller):
     mode ``force`` (seed 000, seed 001 task space):
       inputs: f (N, n) measured contact force, positive when the axis pushes
       into the environment; v (m/s, n) axis velocity, present if any K2 != 0;
-      x (m, n) axis position, present if ``adapt``; f_d (N, n) desired force,
+      x (m, n) axis position, read only if ``adapt``; f_d (N, n) desired force,
       present if ``f_d_input`` (else the parameter ``f_d``).
       outputs: a (m/s^2, n) commanded acceleration f_star of the unit-mass
       axis, ``u - K2 v`` (seed 001 eq. 40), to feed
@@ -631,7 +631,7 @@ class AOB(Controller):
         inputs = [Port(y, n, yu)]
         if self.use_v:
             inputs.append(Port("v", n, "m/s"))
-        if self.adapt:
+        if mode == "force":
             inputs.append(Port("x", n, "m"))
         if self.f_d_input:
             inputs.append(Port(ref, n, yu))

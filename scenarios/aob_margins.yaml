@@ -45,6 +45,7 @@ connections:
   - {from: axis.v, to: "env.v[1]"}
   - {from: "env.f_n[1]", to: aob.f}
   - {from: axis.v, to: aob.v}
+  - {from: axis.x, to: aob.x}
   - {from: aob.F, to: axis.F, delay: 0.006}
   - {from: "env.F[1]", to: axis.F_ext}
 record:

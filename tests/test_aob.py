@@ -16,6 +16,8 @@ eq. 14), so a matched plant must give the reference model's response.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import control
 import numpy as np
 import pytest
@@ -235,6 +237,8 @@ def test_ports_follow_the_parameters():
     del p["Ks"]
     c.reset(p, dt=H)
     assert [(q.name, q.unit) for q in c.inputs] == [("x", "m")]
+    c.reset(dict(SEED000, K2=0.0), dt=H)
+    assert [(q.name, q.unit) for q in c.inputs] == [("f", "N"), ("x", "m")]
     with pytest.raises(ValueError, match="Ks has no meaning in position mode"):
         c.reset(dict(SEED000, mode="position", K2=0.0), dt=H)
     with pytest.raises(ValueError, match="K2 must be a scalar or a list of 3"):
@@ -337,3 +341,23 @@ def test_adaptation_keeps_a_stiff_contact_stable_that_the_nominal_design_loses()
     y, outs = simulate_axis(dict(params, adapt=True, kalman="online"), Ks_true=6000.0, T=4.0, x_wall=0.1)
     assert abs(outs[-1]["Ks_hat"] - 6000.0) < 0.1 * 6000.0
     assert np.max(np.abs(y[-250:] - f_d)) < 0.02 * f_d
+
+
+def test_shipped_scenario_runs_the_matched_force_step_on_real_fmus(tmp_path):
+    """scenarios/aob_margins.yaml through the orchestrator: mass1d (M = 1 kg) on the contact FMU.
+
+    Here the surface's reaction acts on the mass at once while the compensation F = a + f_hat
+    reaches it after Td, and the damping K2 v is delayed too (eq. 12): close to, not exactly,
+    the design model, so the same 1 % / 10 % bounds as the exact test apply.
+    """
+    from cosim import trace
+    from cosim.orchestrator import run
+    from cosim.scenario import load_scenario
+
+    scenario = load_scenario(str(Path(__file__).resolve().parents[1] / "scenarios" / "aob_margins.yaml"))
+    out = tmp_path / "aob.mcap"
+    run(scenario, out=str(out))
+    f = np.array([m[2]["f_n"][0] for m in trace.read_trace(out, topics=["/plants/env"])])
+    os_, ts = overshoot_and_settling(f, 1.0, H)
+    assert os_ < 0.01
+    assert abs(ts - 0.375) < 0.1 * 0.375
