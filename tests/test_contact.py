@@ -180,3 +180,46 @@ def test_every_variable_is_documented() -> None:
     for v in read_model_description(str(build_fmu("contact").fmu_path)).modelVariables:
         base = re.sub(r"\[\d+\]$", "", re.sub(r"^wp[1-4]\[", "wp<w>[", re.sub(r"^s[1-4]_", "s<n>_", v.name)))
         assert f"| `{base}" in section, f"{v.name} is not documented"
+
+
+def test_haptic_tip_on_a_wall_through_the_orchestrator(write_scenario, tmp_path) -> None:
+    """A scenario run: the haptic device's human pushes its tip towards x_d = 25 mm
+    against the default wall at 20 mm (book preset); an event swaps in the desk at
+    1.5 s. At rest the arm spring balances the wall spring:
+    x = (K_h x_d + K 0.02) / (K_h + K), 20.588 mm for the book and 20.3125 mm for the
+    desk (forces 1.76 and 1.88 N, under the 8.5 N saturation). Both are reached
+    to 1e-9 m: the transients decay as exp(-(B_h + D) t / 2 m) = exp(-26 t / s), below
+    e^-20 by each check.
+    """
+    from cosim.orchestrator import run
+    from cosim.scenario import load_scenario
+    from cosim.trace import read_trace
+
+    path = write_scenario("""
+        name: haptic_wall
+        run: {stop_time: 3.0, step: 0.001}
+        plants:
+          - name: dev
+            fmu: haptic
+            parameters: {intent: 1, n_wp: 2, "wp_t[1]": 0.0, "wp_t[2]": 0.5, "wp2[1]": 0.025}
+          - name: wall
+            fmu: contact
+            parameters: {s1_preset: 2}
+        connections:
+          - {from: dev.p, to: wall.p}
+          - {from: dev.v, to: wall.v}
+          - {from: "wall.F[1]", to: "dev.F_fb[1]"}
+          - {from: "wall.F[2]", to: "dev.F_fb[2]"}
+          - {from: "wall.F[3]", to: "dev.F_fb[3]"}
+        events:
+          - {at: 1.5, set: {wall.s1_preset: 3}}
+    """)
+    result = run(load_scenario(path), out=str(tmp_path / "t.mcap"))
+    assert result.status == "complete"
+    at = {t: msg for topic, t, msg in read_trace(result.trace_path, topics=["/plants/dev"])
+          if t in (1_499_000_000, 3_000_000_000)}
+    K_h, x_d = 400.0, 0.025  # the haptic FMU's default arm stiffness, the intent
+    for t, K in ((1_499_000_000, TABLE1[2][1]), (3_000_000_000, TABLE1[3][1])):
+        x = (K_h * x_d + K * 0.02) / (K_h + K)
+        assert at[t]["p"][0] == pytest.approx(x, abs=1e-9)
+        assert at[t]["F_applied"][0] == pytest.approx(-K * (x - 0.02), abs=1e-6)
