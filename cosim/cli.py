@@ -168,17 +168,17 @@ def _cmd_trace_info(args) -> int:
     from .trace import trace_info
 
     info = trace_info(args.file)
-    print(f"{'trace:':14s}{info.path}")
-    print(f"{'status:':14s}{info.status}" + ("" if info.readable_to_end else " (file ends mid-record)"))
+    print(f"{'trace:':15s}{info.path}")
+    print(f"{'status:':15s}{info.status}" + ("" if info.readable_to_end else " (file ends mid-record)"))
     st = info.metadata.get("cosim.status", {})
     if st.get("message"):
-        print(f"{'message:':14s}{st['message']}")
+        print(f"{'message:':15s}{st['message']}")
     if info.start_ns is not None:
-        print(f"{'span:':14s}{info.start_ns / 1e9:.6g} s .. {info.end_ns / 1e9:.6g} s")
+        print(f"{'span:':15s}{info.start_ns / 1e9:.6g} s .. {info.end_ns / 1e9:.6g} s")
     meta = info.metadata.get("cosim", {})
     for key in ("scenario_file", "seed", "h_ns", "algorithm", "mode", "started", "versions"):
         if key in meta:
-            print(f"{key + ':':14s}{meta[key]}")
+            print(f"{key + ':':15s}{meta[key]}")
     print("channels:")
     for topic, ch in sorted(info.channels.items()):
         print(f"  {topic:40s} {ch.count:8d} messages  fields: {', '.join(ch.fields)}")

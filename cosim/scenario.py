@@ -42,12 +42,17 @@ class _Doc:
         self.lines = lines
 
     def where(self, path: Path_) -> str:
-        p = tuple(path)
-        while p and p not in self.lines:
-            p = p[:-1]
-        line = self.lines.get(p, 1)
-        loc = "--set" if line == -1 else f"{self.file}:{line}"
-        return f"{loc}: {format_path(path)}" if path else loc
+        return where_in(self.file, self.lines, path)
+
+
+def where_in(file: str, lines: Mapping[Path_, int], path: Path_) -> str:
+    """"file:line: yaml.path" for a YAML path (the nearest node that has a line)."""
+    p = tuple(path)
+    while p and p not in lines:
+        p = p[:-1]
+    line = lines.get(p, 1)
+    loc = "--set" if line == -1 else f"{file}:{line}"
+    return f"{loc}: {format_path(path)}" if path else loc
 
 
 def format_path(path: Iterable[Any]) -> str:
@@ -261,6 +266,10 @@ class Scenario:
     def h(self) -> float:
         return self.run.h_ns * 1e-9
 
+    def where(self, *path: Any) -> str:
+        """"file:line: yaml.path" of a node, e.g. where("plants", 0, "parameters", "M")."""
+        return where_in(self.file, self.lines, path)
+
 
 def _freeze(value: Any) -> Any:
     if isinstance(value, dict):
@@ -324,13 +333,13 @@ def _check_keys(doc: _Doc, probs: _Problems, data: Any, allowed: set[str], path:
 
 def _number(doc, probs, value, path, *, positive=False, minimum=None) -> float | None:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        probs.add(doc, path, f"{format_path(path)} must be a number, got {value!r}", fix="give a number in SI units")
+        probs.add(doc, path, f"must be a number, got {value!r}", fix="give a number in SI units")
         return None
     if positive and not value > 0:
-        probs.add(doc, path, f"{format_path(path)} must be positive, got {value}", fix="give a positive number")
+        probs.add(doc, path, f"must be positive, got {value}", fix="give a positive number")
         return None
     if minimum is not None and value < minimum:
-        probs.add(doc, path, f"{format_path(path)} must be at least {minimum}, got {value}")
+        probs.add(doc, path, f"must be at least {minimum}, got {value}")
         return None
     return float(value)
 
@@ -459,10 +468,10 @@ def parse_scenario(text: str, *, file: str = "<string>", overrides: Iterable[str
         controllers.append(ControllerSpec(item["name"], ctype, tuple((str(k), _freeze(v)) for k, v in params.items()),
                                           period, process, doc.where(("controllers", i))))
     names = [p.name for p in plants] + [c.name for c in controllers]
-    dup = {n for n in names if names.count(n) > 1}
-    for n in sorted(dup):
-        probs.add(doc, ("controllers",), f"name {n!r} is used by a plant and a controller",
-                  fix="give every plant and controller its own name")
+    for i, c in enumerate(data.get("controllers") or []):
+        if isinstance(c, dict) and c.get("name") in {p.name for p in plants}:
+            probs.add(doc, ("controllers", i, "name"), f"duplicate name {c['name']!r}: a plant has it too",
+                      fix="give every plant and controller its own name")
     plant_names = [p.name for p in plants]
     for j, o in enumerate(order):
         if o not in plant_names:

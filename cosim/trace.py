@@ -182,37 +182,58 @@ def _open(path: str | os.PathLike):
     return open(p, "rb")
 
 
+_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _finished(f) -> bool:
+    """True if the file ends with the MCAP magic (its writer called finish)."""
+    f.seek(0, os.SEEK_END)
+    size = f.tell()
+    if size < 2 * len(_MAGIC):
+        f.seek(0)
+        return False
+    f.seek(size - len(_MAGIC))
+    ok = f.read(len(_MAGIC)) == _MAGIC
+    f.seek(0)
+    return ok
+
+
 def read_trace(path: str | os.PathLike, *, topics: Sequence[str] | None = None,
                start_ns: int | None = None, end_ns: int | None = None) -> Iterator[tuple[str, int, dict]]:
-    """Yield (topic, log time ns, decoded JSON) in log-time order over [start_ns, end_ns).
+    """Yield (topic, log time ns, decoded JSON) over the half-open range [start_ns, end_ns).
 
-    A trace whose writer never finished (a killed run) is read sequentially up
-    to its last complete chunk.
+    A finished trace is read through its index in log-time order. A trace
+    whose writer never finished (a killed run) is read record by record, in
+    file order, up to its last complete record.
     """
-    from mcap.exceptions import McapError
-    from mcap.reader import NonSeekingReader, make_reader
+    from mcap.reader import make_reader
+    from mcap.records import Channel as McapChannel
+    from mcap.records import Message
 
+    wanted = set(topics) if topics is not None else None
     with _open(path) as f:
-        try:
-            reader = make_reader(f)
-            it = reader.iter_messages(topics=topics, start_time=start_ns, end_time=end_ns)
-            first = next(it, None)
-        except (McapError, Exception):
-            f.seek(0)
-            reader = NonSeekingReader(f, validate_crcs=False)
-            it = reader.iter_messages(topics=topics, start_time=start_ns, end_time=end_ns)
-            first = None
-            try:
-                for schema, channel, message in it:
-                    yield channel.topic, message.log_time, json.loads(message.data)
-            except (McapError, EOFError, Exception):
-                return
+        if _finished(f):
+            for _, channel, message in make_reader(f).iter_messages(topics=topics, start_time=start_ns,
+                                                                     end_time=end_ns):
+                yield channel.topic, message.log_time, json.loads(message.data)
             return
-        if first is not None:
-            schema, channel, message = first
-            yield channel.topic, message.log_time, json.loads(message.data)
-        for schema, channel, message in it:
-            yield channel.topic, message.log_time, json.loads(message.data)
+        names: dict[int, str] = {}
+        records = StreamReader(f).records
+        while True:
+            try:
+                record = next(records)
+            except StopIteration:
+                return
+            except Exception:  # the file ends mid-record
+                return
+            if isinstance(record, McapChannel):
+                names[record.id] = record.topic
+            elif isinstance(record, Message):
+                topic = names[record.channel_id]
+                t = record.log_time
+                if ((wanted is None or topic in wanted) and (start_ns is None or t >= start_ns)
+                        and (end_ns is None or t < end_ns)):
+                    yield topic, t, json.loads(record.data)
 
 
 def trace_info(path: str | os.PathLike) -> TraceInfo:

@@ -48,17 +48,17 @@ def resolve_system(scenario: Scenario) -> System:
     """Build or locate every FMU and reset every controller; ScenarioError if any fails."""
     problems: list[CosimError] = []
     plants: dict[str, FMUInfo] = {}
-    for p in scenario.plants:
+    for pi, p in enumerate(scenario.plants):
         try:
             plants[p.name] = locate(p.fmu, base_dir=scenario.base_dir, options=dict(p.build))
         except CosimError as exc:
-            problems.append(CosimError(exc.what, where=f"{p.where}.fmu", fix=exc.fix))
+            problems.append(CosimError(exc.what, where=scenario.where("plants", pi, "fmu"), fix=exc.fix))
     controllers: dict[str, Controller] = {}
-    for c in scenario.controllers:
+    for ci, c in enumerate(scenario.controllers):
         try:
             cls = resolve_controller(c.type)
         except ValueError as exc:
-            problems.append(CosimError(str(exc), where=f"{c.where}.type",
+            problems.append(CosimError(str(exc), where=scenario.where("controllers", ci, "type"),
                                        fix="see docs/controllers.md for the registered types"))
             continue
         try:
@@ -67,7 +67,8 @@ def resolve_system(scenario: Scenario) -> System:
             ctrl.reset(params, dt=c.period * scenario.h)
         except (KeyError, ValueError, TypeError) as exc:
             msg = exc.args[0] if exc.args else str(exc)
-            problems.append(CosimError(f"controller {c.name!r} ({c.type}): {msg}", where=f"{c.where}.parameters",
+            problems.append(CosimError(f"controller {c.name!r} ({c.type}): {msg}",
+                                       where=scenario.where("controllers", ci, "parameters"),
                                        fix=f"parameters of {c.type}: "
                                            + ", ".join(f"{q.name} [{q.unit or '-'}]" for q in cls.parameters)))
             continue
@@ -251,6 +252,17 @@ class _Builder:
         return size, unit
 
 
+def _link_topic(src: Endpoint, dst: Endpoint) -> str:
+    """Trace topic tail of a link: src_instance/src_port/dst_instance/dst_port.
+
+    No dots or brackets, so Foxglove message paths need no quoting.
+    """
+    def part(ep: Endpoint) -> str:
+        return f"{ep.instance}/{ep.port}" + (f"_{ep.element}" if ep.element else "")
+
+    return f"{part(src)}/{part(dst)}"
+
+
 def _controller_order(names: list[str], edges: set[tuple[str, str]]) -> list[str] | None:
     """Topological order of controllers over zero-delay edges; None if cyclic."""
     order, done, busy = [], set(), set()
@@ -281,7 +293,7 @@ def build_wiring(scenario: Scenario, system: System) -> Wiring:
     plant_specs = {p.name: p for p in sc.plants}
 
     # plant outputs and parameter checks
-    for p in sc.plants:
+    for pi, p in enumerate(sc.plants):
         info = system.plants[p.name]
         outs = [v for v in info.variables if v.causality == "output" and v.type in _REAL]
         start = b.new_slots([f"{p.name}.{v.name}" for v in outs], [v.unit for v in outs], [0.0] * len(outs))
@@ -298,7 +310,7 @@ def build_wiring(scenario: Scenario, system: System) -> Wiring:
                 b.out_units[p.name][port] = vars_[0].unit
         for name, value in p.parameters:
             var = info.variable(name)
-            where = f"{p.where}.parameters.{name}"
+            where = sc.where("plants", pi, "parameters", name)
             settable = [v.name for v in info.variables
                         if v.variability != "constant" and (v.causality in ("parameter", "input")
                                                             or v.initial in ("exact", "approx"))]
@@ -326,8 +338,8 @@ def build_wiring(scenario: Scenario, system: System) -> Wiring:
     zero_edges: set[tuple[str, str]] = set()
     link_consumer: list[str] = []
     for ci, conn in enumerate(sc.connections):
-        src = b.source(conn.src, f"{conn.where}.from")
-        dst = b.sink(conn.dst, f"{conn.where}.to")
+        src = b.source(conn.src, sc.where("connections", ci, "from"))
+        dst = b.sink(conn.dst, sc.where("connections", ci, "to"))
         if src is None or dst is None:
             continue
         idx, src_unit = src
@@ -355,7 +367,7 @@ def build_wiring(scenario: Scenario, system: System) -> Wiring:
             out_start = b.new_slots([f"link:{conn.src}->{conn.dst}" + (f"[{i + 1}]" if len(idx) > 1 else "")
                                      for i in range(len(idx))], [src_unit] * len(idx), [0.0] * len(idx))
             own = getattr(conn.link, "seed", None)
-            links.append(LinkWiring(f"{conn.src}->{conn.dst}", conn.link,
+            links.append(LinkWiring(_link_topic(conn.src, conn.dst), conn.link,
                                     link_seed(sc.run.seed, index=ci, own_seed=own), idx, out_start, len(idx),
                                     conn.src.instance, src_unit))
             link_consumer.append(conn.dst.instance)

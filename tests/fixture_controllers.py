@@ -1,0 +1,121 @@
+"""Small controllers used by the tests (importable as fixture_controllers:Class)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from cosim.controller import Controller, Param, Port
+
+
+class Gain(Controller):
+    """y = k u on a port of `size` elements, u in `unit`, y in `out_unit` (default: `unit`)."""
+
+    parameters = (Param("k", 1.0), Param("size", 1), Param("unit", ""), Param("out_unit", ""))
+
+    def reset(self, params, *, dt):
+        self.k = float(params["k"])
+        n, unit = int(params["size"]), str(params["unit"])
+        self.inputs = (Port("u", n, unit),)
+        self.outputs = (Port("y", n, str(params["out_unit"]) or unit),)
+
+    def step(self, t, inputs):
+        return {"y": self.k * inputs["u"]}
+
+
+class Sine(Controller):
+    """y = A sin(2 pi f t), a source with no inputs."""
+
+    parameters = (Param("A", 1.0, "N"), Param("f", 1.0, "Hz"))
+
+    def reset(self, params, *, dt):
+        self.A, self.f = float(params["A"]), float(params["f"])
+        self.outputs = (Port("y", 1, "N"),)
+
+    def step(self, t, inputs):
+        return {"y": self.A * math.sin(2 * math.pi * self.f * t)}
+
+
+class StepCounter(Controller):
+    """y = k, the number of times step was called (to test periods and delays)."""
+
+    parameters = ()
+
+    def reset(self, params, *, dt):
+        self.n = 0
+        self.dt = dt
+        self.outputs = (Port("y", 1, "N"),)
+
+    def step(self, t, inputs):
+        self.n += 1
+        return {"y": float(self.n)}
+
+
+class Recorder(Controller):
+    """Keeps every input it sees (to test what links deliver)."""
+
+    parameters = (Param("unit", "N"),)
+
+    def reset(self, params, *, dt):
+        self.seen = []
+        self.inputs = (Port("u", 1, params["unit"]),)
+        self.outputs = (Port("y", 1, params["unit"]),)
+
+    def step(self, t, inputs):
+        self.seen.append(float(inputs["u"]))
+        return {"y": inputs["u"]}
+
+
+class FailAt(Controller):
+    """Raises RuntimeError at time t_fail (to test interrupted traces)."""
+
+    parameters = (Param("t_fail", 0.5, "s"),)
+
+    def reset(self, params, *, dt):
+        self.t_fail = float(params["t_fail"])
+        self.outputs = (Port("y", 1, "N"),)
+
+    def step(self, t, inputs):
+        if t >= self.t_fail:
+            raise RuntimeError("controller failed on purpose")
+        return {"y": 0.0}
+
+
+class Sleepy(Controller):
+    """Sleeps `sleep` seconds per step (to have a run to kill mid-way)."""
+
+    parameters = (Param("sleep", 0.001, "s"),)
+
+    def reset(self, params, *, dt):
+        import time
+
+        self._sleep = time.sleep
+        self.s = float(params["sleep"])
+        self.outputs = (Port("y", 1, "N"),)
+
+    def step(self, t, inputs):
+        self._sleep(self.s)
+        return {"y": 0.0}
+
+
+class MemorySnapshots(Controller):
+    """Takes tracemalloc snapshots at the given steps (for the allocation test)."""
+
+    parameters = (Param("at_steps", (1000, 10000)),)
+    snapshots: dict = {}
+
+    def reset(self, params, *, dt):
+        self.at = {int(round(k)) for k in params["at_steps"]}
+        self.dt = dt
+        self.k = 0
+        self.outputs = (Port("y", 1, "N"),)
+        MemorySnapshots.snapshots = {}
+
+    def step(self, t, inputs):
+        if self.k in self.at:
+            import tracemalloc
+
+            MemorySnapshots.snapshots[self.k] = tracemalloc.take_snapshot()
+        self.k += 1
+        return {"y": 0.0}

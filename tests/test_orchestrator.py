@@ -1,0 +1,173 @@
+"""The inline orchestrator: time grid, delays, periods, Jacobi vs Gauss-Seidel, allocation, state."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import signal
+import subprocess
+import sys
+import time
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+from cosim.orchestrator import run
+from cosim.scenario import load_scenario, parse_scenario
+from cosim.trace import read_trace, trace_info
+
+
+def channel(path, topic, field):
+    return [(t, m[field]) for _, t, m in read_trace(path, topics=[topic])]
+
+
+def test_delay_is_exact_on_a_0p7_ms_grid_and_log_times_are_multiples_of_h(tmp_path):
+    # 35 ms at h = 0.7 ms is exactly 50 steps (ceil in integers), never 51
+    text = """
+run: {stop_time: 9.9995, step: 0.0007}
+plants:
+  - {name: mass, fmu: mass1d}
+controllers:
+  - {name: count, type: fixture_controllers:StepCounter}
+  - {name: echo, type: fixture_controllers:Gain, parameters: {unit: N}}
+connections:
+  - {from: count.y, to: echo.u, delay: 0.035}
+"""
+    out = tmp_path / "d.mcap"
+    run(parse_scenario(text), out=str(out))
+    got = channel(out, "/controllers/echo", "y")
+    assert len(got) == 14286  # 14285 steps of 0.7 ms (10 s is not on that grid) + 1
+    for k, (t_ns, y) in enumerate(got):
+        assert t_ns == k * 700_000  # habit 3: integer ns on the grid, no float drift
+        # count sends k + 1 at step k; echo receives what was sent 50 steps ago,
+        # and the first sample ever sent (1) before anything has arrived
+        assert y == max(k - 49, 1), (k, y)
+    # the link's own channel carries the delayed value too
+    assert channel(out, "/links/count/y/echo/u", "value")[100][1] == 51
+
+
+def test_controller_period_holds_outputs_between_calls(tmp_path):
+    text = """
+run: {stop_time: 0.01, step: 0.001}
+plants:
+  - {name: mass, fmu: mass1d}
+controllers:
+  - {name: count, type: fixture_controllers:StepCounter, period: 3}
+"""
+    out = tmp_path / "p.mcap"
+    run(parse_scenario(text), out=str(out))
+    ys = [y for _, y in channel(out, "/controllers/count", "y")]
+    assert ys == [1, 1, 1, 2, 2, 2, 3, 3, 3, 4, 4]
+
+
+@pytest.fixture(scope="module")
+def integrator3(tmp_path_factory):
+    from fmi3_integrator import build_integrator3
+
+    return build_integrator3(tmp_path_factory.mktemp("fmi3"))
+
+
+def mass_then_integrator(algorithm, fmu):
+    # a: mass1d pushed by 1 N, v_a(t) = t / 2 exactly; b: y_b' = k v_a (explicit Euler)
+    return parse_scenario(f"""
+run: {{stop_time: 0.5, step: 0.01, algorithm: {algorithm}, order: [a, b]}}
+plants:
+  - {{name: a, fmu: mass1d, parameters: {{M: 2.0, F_ext: 1.0}}}}
+  - {{name: b, fmu: {fmu}, parameters: {{k: 3.0}}}}
+connections:
+  - {{from: a.v, to: b.u}}
+""")
+
+
+@pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel"])
+def test_jacobi_and_gauss_seidel_read_what_they_should(tmp_path, integrator3, algorithm):
+    out = tmp_path / f"{algorithm}.mcap"
+    run(mass_then_integrator(algorithm, integrator3), out=str(out))
+    yb = np.array([y for _, y in channel(out, "/plants/b", "y")])
+    # reference: Jacobi feeds b the v_a of t_k, Gauss-Seidel (a stepped first) the v_a of t_{k+1}
+    h, n, k = 0.01, 50, 3.0
+    va = np.arange(n + 1) * h / 2
+    y, ref = 0.0, [0.0]
+    for i in range(n):
+        y += h * k * (va[i + 1] if algorithm == "gauss-seidel" else va[i])
+        ref.append(y)
+    np.testing.assert_allclose(yb, ref, rtol=1e-12, atol=1e-15)
+
+
+def test_scenario_is_frozen():
+    sc = load_scenario(ROOT / "scenarios" / "admittance_1dof.yaml")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        sc.name = "other"
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        sc.run.h_ns = 1
+
+
+def test_step_loop_allocation_does_not_grow():
+    # habit 2: with recording off, no allocation site in cosim/ or controllers/ grows
+    # between step 1000 and step 10000
+    from fixture_controllers import MemorySnapshots
+
+    text = (ROOT / "scenarios" / "admittance_1dof.yaml").read_text()
+    text = text.replace("stop_time: 5.0", "stop_time: 10.5").replace("controllers:\n", """controllers:
+  - {name: snap, type: fixture_controllers:MemorySnapshots}
+""", 1)
+    sc = parse_scenario(text)
+    tracemalloc.start(1)
+    try:
+        run(sc, record=False)
+    finally:
+        tracemalloc.stop()
+    snaps = MemorySnapshots.snapshots
+    keep = [tracemalloc.Filter(True, str(ROOT / "cosim") + "/*"),
+            tracemalloc.Filter(True, str(ROOT / "controllers") + "/*")]
+    diff = snaps[10000].filter_traces(keep).compare_to(snaps[1000].filter_traces(keep), "lineno")
+    grown = [d for d in diff if d.size_diff > 0]
+    assert not grown, "\n".join(str(d) for d in grown[:5])
+
+
+def test_a_run_that_raises_leaves_an_interrupted_readable_trace(tmp_path):
+    text = """
+run: {stop_time: 1.0, step: 0.001}
+plants:
+  - {name: mass, fmu: mass1d}
+controllers:
+  - {name: fail, type: fixture_controllers:FailAt, parameters: {t_fail: 0.5}}
+"""
+    out = tmp_path / "i.mcap"
+    with pytest.raises(RuntimeError):
+        run(parse_scenario(text), out=str(out))
+    from mcap.reader import make_reader
+
+    with open(out, "rb") as f:
+        reader = make_reader(f)
+        n = sum(1 for _ in reader.iter_messages(topics=["/plants/mass"]))
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+    assert n == 500  # steps 0 .. 0.499 s recorded, then the controller raised
+    assert meta["cosim.status"]["status"] == "interrupted"
+    assert "controller failed on purpose" in meta["cosim.status"]["message"]
+
+
+def test_a_killed_run_leaves_a_readable_prefix(tmp_path, cosim_env):
+    path = tmp_path / "k.yaml"
+    path.write_text("""
+run: {stop_time: 60.0, step: 0.001}
+plants:
+  - {name: mass, fmu: mass1d}
+controllers:
+  - {name: slow, type: fixture_controllers:Sleepy, parameters: {sleep: 0.0005}}
+""")
+    out = tmp_path / "k.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", "run", str(path), "--out", str(out),
+                             "--no-progress"], env=cosim_env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.time() + 30
+    while time.time() < deadline and (not out.exists() or out.stat().st_size < 20_000):
+        time.sleep(0.2)  # wait for the first flushed chunks (every ~2 s)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    msgs = list(read_trace(out, topics=["/plants/mass"]))
+    assert len(msgs) > 100
+    assert [t for _, t, _ in msgs] == [k * 1_000_000 for k in range(len(msgs))]
+    assert trace_info(out).status == "unfinished"

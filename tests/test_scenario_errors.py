@@ -1,0 +1,128 @@
+"""Every validation error exits 2 with a message naming file:line, the YAML path and the fix."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from cosim.cli import main
+
+GOOD = """\
+run: {stop_time: 0.1, step: 0.001}
+plants:
+  - name: mass
+    fmu: mass1d
+    parameters: {M: 2.0}
+controllers:
+  - name: gain
+    type: fixture_controllers:Gain
+    parameters: {k: -10.0, unit: m}
+events:
+  - {at: 0.05, set: {mass.F_ext: 1.0}}
+connections:
+  - {from: mass.x, to: gain.u}
+"""
+
+
+def check(write_scenario, capsys, text):
+    path = write_scenario(text)
+    code = main(["check", str(path)])
+    err = capsys.readouterr().err
+    return code, err, path
+
+
+def test_good_scenario_passes(write_scenario, capsys):
+    code, err, _ = check(write_scenario, capsys, GOOD)
+    assert code == 0, err
+
+
+@pytest.mark.parametrize("text, line, expected", [
+    # unknown key, with the closest valid one offered
+    (GOOD.replace("run: {", "runn: {"), 1, ["unknown key 'runn'", "did you mean 'run'"]),
+    (GOOD.replace("fmu: mass1d", "fmu: mass1d\n    parameter: {}"), 5, ["unknown key 'parameter'",
+                                                                        "did you mean 'parameters'"]),
+    # unknown plant variable, listing the valid ones
+    (GOOD.replace("{M: 2.0}", "{Mass: 2.0}"), 5, ["plants[0].parameters.Mass", "has no variable 'Mass'", "M"]),
+    # unknown instance in a connection
+    (GOOD.replace("from: mass.x", "from: mas.x"), 13, ["unknown instance 'mas'", "did you mean 'mass'"]),
+    # unknown port
+    (GOOD.replace("from: mass.x", "from: mass.xx"), 13, ["has no output 'xx'", "did you mean 'x'"]),
+    # connecting from an input
+    (GOOD.replace("from: mass.x", "from: mass.F"), 13, ["mass.F is an input", "from an output"]),
+    # connecting into an output
+    (GOOD + "  - {from: gain.y, to: mass.v}\n", 14, ["mass.v is an output", "into an input"]),
+    # unit mismatch (gain works in m, mass.F is N)
+    (GOOD + "  - {from: gain.y, to: mass.F}\n", 14, ["unit mismatch", "gain.y is in m", "mass.F expects N"]),
+    # double wiring
+    (GOOD + "  - {from: mass.x, to: gain.u}\n", 14, ["gain.u is already wired"]),
+    # controller period not a whole number of steps
+    (GOOD.replace("type: fixture_controllers:Gain", "type: fixture_controllers:Gain\n    period: 0.002"), 9,
+     ["period must be a whole number of macro steps", "period: 2"]),
+    # event time off the step grid
+    (GOOD.replace("at: 0.05", "at: 0.0505"), 11, ["not on the step grid", "0.05 or 0.051"]),
+    # duplicate names
+    (GOOD.replace("name: gain", "name: mass"), 7, ["duplicate name 'mass'"]),
+    # missing FMU file
+    (GOOD.replace("fmu: mass1d", "fmu: nowhere/model.fmu"), 4, ["does not exist"]),
+    # unknown project FMU name
+    (GOOD.replace("fmu: mass1d", "fmu: mass2d"), 4, ["no project FMU named 'mass2d'", "mass1d"]),
+    # unknown controller type
+    (GOOD.replace("type: fixture_controllers:Gain", "type: admitance"), 8, ["unknown controller type",
+                                                                            "admittance"]),
+    # unknown controller parameter
+    (GOOD.replace("{k: -10.0, unit: m}", "{kk: 1.0}"), 9, ["unknown parameter(s) kk", "valid: k, out_unit, size, unit"]),
+    # unconnected controller input
+    (GOOD.replace("  - {from: mass.x, to: gain.u}\n", ""), 7, ["input gain.u", "is not connected"]),
+    # stop time off the grid
+    (GOOD.replace("stop_time: 0.1", "stop_time: 0.1005"), 1, ["not a whole number of steps"]),
+    # events may not set a connected input
+    (GOOD + "  - {from: mass.F_b, to: mass.F_ext}\n", 11, ["is connected"]),
+    # bad algorithm
+    (GOOD.replace("step: 0.001}", "step: 0.001, algorithm: gauss}"), 1, ["unknown algorithm 'gauss'",
+                                                                         "gauss-seidel"]),
+])
+def test_validation_error(write_scenario, capsys, text, line, expected):
+    code, err, path = check(write_scenario, capsys, text)
+    assert code == 2
+    assert f"{path}:{line}" in err, err
+    for fragment in expected:
+        assert fragment in err, f"{fragment!r} not in {err!r}"
+    assert "Traceback" not in err
+
+
+def test_all_problems_reported_at_once(write_scenario, capsys):
+    text = GOOD.replace("run: {", "runn: {").replace("name: gain", "name: mass")
+    code, err, path = check(write_scenario, capsys, text)
+    assert code == 2
+    assert "unknown key 'runn'" in err and "duplicate name 'mass'" in err
+
+
+def test_missing_scenario_file(tmp_path, capsys):
+    assert main(["check", str(tmp_path / "none.yaml")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+def test_bad_yaml_names_the_line(write_scenario, capsys):
+    code, err, path = check(write_scenario, capsys, "run: {stop_time: 1\nplants: [")
+    assert code == 2 and "invalid YAML" in err and f"{path}:" in err
+
+
+def test_set_override_and_its_errors(write_scenario, capsys):
+    path = write_scenario(GOOD)
+    assert main(["check", str(path), "--set", "plants.mass.parameters.M=3"]) == 0
+    capsys.readouterr()
+    assert main(["check", str(path), "--set", "plants.mas.parameters.M=3"]) == 2
+    err = capsys.readouterr().err
+    assert "no item named 'mas'" in err and "use one of mass" in err
+    assert main(["check", str(path), "--set", "run.stop_time=abc"]) == 2
+    assert "--set: run.stop_time: must be a number" in capsys.readouterr().err
+
+
+def test_exit_status_2_without_traceback_from_the_command(write_scenario, cosim_env):
+    path = write_scenario(GOOD.replace("from: mass.x", "from: mass.xx"))
+    proc = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(path)], capture_output=True,
+                          text=True, env=cosim_env)
+    assert proc.returncode == 2
+    assert "has no output 'xx'" in proc.stderr and "Traceback" not in proc.stderr
