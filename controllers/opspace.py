@@ -355,7 +355,11 @@ def _tool_id(model: pin.Model, tool: str) -> int:
 
 
 def _joint_unit(model: pin.Model) -> str:
-    """'rad' or 'm' if all joints agree, '' (rad or m per joint) otherwise."""
+    """'rad' or 'm' if all joints agree, '' (rad or m per joint) otherwise.
+
+    A port has one unit; a mixed chain (the d2m2) gets '' and the per-joint
+    units stay with the robot FMU's q[i] variables.
+    """
     kinds = {"m" if j.shortname().startswith("JointModelP") else "rad" for j in model.joints[1:]}
     return kinds.pop() if len(kinds) == 1 else ""
 
@@ -450,7 +454,8 @@ class OpSpace(Controller):
         if self.use_f_hat:
             inputs.append(Port("f_hat", 3, "N", "contact force estimate, positive into the environment"))
         self.inputs = tuple(inputs)
-        outputs = [Port("tau", n, "", "joint torques (N.m or N)"), Port("x", 3, "m"), Port("xd", 3, "m/s")]
+        effort = {"rad": "N.m", "m": "N"}.get(unit, "")
+        outputs = [Port("tau", n, effort, "joint torques (N.m or N)"), Port("x", 3, "m"), Port("xd", 3, "m/s")]
         if self.command != "f_star":
             outputs.append(Port("x_des", 3, "m", "task reference"))
         if self.trocar is not None:

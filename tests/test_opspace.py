@@ -225,7 +225,7 @@ def test_ports_follow_the_parameters():
     assert [(p.name, p.size) for p in ctrl.inputs] == [("q", 5), ("qd", 5), ("x_des", 3), ("v_des", 3), ("f_hat", 3)]
     assert [p.name for p in ctrl.outputs] == ["tau", "x", "xd", "x_des", "P_null", "d_tr"]
     ctrl.reset({"model": "puma560"}, dt=1e-3)
-    assert ctrl.inputs[0].size == 6 and ctrl.inputs[0].unit == "rad"
+    assert ctrl.inputs[0].size == 6 and ctrl.inputs[0].unit == "rad" and ctrl.outputs[0].unit == "N.m"
     assert [p.name for p in ctrl.outputs] == ["tau", "x", "xd", "x_des"]
 
 
