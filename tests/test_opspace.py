@@ -178,6 +178,17 @@ def test_f_star_command_with_the_contact_estimate_is_a_unit_mass():
     np.testing.assert_allclose(task_acceleration(model, Q0, qd, out["tau"] + tau_env, fid), f_in, atol=1e-9)
 
 
+def test_x_des_inputs_give_the_torque_of_the_same_fixed_target():
+    q, qd = Q0 + 0.02, np.array([0.01, -0.2, 0.3, 0.1, -0.1])
+    target = np.array([0.36, 0.02, -0.04])
+    fixed, fed = OpSpace(), OpSpace()
+    fixed.reset({"x_target": target.tolist(), "trocar": TROCAR.tolist()}, dt=1e-3)
+    fed.reset({"command": "x_des", "trocar": TROCAR.tolist()}, dt=1e-3)
+    tau_fixed = fixed.step(0.0, {"q": q, "qd": qd})["tau"]
+    tau_fed = fed.step(0.0, {"q": q, "qd": qd, "x_des": target, "v_des": np.zeros(3)})["tau"]
+    np.testing.assert_allclose(tau_fed, tau_fixed, rtol=0, atol=1e-12)
+
+
 # ---------------------------------------------------------------- closed loop
 
 
