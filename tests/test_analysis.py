@@ -133,3 +133,21 @@ def test_table_and_plot(tmp_path):
     assert lines[-1].split()[-1] == "NO"  # 4000 N/m is past 3517
     png = plot_margins(rows, tmp_path / "m.png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("K2, expected", [(80.0, 3447.0), (40.0, 2810.0)])
+def test_critical_mismatch_with_the_printed_gains_of_eq_60(K2, expected):
+    """The LTF with eq. (60)'s printed K (read x 1e-3) in place of the computed one.
+
+    A what-if for docs/controllers_aob.md: even the printed gains give ~3000 N/m, not 800.
+    """
+    import dataclasses
+
+    design = design_from_params(dict(ADOPTED, K2=K2))
+    design = dataclasses.replace(design, K=np.array([1.09, 1.1, 0.9, 0.9, 0.9, 0.9]) * 1e-3)
+    lti = loop_transfer_function(design, dKs=0.0, Ks=100.0)
+    from cosim.analysis import _margins
+
+    gm, _, stable = _margins(lti)
+    assert stable
+    assert 100.0 * (gm - 1.0) == pytest.approx(expected, rel=5e-3)

@@ -361,3 +361,32 @@ def test_shipped_scenario_runs_the_matched_force_step_on_real_fmus(tmp_path):
     os_, ts = overshoot_and_settling(f, 1.0, H)
     assert os_ < 0.01
     assert abs(ts - 0.375) < 0.1 * 0.375
+
+
+# --- feedback linearisation (seed 001 eq. 3-12) ------------------------------------------------
+
+
+@pytest.mark.parametrize("n_joints", [3, 5])
+def test_linearizing_force_makes_each_task_axis_a_unit_mass(n_joints):
+    """tau = J^T F_c on M q'' + v + g = tau + J^T F_e gives X'' = J q'' + J'q' = f_star (eq. 11)."""
+    from controllers.feedback_linearization import (
+        dynamically_consistent_pinv,
+        linearizing_force,
+        operational_space_terms,
+    )
+
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(n_joints, n_joints))
+    M = a @ a.T + n_joints * np.eye(n_joints)  # symmetric positive definite
+    J = rng.normal(size=(3, n_joints))
+    Jdot_qdot, v, g = rng.normal(size=3), rng.normal(size=n_joints), rng.normal(size=n_joints)
+    F_e = rng.normal(size=3)
+    f_star = np.array([0.3, -1.2, 2.0])
+    Lambda, V_x, g_x, J_pinv = operational_space_terms(M, J, Jdot_qdot, v, g)
+    np.testing.assert_allclose(J @ J_pinv, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.inv(Lambda), J @ np.linalg.solve(M, J.T), rtol=1e-10)
+    if n_joints == 3:
+        np.testing.assert_allclose(dynamically_consistent_pinv(J, M), np.linalg.inv(J), rtol=1e-10)
+    F_c = linearizing_force(Lambda, V_x, g_x, f_star, F_e_hat=F_e)  # a perfect estimate of F_e
+    qdd = np.linalg.solve(M, J.T @ F_c - v - g + J.T @ F_e)
+    np.testing.assert_allclose(J @ qdd + Jdot_qdot, f_star, rtol=1e-9, atol=1e-12)
