@@ -120,10 +120,10 @@ def test_base_wrench_at_rest_is_minus_gravity():
 
 @pytest.fixture(scope="module")
 def steady_states():
-    """Steady states after 8 s (slowest desired mode, phi: 1/(zeta w) = 1 s) of a 1 N step in x."""
+    """Steady states after 8 s (slowest desired mode, phi: 1/(zeta w) = 1 s) of a 1 N step in x, h = 2 ms."""
     out = {}
     for corrected in (False, True):
-        rows, ctrl = simulate({"corrected": corrected}, T=8.0)
+        rows, ctrl = simulate({"corrected": corrected}, T=8.0, dt=2e-3, substeps=4)
         J = ctrl.task_jacobian(ctrl.q_d)
         out[corrected] = (rows[-1, 1:4] - rows[0, 1:4], rows[-1, 4:7] - rows[0, 1:4], J, ctrl)
     return out

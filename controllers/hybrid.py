@@ -1,0 +1,311 @@
+"""Hybrid position/force control on a flexible environment (seed 003).
+
+Index: `position_loop`, `torque_plant`, `reference_model`, `sac_gain_update`,
+`decoupling_force`, `SACHybrid`, `ConventionalHybrid`.
+
+The end-effector slides along a flexible beam whose dynamics, seen from the
+robot, is a position-varying rotational inertia/damping/stiffness about the
+beam's root (eq. 1). With the contact coordinates x_c (distance along the
+beam) and theta (beam angle), x = x_c (cos theta, sin theta) (eq. 3), the
+nonlinear feedback of eq. (6) turns the robot into
+
+    m1 x_c'' = u1                          (eq. 7)
+    m2 theta'' = u2 - x_c f_int_yc         (eq. 8)
+
+`position_loop` designs u1 by LQR (eq. 9-15); the torque x_c f_int_yc is then
+controlled through u2, either by simple adaptive control following a
+reference model equal to the position loop (`SACHybrid`, eq. 16-25) or by the
+conventional PI force loop (`ConventionalHybrid`).
+
+The robot is modelled at the end-effector as a point mass (A(x) = mass I,
+p = 0 in eq. 2); joint-space robots map F to torques by J^T outside.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+import control
+import numpy as np
+
+from cosim.controller import Controller, Param, Port
+
+
+def position_loop(*, m1: float = 1.0, Q: np.ndarray | None = None, R: float = 1.0
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """LQR state feedback of the position loop m1 x_c'' = u1.
+
+    Parameters
+    ----------
+    m1 : float
+        Desired inertia along the beam, kg (the paper sets 1).
+    Q : ndarray, shape (2, 2), optional
+        State weight (default identity, as in the paper).
+    R : float
+        Input weight (default 1, as in the paper).
+
+    Returns
+    -------
+    K : ndarray, shape (2,)
+        u1 = -K (x_x - x_x^d), x_x = (x_c, x_c').
+    P : ndarray, shape (2, 2)
+        Solution of the Riccati equation (13).
+    A, b : ndarray, shapes (2, 2), (2,)
+        The loop's model (eq. 10).
+
+    Notes
+    -----
+    Implements eq. (9)-(14) of seed 003 through `control.lqr`.
+    """
+    A = np.array([[0.0, 1.0], [0.0, 0.0]])
+    b = np.array([[0.0], [1.0 / m1]])
+    Q = np.eye(2) if Q is None else np.asarray(Q, dtype=float)
+    K, P, _ = control.lqr(A, b, Q, np.array([[R]]))
+    return np.asarray(K).ravel(), np.asarray(P), A, b.ravel()
+
+
+def torque_plant(*, I: float, d: float, k: float, m2: float) -> control.StateSpace:
+    """The torque loop from u2 to y_a = x_c f_int_yc, for frozen beam parameters.
+
+    Parameters
+    ----------
+    I, d, k : float
+        Beam inertia (kg.m2), damping (N.m.s/rad), stiffness (N.m/rad) at x_c.
+    m2 : float
+        Desired rotational inertia of the decoupled robot, kg.m2.
+
+    Returns
+    -------
+    control.StateSpace
+        State (theta, theta'); A = [[0, 1], [-k, -d]]/(m2+I) below the first
+        row, b = (0, 1/(m2+I)), c = m2 (k, d)/(m2+I), d = I/(m2+I).
+
+    Notes
+    -----
+    Implements eq. (16)-(17) of seed 003 (eq. 1 and 8 combined).
+    """
+    s = m2 + I
+    A = np.array([[0.0, 1.0], [-k / s, -d / s]])
+    return control.ss(A, [[0.0], [1.0 / s]], [[m2 * k / s, m2 * d / s]], [[I / s]])
+
+
+def reference_model(K: np.ndarray, A: np.ndarray, b: np.ndarray, *, dt: float) -> control.StateSpace:
+    """The SAC reference model: the closed position loop, discretised (ZOH).
+
+    Parameters
+    ----------
+    K, A, b : ndarray
+        From `position_loop`.
+    dt : float
+        Period, s.
+
+    Returns
+    -------
+    control.StateSpace
+        Discrete x_m[k+1] = A_m x_m[k] + b_m u_m, y_m = c_m x_m, whose
+        transfer function equals the position loop's G_x (eq. 15) from
+        x_c^d to x_c.
+
+    Notes
+    -----
+    Implements eq. (19)-(21) of seed 003.
+    """
+    b = b.reshape(2, 1)
+    Acl = A - b @ K.reshape(1, 2)
+    cont = control.ss(Acl, b * K[0], [[1.0, 0.0]], [[0.0]])
+    return control.c2d(cont, dt, method="zoh")
+
+
+def sac_gain_update(k: np.ndarray, e_y: float, omega: np.ndarray, Gamma: np.ndarray, dt: float) -> np.ndarray:
+    """One period of the adaptive gain law k' = -Gamma e_y omega.
+
+    Parameters
+    ----------
+    k : ndarray, shape (4,)
+        Adaptive gains (k_e, k_x1, k_x2, k_u).
+    e_y : float
+        Output error y_a - y_m, N.m.
+    omega : ndarray, shape (4,)
+        (e_y, x_m1, x_m2, u_m): N.m, N.m, N.m/s, N.m.
+    Gamma : ndarray, shape (4, 4)
+        Positive definite adaptation weights.
+    dt : float
+        Period, s (forward Euler).
+
+    Returns
+    -------
+    ndarray, shape (4,)
+
+    Notes
+    -----
+    Implements eq. (25) of seed 003.
+    """
+    return k - dt * e_y * (Gamma @ omega)
+
+
+def decoupling_force(x_c: float, theta: float, xc_dot: float, theta_dot: float, u: np.ndarray,
+                     f_yc: float, F_int: np.ndarray, *, mass: float, m1: float, m2: float) -> np.ndarray:
+    """Cartesian driving force that decouples the robot into eq. (7)-(8).
+
+    Parameters
+    ----------
+    x_c, theta : float
+        Contact distance along the beam (m) and beam angle (rad).
+    xc_dot, theta_dot : float
+        Their rates, m/s and rad/s.
+    u : ndarray, shape (2,)
+        New inputs (u1 in N, u2 in N.m).
+    f_yc : float
+        Normal contact force, N.
+    F_int : ndarray, shape (2,)
+        Force the robot exerts on the environment, world frame, N.
+    mass : float
+        End-effector mass, kg: A(x) = mass I, p = 0.
+    m1, m2 : float
+        Desired inertias (kg, kg.m2).
+
+    Returns
+    -------
+    ndarray, shape (2,)
+        F = A(x) (J_theta M_d^-1 (u - (0, x_c f_yc)) + J_theta' (x_c', theta')) + p + F_int, N.
+
+    Notes
+    -----
+    Implements eq. (4)-(6) of seed 003.
+    """
+    e = np.array([np.cos(theta), np.sin(theta)])
+    n = np.array([-np.sin(theta), np.cos(theta)])
+    acc = np.array([u[0] / m1, (u[1] - x_c * f_yc) / m2])
+    J = np.column_stack([e, x_c * n])
+    Jdot_qdot = 2.0 * xc_dot * theta_dot * n - x_c * theta_dot**2 * e
+    return mass * (J @ acc + Jdot_qdot) + F_int
+
+
+class _Hybrid(Controller):
+    """Shared part of seed 003's hybrid controllers: ports, eq. (6) and the LQR position loop."""
+
+    common = (
+        Param("mass", 5.0, "kg", "end-effector mass assumed by the decoupling (A(x) = mass I)"),
+        Param("m1", 1.0, "kg", "desired inertia along the beam (the paper sets 1)"),
+        Param("m2", 0.5, "kg.m2", "desired rotational inertia about the beam root (not in the paper; see docs)"),
+        Param("x_c_d", 0.2, "m", "desired contact position along the beam"),
+        Param("f_d", 20.0, "N", "desired normal contact force"),
+    )
+
+    def reset(self, params: Mapping[str, Any], *, dt: float) -> None:
+        p = self.merged_params(params)
+        self.mass, self.m1, self.m2 = float(p["mass"]), float(p["m1"]), float(p["m2"])
+        self.x_c_d, self.f_d, self.dt = float(p["x_c_d"]), float(p["f_d"]), dt
+        self.K, self.P_riccati, self.A_x, self.b_x = position_loop(m1=self.m1)
+        self.inputs = (Port("x", 2, "m"), Port("v", 2, "m/s"), Port("F_int", 2, "N"))
+        self.outputs = (Port("F", 2, "N"), Port("x_c", 1, "m"), Port("f_n", 1, "N"),
+                        Port("torque", 1, "N.m"))
+        self._reset_force_loop(p)
+
+    def _reset_force_loop(self, p: Mapping[str, Any]) -> None:
+        raise NotImplementedError
+
+    def _u2(self, y_a: float, x_c: float, f_n: float) -> float:
+        raise NotImplementedError
+
+    def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
+        x, v, F_int = (np.asarray(inputs[k], dtype=float).reshape(2) for k in ("x", "v", "F_int"))
+        x_c, theta = float(np.hypot(x[0], x[1])), float(np.arctan2(x[1], x[0]))
+        e = np.array([np.cos(theta), np.sin(theta)])
+        n = np.array([-np.sin(theta), np.cos(theta)])
+        xc_dot, theta_dot = float(e @ v), float(n @ v) / x_c
+        f_n = float(n @ F_int)  # f_int_yc
+        y_a = x_c * f_n
+        u1 = -float(self.K @ (np.array([x_c, xc_dot]) - np.array([self.x_c_d, 0.0])))  # eq. (11)
+        u2 = self._u2(y_a, x_c, f_n)
+        F = decoupling_force(x_c, theta, xc_dot, theta_dot, np.array([u1, u2]), f_n, F_int,
+                             mass=self.mass, m1=self.m1, m2=self.m2)
+        out = {"F": F, "x_c": x_c, "f_n": f_n, "torque": y_a}
+        out.update(self._extra_outputs())
+        return out
+
+    def _extra_outputs(self) -> dict[str, Any]:
+        return {}
+
+
+class SACHybrid(_Hybrid):
+    """Adaptive hybrid control: LQR position loop and SAC torque loop, seed 003 Fig. 3-4.
+
+    Ports
+    -----
+    inputs: x (2, m), v (2, m/s): end-effector position and velocity in the
+    beam-root frame; F_int (2, N): force the robot exerts on the beam.
+    outputs: F (2, N): Cartesian driving force; x_c (m), f_n (N), torque
+    (N.m): contact position, normal force and y_a = x_c f_n; y_m (N.m):
+    reference model output; k (4): adaptive gains (k_e, k_x1, k_x2 [s], k_u).
+
+    Notes
+    -----
+    Implements eq. (6) (decoupling), (9)-(15) (LQR, Q = I, R = I), (19)-(21)
+    (reference model = the closed position loop), (24) u2 = k^T omega with
+    omega = (e_y, x_m, u_m) and (25) k' = -Gamma e_y omega of seed 003, with
+    u_m = x_c^d f^d. The adaptive law is integrated by forward Euler at the
+    period; e_y uses the measured torque of the current sample.
+    """
+
+    parameters = _Hybrid.common + (
+        Param("Gamma", (150.0, 50.0, 100.0, 10.0), "", "adaptation weights, diagonal (seed 003)"),
+        Param("k0", (0.0, 0.0, 0.0, 0.0), "", "initial adaptive gains (k_e, k_x1, k_x2, k_u)"),
+    )
+
+    def _reset_force_loop(self, p: Mapping[str, Any]) -> None:
+        Gamma = np.asarray(p["Gamma"], dtype=float)
+        if Gamma.shape != (4,) or np.any(Gamma <= 0.0):
+            raise ValueError(f"Gamma needs 4 positive diagonal values, found {p['Gamma']!r}")
+        self.Gamma = np.diag(Gamma)
+        self.k = np.asarray(p["k0"], dtype=float).reshape(4).copy()
+        ref = reference_model(self.K, self.A_x, self.b_x, dt=self.dt)
+        self.Am, self.bm, self.cm = np.asarray(ref.A), np.asarray(ref.B).ravel(), np.asarray(ref.C).ravel()
+        self.x_m = np.zeros(2)
+        self.y_m = 0.0
+        self.outputs = self.outputs + (Port("y_m", 1, "N.m"), Port("k", 4, ""))
+
+    def _u2(self, y_a: float, x_c: float, f_n: float) -> float:
+        u_m = self.x_c_d * self.f_d
+        self.y_m = float(self.cm @ self.x_m)
+        e_y = y_a - self.y_m
+        omega = np.array([e_y, self.x_m[0], self.x_m[1], u_m])
+        u2 = float(self.k @ omega)  # eq. (24)
+        self.k = sac_gain_update(self.k, e_y, omega, self.Gamma, self.dt)
+        self.x_m = self.Am @ self.x_m + self.bm * u_m
+        return u2
+
+    def _extra_outputs(self) -> dict[str, Any]:
+        return {"y_m": self.y_m, "k": self.k.copy()}
+
+
+class ConventionalHybrid(_Hybrid):
+    """Conventional hybrid control: the same position loop, a PI normal-force loop.
+
+    Ports
+    -----
+    As `SACHybrid` without y_m and k.
+
+    Notes
+    -----
+    Seed 003 compares its controller with "conventional hybrid control" whose
+    force law is lost in the OCR. This one keeps eq. (6) and the LQR loop of
+    eq. (9)-(15) and closes the force loop without a beam model:
+    u2 = x_c (f_d + kp (f_d - f_n) + ki integral(f_d - f_n) dt) (Raibert and
+    Craig's force PI with feed-forward, the paper's reference [Raibert 1985]).
+    """
+
+    parameters = _Hybrid.common + (
+        Param("kp", 1.0, "", "proportional force gain"),
+        Param("ki", 5.0, "1/s", "integral force gain"),
+    )
+
+    def _reset_force_loop(self, p: Mapping[str, Any]) -> None:
+        self.kp, self.ki = float(p["kp"]), float(p["ki"])
+        self.integral = 0.0
+
+    def _u2(self, y_a: float, x_c: float, f_n: float) -> float:
+        err = self.f_d - f_n
+        u2 = x_c * (self.f_d + self.kp * err + self.ki * self.integral)
+        self.integral += err * self.dt
+        return u2
