@@ -82,9 +82,17 @@ def design_from_params(params: Mapping[str, Any], *, axis: int = 0) -> AxisDesig
         return float(arr[axis] if arr.size > 1 else arr[0])
 
     return design_axis(
-        Ks=value("Ks", 100.0), K2=value("K2"), tau=value("tau"), h=value("h"), Td=value("Td"),
+        Ks=_design_Ks(params), K2=value("K2"), tau=value("tau"), h=value("h"), Td=value("Td"),
         Q11=value("Q11"), Qii=value("Qii"), Qp=value("Qp"), R=value("R"),
     )
+
+
+def _design_Ks(params: Mapping[str, Any], axis: int = 0) -> float:
+    """Ks of the design: the parameter (default 100 N/m), or 1 for the 1/s^2 position plant."""
+    if params.get("mode", "force") == "position":
+        return 1.0
+    arr = np.atleast_1d(np.asarray(params.get("Ks", 100.0), dtype=float))
+    return float(arr[axis] if arr.size > 1 else arr[0])
 
 
 def _true_plant(design: AxisDesign, ratio: float) -> tuple[np.ndarray, np.ndarray]:
@@ -180,9 +188,11 @@ def aob_margins(params: Mapping[str, Any], dks: np.ndarray) -> list[MarginRow]:
     Notes
     -----
     Implements the analysis of seed 000 Section 8.2 (Fig. 4) on eq. (57).
+    Per-axis parameter lists: the first axis is analysed. In position mode
+    (plant 1/s^2, Ks = 1) dKs is a relative plant-gain error times 1 N/m.
     """
     design = design_from_params(params)
-    Ks = float(np.atleast_1d(np.asarray(params.get("Ks", 100.0), dtype=float))[0])
+    Ks = _design_Ks(params)
     rows = []
     for dk in np.asarray(dks, dtype=float):
         gm, pm, stable = _margins(loop_transfer_function(design, dKs=float(dk), Ks=Ks))
@@ -211,7 +221,7 @@ def critical_mismatch(params: Mapping[str, Any], *, dks_max: float = 1e5, tol: f
         largest closed-loop eigenvalue modulus (nan if stable up to dks_max).
     """
     design = design_from_params(params)
-    Ks = float(np.atleast_1d(np.asarray(params.get("Ks", 100.0), dtype=float))[0])
+    Ks = _design_Ks(params)
 
     def stable(dk: float) -> bool:
         lti = loop_transfer_function(design, dKs=dk, Ks=Ks)

@@ -151,3 +151,14 @@ def test_critical_mismatch_with_the_printed_gains_of_eq_60(K2, expected):
     gm, _, stable = _margins(lti)
     assert stable
     assert 100.0 * (gm - 1.0) == pytest.approx(expected, rel=5e-3)
+
+
+def test_position_mode_is_analysed_on_the_unit_plant():
+    """Seed 001 null space (1/s^2, Table I): Ks is 1 whatever the force default says."""
+    h = 0.0007
+    params = dict(mode="position", K2=0.0, tau=0.0035, Td=5 * h, Q11=0.7, Qii=1e-12, Qp=3500.0, R=100.0,
+                  h=h, Ks=100.0)
+    crit = critical_mismatch(params)
+    # GM(0) = 3.68 (regression, 0.5 %): a plant-gain error of +268 % destabilises it
+    assert crit["gm0"] == pytest.approx(3.677, rel=5e-3)
+    assert crit["from_eigenvalues"] == pytest.approx(crit["gm0"] - 1.0, abs=0.1)  # bisection tol 0.1
