@@ -252,6 +252,38 @@ class _Builder:
         return size, unit
 
 
+def _start_values(b: "_Builder", info: FMUInfo, p, where_of, pi: int) -> dict[str, Any]:
+    """A plant's parameters as scalar start values; a list fills a vector name[1..n]."""
+    settable = [v.name for v in info.variables
+                if v.variability != "constant" and (v.causality in ("parameter", "input")
+                                                    or v.initial in ("exact", "approx"))]
+    out: dict[str, Any] = {}
+    for name, value in p.parameters:
+        where = where_of("plants", pi, "parameters", name)
+        group = info.port(name)
+        if isinstance(value, tuple) and len(group) > 1 and group[0].name != name:
+            if len(value) != len(group):
+                b.err(where, f"{p.name}.{name} has {len(group)} elements, got {len(value)} values",
+                      f"give a list of {len(group)} numbers")
+                continue
+            pairs = [(v.name, x) for v, x in zip(group, value)]
+        else:
+            pairs = [(name, value)]
+        for vname, x in pairs:
+            var = info.variable(vname)
+            if var is None:
+                bases = sorted({n.split("[", 1)[0] + ("[..]" if "[" in n else "") for n in settable})
+                b.err(where, f"plant {p.name!r} ({p.fmu}) has no variable {vname!r}", _suggest(vname, bases))
+            elif vname not in settable:
+                b.err(where, f"{p.name}.{vname} ({var.causality}, {var.variability}) cannot be set before the run",
+                      f"settable: {', '.join(settable)}")
+            elif isinstance(x, tuple) or (isinstance(x, str) and var.type != "String"):
+                b.err(where, f"{p.name}.{vname} takes one {var.type} value, got {x!r}")
+            else:
+                out[vname] = x
+    return out
+
+
 def _link_topic(src: Endpoint, dst: Endpoint) -> str:
     """Trace topic tail of a link: src_instance/src_port/dst_instance/dst_port.
 
@@ -293,6 +325,7 @@ def build_wiring(scenario: Scenario, system: System) -> Wiring:
     plant_specs = {p.name: p for p in sc.plants}
 
     # plant outputs and parameter checks
+    start_values: dict[str, dict[str, Any]] = {}
     for pi, p in enumerate(sc.plants):
         info = system.plants[p.name]
         outs = [v for v in info.variables if v.causality == "output" and v.type in _REAL]
@@ -308,19 +341,7 @@ def build_wiring(scenario: Scenario, system: System) -> Wiring:
                           f"list {port}[1]..{port}[{len(vars_)}] one after another in modelDescription.xml")
                 b.out_slots[p.name][port] = (start + first, len(vars_))
                 b.out_units[p.name][port] = vars_[0].unit
-        for name, value in p.parameters:
-            var = info.variable(name)
-            where = sc.where("plants", pi, "parameters", name)
-            settable = [v.name for v in info.variables
-                        if v.variability != "constant" and (v.causality in ("parameter", "input")
-                                                            or v.initial in ("exact", "approx"))]
-            if var is None:
-                b.err(where, f"plant {p.name!r} ({p.fmu}) has no variable {name!r}", _suggest(name, settable))
-            elif name not in settable:
-                b.err(where, f"{p.name}.{name} ({var.causality}, {var.variability}) cannot be set before the run",
-                      f"settable: {', '.join(settable)}")
-            elif isinstance(value, (tuple, list)) or (isinstance(value, str) and var.type != "String"):
-                b.err(where, f"{p.name}.{name} takes one {var.type} value, got {value!r}")
+        start_values[p.name] = _start_values(b, info, p, sc.where, pi)
     for c in sc.controllers:
         ctrl = system.controllers[c.name]
         b.out_slots[c.name] = {}
@@ -396,7 +417,7 @@ def build_wiring(scenario: Scenario, system: System) -> Wiring:
     input_slot: dict[str, int] = {}
     for p in sc.plants:
         info = system.plants[p.name]
-        params = p.params()
+        params = start_values[p.name]
         ins = [v for v in info.variables if v.causality == "input" and v.type in _REAL]
         in_idx = np.zeros(len(ins), dtype=np.intp)
         for port in info.port_names(["input"]):
@@ -411,7 +432,7 @@ def build_wiring(scenario: Scenario, system: System) -> Wiring:
         outs = [v for v in info.variables if v.causality == "output" and v.type in _REAL]
         out_start = b.out_slots[p.name][info.port_names(["output"])[0]][0] if outs else 0
         plants.append(PlantWiring(p.name, tuple(v.vr for v in ins), in_idx, tuple(v.vr for v in outs), out_start,
-                                  p.parameters))
+                                  tuple(params.items())))
 
     # controllers: inputs must all be wired
     order = _controller_order([c.name for c in sc.controllers],

@@ -154,6 +154,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
     ModelInstance *m = (ModelInstance *)c;
     if (check_vrs(m, vr, nvr, 'i', "fmi2GetInteger") != fmi2OK) return fmi2Error;
+    refresh(m);
     for (size_t k = 0; k < nvr; k++) value[k] = m->i[vr[k]];
     return fmi2OK;
 }
@@ -169,6 +170,7 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
     ModelInstance *m = (ModelInstance *)c;
     if (check_vrs(m, vr, nvr, 'b', "fmi2GetBoolean") != fmi2OK) return fmi2Error;
+    refresh(m);
     for (size_t k = 0; k < nvr; k++) value[k] = m->i[vr[k]];
     return fmi2OK;
 }

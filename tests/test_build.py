@@ -1,0 +1,100 @@
+"""Source FMUs: cached builds, rebuild on change, concurrent builds, standalone .fmu (issue 2, item 2)."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import zipfile
+
+import pytest
+
+import cosim.build as build
+from cosim.cli import main
+
+
+@pytest.fixture
+def private_cache(tmp_path, monkeypatch):
+    """An empty cache and a private copy of the FMU sources, so edits touch nothing shared."""
+    src = tmp_path / "fmus"
+    shutil.copytree(build.FMUS_DIR / "mass1d", src / "mass1d")
+    shutil.copytree(build.COMMON_DIR, src / "common")
+    monkeypatch.setattr(build, "FMUS_DIR", src)
+    monkeypatch.setattr(build, "COMMON_DIR", src / "common")
+    monkeypatch.setenv("COSIM_CACHE", str(tmp_path / "cache"))
+    return src
+
+
+def test_built_fmu_passes_fmpy_validation():
+    from fmpy.validation import validate_fmu
+
+    assert validate_fmu(str(build.build_fmu("mass1d").fmu_path)) == []
+
+
+def test_cache_hit_does_not_rebuild_and_a_change_does(private_cache):
+    first = build.build_fmu("mass1d")
+    mtime = first.fmu_path.stat().st_mtime_ns
+    again = build.build_fmu("mass1d")
+    assert again.fmu_path == first.fmu_path and again.fmu_path.stat().st_mtime_ns == mtime
+    # a source change gives a new key and a new binary
+    model = private_cache / "mass1d" / "sources" / "model.c"
+    model.write_text(model.read_text() + "\n/* changed */\n")
+    changed = build.build_fmu("mass1d")
+    assert changed.key != first.key and changed.fmu_path.is_file()
+    # so does a change of the shared glue
+    glue = private_cache / "common" / "cosim_fmi2.c"
+    glue.write_text(glue.read_text() + "\n/* changed */\n")
+    assert build.build_fmu("mass1d").key not in (first.key, changed.key)
+
+
+def test_two_processes_building_at_once_both_succeed(private_cache, tmp_path):
+    code = ("import cosim.build as b, sys; from pathlib import Path; "
+            f"b.FMUS_DIR = Path({str(private_cache)!r}); b.COMMON_DIR = b.FMUS_DIR / 'common'; "
+            "print(b.build_fmu('mass1d').fmu_path)")
+    procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True) for _ in range(2)]
+    outs = [p.communicate(timeout=120)[0].strip() for p in procs]
+    assert all(p.returncode == 0 for p in procs)
+    assert outs[0] == outs[1]
+    with zipfile.ZipFile(outs[0]) as zf:
+        assert zf.testzip() is None
+        names = zf.namelist()
+    assert "modelDescription.xml" in names and any(n.startswith("binaries/linux64/") for n in names)
+    assert not list((tmp_path / "cache" / "fmus").glob(".mass1d-*"))  # no staging folder left behind
+
+
+def test_cosim_fmu_build_writes_a_standalone_fmu_other_tools_load(tmp_path, capsys):
+    out = tmp_path / "mass1d.fmu"
+    assert main(["fmu", "build", "mass1d", "--out", str(out)]) == 0
+    assert "no problems" in capsys.readouterr().out
+    from fmpy import simulate_fmu
+
+    # fmpy, as an independent FMI 2.0 importer: 1 N on 2 kg for 1 s -> x = 0.25 m
+    res = simulate_fmu(str(out), stop_time=1.0, output_interval=0.1, start_values={"F_ext": 1.0})
+    assert res["x"][-1] == pytest.approx(0.25, rel=1e-12)
+    assert res["F_b"][-1] == pytest.approx(0.0, abs=1e-12)  # eq. 9 with F = 0
+    with zipfile.ZipFile(out) as zf:  # a source FMU too: its sources travel with it
+        assert "sources/model.c" in zf.namelist() and "sources/cosim_fmi2.c" in zf.namelist()
+
+
+def test_fmu_info_and_list(capsys):
+    assert main(["fmu", "list"]) == 0
+    assert "mass1d" in capsys.readouterr().out
+    assert main(["fmu", "info", "mass1d"]) == 0
+    out = capsys.readouterr().out
+    for row in (["F_b", "output", "continuous", "Real", "N"], ["M", "parameter", "tunable", "Real", "kg", "2"],
+                ["substeps", "parameter", "fixed", "Integer", "-", "1"]):
+        assert any(all(c in line.split() for c in row) for line in out.splitlines()), row
+
+
+def test_unknown_fmu_name_lists_the_valid_ones(capsys):
+    assert main(["fmu", "info", "mass3d"]) == 2
+    err = capsys.readouterr().err
+    assert "no project FMU named 'mass3d'" in err and "mass1d" in err
+
+
+def test_compile_error_is_reported(private_cache):
+    model = private_cache / "mass1d" / "sources" / "model.c"
+    model.write_text(model.read_text() + "\nthis is not C;\n")
+    with pytest.raises(build.FMUError) as info:
+        build.build_fmu("mass1d")
+    assert "building mass1d failed" in info.value.what and "model.c" in info.value.what
