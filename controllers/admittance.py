@@ -224,7 +224,8 @@ def base_wrench(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray, 
     return total
 
 
-_TASKS = {"planar": (0, 1, 5), "position": (0, 1, 2)}
+#: Task name -> rows of the 6-D (linear, angular) frame Jacobian, LOCAL_WORLD_ALIGNED.
+_TASKS = {"planar_xz": (0, 2, 4), "planar_xy": (0, 1, 5), "position": (0, 1, 2)}
 
 
 class CartesianAdmittance(Controller):
@@ -232,13 +233,14 @@ class CartesianAdmittance(Controller):
 
     Ports
     -----
-    inputs: q (n, rad), dq (n, rad/s): joint state; F_b (3, N), M_b (3, N.m):
-    force and moment the robot exerts on its base sensor, world frame, about
-    the robot's root.
+    inputs: q (n, rad), dq (n, rad/s): joint state; F_b (6, N then N.m): the
+    wrench the robot exerts on its base sensor, base frame, about the base
+    origin (the robot FMU's ``F_base``).
     outputs: tau (n, N.m): joint torques (eq. 25); p, p_d (m): end-effector
-    position and its admittance set-point (x, y for ``task: planar``, x, y, z
-    for ``task: position``); phi, phi_d (rad): orientation about z and its
-    set-point (``task: planar`` only).
+    position and its admittance set-point in the task plane ((x, z) for
+    ``task: planar_xz``, (x, y) for ``planar_xy``, (x, y, z) for
+    ``position``); phi, phi_d (rad): orientation about the plane's normal
+    (+y for planar_xz, +z for planar_xy) and its set-point (planar tasks).
 
     Notes
     -----
@@ -255,8 +257,9 @@ class CartesianAdmittance(Controller):
 
     parameters = (
         Param("model", "planar3", "", "robot model: cosim.models name, URDF path or pinocchio.Model"),
-        Param("frame", "", "", "end-effector frame (empty: the model's last frame)"),
-        Param("task", "planar", "", "'planar': (x, y, phi about z); 'position': (x, y, z)"),
+        Param("frame", "tool", "", "end-effector frame (cosim.models' tool frame)"),
+        Param("task", "planar_xz", "", "'planar_xz': (x, z, phi about y); 'planar_xy': (x, y, phi about z); "
+              "'position': (x, y, z)"),
         Param("Md", (5.0, 5.0, 5.0), "kg | kg.m2", "desired inertia, diagonal (Table III of seed 002)"),
         Param("Dd", (31.3, 31.3, 9.9), "N.s/m | N.m.s/rad", "desired damping, diagonal (Table III)"),
         Param("Kd", (100.0, 100.0, 10.0), "N/m | N.m/rad", "desired stiffness, diagonal (Table III)"),
@@ -280,9 +283,10 @@ class CartesianAdmittance(Controller):
         if len(self.rows) != self.n:
             raise ValueError(f"task {self.task!r} has {len(self.rows)} coordinates but the model has "
                              f"{self.n} joints; seed 002 eq. (19-28) is for the non-redundant case")
-        frame = p["frame"] or self.model.frames[len(self.model.frames) - 1].name
+        frame = str(p["frame"])
         if not self.model.existFrame(frame):
-            raise ValueError(f"frame {frame!r} not in the model")
+            raise ValueError(f"frame {frame!r} not in the model; frames: "
+                             + ", ".join(f.name for f in self.model.frames))
         self.fid = self.model.getFrameId(frame)
         diag = {}
         for name in ("Md", "Dd", "Kd", "P"):
@@ -300,22 +304,26 @@ class CartesianAdmittance(Controller):
         self.q_d = None
         self.s = np.zeros(2 * self.n)  # (x_d - x0, x_d')
         self._zero = np.zeros(self.n)
-        k = 2 if self.task == "planar" else 3
+        self.planar = self.task != "position"
+        k = 2 if self.planar else 3
         self.inputs = (Port("q", self.n, "rad"), Port("dq", self.n, "rad/s"),
-                       Port("F_b", 3, "N"), Port("M_b", 3, "N.m"))
+                       Port("F_b", 6, "N", "base wrench: force (N) then moment (N.m)"))
         outs = [Port("tau", self.n, "N.m"), Port("p", k, "m"), Port("p_d", k, "m")]
-        if self.task == "planar":
+        if self.planar:
             outs += [Port("phi", 1, "rad"), Port("phi_d", 1, "rad")]
         self.outputs = tuple(outs)
 
     # -- kinematics ---------------------------------------------------------
     def task_pose(self, q: np.ndarray) -> np.ndarray:
-        """Task coordinates f(q): (x, y, phi) or (x, y, z), eq. (19)."""
+        """Task coordinates f(q): (x, z, phi_y), (x, y, phi_z) or (x, y, z), eq. (19)."""
         pin.forwardKinematics(self.model, self.data, q)
         M = pin.updateFramePlacement(self.model, self.data, self.fid)
-        if self.task == "planar":
-            return np.array([M.translation[0], M.translation[1], np.arctan2(M.rotation[1, 0], M.rotation[0, 0])])
-        return M.translation.copy()
+        R, t = M.rotation, M.translation
+        if self.task == "planar_xz":
+            return np.array([t[0], t[2], np.arctan2(R[0, 2], R[0, 0])])
+        if self.task == "planar_xy":
+            return np.array([t[0], t[1], np.arctan2(R[1, 0], R[0, 0])])
+        return t.copy()
 
     def task_jacobian(self, q: np.ndarray) -> np.ndarray:
         """Task Jacobian J(q) = df/dq, shape (n, n)."""
@@ -340,7 +348,7 @@ class CartesianAdmittance(Controller):
         model, data, n = self.model, self.data, self.n
         q = np.array(inputs["q"], dtype=float).reshape(n)
         dq = np.array(inputs["dq"], dtype=float).reshape(n)
-        F_b = np.concatenate([np.ravel(inputs["F_b"]), np.ravel(inputs["M_b"])]).astype(float)
+        F_b = np.array(inputs["F_b"], dtype=float).reshape(6)
         x = self.task_pose(q)
         if self.q_d is None:
             self.q_d = q.copy()
@@ -380,9 +388,9 @@ class CartesianAdmittance(Controller):
         Ad, Bd = admittance_zoh(Ma, self.Dd, K, self.dt)
         self.s = Ad @ self.s + Bd @ rhs
 
-        k = 2 if self.task == "planar" else 3
+        k = 2 if self.planar else 3
         out = {"tau": tau, "p": x[:k], "p_d": x_d[:k]}
-        if self.task == "planar":
+        if self.planar:
             out["phi"], out["phi_d"] = float(x[2]), float(x_d[2])
         return out
 

@@ -49,7 +49,7 @@ def simulate(params, *, T, dt=1e-3, substeps=2, Fx=1.0, t_step=0.1):
     model = planar3()
     data = model.createData()
     ctrl = CartesianAdmittance()
-    ctrl.reset({"model": model, "frame": "ee", **TABLE_III, "P": GAINS_L, **params}, dt=dt)
+    ctrl.reset({"model": model, "frame": "ee", "task": "planar_xy", **TABLE_III, "P": GAINS_L, **params}, dt=dt)
     fid = model.getFrameId("ee")
     jee = model.frames[fid].parentJoint
     q, v, a = Q0.copy(), np.zeros(3), np.zeros(3)
@@ -62,7 +62,7 @@ def simulate(params, *, T, dt=1e-3, substeps=2, Fx=1.0, t_step=0.1):
         p = pin.updateFramePlacement(model, data, fid).translation
         fext[jee] = data.oMi[jee].actInv(pin.Force(F, np.cross(p, F)))
         W = base_wrench(model, data, q, v, a, fext)
-        out = ctrl.step(t, {"q": q, "dq": v, "F_b": W[:3], "M_b": W[3:]})
+        out = ctrl.step(t, {"q": q, "dq": v, "F_b": W})
         for _ in range(substeps):
             a = pin.aba(model, data, q, v, out["tau"], fext)
             v = v + a * dt / substeps
@@ -167,4 +167,30 @@ def test_transient_follows_the_desired_impedance_in_x():
 def test_rejects_gains_of_the_wrong_size():
     ctrl = CartesianAdmittance()
     with pytest.raises(ValueError, match="P needs 3 diagonal values"):
-        ctrl.reset({"model": planar3(), "frame": "ee", **TABLE_III, "P": (5e3, 5e3)}, dt=1e-3)
+        ctrl.reset({"model": planar3(), "frame": "ee", "task": "planar_xy", **TABLE_III, "P": (5e3, 5e3)}, dt=1e-3)
+
+
+@pytest.mark.parametrize("task", ["planar_xz", "position"])
+def test_task_jacobian_is_the_derivative_of_the_task_pose(task):
+    # cosim.models' planar3 lives in the x-z plane (joints about y); planar_xz is its task.
+    model = "planar3" if task == "planar_xz" else planar3_spatial()
+    ctrl = CartesianAdmittance()
+    ctrl.reset({"model": model, "task": task, "frame": "tool" if task == "planar_xz" else "ee"}, dt=1e-3)
+    q = np.array([-0.9, 1.4, 0.4])
+    J = ctrl.task_jacobian(q)
+    eps = 1e-7
+    Jfd = np.column_stack([(ctrl.task_pose(q + eps * e) - ctrl.task_pose(q - eps * e)) / (2 * eps) for e in np.eye(3)])
+    np.testing.assert_allclose(J, Jfd, atol=1e-6)
+
+
+def planar3_spatial() -> pin.Model:
+    """A 3-DOF arm whose tip moves in 3-D (joint 1 about z, joints 2-3 about y), for task 'position'."""
+    model = pin.Model()
+    j1 = model.addJoint(0, pin.JointModelRZ(), pin.SE3.Identity(), "j1")
+    model.appendBodyToJoint(j1, pin.Inertia(1.0, np.zeros(3), np.eye(3) * 1e-2), pin.SE3.Identity())
+    j2 = model.addJoint(j1, pin.JointModelRY(), pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.3])), "j2")
+    model.appendBodyToJoint(j2, pin.Inertia(1.0, np.array([0.2, 0, 0]), np.eye(3) * 1e-2), pin.SE3.Identity())
+    j3 = model.addJoint(j2, pin.JointModelRY(), pin.SE3(np.eye(3), np.array([0.4, 0.0, 0.0])), "j3")
+    model.appendBodyToJoint(j3, pin.Inertia(0.5, np.array([0.15, 0, 0]), np.eye(3) * 1e-2), pin.SE3.Identity())
+    model.addFrame(pin.Frame("ee", j3, 0, pin.SE3(np.eye(3), np.array([0.3, 0.0, 0.0])), pin.FrameType.OP_FRAME))
+    return model
