@@ -520,9 +520,8 @@ class AOB(Controller):
       an axis of inertia ``mass`` in contact, ``mass a + f_hat`` (seed 001
       eq. 12 for one mass with V = g = 0: the environment's push back, -f,
       is cancelled with its estimate), to drive a mass plant directly;
-      f_hat (N, n)
-      the AOB force estimate (the F_e_hat of seed 001 eq. 40); p_hat (m/s^2,
-      n) the active state; Ks_hat (N/m, n) the stiffness in use.
+      f_hat (N, n) the AOB force estimate (the F_e_hat of seed 001 eq. 40);
+      p_hat (m/s^2, n) the active state; Ks_hat (N/m, n) the stiffness in use.
     mode ``position`` (seed 001 null space, plant 1/s^2, eq. 44-46):
       inputs: x (m, n), x_d (m, n) if ``f_d_input`` (else parameter ``f_d`` is
       the position set-point, m); v (m/s, n) if K2 != 0.

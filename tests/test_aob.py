@@ -27,7 +27,6 @@ from controllers.aob import (
     AOB,
     StiffnessRLS,
     adapt_feedback_gain,
-    augment,
     deadtime_discretization,
     design_axis,
     force_axis_model,
@@ -35,7 +34,6 @@ from controllers.aob import (
     reference_poles,
     riccati_step,
     state_feedback_gain,
-    steady_kalman_gain,
 )
 
 H = 0.002
