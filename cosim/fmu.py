@@ -320,19 +320,27 @@ class FMUInstance:
         # own function pointer objects, so fmpy's argtypes on the shared ones stay untouched
         value_io = ctypes.CFUNCTYPE(c_int, c_void_p, POINTER(c_uint), c_size_t, POINTER(c_double),
                                     *((c_size_t,) if self._fmi3 else ()))
-        self._raw_set = value_io(_address(dll, set_name))
-        self._raw_get = value_io(_address(dll, get_name))
+        step_name = "fmi3DoStep" if self._fmi3 else "fmi2DoStep"
+        self._addresses = {"set": _address(dll, set_name), "get": _address(dll, get_name),
+                           "step": _address(dll, step_name)}
+        self._raw_set = value_io(self._addresses["set"])
+        self._raw_get = value_io(self._addresses["get"])
         if self._fmi3:
             self._raw_step = ctypes.CFUNCTYPE(c_int, c_void_p, c_double, c_double, ctypes.c_bool,
                                               POINTER(ctypes.c_bool), POINTER(ctypes.c_bool),
-                                              POINTER(ctypes.c_bool), POINTER(c_double))(_address(dll, "fmi3DoStep"))
+                                              POINTER(ctypes.c_bool), POINTER(c_double))(self._addresses["step"])
             self._ev, self._term, self._early = ctypes.c_bool(), ctypes.c_bool(), ctypes.c_bool()
             self._last = c_double()
             self._step_args = (byref(self._ev), byref(self._term), byref(self._early), byref(self._last))
         else:
-            self._raw_step = ctypes.CFUNCTYPE(c_int, c_void_p, c_double, c_double, c_int)(_address(dll, "fmi2DoStep"))
+            self._raw_step = ctypes.CFUNCTYPE(c_int, c_void_p, c_double, c_double, c_int)(self._addresses["step"])
         self.read_outputs()
         return self.u, self.y
+
+    def raw_functions(self) -> dict:
+        """Addresses of the component and of set/get/doStep, for the C stepper (after `bind`)."""
+        comp = self._c.value if isinstance(self._c, c_void_p) else self._c
+        return {"component": comp, "fmi3": self._fmi3, **self._addresses}
 
     def write_inputs(self) -> None:
         """Push the input buffer into the FMU (one C call)."""

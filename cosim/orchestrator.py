@@ -36,6 +36,7 @@ from .errors import CosimError, Diverged
 from .fmu import FMUInstance
 from .links import Link
 from .scenario import Scenario
+from .stepper import PlantStepper
 from .trace import TraceWriter
 from .wiring import System, Wiring, build_wiring, resolve_system
 
@@ -166,13 +167,14 @@ def _loop(sc: Scenario, wiring: Wiring, state: RunState, writer: TraceWriter | N
     Y = state.Y
     n_steps, h_ns = sc.run.n_steps, sc.run.h_ns
     h = h_ns * 1e-9
-    gauss_seidel = sc.run.algorithm == "gauss-seidel"
     links = state.links
     link_w = wiring.links
     plants = state.plants
-    pws = wiring.plants
-    order = [plants[i] for i in wiring.plant_order]
-    order_w = [pws[i] for i in wiring.plant_order]
+    stepper = PlantStepper(plants, [pw.in_idx for pw in wiring.plants], Y, order=wiring.plant_order,
+                           gauss_seidel=sc.run.algorithm == "gauss-seidel")
+    has_limits = bool(wiring.limit_idx.size)
+    step_plants, step_args, step_status, nonfinite, nonfinite_args = stepper.fast_path()
+    bad = None
     # controller tables, resolved once
     ctrl_rows = []
     for cw, ctrl in zip(wiring.controllers, state.controllers):
@@ -185,6 +187,8 @@ def _loop(sc: Scenario, wiring: Wiring, state: RunState, writer: TraceWriter | N
     link_out = [Y[lw.out_start:lw.out_start + lw.width] for lw in link_w]
     const_events = list(wiring.const_events)
     param_events = list(wiring.param_events)
+    next_const = const_events[0][0] if const_events else -1
+    next_param = param_events[0][0] if param_events else -1
     by_name = {p.name: p for p in plants}
     channels = []
     if writer is not None:
@@ -196,14 +200,16 @@ def _loop(sc: Scenario, wiring: Wiring, state: RunState, writer: TraceWriter | N
     next_progress = t_wall0 + 0.25
     status, message, k = "complete", "", 0
     gather = np.take
+    a0, a1, a2, a3, a4, a5, a6 = step_args
 
     try:
         for k in range(n_steps + 1):
             t = k * h
             # 1. events
-            while const_events and const_events[0][0] == k:
+            while k == next_const:
                 _, slot, value = const_events.pop(0)
                 Y[slot] = value
+                next_const = const_events[0][0] if const_events else -1
             # 2. plant-sourced links take the outputs of t_k
             for link, src in plant_links:
                 link.push(k, Y[src])
@@ -233,7 +239,8 @@ def _loop(sc: Scenario, wiring: Wiring, state: RunState, writer: TraceWriter | N
                 for li in cw.out_links:
                     links[li].push(k, Y[link_w[li].src_idx])
             # 4. divergence check and record
-            bad = None if np.isfinite(Y).all() and not wiring.limit_idx.size else _first_bad(Y, wiring)
+            if nonfinite(*nonfinite_args) >= 0 or has_limits:
+                bad = _first_bad(Y, wiring)
             if bad is not None:
                 name, value = bad
                 status = "diverged"
@@ -256,23 +263,13 @@ def _loop(sc: Scenario, wiring: Wiring, state: RunState, writer: TraceWriter | N
             # 5. plants step from t_k to t_k + h
             for link, out_view in plant_in_links:
                 link.release(k, out_view)
-            while param_events and param_events[0][0] == k:
+            while k == next_param:
                 _, plant, var, value = param_events.pop(0)
                 by_name[plant].set_value(var, value)
-            if gauss_seidel:
-                for inst, pw in zip(order, order_w):
-                    gather(Y, pw.in_idx, out=inst.u)
-                    inst.write_inputs()
-                    inst.do_step(t, h)
-                    inst.read_outputs()
-            else:
-                for inst, pw in zip(plants, pws):
-                    gather(Y, pw.in_idx, out=inst.u)
-                for inst in plants:
-                    inst.write_inputs()
-                    inst.do_step(t, h)
-                for inst in plants:
-                    inst.read_outputs()
+                next_param = param_events[0][0] if param_events else -1
+            failed = step_plants(a0, a1, a2, a3, a4, a5, a6, t, h)
+            if failed >= 0 or step_status.value:
+                stepper.failed(failed, t)
     except KeyboardInterrupt:
         status, message = "interrupted", f"interrupted by the user at t = {k * h:.9g} s"
     wall = time.perf_counter() - t_wall0

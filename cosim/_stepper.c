@@ -1,0 +1,110 @@
+/* _stepper.c: the plant phase of cosim's step loop, in C.
+ *
+ * One call gathers every plant's inputs from the run's signal vector Y, sets
+ * them, calls doStep and writes the outputs back into Y, for all plants, in
+ * Jacobi or Gauss-Seidel order, through the FMUs' own C functions. Python
+ * keeps the FMI state machine, the controllers and the links; this file only
+ * removes the per-call interpreter overhead of the hot path (issue 2, item 9).
+ * cosim/stepper.py compiles it into the cache and describes the plants.
+ */
+#include <math.h>
+#include <stddef.h>
+
+typedef int (*set2_t)(void *, const unsigned *, size_t, const double *);
+typedef int (*get2_t)(void *, const unsigned *, size_t, double *);
+typedef int (*step2_t)(void *, double, double, int);
+typedef int (*set3_t)(void *, const unsigned *, size_t, const double *, size_t);
+typedef int (*get3_t)(void *, const unsigned *, size_t, double *, size_t);
+typedef int (*step3_t)(void *, double, double, int, int *, int *, int *, double *);
+
+typedef struct {
+    void *component;
+    void *set_real;      /* fmi2SetReal or fmi3SetFloat64 */
+    void *get_real;      /* fmi2GetReal or fmi3GetFloat64 */
+    void *do_step;       /* fmi2DoStep or fmi3DoStep */
+    int fmi3;            /* 0: FMI 2.0, 1: FMI 3.0 */
+    const unsigned *vr_in;
+    size_t n_in;
+    const long *in_idx;  /* Y index of each input */
+    double *u;           /* input buffer, n_in */
+    const unsigned *vr_out;
+    size_t n_out;
+    double *y;           /* outputs, n_out: a slice of Y */
+    int terminate;       /* FMI 3.0: terminateSimulation of the last doStep */
+} Plant;
+
+/* Phases reported on failure: 1 set, 2 doStep, 3 get, 4 terminate requested. */
+static int set_inputs(Plant *p, const double *Y) {
+    for (size_t i = 0; i < p->n_in; i++) p->u[i] = Y[p->in_idx[i]];
+    if (!p->n_in) return 0;
+    return p->fmi3 ? ((set3_t)p->set_real)(p->component, p->vr_in, p->n_in, p->u, p->n_in)
+                   : ((set2_t)p->set_real)(p->component, p->vr_in, p->n_in, p->u);
+}
+
+static int get_outputs(Plant *p) {
+    if (!p->n_out) return 0;
+    return p->fmi3 ? ((get3_t)p->get_real)(p->component, p->vr_out, p->n_out, p->y, p->n_out)
+                   : ((get2_t)p->get_real)(p->component, p->vr_out, p->n_out, p->y);
+}
+
+static int do_step(Plant *p, double t, double h) {
+    if (p->fmi3) {
+        int ev = 0, term = 0, early = 0;
+        double last = 0.0;
+        int s = ((step3_t)p->do_step)(p->component, t, h, 1, &ev, &term, &early, &last);
+        p->terminate = term;
+        return s;
+    }
+    return ((step2_t)p->do_step)(p->component, t, h, 1);
+}
+
+/* Step every plant from t over h. Returns -1 if all went well (status
+ * Warning is fine: *status says so), else the index of the failing plant with
+ * *phase and *status set. gauss_seidel: plants[order[i]] in turn, each
+ * reading outputs its predecessors just wrote; else all inputs are read first. */
+int cosim_step_plants(Plant *plants, const long *order, size_t n, double *Y, int gauss_seidel, int *phase,
+                      int *status, double t, double h) {
+    *status = 0;
+    if (!gauss_seidel) {
+        for (size_t i = 0; i < n; i++) {
+            Plant *p = &plants[i];
+            for (size_t j = 0; j < p->n_in; j++) p->u[j] = Y[p->in_idx[j]];
+        }
+    }
+    for (size_t i = 0; i < n; i++) {
+        Plant *p = &plants[gauss_seidel ? order[i] : (long)i];
+        int s;
+        if (gauss_seidel) {
+            s = set_inputs(p, Y);
+        } else {
+            s = p->n_in ? (p->fmi3 ? ((set3_t)p->set_real)(p->component, p->vr_in, p->n_in, p->u, p->n_in)
+                                   : ((set2_t)p->set_real)(p->component, p->vr_in, p->n_in, p->u))
+                        : 0;
+        }
+        if (s > 1) { *phase = 1; *status = s; return (int)(p - plants); }
+        if (s == 1) *status = 1;
+        s = do_step(p, t, h);
+        if (s > 1) { *phase = 2; *status = s; return (int)(p - plants); }
+        if (s == 1) *status = 1;
+        if (p->terminate) { *phase = 4; *status = 0; return (int)(p - plants); }
+        if (gauss_seidel) {
+            s = get_outputs(p);
+            if (s > 1) { *phase = 3; *status = s; return (int)(p - plants); }
+        }
+    }
+    if (!gauss_seidel) {
+        for (size_t i = 0; i < n; i++) {
+            int s = get_outputs(&plants[i]);
+            if (s > 1) { *phase = 3; *status = s; return (int)i; }
+            if (s == 1) *status = 1;
+        }
+    }
+    return -1;
+}
+
+/* Index of the first NaN or inf in Y[0..n), or -1. */
+long cosim_first_nonfinite(const double *Y, size_t n) {
+    for (size_t i = 0; i < n; i++)
+        if (!isfinite(Y[i])) return (long)i;
+    return -1;
+}

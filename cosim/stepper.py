@@ -1,0 +1,162 @@
+"""The plant phase of the step loop in C: one call steps every plant.
+
+Index: `PlantStepper`, `load_stepper`.
+
+`load_stepper()` compiles cosim/_stepper.c with the C compiler the FMUs are
+built with into the cache (keyed by the source's hash, under a file lock) and
+loads it. `PlantStepper` describes the bound FMU instances to it once, in a
+ctypes array of structs pointing at the FMUs' own C functions, value
+references and buffers; each step then costs one foreign call for all plants,
+plus one for the NaN/inf check of the signal vector.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import fcntl
+import hashlib
+import os
+import shutil
+import subprocess
+import sysconfig
+import tempfile
+from ctypes import POINTER, c_double, c_int, c_long, c_size_t, c_uint, c_void_p
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .errors import FMUError
+
+_SOURCE = Path(__file__).with_name("_stepper.c")
+_lib = None
+
+
+class _Plant(ctypes.Structure):
+    _fields_ = [
+        ("component", c_void_p), ("set_real", c_void_p), ("get_real", c_void_p), ("do_step", c_void_p),
+        ("fmi3", c_int), ("vr_in", POINTER(c_uint)), ("n_in", c_size_t), ("in_idx", POINTER(c_long)),
+        ("u", POINTER(c_double)), ("vr_out", POINTER(c_uint)), ("n_out", c_size_t), ("y", POINTER(c_double)),
+        ("terminate", c_int),
+    ]
+
+
+def load_stepper():
+    """The compiled stepper library (built into the cache on first use)."""
+    global _lib
+    if _lib is not None:
+        return _lib
+    from .build import cache_dir
+
+    source = _SOURCE.read_bytes()
+    cc = os.environ.get("CC") or sysconfig.get_config_var("CC") or "cc"
+    cc = cc.split()[0]
+    if shutil.which(cc) is None:
+        cc = "cc"
+    key = hashlib.sha256(source + cc.encode()).hexdigest()[:16]
+    root = cache_dir() / "stepper"
+    root.mkdir(parents=True, exist_ok=True)
+    lib_path = root / f"stepper-{key}.so"
+    with open(root / f"stepper-{key}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not lib_path.is_file():
+            fd, tmp = tempfile.mkstemp(dir=root, suffix=".so")
+            os.close(fd)
+            proc = subprocess.run([cc, "-O2", "-shared", "-fPIC", "-o", tmp, str(_SOURCE), "-lm"],
+                                  capture_output=True, text=True)
+            if proc.returncode != 0:
+                os.unlink(tmp)
+                raise FMUError(f"compiling the step loop's C part failed:\n{proc.stderr[-2000:]}",
+                               fix="install a C compiler (gcc), as for building FMUs")
+            os.replace(tmp, lib_path)
+    lib = ctypes.CDLL(str(lib_path))
+    lib.cosim_step_plants.argtypes = [POINTER(_Plant), POINTER(c_long), c_size_t, POINTER(c_double), c_int,
+                                      POINTER(c_int), POINTER(c_int), c_double, c_double]
+    lib.cosim_step_plants.restype = c_int
+    lib.cosim_first_nonfinite.argtypes = [POINTER(c_double), c_size_t]
+    lib.cosim_first_nonfinite.restype = c_long
+    _lib = lib
+    return lib
+
+
+class PlantStepper:
+    """Steps bound `FMUInstance`s through the C stepper.
+
+    Parameters
+    ----------
+    instances : sequence of FMUInstance
+        Bound instances (`FMUInstance.bind`), outputs already viewing `Y`.
+    in_idx : sequence of numpy int arrays
+        For each instance, the Y index of each of its inputs.
+    Y : numpy.ndarray
+        The run's signal vector (contiguous float64).
+    order : sequence of int
+        Gauss-Seidel order (indices into `instances`).
+    gauss_seidel : bool
+        Gauss-Seidel if true, else Jacobi.
+    """
+
+    def __init__(self, instances: Sequence, in_idx: Sequence[np.ndarray], Y: np.ndarray, *,
+                 order: Sequence[int], gauss_seidel: bool) -> None:
+        lib = load_stepper()
+        self._step = lib.cosim_step_plants
+        self._first_nonfinite = lib.cosim_first_nonfinite
+        self.instances = list(instances)
+        n = len(self.instances)
+        self._plants = (_Plant * max(1, n))()
+        self._keep = []
+        for p, inst, idx in zip(self._plants, self.instances, in_idx):
+            raw = inst.raw_functions()
+            p.component = raw["component"]
+            p.set_real, p.get_real, p.do_step = raw["set"], raw["get"], raw["step"]
+            p.fmi3 = int(raw["fmi3"])
+            p.vr_in, p.n_in = inst._vr_in, inst._n_in
+            idx_arr = np.ascontiguousarray(idx, dtype=np.int64 if ctypes.sizeof(c_long) == 8 else np.int32)
+            self._keep.append(idx_arr)
+            p.in_idx = idx_arr.ctypes.data_as(POINTER(c_long))
+            p.u = inst.u.ctypes.data_as(POINTER(c_double))
+            p.vr_out, p.n_out = inst._vr_out, inst._n_out
+            p.y = inst.y.ctypes.data_as(POINTER(c_double))
+        order_arr = np.ascontiguousarray(order, dtype=self._keep[0].dtype if self._keep else np.int64)
+        self._keep.append(order_arr)
+        self._order = order_arr.ctypes.data_as(POINTER(c_long))
+        self._n = n
+        self._Y = Y
+        self._Y_ptr = Y.ctypes.data_as(POINTER(c_double))
+        self._nY = c_size_t(Y.size)
+        self._gs = int(gauss_seidel)
+        self._phase, self._status = c_int(), c_int()
+        # arguments of the exact argtypes, made once: no conversion per call
+        self._args = (ctypes.cast(self._plants, POINTER(_Plant)), self._order, c_size_t(n), self._Y_ptr,
+                      c_int(self._gs), ctypes.pointer(self._phase), ctypes.pointer(self._status))
+
+    def fast_path(self) -> tuple:
+        """(step function, its first seven arguments, NaN check, its two arguments) for the hot loop.
+
+        Call ``fn(*args, t, h)``; a result >= 0 or a warning status goes to `failed`.
+        """
+        return (self._step, self._args, self._status, self._first_nonfinite, (self._Y_ptr, self._nY))
+
+    def step(self, t: float, h: float) -> None:
+        """Step every plant from `t` over `h` s; FMUError (from the failing instance) on failure."""
+        bad = self._step(*self._args, t, h)
+        if bad >= 0 or self._status.value:
+            self.failed(bad, t)
+
+    def failed(self, bad: int, t: float) -> None:
+        """Raise the FMUError of a failed step (or log the warning of one that warned)."""
+        if bad >= 0:
+            inst = self.instances[bad]
+            inst.t = t
+            phase = self._phase.value
+            if phase == 4:
+                raise FMUError(f"the FMU asked to terminate at t = {t:.9g} s", where=f"plant {inst.name!r}")
+            inst._check(self._status.value, {1: "setReal", 2: "doStep", 3: "getReal"}[phase])
+        elif self._status.value == 1:
+            for inst in self.instances:
+                inst.t = t
+            self.instances[0]._check(1, "a step")
+
+    def first_nonfinite(self) -> int:
+        """Index of the first NaN or inf in Y, or -1."""
+        return self._first_nonfinite(self._Y_ptr, self._nY)
