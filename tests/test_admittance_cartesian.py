@@ -10,6 +10,10 @@ external force included, i.e. eq. (5).
 
 from __future__ import annotations
 
+import hashlib
+import tempfile
+from pathlib import Path
+
 import control
 import numpy as np
 import pinocchio as pin
@@ -194,3 +198,78 @@ def planar3_spatial() -> pin.Model:
     model.appendBodyToJoint(j3, pin.Inertia(0.5, np.array([0.15, 0, 0]), np.eye(3) * 1e-2), pin.SE3.Identity())
     model.addFrame(pin.Frame("ee", j3, 0, pin.SE3(np.eye(3), np.array([0.3, 0.0, 0.0])), pin.FrameType.OP_FRAME))
     return model
+
+
+# The same light arm as `planar3`, in the x-z plane (joints about y, gravity -z) as a URDF, for the
+# project's robot FMU (its base F/T sensor output F_base is eq. 5's F_b).
+URDF = """<?xml version="1.0"?>
+<robot name="planar3_light">
+  <link name="base"/>
+""" + "".join(f"""  <link name="l{i}">
+    <inertial><origin xyz="{l / 2} 0 0" rpy="0 0 0"/><mass value="{m}"/>
+      <inertia ixx="1e-5" ixy="0" ixz="0" iyy="{m * l * l / 12}" iyz="0" izz="{m * l * l / 12}"/></inertial>
+  </link>
+  <joint name="j{i}" type="revolute"><parent link="{'base' if i == 1 else f'l{i - 1}'}"/><child link="l{i}"/>
+    <origin xyz="{0.0 if i == 1 else (0.5, 0.4)[i - 2]} 0 0" rpy="0 0 0"/><axis xyz="0 1 0"/>
+    <limit effort="1e6" velocity="10" lower="-6" upper="6"/></joint>
+""" for i, (l, m) in enumerate(zip((0.5, 0.4, 0.3), (1.5, 1.0, 0.5)), start=1)) + """  <link name="tool_link"/>
+  <joint name="tool_joint" type="fixed"><parent link="l3"/><child link="tool_link"/>
+    <origin xyz="0.3 0 0" rpy="0 0 0"/></joint>
+</robot>
+"""
+
+
+@pytest.fixture(scope="module")
+def urdf_path():
+    # a path fixed by the content, so that the FMU build cache (keyed on the options) is reused
+    folder = Path(tempfile.gettempdir()) / f"cosim-planar3-light-{hashlib.sha256(URDF.encode()).hexdigest()[:12]}"
+    folder.mkdir(exist_ok=True)
+    path = folder / "planar3_light.urdf"
+    if not path.is_file() or path.read_text() != URDF:
+        path.write_text(URDF)
+    return str(path)
+
+
+def test_corrected_law_on_the_robot_fmu_with_its_base_sensor(urdf_path):
+    from fmpy import read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    from cosim.build import build_fmu
+
+    built = build_fmu("robot", options={"urdf": urdf_path, "tool": "tool_link"})
+    md = read_model_description(str(built.unzipdir))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    refs = {name: [vr[f"{name}[{k}]"] for k in range(1, size + 1)]
+            for name, size in (("tau", 3), ("F_ext", 6), ("q", 3), ("qd", 3), ("F_base", 6), ("q0", 3), ("p", 3))}
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(built.unzipdir), modelIdentifier="robot", instanceName="robot")
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    q0 = [-np.pi / 2, np.pi / 2, 0.0]  # link 1 up, links 2-3 along +x
+    fmu.setReal(refs["q0"], q0)
+    fmu.exitInitializationMode()
+    dt = 2e-3
+    ctrl = CartesianAdmittance()
+    ctrl.reset({"model": urdf_path, "frame": "tool_link", "task": "planar_xz", **TABLE_III, "P": GAINS_L,
+                "corrected": True}, dt=dt)
+    p_start = None
+    try:
+        for k in range(int(round(8.0 / dt))):
+            t = k * dt
+            fmu.setReal(refs["F_ext"], [1.0 if t >= 0.1 else 0.0, 0, 0, 0, 0, 0])
+            q, qd, F_base = (np.array(fmu.getReal(refs[n])) for n in ("q", "qd", "F_base"))
+            out = ctrl.step(t, {"q": q, "dq": qd, "F_b": F_base})
+            if p_start is None:
+                p_start = (out["p"].copy(), out["phi"])
+            fmu.setReal(refs["tau"], list(out["tau"]))
+            fmu.doStep(currentCommunicationPoint=t, communicationStepSize=dt)
+        p_end = np.array(fmu.getReal(refs["p"]))
+    finally:
+        fmu.terminate()
+        fmu.freeInstance()
+    # law (28): the tool ends 1 cm further along x for 1 N, Kd = 100 N/m (Table III); without the
+    # correction the joint springs (set L) add J P^-1 J^T F = 5e-5 m in x and -7e-5 m in z, so a
+    # 1e-5 m tolerance tells the two laws apart; phi must come back to its start within 2e-5 rad
+    # (uncorrected: 1e-4 rad).
+    np.testing.assert_allclose(p_end[[0, 2]] - p_start[0], [0.01, 0.0], atol=1e-5)
+    assert abs(out["phi"] - p_start[1]) < 2e-5
