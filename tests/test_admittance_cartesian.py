@@ -273,3 +273,16 @@ def test_corrected_law_on_the_robot_fmu_with_its_base_sensor(urdf_path):
     # (uncorrected: 1e-4 rad).
     np.testing.assert_allclose(p_end[[0, 2]] - p_start[0], [0.01, 0.0], atol=1e-5)
     assert abs(out["phi"] - p_start[1]) < 2e-5
+
+\[email protected]  # ~6000 controller steps: 3-15 s depending on the machine's load
+def test_higher_joint_gains_shrink_the_transient_coupling_fig_8():
+    # Seed 002 Fig. 7 vs Fig. 8: with law (28), the y and phi excursions during the x step come from
+    # the non-ideal joint loop and shrink with gain set "H" (10x set "L", Table II). Our arm: both
+    # shrink by about 10x (6.7e-5 -> 6.8e-6 m, 1.06e-4 -> 1.06e-5 rad); we assert at least 5x.
+    # Set H needs h = 0.5 ms here: its stiffest joint mode, sqrt(1e4 / 0.015) = 800 rad/s, is too
+    # fast for a 1 ms discrete PD.
+    low, _ = simulate({"corrected": True}, T=1.0)
+    high, _ = simulate({"corrected": True, "P": (5.0e4, 5.0e4, 1.0e4)}, T=1.0, dt=5e-4)
+    dev_low = np.abs(low[:, 2:4] - low[0, 2:4]).max(axis=0)
+    dev_high = np.abs(high[:, 2:4] - high[0, 2:4]).max(axis=0)
+    assert np.all(dev_high < dev_low / 5.0)
