@@ -61,7 +61,8 @@ _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.\-]*")
 
 def session_config(*, listen: Iterable[str] = (), connect: Iterable[str] = (),
                    lease_ms: int = DEFAULT_LEASE_MS,
-                   connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S) -> zenoh.Config:
+                   connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
+                   low_latency: bool = False) -> zenoh.Config:
     """Build the Zenoh configuration of a cosim session.
 
     Parameters
@@ -76,6 +77,10 @@ def session_config(*, listen: Iterable[str] = (), connect: Iterable[str] = (),
     connect_timeout_s : float
         How long opening the session tries the ``connect`` endpoints, s,
         before it fails.
+    low_latency : bool
+        Zenoh's low-latency unicast transport (no batching, no QoS lanes, no
+        fragmentation of messages above 64 KiB). Every peer of the run, and a
+        router if any, must use the same setting, or they cannot connect.
 
     Returns
     -------
@@ -98,17 +103,21 @@ def session_config(*, listen: Iterable[str] = (), connect: Iterable[str] = (),
     config.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
     config.insert_json5("transport/link/tx/keep_alive", "4")
     config.insert_json5("adminspace/enabled", "true")
+    if low_latency:
+        config.insert_json5("transport/unicast/lowlatency", "true")
+        config.insert_json5("transport/unicast/qos/enabled", "false")
     return config
 
 
 def open_session(*, listen: Iterable[str] = (), connect: Iterable[str] = (),
                  lease_ms: int = DEFAULT_LEASE_MS,
-                 connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S) -> zenoh.Session:
+                 connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
+                 low_latency: bool = False) -> zenoh.Session:
     """Open a Zenoh session configured by `session_config`.
 
     Parameters
     ----------
-    listen, connect, lease_ms, connect_timeout_s
+    listen, connect, lease_ms, connect_timeout_s, low_latency
         See `session_config`.
 
     Returns
@@ -124,7 +133,7 @@ def open_session(*, listen: Iterable[str] = (), connect: Iterable[str] = (),
     """
     listen, connect = tuple(listen), tuple(connect)
     config = session_config(listen=listen, connect=connect, lease_ms=lease_ms,
-                            connect_timeout_s=connect_timeout_s)
+                            connect_timeout_s=connect_timeout_s, low_latency=low_latency)
     try:
         return zenoh.open(config)
     except zenoh.ZError as exc:

@@ -1,0 +1,165 @@
+"""Round-trip cost of one step over Zenoh against a raw UDP socket, same two processes.
+
+Usage::
+
+    python bench/transport_rtt.py [--n 5000] [--payload 64] [--lowlatency]
+
+This process opens a cosim Zenoh session (`cosim.transport.open_session`:
+peer, loopback, OS-chosen port, multicast scouting off) and starts one echo
+peer subprocess that connects to it. The peer echoes (a) Zenoh samples
+published on ``cosim/bench/orch/ping`` back on ``cosim/bench/echo/pong``,
+from a subscriber callback, and (b) UDP datagrams on a loopback socket, from
+its main thread. This process then times round trips of a ``--payload``-byte message,
+alternating blocks of 500 Zenoh and 500 UDP round trips so that both see the
+same load on the (shared) machine, and prints p50 and p99 of each and the
+ratios against the targets: Zenoh p50 <= 2.5 x UDP p50, Zenoh p99 <= 3 x its
+own p50. A third series times the same Zenoh round trip with the cosim
+message codec (`encode_sample` / `decode_sample` on both sides).
+"""
+
+from __future__ import annotations
+
+import argparse
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from cosim import transport as T  # noqa: E402
+
+RUN = "bench"
+BLOCK = 500
+WARMUP = 300
+
+
+def echo_peer(endpoint: str, udp_port_file: str, *, low_latency: bool) -> None:
+    """Run the echo peer: Zenoh raw and codec echoes, and a UDP echo."""
+    session = T.open_session(connect=[endpoint], low_latency=low_latency)
+    pong = T.declare_sample_publisher(session, T.sample_key(RUN, "echo", "pong"))
+    pong_codec = T.declare_sample_publisher(session, T.sample_key(RUN, "echo", "pong_codec"))
+
+    def echo_codec(key: str, msg: T.SampleMsg) -> None:
+        pong_codec.put(T.encode_sample(RUN, k=msg.k, t_ns=msg.t_ns, seq=msg.seq,
+                                       value=msg.value))
+
+    subs = [session.declare_subscriber(T.sample_key(RUN, "orch", "ping"),
+                                       lambda sample: pong.put(sample.payload)),
+            T.subscribe_samples(session, T.sample_key(RUN, "orch", "ping_codec"), run=RUN,
+                                on_sample=echo_codec)]
+    udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    udp.bind(("127.0.0.1", 0))
+    Path(udp_port_file).write_text(str(udp.getsockname()[1]))
+    token = T.declare_alive(session, run=RUN, node="echo")
+    while True:
+        data, addr = udp.recvfrom(65536)
+        udp.sendto(data, addr)
+    del subs, token  # unreachable: the peer is killed by the parent
+
+
+def percentiles(us: list[float]) -> tuple[float, float]:
+    a = np.asarray(us)
+    return float(np.percentile(a, 50)), float(np.percentile(a, 99))
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--n", type=int, default=5000, help="round trips per series")
+    parser.add_argument("--payload", type=int, default=64, help="payload bytes (multiple of 8)")
+    parser.add_argument("--lowlatency", action="store_true",
+                        help="Zenoh's low-latency transport on both sessions")
+    parser.add_argument("--echo", nargs=2, metavar=("ENDPOINT", "PORTFILE"), help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.echo:
+        echo_peer(*args.echo, low_latency=args.lowlatency)
+        return 0
+
+    session = T.open_session(low_latency=args.lowlatency)
+    port_file = Path(f"/tmp/cosim_bench_udp_{time.time_ns()}")
+    peer = subprocess.Popen([sys.executable, __file__, "--echo",
+                             T.listening_endpoints(session)[0], str(port_file)]
+                            + (["--lowlatency"] if args.lowlatency else []))
+    try:
+        pong = threading.Event()
+        pong_codec = threading.Event()
+        subs = [session.declare_subscriber(T.sample_key(RUN, "echo", "pong"),
+                                           lambda sample: pong.set()),
+                T.subscribe_samples(session, T.sample_key(RUN, "echo", "pong_codec"), run=RUN,
+                                    on_sample=lambda key, msg: pong_codec.set())]
+        with T.AliveWatcher(session, run=RUN) as watcher:
+            if not watcher.wait_alive(["echo"], timeout_s=30):
+                raise RuntimeError("echo peer did not come up")
+        ping = T.declare_sample_publisher(session, T.sample_key(RUN, "orch", "ping"))
+        ping_codec = T.declare_sample_publisher(session, T.sample_key(RUN, "orch", "ping_codec"))
+        for pub in (ping, ping_codec):
+            if not T.wait_for_subscriber(pub, timeout_s=10):
+                raise RuntimeError("echo peer's subscriber did not match")
+        udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        udp.connect(("127.0.0.1", int(port_file.read_text())))
+
+        payload = bytes(args.payload)
+        value = np.zeros(args.payload // 8)
+        clock = time.perf_counter_ns
+
+        def zenoh_rtt() -> float:
+            t0 = clock()
+            ping.put(payload)
+            pong.wait()
+            t1 = clock()
+            pong.clear()
+            return (t1 - t0) / 1e3
+
+        def codec_rtt(k: int) -> float:
+            t0 = clock()
+            ping_codec.put(T.encode_sample(RUN, k=k, t_ns=k, seq=k, value=value))
+            pong_codec.wait()
+            t1 = clock()
+            pong_codec.clear()
+            return (t1 - t0) / 1e3
+
+        def udp_rtt() -> float:
+            t0 = clock()
+            udp.send(payload)
+            udp.recv(65536)
+            return (clock() - t0) / 1e3
+
+        for k in range(WARMUP):
+            zenoh_rtt(), codec_rtt(k), udp_rtt()
+        series: dict[str, list[float]] = {"zenoh": [], "zenoh+codec": [], "udp": []}
+        k = 0
+        while len(series["udp"]) < args.n:
+            m = min(BLOCK, args.n - len(series["udp"]))
+            series["zenoh"] += [zenoh_rtt() for _ in range(m)]
+            series["zenoh+codec"] += [codec_rtt(k + i) for i in range(m)]
+            series["udp"] += [udp_rtt() for _ in range(m)]
+            k += m
+        del subs
+    finally:
+        peer.kill()
+        peer.wait()
+        port_file.unlink(missing_ok=True)
+        session.close()
+
+    stats = {name: percentiles(us) for name, us in series.items()}
+    print(f"round trip, {args.payload}-byte payload, {args.n} each, this process <-> one echo "
+          f"subprocess on loopback{', Zenoh low-latency transport' if args.lowlatency else ''}")
+    for name, (p50, p99) in stats.items():
+        print(f"  {name:12s} p50 {p50:8.1f} us   p99 {p99:8.1f} us")
+    z50, z99 = stats["zenoh"]
+    u50, _ = stats["udp"]
+    c50, c99 = stats["zenoh+codec"]
+    print(f"  zenoh p50 / udp p50       = {z50 / u50:5.2f}   (target <= 2.5) "
+          f"{'PASS' if z50 <= 2.5 * u50 else 'FAIL'}")
+    print(f"  zenoh p99 / zenoh p50     = {z99 / z50:5.2f}   (target <= 3.0) "
+          f"{'PASS' if z99 <= 3 * z50 else 'FAIL'}")
+    print(f"  zenoh+codec p50 / udp p50 = {c50 / u50:5.2f};  its p99 / p50 = {c99 / c50:5.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
