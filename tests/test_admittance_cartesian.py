@@ -274,7 +274,7 @@ def test_corrected_law_on_the_robot_fmu_with_its_base_sensor(urdf_path):
     np.testing.assert_allclose(p_end[[0, 2]] - p_start[0], [0.01, 0.0], atol=1e-5)
     assert abs(out["phi"] - p_start[1]) < 2e-5
 
-\[email protected]  # ~6000 controller steps: 3-15 s depending on the machine's load
+@pytest.mark.slow  # ~6000 controller steps: 3-15 s depending on the machine's load
 def test_higher_joint_gains_shrink_the_transient_coupling_fig_8():
     # Seed 002 Fig. 7 vs Fig. 8: with law (28), the y and phi excursions during the x step come from
     # the non-ideal joint loop and shrink with gain set "H" (10x set "L", Table II). Our arm: both
