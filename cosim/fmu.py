@@ -19,6 +19,7 @@ import collections
 import ctypes
 import logging
 import os
+import weakref
 from ctypes import POINTER, byref, c_double, c_int, c_size_t, c_uint, c_void_p
 from dataclasses import dataclass
 from pathlib import Path
@@ -153,6 +154,54 @@ def locate(fmu: str, *, base_dir: str | os.PathLike = ".", options: Mapping[str,
     return read_info(built.unzipdir, source=fmu)
 
 
+#: instance name -> FMUInstance, for the one FMI 2.0 logger (fmpy's C proxy that formats
+#: the variadic message keeps a single, process-wide Python logger).
+_LOG_TARGETS: dict[str, "weakref.ref[FMUInstance]"] = {}
+_FMI2_CALLBACKS = None
+
+
+def _fmi2_log(env, instance, status, category, message) -> None:
+    name = (instance or b"").decode(errors="replace")
+    ref = _LOG_TARGETS.get(name)
+    target = ref() if ref is not None else None
+    text = (message or b"").decode(errors="replace")
+    cat = (category or b"").decode(errors="replace")
+    if target is not None:
+        target._on_log(status, cat, text)
+    else:
+        log.log(logging.WARNING if status >= 1 else logging.DEBUG, "%s [%s] %s: %s", name,
+                _STATUS.get(status, status), cat, text)
+
+
+def _fmi2_callbacks():
+    """The process-wide FMI 2.0 callbacks, made once and never freed.
+
+    fmpy's logger proxy (`fmpy.logging.addLoggerProxy`) stores one Python logger
+    for the whole process, so per-instance callback objects would leave it
+    pointing at freed memory once an instance goes away; one long-lived logger
+    dispatches by instance name instead.
+    """
+    global _FMI2_CALLBACKS
+    if _FMI2_CALLBACKS is None:
+        from fmpy.fmi2 import (
+            calloc,
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+            free,
+        )
+        from fmpy.logging import addLoggerProxy
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(_fmi2_log)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(byref(cb))
+        _FMI2_CALLBACKS = cb
+    return _FMI2_CALLBACKS
+
+
 class FMUInstance:
     """A running FMU: state machine, start values and a preallocated step path.
 
@@ -227,7 +276,8 @@ class FMUInstance:
                 slave.instantiate(logMessage=log3, loggingOn=False)
                 slave.enterInitializationMode(startTime=start_time, stopTime=stop_time)
             else:
-                slave.instantiate(callbacks=self._fmi2_callbacks(), loggingOn=False)
+                _LOG_TARGETS[self.name] = weakref.ref(self)
+                slave.instantiate(callbacks=_fmi2_callbacks(), loggingOn=False)
                 slave.setupExperiment(startTime=start_time, stopTime=stop_time)
                 slave.enterInitializationMode()
         except FMUError:
@@ -242,29 +292,6 @@ class FMUInstance:
         except Exception as exc:
             raise FMUError(f"exitInitializationMode failed: {exc}\n    " + "\n    ".join(self.log_lines),
                            where=f"plant {self.name!r}", fix="check the plant's parameters and start values")
-
-    def _fmi2_callbacks(self):
-        from fmpy.fmi2 import (
-            calloc,
-            fmi2CallbackAllocateMemoryTYPE,
-            fmi2CallbackFreeMemoryTYPE,
-            fmi2CallbackFunctions,
-            fmi2CallbackLoggerTYPE,
-            free,
-        )
-        from fmpy.logging import addLoggerProxy
-
-        def log2(env, instance, status, category, message):
-            self._on_log(status, (category or b"").decode(errors="replace"),
-                         (message or b"").decode(errors="replace"))
-
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(log2)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(byref(cb))
-        self._callbacks = cb  # keep the C callbacks alive
-        return cb
 
     def set_value(self, name: str, value: Any) -> None:
         """Set one variable by name (slow path: start values and events)."""

@@ -65,7 +65,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     ModelInstance *m = (ModelInstance *)calloc(1, sizeof(ModelInstance));
     if (!m) return NULL;
     m->cb = *functions;
-    m->instance_name = instanceName;  /* the importer keeps it alive for the instance's life */
+    snprintf(m->instance_name, sizeof m->instance_name, "%s", instanceName ? instanceName : "");
     m->logging_on = loggingOn;
     for (int vr = 0; vr < N_VR; vr++) {
         m->r[vr] = REAL_START[vr];

@@ -21,7 +21,7 @@ typedef struct ModelInstance {
     int dirty;                 /* inputs changed since outputs were computed */
     char resource_dir[4096];   /* path of the FMU's resources/ folder */
     void *state;               /* model-owned data (allocated in model_init) */
-    fmi2String instance_name;
+    char instance_name[256];   /* a copy: importers may free theirs after fmi2Instantiate */
     fmi2CallbackFunctions cb;
     int logging_on;
 } ModelInstance;
