@@ -14,7 +14,9 @@ alternating blocks of 500 Zenoh and 500 UDP round trips so that both see the
 same load on the (shared) machine, and prints p50 and p99 of each and the
 ratios against the targets: Zenoh p50 <= 2.5 x UDP p50, Zenoh p99 <= 3 x its
 own p50. A third series times the same Zenoh round trip with the cosim
-message codec (`encode_sample` / `decode_sample` on both sides).
+message codec (`encode_sample` / `decode_sample` on both sides); a fourth
+receives the UDP reply on a reader thread that sets an Event, as a Zenoh
+subscriber callback does, to show what that thread hand-off alone costs.
 """
 
 from __future__ import annotations
@@ -84,6 +86,7 @@ def main() -> int:
     peer = subprocess.Popen([sys.executable, __file__, "--echo",
                              T.listening_endpoints(session)[0], str(port_file)]
                             + (["--lowlatency"] if args.lowlatency else []))
+    sockets: list[socket.socket] = []
     try:
         pong = threading.Event()
         pong_codec = threading.Event()
@@ -101,6 +104,23 @@ def main() -> int:
                 raise RuntimeError("echo peer's subscriber did not match")
         udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         udp.connect(("127.0.0.1", int(port_file.read_text())))
+        sockets.append(udp)
+        # The same UDP round trip, but received on a reader thread that sets an
+        # Event, as a Zenoh subscriber callback does: the cost of that hand-off.
+        udp_thread = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        udp_thread.connect(("127.0.0.1", int(port_file.read_text())))
+        sockets.append(udp_thread)
+        udp_pong = threading.Event()
+
+        def udp_reader() -> None:
+            while True:
+                try:
+                    udp_thread.recv(65536)
+                except OSError:
+                    return
+                udp_pong.set()
+
+        threading.Thread(target=udp_reader, daemon=True).start()
 
         payload = bytes(args.payload)
         value = np.zeros(args.payload // 8)
@@ -128,21 +148,33 @@ def main() -> int:
             udp.recv(65536)
             return (clock() - t0) / 1e3
 
+        def udp_thread_rtt() -> float:
+            t0 = clock()
+            udp_thread.send(payload)
+            udp_pong.wait()
+            t1 = clock()
+            udp_pong.clear()
+            return (t1 - t0) / 1e3
+
         for k in range(WARMUP):
-            zenoh_rtt(), codec_rtt(k), udp_rtt()
-        series: dict[str, list[float]] = {"zenoh": [], "zenoh+codec": [], "udp": []}
+            zenoh_rtt(), codec_rtt(k), udp_rtt(), udp_thread_rtt()
+        series: dict[str, list[float]] = {"zenoh": [], "zenoh+codec": [], "udp": [],
+                                          "udp+thread": []}
         k = 0
         while len(series["udp"]) < args.n:
             m = min(BLOCK, args.n - len(series["udp"]))
             series["zenoh"] += [zenoh_rtt() for _ in range(m)]
             series["zenoh+codec"] += [codec_rtt(k + i) for i in range(m)]
             series["udp"] += [udp_rtt() for _ in range(m)]
+            series["udp+thread"] += [udp_thread_rtt() for _ in range(m)]
             k += m
         del subs
     finally:
         peer.kill()
         peer.wait()
         port_file.unlink(missing_ok=True)
+        for sock in sockets:
+            sock.close()
         session.close()
 
     stats = {name: percentiles(us) for name, us in series.items()}
@@ -158,6 +190,9 @@ def main() -> int:
     print(f"  zenoh p99 / zenoh p50     = {z99 / z50:5.2f}   (target <= 3.0) "
           f"{'PASS' if z99 <= 3 * z50 else 'FAIL'}")
     print(f"  zenoh+codec p50 / udp p50 = {c50 / u50:5.2f};  its p99 / p50 = {c99 / c50:5.2f}")
+    t50, _ = stats["udp+thread"]
+    print(f"  zenoh p50 / udp+thread p50 = {z50 / t50:5.2f}  (UDP received on a thread, as "
+          f"Zenoh delivers)")
     return 0
 
 
