@@ -322,3 +322,24 @@ def test_yaml_defaults():
     assert link_spec_from_yaml({"loss": 0}, base_dir=".").is_constant
     with pytest.raises(AttributeError):
         spec.delay_ns = 1  # type: ignore[misc]
+
+
+def test_link_survives_copy_and_pickle_mid_run():
+    import copy
+    import pickle
+
+    spec = link_spec_from_yaml(NOISY, base_dir=".")
+    link = Link(spec, h_ns=1_000_000, width=1, seed=4)
+    run_link(link, 300)
+    twins = [copy.deepcopy(link), pickle.loads(pickle.dumps(link))]
+
+    def cont(lk: Link) -> list[tuple[int, float]]:
+        out, got = np.zeros(1), []
+        for k in range(300, 600):
+            lk.push(k, float(k))
+            if lk.release(k, out):
+                got.append((k, float(out[0])))
+        return got
+
+    expected = cont(link)
+    assert all(cont(t) == expected for t in twins)
