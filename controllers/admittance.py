@@ -253,6 +253,28 @@ class CartesianAdmittance(Controller):
     the previous q_d. Lambda_c, mu_1 and g_b of eq. (21) come from pinocchio's
     RNEA base wrench. The task must have as many coordinates as the robot has
     joints (the paper's non-redundant case).
+
+    Departure: g_b is evaluated at the measured q by default (``g_b_at: q``,
+    as in eq. 23); eq. (24) writes g_b(q_d), which leaves a static moment
+    error of the weight's lever arm times the joint loop's deflection
+    (1e-3 N.m, 1e-4 rad in phi on the test arm); ``g_b_at: q_d`` restores
+    the literal form.
+
+    The outer loop is stable only while M_a = Lambda_d - J_b^-T Lambda_c(q_d)
+    stays positive definite (the Cartesian form of eq. 12's M_d > M): with
+    Table III's 5 kg the arm must be light (cosim.models' planar3, 5 + 3 +
+    1 kg, gives an eigenvalue of -1.5 kg and diverges).
+
+    Seed 002's simulation values, the defaults here:
+
+    - Table III (desired impedance, diagonal, x / y / phi): inertia 5 kg,
+      5 kg, 5 kg.m2; stiffness 100 N/m, 100 N/m, 10 N.m/rad; damping
+      31.3 N.s/m, 31.3 N.s/m, 9.9 N.m.s/rad (damping ratio 0.70 in every
+      direction, the check that the three columns are read right).
+    - Table II (joint stiffness P, N.m/rad), OCR "510> 510 103" and
+      "510 5107 10?", read as set L = (5e3, 5e3, 1e3) (the default) and set
+      H = (5e4, 5e4, 1e4); D by double diagonalisation with zeta = 0.7.
+      Set H needs a period of 0.5 ms or less.
     """
 
     parameters = (
