@@ -1,0 +1,77 @@
+# Seed 000: the AOB designed for Ks,n = 100 N/m pressing with 1 N on an object
+# of Table 1 without adaptation: a stiffness mismatch dKs = Ks - 100 N/m
+# (Section 8.2, Fig. 4). Default: the book (3000 N/m); the other objects:
+#   cosim run scenarios/seed000_puma_mismatch.yaml --set plants.env.parameters.s1_preset=1   # sponge 300
+#   cosim run scenarios/seed000_puma_mismatch.yaml --set plants.env.parameters.s1_preset=3   # desk 6000
+#   cosim run scenarios/seed000_puma_mismatch.yaml --set plants.env.parameters.s1_K=30000 \
+#       --set plants.env.parameters.s1_preset=0                                          # beyond the desk
+#   cosim analyze aob-margins scenarios/seed000_puma_mismatch.yaml --dks 0:6000:100     # Fig. 4 (LTF)
+# The paper's analysis says the loop is unstable beyond dKs ~ 800 N/m (book and
+# desk); the LTF of cosim.analysis with the adopted readings says 3517 N/m; this
+# co-simulation stays stable on the desk and loses contact (bounces) at
+# 30000 N/m. docs/reproduction_seed000_001.md explains the difference.
+# Same robot, controllers and Td = 3h links as seed000_puma_force_step.yaml.
+name: seed000_puma_mismatch
+description: seed 000 AOB force step on the PUMA 560, Table 1 object, no stiffness adaptation
+run:
+  stop_time: 3.0
+  step: 0.002          # h = 2 ms (Section 8)
+  seed: 0
+  limits: {"env.f_n[1]": 100.0}
+plants:
+  - name: robot
+    fmu: robot
+    build: {model: puma560}
+    # wrist centre at (0.3922, 0.1501, 0.5607) m; q5 = 0.5 rad keeps the wrist
+    # off its singularity, q2, q3 keep the arm's position Jacobian well conditioned
+    parameters: {q0: [0.0, -0.3, 0.3, 0.0, 0.5, 0.0]}
+  - name: env
+    fmu: contact
+    parameters:
+      n_surfaces: 1
+      s1_preset: 2            # 0: use s1_K; 1 sponge 300, 2 book 3000, 3 desk 6000 N/m (Table 1)
+      s1_K: 100.0             # N/m, used only with s1_preset: 0
+      s1_D: 0.0
+      s1_mu: 0.0
+      s1_point: [0.3922143, 0.1501, 0.56070563]
+      s1_normal: [-1.0, 0.0, 0.0]
+controllers:
+  - name: aob
+    type: aob
+    period: 1
+    parameters:
+      axes: 3
+      Ks: 100.0      # N/m, Ks,n (Table 1, free space)
+      K2: 80.0       # 1/s (eq. 11 with tau_c = 3 tau_p, see docs/controllers_aob.md)
+      tau: 0.075     # s, 5 tau = 0.375 s (Section 6)
+      Td: 0.006      # s, 3h (eq. 58): the delay on the links below
+      Q11: 1.0e-9    # eq. 59
+      Qii: 1.0e-12   # eq. 59
+      Qp: 1.0e-5     # eq. 59, last entry read as 10^-5
+      R: 85.0        # Section 8.1
+      kalman: online # eq. 34-36 each step, P0 = Q
+      f_d: [1.0, 0.0, 0.0]   # N: 1 N into the object along x
+  - name: ops
+    type: opspace
+    period: 1
+    parameters:
+      model: puma560
+      command: f_star
+      use_f_hat: true
+      gravity: true
+      joint_damping: 0.0
+connections:
+  - {from: robot.p, to: env.p}
+  - {from: robot.v, to: env.v}
+  - {from: env.F, to: robot.F_ext}
+  # the slave's own force loop: Td = 3h from robot and sensor to the AOB
+  - {from: "env.f_n[1]", to: "aob.f[1]", delay: 0.006}
+  - {from: robot.v, to: aob.v, delay: 0.006}
+  - {from: robot.p, to: aob.x, delay: 0.006}
+  - {from: aob.a, to: ops.f_star}
+  - {from: aob.f_hat, to: ops.f_hat}
+  - {from: robot.q, to: ops.q}
+  - {from: robot.qd, to: ops.qd}
+  - {from: ops.tau, to: robot.tau}
+record:
+  path: traces/seed000_puma_mismatch.mcap

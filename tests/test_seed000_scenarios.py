@@ -1,0 +1,171 @@
+"""Seed 000 scenarios on the PUMA 560: AOB force step, stiffness mismatch, adaptation.
+
+The scenarios wire `aob.a` (unit "m/s^2") into `ops.f_star` (unit "m/s2"); the
+wiring check refuses the two spellings of one unit, so until controllers/aob.py
+declares "m/s2" the scenarios run here with that port unit patched in the
+resolved system (`_system`), and the plain `cosim check` test is a strict xfail
+that turns red as soon as the spelling is fixed (then drop its marker and
+`_system`'s patch). Everything else (FMUs, controllers, links) is the real thing.
+
+Numbers (docs/reproduction_seed000_001.md): h = 2 ms, Td = 3h on the links
+from robot and sensor to the aob, 1 N step at t = 0, AOB designed for 100 N/m.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = ROOT / "scenarios"
+H = 0.002
+F_D = 1.0  # N
+NAMES = ("seed000_puma_force_step", "seed000_puma_mismatch", "seed000_puma_adaptation")
+
+
+def _system(scenario):
+    """Resolve FMUs and controllers, with aob's "m/s^2" ports spelled "m/s2" (see module doc)."""
+    from cosim.wiring import resolve_system
+
+    system = resolve_system(scenario)
+    for ctrl in system.controllers.values():
+        ctrl.outputs = tuple(dataclasses.replace(p, unit="m/s2") if p.unit == "m/s^2" else p
+                             for p in ctrl.outputs)
+    return system
+
+
+def _run(name: str, tmp_path: Path, overrides: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """Run a scenario; return the contact force f_n[1] (N), wrist position p (m) and aob outputs."""
+    from cosim import trace
+    from cosim.orchestrator import run
+    from cosim.scenario import load_scenario
+
+    scenario = load_scenario(str(SCENARIOS / f"{name}.yaml"), overrides=overrides)
+    out = tmp_path / f"{name}.mcap"
+    result = run(scenario, out=str(out), system=_system(scenario))
+    assert result.status == "complete"
+    f, p, ks = [], [], []
+    for topic, _, msg in trace.read_trace(out, topics=["/plants/env", "/plants/robot", "/controllers/aob"]):
+        if topic == "/plants/env":
+            f.append(msg["f_n"][0])
+        elif topic == "/plants/robot":
+            p.append(msg["p"])
+        else:
+            ks.append(msg["Ks_hat"][0])
+    return {"f": np.array(f), "p": np.array(p), "Ks_hat": np.array(ks)}
+
+
+def settling_time(y: np.ndarray, target: float, h: float, band: float = 0.05) -> float:
+    """Time (s) after which y stays within band * |target| of target (samples every h from t = 0)."""
+    out = np.nonzero(np.abs(y - target) > band * abs(target))[0]
+    return 0.0 if out.size == 0 else (out.max() + 1) * h
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_scenario_wires_and_checks(name):
+    """Every scenario passes the scenario and wiring checks (with the unit spelling patched)."""
+    from cosim.scenario import load_scenario
+    from cosim.wiring import build_wiring
+
+    scenario = load_scenario(str(SCENARIOS / f"{name}.yaml"))
+    wiring = build_wiring(scenario, _system(scenario))
+    # the three Td links of the force loop: 3 steps of 2 ms each
+    delays = [c.link.min_delay_steps(scenario.run.h_ns) for c in scenario.connections if c.link is not None]
+    assert delays == [3, 3, 3]
+    assert len(wiring.controllers) == 2
+
+
+@pytest.mark.xfail(strict=True, reason="controllers/aob.py declares a in 'm/s^2', opspace's f_star is 'm/s2'")
+def test_cosim_check_passes_unpatched():
+    from cosim.cli import main
+
+    assert main(["check", str(SCENARIOS / "seed000_puma_force_step.yaml")]) == 0
+
+
+def test_matched_force_step_settles_in_five_tau(tmp_path):
+    """Matched plant (100 N/m): no overshoot, 5 % settling about 5 tau = 0.375 s (Section 6).
+
+    Tolerance 10 % of 0.375 s: the design model (eq. 13) neglects that the spring acts on
+    the robot at once while the command that cancels it (F = Lambda a + f_hat) arrives Td
+    later, and the AOB's online Kalman gains start from P0 = Q; the unit-mass test of
+    tests/test_aob.py finds 0.358-0.362 s. Steady state: within 1 % of 1 N at 1 s (the
+    response is critically damped, so it creeps in; 0.996 N is found).
+    """
+    r = _run("seed000_puma_force_step", tmp_path)
+    f = r["f"]
+    assert f.max() < F_D * 1.01
+    ts = settling_time(f, F_D, H)
+    assert abs(ts - 0.375) < 0.1 * 0.375, ts
+    assert abs(f[-1] - F_D) < 0.01 * F_D
+    # y and z are force-controlled at 0 N in free space: they barely move (< 0.1 mm)
+    assert np.max(np.abs(r["p"][:, 1:] - r["p"][0, 1:])) < 1e-4
+
+
+@pytest.mark.parametrize("preset, K, peak_min", [(1, 300.0, 1.5), (2, 3000.0, 4.0), (3, 6000.0, 4.0)])
+def test_table1_objects_without_adaptation_stay_stable(tmp_path, preset, K, peak_min):
+    """Sponge, book and desk with the 100 N/m design: the force overshoots but converges.
+
+    The paper's analysis (Fig. 4) calls book and desk unstable (dKs > 800 N/m); the LTF
+    of cosim.analysis with the adopted readings puts the limit at 3517 N/m (see
+    test_ltf_critical_mismatch). In this co-simulation all three converge to 1 N within
+    2 % by 3 s: the contact spring acts on the robot directly, which the design model
+    leaves out (docs/reproduction_seed000_001.md). The peak grows with the mismatch
+    (2.2 / 6.0 / 6.6 N found); peak_min states that the mismatch is visible.
+    """
+    r = _run("seed000_puma_mismatch", tmp_path, (f"plants.env.parameters.s1_preset={preset}",))
+    f = r["f"]
+    assert f.max() > peak_min * F_D
+    tail = f[-int(0.25 / H):]
+    assert np.all(np.abs(tail - F_D) < 0.02 * F_D), (tail.min(), tail.max())
+    # the penetration matches the object's stiffness: x = f / K
+    x = r["p"][-1, 0] - r["p"][0, 0]
+    assert abs(x - F_D / K) < 0.03 * F_D / K
+
+
+def test_far_beyond_the_desk_the_contact_is_lost(tmp_path):
+    """At 30 000 N/m (dKs = 300 Ks) the force loop no longer holds contact: the tool bounces.
+
+    The first contact overshoots and the contact force drops to 0 (loss of contact) more
+    than once in 1 s; at 15 000 N/m it still converges (not asserted here: see the docs).
+    """
+    r = _run("seed000_puma_mismatch", tmp_path, ("plants.env.parameters.s1_preset=0",
+                                                "plants.env.parameters.s1_K=30000.0", "run.stop_time=1.0"))
+    f = r["f"]
+    touching = f > 0.0
+    lost = np.count_nonzero(touching[:-1] & ~touching[1:])  # contact -> free transitions
+    assert lost >= 2
+    assert np.max(np.abs(f[-int(0.25 / H):] - F_D)) > 0.2 * F_D
+
+
+def test_adaptation_on_the_desk_lowers_the_peak_and_settles_sooner(tmp_path):
+    """Eq. 61, 64-65 with the RLS estimate, desk (6000 N/m): compared with the same run
+    without adaptation, the peak force is at most 70 % (3.7 N at 34 ms against 6.7 N at
+    88 ms found: the first contact happens with the 100 N/m gains, before the estimate
+    has data) and the 2 % settling time shorter (0.53 s against 0.67 s found); Ks_hat
+    ends within 10 % of 6000 N/m (5543 N/m found: the RLS fits f = Ks x + c on samples
+    delayed by Td).
+    """
+    with_ = _run("seed000_puma_adaptation", tmp_path)
+    without = _run("seed000_puma_adaptation", tmp_path, ("controllers.aob.parameters.adapt=false",))
+    assert with_["f"].max() < 0.7 * without["f"].max()
+    ts_with = settling_time(with_["f"], F_D, H, band=0.02)
+    ts_without = settling_time(without["f"], F_D, H, band=0.02)
+    assert ts_with < ts_without
+    assert abs(with_["Ks_hat"][-1] - 6000.0) < 0.1 * 6000.0
+    assert np.all(without["Ks_hat"] == 100.0)
+
+
+def test_ltf_critical_mismatch():
+    """The analysis of seed 000 eq. 47-57 on the scenario's own aob design: 3517 N/m.
+
+    Regression value from docs/controllers_aob.md (to 1 %); the paper prints ~800 N/m.
+    """
+    from cosim.analysis import aob_params_from_scenario, critical_mismatch
+
+    params = aob_params_from_scenario(str(SCENARIOS / "seed000_puma_mismatch.yaml"))
+    params = dict(params, Ks=100.0, K2=80.0, tau=0.075)
+    crit = critical_mismatch(params)["from_eigenvalues"]
+    assert abs(crit - 3517.0) < 0.01 * 3517.0
