@@ -195,7 +195,7 @@ def load_robot_model(model: Any) -> pin.Model:
     return load_model(str(model))
 
 
-def base_wrench(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray, a: np.ndarray,
+def base_wrench(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray, a: np.ndarray, *,
                 fext: Sequence[pin.Force] | None = None) -> np.ndarray:
     """Wrench the robot exerts on its base sensor, world frame at the root.
 

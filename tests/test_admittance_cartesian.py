@@ -65,7 +65,7 @@ def simulate(params, *, T, dt=1e-3, substeps=2, Fx=1.0, t_step=0.1):
         pin.forwardKinematics(model, data, q)
         p = pin.updateFramePlacement(model, data, fid).translation
         fext[jee] = data.oMi[jee].actInv(pin.Force(F, np.cross(p, F)))
-        W = base_wrench(model, data, q, v, a, fext)
+        W = base_wrench(model, data, q, v, a, fext=fext)
         out = ctrl.step(t, {"q": q, "dq": v, "F_b": W})
         for _ in range(substeps):
             a = pin.aba(model, data, q, v, out["tau"], fext)
