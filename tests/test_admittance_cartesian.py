@@ -286,3 +286,41 @@ def test_higher_joint_gains_shrink_the_transient_coupling_fig_8():
     dev_low = np.abs(low[:, 2:4] - low[0, 2:4]).max(axis=0)
     dev_high = np.abs(high[:, 2:4] - high[0, 2:4]).max(axis=0)
     assert np.all(dev_high < dev_low / 5.0)
+
+
+def test_runs_in_a_scenario_on_the_robot_fmu(urdf_path, tmp_path):
+    # Wiring check through the orchestrator: ports, sizes and units of cartesian_admittance
+    # against the robot FMU (q, qd, F_base -> q, dq, F_b; tau -> tau). 1 s of a 1 N step in x:
+    # the tool must move +x by more than half of the desired response of (19) at 1 s (1.05 cm),
+    # and not beyond its 4.6 % overshoot by more than 10 %.
+    from cosim.orchestrator import run
+    from cosim.scenario import load_scenario
+    from cosim.trace import read_trace
+
+    text = f"""
+name: cartesian_admittance_smoke
+run: {{stop_time: 1.0, step: 0.002, seed: 0}}
+plants:
+  - name: robot
+    fmu: robot
+    build: {{urdf: {urdf_path}, tool: tool_link}}
+    parameters: {{q0: [-1.5707963, 1.5707963, 0.0]}}
+controllers:
+  - name: adm
+    type: cartesian_admittance
+    period: 1
+    parameters: {{model: {urdf_path}, frame: tool_link, task: planar_xz, corrected: true}}
+connections:
+  - {{from: robot.q, to: adm.q}}
+  - {{from: robot.qd, to: adm.dq}}
+  - {{from: robot.F_base, to: adm.F_b}}
+  - {{from: adm.tau, to: robot.tau}}
+events:
+  - {{at: 0.0, set: {{"robot.F_ext[1]": 1.0}}}}
+record: {{path: {tmp_path / 'adm.mcap'}}}
+"""
+    path = tmp_path / "adm.yaml"
+    path.write_text(text)
+    run(load_scenario(path), out=str(tmp_path / "adm.mcap"))
+    p = [msg["p"] for topic, _, msg in read_trace(tmp_path / "adm.mcap", topics=["/controllers/adm"])]
+    assert 0.5 * 0.01046 < p[-1][0] - p[0][0] < 1.1 * 0.01046
