@@ -1,7 +1,7 @@
 """Hybrid position/force control on a flexible environment (seed 003).
 
 Index: `position_loop`, `torque_plant`, `reference_model`, `sac_gain_update`,
-`decoupling_force`, `SACHybrid`, `ConventionalHybrid`.
+`decoupling_acceleration`, `decoupling_force`, `SACHybrid`, `ConventionalHybrid`.
 
 The end-effector slides along a flexible beam whose dynamics, seen from the
 robot, is a position-varying rotational inertia/damping/stiffness about the
@@ -18,7 +18,10 @@ reference model equal to the position loop (`SACHybrid`, eq. 16-25) or by the
 conventional PI force loop (`ConventionalHybrid`).
 
 The robot is modelled at the end-effector as a point mass (A(x) = mass I,
-p = 0 in eq. 2); joint-space robots map F to torques by J^T outside.
+p = 0 in eq. 2): output F. For a joint-space robot, the output a (the
+commanded tool acceleration) and f_hat feed an operational-space layer
+(controllers.opspace with command f_star and use_f_hat), which supplies
+A(x), p(x, x') and the F_int term of eq. (6) from the robot's own model.
 """
 
 from __future__ import annotations
@@ -143,9 +146,9 @@ def sac_gain_update(k: np.ndarray, e_y: float, omega: np.ndarray, Gamma: np.ndar
     return k - dt * e_y * (Gamma @ omega)
 
 
-def decoupling_force(x_c: float, theta: float, xc_dot: float, theta_dot: float, u: np.ndarray,
-                     f_yc: float, F_int: np.ndarray, *, mass: float, m1: float, m2: float) -> np.ndarray:
-    """Cartesian driving force that decouples the robot into eq. (7)-(8).
+def decoupling_acceleration(x_c: float, theta: float, xc_dot: float, theta_dot: float, u: np.ndarray,
+                            f_yc: float, *, m1: float, m2: float) -> np.ndarray:
+    """End-effector acceleration that decouples the robot into eq. (7)-(8).
 
     Parameters
     ----------
@@ -156,29 +159,47 @@ def decoupling_force(x_c: float, theta: float, xc_dot: float, theta_dot: float, 
     u : ndarray, shape (2,)
         New inputs (u1 in N, u2 in N.m).
     f_yc : float
-        Normal contact force, N.
-    F_int : ndarray, shape (2,)
-        Force the robot exerts on the environment, world frame, N.
-    mass : float
-        End-effector mass, kg: A(x) = mass I, p = 0.
+        Normal contact force the robot exerts on the beam, N.
     m1, m2 : float
         Desired inertias (kg, kg.m2).
 
     Returns
     -------
     ndarray, shape (2,)
-        F = A(x) (J_theta M_d^-1 (u - (0, x_c f_yc)) + J_theta' (x_c', theta')) + p + F_int, N.
+        a = J_theta M_d^-1 (u - (0, x_c f_yc)) + J_theta' (x_c', theta'), m/s2,
+        in the beam plane (along the beam, pressing direction).
 
     Notes
     -----
-    Implements eq. (4)-(6) of seed 003.
+    Implements the bracket of eq. (6) of seed 003, with eq. (4)-(5).
     """
     e = np.array([np.cos(theta), np.sin(theta)])
     n = np.array([-np.sin(theta), np.cos(theta)])
     acc = np.array([u[0] / m1, (u[1] - x_c * f_yc) / m2])
     J = np.column_stack([e, x_c * n])
     Jdot_qdot = 2.0 * xc_dot * theta_dot * n - x_c * theta_dot**2 * e
-    return mass * (J @ acc + Jdot_qdot) + F_int
+    return J @ acc + Jdot_qdot
+
+
+def decoupling_force(x_c: float, theta: float, xc_dot: float, theta_dot: float, u: np.ndarray,
+                     f_yc: float, F_int: np.ndarray, *, mass: float, m1: float, m2: float) -> np.ndarray:
+    """Cartesian driving force that decouples the robot into eq. (7)-(8).
+
+    Parameters
+    ----------
+    x_c, theta, xc_dot, theta_dot, u, f_yc, m1, m2
+        As `decoupling_acceleration`.
+    F_int : ndarray, shape (2,)
+        Force the robot exerts on the environment, beam plane, N.
+    mass : float
+        End-effector mass, kg: A(x) = mass I, p = 0.
+
+    Returns
+    -------
+    ndarray, shape (2,)
+        F = A(x) a + p(x, x') + F_int, N (eq. 6 of seed 003).
+    """
+    return mass * decoupling_acceleration(x_c, theta, xc_dot, theta_dot, u, f_yc, m1=m1, m2=m2) + F_int
 
 
 class _Hybrid(Controller):
@@ -190,6 +211,9 @@ class _Hybrid(Controller):
         Param("m2", 0.5, "kg.m2", "desired rotational inertia about the beam root (not in the paper; see docs)"),
         Param("x_c_d", 0.2, "m", "desired contact position along the beam"),
         Param("f_d", 20.0, "N", "desired normal contact force"),
+        Param("origin", (0.0, 0.0, 0.0), "m", "beam root (the rotation centre of eq. 1-3), world frame"),
+        Param("along", (1.0, 0.0, 0.0), "", "unit vector along the undeflected beam, world frame"),
+        Param("press", (0.0, 1.0, 0.0), "", "unit vector in which the robot presses on the beam, world frame"),
     )
 
     def reset(self, params: Mapping[str, Any], *, dt: float) -> None:
@@ -197,9 +221,16 @@ class _Hybrid(Controller):
         self.mass, self.m1, self.m2 = float(p["mass"]), float(p["m1"]), float(p["m2"])
         self.x_c_d, self.f_d, self.dt = float(p["x_c_d"]), float(p["f_d"]), dt
         self.K, self.P_riccati, self.A_x, self.b_x = position_loop(m1=self.m1)
-        self.inputs = (Port("x", 2, "m"), Port("v", 2, "m/s"), Port("F_int", 2, "N"))
-        self.outputs = (Port("F", 2, "N"), Port("x_c", 1, "m"), Port("f_n", 1, "N"),
-                        Port("torque", 1, "N.m"))
+        self.origin = np.asarray(p["origin"], dtype=float).reshape(3)
+        along, press = (np.asarray(p[k], dtype=float).reshape(3) for k in ("along", "press"))
+        if abs(np.linalg.norm(along) - 1) > 1e-9 or abs(np.linalg.norm(press) - 1) > 1e-9 or abs(along @ press) > 1e-9:
+            raise ValueError(f"along {along.tolist()} and press {press.tolist()} must be orthonormal")
+        self.R = np.vstack([along, press, np.cross(along, press)])  # world -> (beam, press, normal)
+        self.z_hold = None
+        self.inputs = (Port("x", 3, "m"), Port("v", 3, "m/s"),
+                       Port("F_env", 3, "N", "force of the environment on the tool, world frame"))
+        self.outputs = (Port("F", 3, "N"), Port("a", 3, "m/s2"), Port("f_hat", 3, "N"), Port("x_c", 1, "m"),
+                        Port("f_n", 1, "N"), Port("torque", 1, "N.m"))
         self._reset_force_loop(p)
 
     def _reset_force_loop(self, p: Mapping[str, Any]) -> None:
@@ -209,18 +240,26 @@ class _Hybrid(Controller):
         raise NotImplementedError
 
     def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
-        x, v, F_int = (np.asarray(inputs[k], dtype=float).reshape(2) for k in ("x", "v", "F_int"))
-        x_c, theta = float(np.hypot(x[0], x[1])), float(np.arctan2(x[1], x[0]))
+        R = self.R
+        r = R @ (np.asarray(inputs["x"], dtype=float).reshape(3) - self.origin)
+        w = R @ np.asarray(inputs["v"], dtype=float).reshape(3)
+        F_env = np.asarray(inputs["F_env"], dtype=float).reshape(3)
+        F_int = -(R @ F_env)[:2]  # force the robot exerts on the beam, beam plane
+        x_c, theta = float(np.hypot(r[0], r[1])), float(np.arctan2(r[1], r[0]))
         e = np.array([np.cos(theta), np.sin(theta)])
         n = np.array([-np.sin(theta), np.cos(theta)])
-        xc_dot, theta_dot = float(e @ v), float(n @ v) / x_c
+        xc_dot, theta_dot = float(e @ w[:2]), float(n @ w[:2]) / x_c
         f_n = float(n @ F_int)  # f_int_yc
         y_a = x_c * f_n
         u1 = -float(self.K @ (np.array([x_c, xc_dot]) - np.array([self.x_c_d, 0.0])))  # eq. (11)
         u2 = self._u2(y_a, x_c, f_n)
-        F = decoupling_force(x_c, theta, xc_dot, theta_dot, np.array([u1, u2]), f_n, F_int,
-                             mass=self.mass, m1=self.m1, m2=self.m2)
-        out = {"F": F, "x_c": x_c, "f_n": f_n, "torque": y_a}
+        a_plane = decoupling_acceleration(x_c, theta, xc_dot, theta_dot, np.array([u1, u2]), f_n,
+                                          m1=self.m1, m2=self.m2)
+        if self.z_hold is None:
+            self.z_hold = r[2]
+        a_normal = -float(self.K @ np.array([r[2] - self.z_hold, w[2]]))  # out of the plane: hold (ours)
+        a = R.T @ np.array([a_plane[0], a_plane[1], a_normal])
+        out = {"F": self.mass * a - F_env, "a": a, "f_hat": -F_env, "x_c": x_c, "f_n": f_n, "torque": y_a}
         out.update(self._extra_outputs())
         return out
 
@@ -233,11 +272,17 @@ class SACHybrid(_Hybrid):
 
     Ports
     -----
-    inputs: x (2, m), v (2, m/s): end-effector position and velocity in the
-    beam-root frame; F_int (2, N): force the robot exerts on the beam.
-    outputs: F (2, N): Cartesian driving force; x_c (m), f_n (N), torque
-    (N.m): contact position, normal force and y_a = x_c f_n; y_m (N.m):
-    reference model output; k (4): adaptive gains (k_e, k_x1, k_x2 [s], k_u).
+    inputs: x (3, m), v (3, m/s): tool position and velocity, world frame;
+    F_env (3, N): force of the environment on the tool, world frame (the
+    beam FMU's F[1..3]).
+    outputs: F (3, N): driving force of eq. (6) for a point-mass tool
+    (F = mass a - F_env); a (3, m/s2): the commanded tool acceleration, for
+    an operational-space layer that linearises the robot (opspace's f_star);
+    f_hat (3, N): -F_env, the contact force into the environment (opspace's
+    f_hat, so that the layer cancels it as eq. 6's F_int term does); x_c (m),
+    f_n (N), torque (N.m): contact position, normal force and y_a = x_c f_n;
+    y_m (N.m): reference model output; k (4): adaptive gains (k_e, k_x1,
+    k_x2 [s], k_u).
 
     Notes
     -----
@@ -245,7 +290,10 @@ class SACHybrid(_Hybrid):
     (reference model = the closed position loop), (24) u2 = k^T omega with
     omega = (e_y, x_m, u_m) and (25) k' = -Gamma e_y omega of seed 003, with
     u_m = x_c^d f^d. The adaptive law is integrated by forward Euler at the
-    period; e_y uses the measured torque of the current sample.
+    period; e_y uses the measured torque of the current sample. The beam
+    plane is given by `origin`, `along` and `press`; out of that plane the
+    tool is held where it started by the position loop's gains (our
+    addition: the paper's task is planar).
     """
 
     parameters = _Hybrid.common + (

@@ -52,9 +52,10 @@ def simulate(ctrl, *, T=10.0, substeps=4, xc0=0.3):
     rows = []
     for kk in range(int(round(T / H))):
         e, n = np.array([np.cos(th), np.sin(th)]), np.array([-np.sin(th), np.cos(th)])
-        out = ctrl.step(kk * H, {"x": xc * e, "v": xcd * e + xc * thd * n, "F_int": f * n})
+        x, v = xc * e, xcd * e + xc * thd * n
+        out = ctrl.step(kk * H, {"x": np.append(x, 0.0), "v": np.append(v, 0.0), "F_env": np.append(-f * n, 0.0)})
         for _ in range(substeps):
-            xcdd, thdd, f = plant_accelerations(xc, th, xcd, thd, out["F"])
+            xcdd, thdd, f = plant_accelerations(xc, th, xcd, thd, out["F"][:2])
             xcd += H / substeps * xcdd
             thd += H / substeps * thdd
             xc += H / substeps * xcd
@@ -118,7 +119,7 @@ def test_sac_gains_follow_eq_25_on_a_fixed_input():
     k = np.zeros(4)
     u2_expected = []
     for j in range(N):
-        out = ctrl.step(j * H, {"x": x, "v": np.zeros(2), "F_int": np.array([0.0, f_fixed])})
+        out = ctrl.step(j * H, {"x": np.append(x, 0.0), "v": np.zeros(3), "F_env": np.array([0.0, -f_fixed, 0.0])})
         e_y = 0.2 * f_fixed - ym[j]
         omega = np.array([e_y, xm[0, j], xm[1, j], u_m])
         u2_expected.append(k @ omega)  # eq. (24), with the gains before this period's update
@@ -157,3 +158,36 @@ def test_conventional_hybrid_overshoots_more_than_sac(runs):
 def test_rejects_a_bad_gamma():
     with pytest.raises(ValueError, match="Gamma needs 4 positive"):
         SACHybrid().reset({"Gamma": (1.0, 2.0)}, dt=H)
+
+
+def test_the_beam_plane_can_lie_anywhere():
+    # The same state seen in the paper's x-y plane and in the beam FMU's geometry (beam along +x
+    # from a clamp at (0.1, 0, 0.5), robot pressing down, -z) gives the same contact variables
+    # and the same force, rotated; out of the plane (world y here) the tool is held.
+    xy, xz = SACHybrid(), SACHybrid()
+    xy.reset({}, dt=H)
+    origin = np.array([0.1, 0.0, 0.5])
+    xz.reset({"origin": origin.tolist(), "along": [1.0, 0.0, 0.0], "press": [0.0, 0.0, -1.0]}, dt=H)
+    th, xc = 0.01, 0.27
+    e, n = np.array([np.cos(th), np.sin(th)]), np.array([-np.sin(th), np.cos(th)])
+    x, v, F_env = xc * e, 0.02 * e + 0.1 * n, -15.0 * n
+    to_xz = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, -1.0]])  # plane (along, press) -> world (x, y, z)
+    for k in range(3):
+        a = xy.step(k * H, {"x": np.append(x, 0.0), "v": np.append(v, 0.0), "F_env": np.append(F_env, 0.0)})
+        b = xz.step(k * H, {"x": origin + to_xz @ x, "v": to_xz @ v, "F_env": to_xz @ F_env})
+    assert b["x_c"] == pytest.approx(xc) and b["f_n"] == pytest.approx(15.0)
+    np.testing.assert_allclose(b["F"], to_xz @ a["F"][:2], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(b["k"], a["k"], rtol=1e-12)
+    # the outputs for an operational-space layer: F = mass a - F_env, f_hat = -F_env
+    np.testing.assert_allclose(a["F"], 5.0 * a["a"] - np.append(F_env, 0.0), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(a["f_hat"], -np.append(F_env, 0.0))
+    # a tool pushed out of the plane is pulled back
+    c = SACHybrid()
+    c.reset({}, dt=H)
+    c.step(0.0, {"x": [0.27, 0.0, 0.0], "v": [0.0, 0.0, 0.0], "F_env": [0.0, 0.0, 0.0]})
+    assert c.step(H, {"x": [0.27, 0.0, 0.01], "v": [0.0, 0.0, 0.0], "F_env": [0.0, 0.0, 0.0]})["a"][2] < 0
+
+
+def test_rejects_a_plane_that_is_not_orthonormal():
+    with pytest.raises(ValueError, match="orthonormal"):
+        SACHybrid().reset({"along": [1.0, 0.0, 0.0], "press": [0.5, 0.5, 0.0]}, dt=H)
