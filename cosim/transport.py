@@ -336,6 +336,9 @@ class SampleMsg:
         A null message: the link lost this sample, only the clock advances.
     value : numpy.ndarray, shape (n,)
         The payload, float64 (read-only view onto the received bytes).
+    recv_wall_ns : int
+        Receiver's wall clock on arrival, ns (set by `subscribe_samples`; not
+        on the wire); 0 if not set.
     """
 
     run: str
@@ -345,6 +348,12 @@ class SampleMsg:
     wall_ns: int
     dropped: bool
     value: np.ndarray
+    recv_wall_ns: int = 0
+
+    @property
+    def latency_ns(self) -> int:
+        """Measured transport latency, ns: ``recv_wall_ns - wall_ns`` (realtime mode)."""
+        return self.recv_wall_ns - self.wall_ns
 
 
 def encode_sample(run: str, *, k: int, t_ns: int, seq: int, value: np.ndarray,
@@ -363,7 +372,7 @@ def encode_sample(run: str, *, k: int, t_ns: int, seq: int, value: np.ndarray,
                      payload.tobytes()))
 
 
-def decode_sample(data: bytes, *, run: str) -> SampleMsg | None:
+def decode_sample(data: bytes, *, run: str, recv_wall_ns: int = 0) -> SampleMsg | None:
     """Decode a sample message; None if it belongs to another run.
 
     Parameters
@@ -372,6 +381,8 @@ def decode_sample(data: bytes, *, run: str) -> SampleMsg | None:
         What `encode_sample` produced.
     run : str
         The receiver's run id.
+    recv_wall_ns : int
+        The receiver's wall clock on arrival, ns, kept in the message.
 
     Returns
     -------
@@ -390,7 +401,8 @@ def decode_sample(data: bytes, *, run: str) -> SampleMsg | None:
     if len(data) != offset + 8 * n:
         raise _malformed(data, f"{n} values announced, {len(data) - offset} payload bytes")
     value = np.frombuffer(data, dtype="<f8", count=n, offset=offset)
-    return SampleMsg(msg_run, k, t_ns, seq, wall_ns, bool(flags & _FLAG_DROPPED), value)
+    return SampleMsg(msg_run, k, t_ns, seq, wall_ns, bool(flags & _FLAG_DROPPED), value,
+                     recv_wall_ns)
 
 
 class ControlKind(enum.IntEnum):
@@ -495,7 +507,9 @@ def subscribe_samples(session: zenoh.Session, key: str, *, run: str,
         Only this run's messages reach ``on_sample``; others are ignored.
     on_sample : callable (key: str, msg: SampleMsg) -> None
         Called on Zenoh's thread for every message (keep it short; hand the
-        message to the step loop, e.g. through a queue).
+        message to the step loop, e.g. through a queue); ``msg.recv_wall_ns``
+        is the wall clock at arrival, so ``msg.latency_ns`` is the measured
+        transport latency when the sender set ``wall_ns``.
 
     Returns
     -------
@@ -508,7 +522,7 @@ def subscribe_samples(session: zenoh.Session, key: str, *, run: str,
     callback answers in about 60 µs, a ``recv()`` loop in about 300 µs.
     """
     def callback(sample: zenoh.Sample) -> None:
-        msg = decode_sample(sample.payload.to_bytes(), run=run)
+        msg = decode_sample(sample.payload.to_bytes(), run=run, recv_wall_ns=time.time_ns())
         if msg is not None:
             on_sample(str(sample.key_expr), msg)
 

@@ -135,7 +135,9 @@ def test_sample_published_on_one_session_arrives_decoded_on_the_other(pair):
     pub = T.declare_sample_publisher(a, T.sample_key("run1", "plant", "q"))
     assert T.wait_for_subscriber(pub, timeout_s=2.0)
     pub.put(T.encode_sample("other", k=1, t_ns=1, seq=1, value=np.full(3, -1.0)))
-    pub.put(T.encode_sample("run1", k=7, t_ns=7_000_000, seq=3, value=np.array([1.0, 2.0, 3.0])))
+    sent_wall = time.time_ns()
+    pub.put(T.encode_sample("run1", k=7, t_ns=7_000_000, seq=3, value=np.array([1.0, 2.0, 3.0]),
+                            wall_ns=sent_wall))
     pub.put(T.encode_sample("other", k=2, t_ns=2, seq=2, value=np.full(3, -1.0)))
     pub.put(T.encode_sample("run1", k=8, t_ns=8_000_000, seq=4, value=np.array([4.0, 5.0, 6.0])))
     key, first = got.get(timeout=2.0)
@@ -143,6 +145,8 @@ def test_sample_published_on_one_session_arrives_decoded_on_the_other(pair):
     assert key == "cosim/run1/plant/q"
     assert (first.k, first.seq, first.value.tolist()) == (7, 3, [1.0, 2.0, 3.0])
     assert (second.k, second.seq, second.value.tolist()) == (8, 4, [4.0, 5.0, 6.0])
+    # Realtime latency measurement: one wall clock here, so 0 < latency < 1 s.
+    assert first.wall_ns == sent_wall and 0 < first.latency_ns < 1_000_000_000
     time.sleep(0.1)
     assert got.empty()                                  # the other run's two were ignored
 
