@@ -64,6 +64,9 @@ def _print_summary(result, extra: str = "") -> None:
     print(f"wall time:        {result.wall_time:.3f} s")
     print(f"real-time factor: {result.real_time_factor:.1f}")
     print(f"trace:            {result.trace_path or '(not recorded)'}")
+    info = getattr(result, "info", {})
+    for key in sorted(k for k in info if "lateness" in k or "misses" in k):
+        print(f"{key + ':':18s}{info[key]}")
     if extra:
         print(extra)
 
@@ -76,7 +79,14 @@ def _cmd_run(args) -> int:
     scenario = load_scenario(args.scenario, overrides=args.set)
     progress = None if args.no_progress else _progress_printer()
     try:
-        result = run(scenario, out=args.out, record=not args.no_record, progress=progress)
+        if scenario.run.mode == "inline":
+            result = run(scenario, out=args.out, record=not args.no_record, progress=progress)
+        else:
+            from .node import run_distributed
+
+            result = run_distributed(scenario, out=args.out, record=not args.no_record, progress=progress,
+                                     connect=args.connect, listen=args.listen, remote=args.remote,
+                                     run_id=args.run)
     except Diverged as exc:
         if progress:
             progress.done()
@@ -88,6 +98,15 @@ def _cmd_run(args) -> int:
         progress.done()
     _print_summary(result)
     return 0
+
+
+def _cmd_node(args) -> int:
+    from .node import run_node
+    from .scenario import load_scenario
+
+    scenario = load_scenario(args.scenario, overrides=args.set)
+    return run_node(scenario, node=args.station, run_id=args.run, connect=args.connect, listen=args.listen,
+                    record=not args.no_record)
 
 
 def _cmd_check(args) -> int:
@@ -212,6 +231,13 @@ def _cmd_analyze_aob_margins(args) -> int:
     return 0
 
 
+def _network_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoint of a peer or router, e.g. tcp/10.0.0.2:7447 (repeatable)")
+    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoint to listen on (default tcp/127.0.0.1:0, a free loopback port)")
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="cosim",
@@ -230,7 +256,21 @@ def _parser() -> argparse.ArgumentParser:
                    help="override a scenario field, e.g. --set run.stop_time=2 (repeatable)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-record", action="store_true", help="run without writing a trace")
+    _network_options(p)
+    p.add_argument("--remote", action="append", default=[], metavar="STATION",
+                   help="lockstep/realtime: do not start this station; it is started by hand with cosim node")
+    p.add_argument("--run", help="run id (default: the scenario name and a random suffix)")
     p.set_defaults(execute=_cmd_run)
+
+    p = sub.add_parser("node", help="run one station or separate controller of a distributed run")
+    p.add_argument("scenario")
+    p.add_argument("--station", required=True, help="the station (or separate controller) to run")
+    p.add_argument("--run", required=True, help="the run id the orchestrator printed")
+    p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE",
+                   help="the same overrides as the orchestrator's")
+    p.add_argument("--no-record", action="store_true", help=argparse.SUPPRESS)
+    _network_options(p)
+    p.set_defaults(execute=_cmd_node)
 
     p = sub.add_parser("check", help="validate a scenario against its FMUs and controllers, run nothing")
     p.add_argument("scenario")

@@ -59,25 +59,52 @@ class RunResult:
         return self.sim_time / self.wall_time if self.wall_time > 0 else float("inf")
 
 
+@dataclass(frozen=True)
+class Part:
+    """The instances one process runs: everything inline, one station in a node."""
+
+    node: str
+    plants: frozenset[str]
+    controllers: frozenset[str]
+
+    @classmethod
+    def everything(cls, scenario: Scenario) -> "Part":
+        return cls("main", frozenset(p.name for p in scenario.plants),
+                   frozenset(c.name for c in scenario.controllers))
+
+    def has(self, instance: str) -> bool:
+        return instance in self.plants or instance in self.controllers
+
+
 @dataclass
 class RunState:
-    """Everything that changes during a run (the Scenario never does)."""
+    """Everything that changes during a run (the Scenario never does).
+
+    `links[i]` is the run state of link i of the wiring as this process sees it:
+    a `cosim.links.Link` where the link's receiver runs (in-process, or fed from
+    the network), a sender stub where only its source runs, None elsewhere.
+    """
 
     Y: np.ndarray
     k: int = 0
-    links: list[Link] = field(default_factory=list)
+    links: list = field(default_factory=list)
     plants: list[FMUInstance] = field(default_factory=list)
     controllers: list = field(default_factory=list)
 
 
-def make_run_state(scenario: Scenario, system: System, wiring: Wiring) -> RunState:
-    """Size every buffer and instantiate every FMU and link, before step 0."""
+def make_run_state(scenario: Scenario, system: System, wiring: Wiring, *, part: Part | None = None,
+                   links: list | None = None) -> RunState:
+    """Size every buffer and instantiate this part's FMUs and links, before step 0."""
+    part = part or Part.everything(scenario)
     state = RunState(Y=wiring.initial.copy())
     h_ns = scenario.run.h_ns
-    state.links = [Link(lw.spec, h_ns=h_ns, width=lw.width, seed=lw.seed) for lw in wiring.links]
+    state.links = links if links is not None else [
+        Link(lw.spec, h_ns=h_ns, width=lw.width, seed=lw.seed) for lw in wiring.links]
     stop = scenario.run.stop_ns * 1e-9
     try:
         for pw in wiring.plants:
+            if pw.name not in part.plants:
+                continue
             inst = FMUInstance(system.plants[pw.name], pw.name)
             state.plants.append(inst)
             inst.setup(dict(pw.start_values), start_time=0.0, stop_time=stop)
@@ -87,8 +114,15 @@ def make_run_state(scenario: Scenario, system: System, wiring: Wiring) -> RunSta
         for inst in state.plants:
             inst.close()
         raise
-    state.controllers = [system.controllers[cw.name] for cw in wiring.controllers]
+    state.controllers = [system.controllers[cw.name] for cw in wiring.controllers if cw.name in part.controllers]
     return state
+
+
+def trace_metadata(scenario: Scenario) -> dict[str, str]:
+    """The ``cosim`` metadata record of a run's trace."""
+    return {"scenario": scenario.text, "scenario_file": str(scenario.file), "seed": str(scenario.run.seed),
+            "h_ns": str(scenario.run.h_ns), "stop_ns": str(scenario.run.stop_ns),
+            "algorithm": scenario.run.algorithm, "mode": scenario.run.mode}
 
 
 def _first_bad(Y: np.ndarray, wiring: Wiring) -> tuple[str, float] | None:
@@ -134,65 +168,67 @@ def run(
         Raises `Diverged` (after finishing the trace) if a signal diverged.
     """
     if scenario.run.mode != "inline":
-        raise CosimError(f"run.mode {scenario.run.mode!r} is not available yet: only inline runs",
-                         where=f"{scenario.file}: run.mode", fix="use run.mode: inline")
+        from .node import run_distributed
+
+        return run_distributed(scenario, out=out, record=record, progress=progress)
     system = system or resolve_system(scenario)
     wiring = build_wiring(scenario, system)
     trace_path = out or scenario.record.path
     state = make_run_state(scenario, system, wiring)
-    writer = None
     try:
-        if record:
-            writer = TraceWriter(trace_path, metadata={
-                "scenario": scenario.text, "scenario_file": str(scenario.file), "seed": str(scenario.run.seed),
-                "h_ns": str(scenario.run.h_ns), "stop_ns": str(scenario.run.stop_ns),
-                "algorithm": scenario.run.algorithm, "mode": scenario.run.mode})
-        with writer if writer else _NoTrace() as w:
-            return _loop(scenario, wiring, state, w if writer else None, progress, trace_path if writer else None)
+        if not record:
+            return run_loop(scenario, wiring, state, writer=None, progress=progress)
+        with TraceWriter(trace_path, metadata=trace_metadata(scenario)) as writer:
+            return run_loop(scenario, wiring, state, writer=writer, progress=progress)
     finally:
         for inst in state.plants:
             inst.close()
 
 
-class _NoTrace:
-    def __enter__(self):
-        return None
+def run_loop(sc: Scenario, wiring: Wiring, state: RunState, *, writer: TraceWriter | None,
+             progress: Callable[[int, int], None] | None = None, part: Part | None = None,
+             pace: Callable[[int], None] | None = None) -> RunResult:
+    """The step loop over one part (inline: everything), from step 0 to the last.
 
-    def __exit__(self, *exc):
-        return None
-
-
-def _loop(sc: Scenario, wiring: Wiring, state: RunState, writer: TraceWriter | None,
-          progress, trace_path: str | None) -> RunResult:
+    `pace(k)`, if given, is called at the start of every step (realtime mode
+    sleeps there until the step's wall time and records its lateness).
+    """
+    part = part or Part.everything(sc)
+    trace_path = str(writer.path) if writer is not None else None
     Y = state.Y
     n_steps, h_ns = sc.run.n_steps, sc.run.h_ns
     h = h_ns * 1e-9
     links = state.links
     link_w = wiring.links
     plants = state.plants
-    stepper = PlantStepper(plants, [pw.in_idx for pw in wiring.plants], Y, order=wiring.plant_order,
+    local_pw = [pw for pw in wiring.plants if pw.name in part.plants]
+    local_index = {pw.name: i for i, pw in enumerate(local_pw)}
+    order = [local_index[wiring.plants[i].name] for i in wiring.plant_order if wiring.plants[i].name in part.plants]
+    stepper = PlantStepper(plants, [pw.in_idx for pw in local_pw], Y, order=order,
                            gauss_seidel=sc.run.algorithm == "gauss-seidel")
     has_limits = bool(wiring.limit_idx.size)
     step_plants, step_args, step_status, nonfinite, nonfinite_args = stepper.fast_path()
     bad = None
     # controller tables, resolved once
     ctrl_rows = []
-    for cw, ctrl in zip(wiring.controllers, state.controllers):
+    for cw, ctrl in zip([cw for cw in wiring.controllers if cw.name in part.controllers], state.controllers):
         bufs = {name: (idx, scalar, None if scalar else np.empty(len(idx))) for name, idx, scalar in cw.inputs}
         ctrl_rows.append((cw, ctrl, {n: 0.0 for n in bufs}, bufs,
                           [(name, start, size) for name, start, size in cw.outputs]))
-    plant_links = [(links[i], link_w[i].src_idx) for i in wiring.plant_links]
+    plant_links = [(links[i], link_w[i].src_idx) for i in wiring.plant_links if link_w[i].source in part.plants]
     plant_in_links = [(links[i], Y[link_w[i].out_start:link_w[i].out_start + link_w[i].width])
-                      for i in wiring.plant_in_links]
+                      for i in wiring.plant_in_links if link_w[i].consumer in part.plants]
     link_out = [Y[lw.out_start:lw.out_start + lw.width] for lw in link_w]
     const_events = list(wiring.const_events)
-    param_events = list(wiring.param_events)
+    param_events = [ev for ev in wiring.param_events if ev[1] in part.plants]
     next_const = const_events[0][0] if const_events else -1
     next_param = param_events[0][0] if param_events else -1
     by_name = {p.name: p for p in plants}
     channels = []
     if writer is not None:
         for ch in wiring.channels:
+            if not part.has(ch.owner):
+                continue
             cid, template = writer.add_channel(ch.topic, ch.fields, ch.sizes, ch.units)
             channels.append((cid, template, ch.idx))
     every = wiring.record_every
@@ -205,6 +241,8 @@ def _loop(sc: Scenario, wiring: Wiring, state: RunState, writer: TraceWriter | N
     try:
         for k in range(n_steps + 1):
             t = k * h
+            if pace is not None:
+                pace(k)
             # 1. events
             while k == next_const:
                 _, slot, value = const_events.pop(0)

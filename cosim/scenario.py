@@ -260,6 +260,7 @@ class Scenario:
     events: tuple[EventSpec, ...]
     record: RecordSpec
     stations: tuple[tuple[str, tuple[str, ...]], ...]
+    overrides: tuple[str, ...] = ()
     lines: Mapping[Path_, int] = field(repr=False, compare=False, default_factory=dict)
 
     @property
@@ -384,6 +385,7 @@ def _named_items(doc, probs, items, path, allowed) -> list[dict]:
 
 def parse_scenario(text: str, *, file: str = "<string>", overrides: Iterable[str] = ()) -> Scenario:
     """Parse and check a scenario document; raise ScenarioError listing every problem."""
+    overrides = tuple(overrides)
     doc = _load_yaml(text, file)
     probs = _Problems(apply_overrides(doc, overrides))
     data = _check_keys(doc, probs, doc.data, _TOP_KEYS, ())
@@ -583,6 +585,10 @@ def parse_scenario(text: str, *, file: str = "<string>", overrides: Iterable[str
         raw_st = {}
     placed: dict[str, str] = {}
     for st, members in raw_st.items():
+        if st == "orchestrator" or not (isinstance(st, str) and st.replace("-", "_").isidentifier()):
+            probs.add(doc, ("stations", st), f"station name {st!r} is reserved or not an identifier",
+                      fix="name stations with letters, digits and _ (not 'orchestrator')")
+            continue
         if not isinstance(members, list):
             probs.add(doc, ("stations", st), f"station {st!r} must list plant and controller names")
             continue
@@ -612,6 +618,7 @@ def parse_scenario(text: str, *, file: str = "<string>", overrides: Iterable[str
         events=tuple(events),
         record=RecordSpec(rec_path, rec_vars, every),
         stations=tuple(stations),
+        overrides=tuple(overrides),
         lines=dict(doc.lines),
     )
 

@@ -1,7 +1,7 @@
 """MCAP traces: writing while the run goes, reading back, summaries, CSV export.
 
-Index: `TraceWriter`, `read_trace`, `trace_info`, `export_csv`, `TraceInfo`,
-`STATUS_TOPIC`.
+Index: `TraceWriter`, `read_trace`, `trace_info`, `export_csv`, `merge_traces`,
+`TraceInfo`, `STATUS_TOPIC`.
 
 One JSON channel per plant (``/plants/<name>``), controller
 (``/controllers/<name>``) and delayed link (``/links/<src>-><dst>``), each with
@@ -269,6 +269,55 @@ def trace_info(path: str | os.PathLike) -> TraceInfo:
             to_end = False
     status = meta.get(STATUS_TOPIC, {}).get("status", "unfinished")
     return TraceInfo(str(path), {c.topic: c for c in channels.values()}, meta, status, to_end)
+
+
+def merge_traces(parts: dict[str, bytes], *, out: str | os.PathLike, metadata: dict[str, str], status: str,
+                 info: dict[str, str]) -> None:
+    """Merge the traces several processes recorded into one MCAP, in log-time order.
+
+    Parameters
+    ----------
+    parts : mapping of node name to MCAP bytes
+        Each process's part (its own channels). A part that does not read to
+        its end contributes what it holds.
+    out : path
+        The merged trace.
+    metadata : mapping
+        The run's ``cosim`` metadata record.
+    status : str
+        complete, diverged, interrupted or incomplete; written as ``cosim.status``.
+    info : mapping
+        More fields of the status record (message, steps, realtime figures).
+    """
+    import heapq
+    import io
+
+    from mcap.reader import make_reader
+
+    streams = []
+    channels: dict[tuple[str, int], tuple[str, str, bytes]] = {}
+    for node, data in sorted(parts.items()):
+        def messages(node=node, data=data):
+            reader = make_reader(io.BytesIO(data))
+            try:
+                for schema, channel, message in reader.iter_messages(log_time_order=True):
+                    channels.setdefault((node, channel.id), (channel.topic, schema.name, schema.data))
+                    yield message.log_time, node, channel.id, message.data, message.publish_time
+            except Exception:  # a part cut short: keep what it holds
+                return
+        streams.append(messages())
+    with TraceWriter(out, metadata=metadata) as writer:
+        ids: dict[tuple[str, int], int] = {}
+        for t, node, cid, data, publish in heapq.merge(*streams, key=lambda m: m[0]):
+            key = (node, cid)
+            if key not in ids:
+                topic, schema_name, schema_data = channels[key]
+                sid = writer._writer.register_schema(name=schema_name, encoding=SchemaEncoding.JSONSchema,
+                                                     data=schema_data)
+                ids[key] = writer._writer.register_channel(topic=topic, message_encoding=MessageEncoding.JSON,
+                                                           schema_id=sid)
+            writer.write(ids[key], t, data, publish)
+        writer.set_status(status, **info, nodes_recorded=json.dumps(sorted(parts)))
 
 
 def export_csv(path: str | os.PathLike, out_dir: str | os.PathLike) -> list[Path]:

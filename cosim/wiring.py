@@ -108,6 +108,8 @@ class LinkWiring:
     width: int
     source: str               # instance whose outputs it carries
     unit: str
+    consumer: str = ""        # instance that reads it (the link lives where it runs)
+    record: bool = True       # False: a zero-delay hop between processes, not a modelled link
 
 
 @dataclass(frozen=True)
@@ -115,13 +117,14 @@ class Channel:
     """One trace channel: fields (a vector port is one array field) over Y slots."""
 
     topic: str
+    owner: str                  # the instance whose process records it
     fields: tuple[str, ...]
     sizes: tuple[int, ...]      # 1: a number; n > 1: an array of n numbers
     units: tuple[str, ...]
     idx: np.ndarray             # Y slots, concatenated in field order
 
 
-def _channel(topic: str, entries: list[tuple[str, str, int]]) -> Channel:
+def _channel(topic: str, owner: str, entries: list[tuple[str, str, int]]) -> Channel:
     """Group (scalar name, unit, slot) entries; name[1..n] runs become one array field."""
     fields, sizes, units, idx = [], [], [], []
     for name, unit, slot in entries:
@@ -134,7 +137,7 @@ def _channel(topic: str, entries: list[tuple[str, str, int]]) -> Channel:
             sizes.append(1)
             units.append(unit)
         idx.append(slot)
-    return Channel(topic, tuple(fields), tuple(sizes), tuple(units), np.array(idx, dtype=np.intp))
+    return Channel(topic, owner, tuple(fields), tuple(sizes), tuple(units), np.array(idx, dtype=np.intp))
 
 
 @dataclass(frozen=True)
@@ -319,8 +322,12 @@ def _controller_order(names: list[str], edges: set[tuple[str, str]]) -> list[str
     return order
 
 
-def build_wiring(scenario: Scenario, system: System) -> Wiring:
-    """Check every connection, event, limit and record entry; return the index tables."""
+def build_wiring(scenario: Scenario, system: System, *, node_of: dict[str, str] | None = None) -> Wiring:
+    """Check every connection, event, limit and record entry; return the index tables.
+
+    `node_of` (instance -> process) makes every zero-delay connection between
+    processes a zero-delay link, so that it has a release point in the step.
+    """
     sc, b = scenario, _Builder(scenario, system)
     plant_specs = {p.name: p for p in sc.plants}
 
@@ -383,17 +390,24 @@ def build_wiring(scenario: Scenario, system: System) -> Wiring:
             wired[key] = conn.where
         if clash:
             continue
-        if conn.link is not None:
+        crosses = node_of is not None and node_of[conn.src.instance] != node_of[conn.dst.instance]
+        link_spec = conn.link if conn.link is not None else (LinkSpec(delay_ns=0) if crosses else None)
+        if crosses and sc.run.algorithm == "gauss-seidel" and conn.link is None and \
+                conn.src.instance in system.plants and conn.dst.instance in system.plants:
+            b.err(sc.where("connections", ci), f"{conn.src} -> {conn.dst} crosses processes without a delay; "
+                  "Gauss-Seidel cannot order plants of different processes", "use run.algorithm: jacobi, "
+                  "or give the connection a delay, or put both plants in one station")
+        if link_spec is not None:
             li = len(links)
             out_start = b.new_slots([f"link:{conn.src}->{conn.dst}" + (f"[{i + 1}]" if len(idx) > 1 else "")
                                      for i in range(len(idx))], [src_unit] * len(idx), [0.0] * len(idx))
-            own = getattr(conn.link, "seed", None)
-            links.append(LinkWiring(_link_topic(conn.src, conn.dst), conn.link,
+            own = getattr(link_spec, "seed", None)
+            links.append(LinkWiring(_link_topic(conn.src, conn.dst), link_spec,
                                     link_seed(sc.run.seed, index=ci, own_seed=own), idx, out_start, len(idx),
-                                    conn.src.instance, src_unit))
+                                    conn.src.instance, src_unit, conn.dst.instance, conn.link is not None))
             link_consumer.append(conn.dst.instance)
             idx = np.arange(out_start, out_start + len(idx))
-            if conn.link.min_delay_steps(sc.run.h_ns) == 0:
+            if link_spec.min_delay_steps(sc.run.h_ns) == 0:
                 zero_edges.add((conn.src.instance, conn.dst.instance))
         else:
             zero_edges.add((conn.src.instance, conn.dst.instance))
@@ -516,7 +530,7 @@ def build_wiring(scenario: Scenario, system: System) -> Wiring:
             if wanted is None or (pw.name in wanted and (v.name in wanted[pw.name] or base in wanted[pw.name])):
                 entries.append((v.name, v.unit, int(i)))
         if entries:
-            channels.append(_channel(f"/plants/{pw.name}", entries))
+            channels.append(_channel(f"/plants/{pw.name}", pw.name, entries))
     for cw in controllers:
         entries = []
         ctrl = system.controllers[cw.name]
@@ -526,11 +540,11 @@ def build_wiring(scenario: Scenario, system: System) -> Wiring:
             unit = next(p.unit for p in ctrl.outputs if p.name == port)
             entries += [(port + (f"[{i + 1}]" if size > 1 else ""), unit, start + i) for i in range(size)]
         if entries:
-            channels.append(_channel(f"/controllers/{cw.name}", entries))
+            channels.append(_channel(f"/controllers/{cw.name}", cw.name, entries))
     for lw in links:
-        if wanted is not None and lw.source not in wanted:
+        if not lw.record or (wanted is not None and lw.source not in wanted):
             continue
-        channels.append(_channel(f"/links/{lw.name}", [("value" + (f"[{i + 1}]" if lw.width > 1 else ""), lw.unit,
+        channels.append(_channel(f"/links/{lw.name}", lw.consumer, [("value" + (f"[{i + 1}]" if lw.width > 1 else ""), lw.unit,
                                                         lw.out_start + i) for i in range(lw.width)]))
 
     # gauss-seidel order

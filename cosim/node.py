@@ -1,0 +1,604 @@
+"""Distributed runs: stations and separate controllers as processes over Zenoh.
+
+Index: `assign_nodes`, `run_distributed`, `run_node`, `Network`, `ORCHESTRATOR`.
+
+Every process loads the same scenario and builds the same wiring (the same
+signal slots, links and seeds), then runs `cosim.orchestrator.run_loop` over
+its own `Part`. A link whose source and receiver run in different processes
+lives with its receiver: the sender publishes each sample it would have pushed
+(``cosim/<run>/<node>/<link>``), the receiver pushes what arrives into its
+`cosim.links.Link` just before it releases, so loss, jitter and noise are
+drawn by the same generator as inline. A zero-delay connection between
+processes becomes a zero-delay link.
+
+Modes:
+
+- ``lockstep``: before releasing link l at step k the receiver waits until it
+  has every sample sent at or before step k - d_l (d_l: the link's minimum
+  delay in steps, its lookahead), so the trace is the inline one, and a
+  process waits only where a link with a small lookahead crosses processes. A
+  sample that the link loses is still sent (the receiver's link drops it), so
+  nobody waits for a null message.
+- ``realtime``: every process paces its steps to the wall clock from a common
+  start instant and never waits for samples; what has arrived is pushed as
+  sent at the receiver's current step (``compensate: true``: at its send step,
+  so the measured transport latency counts towards the link's delay).
+  Per-step lateness, deadline misses and per-message latencies go in the trace.
+
+`cosim run` (`run_distributed`) is the orchestrator process: it runs the
+instances of no station, spawns a `cosim node` process per station and
+separate controller (except those named ``--remote``, started by hand on other
+hosts), waits for their READY, starts them, watches their liveliness tokens,
+and merges every process's part of the trace into one MCAP.
+"""
+
+from __future__ import annotations
+
+import collections
+import ctypes
+import json
+import logging
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .errors import CosimError, Diverged, PeerError
+from .links import Link
+from .orchestrator import Part, RunResult, make_run_state, run_loop, trace_metadata
+from .scenario import Scenario
+from .trace import TraceWriter, merge_traces
+from .wiring import System, Wiring, build_wiring, resolve_system
+
+log = logging.getLogger("cosim.node")
+
+#: The node name of the `cosim run` process (the instances of no station).
+ORCHESTRATOR = "orchestrator"
+
+
+def assign_nodes(scenario: Scenario) -> dict[str, str]:
+    """Instance -> process: its station, its own name (``process: separate``), or ORCHESTRATOR."""
+    node_of = {m: st for st, members in scenario.stations for m in members}
+    for c in scenario.controllers:
+        if c.process == "separate" and c.name not in node_of:
+            node_of[c.name] = c.name
+    for name in [p.name for p in scenario.plants] + [c.name for c in scenario.controllers]:
+        node_of.setdefault(name, ORCHESTRATOR)
+    return node_of
+
+
+def part_of(scenario: Scenario, node_of: dict[str, str], node: str) -> Part:
+    return Part(node, frozenset(p.name for p in scenario.plants if node_of[p.name] == node),
+                frozenset(c.name for c in scenario.controllers if node_of[c.name] == node))
+
+
+def _link_port(name: str) -> str:
+    return name.replace("/", ".").replace("[", "_").replace("]", "")
+
+
+def new_run_id(scenario: Scenario) -> str:
+    base = "".join(c if c.isalnum() or c in "_-" else "_" for c in scenario.name)[:40] or "run"
+    return f"{base}-{uuid.uuid4().hex[:8]}"
+
+
+# ---------------------------------------------------------------------------
+# links between processes
+
+
+class _Outgoing:
+    """Sender side of a link whose receiver runs elsewhere: push publishes."""
+
+    def __init__(self, net: "Network", key: str, h_ns: int) -> None:
+        from . import transport as T
+
+        self._pub = T.declare_sample_publisher(net.session, key)
+        self._encode = T.encode_sample
+        self._run = net.run_id
+        self._h_ns = h_ns
+        self.seq = 0
+
+    def push(self, k: int, value) -> None:
+        self._pub.put(self._encode(self._run, k=k, t_ns=k * self._h_ns, seq=self.seq,
+                                   value=np.atleast_1d(value), wall_ns=time.time_ns()))
+        self.seq += 1
+
+
+class _Incoming:
+    """Receiver side of a link whose source runs elsewhere: fills its Link, then releases."""
+
+    def __init__(self, net: "Network", key: str, link: Link, *, lookahead: int, period: int,
+                 source_node: str, name: str) -> None:
+        from . import transport as T
+
+        self.net = net
+        self.link = link
+        self.lookahead = lookahead
+        self.period = period
+        self.source_node = source_node
+        self.name = name
+        self.queue: collections.deque = collections.deque()
+        self.newest_k = -1
+        self.latencies: list[tuple[int, int, int]] = []   # realtime: (k at receipt, send wall, receive wall)
+        self._last_push = -1
+        self._sub = T.subscribe_samples(net.session, key, run=net.run_id, on_sample=self._on_sample)
+
+    def _on_sample(self, key: str, msg) -> None:
+        with self.net.cond:
+            self.queue.append((msg.k, np.array(msg.value), msg.wall_ns, time.time_ns()))
+            self.newest_k = msg.k
+            self.net.cond.notify_all()
+
+    def push(self, k: int, value) -> None:  # never called: the source is elsewhere
+        raise AssertionError(f"link {self.name} has its source in another process")
+
+    def release(self, k: int, out: np.ndarray) -> bool:
+        if self.net.realtime:
+            self._drain_realtime(k)
+        else:
+            self._drain_lockstep(k)
+        return self.link.release(k, out)
+
+    def _drain_lockstep(self, k: int) -> None:
+        s = k - self.lookahead
+        if s >= 0:
+            needed = (s // self.period) * self.period
+            if self.newest_k < needed:
+                self.net.wait_for(lambda: self.newest_k >= needed, k=k,
+                                  what=f"the sample of step {needed} on link {self.name} from {self.source_node!r}",
+                                  node=self.source_node)
+        with self.net.cond:
+            while self.queue and self.queue[0][0] <= k:
+                sk, value, _, _ = self.queue.popleft()
+                self.link.push(sk, value)
+
+    def _drain_realtime(self, k: int) -> None:
+        with self.net.cond:
+            if not self.queue:
+                return
+            items = list(self.queue)
+            self.queue.clear()
+        sk, value, sent, received = items[-1]          # only the newest can still matter
+        for item in items:
+            self.latencies.append((k, item[2], item[3]))
+        if self.link.spec.compensate:
+            d = self.link.spec.min_delay_steps(self.link.h_ns)
+            k_push = min(k, max(sk, k - d))
+        else:
+            k_push = k
+        k_push = max(k_push, self._last_push + 1)
+        if k_push > k:
+            with self.net.cond:
+                self.queue.appendleft((sk, value, sent, received))
+            return
+        self.link.push(k_push, value)
+        self._last_push = k_push
+
+
+class Network:
+    """One process's Zenoh side of a run: its links to other processes, control and faults."""
+
+    def __init__(self, session, *, run_id: str, node: str, scenario: Scenario, wiring: Wiring,
+                 node_of: dict[str, str], timeout_s: float) -> None:
+        from . import transport as T
+
+        self.session = session
+        self.run_id = run_id
+        self.node = node
+        self.realtime = scenario.run.mode == "realtime"
+        self.timeout_s = timeout_s
+        self.cond = threading.Condition()
+        self.fault: str | None = None
+        self.fault_exc: type[CosimError] = PeerError
+        self.t_ns_of_k = scenario.run.h_ns
+        h_ns = scenario.run.h_ns
+        periods = {c.name: c.period for c in scenario.controllers}
+        self.links: list = []
+        self.incoming: list[_Incoming] = []
+        for lw in wiring.links:
+            src, dst = node_of[lw.source], node_of[lw.consumer]
+            key = T.sample_key(run_id, src, _link_port(lw.name))
+            if dst == node:
+                link = Link(lw.spec, h_ns=h_ns, width=lw.width, seed=lw.seed)
+                if src == node:
+                    self.links.append(link)
+                else:
+                    inc = _Incoming(self, key, link, lookahead=lw.spec.min_delay_steps(h_ns),
+                                    period=periods.get(lw.source, 1), source_node=src, name=lw.name)
+                    self.incoming.append(inc)
+                    self.links.append(inc)
+            elif src == node:
+                self.links.append(_Outgoing(self, key, h_ns))
+            else:
+                self.links.append(None)
+
+    def set_fault(self, why: str, exc: type[CosimError] = PeerError) -> None:
+        with self.cond:
+            if self.fault is None:
+                self.fault, self.fault_exc = why, exc
+            self.cond.notify_all()
+
+    def check(self, k: int) -> None:
+        """Raise the pending fault, if any (called every step)."""
+        if self.fault is not None:
+            raise self.fault_exc(self.fault, where=f"node {self.node!r} at t = {k * self.t_ns_of_k / 1e9:.6g} s")
+
+    def wait_for(self, ready: Callable[[], bool], *, k: int, what: str, node: str) -> None:
+        """Block until `ready()`; PeerError on a fault or after the timeout."""
+        deadline = time.monotonic() + self.timeout_s
+        with self.cond:
+            while not ready():
+                if self.fault is not None:
+                    break
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise PeerError(f"waited {self.timeout_s:g} s for {what}: node {node!r} is alive but stuck",
+                                    where=f"node {self.node!r} at t = {k * self.t_ns_of_k / 1e9:.6g} s",
+                                    fix="see the node's own error output; raise run.timeout for slow nodes")
+                self.cond.wait(min(left, 0.05))
+        self.check(k)
+
+
+# ---------------------------------------------------------------------------
+# realtime pacing
+
+
+def _reduce_timer_slack() -> None:
+    """Ask Linux for 1 ns timer slack, so sleeps end close to their deadline (no busy-wait)."""
+    try:
+        libc = ctypes.CDLL(None)
+        libc.prctl(29, 1, 0, 0, 0)  # PR_SET_TIMERSLACK
+    except (OSError, AttributeError):
+        pass
+
+
+class Pacer:
+    """Sleeps until each step's wall time; records lateness (s) per step."""
+
+    def __init__(self, *, t0_wall_ns: int, h_ns: int, n_steps: int, net: Network | None) -> None:
+        _reduce_timer_slack()
+        self.t0 = time.monotonic_ns() + (t0_wall_ns - time.time_ns())
+        self.h_ns = h_ns
+        self.lateness = np.zeros(n_steps + 1)
+        self.net = net
+
+    def __call__(self, k: int) -> None:
+        target = self.t0 + k * self.h_ns
+        now = time.monotonic_ns()
+        if now < target:
+            time.sleep((target - now) * 1e-9)
+            now = time.monotonic_ns()
+        self.lateness[k] = (now - target) * 1e-9
+        if self.net is not None:
+            self.net.check(k)
+
+    def summary(self, steps: int) -> dict[str, str]:
+        lat = self.lateness[:steps + 1]
+        h = self.h_ns * 1e-9
+        return {"lateness_p50_s": f"{np.percentile(lat, 50):.3e}", "lateness_p99_s": f"{np.percentile(lat, 99):.3e}",
+                "lateness_max_s": f"{lat.max():.3e}", "deadline_misses": str(int((lat >= h).sum()))}
+
+
+def _write_realtime_channels(writer: TraceWriter, node: str, pacer: Pacer, net: Network, steps: int,
+                             h_ns: int) -> None:
+    cid, template = writer.add_channel(f"/realtime/{node}", ["lateness", "miss"], [1, 1], ["s", ""])
+    h = h_ns * 1e-9
+    for k in range(steps + 1):
+        lat = float(pacer.lateness[k])
+        writer.write(cid, k * h_ns, (template % (lat, 1.0 if lat >= h else 0.0)).encode(), 0)
+    for inc in net.incoming:
+        cid, template = writer.add_channel(f"/transport/{inc.name}", ["sent_wall_ns", "received_wall_ns",
+                                                                      "latency"], [1, 1, 1], ["ns", "ns", "s"])
+        for k, sent, received in inc.latencies:
+            writer.write(cid, k * h_ns, (template % (float(sent), float(received),
+                                                     (received - sent) * 1e-9)).encode(), received)
+
+
+# ---------------------------------------------------------------------------
+# one process's part
+
+
+@dataclass
+class PartResult:
+    result: RunResult | None
+    trace: bytes | None
+    error: CosimError | None
+    realtime: dict[str, str]
+
+
+def _run_part(scenario: Scenario, system: System, wiring: Wiring, part: Part, net: Network, *, t0_wall_ns: int,
+              trace_file: str | None, progress=None) -> PartResult:
+    """Run this process's part of the loop; never raises a CosimError (it is returned)."""
+    state = make_run_state(scenario, system, wiring, part=part, links=net.links)
+    pacer = (Pacer(t0_wall_ns=t0_wall_ns, h_ns=scenario.run.h_ns, n_steps=scenario.run.n_steps, net=net)
+             if net.realtime else None)
+    pace = pacer if pacer is not None else net.check
+    result, error = None, None
+    writer = TraceWriter(trace_file, metadata=trace_metadata(scenario)) if trace_file else None
+    try:
+        try:
+            result = run_loop(scenario, wiring, state, writer=writer, progress=progress, part=part, pace=pace)
+        except CosimError as exc:
+            error = exc
+            result = getattr(exc, "result", None)
+            if writer is not None:
+                writer.set_status("diverged" if isinstance(exc, Diverged) else "incomplete",
+                                  message=exc.message())
+        rt = pacer.summary(state.k) if pacer is not None else {}
+        if writer is not None and pacer is not None:
+            _write_realtime_channels(writer, part.node, pacer, net, state.k, scenario.run.h_ns)
+    finally:
+        if writer is not None:
+            writer.close()
+        for inst in state.plants:
+            inst.close()
+    data = Path(trace_file).read_bytes() if trace_file else None
+    return PartResult(result, data, error, rt)
+
+
+# ---------------------------------------------------------------------------
+# the node process (cosim node)
+
+
+def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[str] = (),
+             listen: Sequence[str] = (), record: bool = True) -> int:
+    """Run one station (or separate controller) of a distributed run; return an exit status."""
+    from . import transport as T
+
+    node_of = assign_nodes(scenario)
+    nodes = sorted(set(node_of.values()))
+    if node not in nodes or node == ORCHESTRATOR:
+        raise CosimError(f"the scenario has no station or separate controller {node!r}",
+                         where=f"{scenario.file}: stations",
+                         fix=f"use one of {', '.join(n for n in nodes if n != ORCHESTRATOR) or 'none'}")
+    system = resolve_system(scenario)
+    wiring = build_wiring(scenario, system, node_of=node_of)
+    session = T.open_session(listen=listen, connect=connect, lease_ms=_lease_ms(scenario))
+    control = T.declare_sample_publisher(session, T.control_key(run_id, node))
+    started = threading.Event()
+    start_msg: list = []
+    try:
+        net = Network(session, run_id=run_id, node=node, scenario=scenario, wiring=wiring, node_of=node_of,
+                      timeout_s=scenario.run.timeout_s)
+
+        def on_control(msg) -> None:
+            if msg.node != ORCHESTRATOR:
+                return
+            if msg.kind == T.ControlKind.START:
+                start_msg.append(msg)
+                started.set()
+            elif msg.kind in (T.ControlKind.STOP, T.ControlKind.ERROR):
+                net.set_fault(f"stopped by the orchestrator: {msg.text}")
+                started.set()
+
+        ctl_sub = T.subscribe_control(session, run_id, on_control=on_control)
+        watcher = T.AliveWatcher(session, run=run_id, on_lost=lambda n: net.set_fault(
+            f"node {n!r} vanished (its liveliness token is gone)") if n != node else None)
+        token = T.declare_alive(session, run=run_id, node=node)
+        ready = T.encode_control(T.ControlMsg(run_id, T.ControlKind.READY, node))
+        # announce until the orchestrator starts us (it may subscribe after our first READY)
+        deadline = time.monotonic() + scenario.run.timeout_s
+        while not started.wait(0.1):
+            control.put(ready)
+            if time.monotonic() > deadline:
+                raise PeerError(f"the orchestrator of run {run_id!r} did not start this node within "
+                                f"{scenario.run.timeout_s:g} s", where=f"node {node!r}",
+                                fix="start `cosim run` first and pass its endpoint with --connect")
+        t0 = int(start_msg[0].text) if start_msg and start_msg[0].text else time.time_ns()
+        with tempfile.TemporaryDirectory(prefix=f"cosim-{node}-") as tmp:
+            res = _run_part(scenario, system, wiring, part_of(scenario, node_of, node), net, t0_wall_ns=t0,
+                            trace_file=os.path.join(tmp, "part.mcap") if record else None)
+        if res.trace is not None:
+            session.put(T.sample_key(run_id, node, "trace"), res.trace)
+        summary = {"status": res.result.status if res.result and not res.error else
+                   ("diverged" if isinstance(res.error, Diverged) else "incomplete"),
+                   "message": res.error.message() if res.error else "",
+                   "steps": res.result.steps if res.result else 0, **res.realtime}
+        kind = T.ControlKind.ERROR if res.error else T.ControlKind.STEP_DONE
+        control.put(T.encode_control(T.ControlMsg(run_id, kind, node, k=summary["steps"],
+                                                  text=json.dumps(summary))))
+        time.sleep(0.2)  # let the last messages leave before the session closes
+        del token, watcher, ctl_sub
+        return 0 if res.error is None else res.error.exit_code
+    finally:
+        session.close()
+
+
+def _lease_ms(scenario: Scenario) -> int:
+    # detect a dead or hung peer well within a second (Zenoh's default lease is 10 s)
+    return 500
+
+
+# ---------------------------------------------------------------------------
+# the orchestrator process (cosim run, distributed modes)
+
+
+def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool = True,
+                    progress=None, connect: Sequence[str] = (), listen: Sequence[str] = (),
+                    remote: Sequence[str] = (), run_id: str | None = None) -> RunResult:
+    """Run a scenario with its stations and separate controllers as processes over Zenoh."""
+    from . import transport as T
+
+    node_of = assign_nodes(scenario)
+    others = sorted(set(node_of.values()) - {ORCHESTRATOR})
+    if not others:
+        raise CosimError(f"run.mode {scenario.run.mode} needs stations or separate controllers",
+                         where=f"{scenario.file}: run.mode",
+                         fix="add stations: {name: [instances]} or process: separate, or use run.mode: inline")
+    bad = sorted(set(remote) - set(others))
+    if bad:
+        raise CosimError(f"--remote {', '.join(bad)}: no such station", fix=f"stations: {', '.join(others)}")
+    if not Path(scenario.file).is_file():
+        raise CosimError("a distributed run needs its scenario as a file (every process loads it)",
+                         where=str(scenario.file), fix="save the scenario to a .yaml file and run that")
+    system = resolve_system(scenario)
+    wiring = build_wiring(scenario, system, node_of=node_of)
+    run_id = run_id or new_run_id(scenario)
+    trace_path = out or scenario.record.path
+    session = T.open_session(listen=listen, connect=connect, lease_ms=_lease_ms(scenario))
+    procs: dict[str, subprocess.Popen] = {}
+    t_wall0 = time.perf_counter()
+    try:
+        endpoints = T.listening_endpoints(session)
+        net = Network(session, run_id=run_id, node=ORCHESTRATOR, scenario=scenario, wiring=wiring,
+                      node_of=node_of, timeout_s=scenario.run.timeout_s)
+        ready: set[str] = set()
+        done: dict[str, dict] = {}
+        parts: dict[str, bytes] = {}
+
+        def on_control(msg) -> None:
+            with net.cond:
+                if msg.kind == T.ControlKind.READY:
+                    ready.add(msg.node)
+                elif msg.kind in (T.ControlKind.STEP_DONE, T.ControlKind.ERROR):
+                    done[msg.node] = json.loads(msg.text or "{}")
+                    if msg.kind == T.ControlKind.ERROR:
+                        exc = Diverged if done[msg.node].get("status") == "diverged" else PeerError
+                        net.set_fault(f"node {msg.node!r}: {done[msg.node].get('message', 'failed')}", exc)
+                net.cond.notify_all()
+
+        def on_trace(sample) -> None:
+            node = str(sample.key_expr).split("/")[2]
+            with net.cond:
+                parts[node] = sample.payload.to_bytes()
+                net.cond.notify_all()
+
+        def on_lost(node: str) -> None:
+            if node in others and node not in done:
+                net.set_fault(f"node {node!r} vanished (its liveliness token is gone: the process died or "
+                              "stopped answering)")
+
+        subs = [T.subscribe_control(session, run_id, on_control=on_control),
+                session.declare_subscriber(f"cosim/{run_id}/*/trace", on_trace)]
+        watcher = T.AliveWatcher(session, run=run_id, on_lost=on_lost)
+        token = T.declare_alive(session, run=run_id, node=ORCHESTRATOR)
+        control = T.declare_sample_publisher(session, T.control_key(run_id, ORCHESTRATOR))
+        for node in others:
+            if node in remote:
+                print(f"waiting for node {node!r}: start it with\n  cosim node {scenario.file} --station {node} "
+                      f"--run {run_id} --connect {endpoints[0]}", file=sys.stderr, flush=True)
+                continue
+            cmd = [sys.executable, "-m", "cosim.cli", "node", str(scenario.file), "--station", node,
+                   "--run", run_id, *sum((["--connect", e] for e in endpoints), [])]
+            cmd += sum((["--set", o] for o in scenario.overrides), [])
+            if not record:
+                cmd.append("--no-record")
+            err = tempfile.TemporaryFile(mode="w+")
+            procs[node] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
+                                           text=True)
+            procs[node].err_file = err
+
+        def all_ready() -> bool:
+            dead = [n for n, p in procs.items() if p.poll() is not None]
+            if dead:
+                raise PeerError(f"node {dead[0]!r} exited before it was ready (status {procs[dead[0]].returncode}):"
+                                f"\n{_tail(procs[dead[0]])}", where=f"run {run_id}")
+            return set(others) <= ready
+
+        deadline = time.monotonic() + scenario.run.timeout_s
+        with net.cond:
+            while not all_ready():
+                if time.monotonic() > deadline:
+                    missing = sorted(set(others) - ready)
+                    raise PeerError(f"node(s) {', '.join(missing)} did not appear within {scenario.run.timeout_s:g} s",
+                                    where=f"run {run_id}",
+                                    fix="start them with cosim node ... --connect " + endpoints[0]
+                                        + "; or raise run.timeout")
+                net.cond.wait(0.05)
+        t0 = time.time_ns() + 200_000_000 if scenario.run.mode == "realtime" else 0
+        control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.START, ORCHESTRATOR, text=str(t0))))
+
+        mine = part_of(scenario, node_of, ORCHESTRATOR)
+        own: PartResult | None = None
+        with tempfile.TemporaryDirectory(prefix="cosim-orchestrator-") as tmp:
+            if mine.plants or mine.controllers:
+                own = _run_part(scenario, system, wiring, mine, net, t0_wall_ns=t0 or time.time_ns(),
+                                trace_file=os.path.join(tmp, "part.mcap") if record else None, progress=progress)
+                if own.error is not None:
+                    net.set_fault(own.error.message(), type(own.error))
+                    control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.STOP, ORCHESTRATOR,
+                                                              text=own.error.message())))
+            # wait for every node's result (and its part of the trace); after a fault, a second at most
+            # (a node that hangs is caught by its peers' timeouts, one that dies by its token)
+            grace_until = None
+            with net.cond:
+                while not all(n in done and (n in parts or not record) for n in others):
+                    now = time.monotonic()
+                    exited = [n for n, p in procs.items() if p.poll() is not None and n not in done]
+                    if exited and net.fault is None and grace_until is None:
+                        grace_until = now + 1.0  # its last messages may still be on their way
+                    if net.fault is not None or grace_until is not None:
+                        grace_until = grace_until or now + 1.0
+                        if now > grace_until:
+                            if net.fault is None:
+                                net.set_fault(f"node {exited[0]!r} exited (status {procs[exited[0]].returncode}) "
+                                              f"without reporting:\n{_tail(procs[exited[0]])}")
+                            break
+                    net.cond.wait(0.05)
+            if net.fault is not None:
+                control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.STOP, ORCHESTRATOR,
+                                                          text=net.fault)))
+        wall = time.perf_counter() - t_wall0
+        status, message, exc_type = "complete", "", None
+        if net.fault is not None:
+            status = "diverged" if net.fault_exc is Diverged else "incomplete"
+            message, exc_type = net.fault, net.fault_exc
+        all_steps = ([own.result.steps] if own and own.result else []) + [int(d.get("steps", 0))
+                                                                           for d in done.values()]
+        steps = min(all_steps) if all_steps and len(done) == len(others) else (min(all_steps) if all_steps else 0)
+        info = {"message": message, "steps": str(steps), "run_id": run_id, "nodes": json.dumps(others)}
+        for node, d in done.items():
+            for key in ("lateness_p50_s", "lateness_p99_s", "lateness_max_s", "deadline_misses"):
+                if key in d:
+                    info[f"{node}.{key}"] = str(d[key])
+        if own is not None:
+            info.update({f"{ORCHESTRATOR}.{k}": v for k, v in own.realtime.items()})
+        if record:
+            if own is not None and own.trace is not None:
+                parts[ORCHESTRATOR] = own.trace
+            merge_traces(parts, out=trace_path, metadata=trace_metadata(scenario), status=status, info=info)
+        result = RunResult(status, steps, steps * scenario.h, wall, trace_path if record else None, message)
+        result.info = info
+        if exc_type is not None:
+            exc = exc_type(message, where=f"run {run_id}", fix="see the message; the trace is marked "
+                                                             f"{status}: {trace_path}" if record else "")
+            exc.result = result
+            raise exc
+        return result
+    finally:
+        _stop(procs)
+        session.close()
+
+
+def _tail(proc: subprocess.Popen) -> str:
+    """The last lines a node process wrote to stderr."""
+    try:
+        proc.err_file.seek(0)
+        err = proc.err_file.read()
+    except (OSError, ValueError, AttributeError):
+        err = ""
+    return "\n".join(err.strip().splitlines()[-10:])
+
+
+def _stop(procs: dict[str, subprocess.Popen]) -> None:
+    """Make sure no node process outlives the run."""
+    for p in procs.values():
+        if p.poll() is None:
+            try:
+                p.wait(timeout=2.0)
+            except subprocess.TimeoutExpired:
+                p.send_signal(signal.SIGTERM)
+    for p in procs.values():
+        try:
+            p.wait(timeout=2.0)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
