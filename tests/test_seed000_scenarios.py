@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
 H = 0.002
 F_D = 1.0  # N
-NAMES = ("seed000_puma_force_step", "seed000_puma_mismatch", "seed000_puma_adaptation")
+NAMES = ("seed000_puma_force_step", "seed000_puma_mismatch", "seed000_puma_adaptation", "seed000_puma_approach")
 
 
 def _system(scenario):
@@ -156,6 +156,21 @@ def test_adaptation_on_the_desk_lowers_the_peak_and_settles_sooner(tmp_path):
     assert ts_with < ts_without
     assert abs(with_["Ks_hat"][-1] - 6000.0) < 0.1 * 6000.0
     assert np.all(without["Ks_hat"] == 100.0)
+
+
+def test_free_space_approach_makes_contact_without_switching(tmp_path):
+    """From 5 mm in front of the book, one controller for free space and contact (Section 6.1, 9).
+
+    Found: contact at 0.118 s at 45 mm/s, a 4.2 N impact peak, no loss of contact after it,
+    2 % settling at 0.70 s. Asserted: contact within 0.3 s, never lost once made, and the
+    force within 2 % of 1 N over the last second.
+    """
+    r = _run("seed000_puma_approach", tmp_path)
+    f = r["f"]
+    first = int(np.argmax(f > 0.0))
+    assert f[first] > 0.0 and first * H < 0.3
+    assert np.all(f[first + 1:] > 0.0)
+    assert np.all(np.abs(f[-int(1.0 / H):] - F_D) < 0.02 * F_D)
 
 
 def test_ltf_critical_mismatch():
