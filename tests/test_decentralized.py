@@ -71,6 +71,12 @@ def test_sampled_local_regulators_keep_poles_inside_exp_minus_pi_h(ctrl, joint):
         sysd = control.c2d(control.ss(A_hat, b_hat[:, None], np.eye(3), np.zeros((3, 1))), DT)
         z = np.linalg.eigvals(np.asarray(sysd.A) - np.asarray(sysd.B) @ D[None, :])
         assert np.max(np.abs(z)) < rho  # the sampled analogue of Re(s) < -Pi
+        # and D is the gain of the discrete Riccati equation on (A_d / rho, B_d / rho) (control.dare),
+        # in the unit-order state scaling (1 cm, 10 cm/s, 1 MPa) that keeps it well conditioned
+        S = np.diag([1e-2, 1e-1, 1e6])
+        Az, Bz = np.linalg.solve(S, np.asarray(sysd.A) @ S) / rho, np.linalg.solve(S, np.asarray(sysd.B)) / rho
+        _, _, G = control.dare(Az, Bz, S @ ctrl.Q @ S * DT, np.array([[ctrl.r * DT]]))
+        np.testing.assert_allclose((G @ np.linalg.inv(S)).ravel(), D, rtol=1e-9)
 
 
 def test_gain_schedule_interpolates_precomputed_gains(ctrl):
