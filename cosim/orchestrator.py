@@ -12,8 +12,9 @@ trace. Then, for each macro step k (t_k = k h, integer ns, never summed):
 3. controllers, in topological order over zero-delay connections: links into
    the controller release what is due at t_k, the controller steps if k is a
    multiple of its period (else its outputs hold), links out of it push;
-4. the divergence check (NaN, inf, scenario limits) and the record at t_k;
-5. links into plants release, and plants step from t_k to t_k + h: Jacobi
+4. links into plants release; the divergence check (NaN, inf, scenario
+   limits) and the record at t_k;
+5. plants step from t_k to t_k + h: Jacobi
    (every plant reads the outputs of t_k) or Gauss-Seidel (in order, each
    reading the outputs its predecessors just produced).
 
@@ -276,6 +277,9 @@ def run_loop(sc: Scenario, wiring: Wiring, state: RunState, *, writer: TraceWrit
                                      fix="return every output port from step()") from None
                 for li in cw.out_links:
                     links[li].push(k, Y[link_w[li].src_idx])
+            # links into plants release what is due at t_k (before the record, which shows it)
+            for link, out_view in plant_in_links:
+                link.release(k, out_view)
             # 4. divergence check and record
             if nonfinite(*nonfinite_args) >= 0 or has_limits:
                 bad = _first_bad(Y, wiring)
@@ -299,8 +303,6 @@ def run_loop(sc: Scenario, wiring: Wiring, state: RunState, *, writer: TraceWrit
             if k == n_steps:
                 break
             # 5. plants step from t_k to t_k + h
-            for link, out_view in plant_in_links:
-                link.release(k, out_view)
             while k == next_param:
                 _, plant, var, value = param_events.pop(0)
                 by_name[plant].set_value(var, value)

@@ -119,3 +119,21 @@ class MemorySnapshots(Controller):
             MemorySnapshots.snapshots[self.k] = tracemalloc.take_snapshot()
         self.k += 1
         return {"y": 0.0}
+
+
+class StallAt(Controller):
+    """Passes u through, but hangs (sleeps) once t reaches t_stall: an alive but stuck peer."""
+
+    parameters = (Param("t_stall", 0.5, "s"), Param("unit", "N"))
+
+    def reset(self, params, *, dt):
+        self.t_stall = float(params["t_stall"])
+        self.inputs = (Port("u", 1, params["unit"]),)
+        self.outputs = (Port("y", 1, params["unit"]),)
+
+    def step(self, t, inputs):
+        if t >= self.t_stall:
+            import time
+
+            time.sleep(3600)
+        return {"y": inputs["u"]}

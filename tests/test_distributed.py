@@ -1,0 +1,172 @@
+"""Distributed runs over Zenoh on loopback with real node processes (issue 4)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import ROOT
+from cosim.errors import PeerError
+from cosim.node import run_distributed
+from cosim.orchestrator import run
+from cosim.scenario import load_scenario
+from cosim.trace import read_trace, trace_info
+
+TELEOP = ROOT / "scenarios" / "teleop_1dof.yaml"
+ADMITTANCE = ROOT / "scenarios" / "admittance_1dof.yaml"
+
+
+def payloads(path):
+    """topic -> [(log time, raw JSON bytes)], read with the mcap library."""
+    from mcap.reader import make_reader
+
+    out = {}
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            out.setdefault(channel.topic, []).append((message.log_time, message.data))
+    return out
+
+
+def inline_and_lockstep(tmp_path, scenario_file, overrides):
+    inline = tmp_path / "inline.mcap"
+    lockstep = tmp_path / "lockstep.mcap"
+    run(load_scenario(scenario_file, overrides=overrides), out=str(inline))
+    res = run_distributed(load_scenario(scenario_file, overrides=[*overrides, "run.mode=lockstep"]),
+                          out=str(lockstep))
+    return payloads(inline), payloads(lockstep), res
+
+
+def test_lockstep_stations_give_the_inline_trace(tmp_path):
+    # master and slave stations in two processes, 5 ms each way: every message payload and
+    # log time equal the inline run's, bit for bit
+    a, b, res = inline_and_lockstep(tmp_path, TELEOP, ["run.stop_time=2.0"])
+    assert res.status == "complete" and res.steps == 2000
+    assert sorted(a) == sorted(b)
+    for topic in a:
+        assert a[topic] == b[topic], topic
+    meta = trace_info(tmp_path / "lockstep.mcap").metadata["cosim.status"]
+    assert meta["status"] == "complete" and meta["nodes_recorded"] == '["master", "slave"]'
+
+
+def test_lockstep_separate_controller_with_zero_delay_links(tmp_path):
+    # the admittance controller in its own process: zero-delay links both ways, one round
+    # trip per step, and still the inline trace
+    a, b, res = inline_and_lockstep(tmp_path, ADMITTANCE, ["run.stop_time=1.0",
+                                                           "controllers.adm.process=separate"])
+    assert res.status == "complete"
+    assert a == b
+
+
+def test_realtime_run_records_lateness_and_latency(tmp_path):
+    out = tmp_path / "rt.mcap"
+    res = run_distributed(load_scenario(TELEOP, overrides=["run.stop_time=1.0", "run.mode=realtime"]),
+                          out=str(out))
+    assert res.status == "complete"
+    # paced to the wall clock: 1 s of simulated time takes at least about 1 s
+    assert res.wall_time > 0.9
+    lateness = [m["lateness"] for _, _, m in read_trace(out, topics=["/realtime/slave"])]
+    assert len(lateness) == 1001 and min(lateness) >= 0.0
+    latencies = [m["latency"] for _, _, m in read_trace(out, topics=["/transport/master/x/coupling_s/x_m"])]
+    assert latencies and 0 < sorted(latencies)[len(latencies) // 2] < 0.05  # loopback: well under 50 ms
+    assert "slave.deadline_misses" in res.info
+
+
+def node_pids(run_id: str) -> list[int]:
+    pids = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                cmd = (d / "cmdline").read_bytes().split(b"\0")
+            except OSError:
+                continue
+            if b"node" in cmd and run_id.encode() in cmd:
+                pids.append(int(d.name))
+    return pids
+
+
+def test_kill_9_of_a_node_is_detected_named_and_cleaned_up(tmp_path, cosim_env):
+    out = tmp_path / "k.mcap"
+    run_id = f"killtest-{os.getpid()}"
+    proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", "run", str(TELEOP), "--out", str(out),
+                             "--set", "run.mode=lockstep", "--set", "run.stop_time=600", "--run", run_id,
+                             "--no-progress"], env=cosim_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        deadline = time.time() + 60
+        while time.time() < deadline and len(node_pids(run_id)) < 2:
+            time.sleep(0.2)
+        time.sleep(2.0)  # let it run a while
+        slave = [p for p in node_pids(run_id)
+                 if b"slave" in Path(f"/proc/{p}/cmdline").read_bytes().split(b"\0")]
+        assert slave, "no slave node process found"
+        t_kill = time.time()
+        os.kill(slave[0], signal.SIGKILL)
+        stdout, stderr = proc.communicate(timeout=30)
+        elapsed = time.time() - t_kill
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 2, stderr
+    assert "node 'slave' vanished" in stderr and "Traceback" not in stderr
+    assert elapsed < 6.0  # detected within a second; the rest is shutdown and the trace merge
+    time.sleep(0.5)
+    assert node_pids(run_id) == []  # no process left behind
+    info = trace_info(out)
+    assert info.status == "incomplete" and info.readable_to_end
+    assert info.channels["/plants/master"].count > 100
+
+
+def test_a_stuck_node_is_named_after_the_timeout(tmp_path, write_scenario, monkeypatch):
+    path = write_scenario("""
+run: {stop_time: 5.0, step: 0.001, mode: lockstep, timeout: 1.0}
+plants:
+  - {name: mass, fmu: mass1d}
+controllers:
+  - {name: stall, type: fixture_controllers:StallAt, process: separate,
+     parameters: {t_stall: 0.3, unit: N}}
+connections:
+  - {from: mass.F_b, to: stall.u}
+  - {from: stall.y, to: mass.F}
+""")
+    t0 = time.time()
+    # the node process imports the test controller
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(ROOT / "tests"), os.environ.get("PYTHONPATH", "")]))
+    with pytest.raises(PeerError) as info:
+        run_distributed(load_scenario(path), out=str(path.with_suffix(".mcap")))
+    assert "'stall' is alive but stuck" in info.value.message()
+    assert "t = 0.3" in info.value.message()
+    assert time.time() - t0 < 20
+    assert trace_info(path.with_suffix(".mcap")).status == "incomplete"
+
+
+def test_a_peer_that_never_appears_fails_clearly(tmp_path):
+    sc = load_scenario(TELEOP, overrides=["run.mode=lockstep", "run.timeout=1.0"])
+    t0 = time.time()
+    with pytest.raises(PeerError) as info:
+        run_distributed(sc, out=str(tmp_path / "n.mcap"), remote=["slave"])
+    assert "node(s) slave did not appear within 1 s" in info.value.message()
+    assert "cosim node" in info.value.message()
+    assert time.time() - t0 < 15
+
+
+def test_two_runs_at_once_do_not_mix(tmp_path, cosim_env):
+    outs = [tmp_path / "a.mcap", tmp_path / "b.mcap"]
+    delays = ["0.005", "0.02"]
+    procs = [subprocess.Popen([sys.executable, "-m", "cosim.cli", "run", str(TELEOP), "--out", str(o),
+                               "--set", "run.mode=lockstep", "--set", "run.stop_time=1.0",
+                               "--set", f"connections[0].delay={d}", "--set", f"connections[1].delay={d}",
+                               "--no-progress"], env=cosim_env, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.PIPE, text=True) for o, d in zip(outs, delays)]
+    for p in procs:
+        assert p.wait(timeout=120) == 0, p.stderr.read()
+    for o, d in zip(outs, delays):
+        ref = tmp_path / f"ref{d}.mcap"
+        run(load_scenario(TELEOP, overrides=["run.stop_time=1.0", f"connections[0].delay={d}",
+                                             f"connections[1].delay={d}"]), out=str(ref))
+        assert payloads(o) == payloads(ref)
