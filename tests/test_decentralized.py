@@ -100,7 +100,7 @@ def test_triangular_profile():
 
 
 def test_payload_sensitivity_is_the_derivative_of_the_torques(ctrl):
-    model, data = load_model("hydraulic6"), None
+    model = load_model("hydraulic6")
     data = model.createData()
     q, v, a = ctrl.nominal(0.3)
     com = ctrl.payload_com
