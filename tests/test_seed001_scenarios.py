@@ -106,6 +106,8 @@ def _run(name: str, tmp_path: Path, overrides: tuple[str, ...] = ()) -> dict[str
     _, x_m = read_series(out, "/plants/dev", "p", start_ns=start)
     # the master position as the slave received it (after the network delay)
     _, x_m_recv = read_series(out, "/links/dev/p/ts/x_m", "value", start_ns=start)
+    if x_m_recv.size == 0:  # delay 0: a plain buffer copy, no link in the trace
+        x_m_recv = x_m
     _, d_tr_ctrl = read_series(out, "/controllers/ops", "d_tr", start_ns=start)
     trocar = dict(next(c for c in scenario.controllers if c.name == "ops").params())["trocar"]
     d_tr = trocar_distances(x_s, R, trocar, INSTRUMENT_BASE)
