@@ -445,7 +445,7 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
     trace_path = out or scenario.record.path
     session = T.open_session(listen=listen, connect=connect, lease_ms=_lease_ms(scenario))
     procs: dict[str, subprocess.Popen] = {}
-    t_wall0 = time.perf_counter()
+    t_setup = time.perf_counter()
     try:
         endpoints = T.listening_endpoints(session)
         net = Network(session, run_id=run_id, node=ORCHESTRATOR, scenario=scenario, wiring=wiring,
@@ -515,6 +515,8 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
                 net.cond.wait(0.05)
         t0 = time.time_ns() + 200_000_000 if scenario.run.mode == "realtime" else 0
         control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.START, ORCHESTRATOR, text=str(t0))))
+        t_wall0 = time.perf_counter()  # the run's wall time counts from START; set-up is reported apart
+        setup_s = t_wall0 - t_setup
 
         mine = part_of(scenario, node_of, ORCHESTRATOR)
         own: PartResult | None = None
@@ -554,7 +556,8 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
         all_steps = ([own.result.steps] if own and own.result else []) + [int(d.get("steps", 0))
                                                                            for d in done.values()]
         steps = min(all_steps) if all_steps and len(done) == len(others) else (min(all_steps) if all_steps else 0)
-        info = {"message": message, "steps": str(steps), "run_id": run_id, "nodes": json.dumps(others)}
+        info = {"message": message, "steps": str(steps), "run_id": run_id, "nodes": json.dumps(others),
+                "setup_s": f"{setup_s:.3f}"}
         for node, d in done.items():
             for key in ("lateness_p50_s", "lateness_p99_s", "lateness_max_s", "deadline_misses"):
                 if key in d:
