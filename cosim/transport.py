@@ -23,6 +23,7 @@ hosts or a router. See docs/links.md.
 from __future__ import annotations
 
 import enum
+import functools
 import json
 import re
 import struct
@@ -30,6 +31,7 @@ import threading
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import zenoh
@@ -289,6 +291,12 @@ def _encode_run(run: str) -> bytes:
     return bytes((len(raw),)) + raw
 
 
+@functools.lru_cache(maxsize=64)
+def _prefix(run: str, mtype: int) -> bytes:
+    """Return the first bytes of every message of this run and type."""
+    return _HEADER.pack(_MAGIC, _VERSION, mtype) + _encode_run(run)
+
+
 def _decode_header(data: bytes, expected_type: int) -> tuple[str, int]:
     """Return (run id, offset of the body); raise PeerError if malformed."""
     if len(data) < _HEADER.size + 1:
@@ -315,8 +323,7 @@ def _message_type(data: bytes) -> int:
     return _HEADER.unpack_from(data, 0)[2]
 
 
-@dataclass(frozen=True)
-class SampleMsg:
+class SampleMsg(NamedTuple):
     """A port's sample on the wire.
 
     Attributes
@@ -366,10 +373,8 @@ def encode_sample(run: str, *, k: int, t_ns: int, seq: int, value: np.ndarray,
         Header, run id, ``<qqqqBI`` body, then ``n`` float64 values.
     """
     payload = np.ascontiguousarray(value, dtype="<f8").reshape(-1)
-    return b"".join((_HEADER.pack(_MAGIC, _VERSION, _TYPE_SAMPLE), _encode_run(run),
-                     _SAMPLE_BODY.pack(k, t_ns, seq, wall_ns,
-                                       _FLAG_DROPPED if dropped else 0, payload.size),
-                     payload.tobytes()))
+    body = _SAMPLE_BODY.pack(k, t_ns, seq, wall_ns, _FLAG_DROPPED if dropped else 0, payload.size)
+    return b"".join((_prefix(run, _TYPE_SAMPLE), body, payload.tobytes()))
 
 
 def decode_sample(data: bytes, *, run: str, recv_wall_ns: int = 0) -> SampleMsg | None:
@@ -393,16 +398,20 @@ def decode_sample(data: bytes, *, run: str, recv_wall_ns: int = 0) -> SampleMsg 
     PeerError
         The bytes are not a cosim sample message of this codec version.
     """
-    msg_run, offset = _decode_header(data, _TYPE_SAMPLE)
-    if msg_run != run:
-        return None
+    prefix = _prefix(run, _TYPE_SAMPLE)
+    offset = len(prefix)
+    if data[:offset] != prefix:            # the fast path: this run's sample
+        msg_run, offset = _decode_header(data, _TYPE_SAMPLE)
+        if msg_run != run:
+            return None
+    if len(data) < offset + _SAMPLE_BODY.size:
+        raise _malformed(data, "sample body cut short")
     k, t_ns, seq, wall_ns, flags, n = _SAMPLE_BODY.unpack_from(data, offset)
     offset += _SAMPLE_BODY.size
     if len(data) != offset + 8 * n:
         raise _malformed(data, f"{n} values announced, {len(data) - offset} payload bytes")
     value = np.frombuffer(data, dtype="<f8", count=n, offset=offset)
-    return SampleMsg(msg_run, k, t_ns, seq, wall_ns, bool(flags & _FLAG_DROPPED), value,
-                     recv_wall_ns)
+    return SampleMsg(run, k, t_ns, seq, wall_ns, flags & _FLAG_DROPPED != 0, value, recv_wall_ns)
 
 
 class ControlKind(enum.IntEnum):
