@@ -129,7 +129,10 @@ def test_far_beyond_the_desk_the_contact_is_lost(tmp_path):
     """At 30 000 N/m (dKs = 300 Ks) the force loop no longer holds contact: the tool bounces.
 
     The first contact overshoots and the contact force drops to 0 (loss of contact) more
-    than once in 1 s; at 15 000 N/m it still converges (not asserted here: see the docs).
+    than once in 1 s; at 20 000 N/m it still converges (not asserted here: see the docs).
+    This limit is partly the explicit plant coupling at h = 2 ms (the contact force held
+    over a macro step): with the plants stepped at 0.5 ms and the controllers every 4
+    steps, 30 000 N/m holds and 60 000 N/m bounces (docs/reproduction_seed000_001.md).
     """
     r = _run("seed000_puma_mismatch", tmp_path, ("plants.env.parameters.s1_preset=0",
                                                 "plants.env.parameters.s1_K=30000.0", "run.stop_time=1.0"))

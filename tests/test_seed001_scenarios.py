@@ -170,7 +170,7 @@ def test_figure_eight_moves_z_within_the_paper_bounds(tmp_path):
 
     Found RMS 0.00 / 0.17 / 0.34 mm, mean d_tr 0.016 mm; same bounds as the circle. Over
     the second half (t > 2.35 s, past the start transient) the hand's z extent is over
-    20 mm (32.6 mm found: more than its 30 mm intent, from arm dynamics and the coupling
+    20 mm (31.4 mm found: more than its 30 mm intent, from arm dynamics and the coupling
     force it feels) and the slave's at least 90 % of beta_p times it (104 % found), so z
     is really driven.
     """
