@@ -213,8 +213,8 @@ def read_trace(path: str | os.PathLike, *, topics: Sequence[str] | None = None,
     wanted = set(topics) if topics is not None else None
     with _open(path) as f:
         if _finished(f):
-            for _, channel, message in make_reader(f).iter_messages(topics=topics, start_time=start_ns,
-                                                                     end_time=end_ns):
+            for _, channel, message in make_reader(f).iter_messages(topics=topics, starting_at=start_ns,
+                                                                     ending_before=end_ns):
                 yield channel.topic, message.log_time, json.loads(message.data)
             return
         names: dict[int, str] = {}
