@@ -92,7 +92,6 @@ _REGISTRY: dict[str, str] = {
     "sac_hybrid": "controllers.hybrid:SACHybrid",
     "conventional_hybrid": "controllers.hybrid:ConventionalHybrid",
     "decentralized": "controllers.decentralized:Decentralized",
-    "pd": "controllers.pd:PD",
 }
 
 

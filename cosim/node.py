@@ -361,7 +361,7 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
                          fix=f"use one of {', '.join(n for n in nodes if n != ORCHESTRATOR) or 'none'}")
     system = resolve_system(scenario)
     wiring = build_wiring(scenario, system, node_of=node_of)
-    session = T.open_session(listen=listen, connect=connect, lease_ms=_lease_ms(scenario))
+    session = T.open_session(listen=listen, connect=connect, lease_ms=T.DEFAULT_LEASE_MS)
     control = T.declare_sample_publisher(session, T.control_key(run_id, node))
     started = threading.Event()
     start_msg: list = []
@@ -412,11 +412,6 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
         session.close()
 
 
-def _lease_ms(scenario: Scenario) -> int:
-    # detect a dead or hung peer well within a second (Zenoh's default lease is 10 s)
-    return 500
-
-
 # ---------------------------------------------------------------------------
 # the orchestrator process (cosim run, distributed modes)
 
@@ -443,7 +438,7 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
     wiring = build_wiring(scenario, system, node_of=node_of)
     run_id = run_id or new_run_id(scenario)
     trace_path = out or scenario.record.path
-    session = T.open_session(listen=listen, connect=connect, lease_ms=_lease_ms(scenario))
+    session = T.open_session(listen=listen, connect=connect, lease_ms=T.DEFAULT_LEASE_MS)
     procs: dict[str, subprocess.Popen] = {}
     t_setup = time.perf_counter()
     try:

@@ -1,0 +1,36 @@
+"""The reference docs list what the code declares (so they cannot drift apart)."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+
+from conftest import ROOT
+from cosim.controller import registered, resolve_controller
+
+CONTROLLERS_MD = (ROOT / "docs" / "controllers.md").read_text()
+
+
+@pytest.mark.parametrize("name", sorted(registered()))
+def test_every_registered_controller_and_parameter_is_in_controllers_md(name):
+    cls = resolve_controller(name)
+    section = CONTROLLERS_MD.split(f"## `{name}` (")[1].split("\n## ")[0]
+    for p in cls.parameters:
+        row = re.search(rf"^\| `{re.escape(p.name)}` \|.*$", section, re.M)
+        assert row, f"parameter {p.name} of {name} missing from docs/controllers.md"
+        assert (p.unit.replace("|", "\\|") or "-") in row.group(0), f"unit of {name}.{p.name}"
+
+
+def test_every_project_fmu_is_documented():
+    from cosim.build import project_fmus
+
+    text = (ROOT / "docs" / "fmus.md").read_text() + (ROOT / "docs" / "fmus_environments.md").read_text()
+    for name in project_fmus():
+        assert f"`{name}`" in text, name
+
+
+def test_readme_links_exist():
+    readme = (ROOT / "README.md").read_text()
+    for link in re.findall(r"\]\((docs/[^)#]+)", readme):
+        assert (ROOT / link).is_file(), link
