@@ -40,7 +40,8 @@ T_SKIP = 0.5  # s: the start transient (the hand starts moving, the slave at res
 # --- metrics (proposed for cosim/metrics.py) --------------------------------------------------
 
 
-def read_series(path: str | Path, topic: str, field: str, *, start_ns: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+def read_series(path: str | Path, topic: str, field: str, *,
+                start_ns: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Times (s) and values of one field of one trace topic, shape (N,) and (N,) or (N, n)."""
     from cosim import trace
 
