@@ -637,8 +637,8 @@ class AOB(Controller):
         self.inputs = tuple(inputs)
         self._y, self._ref = y, ref
         self._hat = "f_hat" if mode == "force" else "x_hat"
-        outputs = [Port("a", n, "m/s^2"), Port("u", n, "m/s^2"), Port("F", n, "N"),
-                   Port(self._hat, n, yu), Port("p_hat", n, "m/s^2")]
+        outputs = [Port("a", n, "m/s2"), Port("u", n, "m/s2"), Port("F", n, "N"),
+                   Port(self._hat, n, yu), Port("p_hat", n, "m/s2")]
         if mode == "force":
             outputs.append(Port("Ks_hat", n, "N/m"))
         self.outputs = tuple(outputs)

@@ -18,6 +18,8 @@ Examples::
     cosim fmu info mass1d
     cosim trace info traces/admittance_1dof.mcap
     cosim trace export traces/admittance_1dof.mcap --csv out/
+    cosim sweep scenarios/teleop_1dof.yaml --signal slave.x \
+        --vary 'connections[0].delay,connections[1].delay=0.005,0.02,0.05'
 """
 
 from __future__ import annotations
@@ -213,6 +215,19 @@ def _cmd_trace_export(args) -> int:
     return 0
 
 
+def _cmd_sweep(args) -> int:
+    from .sweep import format_table, parse_vary, sweep
+
+    vary = [parse_vary(v) for v in args.vary]
+    if not vary:
+        raise CosimError("nothing to vary", fix="give at least one --vary PATH=V1,V2,...")
+    rows = sweep(args.scenario, vary=vary, overrides=args.set, signals=args.signal, out_dir=args.out_dir,
+                 jobs=args.jobs)
+    print(format_table(rows, args.signal))
+    print(f"traces in {args.out_dir}/")
+    return 0
+
+
 def _cmd_analyze_aob_margins(args) -> int:
     import numpy as np
 
@@ -276,6 +291,17 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("scenario")
     p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE")
     p.set_defaults(execute=_cmd_check)
+
+    p = sub.add_parser("sweep", help="run a scenario over a grid of values and compare the runs")
+    p.add_argument("scenario")
+    p.add_argument("--vary", action="append", default=[], metavar="PATH[,PATH]=V1,V2,...",
+                   help="a field (or several, taking the same value) and its values (repeatable: a grid)")
+    p.add_argument("--signal", action="append", default=[], metavar="INSTANCE.FIELD",
+                   help="summarise this signal of every run (final and peak value)")
+    p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", help="fixed overrides")
+    p.add_argument("--out-dir", default="traces/sweep", help="folder for the runs' traces")
+    p.add_argument("--jobs", type=int, default=None, help="parallel runs (default: the number of cores)")
+    p.set_defaults(execute=_cmd_sweep)
 
     fmu = sub.add_parser("fmu", help="build, list and inspect FMUs").add_subparsers(dest="fmu_command",
                                                                                      metavar="ACTION")

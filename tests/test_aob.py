@@ -230,7 +230,7 @@ def test_ports_follow_the_parameters():
     assert [(p.name, p.size, p.unit) for p in c.inputs] == [
         ("f", 3, "N"), ("v", 3, "m/s"), ("x", 3, "m"), ("f_d", 3, "N")]
     assert [(p.name, p.unit) for p in c.outputs] == [
-        ("a", "m/s^2"), ("u", "m/s^2"), ("F", "N"), ("f_hat", "N"), ("p_hat", "m/s^2"), ("Ks_hat", "N/m")]
+        ("a", "m/s2"), ("u", "m/s2"), ("F", "N"), ("f_hat", "N"), ("p_hat", "m/s2"), ("Ks_hat", "N/m")]
     p = dict(SEED000, mode="position", K2=0.0)
     del p["Ks"]
     c.reset(p, dt=H)

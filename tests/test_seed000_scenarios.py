@@ -1,11 +1,5 @@
 """Seed 000 scenarios on the PUMA 560: AOB force step, stiffness mismatch, adaptation.
 
-The scenarios wire `aob.a` (unit "m/s^2") into `ops.f_star` (unit "m/s2"); the
-wiring check refuses the two spellings of one unit, so until controllers/aob.py
-declares "m/s2" the scenarios run here with that port unit patched in the
-resolved system (`_system`), and the plain `cosim check` test is a strict xfail
-that turns red as soon as the spelling is fixed (then drop its marker and
-`_system`'s patch). Everything else (FMUs, controllers, links) is the real thing.
 
 Numbers (docs/reproduction_seed000_001.md): h = 2 ms, Td = 3h on the links
 from robot and sensor to the aob, 1 N step at t = 0, AOB designed for 100 N/m.
@@ -13,28 +7,19 @@ from robot and sensor to the aob, 1 N step at t = 0, AOB designed for 100 N/m.
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from cosim.metrics import settling_time as _settling_time
+from cosim.wiring import resolve_system
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
 H = 0.002
 F_D = 1.0  # N
 NAMES = ("seed000_puma_force_step", "seed000_puma_mismatch", "seed000_puma_adaptation", "seed000_puma_approach")
-
-
-def _system(scenario):
-    """Resolve FMUs and controllers, with aob's "m/s^2" ports spelled "m/s2" (see module doc)."""
-    from cosim.wiring import resolve_system
-
-    system = resolve_system(scenario)
-    for ctrl in system.controllers.values():
-        ctrl.outputs = tuple(dataclasses.replace(p, unit="m/s2") if p.unit == "m/s^2" else p
-                             for p in ctrl.outputs)
-    return system
 
 
 def _run(name: str, tmp_path: Path, overrides: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
@@ -45,7 +30,7 @@ def _run(name: str, tmp_path: Path, overrides: tuple[str, ...] = ()) -> dict[str
 
     scenario = load_scenario(str(SCENARIOS / f"{name}.yaml"), overrides=overrides)
     out = tmp_path / f"{name}.mcap"
-    result = run(scenario, out=str(out), system=_system(scenario))
+    result = run(scenario, out=str(out))
     assert result.status == "complete"
     f, p, ks = [], [], []
     for topic, _, msg in trace.read_trace(out, topics=["/plants/env", "/plants/robot", "/controllers/aob"]):
@@ -59,9 +44,8 @@ def _run(name: str, tmp_path: Path, overrides: tuple[str, ...] = ()) -> dict[str
 
 
 def settling_time(y: np.ndarray, target: float, h: float, band: float = 0.05) -> float:
-    """Time (s) after which y stays within band * |target| of target (samples every h from t = 0)."""
-    out = np.nonzero(np.abs(y - target) > band * abs(target))[0]
-    return 0.0 if out.size == 0 else (out.max() + 1) * h
+    """Time (s) after which y (sampled every h from t = 0, a step from 0) stays within band * |target|."""
+    return _settling_time(np.arange(len(y)) * h, y, t_step=0.0, initial=0.0, final=target, band=band)
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -71,14 +55,13 @@ def test_scenario_wires_and_checks(name):
     from cosim.wiring import build_wiring
 
     scenario = load_scenario(str(SCENARIOS / f"{name}.yaml"))
-    wiring = build_wiring(scenario, _system(scenario))
+    wiring = build_wiring(scenario, resolve_system(scenario))
     # the three Td links of the force loop: 3 steps of 2 ms each
     delays = [c.link.min_delay_steps(scenario.run.h_ns) for c in scenario.connections if c.link is not None]
     assert delays == [3, 3, 3]
     assert len(wiring.controllers) == 2
 
 
-@pytest.mark.xfail(strict=True, reason="controllers/aob.py declares a in 'm/s^2', opspace's f_star is 'm/s2'")
 def test_cosim_check_passes_unpatched():
     from cosim.cli import main
 

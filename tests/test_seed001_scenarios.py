@@ -1,16 +1,10 @@
 """Seed 001 scenarios: haptic teleoperation of the D2M2 with AOB task control and the trocar.
 
-The scenarios wire `aob.a` (unit "m/s^2") into `ops.f_star` (unit "m/s2"); the
-wiring check refuses the two spellings of one unit, so until controllers/aob.py
-declares "m/s2" the scenarios run here with that port unit patched in the
-resolved system (`_system`); the plain `cosim check` test is a strict xfail that
-turns red as soon as the spelling is fixed (then drop its marker and the patch).
-
-Metrics (proposed for cosim/metrics.py, written here as plain functions over
-arrays): `read_series` pulls one field of one trace topic into an array,
-`rms_error` is the per-axis RMS of a reference minus a measurement, and
-`trocar_distances` is eq. 43 of seed 001 computed from the robot FMU's own tip
-position and orientation (independent of the controller's d_tr output).
+Metrics from cosim.metrics: `read_series` pulls one field of one trace topic
+into an array, `rms_error` is the per-axis RMS of a reference minus a
+measurement, and `trocar_distances` is eq. 43 of seed 001 computed from the
+robot FMU's own tip position and orientation (independent of the controller's
+d_tr output).
 
 Paper (Section V, eq. 50): RMS task errors 0.87 / 0.79 / 0.49 mm in x / y / z,
 mean d_tr 2.62 mm, "tracking errors below 1 mm", "null space position errors
@@ -22,12 +16,13 @@ paper's own claims plus a check that the motion is the intended one.
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 import pytest
+
+from cosim.metrics import read_series, rms_error, trocar_distances
+from cosim.wiring import resolve_system
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
@@ -37,54 +32,7 @@ INSTRUMENT_BASE = np.array([0.0, 0.0, 0.4])  # m, P_init in the tool frame (the 
 T_SKIP = 0.5  # s: the start transient (the hand starts moving, the slave at rest) is left out
 
 
-# --- metrics (proposed for cosim/metrics.py) --------------------------------------------------
-
-
-def read_series(path: str | Path, topic: str, field: str, *,
-                start_ns: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Times (s) and values of one field of one trace topic, shape (N,) and (N,) or (N, n)."""
-    from cosim import trace
-
-    t, v = [], []
-    for _, t_ns, msg in trace.read_trace(path, topics=[topic], start_ns=start_ns):
-        t.append(t_ns * 1e-9)
-        v.append(msg[field])
-    return np.array(t), np.array(v, dtype=float)
-
-
-def rms_error(reference: np.ndarray, actual: np.ndarray) -> np.ndarray:
-    """Root mean square of reference - actual over time (axis 0), per column; same unit as the inputs."""
-    e = np.asarray(reference, dtype=float) - np.asarray(actual, dtype=float)
-    return np.sqrt(np.mean(e * e, axis=0))
-
-
-def trocar_distances(p_tool: np.ndarray, R_tool: np.ndarray, trocar: Sequence[float],
-                     instrument_base: Sequence[float]) -> np.ndarray:
-    """Instrument-to-trocar distance d_tr (m) at every sample.
-
-    p_tool (N, 3) tip positions (m), R_tool (N, 9) row-major tool orientations (the robot
-    FMU's R), instrument_base: P_init in the tool frame (m). Implements eq. (43) of seed 001
-    with P_init = p_tool + R instrument_base.
-    """
-    p = np.asarray(p_tool, dtype=float)
-    R = np.asarray(R_tool, dtype=float).reshape(-1, 3, 3)
-    u = R @ np.asarray(instrument_base, dtype=float)  # P_init - P_tool
-    w = p - np.asarray(trocar, dtype=float)
-    return np.linalg.norm(np.cross(u, w), axis=1) / np.linalg.norm(u, axis=1)
-
-
 # --- running the scenarios ---------------------------------------------------------------------
-
-
-def _system(scenario):
-    """Resolve FMUs and controllers, with aob's "m/s^2" ports spelled "m/s2" (see module doc)."""
-    from cosim.wiring import resolve_system
-
-    system = resolve_system(scenario)
-    for ctrl in system.controllers.values():
-        ctrl.outputs = tuple(dataclasses.replace(p, unit="m/s2") if p.unit == "m/s^2" else p
-                             for p in ctrl.outputs)
-    return system
 
 
 def _load(name: str, overrides: tuple[str, ...] = ()):
@@ -99,7 +47,7 @@ def _run(name: str, tmp_path: Path, overrides: tuple[str, ...] = ()) -> dict[str
 
     scenario = _load(name, overrides)
     out = tmp_path / f"{name}.mcap"
-    result = run(scenario, out=str(out), system=_system(scenario))
+    result = run(scenario, out=str(out))
     assert result.status == "complete"
     start = int(round(T_SKIP / H)) * int(round(H * 1e9))
     _, x_s = read_series(out, "/plants/robot", "p", start_ns=start)
@@ -128,7 +76,7 @@ def test_scenario_wires_and_checks(name):
     from cosim.wiring import build_wiring
 
     scenario = _load(name)
-    build_wiring(scenario, _system(scenario))
+    build_wiring(scenario, resolve_system(scenario))
     delays = {(str(c.src), str(c.dst)): c.link.min_delay_steps(scenario.run.h_ns)
               for c in scenario.connections if c.link is not None}
     # network: 8 steps each way; the slave's force loop: Td = 5h on every link into the aob
@@ -139,7 +87,6 @@ def test_scenario_wires_and_checks(name):
     assert {"robot", "ts", "aob", "ops"} <= set(stations["slave"])
 
 
-@pytest.mark.xfail(strict=True, reason="controllers/aob.py declares a in 'm/s^2', opspace's f_star is 'm/s2'")
 def test_cosim_check_passes_unpatched():
     from cosim.cli import main
 
@@ -205,7 +152,7 @@ def test_adding_the_aob_force_estimate_diverges_on_the_light_d2m2_wrist(tmp_path
     scenario = parse_scenario(text, file=str(path),
                               overrides=("run.stop_time=0.7", "controllers.ops.parameters.use_f_hat=true"))
     with pytest.raises(CosimError, match="diverged"):
-        run(scenario, out=str(tmp_path / "fhat.mcap"), system=_system(scenario))
+        run(scenario, out=str(tmp_path / "fhat.mcap"))
 
 
 @pytest.mark.slow

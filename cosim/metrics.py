@@ -1,0 +1,131 @@
+"""Metrics over traces: series, RMS error, overshoot, settling time, trocar distance.
+
+Index: `read_series`, `rms_error`, `steady_state`, `overshoot`, `settling_time`,
+`trocar_distances`, `summarize`.
+
+All take and return SI values; times in seconds. `read_series` reads one field
+of one trace topic; the rest are plain functions of numpy arrays, so they work
+on traces and on a test's own simulation alike.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+
+def read_series(path: str | Path, topic: str, field: str, *, start_ns: int | None = None,
+                end_ns: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Times (s, shape (N,)) and values ((N,) or (N, n)) of one field of one trace topic.
+
+    Examples
+    --------
+    >>> t, x = read_series("traces/quickstart.mcap", "/plants/mass", "x")  # doctest: +SKIP
+    """
+    from .trace import read_trace
+
+    t, v = [], []
+    for _, t_ns, msg in read_trace(path, topics=[topic], start_ns=start_ns, end_ns=end_ns):
+        if field not in msg:
+            raise KeyError(f"{topic} has no field {field!r}; fields: {', '.join(msg)}")
+        t.append(t_ns * 1e-9)
+        v.append(msg[field])
+    return np.array(t), np.array(v, dtype=float)
+
+
+def rms_error(reference: np.ndarray, actual: np.ndarray) -> np.ndarray:
+    """Root mean square of reference - actual over time (axis 0), per column, in their unit."""
+    e = np.asarray(reference, dtype=float) - np.asarray(actual, dtype=float)
+    return np.sqrt(np.mean(e * e, axis=0))
+
+
+def steady_state(t: np.ndarray, y: np.ndarray, *, window: float) -> np.ndarray:
+    """Mean of y over the last `window` seconds of the series."""
+    t = np.asarray(t, dtype=float)
+    return np.mean(np.asarray(y, dtype=float)[t >= t[-1] - window], axis=0)
+
+
+def overshoot(y: np.ndarray, *, initial: float, final: float) -> float:
+    """Peak overshoot of a step response as a fraction of the step (0.05 is 5 %).
+
+    Parameters
+    ----------
+    y : array, shape (N,)
+        The response from the step on.
+    initial, final : float
+        The value before the step and the value it settles at.
+    """
+    step = final - initial
+    if step == 0:
+        raise ValueError("initial and final are equal: no step to overshoot")
+    peak = np.max((np.asarray(y, dtype=float) - initial) / step)
+    return max(0.0, float(peak) - 1.0)
+
+
+def settling_time(t: np.ndarray, y: np.ndarray, *, t_step: float, initial: float, final: float,
+                  band: float = 0.05) -> float:
+    """Time from `t_step` after which y stays within ±band · |final - initial| of final (s).
+
+    Returns inf if the series ends outside the band.
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    tol = band * abs(final - initial)
+    outside = np.flatnonzero((t >= t_step) & (np.abs(y - final) > tol))
+    if outside.size == 0:
+        return 0.0
+    last = outside[-1]
+    if last == len(t) - 1:
+        return float("inf")
+    return float(t[last + 1] - t_step)
+
+
+def trocar_distances(p_tool: np.ndarray, R_tool: np.ndarray, trocar: Sequence[float],
+                     instrument_base: Sequence[float]) -> np.ndarray:
+    """Instrument-to-trocar distance d_tr (m) at every sample.
+
+    Parameters
+    ----------
+    p_tool : array, shape (N, 3)
+        Tool tip positions (m), the robot FMU's ``p``.
+    R_tool : array, shape (N, 9)
+        Row-major tool orientations, the robot FMU's ``R``.
+    trocar : 3 floats
+        The trocar point (m), base frame.
+    instrument_base : 3 floats
+        P_init, the far point of the instrument, in the tool frame (m).
+
+    Notes
+    -----
+    Implements eq. (43) of seed 001: the distance from the trocar to the line through
+    P_tool and P_init = p_tool + R instrument_base.
+    """
+    p = np.asarray(p_tool, dtype=float)
+    R = np.asarray(R_tool, dtype=float).reshape(-1, 3, 3)
+    u = R @ np.asarray(instrument_base, dtype=float)
+    w = p - np.asarray(trocar, dtype=float)
+    return np.linalg.norm(np.cross(u, w), axis=1) / np.linalg.norm(u, axis=1)
+
+
+def summarize(path: str | Path, signals: Sequence[str]) -> dict[str, dict[str, float]]:
+    """Final value, peak |value| and RMS of `instance.field` signals of a trace.
+
+    A plant's fields are on ``/plants/<instance>``, a controller's on
+    ``/controllers/<instance>``; vector fields are summarised by their norm.
+    """
+    from .trace import trace_info
+
+    topics = trace_info(path).channels
+    out = {}
+    for sig in signals:
+        inst, _, field = sig.partition(".")
+        topic = next((tp for tp in (f"/plants/{inst}", f"/controllers/{inst}") if tp in topics), None)
+        if topic is None:
+            raise KeyError(f"no channel for {inst!r} in {path}")
+        _, y = read_series(path, topic, field)
+        mag = np.linalg.norm(y, axis=1) if y.ndim == 2 else np.abs(y)
+        out[sig] = {"final": float(y[-1] if y.ndim == 1 else mag[-1]), "peak": float(mag.max()),
+                    "rms": float(np.sqrt(np.mean(mag ** 2)))}
+    return out

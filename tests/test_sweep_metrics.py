@@ -1,0 +1,70 @@
+"""Sweeps over scenario fields, and the metrics that summarise runs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+from cosim import metrics
+from cosim.cli import main
+from cosim.errors import CosimError
+from cosim.sweep import format_table, parse_vary, sweep
+
+ADMITTANCE = str(ROOT / "scenarios" / "admittance_1dof.yaml")
+
+
+def test_sweep_runs_the_grid_and_reports_divergence(tmp_path):
+    rows = sweep(ADMITTANCE, vary=[parse_vary("controllers.adm.parameters.Md=1.0,5.0"),
+                                   parse_vary("controllers.adm.parameters.corrected=false,true")],
+                 signals=["mass.x"], out_dir=str(tmp_path), jobs=2)
+    assert [(r.values["controllers.adm.parameters.Md"], r.values["controllers.adm.parameters.corrected"])
+            for r in rows] == [(1.0, False), (1.0, True), (5.0, False), (5.0, True)]
+    assert [r.status for r in rows] == ["diverged", "diverged", "complete", "complete"]
+    assert rows[0].sim_time < 5.0 and "mass.x" in rows[0].message
+    # the completed runs end at eq. (17) and eq. (18)'s steady states
+    assert rows[2].metrics["mass.x"]["final"] == pytest.approx(1.0 * 5100 / 500000, rel=5e-3)
+    assert rows[3].metrics["mass.x"]["final"] == pytest.approx(0.01, rel=5e-3)
+    table = format_table(rows, ["mass.x"])
+    assert "diverged" in table and "0.0102" in table
+
+
+def test_paths_joined_by_commas_take_the_same_value(tmp_path):
+    rows = sweep(str(ROOT / "scenarios" / "teleop_1dof.yaml"),
+                 vary=[parse_vary("connections[0].delay,connections[1].delay=0.0,0.02")],
+                 overrides=["run.stop_time=0.5"], signals=["slave.x"], out_dir=str(tmp_path), jobs=2)
+    from cosim.trace import trace_info
+
+    scenario_text = trace_info(rows[1].trace).metadata["cosim"]["scenario"]
+    assert scenario_text  # the trace carries the scenario; the overrides are in the run's metadata
+    assert all(r.status == "complete" for r in rows)
+    # a 20 ms link delays the slave's motion: it has moved less after 0.5 s
+    assert rows[1].metrics["slave.x"]["peak"] < rows[0].metrics["slave.x"]["peak"]
+
+
+def test_bad_vary_is_a_clear_error(capsys):
+    with pytest.raises(CosimError):
+        parse_vary("controllers.adm.parameters.Md")
+    assert main(["sweep", ADMITTANCE, "--vary", "controllers.adm.parameters.Mdd=1,2"]) == 2
+    assert "unknown parameter(s) Mdd" in capsys.readouterr().err
+
+
+def test_overshoot_and_settling_time_of_a_known_response():
+    # second-order step response, zeta = 0.5: overshoot exp(-pi zeta / sqrt(1 - zeta^2)) = 16.3 %
+    zeta, wn = 0.5, 10.0
+    t = np.linspace(0, 5, 50001)
+    wd = wn * np.sqrt(1 - zeta ** 2)
+    y = 1 - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / np.sqrt(1 - zeta ** 2) * np.sin(wd * t))
+    assert metrics.overshoot(y, initial=0.0, final=1.0) == pytest.approx(
+        np.exp(-np.pi * zeta / np.sqrt(1 - zeta ** 2)), rel=1e-4)
+    ts = metrics.settling_time(t, y, t_step=0.0, initial=0.0, final=1.0, band=0.05)
+    # the envelope bound 3/(zeta wn) = 0.6 s is an upper bound of the 5 % settling time
+    assert 0.4 < ts <= 0.6
+    assert metrics.settling_time(t, y + 1, t_step=0.0, initial=0.0, final=1.0) == float("inf")
+
+
+def test_trocar_distance_by_hand():
+    # instrument along the tool's z axis; trocar 3 cm off the line -> 0.03 m
+    p = np.array([[0.0, 0.0, 0.0]])
+    R = np.eye(3).reshape(1, 9)
+    assert metrics.trocar_distances(p, R, [0.03, 0.0, 0.2], [0.0, 0.0, 0.4]) == pytest.approx([0.03])
