@@ -193,13 +193,22 @@ def planar3() -> pin.Model:
     -----
     Seed 002 shows the arm (Fig. 5: three links, the external force along x)
     but gives no link lengths or masses in its text. The table below is OUR
-    CHOICE: uniform rods of 0.5, 0.4 and 0.2 m and 5, 3 and 1 kg. Gravity acts
-    in the plane (-z), as the paper's PD with gravity compensation implies.
+    CHOICE: uniform rods of 0.5, 0.4 and 0.2 m and 1.5, 1.0 and 0.5 kg. Gravity
+    acts in the plane (-z), as the paper's PD with gravity compensation implies.
     The rotation about +y turns +x towards -z, so a positive q lowers the arm.
+
+    Why these masses: the paper's simulation (Table III, 5 kg and 5 kg m^2
+    desired inertia) is stable, and law (24) is stable only if the desired
+    inertia exceeds the robot's apparent inertia (eq. 12's M_d > M; in
+    Cartesian form Lambda_d - J_b^-T Lambda_c positive definite). Links of
+    5, 3 and 1 kg violate it (an eigenvalue of about -1.5 kg at elbow poses)
+    and (24) diverges; 1.5, 1.0 and 0.5 kg satisfy it with margin. This is a
+    physical constraint the paper's arm must meet, not a fit to a printed
+    number.
     """
     # ---- our choice (no numbers in seed 002) ----------------------------------
     lengths = (0.5, 0.4, 0.2)   # m
-    masses = (5.0, 3.0, 1.0)    # kg
+    masses = (1.5, 1.0, 0.5)    # kg: light enough that Table III's Md exceeds the apparent inertia
     # ---------------------------------------------------------------------------
     joints, offset = [], 0.0
     for length, mass in zip(lengths, masses):

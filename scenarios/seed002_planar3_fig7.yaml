@@ -1,0 +1,62 @@
+# Seed 002, Fig. 7: as seed002_planar3_fig6.yaml (read its comments) but with the
+# CORRECTED law (28) (K' of eq. 27 to first order, the paper's choice), gain set "L".
+#   cosim run scenarios/seed002_planar3_fig7.yaml
+# Plant: the robot FMU with cosim.models' planar3 (x-z plane, joints about y, gravity -z;
+# link data are our choice, see cosim.models.planar3: the paper gives none, and Table III's
+# 5 kg must exceed the arm's apparent inertia for (24) to be stable, eq. 12).
+# Sensor: the robot FMU's base F/T sensor F_base (eq. 5): the wrench the robot exerts on
+# its mounting, which is what the controller's F_b expects.
+# Inner loop (eq. 25): joint PD with gravity compensation, D by double diagonalisation
+# with zeta = 0.7 (Section V). Outer loop (eq. 24): Table III's impedance per axis
+# (x, z, phi) = inertia 5, 5, 5; stiffness 100, 100, 10; damping 31.3, 31.3, 9.9.
+# Excitation: a 1 N force step along +x at the end-effector at t = 0 (Fig. 5), the robot
+# FMU's F_ext[1] input. Initial pose (Fig. 5 is not readable): link 1 vertical, links 2
+# and 3 horizontal along +x, tool at (0.6, 0, 0.5) m.
+# Expected: x rises like the desired 5 x'' + 31.3 x' + 100 x = 1 N and ends at
+# Kd^-1 F = 1 cm; z and phi come back to zero (first order in the deflection).
+# h = 0.5 ms for all three figures, so that L and H differ only in the gains (set H's
+# stiffest joint mode, about 1100 rad/s on this arm, needs h <= 0.5 ms).
+name: seed002_planar3_fig7
+description: seed 002 Fig. 7, base-sensor admittance law (28), gain set L, 1 N step in x
+run:
+  stop_time: 3.0       # s, as Fig. 6-8 (phi's desired mode decays as e^-t: 5e-2 of its
+                       # excursion is left at 3 s; x is within 1e-6 m of its final value)
+  step: 0.0005
+  seed: 0
+  limits: {"robot.p[1]": 2.0, "robot.p[3]": 2.0}
+plants:
+  - name: robot
+    fmu: robot
+    build: {model: planar3}
+    # tau's start value is the gravity torque g(q0) (pinocchio): the arm is held at rest
+    # before t = 0. With the default tau = 0 the FMU's first F_base (read by the controller
+    # at t = 0, before any torque acts) contains the arm's free-fall acceleration, a 12 N
+    # phantom vertical force for one period, which kicks the admittance's z_d by 1.2e-4 m
+    # whatever the joint gains (it hid Fig. 8's effect in a first version).
+    parameters:
+      q0: [-1.5707963267948966, 1.5707963267948966, 0.0]
+      tau: [-4.4145, -4.4145, -0.4905]   # N m, g(q0)
+controllers:
+  - name: adm
+    type: cartesian_admittance
+    period: 1
+    parameters:
+      model: planar3
+      frame: tool
+      task: planar_xz
+      Md: [5.0, 5.0, 5.0]      # kg, kg, kg m^2 (Table III)
+      Dd: [31.3, 31.3, 9.9]    # N s/m, N s/m, N m s/rad (Table III; zeta = 0.70)
+      Kd: [100.0, 100.0, 10.0] # N/m, N/m, N m/rad (Table III)
+      P: [5.0e3, 5.0e3, 1.0e3] # N m/rad, set "L" (Table II, OCR "510> 510 103")
+      zeta: 0.7
+      corrected: true          # law (28)
+connections:
+  - {from: robot.q, to: adm.q}
+  - {from: robot.qd, to: adm.dq}
+  - {from: robot.F_base, to: adm.F_b}
+  - {from: adm.tau, to: robot.tau}
+events:
+  - {at: 0.0, set: {"robot.F_ext[1]": 1.0}}   # 1 N along +x at the end-effector
+record:
+  path: traces/seed002_planar3_fig7.mcap
+  every: 4           # every 2 ms
