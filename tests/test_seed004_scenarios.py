@@ -79,9 +79,9 @@ def test_adaptive_control_tracks_the_line(runs, name):
 
 
 def test_fixed_gains_for_the_wrong_payload_miss(runs):
-    # Fixed gains and nominal control designed for 0 kg carrying 10 kg: found 28.8 mrad (joint 5)
-    # and 15.6 mrad (joint 2), 17 mm off B at the end; designed for 10 kg carrying nothing: 13.6
-    # mrad. Asserted: both miss by more than 10 mrad, at least 10x the adaptive runs' error.
+    # Fixed gains and nominal control designed for 0 kg carrying 10 kg: found 33.6 mrad (joint 5)
+    # and 15.6 mrad (joint 2) over the 1 s run, the tool 17 mm below B at the end; designed for
+    # 10 kg carrying nothing: 15.4 mrad (joint 5), 14 mm above B. Asserted: both miss by more than 10 mrad, at least 10x the adaptive runs' error.
     for fixed, adaptive in (("seed004_fixed0_carry10kg", "seed004_adaptive_10kg"),
                             ("seed004_fixed10_carry0kg", "seed004_adaptive_0kg")):
         worst_fixed = _max_error(runs[fixed])[REVOLUTE].max()
@@ -90,9 +90,10 @@ def test_fixed_gains_for_the_wrong_payload_miss(runs):
 
 
 def test_payload_estimate_converges(runs):
-    # Eq. (18)-(19) with a = 1 from theta = 0: found theta = 10.0 kg by 0.05 s; it dips to 9.35 kg
-    # (6.5 %) for a few ms at the stop at 0.8 s, where the nominal acceleration jumps, and is
-    # 10.0 at 1 s. The paper reports "about 10 %" excursions at the acceleration switches.
+    # Eq. (18)-(19) with a = 1 from theta = 0: at rest the scalar Kaczmarz step solves the static
+    # torque balance at once (theta = 10.0 kg at the first sample); it dips to 9.35 kg (6.5 %)
+    # for a few ms after the acceleration reversal at 0.4 s, where the nominal acceleration
+    # jumps, and is 10.0 at 1 s. The paper reports about 10 % at the reversal.
     # Asserted: within 1 % of 10 kg by 0.1 s; within 10 % from then on; within 1 % at the end.
     # With no payload the estimate must stay near zero (found at most 0.06 kg): below 0.5 kg.
     r = runs["seed004_adaptive_10kg"]
