@@ -25,7 +25,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg import eigh, expm
 
-from cosim.controller import Controller, Param, Port
+from cosim.controller import WRENCH_UNITS, Controller, Param, Port
 
 
 def admittance_zoh(Ma: np.ndarray, Da: np.ndarray, K: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -329,7 +329,7 @@ class CartesianAdmittance(Controller):
         self.planar = self.task != "position"
         k = 2 if self.planar else 3
         self.inputs = (Port("q", self.n, "rad"), Port("dq", self.n, "rad/s"),
-                       Port("F_b", 6, "N", "base wrench: force (N) then moment (N.m)"))
+                       Port("F_b", 6, WRENCH_UNITS, "base wrench: force (N) then moment (N.m)"))
         outs = [Port("tau", self.n, "N.m"), Port("p", k, "m"), Port("p_d", k, "m")]
         if self.planar:
             outs += [Port("phi", 1, "rad"), Port("phi_d", 1, "rad")]

@@ -351,8 +351,12 @@ class Decentralized(Controller):
         self.fixed_gains = None if self.adaptive else self.design_gains(self.theta)
         self.est_gain, self.est_eps = float(p["estimator_gain"]), float(p["estimator_eps"])
         self.data0 = self.model.createData()
-        self.inputs = (Port("q", n, "rad"), Port("dq", n, "rad/s"), Port("p", n, "Pa"), Port("P", n, "N.m"))
-        self.outputs = (Port("u", n, "A"), Port("q_nom", n, "rad"), Port("theta", 1, "kg"))
+        # a port has one unit: a chain with prismatic and revolute joints gets "" (unchecked)
+        revolute = all(j.shortname().startswith(("JointModelR", "JointModelRevolute"))
+                       for j in self.model.joints[1:])
+        q_u, dq_u, tau_u = ("rad", "rad/s", "N.m") if revolute else ("", "", "")
+        self.inputs = (Port("q", n, q_u), Port("dq", n, dq_u), Port("p", n, "Pa"), Port("P", n, tau_u))
+        self.outputs = (Port("u", n, "A"), Port("q_nom", n, q_u), Port("theta", 1, "kg"))
 
     @staticmethod
     def _actuators(spec: Any, n: int) -> tuple[Actuator, ...]:

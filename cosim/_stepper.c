@@ -108,3 +108,30 @@ long cosim_first_nonfinite(const double *Y, size_t n) {
         if (!isfinite(Y[i])) return (long)i;
     return -1;
 }
+
+/* Everything one step needs, so the hot call passes three arguments. */
+typedef struct {
+    Plant *plants;
+    const long *order;
+    size_t n;
+    double *Y;
+    size_t nY;
+    int gauss_seidel;
+    int check_first;     /* scan Y for NaN/inf before stepping (when nothing is recorded in between) */
+    int phase;
+    int status;
+} Step;
+
+/* One step of every plant, optionally after the NaN/inf scan of Y. Returns -1
+ * if all went well, n (the number of plants) if all stepped but some warned,
+ * 0..n-1 the failing plant (phase and status set in s), or -2 - i if Y[i] is
+ * NaN or inf (nothing was stepped). */
+long cosim_step(Step *s, double t, double h) {
+    if (s->check_first) {
+        long bad = cosim_first_nonfinite(s->Y, s->nY);
+        if (bad >= 0) return -2 - bad;
+    }
+    long r = cosim_step_plants(s->plants, s->order, s->n, s->Y, s->gauss_seidel, &s->phase, &s->status, t, h);
+    if (r < 0 && s->status == 1) return (long)s->n;  /* all stepped, some warned */
+    return r;
+}

@@ -1,6 +1,6 @@
 """The Controller interface: named, sized, united ports and parameters.
 
-Index: `Port`, `Param`, `Controller`, `registered`, `resolve_controller`.
+Index: `Port`, `Param`, `Controller`, `WRENCH_UNITS`, `registered`, `resolve_controller`.
 
 A controller declares its ports and parameters, gets ``reset(params, dt=...)``
 once before step 0 and ``step(t, inputs) -> outputs`` every period, and keeps
@@ -24,14 +24,30 @@ from dataclasses import dataclass
 from typing import Any, ClassVar, Mapping
 
 
+#: The unit of a 6-D wrench port: force (N) then moment (N.m).
+WRENCH_UNITS = ("N", "N", "N", "N.m", "N.m", "N.m")
+
+
 @dataclass(frozen=True)
 class Port:
-    """A controller port: name, number of scalars, SI unit ("" if dimensionless)."""
+    """A controller port: name, number of scalars, SI unit ("" if unchecked).
+
+    `unit` is one unit for every element, or a tuple of one per element (a wrench:
+    `WRENCH_UNITS`).
+    """
 
     name: str
     size: int = 1
-    unit: str = ""
+    unit: str | tuple[str, ...] = ""
     description: str = ""
+
+    def units(self) -> tuple[str, ...]:
+        """The unit of every element."""
+        if isinstance(self.unit, tuple):
+            if len(self.unit) != self.size:
+                raise ValueError(f"port {self.name}: {len(self.unit)} units for {self.size} elements")
+            return self.unit
+        return (self.unit,) * self.size
 
 
 @dataclass(frozen=True)

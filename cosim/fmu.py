@@ -369,6 +369,16 @@ class FMUInstance:
         comp = self._c.value if isinstance(self._c, c_void_p) else self._c
         return {"component": comp, "fmi3": self._fmi3, **self._addresses}
 
+    def read_inputs(self) -> None:
+        """Read the FMU's current input values into the input buffer (one C call)."""
+        if self._n_in:
+            if self._fmi3:
+                status = self._raw_get(self._c, self._vr_in, self._n_in, self._p_u, self._n_in)
+            else:
+                status = self._raw_get(self._c, self._vr_in, self._n_in, self._p_u)
+            if status:
+                self._check(status, "getReal")
+
     def write_inputs(self) -> None:
         """Push the input buffer into the FMU (one C call)."""
         if self._n_in:

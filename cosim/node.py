@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import collections
 import ctypes
+import gc
 import json
 import logging
 import os
@@ -60,6 +61,10 @@ from .trace import TraceWriter, merge_traces
 from .wiring import System, Wiring, build_wiring, resolve_system
 
 log = logging.getLogger("cosim.node")
+
+#: The interpreter's thread switch interval in node processes (Python's default is 5 ms):
+#: Zenoh delivers samples on its own threads, which must get the GIL from the step loop.
+_SWITCH_INTERVAL_S = 0.0002
 
 #: The node name of the `cosim run` process (the instances of no station).
 ORCHESTRATOR = "orchestrator"
@@ -265,18 +270,27 @@ class Pacer:
 
     def __init__(self, *, t0_wall_ns: int, h_ns: int, n_steps: int, net: Network | None) -> None:
         _reduce_timer_slack()
+        # everything allocated so far (modules, models, FMUs) is kept: without this a full
+        # collection walks it all, a pause of tens of ms in the middle of the run
+        gc.collect()
+        gc.freeze()
         self.t0 = time.monotonic_ns() + (t0_wall_ns - time.time_ns())
         self.h_ns = h_ns
         self.lateness = np.zeros(n_steps + 1)
+        self.work = np.zeros(n_steps + 1)     # s the previous step's work took
+        self._done = None
         self.net = net
 
     def __call__(self, k: int) -> None:
         target = self.t0 + k * self.h_ns
         now = time.monotonic_ns()
+        if self._done is not None:
+            self.work[k] = (now - self._done) * 1e-9
         if now < target:
             time.sleep((target - now) * 1e-9)
             now = time.monotonic_ns()
         self.lateness[k] = (now - target) * 1e-9
+        self._done = now
         if self.net is not None:
             self.net.check(k)
 
@@ -289,11 +303,12 @@ class Pacer:
 
 def _write_realtime_channels(writer: TraceWriter, node: str, pacer: Pacer, net: Network, steps: int,
                              h_ns: int) -> None:
-    cid, template = writer.add_channel(f"/realtime/{node}", ["lateness", "miss"], [1, 1], ["s", ""])
+    cid, template = writer.add_channel(f"/realtime/{node}", ["lateness", "miss", "work"], [1, 1, 1],
+                                       ["s", "", "s"])
     h = h_ns * 1e-9
     for k in range(steps + 1):
         lat = float(pacer.lateness[k])
-        writer.write(cid, k * h_ns, (template % (lat, 1.0 if lat >= h else 0.0)).encode(), 0)
+        writer.write(cid, k * h_ns, (template % (lat, 1.0 if lat >= h else 0.0, float(pacer.work[k]))).encode(), 0)
     for inc in net.incoming:
         cid, template = writer.add_channel(f"/transport/{inc.name}", ["sent_wall_ns", "received_wall_ns",
                                                                       "latency"], [1, 1, 1], ["ns", "ns", "s"])
@@ -353,6 +368,7 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
     """Run one station (or separate controller) of a distributed run; return an exit status."""
     from . import transport as T
 
+    sys.setswitchinterval(_SWITCH_INTERVAL_S)
     node_of = assign_nodes(scenario)
     nodes = sorted(set(node_of.values()))
     if node not in nodes or node == ORCHESTRATOR:
@@ -385,19 +401,24 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
         token = T.declare_alive(session, run=run_id, node=node)
         ready = T.encode_control(T.ControlMsg(run_id, T.ControlKind.READY, node))
         # announce until the orchestrator starts us (it may subscribe after our first READY)
-        deadline = time.monotonic() + scenario.run.timeout_s
+        deadline = time.monotonic() + scenario.run.startup_timeout_s
         while not started.wait(0.1):
             control.put(ready)
             if time.monotonic() > deadline:
                 raise PeerError(f"the orchestrator of run {run_id!r} did not start this node within "
-                                f"{scenario.run.timeout_s:g} s", where=f"node {node!r}",
+                                f"{scenario.run.startup_timeout_s:g} s", where=f"node {node!r}",
                                 fix="start `cosim run` first and pass its endpoint with --connect")
         t0 = int(start_msg[0].text) if start_msg and start_msg[0].text else time.time_ns()
         with tempfile.TemporaryDirectory(prefix=f"cosim-{node}-") as tmp:
             res = _run_part(scenario, system, wiring, part_of(scenario, node_of, node), net, t0_wall_ns=t0,
                             trace_file=os.path.join(tmp, "part.mcap") if record else None)
-        if res.trace is not None:
-            session.put(T.sample_key(run_id, node, "trace"), res.trace)
+        served = threading.Event()
+
+        def serve_trace(query) -> None:
+            query.reply(query.key_expr, res.trace or b"")
+            served.set()
+
+        trace_queryable = session.declare_queryable(T.sample_key(run_id, node, "trace"), serve_trace)
         summary = {"status": res.result.status if res.result and not res.error else
                    ("diverged" if isinstance(res.error, Diverged) else "incomplete"),
                    "message": res.error.message() if res.error else "",
@@ -405,8 +426,12 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
         kind = T.ControlKind.ERROR if res.error else T.ControlKind.STEP_DONE
         control.put(T.encode_control(T.ControlMsg(run_id, kind, node, k=summary["steps"],
                                                   text=json.dumps(summary))))
-        time.sleep(0.2)  # let the last messages leave before the session closes
-        del token, watcher, ctl_sub
+        # stay until the orchestrator has fetched this part of the trace (a reply is acknowledged
+        # by the query's end, unlike a put that may still be queued when the session closes)
+        if record and not served.wait(scenario.run.startup_timeout_s):
+            log.warning("node %s: the orchestrator never fetched the trace", node)
+        time.sleep(0.1)
+        del token, watcher, ctl_sub, trace_queryable
         return 0 if res.error is None else res.error.exit_code
     finally:
         session.close()
@@ -422,6 +447,7 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
     """Run a scenario with its stations and separate controllers as processes over Zenoh."""
     from . import transport as T
 
+    sys.setswitchinterval(_SWITCH_INTERVAL_S)
     node_of = assign_nodes(scenario)
     others = sorted(set(node_of.values()) - {ORCHESTRATOR})
     if not others:
@@ -460,19 +486,12 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
                         net.set_fault(f"node {msg.node!r}: {done[msg.node].get('message', 'failed')}", exc)
                 net.cond.notify_all()
 
-        def on_trace(sample) -> None:
-            node = str(sample.key_expr).split("/")[2]
-            with net.cond:
-                parts[node] = sample.payload.to_bytes()
-                net.cond.notify_all()
-
         def on_lost(node: str) -> None:
             if node in others and node not in done:
                 net.set_fault(f"node {node!r} vanished (its liveliness token is gone: the process died or "
                               "stopped answering)")
 
-        subs = [T.subscribe_control(session, run_id, on_control=on_control),
-                session.declare_subscriber(f"cosim/{run_id}/*/trace", on_trace)]
+        subs = [T.subscribe_control(session, run_id, on_control=on_control)]
         watcher = T.AliveWatcher(session, run=run_id, on_lost=on_lost)
         token = T.declare_alive(session, run=run_id, node=ORCHESTRATOR)
         control = T.declare_sample_publisher(session, T.control_key(run_id, ORCHESTRATOR))
@@ -498,15 +517,16 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
                                 f"\n{_tail(procs[dead[0]])}", where=f"run {run_id}")
             return set(others) <= ready
 
-        deadline = time.monotonic() + scenario.run.timeout_s
+        deadline = time.monotonic() + scenario.run.startup_timeout_s
         with net.cond:
             while not all_ready():
                 if time.monotonic() > deadline:
                     missing = sorted(set(others) - ready)
-                    raise PeerError(f"node(s) {', '.join(missing)} did not appear within {scenario.run.timeout_s:g} s",
+                    raise PeerError(f"node(s) {', '.join(missing)} did not appear within "
+                                    f"{scenario.run.startup_timeout_s:g} s",
                                     where=f"run {run_id}",
                                     fix="start them with cosim node ... --connect " + endpoints[0]
-                                        + "; or raise run.timeout")
+                                        + "; or raise run.startup_timeout")
                 net.cond.wait(0.05)
         t0 = time.time_ns() + 200_000_000 if scenario.run.mode == "realtime" else 0
         control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.START, ORCHESTRATOR, text=str(t0))))
@@ -527,7 +547,7 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
             # (a node that hangs is caught by its peers' timeouts, one that dies by its token)
             grace_until = None
             with net.cond:
-                while not all(n in done and (n in parts or not record) for n in others):
+                while not all(n in done for n in others):
                     now = time.monotonic()
                     exited = [n for n, p in procs.items() if p.poll() is not None and n not in done]
                     if exited and net.fault is None and grace_until is None:
@@ -544,6 +564,10 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
                 control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.STOP, ORCHESTRATOR,
                                                           text=net.fault)))
         wall = time.perf_counter() - t_wall0
+        if record:
+            for node in others:
+                if node in done and node in watcher.alive:
+                    parts.update(_fetch_part(session, run_id, node))
         status, message, exc_type = "complete", "", None
         if net.fault is not None:
             status = "diverged" if net.fault_exc is Diverged else "incomplete"
@@ -574,6 +598,18 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
     finally:
         _stop(procs)
         session.close()
+
+
+def _fetch_part(session, run_id: str, node: str) -> dict[str, bytes]:
+    """A finished node's part of the trace, fetched from its queryable ({} if it does not answer)."""
+    from . import transport as T
+
+    for reply in session.get(T.sample_key(run_id, node, "trace"), timeout=30.0):
+        if reply.ok is not None:
+            data = reply.ok.payload.to_bytes()
+            return {node: data} if data else {}
+    log.warning("node %s did not send its part of the trace", node)
+    return {}
 
 
 def _tail(proc: subprocess.Popen) -> str:

@@ -111,12 +111,36 @@ def make_run_state(scenario: Scenario, system: System, wiring: Wiring, *, part: 
             inst.setup(dict(pw.start_values), start_time=0.0, stop_time=stop)
             # outputs are written straight into Y by the FMU
             inst.bind(pw.in_vrs, pw.out_vrs, y=state.Y[pw.out_start:pw.out_start + len(pw.out_vrs)])
+        _propagate_initial_outputs(state, wiring, [pw for pw in wiring.plants if pw.name in part.plants])
     except BaseException:
         for inst in state.plants:
             inst.close()
         raise
     state.controllers = [system.controllers[cw.name] for cw in wiring.controllers if cw.name in part.controllers]
     return state
+
+
+def _propagate_initial_outputs(state: RunState, wiring: Wiring, plant_wiring: list) -> None:
+    """Give every plant the outputs of the plants it reads before step 0.
+
+    After initialisation a plant's direct-feedthrough outputs (a contact force
+    from a position input) were computed from its inputs' start values. Its
+    inputs fed by zero-delay connections from other plants are set to their
+    sources' initial outputs, in as many passes as there are plants (a chain
+    settles), so that step 0 starts consistent. Inputs fed by controllers or
+    links keep their start values until the controllers and links first run.
+    """
+    from_plant = np.zeros(wiring.n_slots, dtype=bool)
+    for pw in wiring.plants:
+        from_plant[pw.out_start:pw.out_start + len(pw.out_vrs)] = True
+    rows = [(inst, pw, np.flatnonzero(from_plant[pw.in_idx])) for inst, pw in zip(state.plants, plant_wiring)]
+    rows = [(inst, pw, sel) for inst, pw, sel in rows if sel.size]
+    for _ in range(len(state.plants)):
+        for inst, pw, sel in rows:
+            inst.read_inputs()
+            inst.u[sel] = state.Y[pw.in_idx[sel]]
+            inst.write_inputs()
+            inst.read_outputs()
 
 
 def trace_metadata(scenario: Scenario) -> dict[str, str]:
@@ -195,6 +219,12 @@ def run_loop(sc: Scenario, wiring: Wiring, state: RunState, *, writer: TraceWrit
     sleeps there until the step's wall time and records its lateness).
     """
     part = part or Part.everything(sc)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # divergence is reported, not warned
+        return _run_loop(sc, wiring, state, writer=writer, progress=progress, part=part, pace=pace)
+
+
+def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, *, writer: TraceWriter | None, progress,
+              part: Part, pace) -> RunResult:
     trace_path = str(writer.path) if writer is not None else None
     Y = state.Y
     n_steps, h_ns = sc.run.n_steps, sc.run.h_ns
@@ -208,7 +238,9 @@ def run_loop(sc: Scenario, wiring: Wiring, state: RunState, *, writer: TraceWrit
     stepper = PlantStepper(plants, [pw.in_idx for pw in local_pw], Y, order=order,
                            gauss_seidel=sc.run.algorithm == "gauss-seidel")
     has_limits = bool(wiring.limit_idx.size)
-    step_plants, step_args, step_status, nonfinite, nonfinite_args = stepper.fast_path()
+    # with nothing recorded between the check and the step, the C step call does the NaN scan
+    check_in_step = writer is None and not has_limits
+    step_plants, step_ref, nonfinite, nonfinite_args = stepper.fast_path(check_first=check_in_step)
     bad = None
     # controller tables, resolved once
     ctrl_rows = []
@@ -237,7 +269,6 @@ def run_loop(sc: Scenario, wiring: Wiring, state: RunState, *, writer: TraceWrit
     next_progress = t_wall0 + 0.25
     status, message, k = "complete", "", 0
     gather = np.take
-    a0, a1, a2, a3, a4, a5, a6 = step_args
 
     try:
         for k in range(n_steps + 1):
@@ -281,7 +312,8 @@ def run_loop(sc: Scenario, wiring: Wiring, state: RunState, *, writer: TraceWrit
             for link, out_view in plant_in_links:
                 link.release(k, out_view)
             # 4. divergence check and record
-            if nonfinite(*nonfinite_args) >= 0 or has_limits:
+            if not check_in_step and (nonfinite(*nonfinite_args) >= 0 or has_limits) or \
+                    k == n_steps and nonfinite(*nonfinite_args) >= 0:
                 bad = _first_bad(Y, wiring)
             if bad is not None:
                 name, value = bad
@@ -307,8 +339,13 @@ def run_loop(sc: Scenario, wiring: Wiring, state: RunState, *, writer: TraceWrit
                 _, plant, var, value = param_events.pop(0)
                 by_name[plant].set_value(var, value)
                 next_param = param_events[0][0] if param_events else -1
-            failed = step_plants(a0, a1, a2, a3, a4, a5, a6, t, h)
-            if failed >= 0 or step_status.value:
+            failed = step_plants(step_ref, t, h)
+            if failed != -1:
+                if failed <= -2:
+                    bad = _first_bad(Y, wiring)
+                    status = "diverged"
+                    message = f"{bad[0]} = {bad[1]:g} at t = {t:.9g} s"
+                    break
                 stepper.failed(failed, t)
     except KeyboardInterrupt:
         status, message = "interrupted", f"interrupted by the user at t = {k * h:.9g} s"

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import difflib
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping
@@ -80,8 +81,27 @@ def _construct(node: yaml.Node, path: Path_, lines: dict[Path_, int], loader: ya
     return loader.construct_object(node, deep=True)
 
 
+class _Loader(yaml.SafeLoader):
+    """YAML 1.1's safe loader, but `1e9` and `1.0e9` are floats (YAML 1.1 wants `1.0e+9`)."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+                |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+                |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+                |[-+]?\.(?:inf|Inf|INF)
+                |\.(?:nan|NaN|NAN))$""", re.X),
+    list("-+0123456789."))
+
+
+def yaml_value(text: str) -> Any:
+    """A scalar or flow value as the scenario loader reads it (for --set)."""
+    return yaml.load(text, Loader=_Loader)
+
+
 def _load_yaml(text: str, file: str) -> _Doc:
-    loader = yaml.SafeLoader(text)
+    loader = _Loader(text)
     try:
         node = loader.get_single_node()
         lines: dict[Path_, int] = {}
@@ -115,7 +135,7 @@ def apply_overrides(doc: _Doc, overrides: Iterable[str]) -> list[CosimError]:
             problems.append(CosimError(f"--set {item!r} is not PATH=VALUE", where="--set",
                                        fix="for example --set run.stop_time=2 or --set plants.mass.parameters.M=3"))
             continue
-        value = yaml.safe_load(value_text) if value_text.strip() else ""
+        value = yaml_value(value_text) if value_text.strip() else ""
         segments = []
         for part in path_text.replace("]", "").replace("[", ".").split("."):
             if part:
@@ -194,6 +214,7 @@ class RunSpec:
     mode: str
     limits: tuple[tuple[Endpoint, float, float], ...]
     timeout_s: float
+    startup_timeout_s: float = 60.0
 
 
 @dataclass(frozen=True)
@@ -299,7 +320,7 @@ def _thaw(value: Any) -> Any:
 # Parsing
 
 _TOP_KEYS = {"name", "description", "run", "plants", "controllers", "connections", "events", "record", "stations"}
-_RUN_KEYS = {"stop_time", "step", "algorithm", "order", "seed", "mode", "limits", "timeout"}
+_RUN_KEYS = {"stop_time", "step", "algorithm", "order", "seed", "mode", "limits", "timeout", "startup_timeout"}
 _PLANT_KEYS = {"name", "fmu", "build", "parameters"}
 _CONTROLLER_KEYS = {"name", "type", "parameters", "period", "process"}
 _CONNECTION_KEYS = {"from", "to", "delay", "link"}
@@ -414,6 +435,8 @@ def parse_scenario(text: str, *, file: str = "<string>", overrides: Iterable[str
         probs.add(doc, ("run", "seed"), f"run.seed must be a non-negative integer, got {seed!r}")
         seed = 0
     timeout = _number(doc, probs, run.get("timeout", 10.0), ("run", "timeout"), positive=True) or 10.0
+    startup_timeout = _number(doc, probs, run.get("startup_timeout", 60.0), ("run", "startup_timeout"),
+                              positive=True) or 60.0
     order = run.get("order", [])
     if not isinstance(order, list) or not all(isinstance(o, str) for o in order):
         probs.add(doc, ("run", "order"), "run.order must be a list of plant names")
@@ -611,7 +634,8 @@ def parse_scenario(text: str, *, file: str = "<string>", overrides: Iterable[str
         text=text,
         name=str(data.get("name", stem)),
         description=str(data.get("description", "")),
-        run=RunSpec(stop_ns, h_ns, stop_ns // h_ns, algorithm, tuple(order), seed, mode, tuple(limits), timeout),
+        run=RunSpec(stop_ns, h_ns, stop_ns // h_ns, algorithm, tuple(order), seed, mode, tuple(limits), timeout,
+                    startup_timeout),
         plants=tuple(plants),
         controllers=tuple(controllers),
         connections=tuple(connections),

@@ -41,6 +41,12 @@ class _Plant(ctypes.Structure):
     ]
 
 
+class _Step(ctypes.Structure):
+    _fields_ = [("plants", POINTER(_Plant)), ("order", POINTER(c_long)), ("n", c_size_t),
+                ("Y", POINTER(c_double)), ("nY", c_size_t), ("gauss_seidel", c_int), ("check_first", c_int),
+                ("phase", c_int), ("status", c_int)]
+
+
 def load_stepper():
     """The compiled stepper library (built into the cache on first use)."""
     global _lib
@@ -75,6 +81,8 @@ def load_stepper():
     lib.cosim_step_plants.restype = c_int
     lib.cosim_first_nonfinite.argtypes = [POINTER(c_double), c_size_t]
     lib.cosim_first_nonfinite.restype = c_long
+    lib.cosim_step.argtypes = [POINTER(_Step), c_double, c_double]
+    lib.cosim_step.restype = c_long
     _lib = lib
     return lib
 
@@ -123,40 +131,45 @@ class PlantStepper:
         self._n = n
         self._Y = Y
         self._Y_ptr = Y.ctypes.data_as(POINTER(c_double))
-        self._nY = c_size_t(Y.size)
+        self._nY = Y.size
         self._gs = int(gauss_seidel)
-        self._phase, self._status = c_int(), c_int()
-        # arguments of the exact argtypes, made once: no conversion per call
-        self._args = (ctypes.cast(self._plants, POINTER(_Plant)), self._order, c_size_t(n), self._Y_ptr,
-                      c_int(self._gs), ctypes.pointer(self._phase), ctypes.pointer(self._status))
+        self._step_struct = _Step(ctypes.cast(self._plants, POINTER(_Plant)), self._order, n, self._Y_ptr, Y.size,
+                                  self._gs, 0, 0, 0)
+        self._step_ref = ctypes.pointer(self._step_struct)
+        self._cosim_step = lib.cosim_step
 
-    def fast_path(self) -> tuple:
-        """(step function, its first seven arguments, NaN check, its two arguments) for the hot loop.
+    def fast_path(self, *, check_first: bool) -> tuple:
+        """(step function, its first argument, NaN check, its two arguments) for the hot loop.
 
-        Call ``fn(*args, t, h)``; a result >= 0 or a warning status goes to `failed`.
+        Call ``fn(arg, t, h)``: -1 is success, -2 - i a NaN/inf in Y[i] (with
+        `check_first`), anything else goes to `failed`.
+        With `check_first`, the call scans Y for NaN/inf before stepping (use
+        it when nothing is recorded between the check and the step) and
+        returns -2 - i for a bad Y[i].
         """
-        return (self._step, self._args, self._status, self._first_nonfinite, (self._Y_ptr, self._nY))
+        self._step_struct.check_first = int(check_first)
+        return self._cosim_step, self._step_ref, self._first_nonfinite, (self._Y_ptr, c_size_t(self._nY))
 
     def step(self, t: float, h: float) -> None:
         """Step every plant from `t` over `h` s; FMUError (from the failing instance) on failure."""
-        bad = self._step(*self._args, t, h)
-        if bad >= 0 or self._status.value:
+        bad = self._cosim_step(self._step_ref, t, h)
+        if bad != -1:
             self.failed(bad, t)
 
     def failed(self, bad: int, t: float) -> None:
         """Raise the FMUError of a failed step (or log the warning of one that warned)."""
-        if bad >= 0:
+        if 0 <= bad < len(self.instances):
             inst = self.instances[bad]
             inst.t = t
-            phase = self._phase.value
+            phase = self._step_struct.phase
             if phase == 4:
                 raise FMUError(f"the FMU asked to terminate at t = {t:.9g} s", where=f"plant {inst.name!r}")
-            inst._check(self._status.value, {1: "setReal", 2: "doStep", 3: "getReal"}[phase])
-        elif self._status.value == 1:
+            inst._check(self._step_struct.status, {1: "setReal", 2: "doStep", 3: "getReal"}[phase])
+        elif self._step_struct.status == 1:
             for inst in self.instances:
                 inst.t = t
             self.instances[0]._check(1, "a step")
 
     def first_nonfinite(self) -> int:
         """Index of the first NaN or inf in Y, or -1."""
-        return self._first_nonfinite(self._Y_ptr, self._nY)
+        return self._first_nonfinite(self._Y_ptr, c_size_t(self._nY))

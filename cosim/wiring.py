@@ -132,6 +132,8 @@ def _channel(topic: str, owner: str, entries: list[tuple[str, str, int]]) -> Cha
         element = rest[:-1] if rest.endswith("]") else ""
         if element.isdigit() and fields and fields[-1] == base and int(element) == sizes[-1] + 1:
             sizes[-1] += 1
+            if unit not in units[-1].split(", "):
+                units[-1] += f", {unit}"
         else:
             fields.append(base if element == "1" else name)
             sizes.append(1)
@@ -171,7 +173,6 @@ class _Builder:
         self.units: list[str] = []
         self.initial: list[float] = []
         self.out_slots: dict[str, dict[str, tuple[int, int]]] = {}   # instance -> port -> (start, size)
-        self.out_units: dict[str, dict[str, str]] = {}
 
     def err(self, where: str, what: str, fix: str = "") -> None:
         self.problems.append(CosimError(what, where=where, fix=fix))
@@ -216,16 +217,15 @@ class _Builder:
                 self.err(where, f"{ep.instance!r} has no output {ep.port!r}", _suggest(ep.port, list(ports)))
             return None
         start, size = ports[ep.port]
-        unit = self.out_units[ep.instance][ep.port]
         if ep.element is not None:
             if ep.element > size:
                 self.err(where, f"{ep}: element {ep.element} of a port of size {size}", f"use 1..{size}")
                 return None
-            return np.array([start + ep.element - 1]), unit
-        return np.arange(start, start + size), unit
+            start, size = start + ep.element - 1, 1
+        return np.arange(start, start + size), tuple(self.units[start:start + size])
 
-    def sink(self, ep: Endpoint, where: str) -> tuple[int, str] | None:
-        """Size and unit of an input endpoint (without element selection)."""
+    def sink(self, ep: Endpoint, where: str) -> tuple[int, tuple[str, ...]] | None:
+        """Size and per-element units of an input endpoint (one element if one is selected)."""
         if not self.instance_exists(ep, where):
             return None
         if ep.instance in self.sys.plants:
@@ -233,13 +233,13 @@ class _Builder:
             vars_ = self.plant_port(ep.instance, ep.port, outputs=False)
             ok = bool(vars_) and all(v.causality == "input" for v in vars_)
             size = len(vars_)
-            unit = vars_[0].unit if vars_ else ""
+            units = tuple(v.unit for v in vars_)
         else:
             ctrl = self.sys.controllers[ep.instance]
             inputs = [p.name for p in ctrl.inputs]
             port = next((p for p in ctrl.inputs if p.name == ep.port), None)
             ok = port is not None
-            size, unit = (port.size, port.unit) if port else (0, "")
+            size, units = (port.size, port.units()) if port else (0, ())
         if not ok:
             if ep.port in self.port_names(ep.instance, outputs=True):
                 self.err(where, f"{ep} is an output; a connection goes into an input",
@@ -251,8 +251,8 @@ class _Builder:
             if ep.element > size:
                 self.err(where, f"{ep}: element {ep.element} of a port of size {size}", f"use 1..{size}")
                 return None
-            return 1, unit
-        return size, unit
+            return 1, (units[ep.element - 1],)
+        return size, units
 
 
 def _start_values(b: "_Builder", info: FMUInfo, p, where_of, pi: int) -> dict[str, Any]:
@@ -338,7 +338,6 @@ def build_wiring(scenario: Scenario, system: System, *, node_of: dict[str, str] 
         outs = [v for v in info.variables if v.causality == "output" and v.type in _REAL]
         start = b.new_slots([f"{p.name}.{v.name}" for v in outs], [v.unit for v in outs], [0.0] * len(outs))
         b.out_slots[p.name] = {}
-        b.out_units[p.name] = {}
         for port in info.port_names(["output"]):
             vars_ = b.plant_port(p.name, port, outputs=True)
             if vars_:
@@ -347,17 +346,14 @@ def build_wiring(scenario: Scenario, system: System, *, node_of: dict[str, str] 
                     b.err(p.where, f"{p.fmu}: the elements of output {port!r} are not listed in order",
                           f"list {port}[1]..{port}[{len(vars_)}] one after another in modelDescription.xml")
                 b.out_slots[p.name][port] = (start + first, len(vars_))
-                b.out_units[p.name][port] = vars_[0].unit
         start_values[p.name] = _start_values(b, info, p, sc.where, pi)
     for c in sc.controllers:
         ctrl = system.controllers[c.name]
         b.out_slots[c.name] = {}
-        b.out_units[c.name] = {}
         for port in ctrl.outputs:
             start = b.new_slots([f"{c.name}.{port.name}" + (f"[{i + 1}]" if port.size > 1 else "")
-                                 for i in range(port.size)], [port.unit] * port.size, [0.0] * port.size)
+                                 for i in range(port.size)], list(port.units()), [0.0] * port.size)
             b.out_slots[c.name][port.name] = (start, port.size)
-            b.out_units[c.name][port.name] = port.unit
 
     # connections
     wired: dict[tuple[str, str, int], str] = {}
@@ -370,14 +366,17 @@ def build_wiring(scenario: Scenario, system: System, *, node_of: dict[str, str] 
         dst = b.sink(conn.dst, sc.where("connections", ci, "to"))
         if src is None or dst is None:
             continue
-        idx, src_unit = src
-        size, dst_unit = dst
+        idx, src_units = src
+        size, dst_units = dst
         if len(idx) != size:
             b.err(conn.where, f"size mismatch: {conn.src} has {len(idx)} element(s), {conn.dst} takes {size}",
                   "connect ports of the same size, or pick one element with port[i]")
             continue
-        if src_unit and dst_unit and src_unit != dst_unit:
-            b.err(conn.where, f"unit mismatch: {conn.src} is in {src_unit}, {conn.dst} expects {dst_unit}",
+        clash = next(((i, a, z) for i, (a, z) in enumerate(zip(src_units, dst_units)) if a and z and a != z), None)
+        if clash is not None:
+            i, src_unit, dst_unit = clash
+            at = f" (element {i + 1})" if len(src_units) > 1 else ""
+            b.err(conn.where, f"unit mismatch{at}: {conn.src} is in {src_unit}, {conn.dst} expects {dst_unit}",
                   "connect ports of the same unit (SI everywhere)")
             continue
         elements = [conn.dst.element] if conn.dst.element else list(range(1, size + 1))
@@ -400,11 +399,12 @@ def build_wiring(scenario: Scenario, system: System, *, node_of: dict[str, str] 
         if link_spec is not None:
             li = len(links)
             out_start = b.new_slots([f"link:{conn.src}->{conn.dst}" + (f"[{i + 1}]" if len(idx) > 1 else "")
-                                     for i in range(len(idx))], [src_unit] * len(idx), [0.0] * len(idx))
+                                     for i in range(len(idx))], list(src_units), [0.0] * len(idx))
             own = getattr(link_spec, "seed", None)
             links.append(LinkWiring(_link_topic(conn.src, conn.dst), link_spec,
                                     link_seed(sc.run.seed, index=ci, own_seed=own), idx, out_start, len(idx),
-                                    conn.src.instance, src_unit, conn.dst.instance, conn.link is not None))
+                                    conn.src.instance, src_units[0] if len(set(src_units)) == 1 else "",
+                                    conn.dst.instance, conn.link is not None))
             link_consumer.append(conn.dst.instance)
             idx = np.arange(out_start, out_start + len(idx))
             if link_spec.min_delay_steps(sc.run.h_ns) == 0:
@@ -462,7 +462,8 @@ def build_wiring(scenario: Scenario, system: System, *, node_of: dict[str, str] 
         inputs = []
         for port in ctrl.inputs:
             if (name, port.name) not in sources_of:
-                b.err(c.where, f"input {name}.{port.name} ({port.unit or 'no unit'}) is not connected",
+                unit = ", ".join(dict.fromkeys(port.units())) or "no unit"
+                b.err(c.where, f"input {name}.{port.name} ({unit}) is not connected",
                       f"add a connection: {{from: <instance>.<output>, to: {name}.{port.name}}}")
                 continue
             idx = gathered(name, port.name, port.size, [0.0] * port.size, f"{name}.{port.name}")
@@ -537,8 +538,8 @@ def build_wiring(scenario: Scenario, system: System, *, node_of: dict[str, str] 
         for port, start, size in cw.outputs:
             if wanted is not None and port not in wanted.get(cw.name, ()):
                 continue
-            unit = next(p.unit for p in ctrl.outputs if p.name == port)
-            entries += [(port + (f"[{i + 1}]" if size > 1 else ""), unit, start + i) for i in range(size)]
+            units = next(p.units() for p in ctrl.outputs if p.name == port)
+            entries += [(port + (f"[{i + 1}]" if size > 1 else ""), units[i], start + i) for i in range(size)]
         if entries:
             channels.append(_channel(f"/controllers/{cw.name}", cw.name, entries))
     for lw in links:

@@ -11,10 +11,7 @@
 # gives none): joints 1-2 a 5 cm^2 cylinder on a 0.1 m lever (disp 5e-5 m^3/rad, B 20 N m
 # s/rad), joint 3 a 5 cm^2 cylinder along the arm (disp 5e-4 m^2, B 2000 N s/m), joints 4-6
 # vanes (2e-6 m^3/rad, 0.5 N m s/rad); beta 1 GPa, u_max 10 mA.
-# Joint 3 uses the hydraulic_vane FMU with the cylinder's numbers: the equations are the same
-# (one model.c) and only the unit labels differ; a hydraulic_cylinder (m, N) cannot be wired
-# to robot.q[3] because the wiring check reads the unit of a vector port's first element
-# (rad) for every element (reported; see docs/reproduction_seed002_004.md).
+# Joint 3 (prismatic) is driven by the hydraulic_cylinder FMU (m, N), the others by vanes.
 # Joints 1-2: the paper's linear cylinders act through a linkage whose geometry it does not
 # give; the lever is folded into a constant displacement in m^3/rad (the controller's model).
 # Initial state: the tool at A at rest (q0 from the controller's Newton solution), the load
@@ -45,7 +42,7 @@ plants:
     fmu: hydraulic_vane
     parameters: {mode: 1, disp: 5.0e-5, B: 20.0, V_t: 2.5e-4, K_q: 0.0333, K_ce: 2.0e-12, u_max: 0.01, beta: 1.0e+9, p0: 5563605.779}
   - name: act3
-    fmu: hydraulic_vane
+    fmu: hydraulic_cylinder
     parameters: {mode: 1, disp: 5.0e-4, B: 2000.0, V_t: 2.5e-4, K_q: 0.0333, K_ce: 2.0e-12, u_max: 0.01, beta: 1.0e+9, p0: 144943.461}
   - name: act4
     fmu: hydraulic_vane

@@ -146,7 +146,7 @@ connections:
 
 
 def test_a_peer_that_never_appears_fails_clearly(tmp_path):
-    sc = load_scenario(TELEOP, overrides=["run.mode=lockstep", "run.timeout=1.0"])
+    sc = load_scenario(TELEOP, overrides=["run.mode=lockstep", "run.startup_timeout=1.0"])
     t0 = time.time()
     with pytest.raises(PeerError) as info:
         run_distributed(sc, out=str(tmp_path / "n.mcap"), remote=["slave"])

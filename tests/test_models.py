@@ -23,7 +23,7 @@ def joint_kinds(model):
     [
         ("puma560", "RRRRRR", 23.45),        # AKB link masses 0 + 17.4 + 4.8 + 0.82 + 0.34 + 0.09
         ("d2m2", "PRRRR", 7.1),              # seed 001: one prismatic, four revolute; our masses
-        ("planar3", "RRR", 9.0),             # our choice 5 + 3 + 1 kg
+        ("planar3", "RRR", 3.0),             # our choice 1.5 + 1.0 + 0.5 kg (see cosim.models.planar3)
         ("hydraulic6", "RRPRRR", 53.06),     # our reading of seed 004 Table 1
     ],
 )
