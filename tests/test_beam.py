@@ -26,7 +26,7 @@ def start(fmu: FMUInstance, name: str) -> float:
     return float(fmu.info.variable(name).start)
 
 
-E, RHO, L, WIDTH, THICK = 70e9, 2700.0, 0.5, 0.05, 0.005  # the FMU's defaults (docs/fmus_environments.md)
+E, RHO, L, WIDTH, THICK = 70e9, 2700.0, 0.5, 0.05, 0.005  # the FMU's defaults (docs/fmus.md)
 EI = E * WIDTH * THICK**3 / 12.0
 
 
@@ -125,11 +125,11 @@ def test_no_contact_off_the_beam_and_never_pulls() -> None:
 
 
 def test_every_variable_is_documented() -> None:
-    """docs/fmus_environments.md's table for beam lists every variable of the FMU."""
+    """docs/fmus.md's table for beam lists every variable of the FMU."""
     import re
     from pathlib import Path
 
-    text = (Path(__file__).resolve().parents[1] / "docs" / "fmus_environments.md").read_text()
+    text = (Path(__file__).resolve().parents[1] / "docs" / "fmus.md").read_text()
     section = text.split("### beam\n", 1)[1].split("\n### ", 1)[0]
     for v in read_model_description(str(build_fmu("beam").fmu_path)).modelVariables:
         base = re.sub(r"\[\d+\]$", "", re.sub(r"^wp[1-4]\[", "wp<w>[", re.sub(r"^s[1-4]_", "s<n>_", v.name)))

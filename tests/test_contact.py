@@ -171,11 +171,11 @@ def test_bounce_loses_the_energy_damping_predicts() -> None:
 
 
 def test_every_variable_is_documented() -> None:
-    """docs/fmus_environments.md's table for contact lists every variable of the FMU."""
+    """docs/fmus.md's table for contact lists every variable of the FMU."""
     import re
     from pathlib import Path
 
-    text = (Path(__file__).resolve().parents[1] / "docs" / "fmus_environments.md").read_text()
+    text = (Path(__file__).resolve().parents[1] / "docs" / "fmus.md").read_text()
     section = text.split("### contact\n", 1)[1].split("\n### ", 1)[0]
     for v in read_model_description(str(build_fmu("contact").fmu_path)).modelVariables:
         base = re.sub(r"\[\d+\]$", "", re.sub(r"^wp[1-4]\[", "wp<w>[", re.sub(r"^s[1-4]_", "s<n>_", v.name)))

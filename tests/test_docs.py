@@ -25,7 +25,7 @@ def test_every_registered_controller_and_parameter_is_in_controllers_md(name):
 def test_every_project_fmu_is_documented():
     from cosim.build import project_fmus
 
-    text = (ROOT / "docs" / "fmus.md").read_text() + (ROOT / "docs" / "fmus_environments.md").read_text()
+    text = (ROOT / "docs" / "fmus.md").read_text()
     for name in project_fmus():
         assert f"`{name}`" in text, name
 

@@ -128,10 +128,10 @@ def test_coupled_mode_drives_a_joint_like_the_standalone_model() -> None:
 
 @pytest.mark.parametrize("name", KINDS)
 def test_every_variable_is_documented(name: str) -> None:
-    """docs/fmus_environments.md's table for the actuator lists every variable, unit included."""
+    """docs/fmus.md's table for the actuator lists every variable, unit included."""
     from pathlib import Path
 
-    text = (Path(__file__).resolve().parents[1] / "docs" / "fmus_environments.md").read_text()
+    text = (Path(__file__).resolve().parents[1] / "docs" / "fmus.md").read_text()
     section = text.split(f"### {name}\n", 1)[1].split("\n### ", 1)[0]
     for v in read_model_description(str(build_fmu(name).fmu_path)).modelVariables:
         unit = v.unit if v.type == "Real" else "—"
