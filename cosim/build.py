@@ -1,7 +1,7 @@
 """Build the project's source FMUs (fmus/<name>/) into cached .fmu files.
 
-Index: `project_fmus`, `fmu_source_dir`, `build_fmu`, `BuiltFMU`, `cache_dir`,
-`RESOURCE_GENERATORS`.
+Index: `project_fmus`, `fmu_source_dir`, `build_fmu`, `extract_fmu`, `BuiltFMU`,
+`cache_dir`, `locked_cache_entry`, `RESOURCE_GENERATORS`.
 
 A project FMU is a folder ``fmus/<name>/`` holding ``modelDescription.xml``,
 ``sources/*.c`` with ``sources/buildDescription.xml`` and optionally
@@ -21,6 +21,7 @@ serialise on a file lock, and the result is moved into place atomically.
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import hashlib
 import importlib
@@ -32,7 +33,7 @@ import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Mapping
+from typing import Callable, Iterator, Mapping
 
 from .errors import FMUError
 
@@ -61,6 +62,20 @@ def cache_dir() -> Path:
         return Path(base)
     xdg = os.environ.get("XDG_CACHE_HOME")
     return (Path(xdg) if xdg else Path.home() / ".cache") / "cosim"
+
+
+@contextlib.contextmanager
+def locked_cache_entry(kind: str, stem: str) -> Iterator[Path]:
+    """The cache folder `kind`, with entry `stem` locked: two processes never make one entry twice.
+
+    The caller checks whether the entry exists, makes it in a temporary name in the
+    folder if not, and moves it into place (``os.replace``) before the lock is released.
+    """
+    root = cache_dir() / kind
+    root.mkdir(parents=True, exist_ok=True)
+    with open(root / f"{stem}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        yield root
 
 
 def project_fmus() -> list[str]:
@@ -264,12 +279,9 @@ def build_fmu(
     options = dict(options or {})
     resources = _resources_for(name, options)
     key = _cache_key(name, resources, options)
-    root = cache_dir() / "fmus"
-    root.mkdir(parents=True, exist_ok=True)
-    fmu_path = root / f"{name}-{key}.fmu"
-    unzipdir = root / f"{name}-{key}"
-    with open(root / f"{name}-{key}.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
+    with locked_cache_entry("fmus", f"{name}-{key}") as root:
+        fmu_path = root / f"{name}-{key}.fmu"
+        unzipdir = root / f"{name}-{key}"
         if not (fmu_path.is_file() and unzipdir.is_dir()):
             with tempfile.TemporaryDirectory(dir=root, prefix=f".{name}-") as tmp:
                 staging = Path(tmp) / name
@@ -292,11 +304,8 @@ def extract_fmu(path: str | os.PathLike) -> Path:
     path = Path(path)
     data = path.read_bytes()
     key = hashlib.sha256(data).hexdigest()[:16]
-    root = cache_dir() / "extracted"
-    root.mkdir(parents=True, exist_ok=True)
-    target = root / f"{path.stem}-{key}"
-    with open(root / f"{path.stem}-{key}.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
+    with locked_cache_entry("extracted", f"{path.stem}-{key}") as root:
+        target = root / f"{path.stem}-{key}"
         if not target.is_dir():
             tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".{path.stem}-"))
             try:

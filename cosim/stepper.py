@@ -13,7 +13,6 @@ plus one for the NaN/inf check of the signal vector.
 from __future__ import annotations
 
 import ctypes
-import fcntl
 import hashlib
 import os
 import shutil
@@ -52,7 +51,7 @@ def load_stepper():
     global _lib
     if _lib is not None:
         return _lib
-    from .build import cache_dir
+    from .build import locked_cache_entry
 
     source = _SOURCE.read_bytes()
     cc = os.environ.get("CC") or sysconfig.get_config_var("CC") or "cc"
@@ -60,11 +59,8 @@ def load_stepper():
     if shutil.which(cc) is None:
         cc = "cc"
     key = hashlib.sha256(source + cc.encode()).hexdigest()[:16]
-    root = cache_dir() / "stepper"
-    root.mkdir(parents=True, exist_ok=True)
-    lib_path = root / f"stepper-{key}.so"
-    with open(root / f"stepper-{key}.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
+    with locked_cache_entry("stepper", f"stepper-{key}") as root:
+        lib_path = root / f"stepper-{key}.so"
         if not lib_path.is_file():
             fd, tmp = tempfile.mkstemp(dir=root, suffix=".so")
             os.close(fd)

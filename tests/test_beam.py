@@ -11,19 +11,7 @@ from fmpy.validation import validate_fmu
 
 from cosim.build import build_fmu
 from cosim.fmu import FMUInstance, locate
-
-
-def open_fmu(name: str, instance: str, params: dict[str, float | int] | None = None) -> FMUInstance:
-    """Build project FMU `name`, instantiate it with start values `params` and initialise it."""
-    fmu = FMUInstance(locate(name), instance)
-    fmu.setup(params or {})
-    fmu.bind([], [])
-    return fmu
-
-
-def start(fmu: FMUInstance, name: str) -> float:
-    """The start (default) value of variable `name` from the model description."""
-    return float(fmu.info.variable(name).start)
+from fmu_helpers import open_fmu, start
 
 
 E, RHO, L, WIDTH, THICK = 70e9, 2700.0, 0.5, 0.05, 0.005  # the FMU's defaults (docs/fmus.md)

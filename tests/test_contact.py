@@ -16,22 +16,10 @@ from fmpy.validation import validate_fmu
 
 from cosim.build import build_fmu
 from cosim.fmu import FMUInstance, locate
+from fmu_helpers import open_fmu, start
 
 # Seed 000, Table 1: object stiffnesses in N/m, by the FMU's preset number.
 TABLE1 = {1: ("sponge", 300.0), 2: ("book", 3000.0), 3: ("desk", 6000.0)}
-
-
-def open_fmu(name: str, instance: str, params: dict[str, float | int] | None = None) -> FMUInstance:
-    """Build project FMU `name`, instantiate it with start values `params` and initialise it."""
-    fmu = FMUInstance(locate(name), instance)
-    fmu.setup(params or {})
-    fmu.bind([], [])
-    return fmu
-
-
-def start(fmu: FMUInstance, name: str) -> float:
-    """The start (default) value of variable `name` from the model description."""
-    return float(fmu.info.variable(name).start)
 
 
 def run_mass_on_wall(*, M: float, F: float, x0: float, v0: float, h: float, steps: int,

@@ -10,21 +10,9 @@ from fmpy.validation import validate_fmu
 
 from cosim.build import build_fmu
 from cosim.fmu import FMUInstance, locate
+from fmu_helpers import open_fmu, start
 
 KINDS = ("hydraulic_cylinder", "hydraulic_vane")
-
-
-def open_fmu(name: str, instance: str, params: dict[str, float | int] | None = None) -> FMUInstance:
-    """Build project FMU `name`, instantiate it with start values `params` and initialise it."""
-    fmu = FMUInstance(locate(name), instance)
-    fmu.setup(params or {})
-    fmu.bind([], [])
-    return fmu
-
-
-def start(fmu: FMUInstance, name: str) -> float:
-    """The start (default) value of variable `name` from the model description."""
-    return float(fmu.info.variable(name).start)
 
 
 def eq1_matrices(act: FMUInstance) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
