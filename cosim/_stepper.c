@@ -117,18 +117,34 @@ typedef struct {
     double *Y;
     size_t nY;
     int gauss_seidel;
-    int check_first;     /* scan Y for NaN/inf before stepping (when nothing is recorded in between) */
+    int check_first;     /* check Y before stepping (when nothing is recorded in between) */
     int phase;
     int status;
+    const long *lim_idx; /* run.limits: Y index, low and high bound of each */
+    const double *lim_lo;
+    const double *lim_hi;
+    size_t n_lim;
 } Step;
 
-/* One step of every plant, optionally after the NaN/inf scan of Y. Returns -1
- * if all went well, n (the number of plants) if all stepped but some warned,
- * 0..n-1 the failing plant (phase and status set in s), or -2 - i if Y[i] is
- * NaN or inf (nothing was stepped). */
+/* The divergence check: -1 if Y is finite and within its limits, else the
+ * index in Y of the first NaN/inf, or of the first signal beyond its limit. */
+long cosim_check(const Step *s) {
+    long bad = cosim_first_nonfinite(s->Y, s->nY);
+    if (bad >= 0) return bad;
+    for (size_t i = 0; i < s->n_lim; i++) {
+        double v = s->Y[s->lim_idx[i]];
+        if (v < s->lim_lo[i] || v > s->lim_hi[i]) return s->lim_idx[i];
+    }
+    return -1;
+}
+
+/* One step of every plant, optionally after the divergence check of Y.
+ * Returns -1 if all went well, n (the number of plants) if all stepped but
+ * some warned, 0..n-1 the failing plant (phase and status set in s), or
+ * -2 - i if Y[i] failed the check (nothing was stepped). */
 long cosim_step(Step *s, double t, double h) {
     if (s->check_first) {
-        long bad = cosim_first_nonfinite(s->Y, s->nY);
+        long bad = cosim_check(s);
         if (bad >= 0) return -2 - bad;
     }
     long r = cosim_step_plants(s->plants, s->order, s->n, s->Y, s->gauss_seidel, &s->phase, &s->status, t, h);

@@ -40,6 +40,7 @@ import gc
 import json
 import logging
 import os
+import queue
 import signal
 import subprocess
 import sys
@@ -99,6 +100,34 @@ def new_run_id(scenario: Scenario) -> str:
 # links between processes
 
 
+class _Sender:
+    """Publishes from a thread of its own, in order: the step loop only encodes and enqueues.
+
+    A Zenoh put releases the GIL but takes 20-100 µs on loopback; done here, it
+    overlaps with the next steps instead of adding to each.
+    """
+
+    def __init__(self) -> None:
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._run, name="cosim-sender", daemon=True)
+        self._thread.start()
+
+    def send(self, publisher, data: bytes) -> None:
+        self._queue.put((publisher, data))
+
+    def _run(self) -> None:
+        while (item := self._queue.get()) is not None:
+            try:
+                item[0].put(item[1])
+            except Exception:  # the session closed under us: the run is over
+                log.debug("sender: put failed", exc_info=True)
+
+    def close(self, *, timeout_s: float = 10.0) -> None:
+        """Send what is queued, then stop."""
+        self._queue.put(None)
+        self._thread.join(timeout_s)
+
+
 class _Outgoing:
     """Sender side of a link whose receiver runs elsewhere: push publishes."""
 
@@ -106,14 +135,15 @@ class _Outgoing:
         from . import transport as T
 
         self._pub = T.declare_sample_publisher(net.session, key)
+        self._send = net.sender().send
         self._encode = T.encode_sample
         self._run = net.run_id
         self._h_ns = h_ns
         self.seq = 0
 
     def push(self, k: int, value) -> None:
-        self._pub.put(self._encode(self._run, k=k, t_ns=k * self._h_ns, seq=self.seq,
-                                   value=np.atleast_1d(value), wall_ns=time.time_ns()))
+        self._send(self._pub, self._encode(self._run, k=k, t_ns=k * self._h_ns, seq=self.seq,
+                                           value=np.atleast_1d(value), wall_ns=time.time_ns()))
         self.seq += 1
 
 
@@ -204,6 +234,7 @@ class Network:
         self.fault: str | None = None
         self.fault_exc: type[CosimError] = PeerError
         self.t_ns_of_k = scenario.run.h_ns
+        self._sender: _Sender | None = None
         h_ns = scenario.run.h_ns
         periods = {c.name: c.period for c in scenario.controllers}
         self.links: list = []
@@ -224,6 +255,18 @@ class Network:
                 self.links.append(_Outgoing(self, key, h_ns))
             else:
                 self.links.append(None)
+
+    def sender(self) -> _Sender:
+        """The thread that publishes this process's samples (started on first use)."""
+        if self._sender is None:
+            self._sender = _Sender()
+        return self._sender
+
+    def flush(self) -> None:
+        """Send every queued sample (at the end of the part's run)."""
+        if self._sender is not None:
+            self._sender.close()
+            self._sender = None
 
     def set_fault(self, why: str, exc: type[CosimError] = PeerError) -> None:
         with self.cond:
@@ -347,6 +390,7 @@ def _run_part(scenario: Scenario, system: System, wiring: Wiring, part: Part, ne
             if writer is not None:
                 writer.set_status("diverged" if isinstance(exc, Diverged) else "incomplete",
                                   message=exc.message())
+        net.flush()
         rt = pacer.summary(state.k) if pacer is not None else {}
         if writer is not None and pacer is not None:
             _write_realtime_channels(writer, part.node, pacer, net, state.k, scenario.run.h_ns)

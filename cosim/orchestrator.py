@@ -236,11 +236,11 @@ def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, *, writer: TraceWri
     local_index = {pw.name: i for i, pw in enumerate(local_pw)}
     order = [local_index[wiring.plants[i].name] for i in wiring.plant_order if wiring.plants[i].name in part.plants]
     stepper = PlantStepper(plants, [pw.in_idx for pw in local_pw], Y, order=order,
-                           gauss_seidel=sc.run.algorithm == "gauss-seidel")
-    has_limits = bool(wiring.limit_idx.size)
-    # with nothing recorded between the check and the step, the C step call does the NaN scan
-    check_in_step = writer is None and not has_limits
-    step_plants, step_ref, nonfinite, nonfinite_args = stepper.fast_path(check_first=check_in_step)
+                           gauss_seidel=sc.run.algorithm == "gauss-seidel",
+                           limits=(wiring.limit_idx, wiring.limit_lo, wiring.limit_hi))
+    # with nothing recorded between the check and the step, the C step call does the check
+    check_in_step = writer is None
+    step_plants, check, step_ref = stepper.fast_path(check_first=check_in_step)
     bad = None
     # controller tables, resolved once
     ctrl_rows = []
@@ -312,8 +312,7 @@ def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, *, writer: TraceWri
             for link, out_view in plant_in_links:
                 link.release(k, out_view)
             # 4. divergence check and record
-            if not check_in_step and (nonfinite(*nonfinite_args) >= 0 or has_limits) or \
-                    k == n_steps and nonfinite(*nonfinite_args) >= 0:
+            if (not check_in_step or k == n_steps) and check(step_ref) >= 0:
                 bad = _first_bad(Y, wiring)
             if bad is not None:
                 name, value = bad

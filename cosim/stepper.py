@@ -7,7 +7,8 @@ built with into the cache (keyed by the source's hash, under a file lock) and
 loads it. `PlantStepper` describes the bound FMU instances to it once, in a
 ctypes array of structs pointing at the FMUs' own C functions, value
 references and buffers; each step then costs one foreign call for all plants,
-plus one for the NaN/inf check of the signal vector.
+plus one for the divergence check (NaN, inf, `run.limits`) of the signal vector
+when a record comes between the check and the step.
 """
 
 from __future__ import annotations
@@ -43,7 +44,8 @@ class _Plant(ctypes.Structure):
 class _Step(ctypes.Structure):
     _fields_ = [("plants", POINTER(_Plant)), ("order", POINTER(c_long)), ("n", c_size_t),
                 ("Y", POINTER(c_double)), ("nY", c_size_t), ("gauss_seidel", c_int), ("check_first", c_int),
-                ("phase", c_int), ("status", c_int)]
+                ("phase", c_int), ("status", c_int), ("lim_idx", POINTER(c_long)), ("lim_lo", POINTER(c_double)),
+                ("lim_hi", POINTER(c_double)), ("n_lim", c_size_t)]
 
 
 def load_stepper():
@@ -75,10 +77,10 @@ def load_stepper():
     lib.cosim_step_plants.argtypes = [POINTER(_Plant), POINTER(c_long), c_size_t, POINTER(c_double), c_int,
                                       POINTER(c_int), POINTER(c_int), c_double, c_double]
     lib.cosim_step_plants.restype = c_int
-    lib.cosim_first_nonfinite.argtypes = [POINTER(c_double), c_size_t]
-    lib.cosim_first_nonfinite.restype = c_long
     lib.cosim_step.argtypes = [POINTER(_Step), c_double, c_double]
     lib.cosim_step.restype = c_long
+    lib.cosim_check.argtypes = [POINTER(_Step)]
+    lib.cosim_check.restype = c_long
     _lib = lib
     return lib
 
@@ -101,10 +103,10 @@ class PlantStepper:
     """
 
     def __init__(self, instances: Sequence, in_idx: Sequence[np.ndarray], Y: np.ndarray, *,
-                 order: Sequence[int], gauss_seidel: bool) -> None:
+                 order: Sequence[int], gauss_seidel: bool, limits: tuple[np.ndarray, np.ndarray, np.ndarray]
+                 | None = None) -> None:
         lib = load_stepper()
         self._step = lib.cosim_step_plants
-        self._first_nonfinite = lib.cosim_first_nonfinite
         self.instances = list(instances)
         n = len(self.instances)
         self._plants = (_Plant * max(1, n))()
@@ -131,20 +133,29 @@ class PlantStepper:
         self._gs = int(gauss_seidel)
         self._step_struct = _Step(ctypes.cast(self._plants, POINTER(_Plant)), self._order, n, self._Y_ptr, Y.size,
                                   self._gs, 0, 0, 0)
+        if limits is not None and limits[0].size:
+            lim_idx = np.ascontiguousarray(limits[0], dtype=self._keep[0].dtype if self._keep else np.int64)
+            lo, hi = (np.ascontiguousarray(a, dtype=np.float64) for a in limits[1:])
+            self._keep += [lim_idx, lo, hi]
+            self._step_struct.lim_idx = lim_idx.ctypes.data_as(POINTER(c_long))
+            self._step_struct.lim_lo = lo.ctypes.data_as(POINTER(c_double))
+            self._step_struct.lim_hi = hi.ctypes.data_as(POINTER(c_double))
+            self._step_struct.n_lim = lim_idx.size
         self._step_ref = ctypes.pointer(self._step_struct)
         self._cosim_step = lib.cosim_step
+        self._cosim_check = lib.cosim_check
 
     def fast_path(self, *, check_first: bool) -> tuple:
-        """(step function, its first argument, NaN check, its two arguments) for the hot loop.
+        """(step function, divergence check, their argument) for the hot loop.
 
-        Call ``fn(arg, t, h)``: -1 is success, -2 - i a NaN/inf in Y[i] (with
-        `check_first`), anything else goes to `failed`.
-        With `check_first`, the call scans Y for NaN/inf before stepping (use
-        it when nothing is recorded between the check and the step) and
-        returns -2 - i for a bad Y[i].
+        ``step(arg, t, h)``: -1 is success, -2 - i a bad Y[i] (with
+        `check_first`), anything else goes to `failed`. With `check_first`
+        the step call checks Y (NaN, inf, limits) before stepping; use it when
+        nothing is recorded between the check and the step. ``check(arg)``:
+        -1 if Y is fine, else the index of the first bad signal.
         """
         self._step_struct.check_first = int(check_first)
-        return self._cosim_step, self._step_ref, self._first_nonfinite, (self._Y_ptr, c_size_t(self._nY))
+        return self._cosim_step, self._cosim_check, self._step_ref
 
     def step(self, t: float, h: float) -> None:
         """Step every plant from `t` over `h` s; FMUError (from the failing instance) on failure."""
@@ -165,7 +176,3 @@ class PlantStepper:
             for inst in self.instances:
                 inst.t = t
             self.instances[0]._check(1, "a step")
-
-    def first_nonfinite(self) -> int:
-        """Index of the first NaN or inf in Y, or -1."""
-        return self._first_nonfinite(self._Y_ptr, c_size_t(self._nY))
