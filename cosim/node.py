@@ -535,6 +535,7 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
                 net.set_fault(f"node {node!r} vanished (its liveliness token is gone: the process died or "
                               "stopped answering)")
 
+        # kept referenced until the run ends: Zenoh undeclares a collected subscriber or token
         subs = [T.subscribe_control(session, run_id, on_control=on_control)]
         watcher = T.AliveWatcher(session, run=run_id, on_lost=on_lost)
         token = T.declare_alive(session, run=run_id, node=ORCHESTRATOR)

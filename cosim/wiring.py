@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from .controller import Controller, Port, resolve_controller
+from .controller import Controller, resolve_controller
 from .errors import CosimError, ScenarioError
 from .fmu import FMUInfo, Variable, locate
 from .links import LinkSpec, link_seed
@@ -329,7 +329,6 @@ def build_wiring(scenario: Scenario, system: System, *, node_of: dict[str, str] 
     processes a zero-delay link, so that it has a release point in the step.
     """
     sc, b = scenario, _Builder(scenario, system)
-    plant_specs = {p.name: p for p in sc.plants}
 
     # plant outputs and parameter checks
     start_values: dict[str, dict[str, Any]] = {}
@@ -397,7 +396,6 @@ def build_wiring(scenario: Scenario, system: System, *, node_of: dict[str, str] 
                   "Gauss-Seidel cannot order plants of different processes", "use run.algorithm: jacobi, "
                   "or give the connection a delay, or put both plants in one station")
         if link_spec is not None:
-            li = len(links)
             out_start = b.new_slots([f"link:{conn.src}->{conn.dst}" + (f"[{i + 1}]" if len(idx) > 1 else "")
                                      for i in range(len(idx))], list(src_units), [0.0] * len(idx))
             own = getattr(link_spec, "seed", None)

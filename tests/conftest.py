@@ -26,6 +26,23 @@ def write_scenario(tmp_path):
     return write
 
 
+def urdf_file(text: str, name: str) -> str:
+    """Write a URDF to a path fixed by its content and return the path.
+
+    The robot FMU's build options hold the URDF's path, so a fresh temporary folder per
+    run would give a new cache key and rebuild the FMU every time.
+    """
+    import hashlib
+    import tempfile
+
+    folder = Path(tempfile.gettempdir()) / f"cosim-test-urdf-{hashlib.sha256(text.encode()).hexdigest()[:12]}"
+    folder.mkdir(exist_ok=True)
+    path = folder / name
+    if not path.is_file() or path.read_text() != text:
+        path.write_text(text)
+    return str(path)
+
+
 @pytest.fixture
 def cosim_env():
     """Environment for `cosim` subprocesses: test controllers importable."""

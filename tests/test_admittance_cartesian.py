@@ -10,14 +10,13 @@ external force included, i.e. eq. (5).
 
 from __future__ import annotations
 
-import hashlib
-import tempfile
-from pathlib import Path
 
 import control
 import numpy as np
 import pinocchio as pin
 import pytest
+
+from conftest import urdf_file
 
 from controllers.admittance import (
     Admittance,
@@ -221,13 +220,7 @@ URDF = """<?xml version="1.0"?>
 
 @pytest.fixture(scope="module")
 def urdf_path():
-    # a path fixed by the content, so that the FMU build cache (keyed on the options) is reused
-    folder = Path(tempfile.gettempdir()) / f"cosim-planar3-light-{hashlib.sha256(URDF.encode()).hexdigest()[:12]}"
-    folder.mkdir(exist_ok=True)
-    path = folder / "planar3_light.urdf"
-    if not path.is_file() or path.read_text() != URDF:
-        path.write_text(URDF)
-    return str(path)
+    return urdf_file(URDF, "planar3_light.urdf")
 
 
 def test_corrected_law_on_the_robot_fmu_with_its_base_sensor(urdf_path):

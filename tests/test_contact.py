@@ -15,8 +15,7 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from cosim.build import build_fmu
-from cosim.fmu import FMUInstance, locate
-from fmu_helpers import open_fmu, start
+from fmu_helpers import open_fmu
 
 # Seed 000, Table 1: object stiffnesses in N/m, by the FMU's preset number.
 TABLE1 = {1: ("sponge", 300.0), 2: ("book", 3000.0), 3: ("desk", 6000.0)}

@@ -9,7 +9,7 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from cosim.build import build_fmu
-from cosim.fmu import FMUInstance, locate
+from cosim.fmu import FMUInstance
 from fmu_helpers import open_fmu, start
 
 KINDS = ("hydraulic_cylinder", "hydraulic_vane")

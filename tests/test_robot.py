@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import hashlib
-import tempfile
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import pytest
+
+from conftest import urdf_file
 from fmpy import read_model_description, simulate_fmu
 from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
@@ -52,14 +51,7 @@ URDF = """<?xml version="1.0"?>
 
 @pytest.fixture(scope="module")
 def urdf_path():
-    # A path fixed by the content: the build options (hence the cache key) hold the
-    # path, so a fresh temporary folder per run would rebuild the FMU every time.
-    folder = Path(tempfile.gettempdir()) / f"cosim-test-urdf-{hashlib.sha256(URDF.encode()).hexdigest()[:12]}"
-    folder.mkdir(exist_ok=True)
-    path = folder / "rpr.urdf"
-    if not path.is_file() or path.read_text() != URDF:
-        path.write_text(URDF)
-    return str(path)
+    return urdf_file(URDF, "rpr.urdf")
 
 
 class Robot:
