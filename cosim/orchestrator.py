@@ -149,18 +149,13 @@ def trace_metadata(scenario: Scenario) -> dict[str, str]:
             "algorithm": scenario.run.algorithm, "mode": scenario.run.mode}
 
 
-def _first_bad(Y: np.ndarray, wiring: Wiring) -> tuple[str, float] | None:
-    bad = np.flatnonzero(~np.isfinite(Y))
-    if bad.size:
-        return wiring.slot_names[bad[0]], float(Y[bad[0]])
-    if wiring.limit_idx.size:
-        vals = Y[wiring.limit_idx]
-        out = np.flatnonzero((vals < wiring.limit_lo) | (vals > wiring.limit_hi))
-        if out.size:
-            i = out[0]
-            return (f"{wiring.slot_names[wiring.limit_idx[i]]} (limit [{wiring.limit_lo[i]:g}, "
-                    f"{wiring.limit_hi[i]:g}])", float(vals[i]))
-    return None
+def _divergence(slot: int, Y: np.ndarray, wiring: Wiring) -> str:
+    """What the divergence check (cosim/_stepper.c) found at Y[slot], for the message."""
+    name, value = wiring.slot_names[slot], float(Y[slot])
+    if np.isfinite(value):
+        i = int(np.flatnonzero(wiring.limit_idx == slot)[0])
+        name += f" (limit [{wiring.limit_lo[i]:g}, {wiring.limit_hi[i]:g}])"
+    return f"{name} = {value:g}"
 
 
 def run(
@@ -240,7 +235,7 @@ def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, *, writer: TraceWri
     # with nothing recorded between the check and the step, the C step call does the check
     check_in_step = writer is None
     step_plants, check, step_ref = stepper.fast_path(check_first=check_in_step)
-    bad = None
+    bad = -1  # the Y slot that failed the divergence check
     # controller tables, resolved once
     ctrl_rows = []
     for cw, ctrl in zip([cw for cw in wiring.controllers if cw.name in part.controllers], state.controllers):
@@ -311,12 +306,7 @@ def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, *, writer: TraceWri
             for link, out_view in plant_in_links:
                 link.release(k, out_view)
             # 4. divergence check and record
-            if (not check_in_step or k == n_steps) and check(step_ref) >= 0:
-                bad = _first_bad(Y, wiring)
-            if bad is not None:
-                name, value = bad
-                status = "diverged"
-                message = f"{name} = {value:g} at t = {t:.9g} s"
+            if (not check_in_step or k == n_steps) and (bad := check(step_ref)) >= 0:
                 break
             if writer is not None and k % every == 0:
                 now = time.time_ns()
@@ -340,14 +330,14 @@ def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, *, writer: TraceWri
             failed = step_plants(step_ref, t, h)
             if failed != -1:
                 if failed <= -2:
-                    bad = _first_bad(Y, wiring)
-                    status = "diverged"
-                    message = f"{bad[0]} = {bad[1]:g} at t = {t:.9g} s"
+                    bad = -2 - failed
                     break
                 stepper.failed(failed, t)
     except KeyboardInterrupt:
         status, message = "interrupted", f"interrupted by the user at t = {k * h:.9g} s"
     wall = time.perf_counter() - t_wall0
+    if bad >= 0:
+        status, message = "diverged", f"{_divergence(bad, Y, wiring)} at t = {k * h:.9g} s"
     if progress is not None:
         progress(k, n_steps)
     state.k = k
