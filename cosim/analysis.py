@@ -1,14 +1,18 @@
 """Stability analysis of AOB force loops under a stiffness mismatch (seed 000).
 
-Index: `MarginRow`, `design_from_params`, `loop_transfer_function`,
-`closed_loop_matrix`, `aob_margins`, `critical_mismatch`,
-`format_margins_table`, `plot_margins`, `aob_params_from_scenario`.
+Index: `MarginRow`, `PLANTS`, `design_from_params`, `loop_transfer_function`,
+`closed_loop_matrix`, `closed_loop_system`, `spectral_radius`, `aob_margins`,
+`critical_mismatch`, `format_margins_table`, `plot_margins`,
+`aob_params_from_scenario`.
 
 The AOB of `controllers.aob` is designed for a stiffness Ks; the real
 environment has Ks + dKs. Breaking the loop at the plant input gives the loop
 transfer function of seed 000 eq. (47)-(57); its gain and phase margins (by
-`control.stability_margins`) and the closed-loop eigenvalues say up to which
-dKs the loop stays stable (Fig. 4 of seed 000).
+`control.stability_margins`) say up to which dKs the loop stays stable (Fig. 4
+of seed 000). `closed_loop_system` builds the same loop a second way, from the
+controller's step equations and a true plant (eq. 13, or the variants of
+`PLANTS`), without the LTF; its spectral radius crossing 1 is the ground truth
+the margins must agree with (docs/controllers_aob.md).
 
 CLI (in cosim/cli.py)::
 
@@ -28,7 +32,7 @@ from typing import Any, Mapping, Sequence
 import control
 import numpy as np
 
-from controllers.aob import AOB, AxisDesign, design_axis
+from controllers.aob import AOB, AxisDesign, deadtime_discretization, design_axis
 from cosim.errors import CosimError
 
 
@@ -153,6 +157,95 @@ def closed_loop_matrix(lti: control.StateSpace) -> np.ndarray:
     return lti.A - lti.B @ lti.C
 
 
+#: True plants `closed_loop_system` can put under the AOB (the design is always eq. 13's):
+#: ``eq13``: Ks e^(-s Td) / (s (s + K2)), the design model with Ks + dKs (seed 000 eq. 13-14,
+#: the plant of the paper's analysis, eq. 47-50); ``eq12``: Ks e^(-s Td) / (s (s + K2 e^(-s Td))),
+#: the damping delayed too (eq. 12; the AOB's output ``a = u - K2 v`` through the deadtime);
+#: ``spring_on_mass``: a mass M on the spring, M x'' = F(t - Td) - (Ks + dKs) x, driven by the
+#: output ``F = M a + f_hat`` (what scenarios/aob_margins.yaml wires: the spring acts at once,
+#: its compensation f_hat after Td).
+PLANTS = ("eq13", "eq12", "spring_on_mass")
+
+
+def closed_loop_system(
+    params: Mapping[str, Any], *, dKs: float, plant: str = "eq13", design: AxisDesign | None = None
+) -> np.ndarray:
+    """State matrix of the closed loop: a true plant with Ks + dKs under the AOB designed for Ks.
+
+    Parameters
+    ----------
+    params : Mapping
+        AOB parameters plus ``h`` (s) (uses Ks, K2, Td, h, mass).
+    dKs : float
+        Stiffness mismatch (N/m); Ks + dKs must be > 0.
+    plant : str
+        One of `PLANTS`.
+    design : AxisDesign, optional
+        The nominal design, if already made (else `design_from_params`).
+
+    Returns
+    -------
+    ndarray, shape (n_p + m + 1, n_p + m + 1)
+        Transition matrix of (s_k, x_hat_k-1): s_k the true plant's state (2 states plus
+        d deadtime states of its input), x_hat_k-1 the AOB estimate of the last step.
+
+    Notes
+    -----
+    Built from the equations `controllers.aob.AOB.step` runs with steady gains
+    (seed 000 eq. 28-31 with r = 0): prediction Phi_n x_hat_k-1 + Gamma_n u_k-1
+    with the AOB's own last command, so Phi_c = Phi_n - Gamma_n [L_r 1];
+    x_hat_k = (I - K C_a) Phi_c x_hat_k-1 + K f_k; u_k = -[L_r 1] x_hat_k. The
+    true plant is discretised exactly (zero-order hold, deadtime Td as input
+    states, `controllers.aob.deadtime_discretization`) and knows nothing of the
+    design. No loop transfer function is involved: this is the cross-check of
+    eq. (53)-(57). The true plant's active state p (a constant no input
+    reaches, an eigenvalue at exactly 1) is left out.
+    """
+    if plant not in PLANTS:
+        raise CosimError(f"unknown plant {plant!r}", fix=f"use one of {', '.join(PLANTS)}")
+    design = design_from_params(params) if design is None else design
+    Ks = _design_Ks(params)
+    Ks_true = Ks + float(dKs)
+    if not Ks_true > 0:
+        raise ValueError(f"Ks + dKs must be > 0 N/m, found {Ks_true}")
+    h, Td = float(params["h"]), float(params["Td"])
+    K2 = float(np.atleast_1d(np.asarray(params["K2"], dtype=float))[0])
+    M = float(np.atleast_1d(np.asarray(params.get("mass", 1.0), dtype=float))[0])
+    if plant == "eq13":
+        # force states (y, y'), input u
+        A, B = np.array([[0.0, 1.0], [0.0, -K2]]), np.array([0.0, Ks_true])
+        c_f, c_v = np.array([1.0, 0.0]), np.zeros(2)
+        g_u, g_v, g_f = 1.0, 0.0, 0.0
+    elif plant == "eq12":
+        # position states (x, x'), input a = u - K2 v, force Ks x
+        A, B = np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([0.0, 1.0])
+        c_f, c_v = np.array([Ks_true, 0.0]), np.array([0.0, 1.0])
+        g_u, g_v, g_f = 1.0, -K2, 0.0
+    else:
+        # position states (x, x') of a mass on the spring, input F = M (u - K2 v) + f_hat
+        A, B = np.array([[0.0, 1.0], [-Ks_true / M, 0.0]]), np.array([0.0, 1.0 / M])
+        c_f, c_v = np.array([Ks_true, 0.0]), np.array([0.0, 1.0])
+        g_u, g_v, g_f = M, -M * K2, 1.0
+    Phi_p, Gamma_p, _ = deadtime_discretization(A, B.reshape(2, 1), h=h, Td=Td)
+    n_p = Phi_p.shape[0]
+    C_f = np.concatenate([c_f, np.zeros(n_p - 2)])
+    C_v = np.concatenate([c_v, np.zeros(n_p - 2)])
+    L = np.append(design.L_r, 1.0)
+    n_a = L.size
+    Phi_c = design.Phi_n - np.outer(design.Gamma_n, L)
+    Mx = (np.eye(n_a) - np.outer(design.K, design.C_a)) @ Phi_c  # x_hat_k from x_hat_k-1
+    W = -g_u * L
+    W[0] += g_f  # plant input w_k = W x_hat_k + g_v v_k
+    top = np.hstack([Phi_p + np.outer(Gamma_p, (W @ design.K) * C_f + g_v * C_v), np.outer(Gamma_p, W @ Mx)])
+    bottom = np.hstack([np.outer(design.K, C_f), Mx])
+    return np.vstack([top, bottom])
+
+
+def spectral_radius(A: np.ndarray) -> float:
+    """Largest eigenvalue modulus of a square matrix (the loop is stable if < 1)."""
+    return float(np.max(np.abs(np.linalg.eigvals(A))))
+
+
 def _margins(lti: control.StateSpace) -> tuple[float, float, bool]:
     """Gain margin (ratio), phase margin (deg), closed-loop stability by eigenvalues."""
     with warnings.catch_warnings():
@@ -200,13 +293,17 @@ def aob_margins(params: Mapping[str, Any], dks: np.ndarray) -> list[MarginRow]:
     return rows
 
 
-def critical_mismatch(params: Mapping[str, Any], *, dks_max: float = 1e5, tol: float = 0.1) -> dict[str, float]:
-    """The smallest dKs > 0 at which the loop goes unstable, two ways.
+def critical_mismatch(
+    params: Mapping[str, Any], *, plant: str = "eq13", dks_max: float = 1e5, tol: float = 0.1
+) -> dict[str, float]:
+    """The smallest dKs > 0 at which the loop goes unstable, two independent ways.
 
     Parameters
     ----------
     params : Mapping
         AOB parameters plus ``h``.
+    plant : str
+        True plant under the AOB, one of `PLANTS` (the margins always use eq. 13's).
     dks_max : float
         Upper end of the search (N/m).
     tol : float
@@ -215,21 +312,29 @@ def critical_mismatch(params: Mapping[str, Any], *, dks_max: float = 1e5, tol: f
     Returns
     -------
     dict
-        ``gm0``: gain margin at dKs = 0; ``from_margin``: Ks (gm0 - 1), where
-        the gain margin reaches 1 (the plant's gain scales with Ks + dKs and
-        nothing else in the loop does); ``from_eigenvalues``: bisection on the
-        largest closed-loop eigenvalue modulus (nan if stable up to dks_max).
+        ``gm0``: gain margin (ratio) of the LTF of eq. (57) at dKs = 0;
+        ``from_margin``: Ks (gm0 - 1), where the gain margin reaches 1 (in
+        eq. 61-63 only Gamma_1 depends on Ks + dKs, so the loop gain scales by
+        (Ks + dKs)/Ks and nothing else changes); ``from_eigenvalues``:
+        bisection on the spectral radius of `closed_loop_system` (nan if the
+        loop is stable up to dks_max or already unstable at dKs = 0).
+        ``from_margin`` describes the ``eq13`` plant only.
+
+    Notes
+    -----
+    Implements the stability analysis of seed 000 Section 8.2 (eq. 61-63,
+    Fig. 4). The two ways share only the design (L_r, K); the closed loop is
+    not derived from the LTF. The search assumes one crossing on [0, dks_max].
     """
     design = design_from_params(params)
     Ks = _design_Ks(params)
 
     def stable(dk: float) -> bool:
-        lti = loop_transfer_function(design, dKs=dk, Ks=Ks)
-        return bool(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(lti)))) < 1.0)
+        return spectral_radius(closed_loop_system(params, dKs=dk, plant=plant, design=design)) < 1.0
 
     gm0, _, _ = _margins(loop_transfer_function(design, dKs=0.0, Ks=Ks))
     lo, hi = 0.0, float(dks_max)
-    if stable(hi):
+    if stable(hi) or not stable(lo):
         crit = math.nan
     else:
         while hi - lo > tol:

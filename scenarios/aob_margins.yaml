@@ -2,8 +2,10 @@
 # whose robustness to a stiffness mismatch Fig. 4 shows. Read as in
 # docs/controllers_aob.md: h = 2 ms, Td = 3h, nominal (free-space) Ks = 100 N/m,
 # tau = 0.075 s (5 tau = 0.375 s), K2 = 80 1/s (eq. 11, K2 = 2/tau_p with
-# tau_c = 3 tau_p), Q = diag(1e-9, 1e-12, 1e-12, 1e-12, 1e-12, 1e-5), R = 85 (eq. 59).
+# tau_c = 3 tau_p), Q = diag(1e-9, 1e-12, 1e-12, 1e-12, 1e-12, 1e-3), R = 85 (eq. 59;
+# the last entry, OCR `1075`, read as 10^-3: eq. 60's printed gain ratios pin it).
 #   cosim analyze aob-margins scenarios/aob_margins.yaml --dks 0:2000:50
+# (GM 21.8 dB at dKs = 0; the eq. 13 loop goes unstable past dKs = 1124 N/m)
 #   cosim run scenarios/aob_margins.yaml      # a 1 N force step on a 100 N/m surface
 # The plant is the feedback-linearised unit-mass axis (mass1d, M = 1 kg) against
 # the contact FMU's surface at x = 0.02 m (stiffness 100 N/m, no damping: the
@@ -35,7 +37,7 @@ controllers:
       Td: 0.006      # s, deadtime 3h (eq. 58)
       Q11: 1.0e-9    # N^2, force state (eq. 59)
       Qii: 1.0e-12   # other x_r states (eq. 59)
-      Qp: 1.0e-5     # active state p (eq. 59, last entry read as 10^-5)
+      Qp: 1.0e-3     # active state p (eq. 59, last entry read as 10^-3, see docs)
       R: 85.0        # N^2 (Section 8.1)
       kalman: online # eq. 34-36 every step, P0 = Q
       f_d: 1.0       # N, desired force

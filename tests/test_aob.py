@@ -2,7 +2,9 @@
 
 Seed 000 design as read in docs/controllers_aob.md: h = 2 ms, Td = 3h, Ks = 100
 N/m, tau = 0.075 s (5 tau = 0.375 s), K2 = 80 1/s (eq. 11, K2 = 2/tau_p with
-tau_c = 3 tau_p), Q = diag(1e-9, 1e-12, ..., 1e-12, 1e-5), R = 85 (eq. 59).
+tau_c = 3 tau_p), Q = diag(1e-9, 1e-12, ..., 1e-12, 1e-3), R = 85 (eq. 59; the
+last entry, OCR `1075`, read as 10^-3 because eq. 60's printed gain ratios say
+so, see test_printed_gain_ratios_pin_K2_and_Qp).
 
 Until the plant FMUs land, the plant is the test's own: a unit-mass axis
 x'' = u(t - Td) - K2 x' (eq. 14: the inner velocity loop K2 acts without
@@ -37,7 +39,7 @@ from controllers.aob import (
 )
 
 H = 0.002
-SEED000 = dict(Ks=100.0, K2=80.0, tau=0.075, Td=3 * H, Q11=1e-9, Qii=1e-12, Qp=1e-5, R=85.0)
+SEED000 = dict(Ks=100.0, K2=80.0, tau=0.075, Td=3 * H, Q11=1e-9, Qii=1e-12, Qp=1e-3, R=85.0)
 
 
 def zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
@@ -195,30 +197,40 @@ EQ60_PRINTED = np.array([1.09, 1.1, 0.9, 0.9, 0.9, 0.9]) * 1e-3
 
 
 @pytest.mark.parametrize("K2", [40.0, 80.0])
-def test_steady_kalman_gains_have_the_structure_of_eq_60(K2):
-    """The structure eq. (59) implies; the printed absolute values are reported, not fitted."""
-    d = design_axis(**dict(SEED000, K2=K2), h=H)
+@pytest.mark.parametrize("Qp", [1e-5, 1e-3])
+def test_steady_kalman_gains_have_the_structure_of_eq_60(K2, Qp):
+    """The structure eq. (59) implies, for either reading of the last Q entry."""
+    d = design_axis(**dict(SEED000, K2=K2, Qp=Qp), h=H)
     K = d.K
     # Qii = 1e-12 leaves the delayed inputs no uncertainty of their own: all of it comes from p,
     # so the three deadtime states and p share one gain (eq. 60 prints 0.9 four times)
     np.testing.assert_allclose(K[2:], K[-1], rtol=1e-6)
     # a slowly varying input error dp drives the force rate to Ks dp / K2 (x2' = -K2 x2 + Ks u),
-    # so the force-rate gain is Ks / K2 times the input gain; the filter's memory (1/K ~ 3000
-    # steps) is long against 1/(K2 h) = 6 or 12 steps, which leaves an error below 0.1 %
-    np.testing.assert_allclose(K[1] / K[2], 100.0 / K2, rtol=1e-3)
-    # absolute values: same order as eq. (60), not equal (see docs/controllers_aob.md)
-    assert 0.1 < K[2] / EQ60_PRINTED[2] < 1.0
+    # so the force-rate gain is Ks / K2 times the input gain, up to how fast the filter is against
+    # the plant pole K2: found 0.01 % (K2 = 80, Qp = 1e-5) to 0.12 % (K2 = 40, Qp = 1e-3)
+    np.testing.assert_allclose(K[1] / K[2], 100.0 / K2, rtol=5e-3)
+    # the common gain is sqrt(Qp / R) (scalar random walk seen through the plant), to 1 %
+    assert K[2] == pytest.approx(np.sqrt(Qp / 85.0), rel=1e-2)
 
 
-def test_printed_gain_ratio_matches_the_adopted_K2_reading():
-    """Eq. (60) prints K_2 / K_3 = 1.1 / 0.9 = 1.22; the structure says Ks / K2.
+def test_printed_gain_ratios_pin_K2_and_Qp():
+    """Eq. (60)'s printed ratios against the two readings of each ambiguous number.
 
-    K2 = 80 1/s (adopted, from eq. 11) gives 1.25, 2 % off; the other reading, K2 = 40, gives 2.5.
-    This is a consistency check of the reading, not a fit: no parameter is adjusted.
+    K_2 / K_3 = 1.1 / 0.9 = 1.22 is Ks / K2 whatever Q is: K2 = 80 1/s (eq. 11) gives 1.25,
+    2 % off; K2 = 40 gives 2.5. K_1 / K_3 = 1.09 / 0.9 = 1.21 depends on Qp / R only (Q11 small):
+    Qp = 1e-3 gives 1.207 (0.3 % off), Qp = 1e-5 (the literal OCR digit) gives 3.82. A check of
+    the readings against the paper's own stated consequence of eq. (59); nothing is adjusted.
+    The overall scale is not matched by any reading: Qp = 1e-3 gives every gain 3.8 x the
+    printed one (3.79 .. 3.89), Qp = 1e-5 gives 1.2 x for K_1 and 0.38 x for the rest.
     """
-    ratio = EQ60_PRINTED[1] / EQ60_PRINTED[2]
-    d = design_axis(**SEED000, h=H)
-    assert abs(d.K[1] / d.K[2] / ratio - 1) < 0.03
+    adopted = design_axis(**SEED000, h=H).K
+    assert abs(adopted[1] / adopted[2] / (EQ60_PRINTED[1] / EQ60_PRINTED[2]) - 1) < 0.03
+    assert abs(adopted[0] / adopted[2] / (EQ60_PRINTED[0] / EQ60_PRINTED[2]) - 1) < 0.01
+    np.testing.assert_allclose(adopted / EQ60_PRINTED, 3.8, rtol=0.03)
+    literal = design_axis(**dict(SEED000, Qp=1e-5), h=H).K
+    assert literal[0] / literal[2] > 3.0 * EQ60_PRINTED[0] / EQ60_PRINTED[2]
+    other_K2 = design_axis(**dict(SEED000, K2=40.0), h=H).K
+    assert other_K2[1] / other_K2[2] > 2.0 * EQ60_PRINTED[1] / EQ60_PRINTED[2]
 
 
 # --- the controller ---------------------------------------------------------------------------
@@ -335,7 +347,7 @@ def test_adaptation_keeps_a_stiff_contact_stable_that_the_nominal_design_loses()
     assert np.max(y_fixed) > 10 * f_d
     assert np.max(np.abs(y_fixed[-250:] - f_d)) >= 0.5 * f_d
     # adapted: the RLS estimate from (f, x) rescales L_r and Phi_r (eq. 61, 65); the force then
-    # converges, slowly, at the rate of the p estimate (its Kalman gain is ~3e-4 per step)
+    # converges at the rate of the p estimate (its Kalman gain is 3.4e-3 per step)
     y, outs = simulate_axis(dict(params, adapt=True, kalman="online"), Ks_true=6000.0, T=4.0, x_wall=0.1)
     assert abs(outs[-1]["Ks_hat"] - 6000.0) < 0.1 * 6000.0
     assert np.max(np.abs(y[-250:] - f_d)) < 0.02 * f_d
