@@ -130,12 +130,20 @@ def loop_transfer_function(design: AxisDesign, *, dKs: float, Ks: float) -> cont
 
     Notes
     -----
-    Implements eq. (47)-(57) of seed 000 with the real plant Phi_r + dPhi
-    (eq. 61-62) and the AOB estimate of eq. (51) (r = 0, prediction with
-    Phi_c = Phi_n - Gamma [L_r 1]). States are (x_k, x_hat_k-1) instead of
-    the paper's (x_hat, e): a similarity transform of eq. (53), without the
-    real plant's p, which no input reaches (it would add a cancelled pole at
-    z = 1).
+    Implements eq. (47)-(57) of seed 000, term by term: the real plant is
+    eq. (47)-(50) with dPhi of eq. (61)-(63) (only Gamma_1, and Gamma_0 if
+    tau' < h, scale by (Ks + dKs)/Ks); the AOB is eq. (51) with r = 0, its
+    prediction Phi_c = Phi_n - Gamma [L_r 1] (it assumes its own command was
+    applied, so the test input reaches it only through y) and the steady
+    filter gain K of eq. (34) (Section 8.1's "steady-state Kalman gains");
+    the output is eq. (56), v_k = [L_r 1] x_hat_k. States are (x_k,
+    x_hat_k-1) instead of the paper's (x_hat_k, e_k) of eq. (53): a
+    similarity transform, without the real plant's p, which no input
+    reaches (a cancelled pole at z = 1). tests/test_analysis.py rebuilds eq.
+    (53)-(57) literally and finds the same frequency response to 1e-9.
+    The literal 12-state form should not be handed to
+    `control.stability_margins`: the near-cancellation at z = 1 makes it
+    report a spurious phase crossover near 1e-4 rad/sample.
     """
     ratio = (Ks + dKs) / Ks
     if not ratio > 0:
