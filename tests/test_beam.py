@@ -148,3 +148,37 @@ def test_sliding_probe_feels_the_position_varying_stiffness() -> None:
             assert beam.get_value("xi") == pytest.approx(xi)
         beam.do_step(k * h, h)
     beam.close()
+
+
+def test_bonded_contact_also_pulls() -> None:
+    """`bonded = true` (seed 003's eq. 16-17 plant: the tool never leaves the beam): over the
+    beam the spring and the damper act in tension too, with the same law as in compression.
+
+    A tip 1 mm above the undeflected surface at xi = 0.3 m is pulled down with K_c 1 mm
+    (50 N at the default K_c), exactly, before any step (the beam is at rest, undeflected);
+    the unilateral default gives 0 there. Leaving at 10 mm/s adds the damper's D_c 0.01 N.
+    Off the beam (xi > L) there is no force, bonded or not. After 0.2 s held there the
+    beam has been pulled up towards the tip (w_c > 0), which only a pulling contact can do.
+    """
+    bonded = open_fmu("beam", "beam", {"bonded": True})
+    free = open_fmu("beam", "free")
+    K_c, D_c = start(bonded, "K_c"), start(bonded, "D_c")
+    for fmu in (bonded, free):
+        fmu.set_value("p[1]", 0.3)
+        fmu.set_value("p[3]", 0.001)
+    assert bonded.get_value("f_n") == pytest.approx(-K_c * 0.001, rel=1e-12)
+    assert bonded.get_value("F[3]") == pytest.approx(-K_c * 0.001, rel=1e-12)  # theta = 0: F = f_n (0, 0, 1)
+    assert bonded.get_value("delta") == pytest.approx(-0.001, rel=1e-12)
+    assert bonded.get_value("in_contact") == 1
+    assert free.get_value("F[3]") == 0.0 and free.get_value("in_contact") == 0
+    bonded.set_value("v[3]", 0.01)
+    assert bonded.get_value("f_n") == pytest.approx(-K_c * 0.001 - D_c * 0.01, rel=1e-12)
+    bonded.set_value("v[3]", 0.0)
+    h = 1e-3
+    for k in range(200):
+        bonded.do_step(k * h, h)
+    assert bonded.get_value("w_c") > 0.0
+    bonded.set_value("p[1]", 0.6)  # beyond the free end
+    assert bonded.get_value("F[3]") == 0.0 and bonded.get_value("in_contact") == 0
+    bonded.close()
+    free.close()

@@ -79,11 +79,11 @@
       <Real unit="N.m"/>
     </ScalarVariable>
     <!-- index 13 -->
-    <ScalarVariable name="f_n" valueReference="12" causality="output" variability="continuous" initial="calculated" description="normal contact force: max(0, K_c delta + D_c d(delta)/dt) while delta &gt; 0">
+    <ScalarVariable name="f_n" valueReference="12" causality="output" variability="continuous" initial="calculated" description="normal contact force: max(0, K_c delta + D_c d(delta)/dt) while delta &gt; 0 (bonded: K_c delta + D_c d(delta)/dt, of either sign, while over the beam)">
       <Real unit="N"/>
     </ScalarVariable>
     <!-- index 14 -->
-    <ScalarVariable name="delta" valueReference="13" causality="output" variability="continuous" initial="calculated" description="penetration of the tip below the deflected top surface (0 out of contact)">
+    <ScalarVariable name="delta" valueReference="13" causality="output" variability="continuous" initial="calculated" description="penetration of the tip below the deflected top surface (0 out of contact; bonded: negative when the tip is above the surface)">
       <Real unit="m"/>
     </ScalarVariable>
     <!-- index 15 -->
@@ -103,7 +103,7 @@
       <Real unit="m"/>
     </ScalarVariable>
     <!-- index 19 -->
-    <ScalarVariable name="in_contact" valueReference="18" causality="output" variability="discrete" initial="calculated" description="1 while the tip presses on the beam, else 0">
+    <ScalarVariable name="in_contact" valueReference="18" causality="output" variability="discrete" initial="calculated" description="1 while the tip presses on the beam (bonded: while it is over the beam), else 0">
       <Integer />
     </ScalarVariable>
     <!-- index 20 -->
@@ -181,6 +181,10 @@
     <!-- index 38 -->
     <ScalarVariable name="substeps" valueReference="37" causality="parameter" variability="fixed" description="minimum RK4 sub-steps per communication step (more are taken when the highest mode or the contact needs them)">
       <Integer start="1" min="1"/>
+    </ScalarVariable>
+    <!-- index 39 -->
+    <ScalarVariable name="bonded" valueReference="38" causality="parameter" variability="fixed" description="false: unilateral contact (pushes only, opens when the tip lifts off); true: the tip is bonded to the beam (the spring and damper also pull), as in seed 003's eq. 16-17">
+      <Boolean start="false"/>
     </ScalarVariable>
   </ModelVariables>
 

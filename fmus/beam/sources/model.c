@@ -20,6 +20,9 @@
  *   delta = z_s - p[3]  (> 0: in contact, also requires 0 <= xi <= L, |p[2] - origin[2]| <= width/2)
  *   f_n   = max(0, K_c delta + D_c d(delta)/dt),  d(delta)/dt = dw/dt + dw/dx v[1] - v[3]
  *   F     = f_n n (force on the tip),  f_z = -f_n cos theta (on the beam)
+ * With `bonded` true the tip is bonded to the surface (seed 003's eq. 16-17 plant, in
+ * which the tool never leaves the beam): over the beam, f_n = K_c delta + D_c d(delta)/dt
+ * of either sign (the spring and damper also pull) and delta may be negative.
  * The tip position and velocity are held over a communication step; the modes and
  * the contact force are integrated together with RK4 sub-steps short enough for
  * the highest mode and the contact spring, so robot and beam couple through F
@@ -111,7 +114,9 @@ static double contact(const ModelInstance *m, const Beam *b, const double phi[],
     double delta = m->r[VR_origin_3] + w - m->r[VR_p_3];
     double ddelta = wd + slope * m->r[VR_v_1] - m->r[VR_v_3];
     double fn = 0.0;
-    if (over_beam(m) && delta > 0.0) {
+    if (over_beam(m) && m->i[VR_bonded]) {
+        fn = m->r[VR_K_c] * delta + m->r[VR_D_c] * ddelta;
+    } else if (over_beam(m) && delta > 0.0) {
         fn = m->r[VR_K_c] * delta + m->r[VR_D_c] * ddelta;
         if (fn < 0.0) fn = 0.0;
     } else {
@@ -178,7 +183,7 @@ void model_outputs(ModelInstance *m) {
     m->r[VR_w_c] = wc;
     m->r[VR_theta] = theta;
     m->r[VR_w_tip] = wtip;
-    m->i[VR_in_contact] = fn > 0.0;
+    m->i[VR_in_contact] = m->i[VR_bonded] ? over_beam(m) : fn > 0.0;
     double kp = c > 0.0 ? 1.0 / c : 0.0, w1 = b->omega[0];
     m->r[VR_k_point] = kp;
     m->r[VR_k_eq] = xi * xi * kp;
