@@ -119,8 +119,9 @@ def reference_model(K: np.ndarray, A: np.ndarray, b: np.ndarray, *, dt: float) -
     return control.c2d(cont, dt, method="zoh")
 
 
-def sac_gain_update(k: np.ndarray, e_y: float, omega: np.ndarray, Gamma: np.ndarray, dt: float) -> np.ndarray:
-    """One period of the adaptive gain law k' = -Gamma e_y omega.
+def sac_gain_update(k: np.ndarray, e_y: float, omega: np.ndarray, Gamma: np.ndarray, dt: float, *,
+                    sigma: float = 0.0) -> np.ndarray:
+    """One period of the adaptive gain law k' = -Gamma e_y omega - sigma k.
 
     Parameters
     ----------
@@ -134,6 +135,9 @@ def sac_gain_update(k: np.ndarray, e_y: float, omega: np.ndarray, Gamma: np.ndar
         Positive definite adaptation weights.
     dt : float
         Period, s (forward Euler).
+    sigma : float
+        Leakage (sigma-modification), 1/s. 0 gives eq. (25) exactly; seed 003
+        has none.
 
     Returns
     -------
@@ -141,9 +145,10 @@ def sac_gain_update(k: np.ndarray, e_y: float, omega: np.ndarray, Gamma: np.ndar
 
     Notes
     -----
-    Implements eq. (25) of seed 003.
+    Implements eq. (25) of seed 003; the sigma term is the standard SAC
+    leakage (Kaufman, Bar-Kana and Sobel 1994), not in the paper.
     """
-    return k - dt * e_y * (Gamma @ omega)
+    return k - dt * (e_y * (Gamma @ omega) + sigma * k)
 
 
 def decoupling_acceleration(x_c: float, theta: float, xc_dot: float, theta_dot: float, u: np.ndarray,
@@ -294,11 +299,25 @@ class SACHybrid(_Hybrid):
     plane is given by `origin`, `along` and `press`; out of that plane the
     tool is held where it started by the position loop's gains (our
     addition: the paper's task is planar).
+
+    Two standard SAC robustness terms are available, both off by default
+    (the paper has neither): `sigma`, a leakage k' = -Gamma e omega - sigma k,
+    and a parallel feed-forward compensator (PFC, Bar-Kana and Kaufman): the
+    error adapted on and fed back is e = y_a - y_m + D_p (u2 - v), v = u2
+    low-passed with `tau_p` (washout: the PFC adds nothing in steady state,
+    so y_a still tends to y_m). u2 = k_e e + k_r (x_m, u_m) is then implicit
+    in u2 and solved exactly: u2 = (k_e (e_y - D_p v) + k_r r) / (1 - k_e D_p),
+    so the effective feedback gain on e_y stays below 1 / D_p however far
+    k_e winds up. Why seed 003's scenario needs the PFC on the sampled loop:
+    docs/reproduction_seed002_004.md.
     """
 
     parameters = _Hybrid.common + (
         Param("Gamma", (150.0, 50.0, 100.0, 10.0), "", "adaptation weights, diagonal (seed 003)"),
         Param("k0", (0.0, 0.0, 0.0, 0.0), "", "initial adaptive gains (k_e, k_x1, k_x2, k_u)"),
+        Param("sigma", 0.0, "1/s", "leakage of the gain law, k' = -Gamma e omega - sigma k (0: eq. 25; not in the paper)"),
+        Param("D_p", 0.0, "", "parallel feed-forward gain: e = y_a - y_m + D_p (u2 - u2_lowpass) (0: the paper's e_y)"),
+        Param("tau_p", 0.0, "s", "time constant of the PFC's low-pass (its DC part is removed); 0: a static PFC"),
     )
 
     def _reset_force_loop(self, p: Mapping[str, Any]) -> None:
@@ -307,6 +326,12 @@ class SACHybrid(_Hybrid):
             raise ValueError(f"Gamma needs 4 positive diagonal values, found {p['Gamma']!r}")
         self.Gamma = np.diag(Gamma)
         self.k = np.asarray(p["k0"], dtype=float).reshape(4).copy()
+        self.sigma, self.D_p, self.tau_p = float(p["sigma"]), float(p["D_p"]), float(p["tau_p"])
+        if self.sigma < 0.0 or self.D_p < 0.0 or self.tau_p < 0.0:
+            raise ValueError(f"sigma, D_p and tau_p must be >= 0, found {self.sigma}, {self.D_p}, {self.tau_p}")
+        if self.k[0] * self.D_p >= 1.0:
+            raise ValueError(f"k0[0] D_p = {self.k[0] * self.D_p} must be < 1 (k_e is meant to be <= 0)")
+        self.v_p = 0.0  # low-passed u2 of the PFC
         ref = reference_model(self.K, self.A_x, self.b_x, dt=self.dt)
         self.Am, self.bm, self.cm = np.asarray(ref.A), np.asarray(ref.B).ravel(), np.asarray(ref.C).ravel()
         self.x_m = np.zeros(2)
@@ -316,10 +341,16 @@ class SACHybrid(_Hybrid):
     def _u2(self, y_a: float, x_c: float, f_n: float) -> float:
         u_m = self.x_c_d * self.f_d
         self.y_m = float(self.cm @ self.x_m)
-        e_y = y_a - self.y_m
-        omega = np.array([e_y, self.x_m[0], self.x_m[1], u_m])
-        u2 = float(self.k @ omega)  # eq. (24)
-        self.k = sac_gain_update(self.k, e_y, omega, self.Gamma, self.dt)
+        r = np.array([self.x_m[0], self.x_m[1], u_m])
+        # eq. (24) u2 = k_e e + k_r r with e = y_a - y_m + D_p (u2 - v_p): solved for u2
+        # (with D_p = 0, e = e_y and u2 = k^T omega exactly as in the paper)
+        k_e = self.k[0]
+        u2 = (k_e * (y_a - self.y_m - self.D_p * self.v_p) + float(self.k[1:] @ r)) / (1.0 - k_e * self.D_p)
+        e = y_a - self.y_m + self.D_p * (u2 - self.v_p)
+        omega = np.array([e, *r])
+        self.k = sac_gain_update(self.k, e, omega, self.Gamma, self.dt, sigma=self.sigma)  # eq. (25)
+        if self.tau_p > 0.0:
+            self.v_p += self.dt / self.tau_p * (u2 - self.v_p)
         self.x_m = self.Am @ self.x_m + self.bm * u_m
         return u2
 

@@ -1,19 +1,37 @@
 # Seed 003: ADAPTIVE hybrid position/force control (simple adaptive control of the torque
 # x_c f_int, eq. 16-25, Gamma = diag(150, 50, 100, 10)) of the PUMA 560 on the flexible
 # aluminium beam, x_c = 0.2 m, f_d = 20 N, h = 2 ms.
-#   cosim run scenarios/seed003_sac.yaml        # exits with status 3: the run diverges
-# NOT REPRODUCED: this closed loop diverges (the beam's f_n leaves its 500 N bound at about
-# 0.75 s). Kept as the record of what fails; docs/reproduction_seed002_004.md explains why.
-# Same chain, frames, robot, beam and contact damping as seed003_conventional.yaml (read its
-# comments), with one difference in the start: SAC's reference model (the closed position
-# loop G_m fed with u_m = x_c^d f^d = 4 N m, eq. 19-21) starts at y_m = 0, so the tool starts
-# touching the undeflected beam with zero force (clamp z = the tool's z, w0_tip = 0), and the
-# force is meant to rise with y_m. A preloaded start (20 N) makes e_y = 4 N m at t = 0 and
-# winds k_e up at once (also tried, diverges faster).
+#   cosim run scenarios/seed003_sac.yaml
+# Reproduced with two departures from the paper, both explained in
+# docs/reproduction_seed002_004.md (section "Seed 003"): the force rises smoothly, without
+# overshoot, to 20 N (19.998 N at 27-30 s) and the gains converge (Fig. 6-7); x_c stays at 0.2 m.
+# Same chain, frames, robot and contact damping as seed003_conventional.yaml (read its
+# comments). Differences:
+# - Start: SAC's reference model (the closed position loop G_m fed with u_m = x_c^d f^d =
+#   4 N m, eq. 19-21) starts at y_m = 0, so the tool starts touching the undeflected beam
+#   with zero force (clamp z = the tool's z, w0_tip = 0) and the force rises with y_m.
+# - beam.bonded: true. The paper's plant (eq. 16-17) has the tool permanently on the beam:
+#   eq. 1 and 8 share theta, so y_a = x_c f_int is the beam's reaction of either sign. With the
+#   unilateral contact the same run also completes (19.4 N at 30 s; the force never goes
+#   negative here), but the bonded contact is the plant the paper's design assumes.
+# - PFC (a departure: not in the paper): D_p = 2, tau_p = 1 s. With the paper's law alone
+#   (D_p = 0) the run diverges at 0.46 s: k_e' = -Gamma_e e_y^2 only grows, and the sampled
+#   loop (one period between the force sample and the acceleration it commands, eq. 8's
+#   decoupling feeding back the measured force) is unstable for a constant k_e below about -3
+#   (measured with fixed gains, k_u = 1). A parallel feed-forward D_p keeps the effective gain
+#   on e_y below 1 / D_p whatever k_e does (Bar-Kana's rule: D_p = the inverse of a gain
+#   that stabilises the plant). D_p = 2 (gain 0.5, inside the stable 0..3); also tried, with
+#   tau_p = 3 s: 0.5 oscillates with growing amplitude from 3 s, 1 converges in the mean but
+#   a 6.5 Hz oscillation grows after 20 s (e-fold in about 6 s), 4 converges more slowly.
+#   tau_p = 1 s: the washout that removes the PFC's DC part, at the reference model's own
+#   time scale (its poles have |s| = 1 rad/s). Since y_a ~ u2 in steady state, the washed-out
+#   PFC delays the force by tau_p (1 + D_p) = 3 s behind y_m. Also tried: tau_p = 1/3 s
+#   (20 N by 6 s, then a slowly growing oscillation), 3 s (converges, 19.97 N only at 60 s).
+# Gamma, h, x_c^d, f^d, m1 and the LQR weights stay at the paper's values.
 name: seed003_sac
-description: seed 003 SAC hybrid control (diverges, not reproduced), PUMA 560 on the flexible beam, 20 N at x_c = 0.2 m
+description: seed 003 SAC hybrid control (bonded contact, PFC), PUMA 560 on the flexible beam, 20 N at x_c = 0.2 m
 run:
-  stop_time: 3.0
+  stop_time: 30.0       # s: the force is within 0.1 % of 20 N after about 20 s
   step: 0.002            # h = 2 ms (seed 003, Section 4)
   seed: 0
   limits: {"beam.f_n": 500.0, "hyb.x_c": [0.0, 0.5]}
@@ -27,6 +45,7 @@ plants:
     parameters:
       origin: [0.1922143, 0.1501, 0.5607056]
       w0_tip: 0.0
+      bonded: true         # the paper's permanent contact (eq. 16-17), see above
       D_c: 1000.0
       p: [0.3922143, 0.1501, 0.5607056]
 controllers:
@@ -36,6 +55,9 @@ controllers:
     parameters:
       Gamma: [150.0, 50.0, 100.0, 10.0]   # seed 003 (Fig. 7 text)
       k0: [0.0, 0.0, 0.0, 0.0]
+      D_p: 2.0             # parallel feed-forward (not in the paper), see above
+      tau_p: 1.0           # s, its washout
+      sigma: 0.0           # no leakage (not needed with the PFC; the paper has none)
       x_c_d: 0.2           # m (seed 003)
       f_d: 20.0            # N (seed 003)
       m1: 1.0              # the paper sets m1 = 1

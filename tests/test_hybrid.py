@@ -20,6 +20,7 @@ from controllers.hybrid import (
     decoupling_force,
     position_loop,
     reference_model,
+    sac_gain_update,
     torque_plant,
 )
 
@@ -191,3 +192,25 @@ def test_the_beam_plane_can_lie_anywhere():
 def test_rejects_a_plane_that_is_not_orthonormal():
     with pytest.raises(ValueError, match="orthonormal"):
         SACHybrid().reset({"along": [1.0, 0.0, 0.0], "press": [0.5, 0.5, 0.0]}, dt=H)
+
+
+def test_sigma_leakage_and_pfc_are_the_stated_laws():
+    # sigma: one period of k' = -Gamma e omega - sigma k, exactly (forward Euler)
+    k0, omega, Gamma = np.array([-1.0, 0.5, 0.2, 0.3]), np.array([0.4, 2.0, 1.0, 4.0]), np.diag([150.0, 50.0, 100.0, 10.0])
+    np.testing.assert_allclose(sac_gain_update(k0, 0.4, omega, Gamma, H, sigma=0.5),
+                               k0 - H * (0.4 * Gamma @ omega + 0.5 * k0), rtol=1e-14)
+    # PFC: u2 solves u2 = k_e e + k_r r with e = y_a - y_m + D_p (u2 - v) (implicit, exact);
+    # with D_p = 2 and k_e = -1 the effective gain on e_y is k_e / (1 - k_e D_p) = -1/3
+    ctrl = SACHybrid()
+    ctrl.reset({"k0": (-1.0, 0.0, 0.0, 0.0), "D_p": 2.0, "tau_p": 1.0}, dt=H)
+    y_a = 0.2 * 12.0
+    out = ctrl.step(0.0, {"x": [0.2, 0.0, 0.0], "v": [0.0, 0.0, 0.0], "F_env": [0.0, -12.0, 0.0]})
+    u2 = ((out["a"][1] * 0.5 / 0.2) + y_a)  # eq. 8 inverted: theta'' = (u2 - y_a) / m2, a_n = x_c theta''
+    assert out["y_m"] == 0.0
+    assert u2 == pytest.approx(-1.0 / 3.0 * y_a, rel=1e-9)
+    e = y_a + 2.0 * u2  # v = 0 at the first period
+    np.testing.assert_allclose(ctrl.k, [-1.0, 0.0, 0.0, 0.0] - H * e * Gamma @ np.array([e, 0.0, 0.0, 4.0]), rtol=1e-12)
+    with pytest.raises(ValueError, match="must be >= 0"):
+        SACHybrid().reset({"D_p": -1.0}, dt=H)
+    with pytest.raises(ValueError, match="must be < 1"):
+        SACHybrid().reset({"k0": (1.0, 0.0, 0.0, 0.0), "D_p": 2.0}, dt=H)

@@ -3,8 +3,9 @@
 scenarios/seed003_conventional.yaml: conventional hybrid control (eq. 6 decoupling, LQR
 position loop, PI force loop), started in contact at the 20 N static equilibrium, contact
 damping 1000 N s/m, ki = 0.5 1/s (below the Routh bound 4 c_b / m_eff = 0.83 1/s of the beam's
-own damping). scenarios/seed003_sac.yaml: the adaptive (SAC) case, which diverges: NOT
-reproduced. Both at h = 2 ms, x_c = 0.2 m, f_d = 20 N. Why, and what was tried:
+own damping). scenarios/seed003_sac.yaml: the adaptive (SAC) case on the bonded contact of the
+paper's eq. 16-17 plant, with a parallel feed-forward compensator (D_p = 2, washout 1 s; not in
+the paper). Both at h = 2 ms, x_c = 0.2 m, f_d = 20 N. Why, and what was tried:
 docs/reproduction_seed002_004.md.
 """
 
@@ -21,8 +22,9 @@ NAMES = ("seed003_conventional", "seed003_sac")
 F_D, X_C = 20.0, 0.2  # N, m (seed 003)
 
 
-def _run(name: str, tmp_path: Path, overrides: tuple[str, ...] = ()) -> tuple[str, dict[str, np.ndarray]]:
-    """Run a scenario; return its status and t (s), f_n (N), x_c (m) as hyb saw them."""
+def _run(name: str, tmp_path: Path, overrides: tuple[str, ...] = (), *, gains: bool = False
+         ) -> tuple[str, dict[str, np.ndarray]]:
+    """Run a scenario; return its status and t (s), f_n (N), x_c (m) (and k) as hyb saw them."""
     from cosim.errors import Diverged
     from cosim.orchestrator import run
     from cosim.scenario import load_scenario
@@ -34,12 +36,17 @@ def _run(name: str, tmp_path: Path, overrides: tuple[str, ...] = ()) -> tuple[st
         status = run(scenario, out=str(out)).status
     except Diverged:
         status = "diverged"
-    t, f, xc = [], [], []
+    t, f, xc, k = [], [], [], []
     for _, log_ns, msg in read_trace(out, topics=["/controllers/hyb"]):
         t.append(log_ns * 1e-9)
         f.append(msg["f_n"])
         xc.append(msg["x_c"])
-    return status, {"t": np.array(t), "f": np.array(f), "x_c": np.array(xc)}
+        if gains:
+            k.append(msg["k"])
+    out_ = {"t": np.array(t), "f": np.array(f), "x_c": np.array(xc)}
+    if gains:
+        out_["k"] = np.array(k, dtype=float).reshape(-1, 4)
+    return status, out_
 
 
 def _window(r: dict[str, np.ndarray], a: float, b: float) -> np.ndarray:
@@ -85,14 +92,56 @@ def test_conventional_with_the_class_default_ki_is_unstable_on_the_beam(tmp_path
     assert np.ptp(r["f"][_window(r, 4.0, 5.0)]) > 1.5 * np.ptp(r["f"][_window(r, 1.0, 2.0)])
 
 
-def test_sac_hybrid_on_the_beam_is_not_reproduced(tmp_path):
-    # Records the known failure (docs/reproduction_seed002_004.md): starting in touch with zero
-    # force, SAC's torque loop is open at k = 0, the tool (a free inertia across the beam) leaves
-    # the contact at 0.27 s, k_e winds up while it is open (-8.9 at 0.4 s) and the loop diverges
-    # by 0.75 s. If this test fails because the run completes, the chain has been fixed: check
-    # the force tracking and update the docs and this test.
-    status, r = _run("seed003_sac", tmp_path)
+@pytest.fixture(scope="module")
+def sac_run(tmp_path_factory):
+    """The shipped SAC scenario, 30 s (15 000 steps, about 10 s of wall time), run once."""
+    return _run("seed003_sac", tmp_path_factory.mktemp("sac"), gains=True)
+
+
+def test_sac_force_rises_smoothly_to_20_newton(sac_run):
+    # Fig. 6(b), adaptive case: "the force response reaches its desired value smoothly".
+    # Found: 19.11 N at 10 s, 19.97 N at 20 s, mean over 25-30 s 19.997 N (max deviation
+    # 0.006 N), maximum 19.999 N (no overshoot), never more than 0.04 N below its running
+    # maximum (the rise is monotonic up to that ripple), x_c within 2e-6 m of 0.2 m.
+    # Asserted: the mean over the last 5 s within 0.05 N (0.25 %) of 20 N and every sample
+    # there within 0.1 N; no sample above 20.1 N; no dip of more than 0.2 N below the running
+    # maximum (a ringing force, as the conventional controller's, dips by several newtons);
+    # the force follows y_m / x_c in the mean: above 19 N from 10 s on, delayed by the PFC's
+    # tau_p (1 + D_p) = 3 s; x_c within 1e-4 m of 0.2 m throughout.
+    status, r = sac_run
+    assert status == "complete" and r["t"][-1] == pytest.approx(30.0)
+    late = _window(r, 25.0, 30.0)
+    assert abs(r["f"][late].mean() - F_D) < 0.05
+    assert np.abs(r["f"][late] - F_D).max() < 0.1
+    assert r["f"].max() < F_D + 0.1
+    assert (np.maximum.accumulate(r["f"]) - r["f"]).max() < 0.2
+    assert r["f"][_window(r, 10.0, 30.0)].min() > 19.0
+    assert np.abs(r["x_c"] - X_C).max() < 1e-4
+
+
+def test_sac_gains_converge(sac_run):
+    # Fig. 7: the adaptive gains converge. Found: k = (-0.476, 0.762, 0.498, 0.238) at 30 s,
+    # k_e and k_x2 constant after 10 s, k_x1 and k_u moving by 1.3e-3 and 2.6e-4 over the
+    # last 10 s. In steady state eq. 16-17 has DC gain 1 (torque = u2) and x_m = (u_m, 0),
+    # so the ideal gains satisfy k_x1 + k_u = 1 (found 0.99994). Asserted: every gain
+    # bounded by 2 over the run, changes over the last 10 s below 5e-3, k_x1 + k_u within
+    # 1 % of 1, and k_e < 0 (negative error feedback, eq. 25 with e_y = y_a - y_m).
+    _, r = sac_run
+    k = r["k"]
+    assert np.abs(k).max() < 2.0
+    late = k[_window(r, 20.0, 30.0)]
+    assert np.abs(late[-1] - late[0]).max() < 5e-3
+    assert k[-1, 1] + k[-1, 3] == pytest.approx(1.0, abs=0.01)
+    assert k[-1, 0] < 0.0
+
+
+def test_sac_without_the_pfc_diverges(tmp_path):
+    # The reason for the PFC: with the paper's law alone (D_p = 0) on the same bonded plant,
+    # k_e' = -Gamma_e e_y^2 winds k_e past the sampled loop's stable range (constant k_e
+    # below about -3 is unstable) and the run leaves the 500 N bound. Found: at 0.46 s, with
+    # k_e = -39 at 0.44 s. Asserted: diverged before 1 s, k_e below -3 before that.
+    status, r = _run("seed003_sac", tmp_path, ("run.stop_time=3", "controllers.hyb.parameters.D_p=0.0"),
+                     gains=True)
     assert status == "diverged"
-    assert r["t"][-1] < 1.5
-    lost = np.nonzero((r["t"] > 0.05) & (r["f"] <= 0.0))[0]
-    assert lost.size and r["t"][lost[0]] < 0.5  # the contact opens before the gains have adapted
+    assert r["t"][-1] < 1.0
+    assert r["k"][:, 0].min() < -3.0
