@@ -40,7 +40,6 @@ import gc
 import json
 import logging
 import os
-import queue
 import signal
 import subprocess
 import sys
@@ -50,7 +49,7 @@ import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 
@@ -100,58 +99,55 @@ def new_run_id(scenario: Scenario) -> str:
 # links between processes
 
 
-class _Sender:
-    """Publishes from a thread of its own, in order: the step loop only encodes and enqueues.
+class _Outgoing:
+    """Sender side of a link whose receiver runs elsewhere: push publishes.
 
-    A Zenoh put releases the GIL but takes 20-100 µs on loopback; done here, it
-    overlaps with the next steps instead of adding to each.
+    In lockstep a link with a delay of d >= 2 steps sends its samples in
+    batches: the sample of step s leaves at the latest with the push of step
+    s + d - 1, before its receiver needs it (at step s + d), so nobody waits
+    longer than without batching, and the process publishes one message per d
+    steps instead of one per step (a Zenoh put costs 20-50 µs here). Realtime
+    sends every sample at once.
     """
 
-    def __init__(self) -> None:
-        self._queue: queue.SimpleQueue = queue.SimpleQueue()
-        self._thread = threading.Thread(target=self._run, name="cosim-sender", daemon=True)
-        self._thread.start()
-
-    def send(self, publisher, data: bytes) -> None:
-        self._queue.put((publisher, data))
-
-    def _run(self) -> None:
-        while (item := self._queue.get()) is not None:
-            try:
-                item[0].put(item[1])
-            except Exception:  # the session closed under us: the run is over
-                log.debug("sender: put failed", exc_info=True)
-
-    def close(self, *, timeout_s: float = 10.0) -> None:
-        """Send what is queued, then stop."""
-        self._queue.put(None)
-        self._thread.join(timeout_s)
-
-
-class _Outgoing:
-    """Sender side of a link whose receiver runs elsewhere: push publishes."""
-
-    def __init__(self, net: "Network", key: str, h_ns: int) -> None:
+    def __init__(self, net: "Network", key: str, h_ns: int, *, batch_steps: int) -> None:
         from . import transport as T
 
         self._pub = T.declare_sample_publisher(net.session, key)
-        self._send = net.sender().send
         self._encode = T.encode_sample
         self._run = net.run_id
         self._h_ns = h_ns
+        self._span = max(batch_steps - 1, 0)
+        self._batch: list[bytes] = []
+        self._first_k = 0
         self.seq = 0
 
     def push(self, k: int, value) -> None:
-        self._send(self._pub, self._encode(self._run, k=k, t_ns=k * self._h_ns, seq=self.seq,
-                                           value=np.atleast_1d(value), wall_ns=time.time_ns()))
+        if not self._batch:
+            self._first_k = k
+        self._batch.append(self._encode(self._run, k=k, t_ns=k * self._h_ns, seq=self.seq,
+                                        value=np.atleast_1d(value), wall_ns=time.time_ns()))
         self.seq += 1
+        if k - self._first_k >= self._span:
+            self.flush()
+
+    def flush(self) -> None:
+        """Publish the samples not sent yet, as one message."""
+        if self._batch:
+            self._pub.put(b"".join(self._batch))
+            self._batch.clear()
 
 
 class _Incoming:
-    """Receiver side of a link whose source runs elsewhere: fills its Link, then releases."""
+    """Receiver side of a link whose source runs elsewhere: fills its Link, then releases.
+
+    Lockstep reads the link's `SampleQueue` from the step loop (no callback, no
+    lock); realtime takes samples in a callback, which stamps each with its
+    arrival wall time for the latency record and `compensate`.
+    """
 
     def __init__(self, net: "Network", key: str, link: Link, *, lookahead: int, period: int,
-                 source_node: str, name: str) -> None:
+                 source_node: str, name: str, capacity: int) -> None:
         from . import transport as T
 
         self.net = net
@@ -164,13 +160,23 @@ class _Incoming:
         self.newest_k = -1
         self.latencies: list[tuple[int, int, int]] = []   # realtime: (k at receipt, send wall, receive wall)
         self._last_push = -1
-        self._sub = T.subscribe_samples(net.session, key, run=net.run_id, on_sample=self._on_sample)
+        if net.realtime:
+            self.samples = None
+            self._sub = T.subscribe_samples(net.session, key, run=net.run_id, on_sample=self._on_sample)
+        else:
+            self.samples = self._sub = T.SampleQueue(net.session, key, run=net.run_id, capacity=capacity)
 
     def _on_sample(self, key: str, msg) -> None:
         with self.net.cond:
             self.queue.append((msg.k, np.array(msg.value), msg.wall_ns, time.time_ns()))
             self.newest_k = msg.k
             self.net.cond.notify_all()
+
+    def take(self, msgs) -> None:
+        """Queue lockstep messages read from `samples`."""
+        for msg in msgs:
+            self.queue.append((msg.k, msg.value))
+            self.newest_k = msg.k
 
     def push(self, k: int, value) -> None:  # never called: the source is elsewhere
         raise AssertionError(f"link {self.name} has its source in another process")
@@ -183,17 +189,16 @@ class _Incoming:
         return self.link.release(k, out)
 
     def _drain_lockstep(self, k: int) -> None:
+        self.take(self.samples.poll())
         s = k - self.lookahead
         if s >= 0:
             needed = (s // self.period) * self.period
             if self.newest_k < needed:
-                self.net.wait_for(lambda: self.newest_k >= needed, k=k,
-                                  what=f"the sample of step {needed} on link {self.name} from {self.source_node!r}",
-                                  node=self.source_node)
-        with self.net.cond:
-            while self.queue and self.queue[0][0] <= k:
-                sk, value, _, _ = self.queue.popleft()
-                self.link.push(sk, value)
+                self.net.wait_for_sample(self, needed, k=k)
+        queue = self.queue
+        while queue and queue[0][0] <= k:
+            sk, value = queue.popleft()
+            self.link.push(sk, value)
 
     def _drain_realtime(self, k: int) -> None:
         with self.net.cond:
@@ -234,11 +239,14 @@ class Network:
         self.fault: str | None = None
         self.fault_exc: type[CosimError] = PeerError
         self.t_ns_of_k = scenario.run.h_ns
-        self._sender: _Sender | None = None
+        self._waiting: tuple[float, _Incoming] | None = None   # (deadline, link) of a lockstep wait
+        self._watchdog: threading.Thread | None = None
+        self._closed = threading.Event()
         h_ns = scenario.run.h_ns
         periods = {c.name: c.period for c in scenario.controllers}
         self.links: list = []
         self.incoming: list[_Incoming] = []
+        self.outgoing: list[_Outgoing] = []
         for lw in wiring.links:
             src, dst = node_of[lw.source], node_of[lw.consumer]
             key = T.sample_key(run_id, src, _link_port(lw.name))
@@ -248,51 +256,75 @@ class Network:
                     self.links.append(link)
                 else:
                     inc = _Incoming(self, key, link, lookahead=lw.spec.min_delay_steps(h_ns),
-                                    period=periods.get(lw.source, 1), source_node=src, name=lw.name)
+                                    period=periods.get(lw.source, 1), source_node=src, name=lw.name,
+                                    capacity=scenario.run.n_steps + 2)
                     self.incoming.append(inc)
                     self.links.append(inc)
             elif src == node:
-                self.links.append(_Outgoing(self, key, h_ns))
+                out = _Outgoing(self, key, h_ns,
+                                batch_steps=0 if self.realtime else lw.spec.min_delay_steps(h_ns))
+                self.outgoing.append(out)
+                self.links.append(out)
             else:
                 self.links.append(None)
 
-    def sender(self) -> _Sender:
-        """The thread that publishes this process's samples (started on first use)."""
-        if self._sender is None:
-            self._sender = _Sender()
-        return self._sender
-
     def flush(self) -> None:
-        """Send every queued sample (at the end of the part's run)."""
-        if self._sender is not None:
-            self._sender.close()
-            self._sender = None
+        """Send every sample not sent yet and stop the watchdog (at the end of the part's run)."""
+        self._closed.set()
+        for out in self.outgoing:
+            out.flush()
 
     def set_fault(self, why: str, exc: type[CosimError] = PeerError) -> None:
         with self.cond:
             if self.fault is None:
                 self.fault, self.fault_exc = why, exc
             self.cond.notify_all()
+        self._wake_all()
 
     def check(self, k: int) -> None:
         """Raise the pending fault, if any (called every step)."""
         if self.fault is not None:
             raise self.fault_exc(self.fault, where=f"node {self.node!r} at t = {k * self.t_ns_of_k / 1e9:.6g} s")
 
-    def wait_for(self, ready: Callable[[], bool], *, k: int, what: str, node: str) -> None:
-        """Block until `ready()`; PeerError on a fault or after the timeout."""
+    def wait_for_sample(self, inc: _Incoming, needed: int, *, k: int) -> None:
+        """Block until link ``inc`` has the sample of step ``needed``.
+
+        Raises the pending fault (a node lost, an error elsewhere) or a
+        PeerError after `timeout_s`: both wake the blocked read (`_watch`,
+        `set_fault`).
+        """
         deadline = time.monotonic() + self.timeout_s
-        with self.cond:
-            while not ready():
-                if self.fault is not None:
-                    break
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise PeerError(f"waited {self.timeout_s:g} s for {what}: node {node!r} is alive but stuck",
+        self._waiting = (deadline, inc)
+        self._start_watchdog()
+        try:
+            while inc.newest_k < needed:
+                self.check(k)
+                if time.monotonic() >= deadline:
+                    raise PeerError(f"waited {self.timeout_s:g} s for the sample of step {needed} on link "
+                                    f"{inc.name} from {inc.source_node!r}: node {inc.source_node!r} is alive "
+                                    f"but stuck",
                                     where=f"node {self.node!r} at t = {k * self.t_ns_of_k / 1e9:.6g} s",
                                     fix="see the node's own error output; raise run.timeout for slow nodes")
-                self.cond.wait(min(left, 0.05))
-        self.check(k)
+                inc.take(inc.samples.wait())
+        finally:
+            self._waiting = None
+
+    def _start_watchdog(self) -> None:
+        if self._watchdog is None:
+            self._watchdog = threading.Thread(target=self._watch, name="cosim-watchdog", daemon=True)
+            self._watchdog.start()
+
+    def _watch(self) -> None:
+        """Wake a lockstep wait that has passed its deadline (checked every 50 ms)."""
+        while not self._closed.wait(0.05):
+            waiting = self._waiting
+            if waiting is not None and time.monotonic() >= waiting[0]:
+                waiting[1].samples.wake()
+
+    def _wake_all(self) -> None:
+        for inc in self.incoming:
+            if inc.samples is not None:
+                inc.samples.wake()
 
 
 # ---------------------------------------------------------------------------

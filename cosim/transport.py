@@ -6,10 +6,11 @@ Index:
   `declare_sample_publisher`, `wait_for_subscriber`.
 - Keys: `sample_key`, `sample_pattern`, `control_key`, `alive_key`, `alive_pattern`, `check_name`.
 - Codec (encode and decode side by side): `SampleMsg` / `encode_sample` /
-  `decode_sample`, `ControlMsg` / `ControlKind` / `encode_control` /
+  `decode_sample` / `decode_samples` (a batch), `ControlMsg` / `ControlKind` / `encode_control` /
   `decode_control`, `decode` (either kind). A message of another run decodes to
   None, so a subscriber ignores it.
-- Subscribing: `subscribe_samples`, `subscribe_control` (decode and filter by run).
+- Subscribing: `subscribe_samples` (a callback, realtime mode), `SampleQueue` (read by
+  the step loop, lockstep mode), `subscribe_control` (decode and filter by run).
 - Liveliness: `declare_alive`, `AliveWatcher` (reports a node's disappearance).
 
 The embedded default is a Zenoh peer listening on ``tcp/127.0.0.1:0`` (a port
@@ -42,8 +43,8 @@ __all__ = [
     "DEFAULT_LISTEN", "DEFAULT_LEASE_MS", "open_session", "session_config",
     "listening_endpoints", "declare_sample_publisher", "wait_for_subscriber",
     "check_name", "sample_key", "sample_pattern", "control_key", "alive_key", "alive_pattern",
-    "SampleMsg", "encode_sample", "decode_sample", "ControlKind", "ControlMsg",
-    "encode_control", "decode_control", "decode", "subscribe_samples",
+    "SampleMsg", "encode_sample", "decode_sample", "decode_samples", "ControlKind", "ControlMsg",
+    "encode_control", "decode_control", "decode", "subscribe_samples", "SampleQueue",
     "subscribe_control", "declare_alive", "AliveWatcher",
 ]
 
@@ -168,7 +169,7 @@ def listening_endpoints(session: zenoh.Session, *, timeout_s: float = 2.0) -> tu
                     where=f"session {zid}", fix="open the session with cosim.transport.open_session")
 
 
-def declare_sample_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
+def declare_sample_publisher(session: zenoh.Session, key: str, *, express: bool = True) -> zenoh.Publisher:
     """Declare a publisher with the QoS of a step-loop signal.
 
     Parameters
@@ -184,7 +185,7 @@ def declare_sample_publisher(session: zenoh.Session, key: str) -> zenoh.Publishe
         Express (sent at once, not batched), reliable, blocking on congestion
         (a sample is never dropped by the transport; loss is the link model's).
     """
-    return session.declare_publisher(key, express=True,
+    return session.declare_publisher(key, express=express,
                                      congestion_control=zenoh.CongestionControl.BLOCK,
                                      reliability=zenoh.Reliability.RELIABLE,
                                      priority=zenoh.Priority.REAL_TIME)
@@ -396,22 +397,53 @@ def decode_sample(data: bytes, *, run: str, recv_wall_ns: int = 0) -> SampleMsg 
     Raises
     ------
     PeerError
-        The bytes are not a cosim sample message of this codec version.
+        The bytes are not one cosim sample message of this codec version.
     """
+    msg, end = _decode_sample_at(data, 0, run=run, recv_wall_ns=recv_wall_ns)
+    if end != len(data):
+        raise _malformed(data, f"{len(data) - end} bytes after the sample")
+    return msg
+
+
+def decode_samples(data: bytes, *, run: str) -> list[SampleMsg]:
+    """Decode the sample messages of one payload, in order ([] for another run's).
+
+    A lockstep sender batches the samples of several steps into one payload
+    (`encode_sample` results joined back to back); one sample is a batch of one.
+
+    Raises
+    ------
+    PeerError
+        The bytes are not cosim sample messages of this codec version.
+    """
+    out, offset = [], 0
+    while offset < len(data):
+        msg, offset = _decode_sample_at(data, offset, run=run)
+        if msg is None:
+            return []
+        out.append(msg)
+    return out
+
+
+def _decode_sample_at(data: bytes, start: int, *, run: str,
+                      recv_wall_ns: int = 0) -> tuple[SampleMsg | None, int]:
+    """Decode the sample message at ``data[start:]``; return it and where it ends."""
     prefix = _prefix(run, _TYPE_SAMPLE)
-    offset = len(prefix)
-    if data[:offset] != prefix:            # the fast path: this run's sample
-        msg_run, offset = _decode_header(data, _TYPE_SAMPLE)
+    offset = start + len(prefix)
+    if data[start:offset] != prefix:       # the fast path: this run's sample
+        msg_run, offset = _decode_header(data[start:], _TYPE_SAMPLE)
+        offset += start
         if msg_run != run:
-            return None
+            return None, len(data)
     if len(data) < offset + _SAMPLE_BODY.size:
         raise _malformed(data, "sample body cut short")
     k, t_ns, seq, wall_ns, flags, n = _SAMPLE_BODY.unpack_from(data, offset)
     offset += _SAMPLE_BODY.size
-    if len(data) != offset + 8 * n:
+    if len(data) < offset + 8 * n:
         raise _malformed(data, f"{n} values announced, {len(data) - offset} payload bytes")
     value = np.frombuffer(data, dtype="<f8", count=n, offset=offset)
-    return SampleMsg(run, k, t_ns, seq, wall_ns, flags & _FLAG_DROPPED != 0, value, recv_wall_ns)
+    return (SampleMsg(run, k, t_ns, seq, wall_ns, flags & _FLAG_DROPPED != 0, value, recv_wall_ns),
+            offset + 8 * n)
 
 
 class ControlKind(enum.IntEnum):
@@ -536,6 +568,62 @@ def subscribe_samples(session: zenoh.Session, key: str, *, run: str,
             on_sample(str(sample.key_expr), msg)
 
     return session.declare_subscriber(key, callback)
+
+
+class SampleQueue:
+    """Sample messages of one key, queued by Zenoh and read by the step loop itself.
+
+    Parameters
+    ----------
+    session : zenoh.Session
+        The session.
+    key : str
+        The key of one link's samples (`sample_key`).
+    run : str
+        Only this run's messages are returned; others are skipped.
+    capacity : int
+        Messages the queue holds before Zenoh's network thread waits; give at
+        least the number the sender can send ahead, so that it never waits.
+
+    Notes
+    -----
+    The lockstep receive path. Zenoh's network thread puts each message into
+    a channel of its own without taking the GIL, and the step loop takes it
+    out (`poll`, or `wait` when it has to block, which releases the GIL).
+    Against a Python callback this saves one thread hand-off and the
+    callback's wait for the GIL while the step loop computes. `wake` puts an
+    empty message on the key, visible in this session only, to end a `wait`
+    early (a fault, a timeout).
+    """
+
+    def __init__(self, session: zenoh.Session, key: str, *, run: str, capacity: int) -> None:
+        self.run = run
+        self._sub = session.declare_subscriber(key, zenoh.handlers.FifoChannel(max(int(capacity), 16)))
+        self._waker = session.declare_publisher(key, express=True,
+                                                allowed_destination=zenoh.Locality.SESSION_LOCAL)
+
+    def _decode(self, sample: zenoh.Sample) -> list[SampleMsg]:
+        return decode_samples(sample.payload.to_bytes(), run=self.run)
+
+    def poll(self) -> list[SampleMsg]:
+        """Return the samples already here, oldest first, without blocking."""
+        out = []
+        while (sample := self._sub.try_recv()) is not None:
+            out += self._decode(sample)
+        return out
+
+    def wait(self) -> list[SampleMsg]:
+        """Block until a payload or a `wake` arrives; its samples ([] for a wake)."""
+        return self._decode(self._sub.recv())
+
+    def wake(self) -> None:
+        """End a `wait` in progress, or the next one (thread-safe)."""
+        self._waker.put(b"")
+
+    def close(self) -> None:
+        """Undeclare the subscriber and the waker."""
+        self._sub.undeclare()
+        self._waker.undeclare()
 
 
 def subscribe_control(session: zenoh.Session, run: str, *,

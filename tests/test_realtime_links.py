@@ -4,13 +4,15 @@
 from __future__ import annotations
 
 import threading
+import time
 
 import numpy as np
 import pytest
+import zenoh
 
 from cosim import transport as T
 from cosim.links import Link, LinkSpec
-from cosim.node import _Incoming
+from cosim.node import _Incoming, _Outgoing
 from cosim.transport import SampleMsg
 
 H_NS = 1_000_000
@@ -36,7 +38,7 @@ def session():
 def deliveries(session, *, compensate: bool, sent_k: int, received_at_k: int, steps: int = 60):
     link = Link(LinkSpec(delay_ns=10 * H_NS, compensate=compensate), h_ns=H_NS, width=1, seed=0)
     inc = _Incoming(_Net(session), T.sample_key("rt-test", "a", "x"), link, lookahead=10, period=1,
-                    source_node="a", name="a/x/b/x")
+                    source_node="a", name="a/x/b/x", capacity=64)
     out = np.zeros(1)
     got = {}
     for k in range(steps):
@@ -62,3 +64,33 @@ def test_with_compensation_the_total_is_the_links_delay(session):
 def test_with_compensation_a_message_later_than_the_delay_is_released_at_once(session):
     # 15 ms of transport for a 10 ms link: nothing left to inject
     assert deliveries(session, compensate=True, sent_k=20, received_at_k=35) == 35
+
+
+@pytest.mark.parametrize("batch_steps, pushes, payloads", [
+    (0, 7, [1] * 7),          # realtime or a zero-delay link: every sample at once
+    (1, 7, [1] * 7),          # a 1-step delay leaves no slack to batch
+    (5, 7, [5, 2]),           # 5 steps: samples 0-4 leave with the push of step 4; flush sends 5-6
+])
+def test_lockstep_sender_batches_a_delayed_links_samples_no_later_than_needed(session, batch_steps,
+                                                                              pushes, payloads):
+    key = T.sample_key("rt-test", "src", f"batch{batch_steps}")
+    raw = session.declare_subscriber(key, zenoh.handlers.FifoChannel(64))
+    out = _Outgoing(_Net(session), key, H_NS, batch_steps=batch_steps)
+    got: list[list[int]] = []
+
+    def receive() -> None:
+        time.sleep(0.1)
+        while (sample := raw.try_recv()) is not None:
+            got.append([m.k for m in T.decode_samples(sample.payload.to_bytes(), run="rt-test")])
+
+    for k in range(pushes):
+        out.push(k, float(k))
+        receive()
+        # the sample of step s is out by the push of step s + batch_steps - 1 (needed at s + batch_steps)
+        sent = [s for batch in got for s in batch]
+        assert all(s in sent for s in range(k - max(batch_steps - 1, 0) + 1))
+    out.flush()
+    receive()
+    assert [len(b) for b in got] == payloads
+    assert [s for b in got for s in b] == list(range(pushes))
+    raw.undeclare()

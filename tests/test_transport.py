@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
@@ -72,6 +73,20 @@ def test_messages_of_another_run_decode_to_none():
 def test_malformed_messages_raise_peer_error(data, match):
     with pytest.raises(PeerError, match=match):
         T.decode(data, run="r")
+
+
+def test_a_batch_of_samples_decodes_in_order_and_a_single_sample_is_a_batch_of_one():
+    parts = [T.encode_sample("r", k=k, t_ns=k, seq=k, value=np.full(k % 3, float(k))) for k in range(5)]
+    batch = T.decode_samples(b"".join(parts), run="r")
+    assert [(m.k, m.value.tolist()) for m in batch] == [(k, [float(k)] * (k % 3)) for k in range(5)]
+    one, single = T.decode_samples(parts[2], run="r"), T.decode_sample(parts[2], run="r")
+    assert len(one) == 1 and (one[0].k, one[0].value.tolist()) == (single.k, single.value.tolist())
+    assert T.decode_samples(b"".join(parts), run="other") == []
+    assert T.decode_samples(b"", run="r") == []        # a SampleQueue wake-up
+    with pytest.raises(PeerError, match="bytes after the sample"):
+        T.decode_sample(b"".join(parts[:2]), run="r")
+    with pytest.raises(PeerError, match="values announced"):
+        T.decode_samples(b"".join(parts)[:-4], run="r")
 
 
 def test_decoding_the_wrong_type_raises():
@@ -149,6 +164,36 @@ def test_sample_published_on_one_session_arrives_decoded_on_the_other(pair):
     assert first.wall_ns == sent_wall and 0 < first.latency_ns < 1_000_000_000
     time.sleep(0.1)
     assert got.empty()                                  # the other run's two were ignored
+
+
+def test_sample_queue_receives_without_a_callback_and_wakes_a_blocked_wait(pair):
+    a, b, _ = pair
+    key = T.sample_key("run1", "plant", "q")
+    samples = T.SampleQueue(b, key, run="run1", capacity=64)
+    pub = T.declare_sample_publisher(a, key)
+    assert T.wait_for_subscriber(pub, timeout_s=2.0)
+    assert samples.poll() == []
+    pub.put(b"".join(T.encode_sample("run1", k=k, t_ns=k, seq=k, value=np.array([k * 1.0]))
+                     for k in (3, 4)))
+    pub.put(T.encode_sample("other", k=9, t_ns=9, seq=9, value=np.ones(1)))
+    got = samples.wait()
+    deadline = time.monotonic() + 2.0
+    while len(got) < 2 and time.monotonic() < deadline:
+        got += samples.poll()
+    assert [(m.k, m.value[0]) for m in got] == [(3, 3.0), (4, 4.0)]
+    time.sleep(0.1)
+    assert samples.poll() == []                         # the other run's sample was skipped
+    # a wait with nothing coming is ended by wake() from another thread
+    threading.Timer(0.2, samples.wake).start()
+    t0 = time.monotonic()
+    assert samples.wait() == [] and 0.15 < time.monotonic() - t0 < 2.0
+    # wake() is session-local: the publishing session's own queue on the key sees nothing
+    other = T.SampleQueue(a, key, run="run1", capacity=16)
+    samples.wake()
+    time.sleep(0.2)
+    assert other.poll() == []
+    samples.close()
+    other.close()
 
 
 def test_control_messages_are_filtered_by_run(pair):
