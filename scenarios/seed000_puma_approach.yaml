@@ -42,7 +42,7 @@ controllers:
       Td: 0.006      # s, 3h (eq. 58): the delay on the links below
       Q11: 1.0e-9    # eq. 59
       Qii: 1.0e-12   # eq. 59
-      Qp: 1.0e-5     # eq. 59, last entry read as 10^-5
+      Qp: 1.0e-3     # eq. 59, last entry (OCR `1075`) read as 10^-3: eq. 60's gain ratios, see docs/controllers_aob.md
       R: 85.0        # Section 8.1
       kalman: online # eq. 34-36 each step, P0 = Q
       f_d: [1.0, 0.0, 0.0]   # N: 1 N into the object along x

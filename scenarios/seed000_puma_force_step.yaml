@@ -12,7 +12,8 @@
 # Deadtime Td = 3h = 6 ms (eq. 58): `delay: 0.006` on the three links from the
 # robot / force sensor to the aob (force, velocity, position), on top of the
 # zero-order hold. Readings of the OCR'd design numbers (K2 = 80 1/s, Q = diag(1e-9,
-# 1e-12 x4, 1e-5), R = 85) as in docs/controllers_aob.md.
+# 1e-12 x4, 1e-3), R = 85) as in docs/controllers_aob.md (the last entry of Q was
+# read as 1e-5 until 2026-12-12; eq. 60's printed gain ratios fix it at 1e-3).
 # The object is the contact FMU's surface 1: a wall through the wrist centre's
 # start position facing -x (the robot pushes along +x, so the sensed normal
 # force f_n is positive into the object, as aob's input f expects). No damping
@@ -53,7 +54,7 @@ controllers:
       Td: 0.006      # s, 3h (eq. 58): the delay on the links below
       Q11: 1.0e-9    # eq. 59
       Qii: 1.0e-12   # eq. 59
-      Qp: 1.0e-5     # eq. 59, last entry read as 10^-5
+      Qp: 1.0e-3     # eq. 59, last entry (OCR `1075`) read as 10^-3: eq. 60's gain ratios, see docs/controllers_aob.md
       R: 85.0        # Section 8.1
       kalman: online # eq. 34-36 each step, P0 = Q
       f_d: [1.0, 0.0, 0.0]   # N: 1 N into the object along x

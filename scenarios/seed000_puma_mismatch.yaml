@@ -7,9 +7,11 @@
 #       --set plants.env.parameters.s1_preset=0                                          # beyond the desk
 #   cosim analyze aob-margins scenarios/seed000_puma_mismatch.yaml --dks 0:6000:100     # Fig. 4 (LTF)
 # The paper's analysis says the loop is unstable beyond dKs ~ 800 N/m (book and
-# desk); the LTF of cosim.analysis with the adopted readings says 3517 N/m; this
-# co-simulation stays stable on the desk and loses contact (bounces) at
-# 30000 N/m. docs/reproduction_seed000_001.md explains the difference.
+# desk); the LTF of cosim.analysis with the adopted readings (Qp = 1e-3) says
+# 1124 N/m, so book and desk unstable there too; this co-simulation stays stable
+# on the desk and loses contact (bounces) at 30000 N/m. On the sponge the force
+# creeps in slowly (2 % settling 3.16 s: add --set run.stop_time=5 to see it).
+# docs/reproduction_seed000_001.md explains the difference.
 # Same robot, controllers and Td = 3h links as seed000_puma_force_step.yaml.
 name: seed000_puma_mismatch
 description: seed 000 AOB force step on the PUMA 560, Table 1 object, no stiffness adaptation
@@ -47,7 +49,7 @@ controllers:
       Td: 0.006      # s, 3h (eq. 58): the delay on the links below
       Q11: 1.0e-9    # eq. 59
       Qii: 1.0e-12   # eq. 59
-      Qp: 1.0e-5     # eq. 59, last entry read as 10^-5
+      Qp: 1.0e-3     # eq. 59, last entry (OCR `1075`) read as 10^-3: eq. 60's gain ratios, see docs/controllers_aob.md
       R: 85.0        # Section 8.1
       kalman: online # eq. 34-36 each step, P0 = Q
       f_d: [1.0, 0.0, 0.0]   # N: 1 N into the object along x

@@ -2,7 +2,9 @@
 
 
 Numbers (docs/reproduction_seed000_001.md): h = 2 ms, Td = 3h on the links
-from robot and sensor to the aob, 1 N step at t = 0, AOB designed for 100 N/m.
+from robot and sensor to the aob, 1 N step at t = 0, AOB designed for 100 N/m,
+Q = diag(1e-9, 1e-12 x4, Qp = 1e-3), R = 85 (the readings of docs/controllers_aob.md;
+every number below was measured again after Qp went from 1e-5 to 1e-3).
 """
 
 from __future__ import annotations
@@ -74,8 +76,10 @@ def test_matched_force_step_settles_in_five_tau(tmp_path):
     Tolerance 10 % of 0.375 s: the design model (eq. 13) neglects that the spring acts on
     the robot at once while the command that cancels it (F = Lambda a + f_hat) arrives Td
     later, and the AOB's online Kalman gains start from P0 = Q; the unit-mass test of
-    tests/test_aob.py finds 0.358-0.362 s. Steady state: within 1 % of 1 N at 1 s (the
-    response is critically damped, so it creeps in; 0.996 N is found).
+    tests/test_aob.py finds 0.358-0.362 s, this run 0.364 s (the same with Qp = 1e-5: on
+    the matched plant the observer error stays near zero, so Q barely matters). Steady
+    state: within 1 % of 1 N at 1 s (the response is critically damped, so it creeps
+    in; 0.997 N is found, peak = final value, no overshoot).
     """
     r = _run("seed000_puma_force_step", tmp_path)
     f = r["f"]
@@ -87,20 +91,25 @@ def test_matched_force_step_settles_in_five_tau(tmp_path):
     assert np.max(np.abs(r["p"][:, 1:] - r["p"][0, 1:])) < 1e-4
 
 
-@pytest.mark.parametrize("preset, K, peak_min", [(1, 300.0, 1.5), (2, 3000.0, 4.0), (3, 6000.0, 4.0)])
-def test_table1_objects_without_adaptation_stay_stable(tmp_path, preset, K, peak_min):
+@pytest.mark.parametrize("preset, K, peak_min, ts2_max", [(1, 300.0, 1.5, 3.5), (2, 3000.0, 4.0, 1.6),
+                                                            (3, 6000.0, 4.0, 1.45)])
+def test_table1_objects_without_adaptation_stay_stable(tmp_path, preset, K, peak_min, ts2_max):
     """Sponge, book and desk with the 100 N/m design: the force overshoots but converges.
 
     The paper's analysis (Fig. 4) calls book and desk unstable (dKs > 800 N/m); the LTF
-    of cosim.analysis with the adopted readings puts the limit at 3517 N/m (see
-    test_ltf_critical_mismatch). In this co-simulation all three converge to 1 N within
-    2 % by 3 s: the contact spring acts on the robot directly, which the design model
-    leaves out (docs/reproduction_seed000_001.md). The peak grows with the mismatch
-    (2.2 / 6.0 / 6.6 N found); peak_min states that the mismatch is visible.
+    of cosim.analysis with the adopted readings agrees (limit 1124 N/m, see
+    test_ltf_critical_mismatch). In this co-simulation all three converge to 1 N: the
+    contact spring acts on the robot directly, which the design model leaves out
+    (docs/reproduction_seed000_001.md). Run for 5 s instead of the scenario's 3 s: the
+    sponge creeps in slowly (2 % settling 3.16 s found; book 1.44 s, desk 1.28 s;
+    with Qp = 1e-5 it was 1.94 / 0.70 / 0.67 s). ts2_max is the measured 2 % settling
+    time plus about 10 %, a regression bound. The peak grows with the mismatch (2.15 /
+    6.11 / 6.71 N found); peak_min states that the mismatch is visible.
     """
-    r = _run("seed000_puma_mismatch", tmp_path, (f"plants.env.parameters.s1_preset={preset}",))
+    r = _run("seed000_puma_mismatch", tmp_path, (f"plants.env.parameters.s1_preset={preset}", "run.stop_time=5.0"))
     f = r["f"]
     assert f.max() > peak_min * F_D
+    assert settling_time(f, F_D, H, band=0.02) < ts2_max
     tail = f[-int(0.25 / H):]
     assert np.all(np.abs(tail - F_D) < 0.02 * F_D), (tail.min(), tail.max())
     # the penetration matches the object's stiffness: x = f / K
@@ -112,7 +121,8 @@ def test_far_beyond_the_desk_the_contact_is_lost(tmp_path):
     """At 30 000 N/m (dKs = 300 Ks) the force loop no longer holds contact: the tool bounces.
 
     The first contact overshoots and the contact force drops to 0 (loss of contact) more
-    than once in 1 s; at 20 000 N/m it still converges (not asserted here: see the docs).
+    than once in 1 s (22 times found, 69 in 3 s; the same picture as with Qp = 1e-5); at
+    20 000 N/m it still converges in the scenario's 3 s (not asserted here: see the docs).
     This limit is partly the explicit plant coupling at h = 2 ms (the contact force held
     over a macro step): with the plants stepped at 0.5 ms and the controllers every 4
     steps, 30 000 N/m holds and 60 000 N/m bounces (docs/reproduction_seed000_001.md).
@@ -128,11 +138,12 @@ def test_far_beyond_the_desk_the_contact_is_lost(tmp_path):
 
 def test_adaptation_on_the_desk_lowers_the_peak_and_settles_sooner(tmp_path):
     """Eq. 61, 64-65 with the RLS estimate, desk (6000 N/m): compared with the same run
-    without adaptation, the peak force is at most 70 % (3.7 N at 34 ms against 6.7 N at
+    without adaptation, the peak force is at most 70 % (3.75 N at 34 ms against 6.71 N at
     88 ms found: the first contact happens with the 100 N/m gains, before the estimate
-    has data) and the 2 % settling time shorter (0.53 s against 0.67 s found); Ks_hat
+    has data) and the 2 % settling time shorter (0.53 s against 1.28 s found); Ks_hat
     ends within 10 % of 6000 N/m (5543 N/m found: the RLS fits f = Ks x + c on samples
-    delayed by Td).
+    delayed by Td). The adaptive run is the same as with Qp = 1e-5 to the digits shown;
+    the run without adaptation settles later than it did (0.67 s then).
     """
     with_ = _run("seed000_puma_adaptation", tmp_path)
     without = _run("seed000_puma_adaptation", tmp_path, ("controllers.aob.parameters.adapt=false",))
@@ -147,26 +158,35 @@ def test_adaptation_on_the_desk_lowers_the_peak_and_settles_sooner(tmp_path):
 def test_free_space_approach_makes_contact_without_switching(tmp_path):
     """From 5 mm in front of the book, one controller for free space and contact (Section 6.1, 9).
 
-    Found: contact at 0.118 s at 45 mm/s, a 4.2 N impact peak, no loss of contact after it,
-    2 % settling at 0.70 s. Asserted: contact within 0.3 s, never lost once made, and the
-    force within 2 % of 1 N over the last second.
+    Found: contact at 0.118 s at 45 mm/s, a 4.15 N impact peak, no loss of contact after
+    it, 2 % settling at 1.30 s (0.70 s with Qp = 1e-5). Asserted: contact within 0.3 s,
+    never lost once made, and the force within 2 % of 1 N from 1.45 s on (the measured
+    settling time plus about 10 %, a regression bound) to the end of the 2 s run.
     """
     r = _run("seed000_puma_approach", tmp_path)
     f = r["f"]
     first = int(np.argmax(f > 0.0))
     assert f[first] > 0.0 and first * H < 0.3
     assert np.all(f[first + 1:] > 0.0)
-    assert np.all(np.abs(f[-int(1.0 / H):] - F_D) < 0.02 * F_D)
+    assert settling_time(f, F_D, H, band=0.02) < 1.45
 
 
 def test_ltf_critical_mismatch():
-    """The analysis of seed 000 eq. 47-57 on the scenario's own aob design: 3517 N/m.
+    """The analysis of seed 000 eq. 47-57 on the scenario's own aob design: 1124 N/m.
 
-    Regression value from docs/controllers_aob.md (to 1 %); the paper prints ~800 N/m.
+    Regression value from docs/controllers_aob.md (adopted reading, Qp = 1e-3; it was
+    3517 N/m with Qp = 1e-5); the paper prints ~800 N/m. Tolerance 0.5 %, as in
+    docs/controllers_aob.md: the bisection resolves 0.1 N/m, and 0.5 % leaves room for
+    rounding in the library design calls (acker, dlqe) while any change of reading or
+    design (the neighbouring readings are 806, 2488 and 3517 N/m) fails it. With this
+    limit the paper's qualitative claim holds for the eq. 13 model: the sponge (dKs =
+    200 N/m) is inside it, the book (2900) and the desk (5900) are beyond it.
     """
     from cosim.analysis import aob_params_from_scenario, critical_mismatch
 
     params = aob_params_from_scenario(str(SCENARIOS / "seed000_puma_mismatch.yaml"))
+    assert params["Qp"] == pytest.approx(1e-3)  # the reading of docs/controllers_aob.md
     params = dict(params, Ks=100.0, K2=80.0, tau=0.075)
     crit = critical_mismatch(params)["from_eigenvalues"]
-    assert abs(crit - 3517.0) < 0.01 * 3517.0
+    assert abs(crit - 1124.0) < 0.005 * 1124.0, crit
+    assert 300.0 - 100.0 < crit < 3000.0 - 100.0
