@@ -2,7 +2,7 @@
 
 Usage::
 
-    python bench/transport_rtt.py [--n 5000] [--payload 64] [--lowlatency]
+    python bench/transport_rtt.py [--n 5000] [--payload 64] [--lowlatency] [--cpu N]
 
 This process opens a cosim Zenoh session (`cosim.transport.open_session`:
 peer, loopback, OS-chosen port, multicast scouting off) and starts one echo
@@ -13,15 +13,22 @@ its main thread. This process then times round trips of a ``--payload``-byte mes
 alternating blocks of 500 Zenoh and 500 UDP round trips so that both see the
 same load on the (shared) machine, and prints p50 and p99 of each and the
 ratios against the targets: Zenoh p50 <= 2.5 x UDP p50, Zenoh p99 <= 3 x its
-own p50. A third series times the same Zenoh round trip with the cosim
-message codec (`encode_sample` / `decode_sample` on both sides); a fourth
-receives the UDP reply on a reader thread that sets an Event, as a Zenoh
-subscriber callback does, to show what that thread hand-off alone costs.
+own p50. The series "cosim lockstep" is the per-step round trip of a
+zero-delay lockstep link: a sample of --payload bytes of float64 values
+encoded with the cosim codec and put, received on the other side by
+`cosim.transport.SampleQueue` (what `cosim.node` waits on), answered the
+same way. "udp+thread" receives the UDP reply on a reader thread that sets
+an Event, to show what one thread hand-off costs here.
+
+``--cpu N`` pins both processes (every thread, Zenoh's too) to CPU N: on a
+VM a wake-up across virtual CPUs costs tens of microseconds, which a
+same-CPU UDP round trip never pays (see docs/BENCHMARKS.md).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import socket
 import subprocess
 import sys
@@ -41,19 +48,22 @@ WARMUP = 300
 
 
 def echo_peer(endpoint: str, udp_port_file: str, *, low_latency: bool) -> None:
-    """Run the echo peer: Zenoh raw and codec echoes, and a UDP echo."""
+    """Run the echo peer: a raw Zenoh echo (callback), a cosim lockstep echo and a UDP echo."""
     session = T.open_session(connect=[endpoint], low_latency=low_latency)
     pong = T.declare_sample_publisher(session, T.sample_key(RUN, "echo", "pong"))
-    pong_codec = T.declare_sample_publisher(session, T.sample_key(RUN, "echo", "pong_codec"))
+    pong_step = T.declare_sample_publisher(session, T.sample_key(RUN, "echo", "pong_step"))
+    sub = session.declare_subscriber(T.sample_key(RUN, "orch", "ping"),
+                                     lambda sample: pong.put(sample.payload))
+    ping_step = T.SampleQueue(session, T.sample_key(RUN, "orch", "ping_step"), run=RUN,
+                              capacity=1 << 16)
 
-    def echo_codec(key: str, msg: T.SampleMsg) -> None:
-        pong_codec.put(T.encode_sample(RUN, k=msg.k, t_ns=msg.t_ns, seq=msg.seq,
-                                       value=msg.value))
+    def echo_steps() -> None:
+        while True:
+            for msg in ping_step.wait():
+                pong_step.put(T.encode_sample(RUN, k=msg.k, t_ns=msg.t_ns, seq=msg.seq,
+                                              value=msg.value))
 
-    subs = [session.declare_subscriber(T.sample_key(RUN, "orch", "ping"),
-                                       lambda sample: pong.put(sample.payload)),
-            T.subscribe_samples(session, T.sample_key(RUN, "orch", "ping_codec"), run=RUN,
-                                on_sample=echo_codec)]
+    threading.Thread(target=echo_steps, daemon=True).start()
     udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     udp.bind(("127.0.0.1", 0))
     Path(udp_port_file).write_text(str(udp.getsockname()[1]))
@@ -61,7 +71,7 @@ def echo_peer(endpoint: str, udp_port_file: str, *, low_latency: bool) -> None:
     while True:
         data, addr = udp.recvfrom(65536)
         udp.sendto(data, addr)
-    del subs, token  # unreachable: the peer is killed by the parent
+    del sub, token  # unreachable: the peer is killed by the parent
 
 
 def percentiles(us: list[float]) -> tuple[float, float]:
@@ -75,8 +85,12 @@ def main() -> int:
     parser.add_argument("--payload", type=int, default=64, help="payload bytes (multiple of 8)")
     parser.add_argument("--lowlatency", action="store_true",
                         help="Zenoh's low-latency transport on both sessions")
+    parser.add_argument("--cpu", type=int, default=None,
+                        help="pin both processes (all their threads) to this CPU")
     parser.add_argument("--echo", nargs=2, metavar=("ENDPOINT", "PORTFILE"), help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.cpu is not None:   # before any thread starts: Zenoh's threads inherit it
+        os.sched_setaffinity(0, {args.cpu})
     if args.echo:
         echo_peer(*args.echo, low_latency=args.lowlatency)
         return 0
@@ -85,21 +99,21 @@ def main() -> int:
     port_file = Path(f"/tmp/cosim_bench_udp_{time.time_ns()}")
     peer = subprocess.Popen([sys.executable, __file__, "--echo",
                              T.listening_endpoints(session)[0], str(port_file)]
-                            + (["--lowlatency"] if args.lowlatency else []))
+                            + (["--lowlatency"] if args.lowlatency else [])
+                            + (["--cpu", str(args.cpu)] if args.cpu is not None else []))
     sockets: list[socket.socket] = []
     try:
         pong = threading.Event()
-        pong_codec = threading.Event()
         subs = [session.declare_subscriber(T.sample_key(RUN, "echo", "pong"),
-                                           lambda sample: pong.set()),
-                T.subscribe_samples(session, T.sample_key(RUN, "echo", "pong_codec"), run=RUN,
-                                    on_sample=lambda key, msg: pong_codec.set())]
+                                           lambda sample: pong.set())]
+        pong_step = T.SampleQueue(session, T.sample_key(RUN, "echo", "pong_step"), run=RUN,
+                                  capacity=1 << 16)
         with T.AliveWatcher(session, run=RUN) as watcher:
             if not watcher.wait_alive(["echo"], timeout_s=30):
                 raise RuntimeError("echo peer did not come up")
         ping = T.declare_sample_publisher(session, T.sample_key(RUN, "orch", "ping"))
-        ping_codec = T.declare_sample_publisher(session, T.sample_key(RUN, "orch", "ping_codec"))
-        for pub in (ping, ping_codec):
+        ping_step = T.declare_sample_publisher(session, T.sample_key(RUN, "orch", "ping_step"))
+        for pub in (ping, ping_step):
             if not T.wait_for_subscriber(pub, timeout_s=10):
                 raise RuntimeError("echo peer's subscriber did not match")
         udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -134,13 +148,12 @@ def main() -> int:
             pong.clear()
             return (t1 - t0) / 1e3
 
-        def codec_rtt(k: int) -> float:
+        def step_rtt(k: int) -> float:
             t0 = clock()
-            ping_codec.put(T.encode_sample(RUN, k=k, t_ns=k, seq=k, value=value))
-            pong_codec.wait()
-            t1 = clock()
-            pong_codec.clear()
-            return (t1 - t0) / 1e3
+            ping_step.put(T.encode_sample(RUN, k=k, t_ns=k, seq=k, value=value))
+            while not pong_step.wait():
+                pass
+            return (clock() - t0) / 1e3
 
         def udp_rtt() -> float:
             t0 = clock()
@@ -157,14 +170,14 @@ def main() -> int:
             return (t1 - t0) / 1e3
 
         for k in range(WARMUP):
-            zenoh_rtt(), codec_rtt(k), udp_rtt(), udp_thread_rtt()
-        series: dict[str, list[float]] = {"zenoh": [], "zenoh+codec": [], "udp": [],
+            zenoh_rtt(), step_rtt(k), udp_rtt(), udp_thread_rtt()
+        series: dict[str, list[float]] = {"zenoh": [], "cosim lockstep": [], "udp": [],
                                           "udp+thread": []}
         k = 0
         while len(series["udp"]) < args.n:
             m = min(BLOCK, args.n - len(series["udp"]))
             series["zenoh"] += [zenoh_rtt() for _ in range(m)]
-            series["zenoh+codec"] += [codec_rtt(k + i) for i in range(m)]
+            series["cosim lockstep"] += [step_rtt(k + i) for i in range(m)]
             series["udp"] += [udp_rtt() for _ in range(m)]
             series["udp+thread"] += [udp_thread_rtt() for _ in range(m)]
             k += m
@@ -179,20 +192,18 @@ def main() -> int:
 
     stats = {name: percentiles(us) for name, us in series.items()}
     print(f"round trip, {args.payload}-byte payload, {args.n} each, this process <-> one echo "
-          f"subprocess on loopback{', Zenoh low-latency transport' if args.lowlatency else ''}")
+          f"subprocess on loopback{', Zenoh low-latency transport' if args.lowlatency else ''}"
+          f"{f', both pinned to CPU {args.cpu}' if args.cpu is not None else ''}")
     for name, (p50, p99) in stats.items():
-        print(f"  {name:12s} p50 {p50:8.1f} us   p99 {p99:8.1f} us")
-    z50, z99 = stats["zenoh"]
+        print(f"  {name:15s} p50 {p50:8.1f} us   p99 {p99:8.1f} us")
     u50, _ = stats["udp"]
-    c50, c99 = stats["zenoh+codec"]
-    print(f"  zenoh p50 / udp p50       = {z50 / u50:5.2f}   (target <= 2.5) "
-          f"{'PASS' if z50 <= 2.5 * u50 else 'FAIL'}")
-    print(f"  zenoh p99 / zenoh p50     = {z99 / z50:5.2f}   (target <= 3.0) "
-          f"{'PASS' if z99 <= 3 * z50 else 'FAIL'}")
-    print(f"  zenoh+codec p50 / udp p50 = {c50 / u50:5.2f};  its p99 / p50 = {c99 / c50:5.2f}")
+    for name in ("cosim lockstep", "zenoh"):
+        z50, z99 = stats[name]
+        print(f"  {name}: p50 / udp p50 = {z50 / u50:5.2f} (target <= 2.5) "
+              f"{'PASS' if z50 <= 2.5 * u50 else 'FAIL'};  p99 / p50 = {z99 / z50:5.2f} "
+              f"(target <= 3.0) {'PASS' if z99 <= 3 * z50 else 'FAIL'}")
     t50, _ = stats["udp+thread"]
-    print(f"  zenoh p50 / udp+thread p50 = {z50 / t50:5.2f}  (UDP received on a thread, as "
-          f"Zenoh delivers)")
+    print(f"  udp+thread p50 / udp p50 = {t50 / u50:5.2f}  (one thread hand-off)")
     return 0
 
 
