@@ -2,7 +2,7 @@
 
 Usage::
 
-    python bench/transport_rtt.py [--n 5000] [--payload 64] [--lowlatency] [--cpu N]
+    python bench/transport_rtt.py [--n 5000] [--payload 64] [--lowlatency] [--cpu N | --cpu M,N]
 
 This process opens a cosim Zenoh session (`cosim.transport.open_session`:
 peer, loopback, OS-chosen port, multicast scouting off) and starts one echo
@@ -20,9 +20,10 @@ encoded with the cosim codec and put, received on the other side by
 same way. "udp+thread" receives the UDP reply on a reader thread that sets
 an Event, to show what one thread hand-off costs here.
 
-``--cpu N`` pins both processes (every thread, Zenoh's too) to CPU N: on a
-VM a wake-up across virtual CPUs costs tens of microseconds, which a
-same-CPU UDP round trip never pays (see docs/BENCHMARKS.md).
+``--cpu N`` pins both processes (every thread, Zenoh's too) to CPU N,
+``--cpu M,N`` this one to M and the echo to N: on a VM a wake-up across
+virtual CPUs costs tens of microseconds, which an unpinned UDP round trip
+avoids by running both ends on one CPU (see docs/BENCHMARKS.md).
 """
 
 from __future__ import annotations
@@ -85,12 +86,14 @@ def main() -> int:
     parser.add_argument("--payload", type=int, default=64, help="payload bytes (multiple of 8)")
     parser.add_argument("--lowlatency", action="store_true",
                         help="Zenoh's low-latency transport on both sessions")
-    parser.add_argument("--cpu", type=int, default=None,
-                        help="pin both processes (all their threads) to this CPU")
+    parser.add_argument("--cpu", default=None, metavar="N or M,N",
+                        help="pin both processes (all their threads) to CPU N, or this one to M "
+                             "and the echo to N")
     parser.add_argument("--echo", nargs=2, metavar=("ENDPOINT", "PORTFILE"), help=argparse.SUPPRESS)
     args = parser.parse_args()
-    if args.cpu is not None:   # before any thread starts: Zenoh's threads inherit it
-        os.sched_setaffinity(0, {args.cpu})
+    cpus = [int(c) for c in args.cpu.split(",")] if args.cpu else []
+    if cpus:   # before any thread starts: Zenoh's threads inherit it
+        os.sched_setaffinity(0, {cpus[0]})
     if args.echo:
         echo_peer(*args.echo, low_latency=args.lowlatency)
         return 0
@@ -100,7 +103,7 @@ def main() -> int:
     peer = subprocess.Popen([sys.executable, __file__, "--echo",
                              T.listening_endpoints(session)[0], str(port_file)]
                             + (["--lowlatency"] if args.lowlatency else [])
-                            + (["--cpu", str(args.cpu)] if args.cpu is not None else []))
+                            + (["--cpu", str(cpus[-1])] if cpus else []))
     sockets: list[socket.socket] = []
     try:
         pong = threading.Event()
@@ -193,7 +196,7 @@ def main() -> int:
     stats = {name: percentiles(us) for name, us in series.items()}
     print(f"round trip, {args.payload}-byte payload, {args.n} each, this process <-> one echo "
           f"subprocess on loopback{', Zenoh low-latency transport' if args.lowlatency else ''}"
-          f"{f', both pinned to CPU {args.cpu}' if args.cpu is not None else ''}")
+          f"{f', pinned to CPUs {cpus[0]} (this) and {cpus[-1]} (echo)' if cpus else ''}")
     for name, (p50, p99) in stats.items():
         print(f"  {name:15s} p50 {p50:8.1f} us   p99 {p99:8.1f} us")
     u50, _ = stats["udp"]

@@ -53,3 +53,9 @@ class Diverged(CosimError):
 
 class PeerError(CosimError):
     """A peer process vanished, hung or never appeared."""
+
+
+class Interrupted(CosimError):
+    """The user stopped a distributed run (Ctrl-C); its trace is kept, marked interrupted."""
+
+    exit_code = 130

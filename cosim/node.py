@@ -53,7 +53,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .errors import CosimError, Diverged, PeerError
+from .errors import CosimError, Diverged, Interrupted, PeerError
 from .links import Link
 from .orchestrator import Part, RunResult, make_run_state, run_loop, trace_metadata
 from .scenario import Scenario
@@ -289,12 +289,12 @@ class Network:
     def wait_for_sample(self, inc: _Incoming, needed: int, *, k: int) -> None:
         """Block until link ``inc`` has the sample of step ``needed``.
 
-        Raises the pending fault (a node lost, an error elsewhere) or a
-        PeerError after `timeout_s`: both wake the blocked read (`_watch`,
-        `set_fault`).
+        Raises the pending fault (a node lost, an error elsewhere: `set_fault`
+        wakes the blocked read) or a PeerError after `timeout_s` (checked
+        whenever `_watch` wakes the read).
         """
         deadline = time.monotonic() + self.timeout_s
-        self._waiting = (deadline, inc)
+        self._waiting = (deadline, inc)     # a new tuple per wait: `_watch` tells waits apart
         self._start_watchdog()
         try:
             while inc.newest_k < needed:
@@ -315,11 +315,18 @@ class Network:
             self._watchdog.start()
 
     def _watch(self) -> None:
-        """Wake a lockstep wait that has passed its deadline (checked every 50 ms)."""
+        """Wake a lockstep wait every 50-100 ms while it lasts.
+
+        The woken loop re-checks the fault and the deadline, and Python gets
+        the chance to raise a pending KeyboardInterrupt, which it cannot do
+        while blocked in Zenoh's ``recv``. Short waits (most) are never woken.
+        """
+        seen = None
         while not self._closed.wait(0.05):
             waiting = self._waiting
-            if waiting is not None and time.monotonic() >= waiting[0]:
+            if waiting is not None and waiting is seen:
                 waiting[1].samples.wake()
+            seen = waiting
 
     def _wake_all(self) -> None:
         for inc in self.incoming:
@@ -416,6 +423,9 @@ def _run_part(scenario: Scenario, system: System, wiring: Wiring, part: Part, ne
     try:
         try:
             result = run_loop(scenario, wiring, state, writer=writer, progress=progress, part=part, pace=pace)
+        except KeyboardInterrupt:   # run_loop has marked this part's trace interrupted
+            error = Interrupted("interrupted by the user",
+                                where=f"node {part.node!r} at t = {state.k * scenario.h:.6g} s")
         except CosimError as exc:
             error = exc
             result = getattr(exc, "result", None)
@@ -636,7 +646,10 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
                                 net.set_fault(f"node {exited[0]!r} exited (status {procs[exited[0]].returncode}) "
                                               f"without reporting:\n{_tail(procs[exited[0]])}")
                             break
-                    net.cond.wait(0.05)
+                    try:
+                        net.cond.wait(0.05)
+                    except KeyboardInterrupt:   # stop the nodes, keep their parts of the trace
+                        net.set_fault("interrupted by the user", Interrupted)
             if net.fault is not None:
                 control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.STOP, ORCHESTRATOR,
                                                           text=net.fault)))
@@ -647,7 +660,7 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
                     parts.update(_fetch_part(session, run_id, node))
         status, message, exc_type = "complete", "", None
         if net.fault is not None:
-            status = "diverged" if net.fault_exc is Diverged else "incomplete"
+            status = {Diverged: "diverged", Interrupted: "interrupted"}.get(net.fault_exc, "incomplete")
             message, exc_type = net.fault, net.fault_exc
         all_steps = ([own.result.steps] if own and own.result else []) + [int(d.get("steps", 0))
                                                                            for d in done.values()]

@@ -145,6 +145,47 @@ connections:
     assert trace_info(path.with_suffix(".mcap")).status == "incomplete"
 
 
+def test_ctrl_c_while_waiting_for_a_stuck_peer_stops_at_once(tmp_path, write_scenario, cosim_env):
+    # run.timeout is long: only the watchdog's periodic wake lets the blocked wait see the SIGINT
+    path = write_scenario("""
+run: {stop_time: 600.0, step: 0.001, mode: lockstep, timeout: 120.0}
+plants:
+  - {name: mass, fmu: mass1d}
+controllers:
+  - {name: stall, type: fixture_controllers:StallAt, process: separate,
+     parameters: {t_stall: 0.3, unit: N}}
+connections:
+  - {from: mass.F_b, to: stall.u}
+  - {from: stall.y, to: mass.F}
+""")
+    out = tmp_path / "c.mcap"
+    run_id = f"ctrlc-{os.getpid()}"
+    env = dict(cosim_env, PYTHONPATH=os.pathsep.join([str(ROOT / "tests"), cosim_env.get("PYTHONPATH", "")]))
+    proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", "run", str(path), "--out", str(out),
+                             "--run", run_id, "--no-progress"], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 60
+        while time.time() < deadline and not node_pids(run_id):
+            time.sleep(0.2)
+        time.sleep(3.0)  # the controller stalls at t = 0.3 s; the orchestrator now waits for it
+        t_int = time.time()
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=30)
+        elapsed = time.time() - t_int
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, stderr
+    assert "interrupted" in stderr and "Traceback" not in stderr
+    assert elapsed < 8.0  # the wait wakes within 0.1 s; the rest is stopping the node and the merge
+    time.sleep(0.5)
+    assert node_pids(run_id) == []
+    info = trace_info(out)     # kept, with what both processes recorded, and not looking complete
+    assert info.status == "interrupted" and info.readable_to_end
+    assert info.channels["/plants/mass"].count > 100
+
+
 def test_a_peer_that_never_appears_fails_clearly(tmp_path):
     sc = load_scenario(TELEOP, overrides=["run.mode=lockstep", "run.startup_timeout=1.0"])
     t0 = time.time()
