@@ -27,6 +27,8 @@
 #   time scale (its poles have |s| = 1 rad/s). Since y_a ~ u2 in steady state, the washed-out
 #   PFC delays the force by tau_p (1 + D_p) = 3 s behind y_m. Also tried: tau_p = 1/3 s
 #   (20 N by 6 s, then a slowly growing oscillation), 3 s (converges, 19.97 N only at 60 s).
+#   The full D_p x tau_p grid, other contact positions (x_c >= 0.35 m diverges, even with fixed
+#   gains: a limit of the sampled decoupled chain, not of SAC) and a moving start: the docs.
 # Gamma, h, x_c^d, f^d, m1 and the LQR weights stay at the paper's values.
 name: seed003_sac
 description: seed 003 SAC hybrid control (bonded contact, PFC), PUMA 560 on the flexible beam, 20 N at x_c = 0.2 m

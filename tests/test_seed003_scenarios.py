@@ -145,3 +145,20 @@ def test_sac_without_the_pfc_diverges(tmp_path):
     assert status == "diverged"
     assert r["t"][-1] < 1.0
     assert r["k"][:, 0].min() < -3.0
+
+
+def test_the_sampled_chain_is_unstable_at_the_soft_end(tmp_path):
+    # Records a limit found (docs/reproduction_seed002_004.md): moved so that x_c = 0.45 m, the
+    # decoupled tool's effective mass m2 / x_c^2 is 2.5 kg (12.5 kg at 0.2 m) and the one-period-
+    # late force feedback of eq. 8's decoupling through the contact damper destabilises the loop
+    # even with FIXED gains (k = (0, 0, 0, 1): u2 = u_m, Gamma ~ 0), i.e. without any adaptation.
+    # Found: diverged at 2.2 s. Asserted: diverged within 5 s. If this starts to pass to the end,
+    # the chain has changed: rerun the soft-end cases of the docs.
+    origin = f"[{0.3922143 - 0.45:.7f}, 0.1501, 0.5607056]"
+    p = "controllers.hyb.parameters."
+    status, r = _run("seed003_sac", tmp_path, (
+        "run.stop_time=5", f"plants.beam.parameters.origin={origin}", f"{p}origin={origin}", f"{p}x_c_d=0.45",
+        f"{p}Gamma=[1e-12, 1e-12, 1e-12, 1e-12]", f"{p}k0=[0.0, 0.0, 0.0, 1.0]"))
+    assert status == "diverged"
+    assert r["t"][-1] < 5.0
+    assert abs(r["x_c"][0] - 0.45) < 1e-6
