@@ -214,3 +214,30 @@ def test_sigma_leakage_and_pfc_are_the_stated_laws():
         SACHybrid().reset({"D_p": -1.0}, dt=H)
     with pytest.raises(ValueError, match="must be < 1"):
         SACHybrid().reset({"k0": (1.0, 0.0, 0.0, 0.0), "D_p": 2.0}, dt=H)
+
+
+def test_one_period_late_force_feedback_bounds_k_e():
+    # docs/reproduction_seed002_004.md, why the paper's law diverges when sampled: the force
+    # sampled at t_k sets the acceleration held over [t_k, t_k + h] (eq. 8's decoupling plus
+    # u2 = k_e y_a), while eq. 17 feeds the acceleration straight through to the torque,
+    # y_a = I theta'' + d theta' + k theta. With state (theta, theta', theta''_held) the fast
+    # eigenvalue is close to -I (1 - k_e) / m2, so the loop is unstable once k_e < 1 - m2 / I,
+    # whatever h. Checked with the beam FMU's own lumped I, d, k at x_c = 0.2 m (-8.77 for
+    # m2 = 0.5) at h = 2 ms and 0.2 ms: stable at 0.95 of the bound, unstable at 1.05.
+    from fmu_helpers import open_fmu
+
+    beam_fmu = open_fmu("beam", "beam")
+    beam_fmu.set_value("p[1]", 0.2)
+    I, d, k = (beam_fmu.get_value(n) for n in ("I_eq", "d_eq", "k_eq"))
+    beam_fmu.close()
+    m2 = 0.5
+    bound = 1.0 - m2 / I
+    assert bound == pytest.approx(-8.77, abs=0.05)
+
+    def spectral_radius(k_e, h):
+        A = np.array([[1.0, h, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]])
+        A = A + np.outer([h * h / 2, h, 1.0], (k_e - 1.0) / m2 * np.array([k, d, I]))
+        return np.abs(np.linalg.eigvals(A)).max()
+
+    for h in (2e-3, 2e-4):
+        assert spectral_radius(0.95 * bound, h) < 1.0 < spectral_radius(1.05 * bound, h)
