@@ -16,8 +16,8 @@ ratios against the targets: Zenoh p50 <= 2.5 x UDP p50, Zenoh p99 <= 3 x its
 own p50. The series "cosim lockstep" is the per-step round trip of a
 zero-delay lockstep link: a sample of --payload bytes of float64 values
 encoded with the cosim codec and put, received on the other side by
-`cosim.transport.SampleQueue` (what `cosim.node` waits on), answered the
-same way. "udp+thread" receives the UDP reply on a reader thread that sets
+`cosim.transport.SampleQueue` (what `cosim.node` waits on, polling for up
+to run.spin's default 1 ms before it blocks), answered the same way. "udp+thread" receives the UDP reply on a reader thread that sets
 an Event, to show what one thread hand-off costs here.
 
 ``--cpu N`` pins both processes (every thread, Zenoh's too) to CPU N,
@@ -45,6 +45,7 @@ from cosim import transport as T  # noqa: E402
 
 RUN = "bench"
 BLOCK = 500
+SPIN_S = 1e-3      # the lockstep default, run.spin
 WARMUP = 300
 
 
@@ -60,7 +61,7 @@ def echo_peer(endpoint: str, udp_port_file: str, *, low_latency: bool) -> None:
 
     def echo_steps() -> None:
         while True:
-            for msg in ping_step.wait():
+            for msg in ping_step.wait(spin_s=SPIN_S):
                 pong_step.put(T.encode_sample(RUN, k=msg.k, t_ns=msg.t_ns, seq=msg.seq,
                                               value=msg.value))
 
@@ -154,7 +155,7 @@ def main() -> int:
         def step_rtt(k: int) -> float:
             t0 = clock()
             ping_step.put(T.encode_sample(RUN, k=k, t_ns=k, seq=k, value=value))
-            while not pong_step.wait():
+            while not pong_step.wait(spin_s=SPIN_S):
                 pass
             return (clock() - t0) / 1e3
 

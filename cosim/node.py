@@ -235,6 +235,7 @@ class Network:
         self.node = node
         self.realtime = scenario.run.mode == "realtime"
         self.timeout_s = timeout_s
+        self.spin_s = scenario.run.spin_s
         self.cond = threading.Condition()
         self.fault: str | None = None
         self.fault_exc: type[CosimError] = PeerError
@@ -305,7 +306,7 @@ class Network:
                                     f"but stuck",
                                     where=f"node {self.node!r} at t = {k * self.t_ns_of_k / 1e9:.6g} s",
                                     fix="see the node's own error output; raise run.timeout for slow nodes")
-                inc.take(inc.samples.wait())
+                inc.take(inc.samples.wait(spin_s=self.spin_s))
         finally:
             self._waiting = None
 

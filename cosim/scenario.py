@@ -215,6 +215,7 @@ class RunSpec:
     limits: tuple[tuple[Endpoint, float, float], ...]
     timeout_s: float
     startup_timeout_s: float = 60.0
+    spin_s: float = 1e-3
 
 
 @dataclass(frozen=True)
@@ -320,7 +321,8 @@ def _thaw(value: Any) -> Any:
 # Parsing
 
 _TOP_KEYS = {"name", "description", "run", "plants", "controllers", "connections", "events", "record", "stations"}
-_RUN_KEYS = {"stop_time", "step", "algorithm", "order", "seed", "mode", "limits", "timeout", "startup_timeout"}
+_RUN_KEYS = {"stop_time", "step", "algorithm", "order", "seed", "mode", "limits", "timeout", "startup_timeout",
+             "spin"}
 _PLANT_KEYS = {"name", "fmu", "build", "parameters"}
 _CONTROLLER_KEYS = {"name", "type", "parameters", "period", "process"}
 _CONNECTION_KEYS = {"from", "to", "delay", "link"}
@@ -437,6 +439,7 @@ def parse_scenario(text: str, *, file: str = "<string>", overrides: Iterable[str
     timeout = _number(doc, probs, run.get("timeout", 10.0), ("run", "timeout"), positive=True) or 10.0
     startup_timeout = _number(doc, probs, run.get("startup_timeout", 60.0), ("run", "startup_timeout"),
                               positive=True) or 60.0
+    spin = _number(doc, probs, run.get("spin", 1e-3), ("run", "spin"), minimum=0.0)
     order = run.get("order", [])
     if not isinstance(order, list) or not all(isinstance(o, str) for o in order):
         probs.add(doc, ("run", "order"), "run.order must be a list of plant names")
@@ -635,7 +638,7 @@ def parse_scenario(text: str, *, file: str = "<string>", overrides: Iterable[str
         name=str(data.get("name", stem)),
         description=str(data.get("description", "")),
         run=RunSpec(stop_ns, h_ns, stop_ns // h_ns, algorithm, tuple(order), seed, mode, tuple(limits), timeout,
-                    startup_timeout),
+                    startup_timeout, 1e-3 if spin is None else spin),
         plants=tuple(plants),
         controllers=tuple(controllers),
         connections=tuple(connections),

@@ -26,6 +26,7 @@ from __future__ import annotations
 import enum
 import functools
 import json
+import os
 import re
 import struct
 import threading
@@ -612,8 +613,24 @@ class SampleQueue:
             out += self._decode(sample)
         return out
 
-    def wait(self) -> list[SampleMsg]:
-        """Block until a payload or a `wake` arrives; its samples ([] for a wake)."""
+    def wait(self, *, spin_s: float = 0.0) -> list[SampleMsg]:
+        """Wait for a payload or a `wake`; its samples ([] for a wake).
+
+        Parameters
+        ----------
+        spin_s : float
+            First poll for this long, s, yielding the CPU between polls
+            (``os.sched_yield``: every runnable thread, Zenoh's and the
+            peers', goes first), then block. On a VM, blocking costs a
+            wake-up across virtual CPUs (50-100 µs, several per message);
+            polling keeps this CPU awake (docs/BENCHMARKS.md, lockstep_speed).
+        """
+        if spin_s > 0.0:
+            t_end = time.perf_counter() + spin_s
+            while time.perf_counter() < t_end:
+                os.sched_yield()
+                if got := self.poll():
+                    return got
         return self._decode(self._sub.recv())
 
     def wake(self) -> None:

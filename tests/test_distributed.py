@@ -54,10 +54,11 @@ def test_lockstep_stations_give_the_inline_trace(tmp_path):
     assert meta["status"] == "complete" and meta["nodes_recorded"] == '["master", "slave"]'
 
 
-def test_lockstep_separate_controller_with_zero_delay_links(tmp_path):
+@pytest.mark.parametrize("spin", ["0.001", "0"])   # poll before blocking (the default), or block at once
+def test_lockstep_separate_controller_with_zero_delay_links(tmp_path, spin):
     # the admittance controller in its own process: zero-delay links both ways, one round
     # trip per step, and still the inline trace
-    a, b, res = inline_and_lockstep(tmp_path, ADMITTANCE, ["run.stop_time=1.0",
+    a, b, res = inline_and_lockstep(tmp_path, ADMITTANCE, ["run.stop_time=1.0", f"run.spin={spin}",
                                                            "controllers.adm.process=separate"])
     assert res.status == "complete"
     assert a == b

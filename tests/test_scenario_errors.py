@@ -82,6 +82,8 @@ def test_good_scenario_passes(write_scenario, capsys):
     # bad algorithm
     (GOOD.replace("step: 0.001}", "step: 0.001, algorithm: gauss}"), 1, ["unknown algorithm 'gauss'",
                                                                          "gauss-seidel"]),
+    # a negative lockstep spin
+    (GOOD.replace("step: 0.001}", "step: 0.001, spin: -0.001}"), 1, ["run.spin", "must be at least 0"]),
 ])
 def test_validation_error(write_scenario, capsys, text, line, expected):
     code, err, path = check(write_scenario, capsys, text)
