@@ -560,8 +560,9 @@ def subscribe_samples(session: zenoh.Session, key: str, *, run: str,
 
     Notes
     -----
-    A callback rather than a blocking ``recv()``: on loopback a Python
-    callback answers in about 60 µs, a ``recv()`` loop in about 300 µs.
+    The realtime receive path: the callback stamps each message with its
+    arrival wall time. It needs the GIL, and waits for it while the step loop
+    computes; lockstep reads `SampleQueue` instead (docs/links.md).
     """
     def callback(sample: zenoh.Sample) -> None:
         msg = decode_sample(sample.payload.to_bytes(), run=run, recv_wall_ns=time.time_ns())
