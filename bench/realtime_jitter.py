@@ -9,7 +9,9 @@ deadline misses (a step that starts a whole h or more late). Target: p99 <=
 
 Baseline, measured first in the same run: a bare Python loop paced the same
 way (same sleep, same timer slack) doing 30 µs of arithmetic per step, no
-cosim, no Zenoh: what the machine itself allows.
+cosim, no Zenoh: what the machine itself allows. bench/cpu_gaps.c measures
+the floor under that: how often the machine takes the CPU from a program
+that never sleeps.
 
     python bench/realtime_jitter.py [--stop-time 60]
 """
