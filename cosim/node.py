@@ -156,6 +156,7 @@ class _Incoming:
         self.period = period
         self.source_node = source_node
         self.name = name
+        # arrived, not yet pushed: (k, value) in lockstep, (k, value, send wall, receive wall) in realtime
         self.queue: collections.deque = collections.deque()
         self.newest_k = -1
         self.latencies: list[tuple[int, int, int]] = []   # realtime: (k at receipt, send wall, receive wall)
@@ -164,7 +165,7 @@ class _Incoming:
             self.samples = None
             self._sub = T.subscribe_samples(net.session, key, run=net.run_id, on_sample=self._on_sample)
         else:
-            self.samples = self._sub = T.SampleQueue(net.session, key, run=net.run_id, capacity=capacity)
+            self.samples = T.SampleQueue(net.session, key, run=net.run_id, capacity=capacity)
 
     def _on_sample(self, key: str, msg) -> None:
         with self.net.cond:
