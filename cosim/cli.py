@@ -18,6 +18,8 @@ Examples::
     cosim fmu info mass1d
     cosim trace info traces/admittance_1dof.mcap
     cosim trace export traces/admittance_1dof.mcap --csv out/
+    cosim trace info traces/quickstart.mcap --signal mass.x --signal adm.F
+    cosim trace plot traces/quickstart.mcap --signal mass.x --signal mass.F_b --png x.png
     cosim sweep scenarios/teleop_1dof.yaml --signal slave.x \
         --vary 'connections[0].delay,connections[1].delay=0.005,0.02,0.05'
 """
@@ -28,6 +30,7 @@ import argparse
 import logging
 import sys
 import time
+from pathlib import Path
 
 from . import __version__
 from .errors import CosimError
@@ -203,6 +206,24 @@ def _cmd_trace_info(args) -> int:
     print("channels:")
     for topic, ch in sorted(info.channels.items()):
         print(f"  {topic:40s} {ch.count:8d} messages  fields: {', '.join(ch.fields)}")
+    if args.signal:
+        from .metrics import signal_channel, summarize
+
+        print("signals (vectors by their norm):")
+        for sig, stats in summarize(args.file, args.signal).items():
+            topic, field = signal_channel(info, sig)
+            unit = info.channels[topic].units.get(field, "")
+            print(f"  {sig:30s} final {stats['final']:12.6g}  peak |.| {stats['peak']:12.6g}  "
+                  f"rms {stats['rms']:12.6g}  {unit}")
+    return 0
+
+
+def _cmd_trace_plot(args) -> int:
+    from .plot import plot_signals
+
+    out = args.png or str(Path(args.files[0]).with_suffix(".png"))
+    plot_signals(args.files, args.signal, out=out, start_s=args.t_from, end_s=args.t_to)
+    print(f"wrote {out}")
     return 0
 
 
@@ -324,7 +345,20 @@ def _parser() -> argparse.ArgumentParser:
                                                                                          metavar="ACTION")
     p = trace.add_parser("info", help="channels, message counts, time span, metadata, status")
     p.add_argument("file")
+    p.add_argument("--signal", action="append", default=[], metavar="INSTANCE.FIELD",
+                   help="also print this signal's final, peak and RMS value (repeatable)")
     p.set_defaults(execute=_cmd_trace_info)
+    p = trace.add_parser("plot", help="plot signals of one or more traces against time, to a PNG")
+    p.add_argument("files", nargs="+", metavar="FILE", help="traces (several: one line each, to compare)")
+    p.add_argument("--signal", action="append", default=[], metavar="INSTANCE.FIELD",
+                   help="a signal to plot, one panel each (repeatable), e.g. mass.x or "
+                        "/links/master/x/coupling_s/x_m.value")
+    p.add_argument("--png", default=None, help="output file (default: the first trace with .png)")
+    p.add_argument("--from", dest="t_from", type=float, default=None, metavar="S",
+                   help="start of the window, s of simulated time")
+    p.add_argument("--to", dest="t_to", type=float, default=None, metavar="S",
+                   help="end of the window, s of simulated time")
+    p.set_defaults(execute=_cmd_trace_plot)
     p = trace.add_parser("export", help="export a trace, one CSV per channel")
     p.add_argument("file")
     p.add_argument("--csv", required=True, metavar="DIR", help="folder for the CSV files")

@@ -1,7 +1,7 @@
 """Metrics over traces: series, RMS error, overshoot, settling time, trocar distance.
 
-Index: `read_series`, `rms_error`, `steady_state`, `overshoot`, `settling_time`,
-`trocar_distances`, `summarize`.
+Index: `read_series`, `signal_channel`, `rms_error`, `steady_state`, `overshoot`,
+`settling_time`, `trocar_distances`, `summarize`.
 
 All take and return SI values; times in seconds. `read_series` reads one field
 of one trace topic; the rest are plain functions of numpy arrays, so they work
@@ -33,6 +33,44 @@ def read_series(path: str | Path, topic: str, field: str, *, start_ns: int | Non
         t.append(t_ns * 1e-9)
         v.append(msg[field])
     return np.array(t), np.array(v, dtype=float)
+
+
+def signal_channel(info, signal: str) -> tuple[str, str]:
+    """The (topic, field) of a signal named ``instance.field`` or ``/topic.field``.
+
+    ``instance.field`` is looked up on ``/plants/<instance>`` then
+    ``/controllers/<instance>``; a full topic (``/links/master/x/coupling_s/x_m.value``)
+    is taken as it is (cosim's topics contain no dots).
+
+    Parameters
+    ----------
+    info : cosim.trace.TraceInfo
+        The trace's `trace_info`.
+    signal : str
+        The signal.
+
+    Raises
+    ------
+    CosimError
+        No such channel or field; the message lists what the trace has.
+    """
+    from .errors import CosimError
+
+    head, dot, field = signal.rpartition(".")
+    if not dot or not head or not field:
+        raise CosimError(f"signal {signal!r} is not INSTANCE.FIELD", where=info.path,
+                         fix="for example mass.x, or a full topic and field such as "
+                             "/links/master/x/coupling_s/x_m.value")
+    topics = ([head] if head.startswith("/") else [f"/plants/{head}", f"/controllers/{head}"])
+    topic = next((tp for tp in topics if tp in info.channels), None)
+    if topic is None:
+        names = sorted(tp.split("/", 2)[2] for tp in info.channels if tp.startswith(("/plants/", "/controllers/")))
+        raise CosimError(f"signal {signal!r}: the trace has no channel {' or '.join(topics)}", where=info.path,
+                         fix=f"instances in this trace: {', '.join(names) or 'none'}")
+    if field not in info.channels[topic].fields:
+        raise CosimError(f"signal {signal!r}: {topic} has no field {field!r}", where=info.path,
+                         fix=f"fields of {topic}: {', '.join(info.channels[topic].fields)}")
+    return topic, field
 
 
 def rms_error(reference: np.ndarray, actual: np.ndarray) -> np.ndarray:
@@ -112,19 +150,15 @@ def trocar_distances(p_tool: np.ndarray, R_tool: np.ndarray, trocar: Sequence[fl
 def summarize(path: str | Path, signals: Sequence[str]) -> dict[str, dict[str, float]]:
     """Final value, peak |value| and RMS of `instance.field` signals of a trace.
 
-    A plant's fields are on ``/plants/<instance>``, a controller's on
-    ``/controllers/<instance>``; vector fields are summarised by their norm.
+    Signals are named as `signal_channel` says; vector fields are summarised
+    by their norm.
     """
     from .trace import trace_info
 
-    topics = trace_info(path).channels
+    info = trace_info(path)
     out = {}
     for sig in signals:
-        inst, _, field = sig.partition(".")
-        topic = next((tp for tp in (f"/plants/{inst}", f"/controllers/{inst}") if tp in topics), None)
-        if topic is None:
-            raise KeyError(f"no channel for {inst!r} in {path}")
-        _, y = read_series(path, topic, field)
+        _, y = read_series(path, *signal_channel(info, sig))
         mag = np.linalg.norm(y, axis=1) if y.ndim == 2 else np.abs(y)
         out[sig] = {"final": float(y[-1] if y.ndim == 1 else mag[-1]), "peak": float(mag.max()),
                     "rms": float(np.sqrt(np.mean(mag ** 2)))}

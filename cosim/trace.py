@@ -154,6 +154,7 @@ class ChannelInfo:
     first_ns: int | None = None
     last_ns: int | None = None
     fields: list[str] = field(default_factory=list)
+    units: dict[str, str] = field(default_factory=dict)   # field -> unit ("" dimensionless)
 
 
 @dataclass
@@ -253,9 +254,12 @@ def trace_info(path: str | os.PathLike) -> TraceInfo:
                 elif isinstance(record, McapChannel):
                     ch = ChannelInfo(record.topic)
                     try:
-                        ch.fields = list(json.loads(schemas.get(record.schema_id, b"{}")).get("properties", {}))
+                        props = json.loads(schemas.get(record.schema_id, b"{}")).get("properties", {})
                     except ValueError:
-                        pass
+                        props = {}
+                    ch.fields = list(props)
+                    ch.units = {name: str(prop.get("description", "")).removeprefix("unit: ")
+                                .replace("dimensionless", "") for name, prop in props.items()}
                     channels.setdefault(record.id, ch)
                 elif isinstance(record, Message):
                     ch = channels[record.channel_id]

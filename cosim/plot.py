@@ -1,0 +1,82 @@
+"""Plots of trace signals against simulated time, one panel per signal, one line per trace.
+
+Index: `plot_signals`.
+
+`cosim trace plot A.mcap [B.mcap ...] --signal mass.x --signal adm.F` draws each
+signal of every trace given, so runs of a sweep, or an inline and a lockstep run
+of one scenario, are compared on the same axes. Signals are named as
+`cosim.metrics.signal_channel` says; units come from the channels' schemas.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+
+
+def plot_signals(paths: Sequence[str | Path], signals: Sequence[str], *, out: str | Path,
+                 start_s: float | None = None, end_s: float | None = None):
+    """Plot ``signals`` of every trace in ``paths`` and write a PNG.
+
+    Parameters
+    ----------
+    paths : sequence of path
+        MCAP traces (finished or not).
+    signals : sequence of str
+        ``instance.field`` or ``/topic.field``; a vector field draws one line per element.
+    out : path
+        The PNG to write.
+    start_s, end_s : float, optional
+        Simulated time window, s (the whole trace by default).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure (already saved), for a caller that adds to it.
+
+    Raises
+    ------
+    CosimError
+        A trace is missing, or a signal is not in a trace.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .errors import CosimError
+    from .metrics import read_series, signal_channel
+    from .trace import trace_info
+
+    if not signals:
+        raise CosimError("nothing to plot", fix="give at least one --signal INSTANCE.FIELD, e.g. --signal mass.x")
+    infos = [trace_info(p) for p in paths]
+    channels = [[signal_channel(info, sig) for sig in signals] for info in infos]   # all checked first
+    start_ns = None if start_s is None else round(start_s * 1e9)
+    end_ns = None if end_s is None else round(end_s * 1e9)
+    fig, axes = plt.subplots(len(signals), 1, sharex=True, squeeze=False,
+                             figsize=(8.0, 2.2 + 1.8 * len(signals)))
+    for row, sig in enumerate(signals):
+        ax = axes[row][0]
+        unit = ""
+        for info, chans in zip(infos, channels):
+            topic, field = chans[row]
+            unit = unit or info.channels[topic].units.get(field, "")
+            t, y = read_series(info.path, topic, field, start_ns=start_ns, end_ns=end_ns)
+            label = Path(info.path).stem if len(infos) > 1 else None
+            if y.ndim == 2:
+                for i in range(y.shape[1]):
+                    ax.plot(t, y[:, i], label=f"{label + ' ' if label else ''}{field}[{i + 1}]")
+            else:
+                ax.plot(t, y, label=label)
+        ax.set_ylabel(f"{sig}" + (f" [{unit}]" if unit else ""))
+        ax.grid(True, alpha=0.3)
+        if ax.get_legend_handles_labels()[1]:
+            ax.legend(fontsize="small")
+    axes[-1][0].set_xlabel("simulated time [s]")
+    fig.tight_layout()
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return fig
