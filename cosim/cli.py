@@ -242,10 +242,20 @@ def _cmd_sweep(args) -> int:
     vary = [parse_vary(v) for v in args.vary]
     if not vary:
         raise CosimError("nothing to vary", fix="give at least one --vary PATH=V1,V2,...")
+    if args.plot and not args.signal:
+        raise CosimError("--plot needs a signal", fix="add --signal INSTANCE.FIELD (repeatable)")
     rows = sweep(args.scenario, vary=vary, overrides=args.set, signals=args.signal, out_dir=args.out_dir,
                  jobs=args.jobs)
     print(format_table(rows, args.signal))
     print(f"traces in {args.out_dir}/")
+    if args.plot:
+        from .plot import plot_signals
+
+        out = Path(args.out_dir) / "sweep.png"
+        labels = [", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in r.values.items())
+                  for r in rows]
+        plot_signals([r.trace for r in rows], args.signal, out=out, labels=labels)
+        print(f"wrote {out}")
     return 0
 
 
@@ -322,6 +332,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", help="fixed overrides")
     p.add_argument("--out-dir", default="traces/sweep", help="folder for the runs' traces")
     p.add_argument("--jobs", type=int, default=None, help="parallel runs (default: the number of cores)")
+    p.add_argument("--plot", action="store_true",
+                   help="also plot every --signal of every run, one line per run, to OUT_DIR/sweep.png")
     p.set_defaults(execute=_cmd_sweep)
 
     fmu = sub.add_parser("fmu", help="build, list and inspect FMUs").add_subparsers(dest="fmu_command",

@@ -16,7 +16,8 @@ from typing import Sequence
 
 
 def plot_signals(paths: Sequence[str | Path], signals: Sequence[str], *, out: str | Path,
-                 start_s: float | None = None, end_s: float | None = None):
+                 start_s: float | None = None, end_s: float | None = None,
+                 labels: Sequence[str] | None = None):
     """Plot ``signals`` of every trace in ``paths`` and write a PNG.
 
     Parameters
@@ -29,6 +30,8 @@ def plot_signals(paths: Sequence[str | Path], signals: Sequence[str], *, out: st
         The PNG to write.
     start_s, end_s : float, optional
         Simulated time window, s (the whole trace by default).
+    labels : sequence of str, optional
+        One legend label per trace (default: the file names, when there are several).
 
     Returns
     -------
@@ -52,6 +55,10 @@ def plot_signals(paths: Sequence[str | Path], signals: Sequence[str], *, out: st
     if not signals:
         raise CosimError("nothing to plot", fix="give at least one --signal INSTANCE.FIELD, e.g. --signal mass.x")
     infos = [trace_info(p) for p in paths]
+    if labels is None:
+        labels = [Path(info.path).stem for info in infos] if len(infos) > 1 else [None]
+    elif len(labels) != len(infos):
+        raise ValueError(f"{len(labels)} labels for {len(infos)} traces")
     channels = [[signal_channel(info, sig) for sig in signals] for info in infos]   # all checked first
     start_ns = None if start_s is None else round(start_s * 1e9)
     end_ns = None if end_s is None else round(end_s * 1e9)
@@ -60,11 +67,10 @@ def plot_signals(paths: Sequence[str | Path], signals: Sequence[str], *, out: st
     for row, sig in enumerate(signals):
         ax = axes[row][0]
         unit = ""
-        for info, chans in zip(infos, channels):
+        for info, chans, label in zip(infos, channels, labels):
             topic, field = chans[row]
             unit = unit or info.channels[topic].units.get(field, "")
             t, y = read_series(info.path, topic, field, start_ns=start_ns, end_ns=end_ns)
-            label = Path(info.path).stem if len(infos) > 1 else None
             if y.ndim == 2:
                 for i in range(y.shape[1]):
                     ax.plot(t, y[:, i], label=f"{label + ' ' if label else ''}{field}[{i + 1}]")

@@ -68,3 +68,20 @@ def test_trocar_distance_by_hand():
     p = np.array([[0.0, 0.0, 0.0]])
     R = np.eye(3).reshape(1, 9)
     assert metrics.trocar_distances(p, R, [0.03, 0.0, 0.2], [0.0, 0.0, 0.4]) == pytest.approx([0.03])
+
+
+def test_sweep_plot_draws_one_labelled_line_per_run(tmp_path, capsys):
+    out = tmp_path / "sw"
+    assert main(["sweep", ADMITTANCE, "--vary", "controllers.adm.parameters.Kd=100.0,200.0",
+                 "--set", "run.stop_time=1.0", "--signal", "mass.x", "--out-dir", str(out),
+                 "--jobs", "2", "--plot"]) == 0
+    assert f"wrote {out / 'sweep.png'}" in capsys.readouterr().out
+    assert (out / "sweep.png").read_bytes()[:4] == b"\x89PNG"
+    # the same call as the command makes, to look at the lines
+    from cosim.plot import plot_signals
+
+    fig = plot_signals([out / "run000.mcap", out / "run001.mcap"], ["mass.x"], out=tmp_path / "again.png",
+                       labels=["Kd=100", "Kd=200"])
+    assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == ["Kd=100", "Kd=200"]
+    assert main(["sweep", ADMITTANCE, "--vary", "controllers.adm.parameters.Kd=100.0", "--plot"]) == 2
+    assert "--plot needs a signal" in capsys.readouterr().err
