@@ -18,7 +18,10 @@ zero-delay lockstep link: a sample of --payload bytes of float64 values
 encoded with the cosim codec and put, received on the other side by
 `cosim.transport.SampleQueue` (what `cosim.node` waits on, polling for up
 to run.spin's default 1 ms before it blocks), answered the same way. "udp+thread" receives the UDP reply on a reader thread that sets
-an Event, to show what one thread hand-off costs here.
+an Event, to show what one thread hand-off costs here. Last, the same round
+trip as a whole run pays it: scenarios/admittance_1dof.yaml with its
+controller in its own process (zero-delay links both ways) in lockstep, wall
+time per step over the inline run's.
 
 ``--cpu N`` pins both processes (every thread, Zenoh's too) to CPU N,
 ``--cpu M,N`` this one to M and the echo to N: on a VM a wake-up across
@@ -90,6 +93,8 @@ def main() -> int:
     parser.add_argument("--cpu", default=None, metavar="N or M,N",
                         help="pin both processes (all their threads) to CPU N, or this one to M "
                              "and the echo to N")
+    parser.add_argument("--no-run", action="store_true",
+                        help="skip the last figure (a real lockstep run against inline)")
     parser.add_argument("--echo", nargs=2, metavar=("ENDPOINT", "PORTFILE"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     cpus = [int(c) for c in args.cpu.split(",")] if args.cpu else []
@@ -208,7 +213,34 @@ def main() -> int:
               f"(target <= 3.0) {'PASS' if z99 <= 3 * z50 else 'FAIL'}")
     t50, _ = stats["udp+thread"]
     print(f"  udp+thread p50 / udp p50 = {t50 / u50:5.2f}  (one thread hand-off)")
+    if not args.no_run:
+        per_step = run_overhead_us()
+        print(f"  a real run (admittance_1dof, controller in its own process, zero-delay links both "
+              f"ways): {per_step:.1f} us per step over inline = {per_step / u50:.2f} x the udp p50")
     return 0
+
+
+def run_overhead_us(stop_time: float = 2.0) -> float:
+    """Lockstep wall time per step over the inline run's, µs: one orchestrator <-> controller round trip.
+
+    scenarios/admittance_1dof.yaml with its controller `process: separate`: two
+    zero-delay links (plant outputs to the controller, its force back), so each
+    step waits for one round trip; same run, same machine state.
+    """
+    import tempfile
+
+    from cosim.node import run_distributed
+    from cosim.orchestrator import run
+    from cosim.scenario import load_scenario
+
+    scenario = Path(__file__).resolve().parents[1] / "scenarios" / "admittance_1dof.yaml"
+    sets = [f"run.stop_time={stop_time}"]
+    with tempfile.TemporaryDirectory() as tmp:
+        inline = run(load_scenario(scenario, overrides=sets), out=f"{tmp}/i.mcap")
+        dist = run_distributed(load_scenario(scenario, overrides=[*sets, "run.mode=lockstep",
+                                                                 "controllers.adm.process=separate"]),
+                               out=f"{tmp}/l.mcap")
+    return (dist.wall_time - inline.wall_time) / inline.steps * 1e6
 
 
 if __name__ == "__main__":
