@@ -103,14 +103,15 @@ class _Outgoing:
     """Sender side of a link whose receiver runs elsewhere: push publishes.
 
     In lockstep a link with a delay of d >= 2 steps sends its samples in
-    batches: the sample of step s leaves at the latest with the push of step
-    s + d - 1, before its receiver needs it (at step s + d), so nobody waits
-    longer than without batching, and the process publishes one message per d
-    steps instead of one per step (a Zenoh put costs 20-50 µs here). Realtime
-    sends every sample at once.
+    batches: the sample of step s leaves with the last push of its source at
+    or before step s + d - 1 (the source pushes every `period` steps), before
+    its receiver needs it (at step s + d), so nobody waits longer than without
+    batching, and the process publishes one message per d steps instead of
+    one per step (a Zenoh put costs 20-50 µs here). Realtime sends every
+    sample at once.
     """
 
-    def __init__(self, net: "Network", key: str, h_ns: int, *, batch_steps: int) -> None:
+    def __init__(self, net: "Network", key: str, h_ns: int, *, batch_steps: int, period: int = 1) -> None:
         from . import transport as T
 
         self._pub = T.declare_sample_publisher(net.session, key)
@@ -118,6 +119,7 @@ class _Outgoing:
         self._run = net.run_id
         self._h_ns = h_ns
         self._span = max(batch_steps - 1, 0)
+        self._period = period
         self._batch: list[bytes] = []
         self._first_k = 0
         self.seq = 0
@@ -128,7 +130,7 @@ class _Outgoing:
         self._batch.append(self._encode(self._run, k=k, t_ns=k * self._h_ns, seq=self.seq,
                                         value=np.atleast_1d(value), wall_ns=time.time_ns()))
         self.seq += 1
-        if k - self._first_k >= self._span:
+        if k + self._period > self._first_k + self._span:   # the next push would be too late
             self.flush()
 
     def flush(self) -> None:
@@ -263,7 +265,7 @@ class Network:
                     self.incoming.append(inc)
                     self.links.append(inc)
             elif src == node:
-                out = _Outgoing(self, key, h_ns,
+                out = _Outgoing(self, key, h_ns, period=periods.get(lw.source, 1),
                                 batch_steps=0 if self.realtime else lw.spec.min_delay_steps(h_ns))
                 self.outgoing.append(out)
                 self.links.append(out)

@@ -66,16 +66,18 @@ def test_with_compensation_a_message_later_than_the_delay_is_released_at_once(se
     assert deliveries(session, compensate=True, sent_k=20, received_at_k=35) == 35
 
 
-@pytest.mark.parametrize("batch_steps, pushes, payloads", [
-    (0, 7, [1] * 7),          # realtime or a zero-delay link: every sample at once
-    (1, 7, [1] * 7),          # a 1-step delay leaves no slack to batch
-    (5, 7, [5, 2]),           # 5 steps: samples 0-4 leave with the push of step 4; flush sends 5-6
+@pytest.mark.parametrize("batch_steps, period, pushes, payloads", [
+    (0, 1, 7, [1] * 7),          # realtime or a zero-delay link: every sample at once
+    (1, 1, 7, [1] * 7),          # a 1-step delay leaves no slack to batch
+    (5, 1, 7, [5, 2]),           # 5 steps: samples 0-4 leave with the push of step 4; flush sends 5-6
+    (5, 2, 6, [3, 3]),           # a source of period 2: 0, 2, 4 leave at step 4, 6, 8, 10 at step 10
+    (5, 5, 3, [1, 1, 1]),        # period 5 = the delay: the next push (k + 5) would be too late
 ])
-def test_lockstep_sender_batches_a_delayed_links_samples_no_later_than_needed(session, batch_steps,
+def test_lockstep_sender_batches_a_delayed_links_samples_no_later_than_needed(session, batch_steps, period,
                                                                               pushes, payloads):
-    key = T.sample_key("rt-test", "src", f"batch{batch_steps}")
+    key = T.sample_key("rt-test", "src", f"batch{batch_steps}p{period}")
     raw = session.declare_subscriber(key, zenoh.handlers.FifoChannel(64))
-    out = _Outgoing(_Net(session), key, H_NS, batch_steps=batch_steps)
+    out = _Outgoing(_Net(session), key, H_NS, batch_steps=batch_steps, period=period)
     got: list[list[int]] = []
 
     def receive() -> None:
@@ -83,14 +85,14 @@ def test_lockstep_sender_batches_a_delayed_links_samples_no_later_than_needed(se
         while (sample := raw.try_recv()) is not None:
             got.append([m.k for m in T.decode_samples(sample.payload.to_bytes(), run="rt-test")])
 
-    for k in range(pushes):
+    for k in range(0, pushes * period, period):
         out.push(k, float(k))
         receive()
-        # the sample of step s is out by the push of step s + batch_steps - 1 (needed at s + batch_steps)
+        # every sample a receiver needs by step k + period (the next push) is out: s + d <= k + period
         sent = [s for batch in got for s in batch]
-        assert all(s in sent for s in range(k - max(batch_steps - 1, 0) + 1))
+        assert all(s in sent for s in range(0, k + 1, period) if s + batch_steps <= k + period)
     out.flush()
     receive()
     assert [len(b) for b in got] == payloads
-    assert [s for b in got for s in b] == list(range(pushes))
+    assert [s for b in got for s in b] == list(range(0, pushes * period, period))
     raw.undeclare()
