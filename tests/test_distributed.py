@@ -64,6 +64,18 @@ def test_lockstep_separate_controller_with_zero_delay_links(tmp_path, spin):
     assert a == b
 
 
+def test_lockstep_with_a_slow_controller_behind_delayed_links(tmp_path):
+    # a controller of period 5 steps in its own process, 3-step delays both ways: the
+    # controller's samples are batched across its pushes (cosim.node._Outgoing), and the
+    # trace is still the inline one
+    a, b, res = inline_and_lockstep(tmp_path, ADMITTANCE, [
+        "run.stop_time=1.0", "controllers.adm.process=separate", "controllers.adm.period=5",
+        "connections[0].delay=0.003", "connections[1].delay=0.003", "connections[2].delay=0.003",
+        "connections[3].delay=0.003"])
+    assert res.status == "complete" and res.steps == 1000
+    assert a == b
+
+
 def test_realtime_run_records_lateness_and_latency(tmp_path):
     out = tmp_path / "rt.mcap"
     res = run_distributed(load_scenario(TELEOP, overrides=["run.stop_time=1.0", "run.mode=realtime"]),
