@@ -78,11 +78,22 @@ def sweep(scenario_path: str, *, vary: Sequence[tuple[tuple[str, ...], list[obje
                      for p in paths]
         if i == 0:
             sc = load_scenario(scenario_path, overrides=sets)
-            build_wiring(sc, resolve_system(sc))
+            _check_signals(build_wiring(sc, resolve_system(sc)), signals, where=scenario_path)
         jobs_args.append((scenario_path, tuple(sets), values, os.path.join(out_dir, f"run{i:03d}.mcap"),
                           tuple(signals)))
     with ProcessPoolExecutor(max_workers=jobs or os.cpu_count() or 1) as pool:
         return list(pool.map(_run_one, jobs_args))
+
+
+def _check_signals(wiring, signals: Sequence[str], *, where: str) -> None:
+    """Raise the CosimError a trace would, before any run, for a signal the runs will not record."""
+    from .metrics import signal_channel
+    from .trace import ChannelInfo, TraceInfo
+
+    recorded = TraceInfo(where, {ch.topic: ChannelInfo(ch.topic, fields=list(ch.fields)) for ch in wiring.channels},
+                         {}, "", True)
+    for sig in signals:
+        signal_channel(recorded, sig)
 
 
 def format_table(rows: Sequence[SweepRow], signals: Sequence[str]) -> str:

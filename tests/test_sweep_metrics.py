@@ -42,6 +42,15 @@ def test_paths_joined_by_commas_take_the_same_value(tmp_path):
     assert rows[1].metrics["slave.x"]["peak"] < rows[0].metrics["slave.x"]["peak"]
 
 
+def test_a_signal_the_runs_do_not_record_fails_before_any_run(tmp_path, capsys):
+    out = tmp_path / "none"
+    assert main(["sweep", ADMITTANCE, "--vary", "controllers.adm.parameters.Kd=100.0,200.0",
+                 "--signal", "mass.xx", "--out-dir", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "/plants/mass has no field 'xx'" in err and "x, v, a, F_b, F, F_ext" in err
+    assert not list(out.glob("*.mcap"))
+
+
 def test_bad_vary_is_a_clear_error(capsys):
     with pytest.raises(CosimError):
         parse_vary("controllers.adm.parameters.Md")
