@@ -102,3 +102,32 @@ def test_payload_estimate_converges(runs):
     assert np.all(np.abs(r["theta"][after] - 10.0) < 1.0)
     assert abs(r["theta"][-1] - 10.0) < 0.1
     assert np.abs(runs["seed004_adaptive_0kg"]["theta"]).max() < 0.5
+
+
+def test_tool_acceleration_is_the_triangle_profiles(runs):
+    # The paper: "at t ~ 0.4 s the end-effector acceleration changes from 3.8 to -3.8 m/s^2".
+    # Its own A, B (m, reference frame) and T = 0.8 s with a triangular velocity profile give
+    # +-4 |AB| / T^2 = +-4 (0.437 m) / (0.8 s)^2 = +-2.73 m/s^2, switching at T/2 = 0.4 s; no
+    # reading of the text gives 3.8 (docs/reproduction_seed002_004.md, Seed 004), so the 3.8
+    # is NOT asserted. Measured here (second differences of the recorded tool position along
+    # A-B, 1 ms samples, 10 kg adaptive): median +2.714 m/s^2 over 0.1-0.35 s (the tail of the
+    # start-up transient, which peaks at 3.85 m/s^2 at 0.019 s while the actuators catch up),
+    # -2.731 over 0.45-0.75 s (-2.92 at 0.412 s just after the switch), peak speed 1.092 m/s
+    # at 0.401 s (2 |AB| / T = 1.0925).
+    # Bounds: 2 % on the accelerations and peak speed (the tracking error is below 1 mrad), the
+    # speed peak within 5 ms of T/2.
+    r = runs["seed004_adaptive_10kg"]
+    A, B, T = np.array([0.0, 1.14, 1.342]), np.array([-0.31, 1.14, 1.65]), 0.8
+    length = np.linalg.norm(B - A)
+    s = (r["p"] - A) @ ((B - A) / length)           # m, position along the line
+    h = np.diff(r["t"]).mean()
+    acc = (s[2:] - 2.0 * s[1:-1] + s[:-2]) / h**2   # m/s^2
+    speed = (s[2:] - s[:-2]) / (2.0 * h)             # m/s
+    tc = r["t"][1:-1]
+    nominal = 4.0 * length / T**2
+    assert nominal == pytest.approx(2.731, abs=1e-3)
+    first, second = (tc >= 0.1) & (tc <= 0.35), (tc >= 0.45) & (tc <= 0.75)
+    assert np.median(acc[first]) == pytest.approx(nominal, rel=0.02)
+    assert np.median(acc[second]) == pytest.approx(-nominal, rel=0.02)
+    assert speed.max() == pytest.approx(2.0 * length / T, rel=0.02)
+    assert abs(tc[np.argmax(speed)] - T / 2) < 5e-3
