@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 import time
 from pathlib import Path
@@ -268,6 +269,9 @@ def _cmd_analyze_aob_margins(args) -> int:
         lo, hi, step = (float(x) for x in args.dks.split(":"))
     except ValueError:
         raise CosimError(f"--dks {args.dks!r} is not START:STOP:STEP", fix="for example --dks 0:2000:50")
+    if not step > 0 or hi < lo:
+        raise CosimError(f"--dks {args.dks!r}: STEP must be positive and STOP >= START",
+                         fix="for example --dks 0:2000:50")
     dks = np.arange(lo, hi + step / 2, step)
     params = analysis.aob_params_from_scenario(args.scenario, controller=args.controller)
     rows = analysis.aob_margins(params, dks)
@@ -408,6 +412,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:   # `cosim ... | head`: the reader is gone, so is the rest of the output
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

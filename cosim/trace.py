@@ -4,7 +4,7 @@ Index: `TraceWriter`, `read_trace`, `trace_info`, `export_csv`, `merge_traces`,
 `TraceInfo`, `STATUS_TOPIC`.
 
 One JSON channel per plant (``/plants/<name>``), controller
-(``/controllers/<name>``) and delayed link (``/links/<src>-><dst>``), each with
+(``/controllers/<name>``) and delayed link (``/links/<src>/<port>/<dst>/<port>``), each with
 a JSON Schema listing its fields and their units, so Foxglove plots a trace
 without set-up. Log time is simulation time in ns, publish time the wall
 clock. A metadata record ``cosim`` holds the scenario text, seed and package
@@ -176,14 +176,20 @@ class TraceInfo:
         return max(ends) if ends else None
 
 
+_MAGIC = b"\x89MCAP0\r\n"
+
+
 def _open(path: str | os.PathLike):
     p = Path(path)
     if not p.is_file():
         raise CosimError(f"trace {p} does not exist", where=str(p), fix="give the path of an .mcap file")
-    return open(p, "rb")
-
-
-_MAGIC = b"\x89MCAP0\r\n"
+    f = open(p, "rb")
+    if f.read(len(_MAGIC)) != _MAGIC:
+        f.close()
+        raise CosimError(f"{p} is not an MCAP file (it does not start with the MCAP magic)", where=str(p),
+                         fix="give a trace written by cosim run (.mcap)")
+    f.seek(0)
+    return f
 
 
 def _finished(f) -> bool:

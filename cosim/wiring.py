@@ -515,9 +515,19 @@ def build_wiring(scenario: Scenario, system: System, *, node_of: dict[str, str] 
     wanted = None
     if sc.record.variables is not None:
         wanted = {}
-        for ep in sc.record.variables:
-            if b.instance_exists(ep, f"{sc.file}: record.variables"):
-                wanted.setdefault(ep.instance, set()).add(ep.port)
+        for j, ep in enumerate(sc.record.variables):
+            where = sc.where("record", "variables", j)
+            if not b.instance_exists(ep, where):
+                continue
+            if ep.instance in system.plants:
+                recordable = sorted({v.name.split("[", 1)[0] for v in system.plants[ep.instance].variables
+                                     if v.causality in ("input", "output") and v.type in _REAL})
+            else:
+                recordable = [port for port, _, _ in next(c for c in controllers if c.name == ep.instance).outputs]
+            if ep.port not in recordable:
+                b.err(where, f"{ep.instance!r} records no variable {ep.port!r}", _suggest(ep.port, recordable))
+                continue
+            wanted.setdefault(ep.instance, set()).add(ep.port)
     channels: list[Channel] = []
     for pw in plants:
         info = system.plants[pw.name]

@@ -299,3 +299,19 @@ def test_position_mode_is_analysed_on_the_unit_plant():
     # GM(0) = 3.68 (regression, 0.5 %): a plant-gain error of +268 % destabilises it
     assert crit["gm0"] == pytest.approx(3.677, rel=5e-3)
     assert crit["from_eigenvalues"] == pytest.approx(crit["gm0"] - 1.0, abs=0.1)  # bisection tol 0.1
+
+
+def test_the_aob_margins_command_prints_the_table_and_writes_the_figure(tmp_path, capsys):
+    from cosim.cli import main
+
+    scenario = Path(__file__).resolve().parents[1] / "scenarios" / "aob_margins.yaml"
+    png = tmp_path / "fig4.png"
+    assert main(["analyze", "aob-margins", str(scenario), "--dks", "0:2000:500", "--png", str(png)]) == 0
+    rows = [line.split() for line in capsys.readouterr().out.splitlines() if line.strip()[:1].isdigit()]
+    assert [float(r[0]) for r in rows] == [0.0, 500.0, 1000.0, 1500.0, 2000.0]
+    # stable up to the critical mismatch (1124 N/m for the adopted reading), unstable beyond
+    assert [r[-1] for r in rows] == ["yes", "yes", "yes", "NO", "NO"]
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    for bad in ("0:2000:0", "2000:0:50", "0-2000"):
+        assert main(["analyze", "aob-margins", str(scenario), "--dks", bad, "--png", str(png)]) == 2
+        assert "--dks" in capsys.readouterr().err

@@ -82,6 +82,9 @@ def test_good_scenario_passes(write_scenario, capsys):
     # bad algorithm
     (GOOD.replace("step: 0.001}", "step: 0.001, algorithm: gauss}"), 1, ["unknown algorithm 'gauss'",
                                                                          "gauss-seidel"]),
+    # recording a variable the instance does not have
+    (GOOD + "record: {variables: [mass.x, mass.q]}\n", 14, ["record.variables[1]", "'mass' records no variable 'q'",
+                                                           "valid: F, F_b, F_ext, a, v, x"]),
     # a negative lockstep spin
     (GOOD.replace("step: 0.001}", "step: 0.001, spin: -0.001}"), 1, ["run.spin", "must be at least 0"]),
 ])

@@ -76,3 +76,14 @@ def test_the_commands(traces, tmp_path, cosim_env):
     r = cosim("trace", "plot", traces[0], "--signal", "mass.xx", "--png", tmp_path / "e.png")
     assert r.returncode == 2 and "has no field 'xx'" in r.stderr and str(traces[0]) in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_a_file_that_is_not_mcap_is_a_clear_error(tmp_path, cosim_env):
+    fake = tmp_path / "notes.mcap"
+    fake.write_text("not a trace\n")
+    for args in (["trace", "info", fake], ["trace", "export", fake, "--csv", tmp_path / "csv"],
+                 ["trace", "plot", fake, "--signal", "mass.x"]):
+        r = subprocess.run([sys.executable, "-m", "cosim.cli", *map(str, args)], env=cosim_env,
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2 and "is not an MCAP file" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "csv").exists() or not list((tmp_path / "csv").iterdir())
