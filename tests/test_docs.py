@@ -19,7 +19,9 @@ def test_every_registered_controller_and_parameter_is_in_controllers_md(name):
     for p in cls.parameters:
         row = re.search(rf"^\| `{re.escape(p.name)}` \|.*$", section, re.M)
         assert row, f"parameter {p.name} of {name} missing from docs/controllers.md"
-        assert (p.unit.replace("|", "\\|") or "-") in row.group(0), f"unit of {name}.{p.name}"
+        cells = [c.strip() for c in re.split(r"(?<!\\)\|", row.group(0))[1:-1]]
+        assert len(cells) == 4, f"{name}.{p.name}: a row is | name | default | unit | description |"
+        assert cells[2] == (p.unit.replace("|", "\\|") or "-"), f"unit of {name}.{p.name}"
 
 
 def test_every_project_fmu_is_documented():
