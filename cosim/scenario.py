@@ -464,6 +464,12 @@ def parse_scenario(text: str, *, file: str = "<string>", overrides: Iterable[str
         if not isinstance(build, dict):
             probs.add(doc, ("plants", i, "build"), "build must be a mapping of option: value", fix="e.g. build: {model: puma560}")
             build = {}
+        if isinstance(build.get("urdf"), str):   # like fmu: relative to the scenario file
+            urdf = Path(base_dir) / build["urdf"]
+            if not urdf.is_file():
+                probs.add(doc, ("plants", i, "build", "urdf"), f"URDF file {build['urdf']!r} does not exist "
+                          f"(looked in {base_dir})", fix="give a path relative to the scenario file")
+            build = {**build, "urdf": str(urdf)}
         plants.append(PlantSpec(item["name"], fmu, tuple((str(k), str(v)) for k, v in build.items()),
                                 tuple((str(k), _freeze(v)) for k, v in params.items()), doc.where(("plants", i))))
     if not plants:

@@ -85,6 +85,9 @@ def test_good_scenario_passes(write_scenario, capsys):
     # recording a variable the instance does not have
     (GOOD + "record: {variables: [mass.x, mass.q]}\n", 14, ["record.variables[1]", "'mass' records no variable 'q'",
                                                            "valid: F, F_b, F_ext, a, v, x"]),
+    # a robot URDF that is not there (looked up beside the scenario, like fmu:)
+    (GOOD.replace("fmu: mass1d", "fmu: robot\n    build: {urdf: arms/nowhere.urdf}"), 5,
+     ["plants[0].build.urdf", "URDF file 'arms/nowhere.urdf' does not exist", "relative to the scenario file"]),
     # a negative lockstep spin
     (GOOD.replace("step: 0.001}", "step: 0.001, spin: -0.001}"), 1, ["run.spin", "must be at least 0"]),
 ])
