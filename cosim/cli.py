@@ -14,6 +14,8 @@ Examples::
     cosim run scenarios/admittance_1dof.yaml --set controllers.adm.parameters.corrected=true
     cosim check scenarios/admittance_1dof.yaml
     cosim fmu list
+    cosim controllers
+    cosim controllers admittance
     cosim fmu build mass1d --out mass1d.fmu
     cosim fmu info mass1d
     cosim trace info traces/admittance_1dof.mcap
@@ -189,6 +191,28 @@ def _cmd_fmu_info(args) -> int:
     return 0
 
 
+def _cmd_controllers(args) -> int:
+    from .controller import registered, resolve_controller
+
+    names = registered()
+    if args.name is None:
+        for name, target in sorted(names.items()):
+            doc = (resolve_controller(name).__doc__ or "").strip().splitlines()
+            print(f"  {name:22s} {doc[0] if doc else ''}  ({target})")
+        print("details: cosim controllers NAME; a class of your own: type: module:Class")
+        return 0
+    try:
+        cls = resolve_controller(args.name)
+    except ValueError as exc:
+        raise CosimError(str(exc), fix="cosim controllers lists the registered names") from None
+    doc = (cls.__doc__ or "").strip().splitlines()
+    print(f"{args.name} ({names.get(args.name, args.name)}): {doc[0] if doc else ''}")
+    print("parameters:")
+    for p in cls.parameters:
+        print(f"  {p.name:22s} default {p.default!r:26s} [{p.unit or '-'}]  {p.description}")
+    return 0
+
+
 def _cmd_trace_info(args) -> int:
     from .trace import trace_info
 
@@ -356,6 +380,10 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--urdf", help="robot: a serial URDF file")
         p.add_argument("--option", action="append", metavar="KEY=VALUE", help="other build options")
         p.set_defaults(execute=fn)
+
+    p = sub.add_parser("controllers", help="list the registered controllers, or one controller's parameters")
+    p.add_argument("name", nargs="?", default=None, help="a registered name (or module:Class)")
+    p.set_defaults(execute=_cmd_controllers)
 
     trace = sub.add_parser("trace", help="inspect and export MCAP traces").add_subparsers(dest="trace_command",
                                                                                          metavar="ACTION")

@@ -36,3 +36,18 @@ def test_readme_links_exist():
     readme = (ROOT / "README.md").read_text()
     for link in re.findall(r"\]\((docs/[^)#]+)", readme):
         assert (ROOT / link).is_file(), link
+
+
+def test_the_controllers_command_lists_every_registered_controller_and_its_parameters(capsys):
+    from cosim.cli import main
+
+    assert main(["controllers"]) == 0
+    out = capsys.readouterr().out
+    for name, target in registered().items():
+        assert name in out and target in out
+    assert main(["controllers", "admittance"]) == 0
+    out = capsys.readouterr().out
+    for p in resolve_controller("admittance").parameters:
+        assert re.search(rf"^  {p.name} +default ", out, re.M), p.name
+    assert main(["controllers", "admitance"]) == 2
+    assert "unknown controller type 'admitance'" in capsys.readouterr().err
