@@ -88,12 +88,28 @@ class Controller:
             raise KeyError(
                 f"unknown parameter(s) {', '.join(unknown)}; valid: {', '.join(sorted(names)) or 'none'}"
             )
+        for p in cls.parameters:
+            numeric = _is_number(p.default) or (p.default is None and p.unit not in ("", "-"))
+            if p.name in given and numeric and not _numbers(given[p.name]):
+                raise ValueError(f"parameter {p.name}: {given[p.name]!r} is not a number"
+                                 + (f" (in {p.unit})" if p.unit else ""))
         merged = {p.name: p.default for p in cls.parameters}
         merged.update(given)
         missing = sorted(k for k, v in merged.items() if v is None)
         if missing:
             raise ValueError(f"missing required parameter(s) {', '.join(missing)}")
         return merged
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _numbers(value: Any) -> bool:
+    """A number, or a (nested) sequence of numbers: what a numeric parameter may be given as."""
+    if isinstance(value, (list, tuple)):
+        return all(_numbers(v) for v in value)
+    return _is_number(value)
 
 
 #: Short names usable as `type:` in a scenario.
