@@ -94,7 +94,8 @@ def _cmd_run(args) -> int:
 
             result = run_distributed(scenario, out=args.out, record=not args.no_record, progress=progress,
                                      connect=args.connect, listen=args.listen, remote=args.remote,
-                                     run_id=args.run)
+                                     run_id=args.run, announce=lambda text: print(text, file=sys.stderr,
+                                                                                  flush=True))
     except Diverged as exc:
         if progress:
             progress.done()

@@ -40,6 +40,7 @@ import gc
 import json
 import logging
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -49,7 +50,7 @@ import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -533,8 +534,13 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
 
 def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool = True,
                     progress=None, connect: Sequence[str] = (), listen: Sequence[str] = (),
-                    remote: Sequence[str] = (), run_id: str | None = None) -> RunResult:
-    """Run a scenario with its stations and separate controllers as processes over Zenoh."""
+                    remote: Sequence[str] = (), run_id: str | None = None,
+                    announce: Callable[[str], None] | None = None) -> RunResult:
+    """Run a scenario with its stations and separate controllers as processes over Zenoh.
+
+    ``announce(text)`` receives, for each ``remote`` station, the command that starts
+    it on its host (the CLI prints it); without it the command is logged.
+    """
     from . import transport as T
 
     sys.setswitchinterval(_SWITCH_INTERVAL_S)
@@ -588,8 +594,10 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
         control = T.declare_sample_publisher(session, T.control_key(run_id, ORCHESTRATOR))
         for node in others:
             if node in remote:
-                print(f"waiting for node {node!r}: start it with\n  cosim node {scenario.file} --station {node} "
-                      f"--run {run_id} --connect {endpoints[0]}", file=sys.stderr, flush=True)
+                cmd = ["cosim", "node", str(scenario.file), "--station", node, "--run", run_id,
+                       "--connect", endpoints[0], *sum((["--set", o] for o in scenario.overrides), [])]
+                text = f"waiting for node {node!r}: start it with\n  {shlex.join(cmd)}"
+                (announce or log.warning)(text)
                 continue
             cmd = [sys.executable, "-m", "cosim.cli", "node", str(scenario.file), "--station", node,
                    "--run", run_id, *sum((["--connect", e] for e in endpoints), [])]

@@ -199,6 +199,32 @@ connections:
     assert info.channels["/plants/mass"].count > 100
 
 
+def test_a_remote_station_started_with_the_printed_command_joins_the_run(tmp_path, cosim_env):
+    # the two-host set-up of docs/distributed.md on one host: cosim run --remote prints the
+    # cosim node command (with the run's --set overrides), which is run as printed
+    import shlex
+
+    out = tmp_path / "r.mcap"
+    orch = subprocess.Popen([sys.executable, "-m", "cosim.cli", "run", str(TELEOP), "--out", str(out),
+                             "--set", "run.mode=lockstep", "--set", "run.stop_time=0.5", "--remote", "slave",
+                             "--no-progress"], env=cosim_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        assert "waiting for node 'slave'" in orch.stderr.readline()
+        cmd = shlex.split(orch.stderr.readline())
+        assert cmd[:2] == ["cosim", "node"] and "run.stop_time=0.5" in cmd and "--connect" in cmd
+        node = subprocess.run([sys.executable, "-m", "cosim.cli", *cmd[1:]], env=cosim_env,
+                              capture_output=True, text=True, timeout=120)
+        stdout, stderr = orch.communicate(timeout=60)
+    finally:
+        if orch.poll() is None:
+            orch.kill()
+    assert node.returncode == 0, node.stderr
+    assert orch.returncode == 0, stderr
+    info = trace_info(out)
+    assert info.status == "complete" and info.channels["/plants/slave"].count == 501
+
+
 def test_a_peer_that_never_appears_fails_clearly(tmp_path):
     sc = load_scenario(TELEOP, overrides=["run.mode=lockstep", "run.startup_timeout=1.0"])
     t0 = time.time()
