@@ -360,9 +360,12 @@ def build_wiring(scenario: Scenario, system: System, *, node_of: dict[str, str] 
     links: list[LinkWiring] = []
     zero_edges: set[tuple[str, str]] = set()
     link_consumer: list[str] = []
+    rejected: set[tuple[str, str]] = set()   # inputs whose connection failed a check: not "not connected"
     for ci, conn in enumerate(sc.connections):
         src = b.source(conn.src, sc.where("connections", ci, "from"))
         dst = b.sink(conn.dst, sc.where("connections", ci, "to"))
+        if dst is not None:
+            rejected.add((conn.dst.instance, conn.dst.port))
         if src is None or dst is None:
             continue
         idx, src_units = src
@@ -460,6 +463,8 @@ def build_wiring(scenario: Scenario, system: System, *, node_of: dict[str, str] 
         inputs = []
         for port in ctrl.inputs:
             if (name, port.name) not in sources_of:
+                if (name, port.name) in rejected:
+                    continue   # its connection's own error says what is wrong
                 unit = ", ".join(dict.fromkeys(port.units())) or "no unit"
                 b.err(c.where, f"input {name}.{port.name} ({unit}) is not connected",
                       f"add a connection: {{from: <instance>.<output>, to: {name}.{port.name}}}")

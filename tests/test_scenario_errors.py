@@ -136,3 +136,10 @@ def test_exit_status_2_without_traceback_from_the_command(write_scenario, cosim_
                           text=True, env=cosim_env)
     assert proc.returncode == 2
     assert "has no output 'xx'" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_a_rejected_connection_is_not_also_reported_as_missing(write_scenario, capsys):
+    code, err, path = check(write_scenario, capsys, GOOD.replace("{from: mass.x, to: gain.u}",
+                                                                 "{from: mass.v, to: gain.u}"))
+    assert code == 2 and "unit mismatch: mass.v is in m/s, gain.u expects m" in err
+    assert "is not connected" not in err
