@@ -23,6 +23,8 @@ import importlib
 from dataclasses import dataclass
 from typing import Any, ClassVar, Mapping
 
+from .errors import suggest
+
 
 #: The unit of a 6-D wrench port: force (N) then moment (N.m).
 WRENCH_UNITS = ("N", "N", "N", "N.m", "N.m", "N.m")
@@ -85,9 +87,7 @@ class Controller:
         names = {p.name for p in cls.parameters}
         unknown = sorted(set(given) - names)
         if unknown:
-            raise KeyError(
-                f"unknown parameter(s) {', '.join(unknown)}; valid: {', '.join(sorted(names)) or 'none'}"
-            )
+            raise KeyError(f"unknown parameter(s) {', '.join(unknown)}; {suggest(unknown[0], sorted(names))}")
         for p in cls.parameters:
             numeric = _is_number(p.default) or (p.default is None and p.unit not in ("", "-"))
             if p.name in given and numeric and not _numbers(given[p.name]):
@@ -136,10 +136,8 @@ def resolve_controller(type_name: str) -> type[Controller]:
     """The class named by a short name or ``module:Class``; ValueError if none."""
     target = _REGISTRY.get(type_name, type_name)
     if ":" not in target:
-        raise ValueError(
-            f"unknown controller type {type_name!r}; registered: {', '.join(sorted(_REGISTRY))}, "
-            "or give module:Class"
-        )
+        raise ValueError(f"unknown controller type {type_name!r}; {suggest(type_name, sorted(_REGISTRY))}, "
+                         "or give module:Class")
     module_name, _, cls_name = target.partition(":")
     try:
         module = importlib.import_module(module_name)

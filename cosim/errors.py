@@ -1,14 +1,18 @@
 """The project's error types.
 
-Index: `CosimError`, `ScenarioError`, `FMUError`, `Diverged`, `PeerError`.
+Index: `CosimError`, `ScenarioError`, `FMUError`, `Diverged`, `PeerError`, `Interrupted`,
+`suggest` (the "did you mean" fix of a misspelt name).
 
 Every error a user can cause is a `CosimError` carrying ``where`` (file:line and
 YAML path, or instance and simulation time), ``what`` went wrong and the ``fix``.
 Only `cosim.cli` prints them and maps them to exit codes (2 user error, 3
-diverged).
+diverged, 130 interrupted).
 """
 
 from __future__ import annotations
+
+import difflib
+from typing import Iterable
 
 
 class CosimError(Exception):
@@ -59,3 +63,12 @@ class Interrupted(CosimError):
     """The user stopped a distributed run (Ctrl-C); its trace is kept, marked interrupted."""
 
     exit_code = 130
+
+
+def suggest(name: object, valid: Iterable[str]) -> str:
+    """The fix line for a misspelt name: the closest valid one (case aside), then all of them."""
+    valid = list(valid)
+    name = str(name)
+    same_case = [v for v in valid if v.lower() == name.lower()]
+    close = same_case or difflib.get_close_matches(name, valid, n=1)
+    return (f"did you mean {close[0]!r}? " if close else "") + f"valid: {', '.join(valid) or 'none'}"

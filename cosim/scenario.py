@@ -17,7 +17,6 @@ at h = 0.7 ms is exactly 50 steps.
 
 from __future__ import annotations
 
-import difflib
 import os
 import re
 from dataclasses import dataclass, field
@@ -26,7 +25,7 @@ from typing import Any, Iterable, Mapping
 
 import yaml
 
-from .errors import CosimError, ScenarioError
+from .errors import CosimError, ScenarioError, suggest
 
 # ---------------------------------------------------------------------------
 # YAML with line numbers
@@ -338,10 +337,7 @@ class _Problems(list):
 
 
 def _suggest(name: str, valid: Iterable[str]) -> str:
-    valid = sorted(valid)
-    close = difflib.get_close_matches(str(name), valid, n=1)
-    hint = f"did you mean {close[0]!r}? " if close else ""
-    return f"{hint}valid: {', '.join(valid)}"
+    return suggest(name, sorted(valid))
 
 
 def _check_keys(doc: _Doc, probs: _Problems, data: Any, allowed: set[str], path: Path_) -> dict:

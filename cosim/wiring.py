@@ -16,14 +16,13 @@ zero-delay cycles between controllers.
 
 from __future__ import annotations
 
-import difflib
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from .controller import Controller, resolve_controller
-from .errors import CosimError, ScenarioError
+from .errors import CosimError, ScenarioError, suggest
 from .fmu import FMUInfo, Variable, locate
 from .links import LinkSpec, link_seed
 from .scenario import Endpoint, Scenario
@@ -37,11 +36,6 @@ class System:
 
     plants: dict[str, FMUInfo]
     controllers: dict[str, Controller]
-
-
-def _suggest(name: str, valid: list[str]) -> str:
-    close = difflib.get_close_matches(name, valid, n=1)
-    return (f"did you mean {close[0]!r}? " if close else "") + f"valid: {', '.join(valid) or 'none'}"
 
 
 def resolve_system(scenario: Scenario) -> System:
@@ -199,7 +193,7 @@ class _Builder:
     def instance_exists(self, ep: Endpoint, where: str) -> bool:
         names = list(self.sys.plants) + list(self.sys.controllers)
         if ep.instance not in names:
-            self.err(where, f"unknown instance {ep.instance!r} in {ep}", _suggest(ep.instance, names))
+            self.err(where, f"unknown instance {ep.instance!r} in {ep}", suggest(ep.instance, names))
             return False
         return True
 
@@ -214,7 +208,7 @@ class _Builder:
                 self.err(where, f"{ep} is an input; a connection goes from an output",
                          f"outputs of {ep.instance}: {', '.join(ports)}")
             else:
-                self.err(where, f"{ep.instance!r} has no output {ep.port!r}", _suggest(ep.port, list(ports)))
+                self.err(where, f"{ep.instance!r} has no output {ep.port!r}", suggest(ep.port, list(ports)))
             return None
         start, size = ports[ep.port]
         if ep.element is not None:
@@ -245,7 +239,7 @@ class _Builder:
                 self.err(where, f"{ep} is an output; a connection goes into an input",
                          f"inputs of {ep.instance}: {', '.join(inputs) or 'none'}")
             else:
-                self.err(where, f"{ep.instance!r} has no input {ep.port!r}", _suggest(ep.port, inputs))
+                self.err(where, f"{ep.instance!r} has no input {ep.port!r}", suggest(ep.port, inputs))
             return None
         if ep.element is not None:
             if ep.element > size:
@@ -276,7 +270,7 @@ def _start_values(b: "_Builder", info: FMUInfo, p, where_of, pi: int) -> dict[st
             var = info.variable(vname)
             if var is None:
                 bases = sorted({n.split("[", 1)[0] + ("[..]" if "[" in n else "") for n in settable})
-                b.err(where, f"plant {p.name!r} ({p.fmu}) has no variable {vname!r}", _suggest(vname, bases))
+                b.err(where, f"plant {p.name!r} ({p.fmu}) has no variable {vname!r}", suggest(vname, bases))
             elif vname not in settable:
                 b.err(where, f"{p.name}.{vname} ({var.causality}, {var.variability}) cannot be set before the run",
                       f"settable: {', '.join(settable)}")
@@ -485,7 +479,7 @@ def build_wiring(scenario: Scenario, system: System, *, node_of: dict[str, str] 
         if ev.target.instance not in system.plants:
             names = list(system.plants)
             b.err(ev.where, f"events set plant inputs or tunable parameters; {ev.target.instance!r} is not a plant",
-                  _suggest(ev.target.instance, names))
+                  suggest(ev.target.instance, names))
             continue
         info = system.plants[ev.target.instance]
         vname = ev.target.port + (f"[{ev.target.element}]" if ev.target.element else "")
@@ -530,7 +524,7 @@ def build_wiring(scenario: Scenario, system: System, *, node_of: dict[str, str] 
             else:
                 recordable = [port for port, _, _ in next(c for c in controllers if c.name == ep.instance).outputs]
             if ep.port not in recordable:
-                b.err(where, f"{ep.instance!r} records no variable {ep.port!r}", _suggest(ep.port, recordable))
+                b.err(where, f"{ep.instance!r} records no variable {ep.port!r}", suggest(ep.port, recordable))
                 continue
             wanted.setdefault(ep.instance, set()).add(ep.port)
     channels: list[Channel] = []

@@ -88,6 +88,8 @@ def test_good_scenario_passes(write_scenario, capsys):
     # a robot URDF that is not there (looked up beside the scenario, like fmu:)
     (GOOD.replace("fmu: mass1d", "fmu: robot\n    build: {urdf: arms/nowhere.urdf}"), 5,
      ["plants[0].build.urdf", "URDF file 'arms/nowhere.urdf' does not exist", "relative to the scenario file"]),
+    # a parameter name in the wrong case
+    (GOOD.replace("{k: -10.0, unit: m}", "{K: -10.0, unit: m}"), 9, ["unknown parameter(s) K", "did you mean 'k'?"]),
     # a numeric parameter given as a string
     (GOOD.replace("{k: -10.0, unit: m}", "{k: ten, unit: m}"), 9, ["parameter k: 'ten' is not a number"]),
     # a negative lockstep spin
