@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator, Mapping
 
-from .errors import FMUError
+from .errors import FMUError, suggest
 
 #: Bump when the way FMUs are assembled changes, to invalidate old caches.
 BUILD_FORMAT = "3"
@@ -92,7 +92,7 @@ def fmu_source_dir(name: str) -> Path:
     if not (folder / "modelDescription.xml").is_file():
         raise FMUError(
             f"no project FMU named {name!r}",
-            fix=f"use one of {', '.join(project_fmus())} or a path to an .fmu file",
+            fix=suggest(name, project_fmus()) + "; a scenario's fmu: may also be the path of an .fmu file",
         )
     return folder
 

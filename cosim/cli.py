@@ -4,7 +4,8 @@ Index: `main`, and one ``_cmd_<name>(args) -> int`` per subcommand.
 
 Only this module prints, configures logging and maps errors to exit codes:
 0 success, 2 a user error (`CosimError`: bad scenario, unknown variable,
-missing FMU, vanished peer), 3 a diverged run. Tracebacks only with --debug.
+missing FMU, vanished peer), 3 a diverged run, 130 an interrupted one.
+Tracebacks only with --debug.
 Heavy imports (fmpy, zenoh, pinocchio) happen inside the commands that need
 them, so ``cosim --help`` is instant.
 
@@ -22,7 +23,7 @@ Examples::
     cosim trace export traces/admittance_1dof.mcap --csv out/
     cosim trace info traces/quickstart.mcap --signal mass.x --signal adm.F
     cosim trace plot traces/quickstart.mcap --signal mass.x --signal mass.F_b --png x.png
-    cosim sweep scenarios/teleop_1dof.yaml --signal slave.x \
+    cosim sweep scenarios/teleop_1dof.yaml --signal slave.x \\
         --vary 'connections[0].delay,connections[1].delay=0.005,0.02,0.05'
 """
 
@@ -74,7 +75,7 @@ def _print_summary(result, extra: str = "") -> None:
     print(f"trace:            {result.trace_path or '(not recorded)'}")
     info = getattr(result, "info", {})
     for key in sorted(k for k in info if "lateness" in k or "misses" in k):
-        print(f"{key + ':':18s}{info[key]}")
+        print(f"{key + ':':17s} {info[key]}")
     if extra:
         print(extra)
 

@@ -156,7 +156,9 @@ def apply_overrides(doc: _Doc, overrides: Iterable[str]) -> list[CosimError]:
                         break
                     seg = idx
                 if not 0 <= seg < len(node):
-                    problems.append(CosimError(f"--set {path_text}: index {seg} out of range", where="--set"))
+                    problems.append(CosimError(f"--set {path_text}: index {seg} out of range", where="--set",
+                                               fix=f"the list has {len(node)} item(s): use an index from 0 to "
+                                                   f"{len(node) - 1}" if node else "the list is empty"))
                     ok = False
                     break
             elif not isinstance(node, dict):
