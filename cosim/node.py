@@ -150,12 +150,13 @@ class _Incoming:
     """
 
     def __init__(self, net: "Network", key: str, link: Link, *, lookahead: int, period: int,
-                 source_node: str, name: str, capacity: int) -> None:
+                 source_node: str, name: str, capacity: int, lag: int = 0) -> None:
         from . import transport as T
 
         self.net = net
         self.link = link
         self.lookahead = lookahead
+        self.lag = lag
         self.period = period
         self.source_node = source_node
         self.name = name
@@ -193,14 +194,22 @@ class _Incoming:
         return self.link.release(k, out)
 
     def _drain_lockstep(self, k: int) -> None:
+        """Give the link exactly what the inline run's link holds at its release of step k.
+
+        Inline, the source has pushed its samples of steps <= k - lag by then
+        (lag 1: a controller that runs after this consumer in the step loop).
+        Beyond the lookahead, sample 0 matters from step `lag` on even before
+        it is due: the link starts from the source's first value (`Link.release`).
+        """
         self.take(self.samples.poll())
         s = k - self.lookahead
-        if s >= 0:
-            needed = (s // self.period) * self.period
-            if self.newest_k < needed:
-                self.net.wait_for_sample(self, needed, k=k)
-        queue = self.queue
-        while queue and queue[0][0] <= k:
+        needed = (s // self.period) * self.period if s >= 0 else -1
+        if self.link.seq == 0 and k >= self.lag:
+            needed = max(needed, 0)
+        if needed >= 0 and self.newest_k < needed:
+            self.net.wait_for_sample(self, needed, k=k)
+        queue, limit = self.queue, k - self.lag
+        while queue and queue[0][0] <= limit:
             sk, value = queue.popleft()
             self.link.push(sk, value)
 
@@ -249,6 +258,7 @@ class Network:
         self._closed = threading.Event()
         h_ns = scenario.run.h_ns
         periods = {c.name: c.period for c in scenario.controllers}
+        step_order = [cw.name for cw in wiring.controllers]   # the step loop's controller order
         self.links: list = []
         self.incoming: list[_Incoming] = []
         self.outgoing: list[_Outgoing] = []
@@ -260,9 +270,11 @@ class Network:
                 if src == node:
                     self.links.append(link)
                 else:
+                    later = (lw.source in step_order and lw.consumer in step_order
+                             and step_order.index(lw.source) > step_order.index(lw.consumer))
                     inc = _Incoming(self, key, link, lookahead=lw.spec.min_delay_steps(h_ns),
                                     period=periods.get(lw.source, 1), source_node=src, name=lw.name,
-                                    capacity=scenario.run.n_steps + 2)
+                                    capacity=scenario.run.n_steps + 2, lag=int(later))
                     self.incoming.append(inc)
                     self.links.append(inc)
             elif src == node:
@@ -298,6 +310,8 @@ class Network:
         wakes the blocked read) or a PeerError after `timeout_s` (checked
         whenever `_watch` wakes the read).
         """
+        for out in self.outgoing:   # never wait with samples held back: a peer may wait for them
+            out.flush()
         deadline = time.monotonic() + self.timeout_s
         self._waiting = (deadline, inc)     # a new tuple per wait: `_watch` tells waits apart
         self._start_watchdog()

@@ -135,3 +135,22 @@ class StallAt(Controller):
 
             time.sleep(3600)
         return {"y": inputs["u"]}
+
+
+class SlowStart(Controller):
+    """y = y0 + k u, but its first step takes `first_step_s` of wall time: a peer that starts late."""
+
+    parameters = (Param("y0", 1.0, "N"), Param("k", -10.0), Param("first_step_s", 0.5, "s"))
+
+    def reset(self, params, *, dt):
+        self.y0, self.k, self.first = float(params["y0"]), float(params["k"]), float(params["first_step_s"])
+        self.inputs = (Port("u", 1, "m"),)
+        self.outputs = (Port("y", 1, "N"),)
+
+    def step(self, t, inputs):
+        if self.first:
+            import time
+
+            time.sleep(self.first)
+            self.first = 0.0
+        return {"y": self.y0 + self.k * inputs["u"]}

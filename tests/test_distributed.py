@@ -76,6 +76,52 @@ def test_lockstep_with_a_slow_controller_behind_delayed_links(tmp_path):
     assert a == b
 
 
+def test_a_delayed_link_starts_from_the_senders_first_value_even_when_the_sender_is_late(
+        tmp_path, write_scenario, monkeypatch):
+    # Inline, a delayed link holds the sender's first sample until the delay has passed
+    # (cosim.links.Link.release). Here the sender's first step takes 0.5 s, so the plant's
+    # process, free to run 3 steps ahead, must still wait for that first sample at step 0.
+    path = write_scenario("""
+run: {stop_time: 0.2, step: 0.001, mode: lockstep}
+plants:
+  - {name: mass, fmu: mass1d}
+controllers:
+  - {name: slow, type: fixture_controllers:SlowStart, process: separate, parameters: {y0: 2.0}}
+connections:
+  - {from: mass.x, to: slow.u, delay: 0.003}
+  - {from: slow.y, to: mass.F, delay: 0.003}
+""")
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(ROOT / "tests"), os.environ.get("PYTHONPATH", "")]))
+    a, b, res = inline_and_lockstep(tmp_path, path, [])
+    assert res.status == "complete"
+    first = [m for t, m in a["/plants/mass"] if t == 0][0]
+    assert b'"F":2.0' in first                                        # the first value, at t = 0
+    assert a == b
+
+
+def test_a_link_from_a_controller_that_steps_later_gives_the_inline_trace(tmp_path, write_scenario, monkeypatch):
+    # b runs after a in the step loop, so inline a sees b's first sample only from step 1
+    # on (the link's lag, cosim.node._Incoming); two separate processes, delayed links
+    path = write_scenario("""
+run: {stop_time: 0.2, step: 0.001, mode: lockstep}
+plants:
+  - {name: mass, fmu: mass1d, parameters: {x0: 0.1}}
+controllers:
+  - {name: a, type: fixture_controllers:SlowStart, process: separate, parameters: {y0: 0.0, k: 10.0, first_step_s: 0.0}}
+  - {name: b, type: fixture_controllers:Gain, process: separate, parameters: {k: 1.0, unit: m}}
+connections:
+  - {from: mass.x, to: b.u, delay: 0.002}
+  - {from: b.y, to: a.u, delay: 0.002}
+  - {from: a.y, to: mass.F, delay: 0.002}
+""")
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(ROOT / "tests"), os.environ.get("PYTHONPATH", "")]))
+    a, b, res = inline_and_lockstep(tmp_path, path, [])
+    assert res.status == "complete"
+    force = [m for t, m in a["/controllers/a"]]
+    assert b'"y":0.0' in force[0] and b'"y":1.0' in force[1]     # inline: b's first value reaches a at step 1
+    assert a == b
+
+
 def test_realtime_run_records_lateness_and_latency(tmp_path):
     out = tmp_path / "rt.mcap"
     res = run_distributed(load_scenario(TELEOP, overrides=["run.stop_time=1.0", "run.mode=realtime"]),
