@@ -105,7 +105,9 @@ def test_scenario_is_frozen():
 
 def test_step_loop_allocation_does_not_grow():
     # habit 2: with recording off, no allocation site in cosim/ or controllers/ grows
-    # between step 1000 and step 10000
+    # between step 1000 and step 10000. A leak of one object per step would add 9 000; a
+    # site may differ by a few objects that are alive at one snapshot and not the other
+    # (the step's own temporaries: t, an input dict's value, a return code), hence 10.
     from fixture_controllers import MemorySnapshots
 
     text = (ROOT / "scenarios" / "admittance_1dof.yaml").read_text()
@@ -122,7 +124,7 @@ def test_step_loop_allocation_does_not_grow():
     keep = [tracemalloc.Filter(True, str(ROOT / "cosim") + "/*"),
             tracemalloc.Filter(True, str(ROOT / "controllers") + "/*")]
     diff = snaps[10000].filter_traces(keep).compare_to(snaps[1000].filter_traces(keep), "lineno")
-    grown = [d for d in diff if d.size_diff > 0]
+    grown = [d for d in diff if d.count_diff > 10]
     assert not grown, "\n".join(str(d) for d in grown[:5])
 
 
