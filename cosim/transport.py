@@ -635,8 +635,11 @@ class SampleQueue:
         return self._decode(self._sub.recv())
 
     def wake(self) -> None:
-        """End a `wait` in progress, or the next one (thread-safe)."""
-        self._waker.put(b"")
+        """End a `wait` in progress, or the next one (thread-safe; a no-op once the session is closed)."""
+        try:
+            self._waker.put(b"")
+        except zenoh.ZError:   # the session closed (the run is over): nobody is waiting any more
+            pass
 
     def close(self) -> None:
         """Undeclare the subscriber and the waker."""

@@ -285,3 +285,11 @@ def test_across_processes_samples_flow_and_sigkill_is_seen_within_a_second():
         child.kill()
         child.wait()
         a.close()
+
+
+def test_waking_a_sample_queue_after_its_session_closed_is_a_no_op():
+    # a liveliness callback can set a fault (and wake every queue) while the run shuts down
+    s = T.open_session()
+    samples = T.SampleQueue(s, T.sample_key("run1", "plant", "q"), run="run1", capacity=16)
+    s.close()
+    samples.wake()
