@@ -516,8 +516,8 @@ def robot_model_description(model: pin.Model, *, tool: str | None = None, guid_s
     vec("c_payload", "parameter", "tunable", ["m"] * 3, [0.0] * 3, "payload centre of mass in the tool frame")
     vec("b_visc", "parameter", "tunable", per_joint("N.m.s/rad", "N.s/m"), damping, "viscous joint friction coefficient")
     vec("f_coulomb", "parameter", "tunable", per_joint("N.m", "N"), friction, "Coulomb joint friction level")
-    vec("v_coulomb", "parameter", "tunable", ["1"], [1e-3],
-        "velocity scale of the smoothed Coulomb friction f_c tanh(qd / v_coulomb), rad/s or m/s")
+    vec("v_coulomb", "parameter", "tunable", per_joint("rad/s", "m/s"), [1e-3] * n,
+        "velocity scale of the smoothed Coulomb friction f_c tanh(qd / v_coulomb)")
     vec("tau_max", "parameter", "tunable", per_joint("N.m", "N"), tau_max, "actuator torque/force limit (symmetric)")
     vec("g", "parameter", "tunable", ["m/s2"] * 3, g, "gravity acceleration vector in the base frame")
     vec("noise_force", "parameter", "tunable", ["N"], [0.0], "standard deviation of Gaussian noise on the F/T force outputs")
@@ -527,7 +527,7 @@ def robot_model_description(model: pin.Model, *, tool: str | None = None, guid_s
     vec("substeps", "parameter", "fixed", [None], [4], "RK4 sub-steps per communication step", kind="Integer")
     vec("seed", "parameter", "fixed", [None], [1], "seed of the F/T noise generator", kind="Integer")
     # scalars were registered as "name[1]": drop the index
-    scalars = {"m_payload", "v_coulomb", "noise_force", "noise_torque", "substeps", "seed"}
+    scalars = {"m_payload", "noise_force", "noise_torque", "substeps", "seed"}
     variables = [(v[0][:-3] if v[0][:-3] in scalars else v[0],) + v[1:] for v in variables]
 
     used_units = sorted({v[3] for v in variables if v[3]} | set(per_joint("N.m", "N")))

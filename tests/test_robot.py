@@ -139,7 +139,7 @@ def check_against_pinocchio(built, model, tool_id, rng, trials):
         tau_max = rng.uniform(5.0, 30.0, n)           # some inputs saturate
         b = rng.uniform(0.0, 2.0, n)
         fc = rng.uniform(0.0, 1.0, n)
-        v_c = 0.05
+        v_c = rng.uniform(0.02, 0.1, n)                # per joint
         F = rng.normal(0.0, 10.0, 6)
         m_p, c_p = rng.uniform(0.0, 3.0), rng.normal(0.0, 0.05, 3)
         g = np.array([0.3, -0.2, -9.81])

@@ -333,107 +333,127 @@
       <Real unit="N.m" start="0.0"/>
     </ScalarVariable>
     <!-- index 77 -->
-    <ScalarVariable name="v_coulomb" valueReference="76" causality="parameter" variability="tunable" description="velocity scale of the smoothed Coulomb friction f_c tanh(qd / v_coulomb), rad/s or m/s">
-      <Real unit="1" start="0.001"/>
+    <ScalarVariable name="v_coulomb[1]" valueReference="76" causality="parameter" variability="tunable" description="velocity scale of the smoothed Coulomb friction f_c tanh(qd / v_coulomb)">
+      <Real unit="rad/s" start="0.001"/>
     </ScalarVariable>
     <!-- index 78 -->
-    <ScalarVariable name="tau_max[1]" valueReference="77" causality="parameter" variability="tunable" description="actuator torque/force limit (symmetric)">
-      <Real unit="N.m" start="10000000000.0"/>
+    <ScalarVariable name="v_coulomb[2]" valueReference="77" causality="parameter" variability="tunable" description="velocity scale of the smoothed Coulomb friction f_c tanh(qd / v_coulomb)">
+      <Real unit="rad/s" start="0.001"/>
     </ScalarVariable>
     <!-- index 79 -->
-    <ScalarVariable name="tau_max[2]" valueReference="78" causality="parameter" variability="tunable" description="actuator torque/force limit (symmetric)">
-      <Real unit="N.m" start="10000000000.0"/>
+    <ScalarVariable name="v_coulomb[3]" valueReference="78" causality="parameter" variability="tunable" description="velocity scale of the smoothed Coulomb friction f_c tanh(qd / v_coulomb)">
+      <Real unit="rad/s" start="0.001"/>
     </ScalarVariable>
     <!-- index 80 -->
-    <ScalarVariable name="tau_max[3]" valueReference="79" causality="parameter" variability="tunable" description="actuator torque/force limit (symmetric)">
-      <Real unit="N.m" start="10000000000.0"/>
+    <ScalarVariable name="v_coulomb[4]" valueReference="79" causality="parameter" variability="tunable" description="velocity scale of the smoothed Coulomb friction f_c tanh(qd / v_coulomb)">
+      <Real unit="rad/s" start="0.001"/>
     </ScalarVariable>
     <!-- index 81 -->
-    <ScalarVariable name="tau_max[4]" valueReference="80" causality="parameter" variability="tunable" description="actuator torque/force limit (symmetric)">
-      <Real unit="N.m" start="10000000000.0"/>
+    <ScalarVariable name="v_coulomb[5]" valueReference="80" causality="parameter" variability="tunable" description="velocity scale of the smoothed Coulomb friction f_c tanh(qd / v_coulomb)">
+      <Real unit="rad/s" start="0.001"/>
     </ScalarVariable>
     <!-- index 82 -->
-    <ScalarVariable name="tau_max[5]" valueReference="81" causality="parameter" variability="tunable" description="actuator torque/force limit (symmetric)">
-      <Real unit="N.m" start="10000000000.0"/>
+    <ScalarVariable name="v_coulomb[6]" valueReference="81" causality="parameter" variability="tunable" description="velocity scale of the smoothed Coulomb friction f_c tanh(qd / v_coulomb)">
+      <Real unit="rad/s" start="0.001"/>
     </ScalarVariable>
     <!-- index 83 -->
-    <ScalarVariable name="tau_max[6]" valueReference="82" causality="parameter" variability="tunable" description="actuator torque/force limit (symmetric)">
+    <ScalarVariable name="tau_max[1]" valueReference="82" causality="parameter" variability="tunable" description="actuator torque/force limit (symmetric)">
       <Real unit="N.m" start="10000000000.0"/>
     </ScalarVariable>
     <!-- index 84 -->
-    <ScalarVariable name="g[1]" valueReference="83" causality="parameter" variability="tunable" description="gravity acceleration vector in the base frame">
-      <Real unit="m/s2" start="0.0"/>
+    <ScalarVariable name="tau_max[2]" valueReference="83" causality="parameter" variability="tunable" description="actuator torque/force limit (symmetric)">
+      <Real unit="N.m" start="10000000000.0"/>
     </ScalarVariable>
     <!-- index 85 -->
-    <ScalarVariable name="g[2]" valueReference="84" causality="parameter" variability="tunable" description="gravity acceleration vector in the base frame">
-      <Real unit="m/s2" start="0.0"/>
+    <ScalarVariable name="tau_max[3]" valueReference="84" causality="parameter" variability="tunable" description="actuator torque/force limit (symmetric)">
+      <Real unit="N.m" start="10000000000.0"/>
     </ScalarVariable>
     <!-- index 86 -->
-    <ScalarVariable name="g[3]" valueReference="85" causality="parameter" variability="tunable" description="gravity acceleration vector in the base frame">
-      <Real unit="m/s2" start="-9.81"/>
+    <ScalarVariable name="tau_max[4]" valueReference="85" causality="parameter" variability="tunable" description="actuator torque/force limit (symmetric)">
+      <Real unit="N.m" start="10000000000.0"/>
     </ScalarVariable>
     <!-- index 87 -->
-    <ScalarVariable name="noise_force" valueReference="86" causality="parameter" variability="tunable" description="standard deviation of Gaussian noise on the F/T force outputs">
-      <Real unit="N" start="0.0"/>
+    <ScalarVariable name="tau_max[5]" valueReference="86" causality="parameter" variability="tunable" description="actuator torque/force limit (symmetric)">
+      <Real unit="N.m" start="10000000000.0"/>
     </ScalarVariable>
     <!-- index 88 -->
-    <ScalarVariable name="noise_torque" valueReference="87" causality="parameter" variability="tunable" description="standard deviation of Gaussian noise on the F/T torque outputs">
-      <Real unit="N.m" start="0.0"/>
+    <ScalarVariable name="tau_max[6]" valueReference="87" causality="parameter" variability="tunable" description="actuator torque/force limit (symmetric)">
+      <Real unit="N.m" start="10000000000.0"/>
     </ScalarVariable>
     <!-- index 89 -->
-    <ScalarVariable name="q0[1]" valueReference="88" causality="parameter" variability="fixed" description="initial joint position">
-      <Real unit="rad" start="0.0"/>
+    <ScalarVariable name="g[1]" valueReference="88" causality="parameter" variability="tunable" description="gravity acceleration vector in the base frame">
+      <Real unit="m/s2" start="0.0"/>
     </ScalarVariable>
     <!-- index 90 -->
-    <ScalarVariable name="q0[2]" valueReference="89" causality="parameter" variability="fixed" description="initial joint position">
-      <Real unit="rad" start="0.0"/>
+    <ScalarVariable name="g[2]" valueReference="89" causality="parameter" variability="tunable" description="gravity acceleration vector in the base frame">
+      <Real unit="m/s2" start="0.0"/>
     </ScalarVariable>
     <!-- index 91 -->
-    <ScalarVariable name="q0[3]" valueReference="90" causality="parameter" variability="fixed" description="initial joint position">
-      <Real unit="rad" start="0.0"/>
+    <ScalarVariable name="g[3]" valueReference="90" causality="parameter" variability="tunable" description="gravity acceleration vector in the base frame">
+      <Real unit="m/s2" start="-9.81"/>
     </ScalarVariable>
     <!-- index 92 -->
-    <ScalarVariable name="q0[4]" valueReference="91" causality="parameter" variability="fixed" description="initial joint position">
-      <Real unit="rad" start="0.0"/>
+    <ScalarVariable name="noise_force" valueReference="91" causality="parameter" variability="tunable" description="standard deviation of Gaussian noise on the F/T force outputs">
+      <Real unit="N" start="0.0"/>
     </ScalarVariable>
     <!-- index 93 -->
-    <ScalarVariable name="q0[5]" valueReference="92" causality="parameter" variability="fixed" description="initial joint position">
-      <Real unit="rad" start="0.0"/>
+    <ScalarVariable name="noise_torque" valueReference="92" causality="parameter" variability="tunable" description="standard deviation of Gaussian noise on the F/T torque outputs">
+      <Real unit="N.m" start="0.0"/>
     </ScalarVariable>
     <!-- index 94 -->
-    <ScalarVariable name="q0[6]" valueReference="93" causality="parameter" variability="fixed" description="initial joint position">
+    <ScalarVariable name="q0[1]" valueReference="93" causality="parameter" variability="fixed" description="initial joint position">
       <Real unit="rad" start="0.0"/>
     </ScalarVariable>
     <!-- index 95 -->
-    <ScalarVariable name="qd0[1]" valueReference="94" causality="parameter" variability="fixed" description="initial joint velocity">
-      <Real unit="rad/s" start="0.0"/>
+    <ScalarVariable name="q0[2]" valueReference="94" causality="parameter" variability="fixed" description="initial joint position">
+      <Real unit="rad" start="0.0"/>
     </ScalarVariable>
     <!-- index 96 -->
-    <ScalarVariable name="qd0[2]" valueReference="95" causality="parameter" variability="fixed" description="initial joint velocity">
-      <Real unit="rad/s" start="0.0"/>
+    <ScalarVariable name="q0[3]" valueReference="95" causality="parameter" variability="fixed" description="initial joint position">
+      <Real unit="rad" start="0.0"/>
     </ScalarVariable>
     <!-- index 97 -->
-    <ScalarVariable name="qd0[3]" valueReference="96" causality="parameter" variability="fixed" description="initial joint velocity">
-      <Real unit="rad/s" start="0.0"/>
+    <ScalarVariable name="q0[4]" valueReference="96" causality="parameter" variability="fixed" description="initial joint position">
+      <Real unit="rad" start="0.0"/>
     </ScalarVariable>
     <!-- index 98 -->
-    <ScalarVariable name="qd0[4]" valueReference="97" causality="parameter" variability="fixed" description="initial joint velocity">
-      <Real unit="rad/s" start="0.0"/>
+    <ScalarVariable name="q0[5]" valueReference="97" causality="parameter" variability="fixed" description="initial joint position">
+      <Real unit="rad" start="0.0"/>
     </ScalarVariable>
     <!-- index 99 -->
-    <ScalarVariable name="qd0[5]" valueReference="98" causality="parameter" variability="fixed" description="initial joint velocity">
-      <Real unit="rad/s" start="0.0"/>
+    <ScalarVariable name="q0[6]" valueReference="98" causality="parameter" variability="fixed" description="initial joint position">
+      <Real unit="rad" start="0.0"/>
     </ScalarVariable>
     <!-- index 100 -->
-    <ScalarVariable name="qd0[6]" valueReference="99" causality="parameter" variability="fixed" description="initial joint velocity">
+    <ScalarVariable name="qd0[1]" valueReference="99" causality="parameter" variability="fixed" description="initial joint velocity">
       <Real unit="rad/s" start="0.0"/>
     </ScalarVariable>
     <!-- index 101 -->
-    <ScalarVariable name="substeps" valueReference="100" causality="parameter" variability="fixed" description="RK4 sub-steps per communication step">
-      <Integer start="4" min="1"/>
+    <ScalarVariable name="qd0[2]" valueReference="100" causality="parameter" variability="fixed" description="initial joint velocity">
+      <Real unit="rad/s" start="0.0"/>
     </ScalarVariable>
     <!-- index 102 -->
-    <ScalarVariable name="seed" valueReference="101" causality="parameter" variability="fixed" description="seed of the F/T noise generator">
+    <ScalarVariable name="qd0[3]" valueReference="101" causality="parameter" variability="fixed" description="initial joint velocity">
+      <Real unit="rad/s" start="0.0"/>
+    </ScalarVariable>
+    <!-- index 103 -->
+    <ScalarVariable name="qd0[4]" valueReference="102" causality="parameter" variability="fixed" description="initial joint velocity">
+      <Real unit="rad/s" start="0.0"/>
+    </ScalarVariable>
+    <!-- index 104 -->
+    <ScalarVariable name="qd0[5]" valueReference="103" causality="parameter" variability="fixed" description="initial joint velocity">
+      <Real unit="rad/s" start="0.0"/>
+    </ScalarVariable>
+    <!-- index 105 -->
+    <ScalarVariable name="qd0[6]" valueReference="104" causality="parameter" variability="fixed" description="initial joint velocity">
+      <Real unit="rad/s" start="0.0"/>
+    </ScalarVariable>
+    <!-- index 106 -->
+    <ScalarVariable name="substeps" valueReference="105" causality="parameter" variability="fixed" description="RK4 sub-steps per communication step">
+      <Integer start="4" min="1"/>
+    </ScalarVariable>
+    <!-- index 107 -->
+    <ScalarVariable name="seed" valueReference="106" causality="parameter" variability="fixed" description="seed of the F/T noise generator">
       <Integer start="1"/>
     </ScalarVariable>
   </ModelVariables>

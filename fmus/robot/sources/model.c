@@ -242,8 +242,8 @@ static void update_inertias(ModelInstance *m, Robot *r) {
  * smoothed Coulomb friction f_c tanh(qd / v_coulomb) (a sign function if
  * v_coulomb <= 0). */
 static void joint_forces(const ModelInstance *m, Robot *r, const double *qd) {
-    double vc = m->r[VR_v_coulomb];
     for (int i = 0; i < NJ; i++) {
+        double vc = m->r[VR_v_coulomb_1 + i];
         double lim = fabs(m->r[VR_tau_max_1 + i]), t = m->r[VR_tau_1 + i];
         t = t > lim ? lim : (t < -lim ? -lim : t);
         double fc = m->r[VR_f_coulomb_1 + i];
