@@ -23,6 +23,7 @@ Examples::
     cosim trace export traces/admittance_1dof.mcap --csv out/
     cosim trace info traces/quickstart.mcap --signal mass.x --signal adm.F
     cosim trace plot traces/quickstart.mcap --signal mass.x --signal mass.F_b --png x.png
+    cosim trace diff inline.mcap lockstep.mcap
     cosim sweep scenarios/teleop_1dof.yaml --signal slave.x \\
         --vary 'connections[0].delay,connections[1].delay=0.005,0.02,0.05'
 """
@@ -245,6 +246,21 @@ def _cmd_trace_info(args) -> int:
     return 0
 
 
+def _cmd_trace_diff(args) -> int:
+    from .metrics import compare_traces
+
+    rows = compare_traces(args.a, args.b, args.signal)
+    differing = [r for r in rows if r["max_abs"] != 0.0]
+    for r in rows:
+        if args.all or r["max_abs"] != 0.0:
+            where = f"at t = {r['t']:.6g} s" if r["t"] is not None else ""
+            print(f"  {r['topic'] + '.' + r['field']:50s} max |a - b| {r['max_abs']:12.6g} {r['unit']:8s} "
+                  f"{where}  ({r['samples']} common samples)")
+    print(f"{len(rows) - len(differing)} of {len(rows)} fields identical at the common sample times"
+          + ("" if differing else ": the traces agree"))
+    return 1 if differing and args.exit_code else 0
+
+
 def _cmd_trace_plot(args) -> int:
     from .plot import plot_signals
 
@@ -394,6 +410,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--signal", action="append", default=[], metavar="INSTANCE.FIELD",
                    help="also print this signal's final, peak and RMS value (repeatable)")
     p.set_defaults(execute=_cmd_trace_info)
+    p = trace.add_parser("diff", help="largest difference of every field two traces share")
+    p.add_argument("a", metavar="A")
+    p.add_argument("b", metavar="B")
+    p.add_argument("--signal", action="append", default=[], metavar="INSTANCE.FIELD",
+                   help="only these signals (repeatable; default: every shared field)")
+    p.add_argument("--all", action="store_true", help="also list the identical fields")
+    p.add_argument("--exit-code", action="store_true", help="exit with status 1 if any field differs")
+    p.set_defaults(execute=_cmd_trace_diff)
     p = trace.add_parser("plot", help="plot signals of one or more traces against time, to a PNG")
     p.add_argument("files", nargs="+", metavar="FILE", help="traces (several: one line each, to compare)")
     p.add_argument("--signal", action="append", default=[], metavar="INSTANCE.FIELD",

@@ -1,7 +1,7 @@
 """Metrics over traces: series, RMS error, overshoot, settling time, trocar distance.
 
 Index: `read_series`, `signal_channel`, `rms_error`, `steady_state`, `overshoot`,
-`settling_time`, `trocar_distances`, `summarize`.
+`settling_time`, `trocar_distances`, `summarize`, `compare_traces`.
 
 All take and return SI values; times in seconds. `read_series` reads one field
 of one trace topic; the rest are plain functions of numpy arrays, so they work
@@ -163,3 +163,54 @@ def summarize(path: str | Path, signals: Sequence[str]) -> dict[str, dict[str, f
         out[sig] = {"final": float(y[-1] if y.ndim == 1 else mag[-1]), "peak": float(mag.max()),
                     "rms": float(np.sqrt(np.mean(mag ** 2)))}
     return out
+
+
+def compare_traces(path_a: str | Path, path_b: str | Path,
+                   signals: Sequence[str] = ()) -> list[dict[str, object]]:
+    """Largest difference of every field two traces share, at their common sample times.
+
+    Parameters
+    ----------
+    path_a, path_b : path
+        Two traces, e.g. an inline and a lockstep run of one scenario, or two runs of a sweep.
+    signals : sequence of str
+        Only these (`signal_channel` names); default: every channel and field both have.
+
+    Returns
+    -------
+    list of dict
+        One per (topic, field): ``topic``, ``field``, ``samples`` (common times),
+        ``max_abs`` (over elements and times, in the field's unit; 0.0: identical),
+        ``t`` (s, where it occurs; None if identical) and ``unit``.
+    """
+    from .trace import read_trace, trace_info
+
+    info_a, info_b = trace_info(path_a), trace_info(path_b)
+    if signals:
+        pairs = [signal_channel(info_a, sig) for sig in signals]
+        for sig in signals:
+            signal_channel(info_b, sig)
+    else:
+        pairs = [(tp, f) for tp, ch in sorted(info_a.channels.items()) if tp in info_b.channels
+                 for f in ch.fields if f in info_b.channels[tp].fields]
+    topics = sorted({tp for tp, _ in pairs})
+    series: list[dict[str, dict[int, dict]]] = []
+    for path in (path_a, path_b):
+        by_topic: dict[str, dict[int, dict]] = {tp: {} for tp in topics}
+        for topic, t_ns, msg in read_trace(path, topics=topics):
+            by_topic[topic][t_ns] = msg
+        series.append(by_topic)
+    rows = []
+    for topic, field in pairs:
+        a, b = series[0][topic], series[1][topic]
+        times = sorted(set(a) & set(b))
+        worst, t_worst = 0.0, None
+        for t_ns in times:
+            d = float(np.max(np.abs(np.asarray(a[t_ns][field], float) - np.asarray(b[t_ns][field], float)),
+                             initial=0.0))
+            if d > worst or (d != d):          # NaN counts as the largest difference
+                worst, t_worst = d, t_ns * 1e-9
+        rows.append({"topic": topic, "field": field, "samples": len(times), "max_abs": worst, "t": t_worst,
+                     "unit": info_a.channels[topic].units.get(field, "")})
+    return rows
+

@@ -87,3 +87,23 @@ def test_a_file_that_is_not_mcap_is_a_clear_error(tmp_path, cosim_env):
                            capture_output=True, text=True, timeout=60)
         assert r.returncode == 2 and "is not an MCAP file" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "csv").exists() or not list((tmp_path / "csv").iterdir())
+
+
+def test_diff_finds_where_two_runs_differ_and_that_a_run_equals_itself(traces, cosim_env):
+    from cosim.metrics import compare_traces
+
+    same = compare_traces(traces[0], traces[0])
+    assert same and all(r["max_abs"] == 0.0 and r["t"] is None for r in same)
+    rows = {(r["topic"], r["field"]): r for r in compare_traces(*traces)}
+    x = rows[("/plants/mass", "x")]
+    # 1 N on Kd = 100 against 200 N/m: the end positions differ by 1 cm - 5 mm, the peak gap is larger
+    assert x["max_abs"] >= 0.005 * 0.98 and x["unit"] == "m" and x["samples"] == 2001
+    assert rows[("/plants/mass", "F_ext")]["max_abs"] == 0.0            # the same push in both
+    only = compare_traces(*traces, signals=["mass.x"])
+    assert [(r["topic"], r["field"]) for r in only] == [("/plants/mass", "x")]
+    r = subprocess.run([sys.executable, "-m", "cosim.cli", "trace", "diff", *map(str, traces), "--exit-code"],
+                       env=cosim_env, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1 and "/plants/mass.x" in r.stdout
+    r = subprocess.run([sys.executable, "-m", "cosim.cli", "trace", "diff", str(traces[0]), str(traces[0]),
+                        "--exit-code"], env=cosim_env, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and "the traces agree" in r.stdout
