@@ -49,3 +49,9 @@ def cosim_env():
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(TESTS), str(ROOT), env.get("PYTHONPATH", "")])
     return env
+
+
+@pytest.fixture
+def nodes_import_tests(monkeypatch, cosim_env):
+    """The `cosim node` processes a run in this test spawns import the test controllers too."""
+    monkeypatch.setenv("PYTHONPATH", cosim_env["PYTHONPATH"])

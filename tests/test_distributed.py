@@ -77,7 +77,7 @@ def test_lockstep_with_a_slow_controller_behind_delayed_links(tmp_path):
 
 
 def test_a_delayed_link_starts_from_the_senders_first_value_even_when_the_sender_is_late(
-        tmp_path, write_scenario, monkeypatch):
+        tmp_path, write_scenario, nodes_import_tests):
     # Inline, a delayed link holds the sender's first sample until the delay has passed
     # (cosim.links.Link.release). Here the sender's first step takes 0.5 s, so the plant's
     # process, free to run 3 steps ahead, must still wait for that first sample at step 0.
@@ -91,7 +91,6 @@ connections:
   - {from: mass.x, to: slow.u, delay: 0.003}
   - {from: slow.y, to: mass.F, delay: 0.003}
 """)
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(ROOT / "tests"), os.environ.get("PYTHONPATH", "")]))
     a, b, res = inline_and_lockstep(tmp_path, path, [])
     assert res.status == "complete"
     first = [m for t, m in a["/plants/mass"] if t == 0][0]
@@ -99,7 +98,8 @@ connections:
     assert a == b
 
 
-def test_a_link_from_a_controller_that_steps_later_gives_the_inline_trace(tmp_path, write_scenario, monkeypatch):
+def test_a_link_from_a_controller_that_steps_later_gives_the_inline_trace(tmp_path, write_scenario,
+                                                                         nodes_import_tests):
     # b runs after a in the step loop, so inline a sees b's first sample only from step 1
     # on (the link's lag, cosim.node._Incoming); two separate processes, delayed links
     path = write_scenario("""
@@ -114,7 +114,6 @@ connections:
   - {from: b.y, to: a.u, delay: 0.002}
   - {from: a.y, to: mass.F, delay: 0.002}
 """)
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(ROOT / "tests"), os.environ.get("PYTHONPATH", "")]))
     a, b, res = inline_and_lockstep(tmp_path, path, [])
     assert res.status == "complete"
     force = [m for t, m in a["/controllers/a"]]
@@ -181,21 +180,24 @@ def test_kill_9_of_a_node_is_detected_named_and_cleaned_up(tmp_path, cosim_env):
     assert info.channels["/plants/master"].count > 100
 
 
-def test_a_stuck_node_is_named_after_the_timeout(tmp_path, write_scenario, monkeypatch):
-    path = write_scenario("""
-run: {stop_time: 5.0, step: 0.001, mode: lockstep, timeout: 1.0}
+def stalling_scenario(write_scenario, *, stop_time: float, timeout: float):
+    """A mass and, in its own process, a controller that hangs at t = 0.3 s (zero-delay links)."""
+    return write_scenario(f"""
+run: {{stop_time: {stop_time}, step: 0.001, mode: lockstep, timeout: {timeout}}}
 plants:
-  - {name: mass, fmu: mass1d}
+  - {{name: mass, fmu: mass1d}}
 controllers:
-  - {name: stall, type: fixture_controllers:StallAt, process: separate,
-     parameters: {t_stall: 0.3, unit: N}}
+  - {{name: stall, type: fixture_controllers:StallAt, process: separate,
+     parameters: {{t_stall: 0.3, unit: N}}}}
 connections:
-  - {from: mass.F_b, to: stall.u}
-  - {from: stall.y, to: mass.F}
+  - {{from: mass.F_b, to: stall.u}}
+  - {{from: stall.y, to: mass.F}}
 """)
+
+
+def test_a_stuck_node_is_named_after_the_timeout(tmp_path, write_scenario, nodes_import_tests):
+    path = stalling_scenario(write_scenario, stop_time=5.0, timeout=1.0)
     t0 = time.time()
-    # the node process imports the test controller
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(ROOT / "tests"), os.environ.get("PYTHONPATH", "")]))
     with pytest.raises(PeerError) as info:
         run_distributed(load_scenario(path), out=str(path.with_suffix(".mcap")))
     assert "'stall' is alive but stuck" in info.value.message()
@@ -206,22 +208,11 @@ connections:
 
 def test_ctrl_c_while_waiting_for_a_stuck_peer_stops_at_once(tmp_path, write_scenario, cosim_env):
     # run.timeout is long: only the watchdog's periodic wake lets the blocked wait see the SIGINT
-    path = write_scenario("""
-run: {stop_time: 600.0, step: 0.001, mode: lockstep, timeout: 120.0}
-plants:
-  - {name: mass, fmu: mass1d}
-controllers:
-  - {name: stall, type: fixture_controllers:StallAt, process: separate,
-     parameters: {t_stall: 0.3, unit: N}}
-connections:
-  - {from: mass.F_b, to: stall.u}
-  - {from: stall.y, to: mass.F}
-""")
+    path = stalling_scenario(write_scenario, stop_time=600.0, timeout=120.0)
     out = tmp_path / "c.mcap"
     run_id = f"ctrlc-{os.getpid()}"
-    env = dict(cosim_env, PYTHONPATH=os.pathsep.join([str(ROOT / "tests"), cosim_env.get("PYTHONPATH", "")]))
     proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", "run", str(path), "--out", str(out),
-                             "--run", run_id, "--no-progress"], env=env, stdout=subprocess.PIPE,
+                             "--run", run_id, "--no-progress"], env=cosim_env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.time() + 60
