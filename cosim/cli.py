@@ -235,14 +235,12 @@ def _cmd_trace_info(args) -> int:
     for topic, ch in sorted(info.channels.items()):
         print(f"  {topic:40s} {ch.count:8d} messages  fields: {', '.join(ch.fields)}")
     if args.signal:
-        from .metrics import signal_channel, summarize
+        from .metrics import summarize
 
         print("signals (vectors by their norm):")
-        for sig, stats in summarize(args.file, args.signal).items():
-            topic, field = signal_channel(info, sig)
-            unit = info.channels[topic].units.get(field, "")
+        for sig, stats in summarize(args.file, args.signal, info=info).items():
             print(f"  {sig:30s} final {stats['final']:12.6g}  peak |.| {stats['peak']:12.6g}  "
-                  f"rms {stats['rms']:12.6g}  {unit}")
+                  f"rms {stats['rms']:12.6g}  {stats['unit']}")
     return 0
 
 
@@ -330,6 +328,11 @@ def _network_options(p: argparse.ArgumentParser) -> None:
                    help="Zenoh endpoint to listen on (default tcp/127.0.0.1:0, a free loopback port)")
 
 
+def _signal_option(p: argparse.ArgumentParser, help_text: str) -> None:
+    """The repeatable --signal INSTANCE.FIELD (named as cosim.metrics.signal_channel says)."""
+    p.add_argument("--signal", action="append", default=[], metavar="INSTANCE.FIELD", help=help_text)
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="cosim",
@@ -373,8 +376,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("scenario")
     p.add_argument("--vary", action="append", default=[], metavar="PATH[,PATH]=V1,V2,...",
                    help="a field (or several, taking the same value) and its values (repeatable: a grid)")
-    p.add_argument("--signal", action="append", default=[], metavar="INSTANCE.FIELD",
-                   help="summarise this signal of every run (final and peak value)")
+    _signal_option(p, "summarise this signal of every run (final and peak value)")
     p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", help="fixed overrides")
     p.add_argument("--out-dir", default="traces/sweep", help="folder for the runs' traces")
     p.add_argument("--jobs", type=int, default=None, help="parallel runs (default: the number of cores)")
@@ -407,21 +409,18 @@ def _parser() -> argparse.ArgumentParser:
                                                                                          metavar="ACTION")
     p = trace.add_parser("info", help="channels, message counts, time span, metadata, status")
     p.add_argument("file")
-    p.add_argument("--signal", action="append", default=[], metavar="INSTANCE.FIELD",
-                   help="also print this signal's final, peak and RMS value (repeatable)")
+    _signal_option(p, "also print this signal's final, peak and RMS value (repeatable)")
     p.set_defaults(execute=_cmd_trace_info)
     p = trace.add_parser("diff", help="largest difference of every field two traces share")
     p.add_argument("a", metavar="A")
     p.add_argument("b", metavar="B")
-    p.add_argument("--signal", action="append", default=[], metavar="INSTANCE.FIELD",
-                   help="only these signals (repeatable; default: every shared field)")
+    _signal_option(p, "only these signals (repeatable; default: every shared field)")
     p.add_argument("--all", action="store_true", help="also list the identical fields")
     p.add_argument("--exit-code", action="store_true", help="exit with status 1 if any field differs")
     p.set_defaults(execute=_cmd_trace_diff)
     p = trace.add_parser("plot", help="plot signals of one or more traces against time, to a PNG")
     p.add_argument("files", nargs="+", metavar="FILE", help="traces (several: one line each, to compare)")
-    p.add_argument("--signal", action="append", default=[], metavar="INSTANCE.FIELD",
-                   help="a signal to plot, one panel each (repeatable), e.g. mass.x or "
+    _signal_option(p, "a signal to plot, one panel each (repeatable), e.g. mass.x or "
                         "/links/master/x/coupling_s/x_m.value")
     p.add_argument("--png", default=None, help="output file (default: the first trace with .png)")
     p.add_argument("--from", dest="t_from", type=float, default=None, metavar="S",

@@ -147,21 +147,22 @@ def trocar_distances(p_tool: np.ndarray, R_tool: np.ndarray, trocar: Sequence[fl
     return np.linalg.norm(np.cross(u, w), axis=1) / np.linalg.norm(u, axis=1)
 
 
-def summarize(path: str | Path, signals: Sequence[str]) -> dict[str, dict[str, float]]:
-    """Final value, peak |value| and RMS of `instance.field` signals of a trace.
+def summarize(path: str | Path, signals: Sequence[str], *, info=None) -> dict[str, dict[str, float | str]]:
+    """Final value, peak |value|, RMS and unit of `instance.field` signals of a trace.
 
     Signals are named as `signal_channel` says; vector fields are summarised
-    by their norm.
+    by their norm. ``info``: the trace's `trace_info`, if the caller has it.
     """
     from .trace import trace_info
 
-    info = trace_info(path)
+    info = info or trace_info(path)
     out = {}
     for sig in signals:
-        _, y = read_series(path, *signal_channel(info, sig))
+        topic, field = signal_channel(info, sig)
+        _, y = read_series(path, topic, field)
         mag = np.linalg.norm(y, axis=1) if y.ndim == 2 else np.abs(y)
         out[sig] = {"final": float(y[-1] if y.ndim == 1 else mag[-1]), "peak": float(mag.max()),
-                    "rms": float(np.sqrt(np.mean(mag ** 2)))}
+                    "rms": float(np.sqrt(np.mean(mag ** 2))), "unit": info.channels[topic].units.get(field, "")}
     return out
 
 
