@@ -421,7 +421,7 @@ def _parser() -> argparse.ArgumentParser:
     p = trace.add_parser("plot", help="plot signals of one or more traces against time, to a PNG")
     p.add_argument("files", nargs="+", metavar="FILE", help="traces (several: one line each, to compare)")
     _signal_option(p, "a signal to plot, one panel each (repeatable), e.g. mass.x or "
-                        "/links/master/x/coupling_s/x_m.value")
+                      "/links/master/x/coupling_s/x_m.value")
     p.add_argument("--png", default=None, help="output file (default: the first trace with .png)")
     p.add_argument("--from", dest="t_from", type=float, default=None, metavar="S",
                    help="start of the window, s of simulated time")

@@ -607,17 +607,11 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
         token = T.declare_alive(session, run=run_id, node=ORCHESTRATOR)
         control = T.declare_sample_publisher(session, T.control_key(run_id, ORCHESTRATOR))
         for node in others:
-            if node in remote:
-                cmd = ["cosim", "node", str(scenario.file), "--station", node, "--run", run_id,
-                       "--connect", endpoints[0], *sum((["--set", o] for o in scenario.overrides), [])]
-                text = f"waiting for node {node!r}: start it with\n  {shlex.join(cmd)}"
-                (announce or log.warning)(text)
+            if node in remote:   # started by hand on its host: one endpoint to reach us
+                cmd = ["cosim", *_node_args(scenario, node, run_id, endpoints[:1], record=record)]
+                (announce or log.warning)(f"waiting for node {node!r}: start it with\n  {shlex.join(cmd)}")
                 continue
-            cmd = [sys.executable, "-m", "cosim.cli", "node", str(scenario.file), "--station", node,
-                   "--run", run_id, *sum((["--connect", e] for e in endpoints), [])]
-            cmd += sum((["--set", o] for o in scenario.overrides), [])
-            if not record:
-                cmd.append("--no-record")
+            cmd = [sys.executable, "-m", "cosim.cli", *_node_args(scenario, node, run_id, endpoints, record=record)]
             err = tempfile.TemporaryFile(mode="w+")
             procs[node] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
                                            text=True)
@@ -714,6 +708,15 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
     finally:
         _stop(procs)
         session.close()
+
+
+def _node_args(scenario: Scenario, node: str, run_id: str, endpoints: Sequence[str], *,
+               record: bool) -> list[str]:
+    """The arguments of the `cosim node` command that runs ``node`` of this run."""
+    args = ["node", str(scenario.file), "--station", node, "--run", run_id]
+    args += sum((["--connect", e] for e in endpoints), [])
+    args += sum((["--set", o] for o in scenario.overrides), [])
+    return args + ([] if record else ["--no-record"])
 
 
 def _fetch_part(session, run_id: str, node: str) -> dict[str, bytes]:
