@@ -170,7 +170,7 @@ def listening_endpoints(session: zenoh.Session, *, timeout_s: float = 2.0) -> tu
                     where=f"session {zid}", fix="open the session with cosim.transport.open_session")
 
 
-def declare_sample_publisher(session: zenoh.Session, key: str, *, express: bool = True) -> zenoh.Publisher:
+def declare_sample_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
     """Declare a publisher with the QoS of a step-loop signal.
 
     Parameters
@@ -186,7 +186,7 @@ def declare_sample_publisher(session: zenoh.Session, key: str, *, express: bool 
         Express (sent at once, not batched), reliable, blocking on congestion
         (a sample is never dropped by the transport; loss is the link model's).
     """
-    return session.declare_publisher(key, express=express,
+    return session.declare_publisher(key, express=True,
                                      congestion_control=zenoh.CongestionControl.BLOCK,
                                      reliability=zenoh.Reliability.RELIABLE,
                                      priority=zenoh.Priority.REAL_TIME)
