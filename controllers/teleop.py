@@ -10,8 +10,17 @@ scaled back by beta_f, with the sign that pulls it towards the slave. In
 contact, at rest, the slave pushes the surface with f and the hand holding
 the master feels beta_f f: the force scaling of the paper.
 
-Both sides compute f with the same `coupling_force`, each from the positions
-it has (the other side's arrives through a link, possibly delayed).
+Two placements of the master's side, both position-forward:
+
+- ``reflect: false`` (seed 001 Fig. 3, where the master station generates
+  f): the master computes f itself, from its own x_m and the x_s it receives;
+  the slave computes f from the x_m it receives and its own x_s. Each side
+  uses the same `coupling_force`.
+- ``reflect: true`` (force reflection, the classic master/slave split over
+  UDP): the slave computes f and sends it back; the master feels the f it
+  receives, scaled by beta_f. The round trip then closes a delayed loop of
+  gain beta_f beta_p Kv on the master, which a long enough delay destabilises
+  (docs/reproduction.md, teleop_1dof).
 """
 
 from __future__ import annotations
@@ -78,28 +87,44 @@ class TeleopMaster(Controller):
 
     Ports
     -----
-    inputs: x_m (n, m): master position; x_s (n, m): slave position as received.
-    outputs: F (n, N): force applied to the master, -beta_f Kv (beta_p x_m - x_s).
+    reflect false: inputs x_m (n, m), master position; x_s (n, m), slave
+    position as received. Output F (n, N), force applied to the master,
+    -beta_f Kv (beta_p x_m - x_s).
+    reflect true: input f_s (n, N), the slave's coupling force as received
+    (`TeleopSlave` output ``f``). Output F (n, N) = -beta_f f_s; Kv and beta_p
+    are the slave's business and unused here.
 
     Notes
     -----
     Implements the master side of Fig. 3 of seed 001 (f_i,t scaled back to the
-    master station by beta_f).
+    master station by beta_f), computed at the master (reflect false) or
+    received from the slave (reflect true).
     """
 
     parameters = _COMMON + (
         Param("beta_f", 0.5, "", "force scaling slave -> master (seed 001 Sec. V: 0.5)"),
+        Param("reflect", False, "", "feel the slave's coupling force f_s as received, instead of "
+                                    "computing it from x_m and the received x_s"),
     )
 
     def reset(self, params: Mapping[str, Any], *, dt: float) -> None:
         p = self.merged_params(params)
         self.n = _check_common("TeleopMaster", p)
         self.Kv, self.beta_p, self.beta_f = float(p["Kv"]), float(p["beta_p"]), float(p["beta_f"])
-        self.inputs = (Port("x_m", self.n, "m"), Port("x_s", self.n, "m"))
+        if not isinstance(p["reflect"], bool):
+            raise ValueError(f"parameter reflect: {p['reflect']!r}; expected true or false")
+        self.reflect = p["reflect"]
+        if self.reflect:
+            self.inputs = (Port("f_s", self.n, "N"),)
+        else:
+            self.inputs = (Port("x_m", self.n, "m"), Port("x_s", self.n, "m"))
         self.outputs = (Port("F", self.n, "N"),)
 
     def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
-        f = coupling_force(inputs["x_m"], inputs["x_s"], Kv=self.Kv, beta_p=self.beta_p)
+        if self.reflect:
+            f = np.asarray(inputs["f_s"], dtype=float)
+        else:
+            f = coupling_force(inputs["x_m"], inputs["x_s"], Kv=self.Kv, beta_p=self.beta_p)
         return {"F": _port_value(-self.beta_f * f, self.n)}
 
 

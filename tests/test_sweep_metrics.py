@@ -32,13 +32,14 @@ def test_sweep_runs_the_grid_and_reports_divergence(tmp_path):
 def test_paths_joined_by_commas_take_the_same_value(tmp_path):
     rows = sweep(str(ROOT / "scenarios" / "teleop_1dof.yaml"),
                  vary=[parse_vary("connections[0].delay,connections[1].delay=0.0,0.02")],
-                 overrides=["run.stop_time=0.5"], signals=["slave.x"], out_dir=str(tmp_path), jobs=2)
+                 overrides=["run.stop_time=0.3"], signals=["slave.x"], out_dir=str(tmp_path), jobs=2)
     from cosim.trace import trace_info
 
     scenario_text = trace_info(rows[1].trace).metadata["cosim"]["scenario"]
     assert scenario_text  # the trace carries the scenario; the overrides are in the run's metadata
     assert all(r.status == "complete" for r in rows)
-    # a 20 ms link delays the slave's motion: it has moved less after 0.5 s
+    # a 20 ms link delays the slave's motion: it has moved less after 0.3 s (0.0121 vs 0.0130 m;
+    # later the 20 ms run's growing oscillation, docs/reproduction.md, overtakes it)
     assert rows[1].metrics["slave.x"]["peak"] < rows[0].metrics["slave.x"]["peak"]
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from fmpy import read_model_description
@@ -12,6 +14,7 @@ from controllers.teleop import TeleopMaster, TeleopSlave, coupling_force
 from cosim.build import build_fmu
 
 PAPER = {"Kv": 1000.0, "beta_p": 0.7}  # seed 001 Sec. V
+TELEOP = Path(__file__).resolve().parents[1] / "scenarios" / "teleop_1dof.yaml"
 
 
 def test_coupling_force_by_hand():
@@ -41,6 +44,17 @@ def test_several_axes_at_once():
     f = 100.0 * (2.0 * x_m - x_s)  # (10, -10, -20) N
     np.testing.assert_allclose(master.step(0.0, {"x_m": x_m, "x_s": x_s})["F"], -0.25 * f, atol=1e-12)
     np.testing.assert_allclose(slave.step(0.0, {"x_m": x_m, "x_s": x_s, "v_s": v_s})["F"], f - 10.0 * v_s, atol=1e-12)
+
+
+def test_reflecting_master_feels_the_received_slave_force():
+    master = TeleopMaster()
+    master.reset({"beta_f": 0.5, "reflect": True}, dt=1e-3)
+    assert [(p.name, p.size, p.unit) for p in master.inputs] == [("f_s", 1, "N")]
+    assert master.step(0.0, {"f_s": 20.0})["F"] == pytest.approx(-10.0, abs=1e-12)
+    master.reset({"n": 2, "beta_f": 0.25, "reflect": True}, dt=1e-3)
+    np.testing.assert_allclose(master.step(0.0, {"f_s": np.array([4.0, -8.0])})["F"], [-1.0, 2.0], atol=1e-12)
+    with pytest.raises(ValueError, match="parameter reflect: 'yes'; expected true or false"):
+        master.reset({"reflect": "yes"}, dt=1e-3)
 
 
 def test_bad_parameters_are_named():
@@ -110,3 +124,56 @@ def test_in_contact_the_hand_feels_beta_f_times_the_slave_force():
     finally:
         master_plant.free()
         slave_plant.free()
+
+
+def _free_motion_critical_delay() -> float:
+    """Smallest one-way delay T that destabilises teleop_1dof with force reflection, free motion.
+
+    The slave's coupling force, as the master receives it, is f = Kv beta_p x_m e^{-2sT}
+    (P_s - Kv) / P_s with P_s = m_s s^2 + B_s s + Kv, and the master feels -beta_f f:
+    the loop gain over the round trip is L(s) e^{-2sT}, L = beta_f beta_p Kv (P_s - Kv) /
+    (P_s P_m), P_m = m_m s^2 + D_h s + K_h. Where |L(jw)| = 1, the delay that brings the
+    phase to -180 deg is (pi + angle L) / (2 w); the smallest over the crossings.
+    """
+    from scipy.optimize import brentq
+
+    m_m, D_h, K_h, m_s, B_s, Kv, bp, bf = 0.2, 8.0, 200.0, 2.0, 60.0, 1000.0, 0.7, 0.5
+
+    def loop(w):
+        s = 1j * w
+        P_s = m_s * s**2 + B_s * s + Kv
+        return bf * bp * Kv * (P_s - Kv) / (P_s * (m_m * s**2 + D_h * s + K_h))
+
+    w = np.logspace(-1, 4, 20000)
+    gain = np.abs(loop(w)) - 1.0
+    crossings = [brentq(lambda x: abs(loop(x)) - 1.0, w[i], w[i + 1])
+                 for i in np.flatnonzero(np.diff(np.sign(gain)))]
+    return min(((np.pi + np.angle(loop(wc))) % (2 * np.pi)) / (2 * wc) for wc in crossings)
+
+
+def _teleop_status(tmp_path, delay: float) -> str:
+    from cosim.errors import Diverged
+    from cosim.orchestrator import run
+    from cosim.scenario import load_scenario
+
+    scenario = load_scenario(str(TELEOP), overrides=(f"connections[0].delay={delay}",
+                                                     f"connections[1].delay={delay}"))
+    try:
+        return run(scenario, out=str(tmp_path / f"teleop_{delay}.mcap")).status
+    except Diverged:
+        return "diverged"
+
+
+def test_teleop_1dof_is_unstable_beyond_the_delay_the_loop_analysis_gives(tmp_path):
+    # Issue 4: "stable at 10 ms each way, unstable at 20 ms". The free-motion loop analysis
+    # (above, independent of the simulation) puts the limit at 13.1 ms (in contact: 21 ms).
+    T_crit = _free_motion_critical_delay()
+    assert 0.010 < T_crit < 0.020
+    assert T_crit == pytest.approx(0.0131, abs=5e-4)
+    # The co-simulation agrees to within a few 1 ms steps: the sampled loop adds up to a
+    # step of delay (zero-order hold, one-step links), and near the limit the oscillation
+    # grows or decays too slowly to tell in 10 s, so the runs sit 2-3 steps either side.
+    assert _teleop_status(tmp_path, 0.010) == "complete"
+    assert _teleop_status(tmp_path, round(T_crit - 0.002, 3)) == "complete"
+    assert _teleop_status(tmp_path, round(T_crit + 0.003, 3)) == "diverged"
+    assert _teleop_status(tmp_path, 0.020) == "diverged"
