@@ -1,6 +1,7 @@
 """The Controller interface: named, sized, united ports and parameters.
 
-Index: `Port`, `Param`, `Controller`, `WRENCH_UNITS`, `registered`, `resolve_controller`.
+Index: `Port`, `Param`, `Controller`, `WRENCH_UNITS`, `registered`, `resolve_controller`,
+`ControllerTypeError`, `user_frame`.
 
 A controller declares its ports and parameters, gets ``reset(params, dt=...)``
 once before step 0 and ``step(t, inputs) -> outputs`` every period, and keeps
@@ -20,6 +21,7 @@ Port sizes may depend on parameters, so `inputs` and `outputs` are read after
 from __future__ import annotations
 
 import importlib
+import traceback
 from dataclasses import dataclass
 from typing import Any, ClassVar, Mapping
 
@@ -127,23 +129,80 @@ _REGISTRY: dict[str, str] = {
 }
 
 
+class ControllerTypeError(ValueError):
+    """A controller type that cannot be resolved: ``args[0]`` says why, `fix` what to do."""
+
+    def __init__(self, what: str, fix: str) -> None:
+        super().__init__(what)
+        self.fix = fix
+
+
 def registered() -> dict[str, str]:
     """Registered short names and the `module:Class` each stands for."""
     return dict(_REGISTRY)
 
 
 def resolve_controller(type_name: str) -> type[Controller]:
-    """The class named by a short name or ``module:Class``; ValueError if none."""
+    """The class named by a short name or ``module:Class``; `ControllerTypeError` if none.
+
+    The message says which of these went wrong: an unknown short name, a module
+    that is not on the import path, an error while importing the module (with
+    the file and line in the user's code: a SyntaxError, an ImportError, any
+    exception at import time), a class the module does not have, or a class
+    that is not a `Controller` subclass.
+    """
     target = _REGISTRY.get(type_name, type_name)
     if ":" not in target:
-        raise ValueError(f"unknown controller type {type_name!r}; {suggest(type_name, sorted(_REGISTRY))}, "
-                         "or give module:Class")
+        hint = ""
+        if "." in type_name and type_name.rpartition(".")[2][:1].isupper():
+            mod, _, cls_name = type_name.rpartition(".")
+            hint = f"did you mean {mod + ':' + cls_name!r} (module:Class, with a colon)? "
+        raise ControllerTypeError(f"unknown controller type {type_name!r}",
+                                  f"{hint}{suggest(type_name, sorted(_REGISTRY))}, or give module:Class "
+                                  "(cosim controllers lists the registered names)")
     module_name, _, cls_name = target.partition(":")
     try:
         module = importlib.import_module(module_name)
-    except ImportError as exc:
-        raise ValueError(f"cannot import {module_name!r} for controller type {type_name!r}: {exc}")
+    except ModuleNotFoundError as exc:
+        if exc.name and (module_name == exc.name or module_name.startswith(exc.name + ".")):
+            raise ControllerTypeError(f"cannot import {module_name!r}: no module named {exc.name!r} on the "
+                                      "import path", f"put the folder that holds {module_name.split('.')[0]!r} on "
+                                      "PYTHONPATH (PYTHONPATH=. cosim ... from that folder), or install it; "
+                                      "check the spelling") from None
+        raise ControllerTypeError(f"cannot import {module_name!r}: {_user_error(exc)}",
+                                  "fix the import in your module (cosim --debug ... shows the traceback)") from exc
+    except Exception as exc:  # the user's module failed while importing: say where in their code
+        raise ControllerTypeError(f"cannot import {module_name!r}: {_user_error(exc)}",
+                                  "fix your module (cosim --debug ... shows the traceback)") from exc
     cls = getattr(module, cls_name, None)
+    if cls is None:
+        found = sorted(n for n, v in vars(module).items() if isinstance(v, type) and issubclass(v, Controller)
+                       and v is not Controller)
+        raise ControllerTypeError(f"module {module_name!r} ({getattr(module, '__file__', '?')}) has no "
+                                  f"class {cls_name!r}", suggest(cls_name, found) + " (its Controller subclasses)")
     if not (isinstance(cls, type) and issubclass(cls, Controller)):
-        raise ValueError(f"{target!r} is not a cosim.controller.Controller subclass")
+        raise ControllerTypeError(f"{target!r} is not a cosim.controller.Controller subclass",
+                                  "derive it from cosim.controller.Controller (docs/controllers.md, "
+                                  "Writing your own)")
     return cls
+
+
+def _user_error(exc: BaseException) -> str:
+    """``file:line: Type: message`` of an exception, at the last frame in the user's code."""
+    if isinstance(exc, SyntaxError) and exc.filename:
+        text = (exc.text or "").strip()
+        return f"{exc.filename}:{exc.lineno}: {type(exc).__name__}: {exc.msg}" + (f": {text}" if text else "")
+    return f"{user_frame(exc)}{type(exc).__name__}: {exc}"
+
+
+def user_frame(exc: BaseException, *, prefer: str = "") -> str:
+    """``file:line: `` of the innermost frame of `exc` outside Python's import machinery ('' if none).
+
+    With `prefer` (a source file), the innermost frame in that file, if there is one: the
+    line of the user's controller rather than the numpy call it made.
+    """
+    frames = [f for f in traceback.extract_tb(exc.__traceback__)
+              if not f.filename.startswith("<frozen") and "importlib" not in f.filename]
+    own = [f for f in frames if prefer and f.filename == prefer]
+    frame = (own or frames or [None])[-1]
+    return f"{frame.filename}:{frame.lineno}: " if frame else ""

@@ -1,6 +1,7 @@
 """The project's error types.
 
-Index: `CosimError`, `ScenarioError`, `FMUError`, `Diverged`, `PeerError`, `Interrupted`,
+Index: `CosimError`, `ScenarioError`, `FMUError`, `ControllerError`, `Diverged`, `PeerError`,
+`Interrupted`,
 `suggest` (the "did you mean" fix of a misspelt name).
 
 Every error a user can cause is a `CosimError` carrying ``where`` (file:line and
@@ -47,6 +48,15 @@ class ScenarioError(CosimError):
 
 class FMUError(CosimError):
     """An FMU call failed, or an FMU file is unusable."""
+
+
+class ControllerError(CosimError, RuntimeError):
+    """A controller's step() raised, or returned outputs that do not match its ports.
+
+    Raised from the exception the user's code raised (``cosim --debug`` shows that
+    traceback). It is also a RuntimeError, as the step's own exception was before
+    it was wrapped.
+    """
 
 
 class Diverged(CosimError):

@@ -25,14 +25,17 @@ in `RunState`; the Scenario and the Wiring are never modified.
 
 from __future__ import annotations
 
+import inspect
 import logging
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
-from .errors import CosimError, Diverged
+from .controller import user_frame
+from .errors import ControllerError, CosimError, Diverged
 from .fmu import FMUInstance
 from .links import Link
 from .scenario import Scenario
@@ -156,6 +159,65 @@ def _divergence(slot: int, Y: np.ndarray, wiring: Wiring) -> str:
         i = int(np.flatnonzero(wiring.limit_idx == slot)[0])
         name += f" (limit [{wiring.limit_lo[i]:g}, {wiring.limit_hi[i]:g}])"
     return f"{name} = {value:g}"
+
+
+def _controller_where(sc: Scenario, name: str) -> str:
+    """file:line of a controller in the scenario."""
+    index = next((i for i, c in enumerate(sc.controllers) if c.name == name), None)
+    return sc.where("controllers", index) if index is not None else f"controller {name!r}"
+
+
+def _step_raised(sc: Scenario, name: str, ctrl, t: float, exc: Exception) -> ControllerError:
+    """The error for an exception in a controller's step(): controller, time, exception, the user's line."""
+    try:
+        source = inspect.getsourcefile(type(ctrl)) or ""
+    except TypeError:
+        source = ""
+    ctype = next((c.type for c in sc.controllers if c.name == name), type(ctrl).__name__)
+    return ControllerError(f"controller {name!r} ({ctype}) raised {type(exc).__name__}: {exc} in step() at "
+                           f"t = {t:.9g} s ({user_frame(exc, prefer=source).rstrip(': ') or 'no frame'})",
+                           where=_controller_where(sc, name),
+                           fix="fix the controller; cosim --debug run ... shows the full traceback")
+
+
+def _bad_output(sc: Scenario, name: str, t: float, what: str) -> ControllerError:
+    return ControllerError(f"controller {name!r}: {what} at t = {t:.9g} s", where=_controller_where(sc, name),
+                           fix="step() returns a dict with one entry per output port: a float for a port of "
+                               "size 1, a 1-D array of the port's size otherwise (docs/controllers.md)")
+
+
+def _check_outputs(sc: Scenario, name: str, outs: list[tuple[str, int, int]], result, t: float) -> None:
+    """Raise ControllerError if `result` is not {port: value} for exactly the declared output ports."""
+    if not isinstance(result, Mapping):
+        raise _bad_output(sc, name, t, f"step() returned {_short(result)}, not a dict"
+                          + (" (no return statement?)" if result is None else ""))
+    declared = [n for n, _, _ in outs]
+    missing = [n for n in declared if n not in result]
+    extra = [str(n) for n in result if n not in declared]
+    if missing or extra:
+        raise _bad_output(sc, name, t, "step() returned "
+                          + "; ".join(([f"no output {', '.join(map(repr, missing))}"] if missing else [])
+                                      + ([f"undeclared output(s) {', '.join(map(repr, extra))}"] if extra else []))
+                          + f" (declared outputs: {', '.join(declared) or 'none'})")
+    for port, _, size in outs:
+        value = result[port]
+        if isinstance(value, (str, bytes, bool)) or value is None:
+            raise _bad_output(sc, name, t, f"output {port!r} is {_short(value)}, not a number")
+        shape = np.shape(value)
+        if size == 1 and shape not in ((), (1,)):
+            raise _bad_output(sc, name, t, f"output {port!r} has shape {shape}; the port has size 1 (a float)")
+        if size > 1 and shape != (size,):
+            raise _bad_output(sc, name, t, f"output {port!r} has shape {shape}; the port has size {size} "
+                                           f"(a 1-D array of {size})")
+        try:
+            np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise _bad_output(sc, name, t, f"output {port!r} is {_short(value)}, not a number") from None
+
+
+def _short(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def run(
@@ -289,17 +351,21 @@ def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, *, writer: TraceWri
                     else:
                         gather(Y, idx, out=buf)
                         inputs[name] = buf
-                result = ctrl.step(t, inputs)
+                try:
+                    result = ctrl.step(t, inputs)
+                except Exception as exc:
+                    raise _step_raised(sc, cw.name, ctrl, t, exc) from exc
+                if k < cw.period:   # the first call: the outputs must be exactly the declared ports
+                    _check_outputs(sc, cw.name, outs, result, t)
                 try:
                     for name, start, size in outs:
                         if size == 1:
                             Y[start] = result[name]
                         else:
                             Y[start:start + size] = result[name]
-                except KeyError as exc:
-                    raise CosimError(f"controller {cw.name!r} returned no output {exc.args[0]!r} at t = {t:.9g} s",
-                                     where=f"controller {cw.name!r}",
-                                     fix="return every output port from step()") from None
+                except Exception as exc:
+                    _check_outputs(sc, cw.name, outs, result, t)
+                    raise _bad_output(sc, cw.name, t, f"step() returned outputs cosim cannot store ({exc})") from exc
                 for li in cw.out_links:
                     links[li].push(k, Y[link_w[li].src_idx])
             # links into plants release what is due at t_k (before the record, which shows it)

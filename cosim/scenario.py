@@ -106,19 +106,51 @@ def _load_yaml(text: str, file: str) -> _Doc:
         lines: dict[Path_, int] = {}
         data = {} if node is None else _construct(node, (), lines, loader)
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = f":{mark.line + 1}" if mark else ""
-        raise ScenarioError([CosimError(f"invalid YAML: {getattr(exc, 'problem', exc)}", where=f"{file}{line}",
-                                        fix="fix the YAML syntax")])
+        raise ScenarioError([_yaml_problem(exc, text, file)]) from None
     except CosimError as exc:
         exc.where = exc.where.replace("{file}", file)
         raise ScenarioError([exc])
     finally:
         loader.dispose()
+    if node is None:
+        raise ScenarioError([CosimError("the scenario file is empty (or only comments)", where=f"{file}:1",
+                                        fix="a scenario needs at least plants: (docs/scenarios.md has a full "
+                                            "example)")])
     if not isinstance(data, dict):
         raise ScenarioError([CosimError("a scenario is a mapping with plants, connections, run, ...",
                                         where=f"{file}:1", fix="see docs/scenarios.md")])
     return _Doc(file, data, lines)
+
+
+def _yaml_problem(exc: yaml.YAMLError, text: str, file: str) -> CosimError:
+    """One message for a YAML syntax error: the line, the column and the likely cause."""
+    mark = getattr(exc, "problem_mark", None)
+    context = getattr(exc, "context_mark", None)
+    problem = str(getattr(exc, "problem", None) or exc)
+    where = f"{file}:{mark.line + 1}" if mark else file
+    what = f"invalid YAML: {problem}" + (f" (column {mark.column + 1})" if mark else "")
+    lines = text.splitlines()
+    bad_line = lines[mark.line] if mark and mark.line < len(lines) else ""
+    fix = "fix the YAML syntax"
+    if "\t" in problem or "\t" in bad_line[:len(bad_line) - len(bad_line.lstrip())]:
+        fix = "indent with spaces: YAML does not allow tabs in indentation"
+    elif context is not None and "flow" in str(getattr(exc, "context", "")):
+        opened = lines[context.line] if context.line < len(lines) else ""
+        if mark is not None and context.line != mark.line:
+            where = f"{file}:{context.line + 1}"
+            what = (f"invalid YAML: the {{...}} or [...] opened on this line is not closed (line {mark.line + 1}, "
+                    f"column {mark.column + 1}: {problem})")
+        if re.search(r"\w\[\d+\]", opened):
+            fix = ("quote a name with an element index inside {...}: {from: 'env.F[1]', to: mass.F_ext} "
+                   "(an unquoted [ starts a list)")
+        else:
+            fix = f"close the brackets on line {context.line + 1}, and separate the items with ', '"
+    elif "block" in problem or "block" in str(getattr(exc, "context", "")):
+        fix = (f"check the indentation of line {mark.line + 1 if mark else '?'} against the lines above: "
+               "the keys of one mapping line up, with spaces")
+    elif "mapping values are not allowed" in problem:
+        fix = "put a space after every ':' of a key, and quote values that contain ': '"
+    return CosimError(what, where=where, fix=fix)
 
 
 # ---------------------------------------------------------------------------
@@ -484,7 +516,7 @@ def parse_scenario(text: str, *, file: str = "<string>", overrides: Iterable[str
         period = item.get("period", 1)
         if isinstance(period, bool) or not isinstance(period, int) or period < 1:
             hint = ""
-            if isinstance(period, float) and period > 0:
+            if isinstance(period, float) and 0 < period < 1 and (period * 1e9 / h_ns).is_integer():
                 hint = f" ({period} s at h = {h_ns / 1e9:g} s would be period: {period * 1e9 / h_ns:g})"
             probs.add(doc, ("controllers", i, "period"),
                       f"period must be a whole number of macro steps, got {period!r}{hint}",

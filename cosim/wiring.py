@@ -16,12 +16,13 @@ zero-delay cycles between controllers.
 
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from .controller import Controller, resolve_controller
+from .controller import Controller, Port, resolve_controller, user_frame
 from .errors import CosimError, ScenarioError, suggest
 from .fmu import FMUInfo, Variable, locate
 from .links import LinkSpec, link_seed
@@ -39,8 +40,15 @@ class System:
 
 
 def resolve_system(scenario: Scenario) -> System:
-    """Build or locate every FMU and reset every controller; ScenarioError if any fails."""
+    """Build or locate every FMU and reset every controller; ScenarioError if any fails.
+
+    A controller whose `reset` raises, or leaves `inputs`/`outputs` that are not
+    tuples of `Port` with distinct names, is reported with the scenario's
+    location and the file:line in the controller's code; the first such
+    exception is the ScenarioError's cause (``cosim --debug`` shows its traceback).
+    """
     problems: list[CosimError] = []
+    cause: BaseException | None = None
     plants: dict[str, FMUInfo] = {}
     for pi, p in enumerate(scenario.plants):
         try:
@@ -53,23 +61,89 @@ def resolve_system(scenario: Scenario) -> System:
             cls = resolve_controller(c.type)
         except ValueError as exc:
             problems.append(CosimError(str(exc), where=scenario.where("controllers", ci, "type"),
-                                       fix="see docs/controllers.md for the registered types"))
+                                       fix=getattr(exc, "fix", "see docs/controllers.md for the registered types")))
+            cause = cause or exc.__cause__
             continue
+        listing = f"parameters of {c.type}: " + ", ".join(f"{q.name} [{q.unit or '-'}]" for q in cls.parameters)
         try:
             params = cls.merged_params(c.params())
-            ctrl = cls()
-            ctrl.reset(params, dt=c.period * scenario.h)
-        except (KeyError, ValueError, TypeError) as exc:
+        except (KeyError, ValueError) as exc:
             msg = exc.args[0] if exc.args else str(exc)
             problems.append(CosimError(f"controller {c.name!r} ({c.type}): {msg}",
+                                       where=scenario.where("controllers", ci, "parameters"), fix=listing))
+            continue
+        try:
+            ctrl = cls()
+            ctrl.reset(params, dt=c.period * scenario.h)
+        except Exception as exc:   # the user's reset(): name it, its line, and the parameters that may be why
+            cause = cause or exc
+            problems.append(CosimError(f"controller {c.name!r} ({c.type}): reset() raised "
+                                       f"{user_frame(exc)}{type(exc).__name__}: {exc}",
                                        where=scenario.where("controllers", ci, "parameters"),
-                                       fix=f"parameters of {c.type}: "
-                                           + ", ".join(f"{q.name} [{q.unit or '-'}]" for q in cls.parameters)))
+                                       fix=_reset_fix(cls, c.params(), listing)))
+            continue
+        bad = _port_problem(ctrl) or _unused_ports(scenario, c.name, ctrl)
+        if bad:
+            problems.append(CosimError(f"controller {c.name!r} ({c.type}): {bad}",
+                                       where=scenario.where("controllers", ci, "type"),
+                                       fix="in reset(), set self.inputs = (Port(name, size, unit), ...) and "
+                                           "self.outputs = (...) (docs/controllers.md, Writing your own)"))
             continue
         controllers[c.name] = ctrl
     if problems:
-        raise ScenarioError(problems)
+        raise ScenarioError(problems) from cause
     return System(plants, controllers)
+
+
+def _reset_fix(cls: type[Controller], given: dict[str, Any], listing: str) -> str:
+    """The fix line of a failed reset: a list given for a parameter whose default is one number, say so."""
+    suspects = [f"{q.name} is given {given[q.name]!r} but its default is one number ({q.default!r})"
+                for q in cls.parameters
+                if isinstance(given.get(q.name), list) and isinstance(q.default, (int, float))
+                and not isinstance(q.default, bool)]
+    suspects += [f"{q.name} is given {given[q.name]!r}" for q in cls.parameters
+                 if isinstance(given.get(q.name), (str, bool)) and isinstance(q.default, (int, float))
+                 and not isinstance(q.default, bool)]
+    return "; ".join(suspects) + ("; " if suspects else "") + listing
+
+
+def _closest(name: str, valid: list[str]) -> str:
+    """The valid name `suggest` would offer for a misspelt one ('' if none)."""
+    same_case = [v for v in valid if v.lower() == name.lower()]
+    close = same_case or difflib.get_close_matches(name, valid, n=1)
+    return close[0] if close else ""
+
+
+def _unused_ports(scenario: Scenario, name: str, ctrl: Controller) -> str:
+    """Connections into (or out of) a controller that declares no inputs (outputs): reset() forgot them."""
+    for attr, ends in (("inputs", [str(cn.dst) for cn in scenario.connections if cn.dst.instance == name]
+                        + [str(ev.target) for ev in scenario.events if ev.target.instance == name]),
+                       ("outputs", [str(cn.src) for cn in scenario.connections if cn.src.instance == name])):
+        if ends and not getattr(ctrl, attr):
+            return f"self.{attr} is empty after reset() (the scenario uses {', '.join(dict.fromkeys(ends))})"
+    return ""
+
+
+def _port_problem(ctrl: Controller) -> str:
+    """What is wrong with a reset controller's declared ports ('' if nothing)."""
+    for attr in ("inputs", "outputs"):
+        ports = getattr(ctrl, attr, None)
+        if not isinstance(ports, (tuple, list)) or not all(isinstance(q, Port) for q in ports):
+            return f"self.{attr} is {ports!r} after reset(), not a tuple of cosim.controller.Port"
+        names = [q.name for q in ports]
+        dup = next((n for n in names if names.count(n) > 1), None)
+        if dup is not None:
+            return f"self.{attr} names the port {dup!r} twice"
+        for q in ports:
+            if isinstance(q.size, bool) or not isinstance(q.size, int) or q.size < 1:
+                return f"port {q.name!r} has size {q.size!r}, not a whole number >= 1"
+            try:
+                q.units()
+            except ValueError as exc:
+                return str(exc)
+    if not ctrl.inputs and not ctrl.outputs:
+        return "self.inputs and self.outputs are empty after reset()"
+    return ""
 
 
 @dataclass(frozen=True)
@@ -275,10 +349,42 @@ def _start_values(b: "_Builder", info: FMUInfo, p, where_of, pi: int) -> dict[st
                 b.err(where, f"{p.name}.{vname} ({var.causality}, {var.variability}) cannot be set before the run",
                       f"settable: {', '.join(settable)}")
             elif isinstance(x, tuple) or (isinstance(x, str) and var.type != "String"):
-                b.err(where, f"{p.name}.{vname} takes one {var.type} value, got {x!r}")
+                shown = list(x) if isinstance(x, tuple) else x
+                b.err(where, f"{p.name}.{vname} takes one {var.type} value, got {shown!r}",
+                      f"give one number{' in ' + var.unit if var.unit else ''}, e.g. {vname}: "
+                      f"{var.start if var.start is not None else 1.0}")
             else:
                 out[vname] = x
     return out
+
+
+def _controller_event(b: "_Builder", ev, ctrl: Controller, input_slot: dict[str, int],
+                      const_events: list[tuple[int, int, float]]) -> None:
+    """An event on a controller: it sets an input port that no connection feeds (a set-point)."""
+    inst, port_name = ev.target.instance, ev.target.port
+    port = next((p for p in ctrl.inputs if p.name == port_name), None)
+    if port is None:
+        outputs = [p.name for p in ctrl.outputs]
+        what = (f"{ev.target} is an output; events set inputs" if port_name in outputs
+                else f"controller {inst!r} has no input {port_name!r}")
+        b.err(ev.where, what + " (a controller's parameters are fixed for the run)",
+              suggest(port_name, [p.name for p in ctrl.inputs]) + "; an event sets an unconnected input")
+        return
+    if ev.target.element is not None and ev.target.element > port.size:
+        b.err(ev.where, f"{ev.target}: element {ev.target.element} of a port of size {port.size}",
+              f"use 1..{port.size}")
+        return
+    elements = [ev.target.element] if ev.target.element else list(range(1, port.size + 1))
+    for e in elements:
+        key = f"{inst}.{port_name}" + (f"[{e}]" if port.size > 1 else "")
+        slot = input_slot.get(key)
+        if slot is None:
+            return   # the port's own error (a failed connection) is reported
+        if b.slot_names[slot] != key:
+            b.err(ev.where, f"{ev.target} is connected, so an event cannot set it",
+                  "an event sets a controller input that no connection feeds")
+            return
+        const_events.append((ev.step, slot, ev.value))
 
 
 def _link_topic(src: Endpoint, dst: Endpoint) -> str:
@@ -360,6 +466,10 @@ def build_wiring(scenario: Scenario, system: System, *, node_of: dict[str, str] 
         dst = b.sink(conn.dst, sc.where("connections", ci, "to"))
         if dst is not None:
             rejected.add((conn.dst.instance, conn.dst.port))
+        elif conn.dst.instance in system.controllers:   # a misspelt input: its closest name is not "not connected"
+            close = _closest(conn.dst.port, b.port_names(conn.dst.instance, outputs=False))
+            if close:
+                rejected.add((conn.dst.instance, close))
         if src is None or dst is None:
             continue
         idx, src_units = src
@@ -451,19 +561,24 @@ def build_wiring(scenario: Scenario, system: System, *, node_of: dict[str, str] 
               "put a delay of at least one step on one connection of the loop")
         order = [c.name for c in sc.controllers]
     specs = {c.name: c for c in sc.controllers}
+    # controller inputs no connection feeds but an event sets: a constant slot (0 until the first event)
+    event_set = {(ev.target.instance, ev.target.port) for ev in sc.events if ev.target.instance in system.controllers}
     controllers: list[ControllerWiring] = []
     for name in order:
         ctrl, c = system.controllers[name], specs[name]
         inputs = []
         for port in ctrl.inputs:
-            if (name, port.name) not in sources_of:
+            if (name, port.name) not in sources_of and (name, port.name) not in event_set:
                 if (name, port.name) in rejected:
                     continue   # its connection's own error says what is wrong
                 unit = ", ".join(dict.fromkeys(port.units())) or "no unit"
                 b.err(c.where, f"input {name}.{port.name} ({unit}) is not connected",
-                      f"add a connection: {{from: <instance>.<output>, to: {name}.{port.name}}}")
+                      f"add a connection: {{from: <instance>.<output>, to: {name}.{port.name}}}, or set it "
+                      f"with an event ({{at: 0.0, set: {{{name}.{port.name}: <value>}}}})")
                 continue
             idx = gathered(name, port.name, port.size, [0.0] * port.size, f"{name}.{port.name}")
+            for i, slot in enumerate(idx):
+                input_slot[f"{name}.{port.name}" + (f"[{i + 1}]" if port.size > 1 else "")] = int(slot)
             inputs.append((port.name, idx, port.size == 1))
         controllers.append(ControllerWiring(
             name, c.period, tuple(inputs),
@@ -476,10 +591,12 @@ def build_wiring(scenario: Scenario, system: System, *, node_of: dict[str, str] 
     # events
     const_events, param_events = [], []
     for ev in sc.events:
+        if ev.target.instance in system.controllers:
+            _controller_event(b, ev, system.controllers[ev.target.instance], input_slot, const_events)
+            continue
         if ev.target.instance not in system.plants:
-            names = list(system.plants)
-            b.err(ev.where, f"events set plant inputs or tunable parameters; {ev.target.instance!r} is not a plant",
-                  suggest(ev.target.instance, names))
+            names = list(system.plants) + list(system.controllers)
+            b.err(ev.where, f"unknown instance {ev.target.instance!r} in {ev.target}", suggest(ev.target.instance, names))
             continue
         info = system.plants[ev.target.instance]
         vname = ev.target.port + (f"[{ev.target.element}]" if ev.target.element else "")
