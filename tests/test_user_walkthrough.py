@@ -289,3 +289,44 @@ def test_cosim_controllers_shows_a_user_class(user, capsys):
     assert "F = Kp (x_d - x)" in out and "tau_v" in out and "[N.s/m]" in out
     assert main(["controllers", f"{user.pkg}.pd:PDF"]) == 2
     assert "has no class 'PDF'" in capsys.readouterr().err
+
+
+def test_the_controllers_md_example_runs_as_written(tmp_path, monkeypatch, capsys):
+    """docs/controllers.md's PDFF and its scenario, verbatim, settle where the text says (21.2 mm)."""
+    import re
+
+    md = (Path(__file__).resolve().parents[1] / "docs" / "controllers.md").read_text()
+    section = md[md.index("A controller with state"):]
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    scenario = re.search(r"```yaml\n(.*?)```", section, re.S).group(1)
+    pkg = tmp_path / "walk_docs_mylab"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "pd.py").write_text(code)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    path = tmp_path / "docs.yaml"
+    path.write_text(scenario.replace("mylab.pd:PDFF", "walk_docs_mylab.pd:PDFF"))
+    out = tmp_path / "docs.mcap"
+    assert main(["run", str(path), "--out", str(out), "--no-progress"]) == 0, capsys.readouterr().err
+    x = [m["x"] for _, _, m in read_trace(out, topics=["/plants/mass"])]
+    # 0.05 mm: the sensor noise (0.1 mm std through Kp) moves the final sample by ~1e-5 m
+    assert x[-1] == pytest.approx(0.0212, abs=5e-5)
+
+
+def test_an_event_sets_one_element_or_every_element_of_a_vector_controller_input(write_scenario, capsys,
+                                                                                  tmp_path):
+    text = """\
+    run: {stop_time: 0.01, step: 0.001}
+    plants:
+      - {name: mass, fmu: mass1d}
+    controllers:
+      - {name: gain, type: fixture_controllers:Gain, parameters: {k: 2.0, size: 2, unit: m}}
+    events:
+      - {at: 0.003, set: {"gain.u[2]": 1.5}}
+      - {at: 0.006, set: {gain.u: -1.0}}
+    """
+    path = write_scenario(text)
+    out = tmp_path / "v.mcap"
+    assert main(["run", str(path), "--out", str(out), "--no-progress"]) == 0, capsys.readouterr().err
+    y = {round(t * 1e-6): m["y"] for _, t, m in read_trace(out, topics=["/controllers/gain"])}
+    assert y[2] == [0.0, 0.0] and y[3] == [0.0, 3.0] and y[6] == [-2.0, -2.0]
