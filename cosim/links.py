@@ -305,23 +305,49 @@ def _parse_points(rows: list, field: str) -> tuple[tuple[int, int], ...]:
     return tuple(points)
 
 
-def _read_replay_csv(path: str, field: str) -> list[list[float]]:
+def _read_replay_csv(path: str, field: str) -> tuple[tuple[int, int], ...]:
+    """The ``(t_ns, delay_ns)`` points of a replay CSV; a problem names ``path:line``.
+
+    Lines: an optional header first (``t,delay``), ``#`` comments and blank lines
+    anywhere, otherwise exactly two numbers, t and delay in seconds, t strictly
+    increasing, delay >= 0.
+    """
     try:
         with open(path, newline="") as f:
-            rows = [r for r in csv.reader(f) if r and not r[0].lstrip().startswith("#")]
+            lines = list(enumerate(csv.reader(f), start=1))
     except OSError as exc:
         raise ValueError(f"{field}: cannot read {path!r} ({exc.strerror}); give the path of a CSV "
                          f"file with columns t, delay (seconds), relative to the scenario's folder")
-    numeric: list[list[float]] = []
-    for i, row in enumerate(rows):
+    points: list[tuple[int, int]] = []
+    seen_data = False
+    for line, row in lines:
+        cells = [c.strip() for c in row]
+        if not any(cells) or cells[0].startswith("#"):
+            continue
+        where = f"{field}: {path}:{line}"
         try:
-            numeric.append([float(row[0]), float(row[1])])
-        except (ValueError, IndexError):
-            if i == 0:
-                continue  # a header line such as "t,delay"
-            raise ValueError(f"{field}: {path}: row {i + 1} is {row!r}; every row after the "
-                             f"header must hold two numbers, t and delay in seconds")
-    return numeric
+            t, d = (float(c) for c in cells) if len(cells) == 2 else (None, None)
+        except ValueError:
+            t = d = None
+        if t is None:
+            if not seen_data and not points:
+                seen_data = True      # the first non-comment line may be a header such as "t,delay"
+                continue
+            raise ValueError(f"{where}: {','.join(row)!r} is not two numbers; every line after the "
+                             f"header holds t, delay in seconds (e.g. 0.5,0.020)")
+        seen_data = True
+        if t < 0:
+            raise ValueError(f"{where}: t = {t:g} s is negative; times start at 0 s or later")
+        t_ns = _seconds_to_ns(t, f"{where}: t")
+        d_ns = _seconds_to_ns(d, f"{where}: delay")
+        if points and t_ns <= points[-1][0]:
+            raise ValueError(f"{where}: t = {t:g} s does not increase (the delay before is at "
+                             f"t = {points[-1][0] / 1e9:g} s); list the delays in strictly increasing time")
+        points.append((t_ns, d_ns))
+    if not points:
+        raise ValueError(f"{field}: {path}: no delays in the file; give lines t, delay in seconds "
+                         f"(an optional header t,delay first)")
+    return tuple(points)
 
 
 def link_spec_from_yaml(value: object, *, base_dir: str) -> LinkSpec:
@@ -375,7 +401,7 @@ def link_spec_from_yaml(value: object, *, base_dir: str) -> LinkSpec:
             raise ValueError(f"replay: expected a CSV path, found {value['replay']!r}; "
                              f"write e.g. replay: delays.csv")
         path = os.path.join(base_dir, value["replay"])
-        kw["profile"] = _parse_points(_read_replay_csv(path, "replay"), f"replay({value['replay']})")
+        kw["profile"] = _read_replay_csv(path, "replay")
         kw["replay"] = path
     if "interpolation" in value:
         if "profile" not in kw:

@@ -207,7 +207,7 @@ def test_replay_errors_name_the_file(tmp_path):
     with pytest.raises(ValueError, match="replay: cannot read"):
         link_spec_from_yaml({"replay": "missing.csv"}, base_dir=str(tmp_path))
     (tmp_path / "bad.csv").write_text("t,delay\n0,0.001\n0.1,x\n")
-    with pytest.raises(ValueError, match="row 3"):
+    with pytest.raises(ValueError, match="bad.csv:3: "):
         link_spec_from_yaml({"replay": "bad.csv"}, base_dir=str(tmp_path))
 
 
