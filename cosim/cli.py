@@ -105,6 +105,13 @@ def _cmd_run(args) -> int:
         if getattr(exc, "result", None):
             _print_summary(exc.result)
         return exc.exit_code
+    except KeyboardInterrupt:
+        if progress:
+            progress.done()
+        trace = "" if args.no_record else f"; the trace so far is {args.out or scenario.record.path}, " \
+                                             "marked interrupted"
+        print(f"interrupted{trace}", file=sys.stderr)
+        return 130
     if progress:
         progress.done()
     _print_summary(result)
@@ -227,8 +234,13 @@ def _cmd_trace_info(args) -> int:
         print(f"{'message:':15s}{st['message']}")
     if info.start_ns is not None:
         print(f"{'span:':15s}{info.start_ns / 1e9:.6g} s .. {info.end_ns / 1e9:.6g} s")
+    # the rest of the status record: steps, run id and nodes of a distributed run, realtime figures
+    for key, value in st.items():
+        if key not in ("status", "message", "messages"):
+            print(f"{key + ':':15s}{value}" if len(key) < 14 else f"{key}: {value}")
     meta = info.metadata.get("cosim", {})
-    for key in ("scenario_file", "seed", "h_ns", "algorithm", "mode", "started", "versions"):
+    for key in ("scenario_file", "overrides", "seed", "h_ns", "stop_ns", "algorithm", "mode", "started",
+                "versions"):
         if key in meta:
             print(f"{key + ':':15s}{meta[key]}")
     print("channels:")
@@ -248,15 +260,25 @@ def _cmd_trace_diff(args) -> int:
     from .metrics import compare_traces
 
     rows = compare_traces(args.a, args.b, args.signal)
+    if not rows:
+        raise CosimError(f"{args.a} and {args.b} share no channel field: nothing to compare",
+                         fix="compare two runs of one scenario (cosim trace info lists a trace's channels)")
+    unpaired = [r for r in rows if r["samples"] == 0]
     differing = [r for r in rows if r["max_abs"] != 0.0]
     for r in rows:
-        if args.all or r["max_abs"] != 0.0:
+        if r["samples"] == 0:
+            print(f"  {r['topic'] + '.' + r['field']:50s} no common sample times")
+        elif args.all or r["max_abs"] != 0.0:
             where = f"at t = {r['t']:.6g} s" if r["t"] is not None else ""
             print(f"  {r['topic'] + '.' + r['field']:50s} max |a - b| {r['max_abs']:12.6g} {r['unit']:8s} "
                   f"{where}  ({r['samples']} common samples)")
-    print(f"{len(rows) - len(differing)} of {len(rows)} fields identical at the common sample times"
-          + ("" if differing else ": the traces agree"))
-    return 1 if differing and args.exit_code else 0
+    identical = len(rows) - len(differing) - len(unpaired)
+    print(f"{identical} of {len(rows)} fields identical at the common sample times"
+          + ("" if differing or unpaired else ": the traces agree"))
+    if len(unpaired) == len(rows):
+        raise CosimError(f"{args.a} and {args.b} have no sample time in common",
+                         fix="compare runs with the same step (run.step) and record.every")
+    return 1 if (differing or unpaired) and args.exit_code else 0
 
 
 def _cmd_trace_plot(args) -> int:
@@ -278,7 +300,7 @@ def _cmd_trace_export(args) -> int:
 
 
 def _cmd_sweep(args) -> int:
-    from .sweep import format_table, parse_vary, sweep
+    from .sweep import format_table, parse_vary, sweep, write_summary_csv
 
     vary = [parse_vary(v) for v in args.vary]
     if not vary:
@@ -289,14 +311,20 @@ def _cmd_sweep(args) -> int:
                  jobs=args.jobs)
     print(format_table(rows, args.signal))
     print(f"traces in {args.out_dir}/")
-    if args.plot:
+    print(f"wrote {write_summary_csv(rows, args.signal, Path(args.out_dir) / 'summary.csv')}")
+    plotted = [r for r in rows if r.metrics]
+    if args.plot and plotted:
         from .plot import plot_signals
 
         out = Path(args.out_dir) / "sweep.png"
         labels = [", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in r.values.items())
-                  for r in rows]
-        plot_signals([r.trace for r in rows], args.signal, out=out, labels=labels)
+                  + ("" if r.status == "complete" else f" ({r.status})") for r in plotted]
+        plot_signals([r.trace for r in plotted], args.signal, out=out, labels=labels)
         print(f"wrote {out}")
+    failed = [r for r in rows if r.status == "error"]
+    if failed:
+        raise CosimError(f"{len(failed)} of {len(rows)} runs failed", where=args.scenario,
+                         fix=f"their messages are above and in {Path(args.out_dir) / 'summary.csv'}")
     return 0
 
 
@@ -376,9 +404,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("scenario")
     p.add_argument("--vary", action="append", default=[], metavar="PATH[,PATH]=V1,V2,...",
                    help="a field (or several, taking the same value) and its values (repeatable: a grid)")
-    _signal_option(p, "summarise this signal of every run (final and peak value)")
+    _signal_option(p, "summarise this signal of every run (final, peak |.|, RMS; summary.csv adds min, max)")
     p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", help="fixed overrides")
-    p.add_argument("--out-dir", default="traces/sweep", help="folder for the runs' traces")
+    p.add_argument("--out-dir", default="traces/sweep",
+                   help="folder for the runs' traces and summary.csv (one line per run)")
     p.add_argument("--jobs", type=int, default=None, help="parallel runs (default: the number of cores)")
     p.add_argument("--plot", action="store_true",
                    help="also plot every --signal of every run, one line per run, to OUT_DIR/sweep.png")

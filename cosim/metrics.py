@@ -148,11 +148,20 @@ def trocar_distances(p_tool: np.ndarray, R_tool: np.ndarray, trocar: Sequence[fl
 
 
 def summarize(path: str | Path, signals: Sequence[str], *, info=None) -> dict[str, dict[str, float | str]]:
-    """Final value, peak |value|, RMS and unit of `instance.field` signals of a trace.
+    """Final value, peak |value|, RMS, min, max and unit of `instance.field` signals of a trace.
 
     Signals are named as `signal_channel` says; vector fields are summarised
-    by their norm. ``info``: the trace's `trace_info`, if the caller has it.
+    by their norm (so their min and max are of the norm too). ``min``/``max``
+    are signed: for a slave against a wall at x = 0.02 m, ``max`` of ``slave.x``
+    is how far it went into the wall, where ``peak`` (largest |x|) may be the
+    far side of its free motion. ``info``: the trace's `trace_info`, if the caller has it.
+
+    Raises
+    ------
+    CosimError
+        A signal is not in the trace, or the trace has no sample of it.
     """
+    from .errors import CosimError
     from .trace import trace_info
 
     info = info or trace_info(path)
@@ -160,9 +169,14 @@ def summarize(path: str | Path, signals: Sequence[str], *, info=None) -> dict[st
     for sig in signals:
         topic, field = signal_channel(info, sig)
         _, y = read_series(path, topic, field)
+        if y.shape[0] == 0:
+            raise CosimError(f"signal {sig!r}: the trace has no sample of {topic}", where=str(path),
+                             fix="the run stopped before recording it (cosim trace info shows the status)")
         mag = np.linalg.norm(y, axis=1) if y.ndim == 2 else np.abs(y)
-        out[sig] = {"final": float(y[-1] if y.ndim == 1 else mag[-1]), "peak": float(mag.max()),
-                    "rms": float(np.sqrt(np.mean(mag ** 2))), "unit": info.channels[topic].units.get(field, "")}
+        val = mag if y.ndim == 2 else y
+        out[sig] = {"final": float(val[-1]), "peak": float(mag.max()),
+                    "rms": float(np.sqrt(np.mean(mag ** 2))), "min": float(val.min()), "max": float(val.max()),
+                    "unit": info.channels[topic].units.get(field, "")}
     return out
 
 

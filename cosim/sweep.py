@@ -1,18 +1,23 @@
 """Parameter sweeps: run a scenario over a grid of overrides and compare.
 
-Index: `parse_vary`, `sweep`, `SweepRow`, `format_table`.
+Index: `parse_vary`, `sweep`, `SweepRow`, `format_table`, `write_summary_csv`.
 
 A sweep varies one or more scenario fields (any ``--set`` path; several paths
 joined by commas take the same value, e.g. both directions of a master-slave
 link). Every combination of the values runs as its own scenario, in parallel
 processes, each leaving its trace; the result is one row per run with its
-status (complete or diverged, and when) and summary metrics of chosen signals.
+status (complete, diverged and when, or error: a run that could not start or
+failed, with its message; the sweep goes on) and summary metrics of chosen
+signals. `write_summary_csv` writes the rows next to the traces (one line per
+run), for pandas or MATLAB.
 """
 
 from __future__ import annotations
 
+import csv
 import itertools
 import os
+import re
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,53 +39,120 @@ class SweepRow:
 
 
 def parse_vary(text: str) -> tuple[tuple[str, ...], list[object]]:
-    """``"a.b,c.d=1,2,3"`` -> (("a.b", "c.d"), [1, 2, 3]); values parsed as YAML."""
+    """``"a.b,c.d=1,2,3"`` -> (("a.b", "c.d"), [1, 2, 3]).
+
+    The values are read as the items of one YAML flow sequence, so a value may be
+    a mapping or a list with commas of its own:
+    ``connections[0].link.loss={model: bernoulli, p: 0.1},{model: gilbert_elliott, p: 0.01, r: 0.25}``.
+    """
     paths, sep, values = text.partition("=")
-    if not sep or not paths or not values:
-        raise CosimError(f"--vary {text!r} is not PATH[,PATH...]=V1,V2,...",
-                         fix="for example --vary 'connections[0].delay,connections[1].delay=0.005,0.01,0.02'")
-    return tuple(p.strip() for p in paths.split(",")), [yaml.safe_load(v) for v in values.split(",")]
+    fix = "for example --vary 'connections[0].delay,connections[1].delay=0.005,0.01,0.02'"
+    if not sep or not paths.strip() or not values.strip():
+        raise CosimError(f"--vary {text!r} is not PATH[,PATH...]=V1,V2,...", fix=fix)
+    from .scenario import yaml_value    # the loader --set uses: 1e-05 is a float, as in a scenario file
+
+    try:
+        parsed = yaml_value(f"[{values}]")
+    except yaml.YAMLError as exc:
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise CosimError(f"--vary {text!r}: the values are not a comma-separated YAML list ({problem})",
+                         fix="quote the whole option and close every {...} and [...]; " + fix) from None
+    if not isinstance(parsed, list) or not parsed or any(v is None for v in parsed):
+        raise CosimError(f"--vary {text!r}: an empty value", fix=fix)
+    return tuple(p.strip() for p in paths.split(",")), parsed
+
+
+def _format_value(v: object) -> str:
+    """A varied value as a table cell and a file name part: 0.02, true, {model: bernoulli, p: 0.1}."""
+    if isinstance(v, float):
+        return f"{v:g}"
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, str)):
+        return str(v)
+    return _yaml_text(v)
+
+
+def _yaml_text(v: object) -> str:
+    """A varied value as exact YAML for ``--set`` (floats keep every digit: 1e-05, 1000.0)."""
+    return yaml.safe_dump(v, default_flow_style=True, width=10 ** 6).strip().removesuffix("...").strip()
+
+
+def _trace_name(i: int, vary, combo) -> str:
+    """``run003_delay-0.02_Kv-20000.mcap``: the index, then each varied field's last name and value."""
+    parts = [f"run{i:03d}"]
+    for (paths, _), v in zip(vary, combo):
+        name = re.split(r"[.\[\]]+", paths[0].strip("]"))[-1]
+        parts.append(re.sub(r"[^A-Za-z0-9.+-]+", "-", f"{name}-{_format_value(v)}").strip("-")[:40])
+    return "_".join(parts) + ".mcap"
 
 
 def _run_one(args) -> SweepRow:
+    """Run one grid point in a worker; never raises for what the run itself does."""
     scenario_path, overrides, values, trace, signals = args
-    from .errors import Diverged
+    from .errors import CosimError, Diverged
     from .metrics import summarize
     from .orchestrator import run
     from .scenario import load_scenario
 
-    scenario = load_scenario(scenario_path, overrides=overrides)
     try:
+        scenario = load_scenario(scenario_path, overrides=overrides)
         result = run(scenario, out=trace)
     except Diverged as exc:
         res = exc.result
-        return SweepRow(values, "diverged", res.sim_time, trace, exc.what)
-    return SweepRow(values, result.status, result.sim_time, trace, "", summarize(trace, signals))
+        row = SweepRow(values, "diverged", res.sim_time, trace, exc.what)
+    except CosimError as exc:     # e.g. an FMU that refuses this grid point's parameters
+        # only the text crosses the process boundary (not every CosimError pickles)
+        return SweepRow(values, "error", 0.0, trace, exc.message())
+    else:
+        row = SweepRow(values, result.status, result.sim_time, trace, "")
+    try:                           # a diverged run's trace up to the step it stopped is summarised too
+        row.metrics = summarize(trace, signals)
+    except (CosimError, OSError, ValueError, IndexError) as exc:
+        row.message = (row.message + "; " if row.message else "") + f"no metrics: {exc}"
+    return row
 
 
 def sweep(scenario_path: str, *, vary: Sequence[tuple[tuple[str, ...], list[object]]],
           overrides: Sequence[str] = (), signals: Sequence[str] = (), out_dir: str = "traces/sweep",
           jobs: int | None = None) -> list[SweepRow]:
-    """Run every combination of the varied values; return one row per run, in grid order."""
+    """Run every combination of the varied values; return one row per run, in grid order.
+
+    Every grid point's scenario is loaded (and so checked) before any run starts, so
+    a value the scenario rejects fails at once. A run that diverges, or that fails
+    (an FMU refusing a parameter value), is a row with status ``diverged`` or
+    ``error`` and its message; the other runs go on. Traces are
+    ``<out_dir>/run<i>_<field>-<value>....mcap``.
+
+    Raises
+    ------
+    CosimError
+        The scenario, an override or a grid point is invalid, or a signal is not recorded.
+    """
     from .scenario import load_scenario
     from .wiring import build_wiring, resolve_system
 
-    # check the base scenario and every override path once, before starting anything
     grid = list(itertools.product(*[values for _, values in vary]))
     jobs_args = []
-    Path(out_dir).mkdir(parents=True, exist_ok=True)
     for i, combo in enumerate(grid):
         sets = list(overrides)
         values = {}
         for (paths, _), v in zip(vary, combo):
             values[",".join(paths)] = v
-            sets += [f"{p}={yaml.safe_dump(v, default_flow_style=True).strip().removesuffix('...').strip()}"
-                     for p in paths]
-        if i == 0:
+            sets += [f"{p}={_yaml_text(v)}" for p in paths]
+        try:
             sc = load_scenario(scenario_path, overrides=sets)
+        except CosimError as exc:
+            if len(grid) == 1:
+                raise
+            point = ", ".join(f"{k}={_format_value(v)}" for k, v in values.items())
+            raise CosimError(f"grid point {i} ({point}): {exc.message()}",
+                             fix="change or drop that value of --vary") from None
+        if i == 0:
             _check_signals(build_wiring(sc, resolve_system(sc)), signals, where=scenario_path)
-        jobs_args.append((scenario_path, tuple(sets), values, os.path.join(out_dir, f"run{i:03d}.mcap"),
+        jobs_args.append((scenario_path, tuple(sets), values, os.path.join(out_dir, _trace_name(i, vary, combo)),
                           tuple(signals)))
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
     with ProcessPoolExecutor(max_workers=jobs or os.cpu_count() or 1) as pool:
         return list(pool.map(_run_one, jobs_args))
 
@@ -96,19 +168,61 @@ def _check_signals(wiring, signals: Sequence[str], *, where: str) -> None:
         signal_channel(recorded, sig)
 
 
+_METRICS = ("final", "peak", "rms", "min", "max")
+
+
 def format_table(rows: Sequence[SweepRow], signals: Sequence[str]) -> str:
-    """A text table: the varied values, status, and final/peak of every signal."""
+    """A text table: the varied values, status, t_end, final / peak |.| / RMS of every signal, the trace.
+
+    Diverged and failed runs are listed under the table with their message.
+    """
     if not rows:
         return "(no runs)"
     keys = list(rows[0].values)
-    header = keys + ["status", "t_end"] + [f"{s} {m}" for s in signals for m in ("final", "peak")]
+    header = keys + ["status", "t_end"] + [f"{s} {m}" for s in signals for m in ("final", "peak|.|", "rms")] \
+        + ["trace"]
     lines = [header]
     for r in rows:
-        cells = [f"{r.values[k]:g}" if isinstance(r.values[k], float) else str(r.values[k]) for k in keys]
+        cells = [_format_value(r.values[k]) for k in keys]
         cells += [r.status, f"{r.sim_time:g}"]
         for s in signals:
             m = r.metrics.get(s)
-            cells += [f"{m['final']:.4g}", f"{m['peak']:.4g}"] if m else ["-", "-"]
+            cells += [f"{m[k]:.4g}" for k in ("final", "peak", "rms")] if m else ["-", "-", "-"]
+        cells.append(os.path.basename(r.trace))
         lines.append(cells)
     widths = [max(len(str(line[i])) for line in lines) for i in range(len(header))]
-    return "\n".join("  ".join(str(c).rjust(w) for c, w in zip(line, widths)) for line in lines)
+    text = "\n".join("  ".join(str(c).rjust(w) for c, w in zip(line, widths)) for line in lines)
+    notes = [f"{os.path.basename(r.trace)}: {r.status}: {r.message}" for r in rows if r.message]
+    return text + ("\n" + "\n".join(notes) if notes else "")
+
+
+def write_summary_csv(rows: Sequence[SweepRow], signals: Sequence[str], path: str | Path) -> Path:
+    """One CSV line per run: the varied values, status, t_end (s), metrics, trace, message.
+
+    Columns: ``run``, one per varied field (named as given to ``--vary``), ``status``
+    (complete / diverged / error), ``t_end`` (simulated s at which the run stopped),
+    then for every signal ``<signal> final``, ``peak`` (largest |value|), ``rms``,
+    ``min``, ``max`` in the signal's unit (vectors: of the norm; empty if none), ``unit``,
+    then ``trace`` (the file name, in the CSV's folder) and ``message`` (why a run
+    diverged or failed). Numbers are written with full precision (repr).
+    """
+    path = Path(path)
+    keys = list(rows[0].values) if rows else []
+    header = ["run"] + keys + ["status", "t_end"]
+    header += [f"{s} {m}" for s in signals for m in _METRICS + ("unit",)]
+    header += ["trace", "message"]
+
+    def cell(v: object) -> object:
+        return repr(v) if isinstance(v, float) else _format_value(v)
+
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        for i, r in enumerate(rows):
+            line = [i] + [cell(r.values[k]) for k in keys] + [r.status, repr(float(r.sim_time))]
+            for s in signals:
+                m = r.metrics.get(s)
+                line += ([repr(m[k]) for k in _METRICS] + [m["unit"]]) if m else [""] * (len(_METRICS) + 1)
+            line += [os.path.basename(r.trace), r.message.replace("\n", " ")]
+            w.writerow(line)
+    return path

@@ -138,8 +138,13 @@ class TraceWriter:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is not None and self.status in ("complete", "interrupted"):
-            self.set_status("interrupted", message=f"{exc_type.__name__}: {exc}")
+        # an exception left the run: keep the status and message the run set (a run
+        # loop that catches Ctrl-C writes "interrupted by the user at t = ..." and
+        # re-raises), else say what stopped it
+        if exc_type is not None and (self.status == "complete" or not self.status_info.get("message")):
+            what = ("interrupted by the user" if issubclass(exc_type, KeyboardInterrupt)
+                    else f"{exc_type.__name__}: {exc}")
+            self.set_status("interrupted", **{**self.status_info, "message": what})
         self.close()
 
 
@@ -331,11 +336,21 @@ def merge_traces(parts: dict[str, bytes], *, out: str | os.PathLike, metadata: d
 
 
 def export_csv(path: str | os.PathLike, out_dir: str | os.PathLike) -> list[Path]:
-    """Write one CSV per channel (time in s, then one column per scalar); return the files."""
+    """Write one CSV per channel, and ``units.csv``; return the files written.
+
+    A channel's CSV has a header line, then one line per message: ``t`` (simulated
+    time, s), then one column per scalar (a vector field ``q`` of size n gives
+    ``q[1]``..``q[n]``), numbers in full precision (repr), in the field's SI unit.
+    ``units.csv`` has the columns ``file, column, unit`` for every column of every
+    CSV written (``""``: dimensionless), since the channel CSVs hold numbers only
+    (``pandas.read_csv`` and MATLAB's ``readtable`` take them as they are).
+    """
+    info = trace_info(path)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     files: dict[str, tuple] = {}
     written = []
+    unit_rows: list[tuple[str, str, str]] = []
     try:
         for topic, t_ns, msg in read_trace(path):
             if topic not in files:
@@ -343,8 +358,12 @@ def export_csv(path: str | os.PathLike, out_dir: str | os.PathLike) -> list[Path
                 fh = open(out / name, "w", newline="")
                 w = csv.writer(fh)
                 header = ["t"]
+                units = info.channels[topic].units if topic in info.channels else {}
+                unit_rows.append((name, "t", "s"))
                 for k, v in msg.items():
-                    header += [f"{k}[{i + 1}]" for i in range(len(v))] if isinstance(v, list) else [k]
+                    cols = [f"{k}[{i + 1}]" for i in range(len(v))] if isinstance(v, list) else [k]
+                    header += cols
+                    unit_rows += [(name, c, units.get(k, "")) for c in cols]
                 w.writerow(header)
                 files[topic] = (fh, w)
                 written.append(out / name)
@@ -355,4 +374,10 @@ def export_csv(path: str | os.PathLike, out_dir: str | os.PathLike) -> list[Path
     finally:
         for fh, _ in files.values():
             fh.close()
+    if written:
+        with open(out / "units.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["file", "column", "unit"])
+            w.writerows(unit_rows)
+        written.append(out / "units.csv")
     return written

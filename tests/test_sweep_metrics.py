@@ -90,7 +90,7 @@ def test_sweep_plot_draws_one_labelled_line_per_run(tmp_path, capsys):
     # the same call as the command makes, to look at the lines
     from cosim.plot import plot_signals
 
-    fig = plot_signals([out / "run000.mcap", out / "run001.mcap"], ["mass.x"], out=tmp_path / "again.png",
+    fig = plot_signals([out / "run000_Kd-100.mcap", out / "run001_Kd-200.mcap"], ["mass.x"], out=tmp_path / "again.png",
                        labels=["Kd=100", "Kd=200"])
     assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == ["Kd=100", "Kd=200"]
     assert main(["sweep", ADMITTANCE, "--vary", "controllers.adm.parameters.Kd=100.0", "--plot"]) == 2

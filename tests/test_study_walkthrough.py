@@ -1,0 +1,248 @@
+"""A delay study as a researcher does it from README.md and docs/: sweep, compare, export, read back.
+
+Real runs of the project's scenarios (admittance_1dof: 5 000 steps in about 0.1 s), real MCAP
+files read back with the mcap library; each test names the finding it guards.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.well_known import MessageEncoding, SchemaEncoding
+
+from conftest import ROOT
+from cosim.cli import main
+from cosim.errors import CosimError
+from cosim.sweep import parse_vary
+from cosim.trace import trace_info
+
+ADMITTANCE = ROOT / "scenarios" / "admittance_1dof.yaml"
+QUICKSTART = ROOT / "scenarios" / "quickstart.yaml"
+
+
+def _summary(folder) -> list[dict[str, str]]:
+    with open(folder / "summary.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+# ----------------------------------------------------------------------------- sweeps
+
+def test_sweep_writes_a_summary_csv_and_goes_on_past_diverged_and_failed_runs(tmp_path, capsys):
+    # Found: no machine-readable summary; a run an FMU refuses (M = -1) killed the whole
+    # sweep; a diverged run had no metrics though its trace up to the stop is there.
+    out = tmp_path / "sw"
+    rc = main(["sweep", str(ADMITTANCE), "--vary", "plants.mass.parameters.M=2.0,-1.0",
+               "--vary", "controllers.adm.parameters.Md=1.0,5.0", "--signal", "mass.x",
+               "--out-dir", str(out), "--jobs", "2"])
+    captured = capsys.readouterr()
+    assert rc == 2 and "Traceback" not in captured.err
+    assert "2 of 4 runs failed" in captured.err and "M must be positive" in captured.out
+    rows = _summary(out)
+    assert [(r["plants.mass.parameters.M"], r["controllers.adm.parameters.Md"], r["status"]) for r in rows] == [
+        ("2.0", "1.0", "diverged"), ("2.0", "5.0", "complete"), ("-1.0", "1.0", "error"), ("-1.0", "5.0", "error")]
+    diverged, complete = rows[0], rows[1]
+    assert 0 < float(diverged["t_end"]) < 5.0 and "mass.x" in diverged["message"]
+    # summarised up to the step it stopped at: mass.x left its 10 m limit there
+    assert float(diverged["mass.x peak"]) > 1.0
+    # eq. (17) of seed 002 with law (13): x0 + F (Kd + P) / (Kd P) = 5100 / 500000 m, 0.5 % (the
+    # step response has not quite settled at 5 s)
+    assert float(complete["mass.x final"]) == pytest.approx(5100 / 500000, rel=5e-3)
+    assert complete["mass.x unit"] == "m" and complete["message"] == ""
+    assert float(complete["mass.x min"]) <= float(complete["mass.x final"]) <= float(complete["mass.x max"])
+    # one trace per run that started, named so one can tell them apart, listed in the CSV and the table
+    assert diverged["trace"] == "run000_M-2_Md-1.mcap" and complete["trace"] == "run001_M-2_Md-5.mcap"
+    assert trace_info(out / complete["trace"]).status == "complete"
+    assert trace_info(out / diverged["trace"]).status == "diverged"
+    assert "run001_M-2_Md-5.mcap" in captured.out and f"wrote {out / 'summary.csv'}" in captured.out
+
+
+def test_vary_values_may_be_mappings_with_commas(tmp_path, capsys):
+    # Found: --vary 'link.loss={model: gilbert_elliott, p: 0.01, r: 0.25},...' was split at
+    # every comma and ended in a yaml ParserError traceback.
+    paths, values = parse_vary("connections[2].link.loss={model: bernoulli, p: 0.3},"
+                               "{model: gilbert_elliott, p: 0.05, r: 0.25}")
+    assert paths == ("connections[2].link.loss",)
+    assert values == [{"model": "bernoulli", "p": 0.3}, {"model": "gilbert_elliott", "p": 0.05, "r": 0.25}]
+    with pytest.raises(CosimError, match="not a comma-separated YAML list"):
+        parse_vary("connections[2].link.loss={model: bernoulli, p: 0.3")
+    out = tmp_path / "loss"
+    assert main(["sweep", str(ADMITTANCE), "--set", "run.stop_time=1.0",
+                 "--set", "connections[2].link={delay: 0.002, seed: 5}",
+                 "--vary", "connections[2].link.loss={model: bernoulli, p: 0.3},"
+                           "{model: gilbert_elliott, p: 0.05, r: 0.25}",
+                 "--signal", "mass.x", "--out-dir", str(out), "--jobs", "2"]) == 0
+    rows = _summary(out)
+    assert [r["status"] for r in rows] == ["complete", "complete"]
+    assert rows[1]["connections[2].link.loss"] == "{model: gilbert_elliott, p: 0.05, r: 0.25}"
+    a, b = (trace_info(out / r["trace"]) for r in rows)
+    assert a.path != b.path
+
+
+def test_vary_reads_exponents_as_the_scenario_loader_does(tmp_path):
+    # Found: --vary x0=0.0,1e-3 sent the string '1e-3' (PyYAML's YAML 1.1 reading), which the
+    # scenario rejected as not a number; a scenario file and --set read 1e-3 as 0.001.
+    out = tmp_path / "x0"
+    assert main(["sweep", str(ADMITTANCE), "--vary", "controllers.adm.parameters.x0,plants.mass.parameters.x0=0.0,1e-3",
+                 "--signal", "mass.x", "--out-dir", str(out), "--jobs", "2"]) == 0
+    rows = _summary(out)
+    # the whole response shifts by x0 (a linear loop started at rest at x0), to rounding
+    assert float(rows[1]["mass.x final"]) - float(rows[0]["mass.x final"]) == pytest.approx(1e-3, abs=1e-9)
+
+
+def test_a_grid_point_the_scenario_rejects_fails_before_any_run(tmp_path, capsys):
+    # Found: a value off the step grid in the second grid point raised a ScenarioError in a
+    # worker that did not unpickle: a BrokenProcessPool traceback.
+    out = tmp_path / "grid"
+    assert main(["sweep", str(ADMITTANCE), "--vary", "run.stop_time=1.0,0.0005", "--signal", "mass.x",
+                 "--out-dir", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "grid point 1 (run.stop_time=0.0005)" in err and "not a whole number of steps" in err
+    assert "Traceback" not in err and not list(out.glob("*.mcap"))
+
+
+# ------------------------------------------------------------------------- links
+
+@pytest.mark.parametrize("content, line, what", [
+    ("# recorded on the lab network\nt,delay\n0,0.005\n0.1,0.006\n0.2,0.007\n0.3,0.008\n0.5,abc\n",
+     ":7: ", "is not two numbers"),
+    ("", "", "no delays in the file"),
+    ("0,0.005\n1,-0.01\n", ":2: ", "-0.01 s is negative"),
+    ("t,delay\n0,0.005\n0,0.006\n", ":3: ", "does not increase"),
+])
+def test_a_malformed_replay_csv_names_the_file_and_line(tmp_path, capsys, content, line, what):
+    # Found: errors counted data rows (not file lines) and named points by a 0-based index.
+    (tmp_path / "delays.csv").write_text(content)
+    scenario = tmp_path / "adm.yaml"
+    shutil.copy(ADMITTANCE, scenario)
+    assert main(["run", str(scenario), "--no-record", "--no-progress",
+                 "--set", "connections[2].link={replay: delays.csv}"]) == 2
+    err = capsys.readouterr().err
+    assert f"{tmp_path / 'delays.csv'}{line}" in err and what in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 2   # the message and its fix
+
+
+def test_a_link_seed_fixes_the_noise(tmp_path, capsys):
+    def run(seed, name):
+        assert main(["run", str(ADMITTANCE), "--no-progress", "--set", "run.stop_time=0.5", "--out",
+                     str(tmp_path / name), "--set", f"connections[2].link={{noise: 0.01, seed: {seed}}}"]) == 0
+        return tmp_path / name
+
+    a, b, c = run(7, "a.mcap"), run(7, "b.mcap"), run(8, "c.mcap")
+    capsys.readouterr()
+    assert main(["trace", "diff", str(a), str(b), "--exit-code"]) == 0
+    assert "the traces agree" in capsys.readouterr().out
+    assert main(["trace", "diff", str(a), str(c), "--exit-code"]) == 1
+    assert "/links/mass/F_b/adm/F_b.value" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------------ traces
+
+def test_trace_diff_of_traces_that_share_nothing_is_an_error(tmp_path, capsys):
+    # Found: quickstart against teleop said "0 of 0 fields identical ...: the traces agree".
+    a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
+    assert main(["run", str(QUICKSTART), "--no-progress", "--set", "run.stop_time=0.1", "--out", str(a)]) == 0
+    assert main(["run", str(ROOT / "scenarios" / "teleop_1dof.yaml"), "--no-progress", "--set", "run.stop_time=0.1",
+                 "--out", str(b)]) == 0
+    capsys.readouterr()
+    assert main(["trace", "diff", str(a), str(b)]) == 2
+    captured = capsys.readouterr()
+    assert "share no channel field" in captured.err and "agree" not in captured.out
+
+
+def test_interrupted_run_keeps_its_message_and_trace_info_prints_the_status_record(tmp_path, cosim_env):
+    # Found: Ctrl-C on cosim run printed "interrupted" only, and the trace's message was
+    # "KeyboardInterrupt: " (TraceWriter.__exit__ overwrote the run's "interrupted by the user
+    # at t = ..." and dropped its steps and t_end_ns).
+    trace = tmp_path / "long.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", "run", str(ADMITTANCE), "--no-progress",
+                             "--set", "run.stop_time=2000", "--out", str(trace)], env=cosim_env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 30
+    while not trace.exists() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130, err
+    assert f"interrupted; the trace so far is {trace}" in err and "Traceback" not in err
+    info = trace_info(trace)
+    st = info.metadata["cosim.status"]
+    assert info.status == "interrupted" and st["message"].startswith("interrupted by the user at t = ")
+    t_end = float(st["message"].rsplit("= ", 1)[1].removesuffix(" s"))
+    assert int(st["t_end_ns"]) == round(t_end * 1e9) and int(st["steps"]) == round(t_end / 0.001)
+    shown = subprocess.run([sys.executable, "-m", "cosim.cli", "trace", "info", str(trace)], env=cosim_env,
+                           capture_output=True, text=True, check=True).stdout
+    assert "status:        interrupted" in shown and f"steps:         {st['steps']}" in shown
+
+
+def test_csv_export_loads_with_seconds_and_units(tmp_path, capsys):
+    # Found: the CSVs carried no unit anywhere; units.csv now gives every column's unit.
+    trace = tmp_path / "q.mcap"
+    assert main(["run", str(QUICKSTART), "--no-progress", "--set", "run.stop_time=0.5", "--out", str(trace)]) == 0
+    assert main(["trace", "export", str(trace), "--csv", str(tmp_path / "csv")]) == 0
+    capsys.readouterr()
+    with open(tmp_path / "csv" / "plants__mass.csv", newline="") as f:
+        header = next(csv.reader(f))
+    data = np.loadtxt(tmp_path / "csv" / "plants__mass.csv", delimiter=",", skiprows=1)
+    assert header[0] == "t" and "x" in header and "F_b" in header
+    assert data.shape == (501, len(header))
+    np.testing.assert_array_equal(data[:, 0], np.arange(501) * 1_000_000 / 1e9)   # t_ns / 1e9, s, as written
+    with open(tmp_path / "csv" / "units.csv", newline="") as f:
+        units = {(r["file"], r["column"]): r["unit"] for r in csv.DictReader(f)}
+    assert units[("plants__mass.csv", "t")] == "s" and units[("plants__mass.csv", "x")] == "m"
+    assert units[("plants__mass.csv", "F_b")] == "N"
+    assert {name for name, _ in units} == {p.name for p in (tmp_path / "csv").glob("*.csv")} - {"units.csv"}
+
+
+def test_the_mcap_layout_is_what_docs_traces_md_says(tmp_path, capsys):
+    trace = tmp_path / "q.mcap"
+    assert main(["run", str(QUICKSTART), "--no-progress", "--set", "run.stop_time=0.2", "--out", str(trace)]) == 0
+    capsys.readouterr()
+    with open(trace, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        f.seek(0)
+        messages = [(ch.topic, msg.log_time, msg.publish_time, json.loads(msg.data))
+                    for _, ch, msg in make_reader(f).iter_messages()]
+    topics = {ch.topic for ch in summary.channels.values()}
+    assert topics == {"/plants/mass", "/controllers/adm", "/links/mass/F_b/adm/F_b"}
+    for ch in summary.channels.values():
+        schema = summary.schemas[ch.schema_id]
+        assert ch.message_encoding == MessageEncoding.JSON and schema.encoding == SchemaEncoding.JSONSchema
+        body = json.loads(schema.data)
+        assert body["title"] == ch.topic
+        assert all(p["description"].startswith("unit: ") or p["description"] == "dimensionless"
+                   for p in body["properties"].values())
+    mass = json.loads(next(s.data for s in summary.schemas.values() if json.loads(s.data)["title"] == "/plants/mass"))
+    assert mass["properties"]["x"] == {"type": "number", "description": "unit: m"}
+    assert {"scenario", "scenario_file", "seed", "h_ns", "stop_ns", "algorithm", "mode", "versions",
+            "started"} <= set(meta["cosim"])
+    assert meta["cosim"]["scenario"] == QUICKSTART.read_text()
+    assert {"status", "message", "steps", "messages", "t_end_ns"} <= set(meta["cosim.status"])
+    assert meta["cosim.status"]["status"] == "complete" and int(meta["cosim.status"]["messages"]) == len(messages)
+    # log time is k * h_ns (simulated), publish time the wall clock (ns since the epoch, now-ish)
+    mass_times = [t for topic, t, _, _ in messages if topic == "/plants/mass"]
+    assert mass_times == [k * 1_000_000 for k in range(201)]
+    assert all(abs(pub * 1e-9 - time.time()) < 600 for _, _, pub, _ in messages)
+    first_mass = next(msg for topic, _, _, msg in messages if topic == "/plants/mass")
+    assert list(first_mass) == list(mass["properties"]) and all(isinstance(v, float) for v in first_mass.values())
+
+
+def test_trace_info_shows_a_lockstep_runs_nodes(tmp_path, capsys):
+    trace = tmp_path / "ls.mcap"
+    assert main(["run", str(ROOT / "scenarios" / "teleop_1dof.yaml"), "--no-progress", "--set", "run.mode=lockstep",
+                 "--set", "run.stop_time=0.2", "--out", str(trace)]) == 0
+    capsys.readouterr()
+    assert main(["trace", "info", str(trace)]) == 0
+    out = capsys.readouterr().out
+    assert "run_id:" in out and 'nodes:         ["master", "slave"]' in out and "mode:          lockstep" in out
