@@ -300,7 +300,7 @@ def _cmd_trace_export(args) -> int:
 
 
 def _cmd_sweep(args) -> int:
-    from .sweep import format_table, parse_vary, sweep, write_summary_csv
+    from .sweep import format_table, parse_vary, run_label, sweep, write_summary_csv
 
     vary = [parse_vary(v) for v in args.vary]
     if not vary:
@@ -317,9 +317,11 @@ def _cmd_sweep(args) -> int:
         from .plot import plot_signals
 
         out = Path(args.out_dir) / "sweep.png"
-        labels = [", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in r.values.items())
-                  + ("" if r.status == "complete" else f" ({r.status})") for r in plotted]
-        plot_signals([r.trace for r in plotted], args.signal, out=out, labels=labels)
+        labels = [run_label(r) for r in plotted]
+        complete = [r.status == "complete" for r in plotted]
+        # diverged runs dashed, and off the scale the completed runs set (if any completed)
+        plot_signals([r.trace for r in plotted], args.signal, out=out, labels=labels,
+                     focus=complete if any(complete) else None)
         print(f"wrote {out}")
     failed = [r for r in rows if r.status == "error"]
     if failed:

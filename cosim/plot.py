@@ -13,11 +13,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Sequence
 
+import numpy as np
 
 
 def plot_signals(paths: Sequence[str | Path], signals: Sequence[str], *, out: str | Path,
                  start_s: float | None = None, end_s: float | None = None,
-                 labels: Sequence[str] | None = None):
+                 labels: Sequence[str] | None = None, focus: Sequence[bool] | None = None):
     """Plot ``signals`` of every trace in ``paths`` and write a PNG.
 
     Parameters
@@ -32,6 +33,10 @@ def plot_signals(paths: Sequence[str | Path], signals: Sequence[str], *, out: st
         Simulated time window, s (the whole trace by default).
     labels : sequence of str, optional
         One legend label per trace (default: the file names, when there are several).
+    focus : sequence of bool, optional
+        One per trace: the traces whose values set each panel's y range (default: all).
+        The others are drawn dashed and may leave the panel, so that a sweep's diverged
+        run does not flatten the runs being compared.
 
     Returns
     -------
@@ -59,6 +64,9 @@ def plot_signals(paths: Sequence[str | Path], signals: Sequence[str], *, out: st
         labels = [Path(info.path).stem for info in infos] if len(infos) > 1 else [None]
     elif len(labels) != len(infos):
         raise ValueError(f"{len(labels)} labels for {len(infos)} traces")
+    focus = [True] * len(infos) if focus is None else list(focus)
+    if len(focus) != len(infos):
+        raise ValueError(f"{len(focus)} focus flags for {len(infos)} traces")
     channels = [[signal_channel(info, sig) for sig in signals] for info in infos]   # all checked first
     start_ns = None if start_s is None else round(start_s * 1e9)
     end_ns = None if end_s is None else round(end_s * 1e9)
@@ -67,15 +75,24 @@ def plot_signals(paths: Sequence[str | Path], signals: Sequence[str], *, out: st
     for row, sig in enumerate(signals):
         ax = axes[row][0]
         unit = ""
-        for info, chans, label in zip(infos, channels, labels):
+        lo, hi = np.inf, -np.inf
+        for info, chans, label, focused in zip(infos, channels, labels, focus):
             topic, field = chans[row]
             unit = unit or info.channels[topic].units.get(field, "")
             t, y = read_series(info.path, topic, field, start_ns=start_ns, end_ns=end_ns)
+            style = "-" if focused else "--"
+            if focused and y.size:
+                finite = y[np.isfinite(y)]
+                if finite.size:
+                    lo, hi = min(lo, float(finite.min())), max(hi, float(finite.max()))
             if y.ndim == 2:
                 for i in range(y.shape[1]):
-                    ax.plot(t, y[:, i], label=f"{label + ' ' if label else ''}{field}[{i + 1}]")
+                    ax.plot(t, y[:, i], style, label=f"{label + ' ' if label else ''}{field}[{i + 1}]")
             else:
-                ax.plot(t, y, label=label)
+                ax.plot(t, y, style, label=label)
+        if not all(focus) and lo <= hi:
+            pad = 0.05 * (hi - lo) or 0.05 * abs(hi) or 1e-12
+            ax.set_ylim(lo - pad, hi + pad)
         ax.set_ylabel(f"{sig}" + (f" [{unit}]" if unit else ""))
         ax.grid(True, alpha=0.3)
         if ax.get_legend_handles_labels()[1]:

@@ -1,6 +1,6 @@
 """Parameter sweeps: run a scenario over a grid of overrides and compare.
 
-Index: `parse_vary`, `sweep`, `SweepRow`, `format_table`, `write_summary_csv`.
+Index: `parse_vary`, `sweep`, `SweepRow`, `format_table`, `write_summary_csv`, `run_label`.
 
 A sweep varies one or more scenario fields (any ``--set`` path; several paths
 joined by commas take the same value, e.g. both directions of a master-slave
@@ -78,11 +78,22 @@ def _yaml_text(v: object) -> str:
     return yaml.safe_dump(v, default_flow_style=True, width=10 ** 6).strip().removesuffix("...").strip()
 
 
+def _short(paths: str) -> str:
+    """The last name of the first of comma-joined paths: ``connections[0].link.jitter,...`` -> ``jitter``."""
+    return re.split(r"[.\[\]]+", paths.split(",")[0].strip().strip("]"))[-1]
+
+
+def run_label(row: SweepRow) -> str:
+    """A legend label for a run: ``Md=1, Kd=100`` (and its status if not complete)."""
+    text = ", ".join(f"{_short(k)}={_format_value(v)}" for k, v in row.values.items())
+    return text + ("" if row.status == "complete" else f" ({row.status})")
+
+
 def _trace_name(i: int, vary, combo) -> str:
     """``run003_delay-0.02_Kv-20000.mcap``: the index, then each varied field's last name and value."""
     parts = [f"run{i:03d}"]
     for (paths, _), v in zip(vary, combo):
-        name = re.split(r"[.\[\]]+", paths[0].strip("]"))[-1]
+        name = _short(paths[0])
         parts.append(re.sub(r"[^A-Za-z0-9.+-]+", "-", f"{name}-{_format_value(v)}").strip("-")[:40])
     return "_".join(parts) + ".mcap"
 

@@ -246,3 +246,27 @@ def test_trace_info_shows_a_lockstep_runs_nodes(tmp_path, capsys):
     assert main(["trace", "info", str(trace)]) == 0
     out = capsys.readouterr().out
     assert "run_id:" in out and 'nodes:         ["master", "slave"]' in out and "mode:          lockstep" in out
+
+
+def test_a_diverged_run_does_not_flatten_the_sweep_plot(tmp_path, capsys):
+    # Found: in sweep.png the diverged run (mass.x to -10 m) set the y axis and the completed
+    # runs (about 0.01 m) were a flat line at 0; now diverged runs are dashed and off the scale.
+    from cosim.plot import plot_signals
+    from cosim.sweep import SweepRow, run_label
+
+    out = tmp_path / "sw"
+    assert main(["sweep", str(ADMITTANCE), "--vary", "controllers.adm.parameters.Md=1.0,5.0", "--signal", "mass.x",
+                 "--out-dir", str(out), "--jobs", "2", "--plot"]) == 0
+    assert (out / "sweep.png").read_bytes()[:4] == b"\x89PNG"
+    capsys.readouterr()
+    rows = _summary(out)
+    assert [r["status"] for r in rows] == ["diverged", "complete"]
+    fig = plot_signals([out / r["trace"] for r in rows], ["mass.x"], out=tmp_path / "p.png",
+                       labels=["a", "b"], focus=[False, True])
+    ax = fig.axes[0]
+    lo, hi = ax.get_ylim()
+    assert float(rows[1]["mass.x min"]) >= lo and float(rows[1]["mass.x max"]) <= hi
+    assert hi - lo < 0.1 * (float(rows[0]["mass.x peak"]))        # the 10 m excursion is off the panel
+    assert [line.get_linestyle() for line in ax.get_lines()] == ["--", "-"]
+    assert run_label(SweepRow({"controllers.adm.parameters.Md": 1.0, "connections[0].delay,connections[1].delay": 0.02},
+                              "diverged", 0.6, "x.mcap")) == "Md=1, delay=0.02 (diverged)"
