@@ -21,12 +21,16 @@ Port sizes may depend on parameters, so `inputs` and `outputs` are read after
 from __future__ import annotations
 
 import importlib
+import os
 import traceback
+from pathlib import Path
 from dataclasses import dataclass
 from typing import Any, ClassVar, Mapping
 
 from .errors import suggest
 
+
+_COSIM_DIR = str(Path(__file__).resolve().parent) + os.sep
 
 #: The unit of a 6-D wrench port: force (N) then moment (N.m).
 WRENCH_UNITS = ("N", "N", "N", "N.m", "N.m", "N.m")
@@ -196,13 +200,14 @@ def _user_error(exc: BaseException) -> str:
 
 
 def user_frame(exc: BaseException, *, prefer: str = "") -> str:
-    """``file:line: `` of the innermost frame of `exc` outside Python's import machinery ('' if none).
+    """``file:line: `` of the innermost frame of `exc` outside cosim and Python's import machinery ('' if none).
 
     With `prefer` (a source file), the innermost frame in that file, if there is one: the
     line of the user's controller rather than the numpy call it made.
     """
     frames = [f for f in traceback.extract_tb(exc.__traceback__)
-              if not f.filename.startswith("<frozen") and "importlib" not in f.filename]
+              if not f.filename.startswith("<frozen") and "importlib" not in f.filename
+              and not f.filename.startswith(_COSIM_DIR)]
     own = [f for f in frames if prefer and f.filename == prefer]
     frame = (own or frames or [None])[-1]
     return f"{frame.filename}:{frame.lineno}: " if frame else ""

@@ -174,10 +174,12 @@ def _step_raised(sc: Scenario, name: str, ctrl, t: float, exc: Exception) -> Con
     except TypeError:
         source = ""
     ctype = next((c.type for c in sc.controllers if c.name == name), type(ctrl).__name__)
+    frame = user_frame(exc, prefer=source).rstrip(": ")
     return ControllerError(f"controller {name!r} ({ctype}) raised {type(exc).__name__}: {exc} in step() at "
-                           f"t = {t:.9g} s ({user_frame(exc, prefer=source).rstrip(': ') or 'no frame'})",
+                           f"t = {t:.9g} s" + (f" ({frame})" if frame else ""),
                            where=_controller_where(sc, name),
-                           fix="fix the controller; cosim --debug run ... shows the full traceback")
+                           fix="define it as def step(self, t, inputs):" if isinstance(exc, TypeError) and not frame
+                           else "fix the controller; cosim --debug run ... shows the full traceback")
 
 
 def _bad_output(sc: Scenario, name: str, t: float, what: str) -> ControllerError:

@@ -17,6 +17,7 @@ zero-delay cycles between controllers.
 from __future__ import annotations
 
 import difflib
+import inspect
 from dataclasses import dataclass
 from typing import Any
 
@@ -77,10 +78,14 @@ def resolve_system(scenario: Scenario) -> System:
             ctrl.reset(params, dt=c.period * scenario.h)
         except Exception as exc:   # the user's reset(): name it, its line, and the parameters that may be why
             cause = cause or exc
+            try:
+                source = inspect.getsourcefile(cls) or ""
+            except TypeError:
+                source = ""
             problems.append(CosimError(f"controller {c.name!r} ({c.type}): reset() raised "
-                                       f"{user_frame(exc)}{type(exc).__name__}: {exc}",
+                                       f"{user_frame(exc, prefer=source)}{type(exc).__name__}: {exc}",
                                        where=scenario.where("controllers", ci, "parameters"),
-                                       fix=_reset_fix(cls, c.params(), listing)))
+                                       fix=_reset_fix(cls, c.params(), listing, exc)))
             continue
         bad = _port_problem(ctrl) or _unused_ports(scenario, c.name, ctrl)
         if bad:
@@ -95,8 +100,10 @@ def resolve_system(scenario: Scenario) -> System:
     return System(plants, controllers)
 
 
-def _reset_fix(cls: type[Controller], given: dict[str, Any], listing: str) -> str:
-    """The fix line of a failed reset: a list given for a parameter whose default is one number, say so."""
+def _reset_fix(cls: type[Controller], given: dict[str, Any], listing: str, exc: Exception) -> str:
+    """The fix line of a failed reset: a wrong signature, or a list given where the default is one number."""
+    if isinstance(exc, TypeError) and not user_frame(exc):   # the call itself failed: the signature
+        return "define it as def reset(self, params, *, dt): (dt is keyword-only)"
     suspects = [f"{q.name} is given {given[q.name]!r} but its default is one number ({q.default!r})"
                 for q in cls.parameters
                 if isinstance(given.get(q.name), list) and isinstance(q.default, (int, float))

@@ -330,3 +330,38 @@ def test_an_event_sets_one_element_or_every_element_of_a_vector_controller_input
     assert main(["run", str(path), "--out", str(out), "--no-progress"]) == 0, capsys.readouterr().err
     y = {round(t * 1e-6): m["y"] for _, t, m in read_trace(out, topics=["/controllers/gain"])}
     assert y[2] == [0.0, 0.0] and y[3] == [0.0, 3.0] and y[6] == [-2.0, -2.0]
+
+
+@pytest.mark.parametrize("old, new, expected", [
+    ("def reset(self, params, *, dt):", "def reset(self, params):\n        dt = 1e-3",
+     ["reset() raised TypeError: PDFF.reset() got an unexpected keyword argument 'dt'",
+      "fix: define it as def reset(self, params, *, dt):"]),
+    ("class PDFF(Controller):", "class PDFF:", ["is not a cosim.controller.Controller subclass",
+                                                "fix: derive it from cosim.controller.Controller"]),
+    ('self.outputs = (Port("F", 1, "N"), Port("v_f", 1, "m/s"))', 'self.outputs = ("F", "v_f")',
+     ["self.outputs is ('F', 'v_f') after reset(), not a tuple of cosim.controller.Port"]),
+    ('Port("v_f", 1, "m/s"))', 'Port("F", 1, "m/s"))', ["self.outputs names the port 'F' twice"]),
+])
+def test_a_controller_class_mistake_is_one_message_at_check(user, capsys, old, new, expected):
+    path = user.write(edit(old, new))
+    assert main(["check", str(path)]) == 2
+    err = capsys.readouterr().err
+    for fragment in expected:
+        assert fragment in err, err
+    assert err.count("fix:") == 1 and "Traceback" not in err
+    assert "cosim/wiring.py" not in err   # never cosim's own line where the user's is meant
+
+
+@pytest.mark.parametrize("old, new, expected", [
+    ("def step(self, t, inputs):", "def step(self, t, inputs, more):",
+     ["missing 1 required positional argument: 'more' in step() at t = 0 s\n", "define it as def step(self, t, inputs):"]),
+    # numpy raises, deep in numpy: the line shown is the user's call, not numpy's
+    ("self.v_f += ", "__import__('numpy').linalg.inv(__import__('numpy').zeros((2, 2)))\n        self.v_f += ",
+     ["LinAlgError: Singular matrix in step() at t = 0 s (MODULE:22)"]),
+])
+def test_step_call_mistakes_name_the_users_line_or_the_signature(user, capsys, old, new, expected):
+    path = user.write(edit(old, new))
+    assert main(["run", str(path), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    for fragment in expected:
+        assert fragment.replace("MODULE", str(user.module)) in err, err
