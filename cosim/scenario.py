@@ -589,6 +589,10 @@ def parse_scenario(text: str, *, file: str = "<string>", overrides: Iterable[str
         if at is None:
             continue
         at_ns = seconds_to_ns(at)
+        if stop and at_ns > stop_ns and doc.lines.get(("run", "stop_time")) != -1:   # not a run cut short by --set
+            probs.add(doc, ("events", i, "at"), f"event time {at} s is after run.stop_time = {stop} s, so it never "
+                      "happens", fix=f"use a time up to {stop:g} s, or raise run.stop_time")
+            continue
         if at_ns % h_ns:
             probs.add(doc, ("events", i, "at"), f"event time {at} s is not on the step grid of {h_ns / 1e9:g} s",
                       fix=f"use {at_ns // h_ns * h_ns / 1e9:g} or {(at_ns // h_ns + 1) * h_ns / 1e9:g}")

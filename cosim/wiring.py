@@ -429,6 +429,26 @@ def _controller_order(names: list[str], edges: set[tuple[str, str]]) -> list[str
     return order
 
 
+def _find_loop(names: list[str], edges: set[tuple[str, str]]) -> list[str]:
+    """One cycle of the directed graph `edges` (a list of its nodes in order); [] if acyclic."""
+    for start in names:
+        path, seen = [start], {start}
+        stack = [iter(sorted(z for a, z in edges if a == start))]
+        while stack:
+            nxt = next(stack[-1], None)
+            if nxt is None:
+                stack.pop()
+                seen.discard(path.pop())
+                continue
+            if nxt == start:
+                return path
+            if nxt not in seen:
+                path.append(nxt)
+                seen.add(nxt)
+                stack.append(iter(sorted(z for a, z in edges if a == nxt)))
+    return []
+
+
 def build_wiring(scenario: Scenario, system: System, *, node_of: dict[str, str] | None = None) -> Wiring:
     """Check every connection, event, limit and record entry; return the index tables.
 
@@ -564,8 +584,14 @@ def build_wiring(scenario: Scenario, system: System, *, node_of: dict[str, str] 
     order = _controller_order([c.name for c in sc.controllers],
                               {(a, z) for a, z in zero_edges if a in system.controllers and z in system.controllers})
     if order is None:
-        b.err(sc.file, "the controllers form a zero-delay loop (an algebraic loop)",
-              "put a delay of at least one step on one connection of the loop")
+        ctrl_edges = {(a, z) for a, z in zero_edges if a in system.controllers and z in system.controllers}
+        loop = _find_loop([c.name for c in sc.controllers], ctrl_edges)
+        first = next((ci for ci, cn in enumerate(sc.connections)
+                      if (cn.src.instance, cn.dst.instance) == (loop[0], loop[1 % len(loop)])), None)
+        b.err(sc.where("connections", first) if first is not None else sc.file,
+              f"the controllers form a zero-delay loop (an algebraic loop): {' -> '.join(loop + [loop[0]])}",
+              "put a delay of at least one step on one connection of the loop, e.g. this one's delay: "
+              f"{sc.h:g}")
         order = [c.name for c in sc.controllers]
     specs = {c.name: c for c in sc.controllers}
     # controller inputs no connection feeds but an event sets: a constant slot (0 until the first event)

@@ -365,3 +365,30 @@ def test_step_call_mistakes_name_the_users_line_or_the_signature(user, capsys, o
     err = capsys.readouterr().err
     for fragment in expected:
         assert fragment.replace("MODULE", str(user.module)) in err, err
+
+
+def test_an_event_after_the_stop_time_is_an_error_unless_set_cut_the_run_short(user, capsys):
+    path = user.write(scenario=SCENARIO.replace("{at: 0.5,", "{at: 2.0,"))
+    assert main(["check", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert f"{path}:21: events[0].at: event time 2.0 s is after run.stop_time = 1.0 s, so it never happens" in err
+    # a run cut short from the command line (a quick look, a sweep) keeps its later events quietly
+    path = user.write()
+    assert main(["check", str(path), "--set", "run.stop_time=0.2"]) == 0, capsys.readouterr().err
+
+
+def test_a_zero_delay_loop_names_its_controllers_and_a_connection(write_scenario, capsys):
+    text = """\
+    plants:
+      - {name: mass, fmu: mass1d}
+    controllers:
+      - {name: a, type: fixture_controllers:Gain, parameters: {unit: m}}
+      - {name: b, type: fixture_controllers:Gain, parameters: {unit: m}}
+    connections:
+      - {from: b.y, to: a.u}
+      - {from: a.y, to: b.u}
+    """
+    path = write_scenario(text)
+    assert main(["check", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert f"{path}:8: connections[1]: the controllers form a zero-delay loop (an algebraic loop): a -> b -> a" in err
