@@ -258,6 +258,7 @@ def _cmd_trace_info(args) -> int:
 
 def _cmd_trace_diff(args) -> int:
     from .metrics import compare_traces
+    from .trace import trace_info
 
     rows = compare_traces(args.a, args.b, args.signal)
     if not rows:
@@ -273,6 +274,10 @@ def _cmd_trace_diff(args) -> int:
             print(f"  {r['topic'] + '.' + r['field']:50s} max |a - b| {r['max_abs']:12.6g} {r['unit']:8s} "
                   f"{where}  ({r['samples']} common samples)")
     identical = len(rows) - len(differing) - len(unpaired)
+    spans = [trace_info(f) for f in (args.a, args.b)]
+    if (spans[0].start_ns, spans[0].end_ns) != (spans[1].start_ns, spans[1].end_ns):
+        a, b = ("-" if i.start_ns is None else f"{i.start_ns / 1e9:.6g} .. {i.end_ns / 1e9:.6g} s" for i in spans)
+        print(f"note: A spans {a}, B {b}: compared at their common sample times only")
     print(f"{identical} of {len(rows)} fields identical at the common sample times"
           + ("" if differing or unpaired else ": the traces agree"))
     if len(unpaired) == len(rows):

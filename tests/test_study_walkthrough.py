@@ -158,6 +158,19 @@ def test_trace_diff_of_traces_that_share_nothing_is_an_error(tmp_path, capsys):
     assert "share no channel field" in captured.err and "agree" not in captured.out
 
 
+def test_trace_diff_says_when_it_compared_only_part_of_a_trace(tmp_path, capsys):
+    # Found: a 0.3 s run against a 1 s run of one scenario said "the traces agree" with no
+    # word that 70 % of the longer one was never compared.
+    a, b = tmp_path / "short.mcap", tmp_path / "long.mcap"
+    for path, stop in ((a, "0.3"), (b, "1.0")):
+        assert main(["run", str(ADMITTANCE), "--no-progress", "--set", f"run.stop_time={stop}", "--out", str(path)]) == 0
+    capsys.readouterr()
+    assert main(["trace", "diff", str(a), str(b), "--exit-code"]) == 0
+    out = capsys.readouterr().out
+    assert "note: A spans 0 .. 0.3 s, B 0 .. 1 s: compared at their common sample times only" in out
+    assert "the traces agree" in out
+
+
 def test_interrupted_run_keeps_its_message_and_trace_info_prints_the_status_record(tmp_path, cosim_env):
     # Found: Ctrl-C on cosim run printed "interrupted" only, and the trace's message was
     # "KeyboardInterrupt: " (TraceWriter.__exit__ overwrote the run's "interrupted by the user
