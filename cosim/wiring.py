@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from .controller import Controller, Port, resolve_controller, user_frame
+from .controller import Controller, Param, Port, resolve_controller, user_frame
 from .errors import CosimError, ScenarioError, suggest
 from .fmu import FMUInfo, Variable, locate
 from .links import LinkSpec, link_seed
@@ -64,6 +64,14 @@ def resolve_system(scenario: Scenario) -> System:
             problems.append(CosimError(str(exc), where=scenario.where("controllers", ci, "type"),
                                        fix=getattr(exc, "fix", "see docs/controllers.md for the registered types")))
             cause = cause or exc.__cause__
+            continue
+        declared = cls.parameters
+        if not isinstance(declared, (tuple, list)) or not all(isinstance(q, Param) for q in declared):
+            comma = " (a one-element tuple needs a trailing comma: (Param(...),))" if isinstance(declared, Param) else ""
+            problems.append(CosimError(f"controller {c.name!r} ({c.type}): its class attribute parameters is "
+                                       f"{_short(declared)}, not a tuple of cosim.controller.Param{comma}",
+                                       where=scenario.where("controllers", ci, "type"),
+                                       fix="parameters = (Param(name, default, unit, description), ...)"))
             continue
         listing = f"parameters of {c.type}: " + ", ".join(f"{q.name} [{q.unit or '-'}]" for q in cls.parameters)
         try:
@@ -108,9 +116,9 @@ def _reset_fix(cls: type[Controller], given: dict[str, Any], listing: str, exc: 
                 for q in cls.parameters
                 if isinstance(given.get(q.name), list) and isinstance(q.default, (int, float))
                 and not isinstance(q.default, bool)]
-    suspects += [f"{q.name} is given {given[q.name]!r}" for q in cls.parameters
-                 if isinstance(given.get(q.name), (str, bool)) and isinstance(q.default, (int, float))
-                 and not isinstance(q.default, bool)]
+    suspects += [f"{q.name} is given the text {given[q.name]!r}" for q in cls.parameters
+                 if isinstance(given.get(q.name), str) and (q.default is None or (
+                     isinstance(q.default, (int, float)) and not isinstance(q.default, bool)))]
     return "; ".join(suspects) + ("; " if suspects else "") + listing
 
 
@@ -119,6 +127,11 @@ def _closest(name: str, valid: list[str]) -> str:
     same_case = [v for v in valid if v.lower() == name.lower()]
     close = same_case or difflib.get_close_matches(name, valid, n=1)
     return close[0] if close else ""
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
 
 
 def _unused_ports(scenario: Scenario, name: str, ctrl: Controller) -> str:
@@ -136,7 +149,8 @@ def _port_problem(ctrl: Controller) -> str:
     for attr in ("inputs", "outputs"):
         ports = getattr(ctrl, attr, None)
         if not isinstance(ports, (tuple, list)) or not all(isinstance(q, Port) for q in ports):
-            return f"self.{attr} is {ports!r} after reset(), not a tuple of cosim.controller.Port"
+            comma = " (a one-element tuple needs a trailing comma: (Port(...),))" if isinstance(ports, Port) else ""
+            return f"self.{attr} is {_short(ports)} after reset(), not a tuple of cosim.controller.Port{comma}"
         names = [q.name for q in ports]
         dup = next((n for n in names if names.count(n) > 1), None)
         if dup is not None:

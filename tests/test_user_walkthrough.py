@@ -166,6 +166,8 @@ def test_an_fmu_by_path_works_and_fmu_info_reads_it(user, capsys, tmp_path):
     # a list where the user's reset() wants one float: their line, and which parameter
     ("{Kp: 400.0, Kd: 40.0}", "{Kp: 400.0, Kd: [40.0, 1.0]}",
      ["reset() raised", "pd.py:15: TypeError", "Kd is given [40.0, 1.0] but its default is one number"]),
+    ("{Kp: 400.0, Kd: 40.0}", "{Kp: 400.0, Kd: 40.0, tau_v: [0.1]}",
+     ["pd.py:16: TypeError", "tau_v is given [0.1] but its default is one number (0.005)"]),
     ("{M: 2.0}", "{M: [2.0, 1.0]}", ["mass.M takes one Real value, got [2.0, 1.0]", "give one number in kg"]),
     ("type: PKG.pd:PDFF", "type: PKG.pd:PDFF\n    period: 2.5",
      ["period must be a whole number of macro steps, got 2.5\n"]),   # no "2.5 s would be 2500 steps" hint
@@ -341,6 +343,12 @@ def test_an_event_sets_one_element_or_every_element_of_a_vector_controller_input
     ('self.outputs = (Port("F", 1, "N"), Port("v_f", 1, "m/s"))', 'self.outputs = ("F", "v_f")',
      ["self.outputs is ('F', 'v_f') after reset(), not a tuple of cosim.controller.Port"]),
     ('Port("v_f", 1, "m/s"))', 'Port("F", 1, "m/s"))', ["self.outputs names the port 'F' twice"]),
+    # the one-element tuple without its comma, in both places a newcomer writes one
+    ('self.outputs = (Port("F", 1, "N"), Port("v_f", 1, "m/s"))', 'self.outputs = (Port("F", 1, "N"))',
+     ["self.outputs is Port(name='F'", "a one-element tuple needs a trailing comma: (Port(...),)"]),
+    ('    parameters = (\n        Param("Kp", 400.0, "N/m", "position gain"),',
+     '    parameters = (Param("Kp", 400.0, "N/m", "position gain"))\n    unused = (',
+     ["its class attribute parameters is Param(name='Kp'", "a one-element tuple needs a trailing comma: (Param(...),)"]),
 ])
 def test_a_controller_class_mistake_is_one_message_at_check(user, capsys, old, new, expected):
     path = user.write(edit(old, new))
