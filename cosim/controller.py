@@ -188,6 +188,14 @@ def resolve_controller(type_name: str) -> type[Controller]:
         raise ControllerTypeError(f"{target!r} is not a cosim.controller.Controller subclass",
                                   "derive it from cosim.controller.Controller (docs/controllers.md, "
                                   "Writing your own)")
+    declared = cls.parameters
+    if not isinstance(declared, (tuple, list)) or not all(isinstance(q, Param) for q in declared):
+        comma = " (a one-element tuple needs a trailing comma: (Param(...),))" if isinstance(declared, Param) else ""
+        text = repr(declared)
+        raise ControllerTypeError(f"{target!r}: its class attribute parameters is "
+                                  f"{text if len(text) <= 80 else text[:77] + '...'}, not a tuple of "
+                                  f"cosim.controller.Param{comma}",
+                                  "parameters = (Param(name, default, unit, description), ...)")
     return cls
 
 

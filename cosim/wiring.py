@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from .controller import Controller, Param, Port, resolve_controller, user_frame
+from .controller import Controller, Port, resolve_controller, user_frame
 from .errors import CosimError, ScenarioError, suggest
 from .fmu import FMUInfo, Variable, locate
 from .links import LinkSpec, link_seed
@@ -64,14 +64,6 @@ def resolve_system(scenario: Scenario) -> System:
             problems.append(CosimError(str(exc), where=scenario.where("controllers", ci, "type"),
                                        fix=getattr(exc, "fix", "see docs/controllers.md for the registered types")))
             cause = cause or exc.__cause__
-            continue
-        declared = cls.parameters
-        if not isinstance(declared, (tuple, list)) or not all(isinstance(q, Param) for q in declared):
-            comma = " (a one-element tuple needs a trailing comma: (Param(...),))" if isinstance(declared, Param) else ""
-            problems.append(CosimError(f"controller {c.name!r} ({c.type}): its class attribute parameters is "
-                                       f"{_short(declared)}, not a tuple of cosim.controller.Param{comma}",
-                                       where=scenario.where("controllers", ci, "type"),
-                                       fix="parameters = (Param(name, default, unit, description), ...)"))
             continue
         listing = f"parameters of {c.type}: " + ", ".join(f"{q.name} [{q.unit or '-'}]" for q in cls.parameters)
         try:

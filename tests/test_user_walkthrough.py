@@ -348,7 +348,7 @@ def test_an_event_sets_one_element_or_every_element_of_a_vector_controller_input
      ["self.outputs is Port(name='F'", "a one-element tuple needs a trailing comma: (Port(...),)"]),
     ('    parameters = (\n        Param("Kp", 400.0, "N/m", "position gain"),',
      '    parameters = (Param("Kp", 400.0, "N/m", "position gain"))\n    unused = (',
-     ["its class attribute parameters is Param(name='Kp'", "a one-element tuple needs a trailing comma: (Param(...),)"]),
+     ["PDFF': its class attribute parameters is Param(name='Kp'", "a one-element tuple needs a trailing comma: (Param(...),)"]),
 ])
 def test_a_controller_class_mistake_is_one_message_at_check(user, capsys, old, new, expected):
     path = user.write(edit(old, new))
@@ -400,3 +400,11 @@ def test_a_zero_delay_loop_names_its_controllers_and_a_connection(write_scenario
     assert main(["check", str(path)]) == 2
     err = capsys.readouterr().err
     assert f"{path}:8: connections[1]: the controllers form a zero-delay loop (an algebraic loop): a -> b -> a" in err
+
+
+def test_cosim_controllers_on_a_class_whose_parameters_lack_the_comma(user, capsys):
+    user.write(edit('''    parameters = (
+        Param("Kp", 400.0, "N/m", "position gain"),''', '''    parameters = (Param("Kp", 400.0, "N/m", "position gain"))
+    unused = ('''))
+    assert main(["controllers", f"{user.pkg}.pd:PDFF"]) == 2
+    assert "a one-element tuple needs a trailing comma" in capsys.readouterr().err
