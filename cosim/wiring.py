@@ -435,6 +435,16 @@ def _controller_order(names: list[str], edges: set[tuple[str, str]]) -> list[str
     return order
 
 
+def _event_inputs(b: "_Builder", cw: ControllerWiring) -> list[tuple[str, np.ndarray]]:
+    """The inputs of a controller that no connection feeds (events set them): (port, Y slots)."""
+    out = []
+    for port, idx, _ in cw.inputs:
+        names = [f"{cw.name}.{port}" + (f"[{i + 1}]" if len(idx) > 1 else "") for i in range(len(idx))]
+        if [b.slot_names[i] for i in idx] == names:
+            out.append((port, idx))
+    return out
+
+
 def _find_loop(names: list[str], edges: set[tuple[str, str]]) -> list[str]:
     """One cycle of the directed graph `edges` (a list of its nodes in order); [] if acyclic."""
     for start in names:
@@ -678,7 +688,8 @@ def build_wiring(scenario: Scenario, system: System, *, node_of: dict[str, str] 
                 recordable = sorted({v.name.split("[", 1)[0] for v in system.plants[ep.instance].variables
                                      if v.causality in ("input", "output") and v.type in _REAL})
             else:
-                recordable = [port for port, _, _ in next(c for c in controllers if c.name == ep.instance).outputs]
+                cw_ = next(c for c in controllers if c.name == ep.instance)
+                recordable = [port for port, _, _ in cw_.outputs] + [port for port, _ in _event_inputs(b, cw_)]
             if ep.port not in recordable:
                 b.err(where, f"{ep.instance!r} records no variable {ep.port!r}", suggest(ep.port, recordable))
                 continue
@@ -703,6 +714,12 @@ def build_wiring(scenario: Scenario, system: System, *, node_of: dict[str, str] 
                 continue
             units = next(p.units() for p in ctrl.outputs if p.name == port)
             entries += [(port + (f"[{i + 1}]" if size > 1 else ""), units[i], start + i) for i in range(size)]
+        outputs = {port for port, _, _ in cw.outputs}
+        for port, idx in _event_inputs(b, cw):   # a set-point an event sets: recorded with the outputs
+            if port in outputs or (wanted is not None and port not in wanted.get(cw.name, ())):
+                continue
+            units = next(p.units() for p in ctrl.inputs if p.name == port)
+            entries += [(port + (f"[{i + 1}]" if len(idx) > 1 else ""), units[i], int(j)) for i, j in enumerate(idx)]
         if entries:
             channels.append(_channel(f"/controllers/{cw.name}", cw.name, entries))
     for lw in links:

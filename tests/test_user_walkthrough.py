@@ -132,7 +132,10 @@ def test_the_walk_runs_and_settles_where_the_wall_and_the_pd_balance(user, capsy
     assert trace_info(user.trace).status == "complete"
     out = tmp_path / "csv"
     assert main(["trace", "export", str(user.trace), "--csv", str(out)]) == 0
-    assert (out / "controllers__pd.csv").read_text().startswith("t,F,v_f")
+    # the event-set set-point is recorded next to the outputs: 0, then 3 cm from t = 0.5 s on
+    assert (out / "controllers__pd.csv").read_text().startswith("t,F,v_f,x_d")
+    x_d = {t_ns: m["x_d"] for _, t_ns, m in read_trace(user.trace, topics=["/controllers/pd"])}
+    assert x_d[499_000_000] == 0.0 and x_d[500_000_000] == 0.03
 
 
 def test_an_event_may_not_set_a_connected_controller_input_or_an_output(user, capsys):
