@@ -312,8 +312,15 @@ def _cmd_sweep(args) -> int:
         raise CosimError("nothing to vary", fix="give at least one --vary PATH=V1,V2,...")
     if args.plot and not args.signal:
         raise CosimError("--plot needs a signal", fix="add --signal INSTANCE.FIELD (repeatable)")
-    rows = sweep(args.scenario, vary=vary, overrides=args.set, signals=args.signal, out_dir=args.out_dir,
-                 jobs=args.jobs)
+    from .errors import Interrupted
+
+    try:
+        rows = sweep(args.scenario, vary=vary, overrides=args.set, signals=args.signal, out_dir=args.out_dir,
+                     jobs=args.jobs)
+    except Interrupted as exc:     # Ctrl-C: the runs so far, in the table and summary.csv, then exit 130
+        print(format_table(exc.rows, args.signal))
+        print(f"wrote {write_summary_csv(exc.rows, args.signal, Path(args.out_dir) / 'summary.csv')}")
+        raise
     print(format_table(rows, args.signal))
     print(f"traces in {args.out_dir}/")
     print(f"wrote {write_summary_csv(rows, args.signal, Path(args.out_dir) / 'summary.csv')}")

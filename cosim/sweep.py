@@ -18,6 +18,7 @@ import csv
 import itertools
 import os
 import re
+import signal
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +26,7 @@ from typing import Sequence
 
 import yaml
 
-from .errors import CosimError
+from .errors import CosimError, Interrupted
 
 
 @dataclass
@@ -98,6 +99,19 @@ def _trace_name(i: int, vary, combo) -> str:
     return "_".join(parts) + ".mcap"
 
 
+_STOPPED = False   # in a worker: Ctrl-C was pressed, start no further run
+
+
+def _worker_init() -> None:
+    """In each worker: remember a Ctrl-C, so that a run already queued to it is not started."""
+    def on_sigint(signum, frame):
+        global _STOPPED
+        _STOPPED = True
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, on_sigint)
+
+
 def _run_one(args) -> SweepRow:
     """Run one grid point in a worker; never raises for what the run itself does."""
     scenario_path, overrides, values, trace, signals = args
@@ -106,12 +120,24 @@ def _run_one(args) -> SweepRow:
     from .orchestrator import run
     from .scenario import load_scenario
 
+    if _STOPPED:
+        return SweepRow(values, "not run", 0.0, trace, "")
     try:
         scenario = load_scenario(scenario_path, overrides=overrides)
         result = run(scenario, out=trace)
     except Diverged as exc:
-        res = exc.result
-        row = SweepRow(values, "diverged", res.sim_time, trace, exc.what)
+        res = getattr(exc, "result", None)
+        row = SweepRow(values, "diverged", res.sim_time if res else 0.0, trace, exc.what)
+    except KeyboardInterrupt:      # Ctrl-C: the orchestrator marked the trace interrupted
+        from .trace import trace_info
+
+        try:
+            status = trace_info(trace).metadata.get("cosim.status", {})
+        except CosimError:
+            status = {}
+        # no metrics: reading the trace back would hold up the Ctrl-C
+        return SweepRow(values, "interrupted", int(status.get("t_end_ns", 0)) * 1e-9, trace,
+                        status.get("message") or "interrupted by the user")
     except CosimError as exc:     # e.g. an FMU that refuses this grid point's parameters
         # only the text crosses the process boundary (not every CosimError pickles)
         return SweepRow(values, "error", 0.0, trace, exc.message())
@@ -164,8 +190,28 @@ def sweep(scenario_path: str, *, vary: Sequence[tuple[tuple[str, ...], list[obje
         jobs_args.append((scenario_path, tuple(sets), values, os.path.join(out_dir, _trace_name(i, vary, combo)),
                           tuple(signals)))
     Path(out_dir).mkdir(parents=True, exist_ok=True)
-    with ProcessPoolExecutor(max_workers=jobs or os.cpu_count() or 1) as pool:
-        return list(pool.map(_run_one, jobs_args))
+    pool = ProcessPoolExecutor(max_workers=jobs or os.cpu_count() or 1, initializer=_worker_init)
+    futures = [pool.submit(_run_one, a) for a in jobs_args]
+    try:
+        return [f.result() for f in futures]
+    except KeyboardInterrupt:
+        # Ctrl-C reaches the workers too (one process group): the running runs stop and
+        # mark their traces interrupted; the runs not started yet are dropped, not run
+        for f in futures:
+            f.cancel()
+        pool.shutdown(wait=True, cancel_futures=True)
+        rows = []
+        for f, (_, _, values, trace, _) in zip(futures, jobs_args):
+            row = f.result() if f.done() and not f.cancelled() and f.exception() is None else None
+            rows.append(row or SweepRow(values, "not run" if f.cancelled() else "interrupted", 0.0, trace,
+                                        "" if f.cancelled() else "interrupted by the user"))
+        exc = Interrupted(f"the sweep was interrupted: {sum(r.status == 'complete' for r in rows)} of "
+                          f"{len(rows)} runs complete", where=scenario_path,
+                          fix=f"the traces so far are in {out_dir}/; rerun with --vary on the rest")
+        exc.rows = rows
+        raise exc from None
+    finally:
+        pool.shutdown(wait=True)
 
 
 def _check_signals(wiring, signals: Sequence[str], *, where: str) -> None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -107,6 +108,33 @@ def test_a_grid_point_the_scenario_rejects_fails_before_any_run(tmp_path, capsys
     err = capsys.readouterr().err
     assert "grid point 1 (run.stop_time=0.0005)" in err and "not a whole number of steps" in err
     assert "Traceback" not in err and not list(out.glob("*.mcap"))
+
+
+def test_ctrl_c_stops_a_sweep_at_once_and_keeps_what_ran(tmp_path, cosim_env):
+    # Found: Ctrl-C stopped the running runs, but the pool then started the queued ones and ran
+    # them to the end (a 4-run sweep of 300 s runs went on for half a minute), and no table or
+    # summary was written. Now the workers start nothing after a Ctrl-C.
+    out = tmp_path / "int"
+    proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", "sweep", str(ADMITTANCE), "--set", "run.stop_time=2000",
+                             "--vary", "controllers.adm.parameters.Kd=100.0,200.0,300.0,400.0", "--signal", "mass.x",
+                             "--jobs", "2", "--out-dir", str(out)], env=cosim_env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 30
+    while len(list(out.glob("*.mcap"))) < 2 and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(1.0)
+    t0 = time.monotonic()
+    os.killpg(proc.pid, signal.SIGINT)       # what Ctrl-C in a terminal does: the whole process group
+    _, err = proc.communicate(timeout=60)
+    # the two running runs stop within a step and close their traces; nothing else starts
+    assert time.monotonic() - t0 < 10.0
+    assert proc.returncode == 130 and "the sweep was interrupted: 0 of 4 runs complete" in err, err
+    assert "Traceback" not in err
+    rows = _summary(out)
+    assert [r["status"] for r in rows] == ["interrupted", "interrupted", "not run", "not run"]
+    assert 0 < float(rows[0]["t_end"]) < 2000 and rows[0]["message"].startswith("interrupted by the user at t =")
+    assert sorted(p.name for p in out.glob("*.mcap")) == [rows[0]["trace"], rows[1]["trace"]]
+    assert trace_info(out / rows[0]["trace"]).status == "interrupted"
 
 
 # ------------------------------------------------------------------------- links
