@@ -514,8 +514,13 @@ class Link:
         if h_ns <= 0:
             raise ValueError(f"h_ns: {h_ns} is not positive; give the macro step in ns")
         if spec.noise_std and len(spec.noise_std) not in (1, width):
-            raise ValueError(f"noise: {len(spec.noise_std)} standard deviations for a port of "
-                             f"{width} elements; give one, or {width}")
+            # a user error the scenario check does not catch yet (it needs the port's size):
+            # a CosimError, so that `cosim run` prints it instead of a traceback
+            from .errors import CosimError
+
+            raise CosimError(f"link noise: {len(spec.noise_std)} standard deviations "
+                             f"{list(spec.noise_std)} for a port of {width} element(s)",
+                             fix=f"give one standard deviation, or {width} (one per element)")
         self.spec = spec
         self.h_ns = int(h_ns)
         self.width = int(width)

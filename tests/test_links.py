@@ -8,6 +8,8 @@ import tracemalloc
 import numpy as np
 import pytest
 
+from cosim.errors import CosimError
+
 from cosim.links import (
     Link,
     LinkSpec,
@@ -231,7 +233,7 @@ def test_measurement_noise_std():
 
 
 def test_noise_width_must_match_the_port():
-    with pytest.raises(ValueError, match="noise: 2 standard deviations for a port of 3"):
+    with pytest.raises(CosimError, match=r"noise: 2 standard deviations \[.*\] for a port of 3"):
         Link(link_spec_from_yaml({"noise": [0.1, 0.2]}, base_dir="."), h_ns=1000, width=3, seed=0)
 
 

@@ -158,6 +158,15 @@ def test_a_malformed_replay_csv_names_the_file_and_line(tmp_path, capsys, conten
     assert "Traceback" not in err and len(err.strip().splitlines()) == 2   # the message and its fix
 
 
+def test_noise_of_the_wrong_size_is_a_message_not_a_traceback(capsys):
+    # Found: noise: [0.01, 0.02] on the scalar F_b passed cosim check, then cosim run ended in
+    # a ValueError traceback from Link.__init__.
+    assert main(["run", str(ADMITTANCE), "--no-record", "--no-progress",
+                 "--set", "connections[2].link={noise: [0.01, 0.02]}"]) == 2
+    err = capsys.readouterr().err
+    assert "2 standard deviations [0.01, 0.02] for a port of 1 element(s)" in err and "Traceback" not in err
+
+
 def test_a_link_seed_fixes_the_noise(tmp_path, capsys):
     def run(seed, name):
         assert main(["run", str(ADMITTANCE), "--no-progress", "--set", "run.stop_time=0.5", "--out",
