@@ -31,6 +31,25 @@ from .errors import CosimError, Interrupted
 
 @dataclass
 class SweepRow:
+    """One run of a sweep.
+
+    Attributes
+    ----------
+    values : dict
+        The varied values, keyed by the ``--vary`` paths as given (comma-joined).
+    status : str
+        ``complete``, ``diverged``, ``error`` (the run failed to start or run),
+        ``interrupted`` (Ctrl-C) or ``not run`` (Ctrl-C before it started).
+    sim_time : float
+        Simulated time at which the run stopped, s.
+    trace : str
+        The run's trace path (absent for ``error`` before the run and ``not run``).
+    message : str
+        Why it diverged, failed or stopped; "" for a complete run.
+    metrics : dict
+        `cosim.metrics.summarize` of the sweep's signals, also for a diverged run.
+    """
+
     values: dict[str, object]
     status: str
     sim_time: float
@@ -154,6 +173,21 @@ def sweep(scenario_path: str, *, vary: Sequence[tuple[tuple[str, ...], list[obje
           overrides: Sequence[str] = (), signals: Sequence[str] = (), out_dir: str = "traces/sweep",
           jobs: int | None = None) -> list[SweepRow]:
     """Run every combination of the varied values; return one row per run, in grid order.
+
+    Parameters
+    ----------
+    scenario_path : str
+        The scenario file.
+    vary : sequence of (paths, values)
+        `parse_vary` results; the grid is their product, the last one varying fastest.
+    overrides : sequence of str
+        Fixed ``PATH=VALUE`` overrides, applied before the varied ones.
+    signals : sequence of str
+        Signals to summarise per run (`cosim.metrics.signal_channel` names).
+    out_dir : str
+        Folder of the traces (created).
+    jobs : int, optional
+        Parallel runs (default: the number of CPUs).
 
     Every grid point's scenario is loaded (and so checked) before any run starts, so
     a value the scenario rejects fails at once. A run that diverges, or that fails
