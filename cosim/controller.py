@@ -1,7 +1,7 @@
 """The Controller interface: named, sized, united ports and parameters.
 
 Index: `Port`, `Param`, `Controller`, `WRENCH_UNITS`, `registered`, `resolve_controller`,
-`ControllerTypeError`, `user_frame`.
+`ControllerTypeError`, `user_frame`, `exception_text`.
 
 A controller declares its ports and parameters, gets ``reset(params, dt=...)``
 once before step 0 and ``step(t, inputs) -> outputs`` every period, and keeps
@@ -204,7 +204,12 @@ def _user_error(exc: BaseException) -> str:
     if isinstance(exc, SyntaxError) and exc.filename:
         text = (exc.text or "").strip()
         return f"{exc.filename}:{exc.lineno}: {type(exc).__name__}: {exc.msg}" + (f": {text}" if text else "")
-    return f"{user_frame(exc)}{type(exc).__name__}: {exc}"
+    return f"{user_frame(exc)}{exception_text(exc)}"
+
+
+def exception_text(exc: BaseException) -> str:
+    """``Type: message``, or ``Type`` alone when the message is empty (a bare ``assert``)."""
+    return f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
 
 
 def user_frame(exc: BaseException, *, prefer: str = "") -> str:

@@ -34,7 +34,7 @@ from typing import Callable
 
 import numpy as np
 
-from .controller import user_frame
+from .controller import exception_text, user_frame
 from .errors import ControllerError, CosimError, Diverged
 from .fmu import FMUInstance
 from .links import Link
@@ -175,7 +175,7 @@ def _step_raised(sc: Scenario, name: str, ctrl, t: float, exc: Exception) -> Con
         source = ""
     ctype = next((c.type for c in sc.controllers if c.name == name), type(ctrl).__name__)
     frame = user_frame(exc, prefer=source).rstrip(": ")
-    return ControllerError(f"controller {name!r} ({ctype}) raised {type(exc).__name__}: {exc} in step() at "
+    return ControllerError(f"controller {name!r} ({ctype}) raised {exception_text(exc)} in step() at "
                            f"t = {t:.9g} s" + (f" ({frame})" if frame else ""),
                            where=_controller_where(sc, name),
                            fix="define it as def step(self, t, inputs):" if isinstance(exc, TypeError) and not frame

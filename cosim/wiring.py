@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from .controller import Controller, Port, resolve_controller, user_frame
+from .controller import Controller, Port, exception_text, resolve_controller, user_frame
 from .errors import CosimError, ScenarioError, suggest
 from .fmu import FMUInfo, Variable, locate
 from .links import LinkSpec, link_seed
@@ -83,7 +83,7 @@ def resolve_system(scenario: Scenario) -> System:
             except TypeError:
                 source = ""
             problems.append(CosimError(f"controller {c.name!r} ({c.type}): reset() raised "
-                                       f"{user_frame(exc, prefer=source)}{type(exc).__name__}: {exc}",
+                                       f"{user_frame(exc, prefer=source)}{exception_text(exc)}",
                                        where=scenario.where("controllers", ci, "parameters"),
                                        fix=_reset_fix(cls, c.params(), listing, exc)))
             continue

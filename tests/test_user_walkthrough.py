@@ -88,11 +88,11 @@ def user(tmp_path, monkeypatch, write_scenario):
 
     class User:
         def __init__(self):
-            _count[0] += 1
-            self.pkg = f"walk_user_{_count[0]}"
             self.trace = tmp_path / "t.mcap"
 
         def write(self, source: str = PDFF, scenario: str = SCENARIO) -> Path:
+            _count[0] += 1   # a new package name per write: Python's module cache never serves an old one
+            self.pkg = f"walk_user_{_count[0]}"
             pkg = tmp_path / self.pkg
             pkg.mkdir(exist_ok=True)
             (pkg / "__init__.py").write_text("")
@@ -411,3 +411,13 @@ def test_cosim_controllers_on_a_class_whose_parameters_lack_the_comma(user, caps
     unused = ('''))
     assert main(["controllers", f"{user.pkg}.pd:PDFF"]) == 2
     assert "a one-element tuple needs a trailing comma" in capsys.readouterr().err
+
+
+def test_a_bare_assert_in_the_users_code_reads_cleanly(user, capsys):
+    path = user.write(edit("self.v_f = 0.0", "assert dt > 1.0"))
+    assert main(["check", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert f"reset() raised {user.module}:17: AssertionError\n" in err, err
+    path = user.write(edit("self.v_f += ", "assert t < 0.2\n        self.v_f += "))
+    assert main(["run", str(path), "--no-progress"]) == 2
+    assert f"raised AssertionError in step() at t = 0.2 s ({user.module}:22)" in capsys.readouterr().err
