@@ -68,8 +68,19 @@ def plot_signals(paths: Sequence[str | Path], signals: Sequence[str], *, out: st
     if len(focus) != len(infos):
         raise ValueError(f"{len(focus)} focus flags for {len(infos)} traces")
     channels = [[signal_channel(info, sig) for sig in signals] for info in infos]   # all checked first
+    if start_s is not None and end_s is not None and end_s <= start_s:
+        raise CosimError(f"the window --from {start_s:g} --to {end_s:g} s is empty",
+                         fix="give --to later than --from (seconds of simulated time)")
     start_ns = None if start_s is None else round(start_s * 1e9)
     end_ns = None if end_s is None else round(end_s * 1e9)
+    if start_ns is not None or end_ns is not None:
+        spans = [(i.start_ns, i.end_ns) for i in infos if i.start_ns is not None]
+        lo, hi = start_ns if start_ns is not None else -1, end_ns if end_ns is not None else 2 ** 63
+        if not any(a <= hi and b >= lo for a, b in spans):
+            have = ", ".join(f"{Path(i.path).name} {i.start_ns / 1e9:g} .. {i.end_ns / 1e9:g} s"
+                             for i in infos if i.start_ns is not None) or "no samples"
+            window = f"{'' if start_s is None else f'{start_s:g}'} .. {'' if end_s is None else f'{end_s:g}'} s"
+            raise CosimError(f"no trace has samples in the window {window}", fix=f"the traces span {have}")
     fig, axes = plt.subplots(len(signals), 1, sharex=True, squeeze=False,
                              figsize=(8.0, 2.2 + 1.8 * len(signals)))
     for row, sig in enumerate(signals):

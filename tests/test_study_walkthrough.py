@@ -208,6 +208,22 @@ def test_trace_diff_says_when_it_compared_only_part_of_a_trace(tmp_path, capsys)
     assert "the traces agree" in out
 
 
+def test_a_plot_window_outside_the_traces_is_a_message(tmp_path, capsys):
+    # Found: --from 2 --to 1 ended in mcap's ValueError traceback; a window past the end of
+    # every trace wrote an empty plot.
+    trace = tmp_path / "q.mcap"
+    assert main(["run", str(QUICKSTART), "--no-progress", "--set", "run.stop_time=0.5", "--out", str(trace)]) == 0
+    capsys.readouterr()
+    assert main(["trace", "plot", str(trace), "--signal", "mass.x", "--from", "2", "--to", "1"]) == 2
+    assert "the window --from 2 --to 1 s is empty" in capsys.readouterr().err
+    assert main(["trace", "plot", str(trace), "--signal", "mass.x", "--from", "5", "--to", "6"]) == 2
+    err = capsys.readouterr().err
+    assert "no trace has samples in the window 5 .. 6 s" in err and "q.mcap 0 .. 0.5 s" in err
+    assert not trace.with_suffix(".png").exists()
+    assert main(["trace", "plot", str(trace), "--signal", "mass.x", "--from", "0.25"]) == 0
+    assert trace.with_suffix(".png").read_bytes()[:4] == b"\x89PNG"
+
+
 def test_interrupted_run_keeps_its_message_and_trace_info_prints_the_status_record(tmp_path, cosim_env):
     # Found: Ctrl-C on cosim run printed "interrupted" only, and the trace's message was
     # "KeyboardInterrupt: " (TraceWriter.__exit__ overwrote the run's "interrupted by the user
