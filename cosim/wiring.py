@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import difflib
 import inspect
+import re
 from dataclasses import dataclass
 from typing import Any
 
@@ -70,8 +71,10 @@ def resolve_system(scenario: Scenario) -> System:
             params = cls.merged_params(c.params())
         except (KeyError, ValueError) as exc:
             msg = exc.args[0] if exc.args else str(exc)
-            problems.append(CosimError(f"controller {c.name!r} ({c.type}): {msg}",
-                                       where=scenario.where("controllers", ci, "parameters"), fix=listing))
+            named = re.match(r"(?:unknown parameter\(s\)|parameter) (\w+)", msg)
+            path = ("controllers", ci, "parameters") + ((named.group(1),) if named else ())
+            problems.append(CosimError(f"controller {c.name!r} ({c.type}): {msg}", where=scenario.where(*path),
+                                       fix=listing))
             continue
         try:
             ctrl = cls()

@@ -421,3 +421,10 @@ def test_a_bare_assert_in_the_users_code_reads_cleanly(user, capsys):
     path = user.write(edit("self.v_f += ", "assert t < 0.2\n        self.v_f += "))
     assert main(["run", str(path), "--no-progress"]) == 2
     assert f"raised AssertionError in step() at t = 0.2 s ({user.module}:22)" in capsys.readouterr().err
+
+
+def test_a_bad_parameter_from_set_is_located_at_set(user, capsys):
+    path = user.write()
+    assert main(["check", str(path), "--set", "controllers.pd.parameters.Kp=abc"]) == 2
+    err = capsys.readouterr().err
+    assert "error: --set: controllers[0].parameters.Kp: controller 'pd'" in err and "'abc' is not a number" in err
