@@ -312,6 +312,9 @@ def _cmd_sweep(args) -> int:
         raise CosimError("nothing to vary", fix="give at least one --vary PATH=V1,V2,...")
     if args.plot and not args.signal:
         raise CosimError("--plot needs a signal", fix="add --signal INSTANCE.FIELD (repeatable)")
+    if args.jobs is not None and args.jobs < 1:
+        raise CosimError(f"--jobs {args.jobs}: at least one run at a time", fix="give --jobs 1 or more, "
+                         "or leave it out for one per CPU")
     from .errors import Interrupted
 
     try:

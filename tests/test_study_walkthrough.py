@@ -137,6 +137,12 @@ def test_ctrl_c_stops_a_sweep_at_once_and_keeps_what_ran(tmp_path, cosim_env):
     assert trace_info(out / rows[0]["trace"]).status == "interrupted"
 
 
+def test_jobs_below_one_is_a_message(capsys):
+    # Found: --jobs -1 ended in concurrent.futures' ValueError traceback.
+    assert main(["sweep", str(ADMITTANCE), "--vary", "controllers.adm.parameters.Kd=100.0", "--jobs", "-1"]) == 2
+    assert "--jobs -1: at least one run at a time" in capsys.readouterr().err
+
+
 # ------------------------------------------------------------------------- links
 
 @pytest.mark.parametrize("content, line, what", [
