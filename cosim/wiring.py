@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import difflib
 import inspect
+import numbers
 import re
 from dataclasses import dataclass
 from typing import Any
@@ -151,7 +152,7 @@ def _port_problem(ctrl: Controller) -> str:
         if dup is not None:
             return f"self.{attr} names the port {dup!r} twice"
         for q in ports:
-            if isinstance(q.size, bool) or not isinstance(q.size, int) or q.size < 1:
+            if isinstance(q.size, bool) or not isinstance(q.size, numbers.Integral) or q.size < 1:
                 return f"port {q.name!r} has size {q.size!r}, not a whole number >= 1"
             try:
                 q.units()
