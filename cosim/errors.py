@@ -1,8 +1,7 @@
 """The project's error types.
 
 Index: `CosimError`, `ScenarioError`, `FMUError`, `ControllerError`, `Diverged`, `PeerError`,
-`Interrupted`,
-`suggest` (the "did you mean" fix of a misspelt name).
+`Interrupted`, `suggest` (the "did you mean" fix of a misspelt name).
 
 Every error a user can cause is a `CosimError` carrying ``where`` (file:line and
 YAML path, or instance and simulation time), ``what`` went wrong and the ``fix``.
