@@ -89,12 +89,14 @@ def test_vary_values_may_be_mappings_with_commas(tmp_path, capsys):
 
 
 def test_vary_reads_exponents_as_the_scenario_loader_does(tmp_path):
-    # Found: --vary x0=0.0,1e-3 sent the string '1e-3' (PyYAML's YAML 1.1 reading), which the
-    # scenario rejected as not a number; a scenario file and --set read 1e-3 as 0.001.
+    # --vary read 1e-3 with PyYAML's YAML 1.1 rules, as the string '1e-3'; it reached the run as
+    # a number only because PyYAML dumps that string unquoted into the --set. Now the values are
+    # read as scenario files and --set read them: 1e-3 is the float 0.001, in the CSV too.
     out = tmp_path / "x0"
     assert main(["sweep", str(ADMITTANCE), "--vary", "controllers.adm.parameters.x0,plants.mass.parameters.x0=0.0,1e-3",
                  "--signal", "mass.x", "--out-dir", str(out), "--jobs", "2"]) == 0
     rows = _summary(out)
+    assert rows[1]["controllers.adm.parameters.x0,plants.mass.parameters.x0"] == "0.001"
     # the whole response shifts by x0 (a linear loop started at rest at x0), to rounding
     assert float(rows[1]["mass.x final"]) - float(rows[0]["mass.x final"]) == pytest.approx(1e-3, abs=1e-9)
 
