@@ -252,6 +252,7 @@ class Network:
         self.cond = threading.Condition()
         self.fault: str | None = None
         self.fault_exc: type[CosimError] = PeerError
+        self.fault_fix = ""     # the fix the failing process gave, if any
         self.t_ns_of_k = scenario.run.h_ns
         self._waiting: tuple[float, _Incoming] | None = None   # (deadline, link) of a lockstep wait
         self._watchdog: threading.Thread | None = None
@@ -291,10 +292,10 @@ class Network:
         for out in self.outgoing:
             out.flush()
 
-    def set_fault(self, why: str, exc: type[CosimError] = PeerError) -> None:
+    def set_fault(self, why: str, exc: type[CosimError] = PeerError, *, fix: str = "") -> None:
         with self.cond:
             if self.fault is None:
-                self.fault, self.fault_exc = why, exc
+                self.fault, self.fault_exc, self.fault_fix = why, exc, fix
             self.cond.notify_all()
         self._wake_all()
 
@@ -428,6 +429,12 @@ class PartResult:
     trace: bytes | None
     error: CosimError | None
     realtime: dict[str, str]
+    steps: int      # steps completed (also when the part failed)
+
+
+def _located(exc: CosimError) -> str:
+    """An error's where and what, without its fix (sent to the orchestrator apart)."""
+    return f"{exc.where}: {exc.what}" if exc.where else exc.what
 
 
 def _run_part(scenario: Scenario, system: System, wiring: Wiring, part: Part, net: Network, *, t0_wall_ns: int,
@@ -450,7 +457,7 @@ def _run_part(scenario: Scenario, system: System, wiring: Wiring, part: Part, ne
             result = getattr(exc, "result", None)
             if writer is not None:
                 writer.set_status("diverged" if isinstance(exc, Diverged) else "incomplete",
-                                  message=exc.message())
+                                  message=_located(exc))
         net.flush()
         rt = pacer.summary(state.k) if pacer is not None else {}
         if writer is not None and pacer is not None:
@@ -461,7 +468,7 @@ def _run_part(scenario: Scenario, system: System, wiring: Wiring, part: Part, ne
         for inst in state.plants:
             inst.close()
     data = Path(trace_file).read_bytes() if trace_file else None
-    return PartResult(result, data, error, rt)
+    return PartResult(result, data, error, rt, result.steps if result is not None else state.k)
 
 
 # ---------------------------------------------------------------------------
@@ -526,8 +533,9 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
         trace_queryable = session.declare_queryable(T.sample_key(run_id, node, "trace"), serve_trace)
         summary = {"status": res.result.status if res.result and not res.error else
                    ("diverged" if isinstance(res.error, Diverged) else "incomplete"),
-                   "message": res.error.message() if res.error else "",
-                   "steps": res.result.steps if res.result else 0, **res.realtime}
+                   "message": _located(res.error) if res.error else "",
+                   "fix": res.error.fix if res.error else "",
+                   "steps": res.steps, **res.realtime}
         kind = T.ControlKind.ERROR if res.error else T.ControlKind.STEP_DONE
         control.put(T.encode_control(T.ControlMsg(run_id, kind, node, k=summary["steps"],
                                                   text=json.dumps(summary))))
@@ -593,7 +601,8 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
                     done[msg.node] = json.loads(msg.text or "{}")
                     if msg.kind == T.ControlKind.ERROR:
                         exc = Diverged if done[msg.node].get("status") == "diverged" else PeerError
-                        net.set_fault(f"node {msg.node!r}: {done[msg.node].get('message', 'failed')}", exc)
+                        net.set_fault(f"node {msg.node!r}: {done[msg.node].get('message', 'failed')}", exc,
+                                      fix=done[msg.node].get("fix", ""))
                 net.cond.notify_all()
 
         def on_lost(node: str) -> None:
@@ -647,7 +656,7 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
                 own = _run_part(scenario, system, wiring, mine, net, t0_wall_ns=t0 or time.time_ns(),
                                 trace_file=os.path.join(tmp, "part.mcap") if record else None, progress=progress)
                 if own.error is not None:
-                    net.set_fault(own.error.message(), type(own.error))
+                    net.set_fault(_located(own.error), type(own.error), fix=own.error.fix)
                     control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.STOP, ORCHESTRATOR,
                                                               text=own.error.message())))
             # wait for every node's result (and its part of the trace); after a fault, a second at most
@@ -682,9 +691,8 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
         if net.fault is not None:
             status = {Diverged: "diverged", Interrupted: "interrupted"}.get(net.fault_exc, "incomplete")
             message, exc_type = net.fault, net.fault_exc
-        all_steps = ([own.result.steps] if own and own.result else []) + [int(d.get("steps", 0))
-                                                                           for d in done.values()]
-        steps = min(all_steps) if all_steps and len(done) == len(others) else (min(all_steps) if all_steps else 0)
+        # the steps every process completed (a node that never reported counts for nothing)
+        steps = min(([own.steps] if own else []) + [int(d.get("steps", 0)) for d in done.values()], default=0)
         info = {"message": message, "steps": str(steps), "run_id": run_id, "nodes": json.dumps(others),
                 "setup_s": f"{setup_s:.3f}"}
         for node, d in done.items():
@@ -700,8 +708,9 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
         result = RunResult(status, steps, steps * scenario.h, wall, trace_path if record else None, message)
         result.info = info
         if exc_type is not None:
-            exc = exc_type(message, where=f"run {run_id}", fix="see the message; the trace is marked "
-                                                             f"{status}: {trace_path}" if record else "")
+            kept = f"the trace is marked {status}: {trace_path}" if record else ""
+            fix = "; ".join(f for f in (net.fault_fix or ("see the message" if kept else ""), kept) if f)
+            exc = exc_type(message, where=f"run {run_id}", fix=fix)
             exc.result = result
             raise exc
         return result

@@ -328,6 +328,7 @@ def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, *, writer: TraceWri
     status, message, k = "complete", "", 0
     gather = np.take
 
+    k = 0
     try:
         for k in range(n_steps + 1):
             t = k * h
@@ -403,12 +404,13 @@ def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, *, writer: TraceWri
                 stepper.failed(failed, t)
     except KeyboardInterrupt:
         status, message = "interrupted", f"interrupted by the user at t = {k * h:.9g} s"
+    finally:
+        state.k = k     # the steps done, also when a step raised (a distributed part reports them)
     wall = time.perf_counter() - t_wall0
     if bad >= 0:
         status, message = "diverged", f"{_divergence(bad, Y, wiring)} at t = {k * h:.9g} s"
     if progress is not None:
         progress(k, n_steps)
-    state.k = k
     result = RunResult(status, k, k * h, wall, trace_path, message)
     if writer is not None:
         writer.set_status(status, message=message, steps=str(k), t_end_ns=str(k * h_ns))

@@ -206,6 +206,34 @@ def test_a_stuck_node_is_named_after_the_timeout(tmp_path, write_scenario, nodes
     assert trace_info(path.with_suffix(".mcap")).status == "incomplete"
 
 
+def test_a_controller_that_raises_in_its_node_is_reported_once_with_its_steps(tmp_path, write_scenario,
+                                                                             cosim_env):
+    # the node's error reaches the user as the inline one does: one message, its own fix once
+    # (not the node's and the orchestrator's), and the trace keeps the steps done before it
+    path = write_scenario("""
+run: {stop_time: 1.0, step: 0.001, mode: lockstep}
+plants:
+  - {name: mass, fmu: mass1d}
+controllers:
+  - {name: fail, type: fixture_controllers:FailAt, parameters: {t_fail: 0.5}, process: separate}
+connections:
+  - {from: fail.y, to: mass.F}
+""")
+    out = tmp_path / "f.mcap"
+    proc = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(path), "--out", str(out),
+                           "--no-progress"], env=cosim_env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert "controller failed on purpose" in proc.stderr and "Traceback" not in proc.stderr
+    assert proc.stderr.count("fix:") == 1, proc.stderr
+    info = trace_info(out)
+    status = info.metadata["cosim.status"]
+    assert info.status == "incomplete" and "fix:" not in status["message"]
+    # the node did steps 0 .. 499; "steps" is what every process completed, and the mass (in the
+    # orchestrator, behind the source it waits for) stopped wherever the fault reached it
+    assert info.channels["/controllers/fail"].count == 500
+    assert 0 <= int(status["steps"]) <= 500
+
+
 def test_ctrl_c_while_waiting_for_a_stuck_peer_stops_at_once(tmp_path, write_scenario, cosim_env):
     # run.timeout is long: only the watchdog's periodic wake lets the blocked wait see the SIGINT
     path = stalling_scenario(write_scenario, stop_time=600.0, timeout=120.0)
