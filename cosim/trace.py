@@ -20,10 +20,12 @@ of seconds, so a run that crashes leaves a readable prefix.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
 import platform
+import signal
 import time
 from dataclasses import dataclass, field
 from importlib import metadata as importlib_metadata
@@ -38,6 +40,26 @@ from .errors import CosimError
 
 STATUS_TOPIC = "cosim.status"
 _FLUSH_EVERY_S = 2.0
+_CHUNK_BYTES = 1 << 20      # close a chunk at 1 MiB of message data (the mcap writer's default)
+
+
+@contextlib.contextmanager
+def _sigint_deferred():
+    """Hold a Ctrl-C back while a chunk (or the summary) goes to the file.
+
+    A KeyboardInterrupt raised between the writes of one chunk left a partial record,
+    after which readers saw the file end mid-record and never reached the status
+    written at close. The signal stays pending and is raised right after the block.
+    """
+    mask = getattr(signal, "pthread_sigmask", None)
+    if mask is None:          # no POSIX signal masks (Windows): write unguarded
+        yield
+        return
+    old = mask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        mask(signal.SIG_SETMASK, old)
 
 
 def package_versions() -> dict[str, str]:
@@ -88,7 +110,11 @@ class TraceWriter:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")
-        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
+        # the mcap writer would close a chunk inside add_message once it reached its
+        # chunk_size, writing to the file where a Ctrl-C can cut the chunk in two; we close
+        # chunks ourselves (write, maybe_flush), with Ctrl-C held back (_sigint_deferred)
+        self._writer = Writer(self._file, compression=CompressionType.ZSTD, chunk_size=2 ** 62)
+        self._pending = 0
         self._writer.start(profile="", library=f"cosim {package_versions().get('cosim', '')}")
         meta = {"versions": json.dumps(package_versions()), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
         meta.update(metadata)
@@ -111,12 +137,20 @@ class TraceWriter:
     def write(self, channel_id: int, log_time_ns: int, data: bytes, publish_time_ns: int) -> None:
         self._writer.add_message(channel_id, log_time_ns, data, publish_time_ns)
         self.n_messages += 1
+        self._pending += len(data)
+        if self._pending >= _CHUNK_BYTES:
+            self._flush()
+
+    def _flush(self) -> None:
+        with _sigint_deferred():
+            self._writer.flush()
+        self._pending = 0
 
     def maybe_flush(self) -> None:
         """Close the current chunk if a couple of seconds passed (keeps a killed run readable)."""
         now = time.monotonic()
         if now >= self._next_flush:
-            self._writer.flush()
+            self._flush()
             self._next_flush = now + _FLUSH_EVERY_S
 
     def set_status(self, status: str, **info: str) -> None:
@@ -127,12 +161,13 @@ class TraceWriter:
         if self._closed:
             return
         self._closed = True
-        try:
-            self._writer.add_metadata(STATUS_TOPIC, {"status": self.status, **self.status_info,
-                                                     "messages": str(self.n_messages)})
-            self._writer.finish()
-        finally:
-            self._file.close()
+        with _sigint_deferred():
+            try:
+                self._writer.add_metadata(STATUS_TOPIC, {"status": self.status, **self.status_info,
+                                                         "messages": str(self.n_messages)})
+                self._writer.finish()
+            finally:
+                self._file.close()
 
     def __enter__(self) -> "TraceWriter":
         return self

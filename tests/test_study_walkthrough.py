@@ -240,10 +240,13 @@ def test_interrupted_run_keeps_its_message_and_trace_info_prints_the_status_reco
     proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", "run", str(ADMITTANCE), "--no-progress",
                              "--set", "run.stop_time=2000", "--out", str(trace)], env=cosim_env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 30
+    deadline = time.monotonic() + 60
     while not trace.exists() and time.monotonic() < deadline:
         time.sleep(0.1)
-    time.sleep(1.0)
+    size0 = trace.stat().st_size
+    # the step loop is running once the writer flushed its first chunk (every 2 s)
+    while trace.stat().st_size == size0 and time.monotonic() < deadline:
+        time.sleep(0.1)
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=30)
     assert proc.returncode == 130, err
