@@ -49,12 +49,11 @@ class FMUError(CosimError):
     """An FMU call failed, or an FMU file is unusable."""
 
 
-class ControllerError(CosimError, RuntimeError):
+class ControllerError(CosimError):
     """A controller's step() raised, or returned outputs that do not match its ports.
 
     Raised from the exception the user's code raised (``cosim --debug`` shows that
-    traceback). It is also a RuntimeError, as the step's own exception was before
-    it was wrapped.
+    traceback).
     """
 
 

@@ -175,11 +175,13 @@ class TraceWriter:
     def __exit__(self, exc_type, exc, tb) -> None:
         # an exception left the run: keep the status and message the run set (a run
         # loop that catches Ctrl-C writes "interrupted by the user at t = ..." and
-        # re-raises), else say what stopped it
+        # re-raises), else say what stopped it: the user (interrupted) or an error (incomplete)
         if exc_type is not None and (self.status == "complete" or not self.status_info.get("message")):
-            what = ("interrupted by the user" if issubclass(exc_type, KeyboardInterrupt)
-                    else f"{exc_type.__name__}: {exc}")
-            self.set_status("interrupted", **{**self.status_info, "message": what})
+            if issubclass(exc_type, KeyboardInterrupt):
+                status, what = "interrupted", "interrupted by the user"
+            else:
+                status, what = "incomplete", f"{exc_type.__name__}: {exc}"
+            self.set_status(status, **{**self.status_info, "message": what})
         self.close()
 
 

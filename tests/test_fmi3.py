@@ -69,4 +69,4 @@ events:
     assert "plant 'mass'" in text and "t = 0.3" in text and "M must be positive" in text
     from cosim.trace import trace_info
 
-    assert trace_info(tmp_path / "m.mcap").status == "interrupted"
+    assert trace_info(tmp_path / "m.mcap").status == "incomplete"

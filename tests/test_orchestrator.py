@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
+from cosim.errors import ControllerError
 from cosim.orchestrator import run
 from cosim.scenario import load_scenario, parse_scenario
 from cosim.trace import read_trace, trace_info
@@ -128,7 +129,7 @@ def test_step_loop_allocation_does_not_grow():
     assert not grown, "\n".join(str(d) for d in grown[:5])
 
 
-def test_a_run_that_raises_leaves_an_interrupted_readable_trace(tmp_path):
+def test_a_run_that_raises_leaves_an_incomplete_readable_trace(tmp_path):
     text = """
 run: {stop_time: 1.0, step: 0.001}
 plants:
@@ -137,7 +138,7 @@ controllers:
   - {name: fail, type: fixture_controllers:FailAt, parameters: {t_fail: 0.5}}
 """
     out = tmp_path / "i.mcap"
-    with pytest.raises(RuntimeError):
+    with pytest.raises(ControllerError):
         run(parse_scenario(text), out=str(out))
     from mcap.reader import make_reader
 
@@ -146,7 +147,7 @@ controllers:
         n = sum(1 for _ in reader.iter_messages(topics=["/plants/mass"]))
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
     assert n == 500  # steps 0 .. 0.499 s recorded, then the controller raised
-    assert meta["cosim.status"]["status"] == "interrupted"
+    assert meta["cosim.status"]["status"] == "incomplete"   # an error, not the user's Ctrl-C
     assert "controller failed on purpose" in meta["cosim.status"]["message"]
 
 
