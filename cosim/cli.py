@@ -141,7 +141,23 @@ def _cmd_check(args) -> int:
           f"mode {scenario.run.mode}, seed {scenario.run.seed}")
     for lw in wiring.links:
         print(f"  link {lw.name}: lookahead {lw.spec.min_delay_steps(scenario.run.h_ns)} step(s)")
+    set_by_event = {str(ev.target) for ev in scenario.events}
+    for cw in wiring.controllers:
+        ctrl = system.controllers[cw.name]
+        print(f"  controller {cw.name}: in {_ports_text(ctrl.inputs)}; out {_ports_text(ctrl.outputs)}")
+        # elements of a partly connected vector input read 0: say so, the user can see if that is meant
+        unfed = [wiring.slot_names[i] for port, idx, _ in cw.inputs for i in idx
+                 if wiring.slot_names[i].startswith(f"{cw.name}.{port}")]
+        unfed = [n for n in unfed if n not in set_by_event and n.partition("[")[0] not in set_by_event]
+        if unfed:
+            print(f"    note: {', '.join(unfed)} fed by no connection or event (read 0)")
     return 0
+
+
+def _ports_text(ports) -> str:
+    """``x [m], F[3] [N]``: each port with its size (if not 1) and unit."""
+    return ", ".join(f"{p.name}{f'[{p.size}]' if p.size > 1 else ''} [{'/'.join(dict.fromkeys(p.units())) or '-'}]"
+                     for p in ports) or "-"
 
 
 def _build_options(args) -> dict[str, str]:
@@ -202,24 +218,30 @@ def _cmd_fmu_info(args) -> int:
 
 
 def _cmd_controllers(args) -> int:
-    from .controller import registered, resolve_controller
+    from .controller import ControllerTypeError, registered, resolve_controller
 
     names = registered()
     if args.name is None:
         for name, target in sorted(names.items()):
-            doc = (resolve_controller(name).__doc__ or "").strip().splitlines()
-            print(f"  {name:22s} {doc[0] if doc else ''}  ({target})")
+            try:
+                doc = (resolve_controller(name).__doc__ or "").strip().splitlines()
+                first = doc[0] if doc else ""
+            except ControllerTypeError as exc:   # a missing optional dependency: list the others
+                first = f"(unavailable: {exc})"
+            print(f"  {name:22s} {first}  ({target})")
         print("details: cosim controllers NAME; a class of your own: type: module:Class")
         return 0
     try:
         cls = resolve_controller(args.name)
-    except ValueError as exc:
-        raise CosimError(str(exc), fix="cosim controllers lists the registered names") from None
+    except ControllerTypeError as exc:
+        raise CosimError(str(exc), fix=exc.fix) from None
     doc = (cls.__doc__ or "").strip().splitlines()
-    print(f"{args.name} ({names.get(args.name, args.name)}): {doc[0] if doc else ''}")
+    target = names.get(args.name, args.name)
+    print(f"{args.name}{'' if target == args.name else f' ({target})'}: {doc[0] if doc else ''}")
     print("parameters:")
     for p in cls.parameters:
-        print(f"  {p.name:22s} default {p.default!r:26s} [{p.unit or '-'}]  {p.description}")
+        default = "required" if p.default is None else f"default {p.default!r}"
+        print(f"  {p.name:22s} {default:34s} [{p.unit or '-'}]  {p.description}")
     return 0
 
 

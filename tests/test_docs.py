@@ -48,6 +48,6 @@ def test_the_controllers_command_lists_every_registered_controller_and_its_param
     assert main(["controllers", "admittance"]) == 0
     out = capsys.readouterr().out
     for p in resolve_controller("admittance").parameters:
-        assert re.search(rf"^  {p.name} +default ", out, re.M), p.name
+        assert re.search(rf"^  {p.name} +(default |required)", out, re.M), p.name
     assert main(["controllers", "admitance"]) == 2
     assert "unknown controller type 'admitance'" in capsys.readouterr().err

@@ -428,3 +428,27 @@ def test_a_bad_parameter_from_set_is_located_at_set(user, capsys):
     assert main(["check", str(path), "--set", "controllers.pd.parameters.Kp=abc"]) == 2
     err = capsys.readouterr().err
     assert "error: --set: controllers[0].parameters.Kp: controller 'pd'" in err and "'abc' is not a number" in err
+
+
+def test_cosim_controllers_marks_required_parameters_and_gives_the_import_fix(user, capsys):
+    user.write(edit('Param("Kp", 400.0, "N/m", "position gain")', 'Param("Kp", None, "N/m", "position gain")'))
+    assert main(["controllers", f"{user.pkg}.pd:PDFF"]) == 0
+    out = capsys.readouterr().out
+    kp = next(line for line in out.splitlines() if line.strip().startswith("Kp "))
+    assert "required" in kp and "None" not in kp, kp
+    assert out.count(f"{user.pkg}.pd:PDFF") == 1, out     # the name, not the name again in brackets
+    assert main(["controllers", "walk_no_such_pkg.pd:PDFF"]) == 2
+    err = capsys.readouterr().err
+    assert "no module named 'walk_no_such_pkg'" in err and "PYTHONPATH" in err, err
+
+
+def test_cosim_check_lists_controller_ports_and_the_vector_elements_nothing_feeds(capsys):
+    scenario = Path(__file__).resolve().parents[1] / "scenarios" / "seed000_puma_force_step.yaml"
+    assert main(["check", str(scenario)]) == 0
+    out = capsys.readouterr().out
+    assert "controller aob: in " in out and "f[3] [N]" in out, out
+    # the sensor feeds only f[1] (the normal force): the other two axes read 0, and check says so
+    assert "note: aob.f[2], aob.f[3] fed by no connection or event (read 0)" in out, out
+    scenario = Path(__file__).resolve().parents[1] / "scenarios" / "teleop_1dof.yaml"
+    assert main(["check", str(scenario)]) == 0
+    assert "note:" not in capsys.readouterr().out
