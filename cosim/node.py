@@ -367,8 +367,20 @@ def _reduce_timer_slack() -> None:
         pass
 
 
+#: idle work (writing the trace) stops this long before the next step's wall time
+_IDLE_MARGIN_NS = 150_000
+
+
 class Pacer:
-    """Sleeps until each step's wall time; records lateness (s) per step."""
+    """Sleeps until each step's wall time; records lateness (s) per step.
+
+    Before it sleeps it runs `idle_work(until_ns)` (set by the step loop: the trace
+    writing of a deferred `cosim.trace.StepRecorder`) up to `_IDLE_MARGIN_NS` before
+    the step's wall time, so that work fills the step's slack instead of the step.
+    `work` is the step's own work, without that.
+    """
+
+    idle_work = None
 
     def __init__(self, *, t0_wall_ns: int, h_ns: int, n_steps: int, net: Network | None) -> None:
         _reduce_timer_slack()
@@ -388,6 +400,9 @@ class Pacer:
         now = time.monotonic_ns()
         if self._done is not None:
             self.work[k] = (now - self._done) * 1e-9
+        if self.idle_work is not None and now < target - _IDLE_MARGIN_NS:
+            self.idle_work(target - _IDLE_MARGIN_NS)
+            now = time.monotonic_ns()
         if now < target:
             time.sleep((target - now) * 1e-9)
             now = time.monotonic_ns()

@@ -40,7 +40,7 @@ from .fmu import FMUInstance
 from .links import Link
 from .scenario import Scenario
 from .stepper import PlantStepper
-from .trace import TraceWriter
+from .trace import StepRecorder, TraceWriter
 from .wiring import System, Wiring, build_wiring, resolve_system
 
 log = logging.getLogger("cosim.run")
@@ -274,7 +274,10 @@ def run_loop(sc: Scenario, wiring: Wiring, state: RunState, *, writer: TraceWrit
     """The step loop over one part (inline: everything), from step 0 to the last.
 
     `pace(k)`, if given, is called at the start of every step (realtime mode
-    sleeps there until the step's wall time and records its lateness).
+    sleeps there until the step's wall time and records its lateness). A pace
+    with an ``idle_work`` attribute (`cosim.node.Pacer`) gets the trace writing
+    to do while it waits: the loop records through a deferred `StepRecorder`
+    and sets ``pace.idle_work`` to its ``drain``.
     """
     part = part or Part.everything(sc)
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # divergence is reported, not warned
@@ -315,13 +318,17 @@ def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, *, writer: TraceWri
     next_const = const_events[0][0] if const_events else -1
     next_param = param_events[0][0] if param_events else -1
     by_name = {p.name: p for p in plants}
-    channels = []
+    recorder = None
     if writer is not None:
+        channels = []
         for ch in wiring.channels:
             if not part.has(ch.owner):
                 continue
             cid, template = writer.add_channel(ch.topic, ch.fields, ch.sizes, ch.units)
             channels.append((cid, template, ch.idx))
+        recorder = StepRecorder(writer, channels, deferred=hasattr(pace, "idle_work"))
+        if recorder.deferred:
+            pace.idle_work = recorder.drain
     every = wiring.record_every
     t_wall0 = time.perf_counter()
     next_progress = t_wall0 + 0.25
@@ -377,12 +384,9 @@ def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, *, writer: TraceWri
             # 4. divergence check and record
             if (not check_in_step or k == n_steps) and (bad := check(step_ref)) >= 0:
                 break
-            if writer is not None and k % every == 0:
-                now = time.time_ns()
-                t_ns = k * h_ns
-                for cid, template, idx in channels:
-                    writer.write(cid, t_ns, (template % tuple(Y[idx].tolist())).encode(), now)
-                if k & 255 == 0:
+            if recorder is not None and k % every == 0:
+                recorder.record(k * h_ns, Y, time.time_ns())
+                if k & 255 == 0 and not recorder.deferred:
                     writer.maybe_flush()
             if progress is not None and k & 63 == 0:
                 now_w = time.perf_counter()
@@ -406,6 +410,8 @@ def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, *, writer: TraceWri
         status, message = "interrupted", f"interrupted by the user at t = {k * h:.9g} s"
     finally:
         state.k = k     # the steps done, also when a step raised (a distributed part reports them)
+        if recorder is not None:
+            recorder.finish()
     wall = time.perf_counter() - t_wall0
     if bad >= 0:
         status, message = "diverged", f"{_divergence(bad, Y, wiring)} at t = {k * h:.9g} s"

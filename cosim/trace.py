@@ -1,6 +1,6 @@
 """MCAP traces: writing while the run goes, reading back, summaries, CSV export.
 
-Index: `TraceWriter`, `read_trace`, `trace_info`, `export_csv`, `merge_traces`,
+Index: `TraceWriter`, `StepRecorder`, `read_trace`, `trace_info`, `export_csv`, `merge_traces`,
 `TraceInfo`, `STATUS_TOPIC`.
 
 One JSON channel per plant (``/plants/<name>``), controller
@@ -14,12 +14,14 @@ closes leaves no status record; readers report it as ``unfinished``.
 
 Messages are formatted from a per-channel template (``'{"x":%r,"v":%r}'``)
 over Python floats: valid JSON for finite values, which the orchestrator
-checks before it records. Chunks are zstd-compressed and flushed every couple
-of seconds, so a run that crashes leaves a readable prefix.
+checks before it records. Chunks are zstd-compressed and closed at 32 KiB or every
+couple of seconds, so a run that crashes leaves a readable prefix. A realtime run
+writes its trace in each step's slack (`StepRecorder` deferred), not in the step.
 """
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import csv
 import json
@@ -32,6 +34,7 @@ from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Iterator, Sequence
 
+import numpy as np
 from mcap.stream_reader import StreamReader
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
@@ -40,7 +43,10 @@ from .errors import CosimError
 
 STATUS_TOPIC = "cosim.status"
 _FLUSH_EVERY_S = 2.0
-_CHUNK_BYTES = 1 << 20      # close a chunk at 1 MiB of message data (the mcap writer's default)
+# Close a chunk at 32 KiB of message data. The mcap writer's default, 1 MiB, took 15 ms to
+# compress and index inside one step: a realtime run stalled 10-19 ms every 2048 steps.
+# 32 KiB takes 0.5 ms, inside a 1 ms step's slack, with no larger file (docs/BENCHMARKS.md).
+_CHUNK_BYTES = 1 << 15
 
 
 @contextlib.contextmanager
@@ -135,23 +141,38 @@ class TraceWriter:
         return channel_id, message_template(fields, sizes)
 
     def write(self, channel_id: int, log_time_ns: int, data: bytes, publish_time_ns: int) -> None:
+        """Add one message; close the chunk at 32 KiB unless `auto_flush` is off."""
         self._writer.add_message(channel_id, log_time_ns, data, publish_time_ns)
         self.n_messages += 1
         self._pending += len(data)
-        if self._pending >= _CHUNK_BYTES:
-            self._flush()
+        if self._pending >= self.chunk_bytes and self.auto_flush:
+            self.flush()
 
-    def _flush(self) -> None:
+    #: False: the caller closes chunks (`flush`), when it has the time (`StepRecorder`)
+    auto_flush = True
+    #: close a chunk at this many bytes of message data
+    chunk_bytes = _CHUNK_BYTES
+
+    @property
+    def pending_bytes(self) -> int:
+        """Message bytes in the open chunk."""
+        return self._pending
+
+    def flush_due(self) -> bool:
+        """True once the open chunk is full or a couple of seconds old."""
+        return self._pending >= self.chunk_bytes or (self._pending > 0 and time.monotonic() >= self._next_flush)
+
+    def flush(self) -> None:
+        """Close the open chunk (compress and write it), with Ctrl-C held back meanwhile."""
         with _sigint_deferred():
             self._writer.flush()
         self._pending = 0
+        self._next_flush = time.monotonic() + _FLUSH_EVERY_S
 
     def maybe_flush(self) -> None:
         """Close the current chunk if a couple of seconds passed (keeps a killed run readable)."""
-        now = time.monotonic()
-        if now >= self._next_flush:
-            self._flush()
-            self._next_flush = now + _FLUSH_EVERY_S
+        if time.monotonic() >= self._next_flush:
+            self.flush()
 
     def set_status(self, status: str, **info: str) -> None:
         self.status = status
@@ -183,6 +204,82 @@ class TraceWriter:
                 status, what = "incomplete", f"{exc_type.__name__}: {exc}"
             self.set_status(status, **{**self.status_info, "message": what})
         self.close()
+
+
+#: A deferred recorder closes chunks at 16 KiB, starting a flush only with this much
+#: slack left (16 KiB take about 0.3 ms to compress and index), and writes rows at once
+#: rather than let more than this many steps wait (an overloaded realtime run: memory
+#: stays bounded).
+_DEFERRED_CHUNK_BYTES = 1 << 14
+_FLUSH_BUDGET_NS = 400_000
+_MAX_BACKLOG = 4096
+
+
+class StepRecorder:
+    """Writes the recorded channels of each step: at once, or later, in the loop's slack.
+
+    Parameters
+    ----------
+    writer : TraceWriter
+        The trace.
+    channels : list of (channel id, template, Y indices)
+        What `TraceWriter.add_channel` returned for each recorded channel, with the
+        signal-vector slots its fields hold.
+    deferred : bool
+        False: `record` formats and writes every message (inline and lockstep runs).
+        True (realtime): `record` only copies the step's values (about 1 us) and `drain`
+        writes them when the step loop would otherwise sleep, chunk flushes included,
+        so a step never pays for compression (a 1 MiB chunk took 15 ms).
+    """
+
+    def __init__(self, writer: TraceWriter, channels: list, *, deferred: bool = False) -> None:
+        self.writer = writer
+        self.channels = channels
+        self.deferred = deferred
+        self._rows: collections.deque = collections.deque()
+        if deferred:
+            writer.auto_flush = False
+            writer.chunk_bytes = _DEFERRED_CHUNK_BYTES
+            idx = [np.asarray(i, dtype=np.intp) for _, _, i in channels]
+            self._all = np.concatenate(idx) if idx else np.zeros(0, dtype=np.intp)
+            bounds = np.cumsum([0] + [len(i) for i in idx])
+            self._layout = [(cid, template, int(a), int(b))
+                            for (cid, template, _), a, b in zip(channels, bounds[:-1], bounds[1:])]
+
+    def record(self, t_ns: int, Y: np.ndarray, wall_ns: int) -> None:
+        """Record the channels' values of the step at simulation time `t_ns`."""
+        if not self.deferred:
+            write = self.writer.write
+            for cid, template, idx in self.channels:
+                write(cid, t_ns, (template % tuple(Y[idx].tolist())).encode(), wall_ns)
+            return
+        self._rows.append((t_ns, wall_ns, Y[self._all]))     # fancy indexing: a copy
+        if len(self._rows) > _MAX_BACKLOG:
+            self._write_row()
+            if self.writer.pending_bytes >= 4 * _DEFERRED_CHUNK_BYTES:
+                self.writer.flush()
+
+    def _write_row(self) -> None:
+        t_ns, wall_ns, row = self._rows.popleft()
+        values = row.tolist()
+        write = self.writer.write
+        for cid, template, a, b in self._layout:
+            write(cid, t_ns, (template % tuple(values[a:b])).encode(), wall_ns)
+
+    def drain(self, until_ns: int) -> None:
+        """Write waiting steps, and close a due chunk, until `time.monotonic_ns()` reaches `until_ns`."""
+        clock = time.monotonic_ns
+        rows = self._rows
+        while rows and clock() < until_ns:
+            self._write_row()
+        if self.writer.flush_due() and until_ns - clock() >= _FLUSH_BUDGET_NS:
+            self.writer.flush()
+
+    def finish(self) -> None:
+        """Write every waiting step (the run ended or stopped)."""
+        while self._rows:
+            self._write_row()
+        self.writer.maybe_flush()
 
 
 # ---------------------------------------------------------------------------
