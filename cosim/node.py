@@ -165,6 +165,7 @@ class _Incoming:
         self.newest_k = -1
         self.latencies: list[tuple[int, int, int]] = []   # realtime: (k at receipt, send wall, receive wall)
         self._last_push = -1
+        self._held = None        # realtime: the newest sample not pushed yet
         if net.realtime:
             self.samples = None
             self._sub = T.subscribe_samples(net.session, key, run=net.run_id, on_sample=self._on_sample)
@@ -215,25 +216,26 @@ class _Incoming:
 
     def _drain_realtime(self, k: int) -> None:
         with self.net.cond:
-            if not self.queue:
-                return
-            items = list(self.queue)
+            arrived = list(self.queue)
             self.queue.clear()
-        sk, value, sent, received = items[-1]          # only the newest can still matter
-        for item in items:
+        for item in arrived:     # each message's latency once, at the step that first sees it
             self.latencies.append((k, item[2], item[3]))
+        if arrived:
+            self._held = arrived[-1]          # only the newest can still matter
+        if self._held is None:
+            return
+        sk, value = self._held[0], self._held[1]
         if self.link.spec.compensate:
             d = self.link.spec.min_delay_steps(self.link.h_ns)
             k_push = min(k, max(sk, k - d))
         else:
             k_push = k
         k_push = max(k_push, self._last_push + 1)
-        if k_push > k:
-            with self.net.cond:
-                self.queue.appendleft((sk, value, sent, received))
+        if k_push > k:           # this step already has its sample: the next step takes it
             return
         self.link.push(k_push, value)
         self._last_push = k_push
+        self._held = None
 
 
 class Network:
@@ -698,14 +700,23 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
                 control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.STOP, ORCHESTRATOR,
                                                           text=net.fault)))
         wall = time.perf_counter() - t_wall0
+        missing = []     # nodes that finished but whose part of the trace never arrived
         if record:
             for node in others:
-                if node in done and node in watcher.alive:
-                    parts.update(_fetch_part(session, run_id, node))
+                if node in done:
+                    fetched = _fetch_part(session, run_id, node) if node in watcher.alive else {}
+                    parts.update(fetched)
+                    if not fetched:
+                        missing.append(node)
         status, message, exc_type = "complete", "", None
         if net.fault is not None:
             status = {Diverged: "diverged", Interrupted: "interrupted"}.get(net.fault_exc, "incomplete")
             message, exc_type = net.fault, net.fault_exc
+        elif missing:
+            status, exc_type = "incomplete", PeerError
+            message = (f"the run finished, but {' and '.join(map(repr, missing))} did not send "
+                       f"{'its' if len(missing) == 1 else 'their'} part of the trace (no answer within 30 s): "
+                       "the trace lacks those channels")
         # the steps every process completed (a node that never reported counts for nothing)
         steps = min(([own.steps] if own else []) + [int(d.get("steps", 0)) for d in done.values()], default=0)
         info = {"message": message, "steps": str(steps), "run_id": run_id, "nodes": json.dumps(others),
@@ -751,7 +762,6 @@ def _fetch_part(session, run_id: str, node: str) -> dict[str, bytes]:
         if reply.ok is not None:
             data = reply.ok.payload.to_bytes()
             return {node: data} if data else {}
-    log.warning("node %s did not send its part of the trace", node)
     return {}
 
 

@@ -267,12 +267,10 @@ def test_ctrl_c_while_waiting_for_a_stuck_peer_stops_at_once(tmp_path, write_sce
     assert info.channels["/plants/mass"].count > 100
 
 
-def test_a_remote_station_started_with_the_printed_command_joins_the_run(tmp_path, cosim_env):
-    # the two-host set-up of docs/distributed.md on one host: cosim run --remote prints the
-    # cosim node command (with the run's --set overrides), which is run as printed
+def _run_with_a_remote_slave(out: Path, cosim_env, node_extra: list[str] = ()):
+    """cosim run --remote slave, then the printed cosim node command (plus node_extra); both results."""
     import shlex
 
-    out = tmp_path / "r.mcap"
     orch = subprocess.Popen([sys.executable, "-m", "cosim.cli", "run", str(TELEOP), "--out", str(out),
                              "--set", "run.mode=lockstep", "--set", "run.stop_time=0.5", "--remote", "slave",
                              "--no-progress"], env=cosim_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -281,16 +279,37 @@ def test_a_remote_station_started_with_the_printed_command_joins_the_run(tmp_pat
         assert "waiting for node 'slave'" in orch.stderr.readline()
         cmd = shlex.split(orch.stderr.readline())
         assert cmd[:2] == ["cosim", "node"] and "run.stop_time=0.5" in cmd and "--connect" in cmd
-        node = subprocess.run([sys.executable, "-m", "cosim.cli", *cmd[1:]], env=cosim_env,
+        node = subprocess.run([sys.executable, "-m", "cosim.cli", *cmd[1:], *node_extra], env=cosim_env,
                               capture_output=True, text=True, timeout=120)
-        stdout, stderr = orch.communicate(timeout=60)
+        stdout, stderr = orch.communicate(timeout=90)
     finally:
         if orch.poll() is None:
             orch.kill()
+    return node, orch.returncode, stderr
+
+
+def test_a_remote_station_started_with_the_printed_command_joins_the_run(tmp_path, cosim_env):
+    # the two-host set-up of docs/distributed.md on one host: cosim run --remote prints the
+    # cosim node command (with the run's --set overrides), which is run as printed
+    out = tmp_path / "r.mcap"
+    node, returncode, stderr = _run_with_a_remote_slave(out, cosim_env)
     assert node.returncode == 0, node.stderr
-    assert orch.returncode == 0, stderr
+    assert returncode == 0, stderr
     info = trace_info(out)
     assert info.status == "complete" and info.channels["/plants/slave"].count == 501
+
+
+def test_a_node_whose_part_of_the_trace_never_arrives_leaves_it_incomplete(tmp_path, cosim_env):
+    # Found: a node that recorded nothing (here started by hand with --no-record) left a
+    # trace without its channels marked complete, with only a log warning.
+    out = tmp_path / "r.mcap"
+    node, returncode, stderr = _run_with_a_remote_slave(out, cosim_env, ["--no-record"])
+    assert node.returncode == 0, node.stderr
+    assert returncode == 2, stderr
+    assert "'slave' did not send its part of the trace" in stderr and "Traceback" not in stderr, stderr
+    info = trace_info(out)
+    assert info.status == "incomplete" and "/plants/slave" not in info.channels
+    assert info.channels["/plants/master"].count == 501
 
 
 def test_a_peer_that_never_appears_fails_clearly(tmp_path):
