@@ -74,11 +74,25 @@ def _print_summary(result, extra: str = "") -> None:
     print(f"wall time:        {result.wall_time:.3f} s")
     print(f"real-time factor: {result.real_time_factor:.1f}")
     print(f"trace:            {result.trace_path or '(not recorded)'}")
-    info = getattr(result, "info", {})
-    for key in sorted(k for k in info if "lateness" in k or "misses" in k):
-        print(f"{key + ':':17s} {info[key]}")
+    for line in _realtime_lines(getattr(result, "info", {}), result.steps):
+        print(line)
     if extra:
         print(extra)
+
+
+def _realtime_lines(info: dict[str, str], steps: int) -> list[str]:
+    """One line per process of a realtime run: its step lateness and deadline misses."""
+    def us(key: str) -> str:
+        value = float(info[key])
+        return f"{value * 1e6:.0f} us" if value < 1e-3 else f"{value * 1e3:.3g} ms"
+
+    lines = []
+    for node in sorted({k.rpartition(".")[0] for k in info if k.endswith(".deadline_misses")}):
+        misses = int(info[f"{node}.deadline_misses"])
+        lines.append(f"realtime {node + ':':9s} step lateness p50 {us(f'{node}.lateness_p50_s')}, "
+                     f"p99 {us(f'{node}.lateness_p99_s')}, max {us(f'{node}.lateness_max_s')}; "
+                     f"{misses} deadline miss{'' if misses == 1 else 'es'} ({100 * misses / max(steps + 1, 1):.2g} % of steps)")
+    return lines
 
 
 def _cmd_run(args) -> int:

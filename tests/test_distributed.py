@@ -136,6 +136,12 @@ def test_realtime_run_records_lateness_and_latency(tmp_path):
     latencies = [m["latency"] for _, _, m in read_trace(out, topics=["/transport/master/x/coupling_s/x_m"])]
     assert latencies and 0 < sorted(latencies)[len(latencies) // 2] < 0.05  # loopback: well under 50 ms
     assert "slave.deadline_misses" in res.info
+    # cosim run's summary: one line per station
+    from cosim.cli import _realtime_lines
+
+    lines = _realtime_lines(res.info, res.steps)
+    assert [line.split()[1] for line in lines] == ["master:", "slave:"], lines
+    assert all("step lateness p50 " in line and "deadline miss" in line for line in lines), lines
 
 
 def node_pids(run_id: str) -> list[int]:
