@@ -271,9 +271,12 @@ def _cmd_trace_info(args) -> int:
     if info.start_ns is not None:
         print(f"{'span:':15s}{info.start_ns / 1e9:.6g} s .. {info.end_ns / 1e9:.6g} s")
     # the rest of the status record: steps, run id and nodes of a distributed run, realtime figures
+    realtime = ("lateness_p50_s", "lateness_p99_s", "lateness_max_s", "deadline_misses")
     for key, value in st.items():
-        if key not in ("status", "message", "messages"):
+        if key not in ("status", "message", "messages") and not key.endswith(realtime):
             print(f"{key + ':':15s}{value}" if len(key) < 14 else f"{key}: {value}")
+    for line in _realtime_lines(st, int(st.get("steps", 0))):
+        print(line)
     meta = info.metadata.get("cosim", {})
     for key in ("scenario_file", "overrides", "seed", "h_ns", "stop_ns", "algorithm", "mode", "started",
                 "versions"):

@@ -121,7 +121,7 @@ connections:
     assert a == b
 
 
-def test_realtime_run_records_lateness_and_latency(tmp_path):
+def test_realtime_run_records_lateness_and_latency(tmp_path, capsys):
     out = tmp_path / "rt.mcap"
     res = run_distributed(load_scenario(TELEOP, overrides=["run.stop_time=1.0", "run.mode=realtime"]),
                           out=str(out))
@@ -142,6 +142,11 @@ def test_realtime_run_records_lateness_and_latency(tmp_path):
     lines = _realtime_lines(res.info, res.steps)
     assert [line.split()[1] for line in lines] == ["master:", "slave:"], lines
     assert all("step lateness p50 " in line and "deadline miss" in line for line in lines), lines
+    from cosim.cli import main
+
+    assert main(["trace", "info", str(out)]) == 0     # the trace's status record gives the same lines
+    printed = capsys.readouterr().out
+    assert all(line in printed for line in lines), printed
 
 
 def node_pids(run_id: str) -> list[int]:
