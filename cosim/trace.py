@@ -276,9 +276,11 @@ class StepRecorder:
             self.writer.flush()
 
     def finish(self) -> None:
-        """Write every waiting step (the run ended or stopped)."""
+        """Write every waiting step (the run ended or stopped); the writer closes its own chunks again."""
         while self._rows:
             self._write_row()
+        self.writer.auto_flush = True
+        self.writer.chunk_bytes = _CHUNK_BYTES
         self.writer.maybe_flush()
 
 
