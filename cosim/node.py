@@ -34,6 +34,7 @@ and merges every process's part of the trace into one MCAP.
 
 from __future__ import annotations
 
+import array
 import collections
 import ctypes
 import gc
@@ -163,7 +164,9 @@ class _Incoming:
         # arrived, not yet pushed: (k, value) in lockstep, (k, value, send wall, receive wall) in realtime
         self.queue: collections.deque = collections.deque()
         self.newest_k = -1
-        self.latencies: list[tuple[int, int, int]] = []   # realtime: (k at receipt, send wall, receive wall)
+        # realtime: k at receipt, send wall, receive wall (ns) of every message, flat (24 bytes
+        # a message, not a tuple's 150: an hour at 1 kHz is 3.6 million)
+        self.latencies = array.array("q")
         self._last_push = -1
         self._held = None        # realtime: the newest sample not pushed yet
         if net.realtime:
@@ -219,7 +222,7 @@ class _Incoming:
             arrived = list(self.queue)
             self.queue.clear()
         for item in arrived:     # each message's latency once, at the step that first sees it
-            self.latencies.append((k, item[2], item[3]))
+            self.latencies.extend((k, item[2], item[3]))
         if arrived:
             self._held = arrived[-1]          # only the newest can still matter
         if self._held is None:
@@ -431,7 +434,8 @@ def _write_realtime_channels(writer: TraceWriter, node: str, pacer: Pacer, net: 
     for inc in net.incoming:
         cid, template = writer.add_channel(f"/transport/{inc.name}", ["sent_wall_ns", "received_wall_ns",
                                                                       "latency"], [1, 1, 1], ["ns", "ns", "s"])
-        for k, sent, received in inc.latencies:
+        flat = inc.latencies
+        for k, sent, received in zip(flat[0::3], flat[1::3], flat[2::3]):
             writer.write(cid, k * h_ns, (template % (float(sent), float(received),
                                                      (received - sent) * 1e-9)).encode(), received)
 
