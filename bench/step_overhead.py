@@ -83,11 +83,11 @@ def time_fmpy(n: int, steps: int) -> float:
 
 
 def time_recording(messages: int) -> tuple[float, float]:
-    """µs per message: cosim's TraceWriter path vs json.dumps + Writer.add_message."""
+    """µs per message: cosim's recording path (StepRecorder, as the step loop calls it) vs json.dumps + Writer.add_message."""
     from mcap.well_known import MessageEncoding, SchemaEncoding
     from mcap.writer import CompressionType, Writer
 
-    from cosim.trace import TraceWriter
+    from cosim.trace import StepRecorder, TraceWriter
 
     fields = ["x", "v", "a", "F_b", "F", "F_ext"]
     rng = np.random.default_rng(0)
@@ -98,10 +98,11 @@ def time_recording(messages: int) -> tuple[float, float]:
     with tempfile.TemporaryDirectory() as tmp:
         with TraceWriter(f"{tmp}/c.mcap", metadata={}) as w:
             cid, template = w.add_channel("/plants/m", fields, [1] * len(fields), ["m"] * len(fields))
+            recorder = StepRecorder(w, [(cid, template, idx)])     # what the step loop calls
             t0 = time.perf_counter()
             for k in range(messages):
                 Y[0] = k
-                w.write(cid, k * 1_000_000, (template % tuple(Y[idx].tolist())).encode(), k)
+                recorder.record(k * 1_000_000, Y, k)
             cosim_us = (time.perf_counter() - t0) / messages * 1e6
             w.set_status("complete")
 

@@ -260,7 +260,7 @@ def _cmd_controllers(args) -> int:
 
 
 def _cmd_trace_info(args) -> int:
-    from .trace import trace_info
+    from .trace import REALTIME_STATUS_KEYS, trace_info
 
     info = trace_info(args.file)
     print(f"{'trace:':15s}{info.path}")
@@ -271,9 +271,8 @@ def _cmd_trace_info(args) -> int:
     if info.start_ns is not None:
         print(f"{'span:':15s}{info.start_ns / 1e9:.6g} s .. {info.end_ns / 1e9:.6g} s")
     # the rest of the status record: steps, run id and nodes of a distributed run, realtime figures
-    realtime = ("lateness_p50_s", "lateness_p99_s", "lateness_max_s", "deadline_misses")
     for key, value in st.items():
-        if key not in ("status", "message", "messages") and not key.endswith(realtime):
+        if key not in ("status", "message", "messages") and not key.endswith(REALTIME_STATUS_KEYS):
             print(f"{key + ':':15s}{value}" if len(key) < 14 else f"{key}: {value}")
     for line in _realtime_lines(st, int(st.get("steps", 0))):
         print(line)

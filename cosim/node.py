@@ -59,7 +59,7 @@ from .errors import CosimError, Diverged, Interrupted, PeerError
 from .links import Link
 from .orchestrator import Part, RunResult, make_run_state, run_loop, trace_metadata
 from .scenario import Scenario
-from .trace import TraceWriter, merge_traces
+from .trace import REALTIME_STATUS_KEYS, TraceWriter, merge_traces
 from .wiring import System, Wiring, build_wiring, resolve_system
 
 log = logging.getLogger("cosim.node")
@@ -726,7 +726,7 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
         info = {"message": message, "steps": str(steps), "run_id": run_id, "nodes": json.dumps(others),
                 "setup_s": f"{setup_s:.3f}"}
         for node, d in done.items():
-            for key in ("lateness_p50_s", "lateness_p99_s", "lateness_max_s", "deadline_misses"):
+            for key in REALTIME_STATUS_KEYS:
                 if key in d:
                     info[f"{node}.{key}"] = str(d[key])
         if own is not None:

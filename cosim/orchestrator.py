@@ -386,8 +386,6 @@ def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, *, writer: TraceWri
                 break
             if recorder is not None and k % every == 0:
                 recorder.record(k * h_ns, Y, time.time_ns())
-                if k & 255 == 0 and not recorder.deferred:
-                    writer.maybe_flush()
             if progress is not None and k & 63 == 0:
                 now_w = time.perf_counter()
                 if now_w >= next_progress:

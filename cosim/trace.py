@@ -1,7 +1,7 @@
 """MCAP traces: writing while the run goes, reading back, summaries, CSV export.
 
 Index: `TraceWriter`, `StepRecorder`, `read_trace`, `trace_info`, `export_csv`, `merge_traces`,
-`TraceInfo`, `STATUS_TOPIC`.
+`TraceInfo`, `STATUS_TOPIC`, `REALTIME_STATUS_KEYS`.
 
 One JSON channel per plant (``/plants/<name>``), controller
 (``/controllers/<name>``) and delayed link (``/links/<src>/<port>/<dst>/<port>``), each with
@@ -42,6 +42,8 @@ from mcap.writer import CompressionType, Writer
 from .errors import CosimError
 
 STATUS_TOPIC = "cosim.status"
+#: the entries a realtime process adds to the status record, each as ``<node>.<entry>``
+REALTIME_STATUS_KEYS = ("lateness_p50_s", "lateness_p99_s", "lateness_max_s", "deadline_misses")
 _FLUSH_EVERY_S = 2.0
 # Close a chunk at 32 KiB of message data. The mcap writer's default, 1 MiB, took 15 ms to
 # compress and index inside one step: a realtime run stalled 10-19 ms every 2048 steps.
@@ -140,27 +142,29 @@ class TraceWriter:
                                                    schema_id=schema_id)
         return channel_id, message_template(fields, sizes)
 
+    #: `write` closes a chunk at this many bytes of message data
+    chunk_bytes = _CHUNK_BYTES
+
     def write(self, channel_id: int, log_time_ns: int, data: bytes, publish_time_ns: int) -> None:
-        """Add one message; close the chunk at 32 KiB unless `auto_flush` is off."""
+        """Add one message; close the chunk once it holds `chunk_bytes`."""
+        self.add(channel_id, log_time_ns, data, publish_time_ns)
+        if self._pending >= self.chunk_bytes:
+            self.flush()
+
+    def add(self, channel_id: int, log_time_ns: int, data: bytes, publish_time_ns: int) -> None:
+        """Add one message to the open chunk and never close it: the caller does (`flush`)."""
         self._writer.add_message(channel_id, log_time_ns, data, publish_time_ns)
         self.n_messages += 1
         self._pending += len(data)
-        if self._pending >= self.chunk_bytes and self.auto_flush:
-            self.flush()
-
-    #: False: the caller closes chunks (`flush`), when it has the time (`StepRecorder`)
-    auto_flush = True
-    #: close a chunk at this many bytes of message data
-    chunk_bytes = _CHUNK_BYTES
 
     @property
     def pending_bytes(self) -> int:
         """Message bytes in the open chunk."""
         return self._pending
 
-    def flush_due(self) -> bool:
-        """True once the open chunk is full or a couple of seconds old."""
-        return self._pending >= self.chunk_bytes or (self._pending > 0 and time.monotonic() >= self._next_flush)
+    def flush_due(self, chunk_bytes: int) -> bool:
+        """True once the open chunk holds `chunk_bytes` or is a couple of seconds old."""
+        return self._pending >= chunk_bytes or (self._pending > 0 and time.monotonic() >= self._next_flush)
 
     def flush(self) -> None:
         """Close the open chunk (compress and write it), with Ctrl-C held back meanwhile."""
@@ -226,61 +230,60 @@ class StepRecorder:
         What `TraceWriter.add_channel` returned for each recorded channel, with the
         signal-vector slots its fields hold.
     deferred : bool
-        False: `record` formats and writes every message (inline and lockstep runs).
-        True (realtime): `record` only copies the step's values (about 1 us) and `drain`
-        writes them when the step loop would otherwise sleep, chunk flushes included,
-        so a step never pays for compression (a 1 MiB chunk took 15 ms).
+        False: `record` formats and writes every message (inline and lockstep runs),
+        closing a chunk every 32 KiB and every couple of seconds. True (realtime):
+        `record` only copies the step's values (about 1 us) and `drain` writes them when
+        the step loop would otherwise sleep, chunk flushes included, so a step never
+        pays for compression (a 1 MiB chunk took 15 ms).
     """
 
     def __init__(self, writer: TraceWriter, channels: list, *, deferred: bool = False) -> None:
         self.writer = writer
-        self.channels = channels
         self.deferred = deferred
+        idx = [np.asarray(i, dtype=np.intp) for _, _, i in channels]
+        self._all = np.concatenate(idx) if idx else np.zeros(0, dtype=np.intp)
+        bounds = np.cumsum([0] + [len(i) for i in idx])
+        self._layout = [(cid, template, int(a), int(b))
+                        for (cid, template, _), a, b in zip(channels, bounds[:-1], bounds[1:])]
+        # deferred: the messages go into the open chunk, which `drain` closes when it has the time
+        self._put = writer.add if deferred else writer.write
         self._rows: collections.deque = collections.deque()
-        if deferred:
-            writer.auto_flush = False
-            writer.chunk_bytes = _DEFERRED_CHUNK_BYTES
-            idx = [np.asarray(i, dtype=np.intp) for _, _, i in channels]
-            self._all = np.concatenate(idx) if idx else np.zeros(0, dtype=np.intp)
-            bounds = np.cumsum([0] + [len(i) for i in idx])
-            self._layout = [(cid, template, int(a), int(b))
-                            for (cid, template, _), a, b in zip(channels, bounds[:-1], bounds[1:])]
+        self._n = 0
 
     def record(self, t_ns: int, Y: np.ndarray, wall_ns: int) -> None:
         """Record the channels' values of the step at simulation time `t_ns`."""
+        values = Y[self._all]      # fancy indexing: a copy
         if not self.deferred:
-            write = self.writer.write
-            for cid, template, idx in self.channels:
-                write(cid, t_ns, (template % tuple(Y[idx].tolist())).encode(), wall_ns)
+            self._write(t_ns, wall_ns, values)
+            self._n += 1
+            if self._n & 255 == 0:
+                self.writer.maybe_flush()
             return
-        self._rows.append((t_ns, wall_ns, Y[self._all]))     # fancy indexing: a copy
+        self._rows.append((t_ns, wall_ns, values))
         if len(self._rows) > _MAX_BACKLOG:
-            self._write_row()
+            self._write(*self._rows.popleft())
             if self.writer.pending_bytes >= 4 * _DEFERRED_CHUNK_BYTES:
                 self.writer.flush()
 
-    def _write_row(self) -> None:
-        t_ns, wall_ns, row = self._rows.popleft()
+    def _write(self, t_ns: int, wall_ns: int, row: np.ndarray) -> None:
         values = row.tolist()
-        write = self.writer.write
+        put = self._put
         for cid, template, a, b in self._layout:
-            write(cid, t_ns, (template % tuple(values[a:b])).encode(), wall_ns)
+            put(cid, t_ns, (template % tuple(values[a:b])).encode(), wall_ns)
 
     def drain(self, until_ns: int) -> None:
         """Write waiting steps, and close a due chunk, until `time.monotonic_ns()` reaches `until_ns`."""
         clock = time.monotonic_ns
         rows = self._rows
         while rows and clock() < until_ns:
-            self._write_row()
-        if self.writer.flush_due() and until_ns - clock() >= _FLUSH_BUDGET_NS:
+            self._write(*rows.popleft())
+        if self.writer.flush_due(_DEFERRED_CHUNK_BYTES) and until_ns - clock() >= _FLUSH_BUDGET_NS:
             self.writer.flush()
 
     def finish(self) -> None:
-        """Write every waiting step (the run ended or stopped); the writer closes its own chunks again."""
+        """Write every waiting step (the run ended or stopped)."""
         while self._rows:
-            self._write_row()
-        self.writer.auto_flush = True
-        self.writer.chunk_bytes = _CHUNK_BYTES
+            self._write(*self._rows.popleft())
         self.writer.maybe_flush()
 
 

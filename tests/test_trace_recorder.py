@@ -55,7 +55,7 @@ def test_drain_stops_at_its_deadline_and_finish_writes_the_rest(tmp_path):
         recorder.finish()
         assert writer.n_messages == 501
         # after the run (a node then writes its /realtime channel), chunks close by themselves again
-        assert writer.auto_flush and writer.pending_bytes < writer.chunk_bytes
+        assert writer.pending_bytes < writer.chunk_bytes
         for k in range(5000):
             writer.write(cid, 1000 + k, b'{"x":0.0}', 0)
         assert writer.pending_bytes < writer.chunk_bytes
