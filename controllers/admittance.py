@@ -49,6 +49,13 @@ def admittance_zoh(Ma: np.ndarray, Da: np.ndarray, K: np.ndarray, dt: float) -> 
     -----
     Implements the integration of eq. (13), (18), (24) and (28) of seed 002;
     the matrix exponential makes it exact for frozen matrices and any `dt`.
+    It is the block exponential that ``control.c2d(sys, dt, "zoh")`` computes
+    (through scipy.signal.cont2discrete), to the bit for 1- and 3-DOF
+    admittances (tests/test_admittance_cartesian.py compares them). c2d itself
+    is not called: the Cartesian admittance discretises a new Ma every step,
+    which no design cache can hold, and c2d would bring python-control (1-2 s)
+    and scipy.signal (0.9 s) onto every run's import path at three times the
+    cost per call.
     """
     from scipy.linalg import expm  # lazy: scipy.linalg is 0.2 s of start-up for those that only load a model
 

@@ -537,7 +537,7 @@ def _cmd_sweep(args) -> int:
 def _cmd_analyze_aob_margins(args) -> int:
     import numpy as np
 
-    from . import analysis
+    from controllers import aob_analysis as analysis  # the AOB's own analysis, loaded only here
 
     try:
         lo, hi, step = (float(x) for x in args.dks.split(":"))

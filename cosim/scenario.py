@@ -2,7 +2,7 @@
 
 Index: `load_scenario`, `parse_scenario`, `apply_overrides`, `check_output_path`, `Scenario`,
 `RunSpec`, `PlantSpec`, `ControllerSpec`, `ConnectionSpec`, `EventSpec`, `RecordSpec`,
-`MetricSpec`, `METRIC_KINDS`, `Endpoint`, `SCHEMA` (the table of keys), `Key`, `schema_reference`, `seconds_to_ns`,
+`MetricSpec`, `METRIC_KINDS`, `ReportSpec` (`ClaimSpec`, `FigureSpec`), `Endpoint`, `SCHEMA` (the table of keys), `Key`, `schema_reference`, `seconds_to_ns`,
 `delay_steps`, `link_buffer_bytes`, `key_safe`, and the limits `MAX_FILE_BYTES`,
 `MAX_NODES`, `MAX_DEPTH`, `MAX_REPLAY_BYTES`, `MEMORY_BUDGET_BYTES`.
 
@@ -745,6 +745,49 @@ class MetricSpec:
 
 
 @dataclass(frozen=True)
+class ClaimSpec:
+    """One claim of ``report.claims``: a row of the paper's table (docs/reproduction/README-format.md).
+
+    Exactly one of `metric`, `status`, `not_reproducible` is set. `tolerance` holds ``rel``,
+    ``abs``, ``min``, ``max`` as given; `expected` is ``(how, value)`` or None.
+    """
+
+    claim: str
+    metric: str
+    status: str
+    not_reproducible: str
+    paper: float | None
+    expected: tuple[str, float] | None
+    tolerance: tuple[tuple[str, float], ...]
+    why: str
+    where: str
+
+
+@dataclass(frozen=True)
+class FigureSpec:
+    """One item of ``report.figures``: a PNG of signals of this run (and of the ``with`` runs)."""
+
+    signals: tuple[str, ...]
+    caption: str
+    with_: tuple[str, ...]
+    start_s: float | None
+    end_s: float | None
+    where: str
+
+
+@dataclass(frozen=True)
+class ReportSpec:
+    """A scenario's ``report:`` section: what `cosim report` shows of it."""
+
+    paper: str
+    title: str
+    notes: str                     # a path relative to the scenario file, or ""
+    short: tuple[str, ...]         # ``--set`` overrides of a ``--short`` run
+    claims: tuple[ClaimSpec, ...]
+    figures: tuple[FigureSpec, ...]
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A validated scenario. Never changes after loading (run state lives elsewhere)."""
 
@@ -762,6 +805,7 @@ class Scenario:
     stations: tuple[tuple[str, tuple[str, ...]], ...]
     overrides: tuple[str, ...] = ()
     metrics: tuple[MetricSpec, ...] = ()
+    report: ReportSpec | None = None     # the ``report:`` section (`cosim report`)
     effective: str = ""       # the document after the overrides, as YAML (`effective_text`)
     lines: Mapping[Path_, int] = field(repr=False, compare=False, default_factory=dict)
 
@@ -934,6 +978,41 @@ SCHEMA: tuple[Key, ...] = (
     Key("metrics[].cycles", "integer", 3, 1, 1000, doc="growth: this many window-to-window growths in a row"),
     Key("metrics[].ratio", "number", 2.0, 1, 1e6, True,
         doc="growth: ... and the last window's envelope at least this many times the first's"),
+    Key("report", "section", doc="what `cosim report` shows of this run: the paper's claims it checks and its "
+                                 "figures (docs/reproduction/README-format.md); checked by `cosim report`"),
+    Key("report.paper", "text", REQUIRED, doc="the paper's short name in docs/papers.md, e.g. `seed 002`; the "
+                                              "report groups scenarios by it"),
+    Key("report.title", "text", "", doc="the scenario's heading in the report (default: its description)"),
+    Key("report.notes", "text", "", doc="hand-written notes on the paper (Markdown), relative to the scenario "
+                                        "file; included once under the paper's table"),
+    Key("report.short", "mapping", {}, doc="`--short` runs: overrides as `path: value` (default: run.stop_time "
+                                           "a tenth of the full run's)"),
+    Key("report.claims", "items", [], doc="one row of the paper's table each"),
+    Key("report.claims[].claim", "text", REQUIRED, doc="what the paper says, and where (equation, table, figure)"),
+    Key("report.claims[].metric", "text", "", doc="the reproduced value: `<metric> <quantity>` of this "
+                                                  "scenario's metrics: as `cosim run` prints it (a metric "
+                                                  "with one quantity: its name alone)"),
+    Key("report.claims[].status", "text", "", doc="instead of metric: the status the run must end with "
+                                                  "(e.g. diverged, for a law the paper's claim makes unstable)"),
+    Key("report.claims[].paper", "number", None, doc="the paper's value, SI units (omitted if it prints none)"),
+    Key("report.claims[].expected", "mapping", None,
+        doc="`{from: how, value: v}`: a value computed independently of cosim (closed form, python-control, "
+            "pinocchio); the claim is judged against it, else against paper"),
+    Key("report.claims[].tolerance", "mapping", None,
+        doc="`{rel: r}` or `{abs: a}` around expected (else paper), or a bound `{max: b}` / `{min: b}` "
+            "(`{min: a, max: b}`: both)"),
+    Key("report.claims[].why", "text", "", doc="why this tolerance (or bound)"),
+    Key("report.claims[].not_reproducible", "text", "", doc="instead of metric: why the co-simulation cannot "
+                                                            "check this claim"),
+    Key("report.figures", "items", [], doc="PNGs of this run, drawn by `cosim.plot.plot_signals`"),
+    Key("report.figures[].signals", "names", REQUIRED, doc="`instance.field` or `instance.field[i]`, one "
+                                                           "panel each"),
+    Key("report.figures[].caption", "text", REQUIRED, doc="which figure of the paper it corresponds to and "
+                                                          "what to compare"),
+    Key("report.figures[].with", "names", [], doc="names of other scenarios of the same report whose runs "
+                                                  "are drawn on the same axes"),
+    Key("report.figures[].from", "seconds", None, 0, _MAX_TIME_S, unit="s", doc="the plot's time window start"),
+    Key("report.figures[].to", "seconds", None, 0, _MAX_TIME_S, unit="s", doc="the plot's time window end"),
 )
 
 _BY_PATH = {k.path: k for k in SCHEMA}
@@ -1129,6 +1208,7 @@ def parse_scenario(text: str, *, file: str = "<string>", overrides: Iterable[str
     limits = _limits(doc, probs, raw_run.get("limits") if run["limits"] is not None else None)
     record = _record(doc, probs, data.get("record", {}) or {}, stem)
     metrics = _metrics(doc, probs, data)
+    report = _report(doc, probs, data, metrics)
     stations = _stations(doc, probs, data, [p.name for p in plants] + [c.name for c in controllers])
     _memory_budget(doc, probs, connections, h_ns, stop_ns // h_ns, run["mode"])
 
@@ -1150,6 +1230,7 @@ def parse_scenario(text: str, *, file: str = "<string>", overrides: Iterable[str
         stations=tuple(stations),
         overrides=tuple(overrides),
         metrics=tuple(metrics),
+        report=report,
         effective=effective_text(doc.data),
         lines=dict(doc.lines),
     )
@@ -1405,6 +1486,94 @@ def _metrics(doc: _Doc, probs: _Problems, data: dict) -> list[MetricSpec]:
                                   item["band"], item["window"], item["cycles"], item["ratio"],
                                   doc.where(("metrics", i))))
     return out
+
+
+_TOLERANCES = ("rel", "abs", "min", "max")
+
+
+def _report(doc: _Doc, probs: _Problems, data: dict, metrics: list[MetricSpec]) -> ReportSpec | None:
+    """The ``report:`` section (docs/reproduction/README-format.md); None if there is none."""
+    from .errors import STATUSES
+
+    raw = data.get("report")
+    if raw is None:
+        return None
+    top = _section(doc, probs, raw, "report", ("report",))
+    if not isinstance(raw, dict):
+        return None
+    parts: dict[str, list[tuple[int, dict, dict]]] = {}
+    for part in ("claims", "figures"):
+        items = raw.get(part) or []
+        if not isinstance(items, list):
+            probs.add(doc, ("report", part), f"report.{part} must be a list, got {_short(items)}",
+                      fix=_BY_PATH[f"report.{part}"].doc)
+            items = []
+        parts[part] = [(i, _section(doc, probs, item, f"report.{part}[]", ("report", part, i)), item)
+                       for i, item in enumerate(items)]
+    names = {m.name for m in metrics}
+    claims = []
+    for i, c, item in parts["claims"]:
+        if not isinstance(item, dict):
+            continue
+        path = ("report", "claims", i)
+        given = [k for k in ("metric", "status", "not_reproducible") if c.get(k)]
+        if len(given) != 1:
+            probs.add(doc, path, f"a claim needs one of metric:, status:, not_reproducible: (got "
+                                 f"{', '.join(given) or 'none'})",
+                      fix="metric: the reproduced value; status: the run's end; not_reproducible: why not")
+            continue
+        metric, status = c["metric"] or "", c["status"] or ""
+        if metric and metric.split(" ")[0] not in names:
+            probs.add(doc, path + ("metric",), f"claim metric {metric!r} is not in this scenario's metrics:",
+                      fix=suggest(metric.split(" ")[0], sorted(names)) if names else "add a metrics: item")
+        if status and status not in (st.name for st in STATUSES):
+            probs.add(doc, path + ("status",), f"unknown status {status!r}",
+                      fix=suggest(status, [st.name for st in STATUSES]))
+        tol: list[tuple[str, float]] = []
+        for k, v in (c["tolerance"] or {}).items():
+            if k not in _TOLERANCES:
+                probs.add(doc, path + ("tolerance", k), f"unknown tolerance {k!r}", fix=suggest(k, _TOLERANCES))
+            elif isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or \
+                    (k in ("rel", "abs") and v < 0):
+                probs.add(doc, path + ("tolerance", k), f"tolerance {k} must be a finite number"
+                          f"{' >= 0' if k in ('rel', 'abs') else ''}, got {v!r}", fix=_BY_PATH[
+                              "report.claims[].tolerance"].doc)
+            else:
+                tol.append((k, float(v)))
+        kinds = {k for k, _ in tol}
+        if len(kinds & {"rel", "abs"}) > 1 or (kinds & {"rel", "abs"} and kinds & {"min", "max"}):
+            probs.add(doc, path + ("tolerance",), "give rel or abs, or min and/or max, not several",
+                      fix=_BY_PATH["report.claims[].tolerance"].doc)
+        expected = None
+        if c["expected"] is not None:
+            e = c["expected"]
+            v = e.get("value")
+            if set(e) != {"from", "value"} or not isinstance(e.get("from"), str) or isinstance(v, bool) or \
+                    not isinstance(v, (int, float)) or not math.isfinite(v):
+                probs.add(doc, path + ("expected",), f"expected must be {{from: text, value: a finite number}}, "
+                                                     f"got {_short(e)}", fix=_BY_PATH["report.claims[].expected"].doc)
+            else:
+                expected = (e["from"], float(v))
+        if metric and kinds & {"rel", "abs"} and expected is None and c["paper"] is None:
+            probs.add(doc, path + ("tolerance",), "a rel or abs tolerance needs paper: or expected: to be "
+                                                  "around", fix="give the paper's value, or a bound {max: b}")
+        claims.append(ClaimSpec(c["claim"], metric, status, c["not_reproducible"] or "", c["paper"], expected,
+                                tuple(tol), c["why"] or "", doc.where(path)))
+    figures = []
+    for i, f, item in parts["figures"]:
+        if not isinstance(item, dict) or f["signals"] is None or f["caption"] is None:
+            continue
+        bad = [s for s in f["signals"] + (f["with"] or []) if not isinstance(s, str) or not s]
+        if bad or not f["signals"]:
+            probs.add(doc, ("report", "figures", i), f"figure signals and with must be non-empty lists of names, "
+                      f"got {_short(bad or f['signals'])}", fix=_BY_PATH["report.figures[].signals"].doc)
+            continue
+        figures.append(FigureSpec(tuple(f["signals"]), f["caption"], tuple(f["with"] or ()), f["from"], f["to"],
+                                  doc.where(("report", "figures", i))))
+    short = tuple(f"{k}={yaml.safe_dump(v, default_flow_style=True).strip().removesuffix('...').strip()}"
+                  for k, v in (top["short"] or {}).items())
+    return ReportSpec(top["paper"] or "", top["title"] or "", top["notes"] or "", short, tuple(claims),
+                      tuple(figures))
 
 
 def _stations(doc: _Doc, probs: _Problems, data: dict, names: list[str]) -> list[tuple[str, tuple[str, ...]]]:

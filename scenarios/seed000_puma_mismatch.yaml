@@ -7,7 +7,7 @@
 #       --set plants.env.parameters.s1_preset=0                                          # beyond the desk
 #   cosim analyze aob-margins scenarios/seed000_puma_mismatch.yaml --dks 0:6000:100     # Fig. 4 (LTF)
 # The paper's analysis says the loop is unstable beyond dKs ~ 800 N/m (book and
-# desk); the LTF of cosim.analysis with the adopted readings (Qp = 1e-3) says
+# desk); the LTF of controllers.aob_analysis with the adopted readings (Qp = 1e-3) says
 # 1124 N/m, so book and desk unstable there too; this co-simulation stays stable
 # on the desk and loses contact (bounces) at 30000 N/m. On the sponge the force
 # creeps in slowly (2 % settling 3.16 s: add --set run.stop_time=5 to see it).

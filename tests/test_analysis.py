@@ -1,4 +1,4 @@
-"""Tests of cosim.analysis: the AOB loop transfer function and its margins (seed 000 Fig. 4).
+"""Tests of controllers.aob_analysis: the AOB loop transfer function and its margins (seed 000 Fig. 4).
 
 The critical stiffness mismatch is found three independent ways and the tests hold them
 together: (1) the gain margin of the LTF of eq. (57), also rebuilt here from the paper's
@@ -20,7 +20,7 @@ from scipy.linalg import expm, solve_discrete_are
 from scipy.optimize import brentq
 
 from controllers.aob import AOB
-from cosim.analysis import (
+from controllers.aob_analysis import (
     aob_margins,
     aob_params_from_scenario,
     closed_loop_matrix,
@@ -283,7 +283,7 @@ def test_critical_mismatch_with_the_printed_gains_of_eq_60(K2, expected):
     design = design_from_params(dict(ADOPTED, K2=K2))
     design = dataclasses.replace(design, K=np.array([1.09, 1.1, 0.9, 0.9, 0.9, 0.9]) * 1e-3)
     lti = loop_transfer_function(design, dKs=0.0, Ks=100.0)
-    from cosim.analysis import _margins
+    from controllers.aob_analysis import _margins
 
     gm, _, stable = _margins(lti)
     assert stable
@@ -315,3 +315,21 @@ def test_the_aob_margins_command_prints_the_table_and_writes_the_figure(tmp_path
     for bad in ("0:2000:0", "2000:0:50", "0-2000"):
         assert main(["analyze", "aob-margins", str(scenario), "--dks", bad, "--png", str(png)]) == 2
         assert "--dks" in capsys.readouterr().err
+
+
+def test_the_framework_imports_no_controllers_module():
+    """Layering (issue 14 item 8): cosim/ reaches controllers/ only through the registry's
+    import by name, and `cosim analyze aob-margins` imports the AOB analysis inside its
+    command function (never at module level)."""
+    import ast
+
+    found = []
+    for path in sorted((ROOT / "cosim").glob("*.py")):
+        tree = ast.parse(path.read_text(), str(path))
+        top_level = set(map(id, tree.body))
+        for node in ast.walk(tree):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level else [])
+            if any(n == "controllers" or n.startswith("controllers.") for n in names):
+                found.append((path.name, node.lineno, id(node) in top_level))
+    assert [(name, top) for name, _, top in found] == [("cli.py", False)], found

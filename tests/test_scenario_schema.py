@@ -49,7 +49,7 @@ def _problems(overrides: list[str], *, extra: str = "") -> str:
 
 
 @pytest.mark.parametrize("key", [k for k in SCHEMA if k.type in ("seconds", "number", "integer")
-                                 and not k.path.startswith(("connections", "events", "controllers", "metrics"))],
+                                 and not k.path.startswith(("connections", "events", "controllers", "metrics", "report"))],
                          ids=lambda k: k.path)
 def test_every_numeric_key_refuses_what_is_outside_its_range(key):
     """The table's range is the check's: a value just outside each bound, inf and nan are refused."""

@@ -97,7 +97,7 @@ def test_table1_objects_without_adaptation_stay_stable(tmp_path, preset, K, peak
     """Sponge, book and desk with the 100 N/m design: the force overshoots but converges.
 
     The paper's analysis (Fig. 4) calls book and desk unstable (dKs > 800 N/m); the LTF
-    of cosim.analysis with the adopted readings agrees (limit 1124 N/m, see
+    of controllers.aob_analysis with the adopted readings agrees (limit 1124 N/m, see
     test_ltf_critical_mismatch). In this co-simulation all three converge to 1 N: the
     contact spring acts on the robot directly, which the design model leaves out
     (docs/reproduction_seed000_001.md). Run for 5 s instead of the scenario's 3 s: the
@@ -182,7 +182,7 @@ def test_ltf_critical_mismatch():
     limit the paper's qualitative claim holds for the eq. 13 model: the sponge (dKs =
     200 N/m) is inside it, the book (2900) and the desk (5900) are beyond it.
     """
-    from cosim.analysis import aob_params_from_scenario, critical_mismatch
+    from controllers.aob_analysis import aob_params_from_scenario, critical_mismatch
 
     params = aob_params_from_scenario(str(SCENARIOS / "seed000_puma_mismatch.yaml"))
     assert params["Qp"] == pytest.approx(1e-3)  # the reading of docs/controllers_aob.md

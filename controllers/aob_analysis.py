@@ -14,7 +14,9 @@ controller's step equations and a true plant (eq. 13, or the variants of
 `PLANTS`), without the LTF; its spectral radius crossing 1 is the ground truth
 the margins must agree with (docs/controllers_aob.md).
 
-CLI (in cosim/cli.py)::
+It lives with the AOB, not in the framework: cosim/ imports nothing from
+controllers/ but through the controller registry, and `cosim analyze
+aob-margins` (cosim/cli.py) imports this module when it runs. CLI::
 
     params = aob_params_from_scenario(path)
     rows = aob_margins(params, np.arange(0, 2000 + 50, 50))
@@ -432,7 +434,7 @@ def aob_params_from_scenario(path: str, controller: str | None = None) -> dict[s
         The file is missing or invalid (a ScenarioError with file:line), has
         no aob controller, several and none chosen, or bad parameters.
     """
-    from cosim.scenario import load_scenario
+    from cosim.scenario import load_scenario  # lazy: the analysis functions need no scenario
 
     scenario = load_scenario(path)
     aobs = {c.name: c for c in scenario.controllers if c.type == "aob"}
