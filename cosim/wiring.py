@@ -28,6 +28,7 @@ but not add noise. String and Binary variables are start values only.
 from __future__ import annotations
 
 import difflib
+import graphlib
 import inspect
 import numbers
 import re
@@ -467,28 +468,29 @@ def _link_topic(src: Endpoint, dst: Endpoint) -> str:
     return f"{part(src)}/{part(dst)}"
 
 
-def _controller_order(names: list[str], edges: set[tuple[str, str]]) -> list[str] | None:
-    """Topological order of controllers over zero-delay edges; None if cyclic."""
-    order, done, busy = [], set(), set()
+def _controller_order(names: list[str], edges: set[tuple[str, str]]) -> tuple[list[str], list[str]]:
+    """Topological order of controllers over zero-delay edges (`graphlib`), and a cycle.
 
-    def visit(n: str) -> bool:
-        if n in done:
-            return True
-        if n in busy:
-            return False
-        busy.add(n)
-        for a, b in edges:
-            if b == n and not visit(a):
-                return False
-        busy.discard(n)
-        done.add(n)
-        order.append(n)
-        return True
-
-    for n in names:
-        if not visit(n):
-            return None
-    return order
+    Returns (order, []) for an acyclic graph, each controller after those that feed it and
+    otherwise in declaration order; ([], cycle) if the edges form a loop, the cycle's nodes
+    in order starting at the first declared one.
+    """
+    graph = graphlib.TopologicalSorter({n: set() for n in names})
+    for a, b in edges:
+        graph.add(b, a)
+    rank = {n: i for i, n in enumerate(names)}
+    try:
+        graph.prepare()
+    except graphlib.CycleError as exc:
+        cycle = list(exc.args[1][:-1])  # [a, b, ..., a]: each node precedes the next
+        first = min(range(len(cycle)), key=lambda i: rank[cycle[i]])
+        return [], cycle[first:] + cycle[:first]
+    order: list[str] = []
+    while graph.is_active():
+        ready = sorted(graph.get_ready(), key=rank.__getitem__)
+        order.extend(ready)
+        graph.done(*ready)
+    return order, []
 
 
 def _event_inputs(b: "_Builder", cw: ControllerWiring) -> list[tuple[str, np.ndarray]]:
@@ -499,26 +501,6 @@ def _event_inputs(b: "_Builder", cw: ControllerWiring) -> list[tuple[str, np.nda
         if [b.slot_names[i] for i in idx] == names:
             out.append((port, idx))
     return out
-
-
-def _find_loop(names: list[str], edges: set[tuple[str, str]]) -> list[str]:
-    """One cycle of the directed graph `edges` (a list of its nodes in order); [] if acyclic."""
-    for start in names:
-        path, seen = [start], {start}
-        stack = [iter(sorted(z for a, z in edges if a == start))]
-        while stack:
-            nxt = next(stack[-1], None)
-            if nxt is None:
-                stack.pop()
-                seen.discard(path.pop())
-                continue
-            if nxt == start:
-                return path
-            if nxt not in seen:
-                path.append(nxt)
-                seen.add(nxt)
-                stack.append(iter(sorted(z for a, z in edges if a == nxt)))
-    return []
 
 
 def _plant_outputs(info: FMUInfo) -> list[Variable]:
@@ -715,11 +697,9 @@ def _build_wiring(scenario: Scenario, system: System, node_of: dict[str, str] | 
                                   tuple(typed)))
 
     # controllers: inputs must all be wired
-    order = _controller_order([c.name for c in sc.controllers],
-                              {(a, z) for a, z in zero_edges if a in system.controllers and z in system.controllers})
-    if order is None:
-        ctrl_edges = {(a, z) for a, z in zero_edges if a in system.controllers and z in system.controllers}
-        loop = _find_loop([c.name for c in sc.controllers], ctrl_edges)
+    ctrl_edges = {(a, z) for a, z in zero_edges if a in system.controllers and z in system.controllers}
+    order, loop = _controller_order([c.name for c in sc.controllers], ctrl_edges)
+    if loop:
         first = next((ci for ci, cn in enumerate(sc.connections)
                       if (cn.src.instance, cn.dst.instance) == (loop[0], loop[1 % len(loop)])), None)
         b.err(sc.where("connections", first) if first is not None else sc.file,
