@@ -479,6 +479,28 @@ class FMUInstance:
             if status:
                 self._check(status, "setReal")
 
+    def read_texts(self, names: Sequence[str]) -> list[str]:
+        """String outputs as text, Binary outputs as hex text, by name (one fmpy call a variable).
+
+        The slow path of the variables that are no ports (`cosim.wiring.TextChannel`);
+        a String that is not UTF-8 is read with U+FFFD for its bad bytes, an FMU
+        that refuses the call is an `FMUError` with its log lines.
+        """
+        values = []
+        for name in names:
+            var = self.info.variable(name)
+            try:
+                value = getattr(self._slave, f"get{var.type}")([var.vr])[0]
+            except Exception as exc:
+                self.failed = True
+                raise FMUError(f"get{var.type}({name}) failed at t = {self.t:.9g} s ({exc})\n    "
+                               + "\n    ".join(self.log_lines), where=f"plant {self.name!r}") from None
+            if var.type == "Binary":
+                values.append(bytes(value or b"").hex())
+            else:   # fmpy's FMI 3.0 getString decodes, its FMI 2.0 one returns bytes
+                values.append(value.decode("utf-8", "replace") if isinstance(value, bytes) else str(value or ""))
+        return values
+
     def read_outputs(self) -> None:
         """Pull the FMU's outputs into the output buffer (one C call), typed outputs into Y (slow path)."""
         for g in self.typed:

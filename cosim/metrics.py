@@ -278,7 +278,8 @@ def compare_traces(path_a: str | Path, path_b: str | Path,
     -------
     list of dict
         One per (topic, field): ``topic``, ``field``, ``samples`` (common times),
-        ``max_abs`` (over elements and times, in the field's unit; 0.0: identical),
+        ``max_abs`` (over elements and times, in the field's unit; 0.0: identical; inf: a text
+        field (String, Binary) that differs),
         ``t`` (s, where it occurs; None if identical), ``scale`` (the field's largest
         magnitude over the common times in either trace, the yardstick of a relative
         tolerance) and ``unit``.
@@ -306,6 +307,10 @@ def compare_traces(path_a: str | Path, path_b: str | Path,
         times = sorted(set(a) & set(b))
         worst, t_worst, scale = 0.0, None, 0.0
         for t_ns in times:
+            if isinstance(a[t_ns][field], str) or isinstance(b[t_ns][field], str):   # String/Binary: equal or not
+                if a[t_ns][field] != b[t_ns][field] and worst != float("inf"):
+                    worst, t_worst = float("inf"), t_ns * 1e-9
+                continue
             va, vb = np.asarray(a[t_ns][field], float), np.asarray(b[t_ns][field], float)
             d = float(np.max(np.abs(va - vb), initial=0.0))
             if d > worst or (d != d):          # NaN counts as the largest difference

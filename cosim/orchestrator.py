@@ -25,6 +25,7 @@ in `RunState`; the Scenario and the Wiring are never modified.
 
 from __future__ import annotations
 
+import functools
 import inspect
 import json
 import logging
@@ -44,7 +45,7 @@ from .profile import Profile, phase
 from .profile import active as profile_active
 from .scenario import Scenario
 from .stepper import PlantStepper
-from .trace import StepRecorder, TraceWriter
+from .trace import StepRecorder, TextRecorder, TraceWriter
 from .wiring import ControllerWiring, System, Wiring, build_wiring, check_start_values, resolve_system
 
 log = logging.getLogger("cosim.run")
@@ -318,6 +319,7 @@ class StepPlan:
     check_in_step: bool                  # the divergence check runs inside the plant step call
     recorder: StepRecorder | None
     record: Callable | None
+    record_texts: list                   # TextRecorder.record of each local plant with String/Binary outputs
     pace: Callable | None
     profile: Profile | None
 
@@ -374,12 +376,19 @@ class StepPlan:
                 [(release(li), y_view(link_w[li])) for li in cw.in_links],
                 [(push(li), source(link_w[li])) for li in cw.out_links]))
         recorder = record = None
+        record_texts = []
         if writer is not None:
             channels = []
             for ch in wiring.channels:
                 if part.has(ch.owner):
                     cid, template = writer.add_channel(ch.topic, ch.fields, ch.sizes, ch.units, kinds=ch.kinds)
                     channels.append((cid, template, ch.idx))
+            for tc in wiring.text_channels:
+                if part.has(tc.owner):
+                    inst = next(p for p in state.plants if p.name == tc.owner)
+                    rec = TextRecorder(writer, tc.topic, tc.fields, tc.types, functools.partial(inst.read_texts,
+                                                                                                tc.fields))
+                    record_texts.append(rec.record if profile is None else profile.timed("recording", rec.record))
             recorder = StepRecorder(writer, channels, deferred=hasattr(pace, "idle_work"))
             record = recorder.record if profile is None else profile.timed("recording", recorder.record)
             if recorder.deferred:
@@ -398,7 +407,7 @@ class StepPlan:
             param_events=[ev for ev in wiring.param_events if ev[1] in part.plants],
             plants_by_name={p.name: p for p in state.plants},
             stepper=stepper, step_plants=step_plants, check=check, step_ref=step_ref, check_in_step=check_in_step,
-            recorder=recorder, record=record, pace=pace, profile=profile)
+            recorder=recorder, record=record, record_texts=record_texts, pace=pace, profile=profile)
 
 
 def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, plan: StepPlan, *, progress) -> RunResult:
@@ -472,7 +481,10 @@ def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, plan: StepPlan, *, 
             if (not check_in_step or k == last) and (bad := check(step_ref)) >= 0:
                 break
             if record is not None and k % every == 0:
-                record(k * h_ns, Y, time.time_ns())
+                wall_ns = time.time_ns()
+                record(k * h_ns, Y, wall_ns)
+                for record_text in plan.record_texts:
+                    record_text(k * h_ns, wall_ns)
             if progress is not None and k & 63 == 0:
                 now_w = time.perf_counter()
                 if now_w >= next_progress:

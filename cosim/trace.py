@@ -42,7 +42,7 @@ import zlib
 from dataclasses import dataclass, field
 from importlib import metadata as importlib_metadata
 from pathlib import Path
-from typing import Iterator, Sequence
+from typing import Callable, Iterator, Sequence
 
 import numpy as np
 import orjson
@@ -123,11 +123,19 @@ KINDS = {"number": "%r", "integer": "%d", "boolean": "%s"}
 
 def json_schema(title: str, fields: Sequence[str], sizes: Sequence[int], units: Sequence[str],
                 kinds: Sequence[str] = ()) -> bytes:
-    """The JSON Schema of a channel: each field a number, integer or boolean (`kinds`, default numbers)."""
+    """The JSON Schema of a channel: each field a number, integer or boolean (`kinds`, default numbers).
+
+    The kinds ``string`` (an FMU's String output) and ``binary`` (a Binary output, as
+    lowercase hex text: ``contentEncoding: base16``) are scalar text fields.
+    """
     props = {}
     for name, size, unit, kind in zip(fields, sizes, units, kinds or ["number"] * len(fields)):
         desc = f"unit: {unit}" if unit else "dimensionless"
-        if size == 1:
+        if kind in ("string", "binary"):
+            props[name] = {"type": "string", "description": f"FMU {kind.capitalize()} output"}
+            if kind == "binary":
+                props[name]["contentEncoding"] = "base16"
+        elif size == 1:
             props[name] = {"type": kind, "description": desc}
         else:
             props[name] = {"type": "array", "items": {"type": kind}, "minItems": size, "maxItems": size,
@@ -307,11 +315,12 @@ class TraceWriter:
 
     def add_channel(self, topic: str, fields: Sequence[str], sizes: Sequence[int], units: Sequence[str], *,
                     kinds: Sequence[str] = ()):
-        """Register a channel (its fields numbers unless `kinds` says integer or boolean);
-        return (channel id, message template)."""
+        """Register a channel (its fields numbers unless `kinds` says integer, boolean, string or
+        binary); return (channel id, message template; "" for a text channel, which has none)."""
         cid = self._register(topic, topic.strip("/").replace("/", "."),
                              json_schema(topic, fields, sizes, units, kinds))
-        return cid, message_template(fields, sizes, kinds)
+        text = {"string", "binary"} & set(kinds)
+        return cid, "" if text else message_template(fields, sizes, kinds)
 
     def _register(self, topic: str, schema_name: str, schema: bytes) -> int:
         """Register a JSON channel with its JSON Schema; return the channel id."""
@@ -690,6 +699,30 @@ class TraceInfo:
 
 
 
+class TextRecorder:
+    """Records a plant's String and Binary outputs (`cosim.wiring.TextChannel`) when they change.
+
+    `record(t_ns, wall_ns)` reads them through `read` (the FMU's own get calls, a
+    Python call per recorded step for the plants that have such outputs) and adds a
+    message at step 0 and whenever a value differs from the last one written. The
+    message goes into the open chunk; the step recorder closes chunks.
+    """
+
+    def __init__(self, writer: TraceWriter, topic: str, fields: Sequence[str], types: Sequence[str],
+                 read: Callable[[], list[str]]) -> None:
+        self.writer, self.fields, self.read = writer, tuple(fields), read
+        kinds = ["binary" if t == "Binary" else "string" for t in types]
+        self.channel = writer.add_channel(topic, self.fields, [1] * len(self.fields), [""] * len(self.fields),
+                                          kinds=kinds)[0]
+        self._last: list[str] | None = None
+
+    def record(self, t_ns: int, wall_ns: int) -> None:
+        values = self.read()
+        if values != self._last:
+            self._last = values
+            self.writer.add(self.channel, t_ns, json.dumps(dict(zip(self.fields, values))).encode(), wall_ns)
+
+
 def _open(path: str | os.PathLike):
     p = Path(path)
     if not p.is_file():
@@ -870,8 +903,9 @@ def export_csv(path: str | os.PathLike, out_dir: str | os.PathLike) -> list[Path
                 files[topic] = (fh, w)
                 written.append(out / name)
             row = [repr(t_ns / 1e9)]
-            for v in msg.values():     # a boolean field as 1 or 0, a number readers take
-                row += [repr(int(x) if isinstance(x, bool) else x) for x in (v if isinstance(v, list) else [v])]
+            for v in msg.values():     # a boolean field as 1 or 0, a number readers take; text as it is
+                row += [x if isinstance(x, str) else repr(int(x) if isinstance(x, bool) else x)
+                        for x in (v if isinstance(v, list) else [v])]
             files[topic][1].writerow(row)
     finally:
         for fh, _ in files.values():

@@ -22,7 +22,8 @@ anything goes into a float input; an integer input takes an integer or
 boolean output, a float only with ``convert: round`` (half away from zero); a
 boolean input takes only a boolean output; a link carrying an integer or
 boolean may delay, jitter and lose samples (a delivered value is a sent one)
-but not add noise. String and Binary variables are start values only.
+but not add noise. String and Binary variables take start values and, as
+outputs, are recorded (`TextChannel`), but are no ports.
 """
 
 from __future__ import annotations
@@ -236,6 +237,20 @@ class Channel:
     kinds: tuple[str, ...] = ()  # per field: number, integer or boolean (the trace's JSON types); () all numbers
 
 
+@dataclass(frozen=True)
+class TextChannel:
+    """A plant's String and Binary outputs: one trace channel, read by the FMU's own get calls.
+
+    They are no ports (the signal vector Y carries numbers only), so the recorder reads
+    them once per recorded step and writes a message when one of them changed.
+    """
+
+    topic: str
+    owner: str                  # the plant
+    fields: tuple[str, ...]     # the variables' names
+    types: tuple[str, ...]      # "String" or "Binary" (recorded as hex text)
+
+
 def _is_port(v: Variable) -> bool:
     """A variable of a numeric FMI type (Y carries it); String, Binary and Clock are not."""
     return kind_of(v.type) is not None
@@ -284,6 +299,7 @@ class Wiring:
     limit_hi: np.ndarray
     channels: tuple[Channel, ...]
     record_every: int
+    text_channels: tuple[TextChannel, ...] = ()
 
 
 class _Builder:
@@ -418,7 +434,10 @@ def _start_values(b: "_Builder", info: FMUInfo, p, where_of, pi: int) -> dict[st
             elif vname not in settable:
                 b.err(where, f"{p.name}.{vname} ({var.causality}, {var.variability}) cannot be set before the run",
                       f"settable: {', '.join(settable)}")
-            elif isinstance(x, tuple) or (isinstance(x, str) and var.type != "String"):
+            elif var.type == "Binary" and not _is_hex(x):
+                b.err(where, f"{p.name}.{vname} is a Binary variable; {x!r} is not hex text",
+                      f"give its bytes as hex digits, two a byte, e.g. {vname}: \"0a0b0c\"")
+            elif isinstance(x, tuple) or (isinstance(x, str) and var.type not in ("String", "Binary")):
                 shown = list(x) if isinstance(x, tuple) else x
                 b.err(where, f"{p.name}.{vname} takes one {var.type} value, got {shown!r}",
                       f"give one number{' in ' + var.unit if var.unit else ''}, e.g. {vname}: "
@@ -508,6 +527,20 @@ def _plant_outputs(info: FMUInfo) -> list[Variable]:
     FMU's get call fills), then the other numeric types, each in declaration order."""
     outs = [v for v in info.variables if v.causality == "output" and _is_port(v)]
     return [v for v in outs if v.type in FLOAT64_TYPES] + [v for v in outs if v.type not in FLOAT64_TYPES]
+
+
+def _is_hex(x: object) -> bool:
+    """Whether `x` is hex text (`bytes.fromhex` takes it): a Binary variable's start value."""
+    try:
+        bytes.fromhex(x) if isinstance(x, str) else None
+    except ValueError:
+        return False
+    return isinstance(x, str)
+
+
+def _text_outputs(info: FMUInfo) -> list[Variable]:
+    """A plant's String and Binary outputs, in declaration order (recorded, never ports)."""
+    return [v for v in info.variables if v.causality == "output" and v.type in ("String", "Binary")]
 
 
 def _sink_kinds(b: "_Builder", ep: Endpoint, size: int) -> list[str]:
@@ -790,7 +823,8 @@ def _build_wiring(scenario: Scenario, system: System, node_of: dict[str, str] | 
                 continue
             if ep.instance in system.plants:
                 recordable = sorted({v.name.split("[", 1)[0] for v in system.plants[ep.instance].variables
-                                     if v.causality in ("input", "output") and _is_port(v)})
+                                     if v.causality in ("input", "output") and _is_port(v)}
+                                    | {v.name for v in _text_outputs(system.plants[ep.instance])})
             else:
                 cw_ = next(c for c in controllers if c.name == ep.instance)
                 recordable = [port for port, _, _ in cw_.outputs] + [port for port, _ in _event_inputs(b, cw_)]
@@ -799,6 +833,7 @@ def _build_wiring(scenario: Scenario, system: System, node_of: dict[str, str] | 
                 continue
             wanted.setdefault(ep.instance, set()).add(ep.port)
     channels: list[Channel] = []
+    text_channels: list[TextChannel] = []
     for pw in plants:
         info = system.plants[pw.name]
         outs = _plant_outputs(info)
@@ -811,6 +846,10 @@ def _build_wiring(scenario: Scenario, system: System, node_of: dict[str, str] | 
                 entries.append((v.name, v.unit, int(i)))
         if entries:
             channels.append(_channel(f"/plants/{pw.name}", pw.name, entries, b.kinds))
+        texts = [v for v in _text_outputs(info) if wanted is None or v.name in wanted.get(pw.name, ())]
+        if texts:
+            text_channels.append(TextChannel(f"/plants/{pw.name}/text", pw.name, tuple(v.name for v in texts),
+                                             tuple(v.type for v in texts)))
     for cw in controllers:
         entries = []
         ctrl = system.controllers[cw.name]
@@ -860,6 +899,7 @@ def _build_wiring(scenario: Scenario, system: System, node_of: dict[str, str] | 
         limit_hi=np.array(hi, dtype=float),
         channels=tuple(channels),
         record_every=sc.record.every,
+        text_channels=tuple(text_channels),
     )
 
 

@@ -20,8 +20,10 @@ after logging why; FMI 3.0: ``event_at`` (s): every step from then on sets
 ``eventHandlingNeeded``; ``early_at`` (s): that step returns early (half done,
 ``earlyReturn`` true, status OK) although the importer did not allow it;
 ``label`` (String) and, FMI 3.0, ``blob`` (Binary): start values only, read
-back through ``label_length``/``blob_length`` (Int32/Integer outputs) and the
-String output ``text`` (the label). Every getter and setter refuses a value
+back through ``label_length``/``blob_length`` (Int32/Integer outputs). Outputs of
+the types that are no ports: the String output ``text`` is ``"<label> <n // 2>"``
+(it changes every second step) and, FMI 3.0, the Binary output ``data`` is the
+two bytes (n // 2 mod 256, blob size mod 256). Every getter and setter refuses a value
 reference of another type ("Get Float64 is not allowed for value reference 2",
 as the Reference FMUs say), so an importer that calls the wrong one fails. Functions the model does
 not implement are stubs returning Error (`fmi3_integrator.stubs`). Compiled
@@ -73,6 +75,8 @@ def _variables(fmi: int) -> list[dict]:
     out.append(dict(name="label", type="String", causality="parameter", variability="fixed", start="typed"))
     out.append(dict(name="label_length", type=integer, causality="output", variability="discrete", start=None))
     out.append(dict(name="text", type="String", causality="output", variability="discrete", start=None))
+    if fmi == 3:
+        out.append(dict(name="data", type="Binary", causality="output", variability="discrete", start=None))
     if fmi == 3:
         out.append(dict(name="event_at", type=real, causality="parameter", variability="fixed", start="1e9"))
         out.append(dict(name="early_at", type=real, causality="parameter", variability="fixed", start="1e9"))
@@ -165,8 +169,10 @@ def _update_c(fmi: int, variables: list[dict]) -> str:
             lines.append(f"m->v[{y}].u = ({ctype})(m->v[{u}].u + (uint64_t)m->n);")
     lines.append(f"m->v[{by['count']}].i = m->n;")
     lines.append(f"m->v[{by['label_length']}].i = (int64_t)strlen(m->label);")
+    lines.append('snprintf(m->text, sizeof m->text, "%s %lld", m->label, (long long)(m->n / 2));')
     if fmi == 3:
         lines.append(f"m->v[{by['blob_length']}].i = (int64_t)m->blob_size;")
+        lines.append("m->data[0] = (unsigned char)(m->n / 2); m->data[1] = (unsigned char)m->blob_size;")
     return "\n    ".join(lines)
 
 
@@ -194,6 +200,7 @@ def _source(fmi: int, variables: list[dict]) -> str:
 enum {{ NVR = {n} }};
 static const int TYPE_OF[NVR] = {{{type_of}}};
 typedef struct {{ V v[NVR]; int64_t n; char *label; unsigned char *blob; size_t blob_size; double t;
+                 char text[128]; unsigned char data[2];
                  fmi3InstanceEnvironment env; fmi3LogMessageCallback log; }} Inst;
 static void say(Inst *m, fmi3Status s, const char *cat, const char *msg) {{ if (m->log) m->log(m->env, s, cat, msg); }}
 static fmi3Status refuse(Inst *m, const char *what, fmi3ValueReference vr) {{
@@ -244,7 +251,7 @@ fmi3Status fmi3Set{t}(fmi3Instance i, const fmi3ValueReference vr[], size_t n, c
     Inst *m = i;
     for (size_t k = 0; k < n; k++) {{
         if (vr[k] != {by["label"]} && vr[k] != {by["text"]}) return refuse(m, "Get String", vr[k]);
-        v[k] = m->label;
+        v[k] = vr[k] == {by["text"]} ? m->text : m->label;
     }}
     return fmi3OK;
 }}
@@ -260,6 +267,7 @@ fmi3Status fmi3GetBinary(fmi3Instance i, const fmi3ValueReference vr[], size_t n
     size_t nv) {{
     Inst *m = i;
     for (size_t k = 0; k < n; k++) {{
+        if (vr[k] == {by["data"]}) {{ sizes[k] = 2; v[k] = m->data; continue; }}
         if (vr[k] != {by["blob"]}) return refuse(m, "Get Binary", vr[k]);
         sizes[k] = m->blob_size; v[k] = m->blob;
     }}
@@ -295,7 +303,7 @@ fmi3Status fmi3DoStep(fmi3Instance i, fmi3Float64 t, fmi3Float64 h, fmi3Boolean 
     head = _COMMON + f'''#include "fmi2Functions.h"
 enum {{ NVR = {n} }};
 static const int TYPE_OF[NVR] = {{{type_of}}};
-typedef struct {{ V v[NVR]; int64_t n; char *label; double t; int terminated; char *name;
+typedef struct {{ V v[NVR]; int64_t n; char *label; double t; int terminated; char *name; char text[128];
                  const fmi2CallbackFunctions *cb; }} Inst;
 static void say(Inst *m, fmi2Status s, const char *cat, const char *msg) {{
     if (m->cb && m->cb->logger) m->cb->logger(m->cb->componentEnvironment, m->name, s, cat, msg);
@@ -352,7 +360,7 @@ fmi2Status fmi2Set{t}(fmi2Component c, const fmi2ValueReference vr[], size_t n, 
     Inst *m = c;
     for (size_t k = 0; k < n; k++) {{
         if (vr[k] != {by["label"]} && vr[k] != {by["text"]}) return refuse(m, "Get String", vr[k]);
-        v[k] = m->label;
+        v[k] = vr[k] == {by["text"]} ? m->text : m->label;
     }}
     return fmi2OK;
 }}

@@ -94,7 +94,7 @@ def _outputs(fmu):
     from fmpy import read_model_description
 
     return [v.name for v in read_model_description(str(fmu)).modelVariables
-            if v.causality == "output" and v.type != "String"]
+            if v.causality == "output" and v.type not in ("String", "Binary")]
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
@@ -122,6 +122,33 @@ def test_every_type_matches_fmpy_sample_by_sample(typed, tmp_path, fmi):
     assert got[0][1]["label_length"] == 7
     info = trace_info(out)
     assert info.channels["/plants/st"].count == 11
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_string_and_binary_outputs_are_recorded_when_they_change(typed, tmp_path, fmi):
+    # the model (tests/fmu_types.py): text = "<label> <n // 2>", data = bytes(n // 2, blob size)
+    # after n steps; it changes every second step, so of 11 steps 6 are written
+    fmu = typed[fmi]
+    out = tmp_path / "t.mcap"
+    run(load(scenario_text(fmu, stop=1.0, params="label: h\u00e9" + (", blob: 0a0b0c0d0e" if fmi == 3 else "")), fmu), out=str(out))
+    got = messages(out, "/plants/st/text")
+    assert [t for t, _ in got] == list(range(0, 1_000_000_001, 200_000_000))
+    for t_ns, msg in got:
+        n = round(t_ns / 100_000_000)
+        assert msg["text"] == f"h\u00e9 {n // 2}"
+        if fmi == 3:
+            assert msg["data"] == bytes([n // 2, 5]).hex()
+    info = trace_info(out)
+    assert info.channels["/plants/st/text"].fields == (["text", "data"] if fmi == 3 else ["text"])
+    # the readers take text fields: export writes them as they are, diff compares them for equality
+    from cosim.metrics import compare_traces
+    from cosim.trace import export_csv
+
+    files = export_csv(out, tmp_path / "csv")
+    rows = (tmp_path / "csv" / "plants__st__text.csv").read_text().splitlines()
+    assert rows[1].split(",")[1] == "h\u00e9 0" and len(rows) == 7 and files
+    same = [r for r in compare_traces(out, out) if r["topic"] == "/plants/st/text"]
+    assert same and all(r["max_abs"] == 0.0 for r in same)
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
@@ -222,7 +249,7 @@ def test_typed_trace_reads_in_every_reader(typed, tmp_path):
     out = tmp_path / "t.mcap"
     run(load(scenario_text(fmu, stop=0.2), fmu), out=str(out))
     files = export_csv(out, tmp_path / "csv")
-    text = next(f for f in files if f.name.startswith("plants")).read_text().splitlines()
+    text = next(f for f in files if f.name == "plants__st.csv").read_text().splitlines()
     header = text[0].split(",")
     row = dict(zip(header, text[1].split(",")))
     assert row["y_Int8"] == "120" and row["y_Boolean"] == "1" and row["y_Float32"] == "0.5"
