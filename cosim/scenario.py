@@ -708,7 +708,7 @@ class ConnectionSpec:
 class EventSpec:
     step: int
     target: Endpoint
-    value: float
+    value: float | str     # str: for a String variable, or a Binary one as hex text
     where: str
 
 
@@ -948,7 +948,7 @@ SCHEMA: tuple[Key, ...] = (
     Key("events", "items", [], doc="changes at a simulated time"),
     Key("events[].at", "seconds", REQUIRED, 0, _MAX_TIME_S, unit="s",
         doc="the time, on the step grid, at most run.stop_time"),
-    Key("events[].set", "mapping", REQUIRED, doc="`instance.variable: value` (a finite number)"),
+    Key("events[].set", "mapping", REQUIRED, doc="`instance.variable: value` (a finite number; text for an FMU's String or Binary variable)"),
     Key("record", "section", doc="what the trace holds"),
     Key("record.path", "text", "traces/<file stem>.mcap",
         doc="the trace file, relative to the current directory (--out overrides it)"),
@@ -1414,7 +1414,10 @@ def _events(doc: _Doc, probs: _Problems, data: dict, h_ns: int, stop_ns: int) ->
         for target, value in sets.items():
             path = ("events", i, "set", target)
             ep = _endpoint(doc, probs, target, path)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            if isinstance(value, str):     # for a String or Binary (hex text) variable: checked by the wiring
+                if ep:
+                    events.append(EventSpec(at_ns // h_ns, ep, value, doc.where(path)))
+            elif isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 probs.add(doc, path, f"must be a finite number, got {_short(value)}", fix="give a number in SI units")
             elif ep:
                 events.append(EventSpec(at_ns // h_ns, ep, float(value), doc.where(path)))

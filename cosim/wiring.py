@@ -293,7 +293,7 @@ class Wiring:
     plant_links: tuple[int, ...]                         # links whose source is a plant (pushed at step start)
     plant_in_links: tuple[int, ...]                      # links released before plants step
     const_events: tuple[tuple[int, int, float], ...]     # (step, slot, value), sorted
-    param_events: tuple[tuple[int, str, str, float], ...]  # (step, plant, variable, value), sorted
+    param_events: tuple[tuple[int, str, str, float | str], ...]  # (step, plant, variable, value), sorted
     limit_idx: np.ndarray
     limit_lo: np.ndarray
     limit_hi: np.ndarray
@@ -527,6 +527,25 @@ def _plant_outputs(info: FMUInfo) -> list[Variable]:
     FMU's get call fills), then the other numeric types, each in declaration order."""
     outs = [v for v in info.variables if v.causality == "output" and _is_port(v)]
     return [v for v in outs if v.type in FLOAT64_TYPES] + [v for v in outs if v.type not in FLOAT64_TYPES]
+
+
+def _text_event(b: "_Builder", ev, var: Variable | None, vname: str, tunable: list[str],
+                param_events: list) -> None:
+    """An event with a text value, or on a String or Binary variable: set through the FMU's own call."""
+    key = f"{ev.target.instance}.{vname}"
+    if var is None or var.type not in ("String", "Binary"):
+        b.err(ev.where, f"{key} takes a number; {ev.value!r} is text", "give a number in SI units")
+    elif not isinstance(ev.value, str):
+        b.err(ev.where, f"{key} is a {var.type} variable; {ev.value!r} is a number",
+              "give text" + (" (hex digits, two a byte)" if var.type == "Binary" else "") + " in quotes")
+    elif var.type == "Binary" and not _is_hex(ev.value):
+        b.err(ev.where, f"{key} is a Binary variable; {ev.value!r} is not hex text",
+              "give its bytes as hex digits, two a byte, e.g. \"0a0b0c\"")
+    elif var.causality != "input" and vname not in tunable:
+        b.err(ev.where, f"{key} ({var.causality}, {var.variability}) cannot be set during the run",
+              "an event sets an input or a tunable parameter")
+    else:
+        param_events.append((ev.step, ev.target.instance, vname, ev.value))
 
 
 def _is_hex(x: object) -> bool:
@@ -784,6 +803,9 @@ def _build_wiring(scenario: Scenario, system: System, node_of: dict[str, str] | 
         tunable = [v.name for v in info.variables if v.causality == "parameter" and v.variability == "tunable"]
         free_inputs = [n.split(".", 1)[1] for n in input_slot if n.startswith(ev.target.instance + ".")
                        and b.slot_names[input_slot[n]] == n]
+        if isinstance(ev.value, str) or (var is not None and var.type in ("String", "Binary")):
+            _text_event(b, ev, var, vname, tunable, param_events)
+            continue
         if var is not None and var.causality == "input" and _is_port(var):
             key = f"{ev.target.instance}.{vname}"
             slot = input_slot[key]

@@ -21,7 +21,8 @@ after logging why; FMI 3.0: ``event_at`` (s): every step from then on sets
 ``earlyReturn`` true, status OK) although the importer did not allow it;
 ``label`` (String) and, FMI 3.0, ``blob`` (Binary): start values only, read
 back through ``label_length``/``blob_length`` (Int32/Integer outputs). Outputs of
-the types that are no ports: the String output ``text`` is ``"<label> <n // 2>"``
+the types that are no ports: the String output ``text`` is ``"<label><tag> <n // 2>"``
+(``tag`` a String input, empty at start)
 (it changes every second step) and, FMI 3.0, the Binary output ``data`` is the
 two bytes (n // 2 mod 256, blob size mod 256). Every getter and setter refuses a value
 reference of another type ("Get Float64 is not allowed for value reference 2",
@@ -75,6 +76,7 @@ def _variables(fmi: int) -> list[dict]:
     out.append(dict(name="label", type="String", causality="parameter", variability="fixed", start="typed"))
     out.append(dict(name="label_length", type=integer, causality="output", variability="discrete", start=None))
     out.append(dict(name="text", type="String", causality="output", variability="discrete", start=None))
+    out.append(dict(name="tag", type="String", causality="input", variability="discrete", start=""))
     if fmi == 3:
         out.append(dict(name="data", type="Binary", causality="output", variability="discrete", start=None))
     if fmi == 3:
@@ -118,7 +120,7 @@ def _model_description(fmi: int, variables: list[dict]) -> str:
     for v in variables:
         attrs = f'name="{v["name"]}" valueReference="{v["vr"]}" causality="{v["causality"]}" ' \
                 f'variability="{v["variability"]}"' + (' initial="calculated"' if v["causality"] == "output" else "")
-        start = f' start="{v["start"]}"' if v["start"] else ""
+        start = f' start="{v["start"]}"' if v["start"] is not None else ""
         elem = (f'<Enumeration declaredType="Mode"{start}/>' if v["type"] == "Enumeration"
                 else f'<{v["type"]}{start}/>')
         rows.append(f"<ScalarVariable {attrs}>{elem}</ScalarVariable>")
@@ -169,7 +171,7 @@ def _update_c(fmi: int, variables: list[dict]) -> str:
             lines.append(f"m->v[{y}].u = ({ctype})(m->v[{u}].u + (uint64_t)m->n);")
     lines.append(f"m->v[{by['count']}].i = m->n;")
     lines.append(f"m->v[{by['label_length']}].i = (int64_t)strlen(m->label);")
-    lines.append('snprintf(m->text, sizeof m->text, "%s %lld", m->label, (long long)(m->n / 2));')
+    lines.append('snprintf(m->text, sizeof m->text, "%s%s %lld", m->label, m->tag, (long long)(m->n / 2));')
     if fmi == 3:
         lines.append(f"m->v[{by['blob_length']}].i = (int64_t)m->blob_size;")
         lines.append("m->data[0] = (unsigned char)(m->n / 2); m->data[1] = (unsigned char)m->blob_size;")
@@ -200,7 +202,7 @@ def _source(fmi: int, variables: list[dict]) -> str:
 enum {{ NVR = {n} }};
 static const int TYPE_OF[NVR] = {{{type_of}}};
 typedef struct {{ V v[NVR]; int64_t n; char *label; unsigned char *blob; size_t blob_size; double t;
-                 char text[128]; unsigned char data[2];
+                 char text[128]; char tag[32]; unsigned char data[2];
                  fmi3InstanceEnvironment env; fmi3LogMessageCallback log; }} Inst;
 static void say(Inst *m, fmi3Status s, const char *cat, const char *msg) {{ if (m->log) m->log(m->env, s, cat, msg); }}
 static fmi3Status refuse(Inst *m, const char *what, fmi3ValueReference vr) {{
@@ -250,14 +252,15 @@ fmi3Status fmi3Set{t}(fmi3Instance i, const fmi3ValueReference vr[], size_t n, c
         head += f'''fmi3Status fmi3GetString(fmi3Instance i, const fmi3ValueReference vr[], size_t n, fmi3String v[], size_t nv) {{
     Inst *m = i;
     for (size_t k = 0; k < n; k++) {{
-        if (vr[k] != {by["label"]} && vr[k] != {by["text"]}) return refuse(m, "Get String", vr[k]);
-        v[k] = vr[k] == {by["text"]} ? m->text : m->label;
+        if (vr[k] != {by["label"]} && vr[k] != {by["text"]} && vr[k] != {by["tag"]}) return refuse(m, "Get String", vr[k]);
+        v[k] = vr[k] == {by["text"]} ? m->text : vr[k] == {by["tag"]} ? m->tag : m->label;
     }}
     return fmi3OK;
 }}
 fmi3Status fmi3SetString(fmi3Instance i, const fmi3ValueReference vr[], size_t n, const fmi3String v[], size_t nv) {{
     Inst *m = i;
     for (size_t k = 0; k < n; k++) {{
+        if (vr[k] == {by["tag"]}) {{ snprintf(m->tag, sizeof m->tag, "%s", v[k]); continue; }}
         if (vr[k] != {by["label"]}) return refuse(m, "Set String", vr[k]);
         free(m->label); m->label = strdup(v[k]);
     }}
@@ -303,7 +306,7 @@ fmi3Status fmi3DoStep(fmi3Instance i, fmi3Float64 t, fmi3Float64 h, fmi3Boolean 
     head = _COMMON + f'''#include "fmi2Functions.h"
 enum {{ NVR = {n} }};
 static const int TYPE_OF[NVR] = {{{type_of}}};
-typedef struct {{ V v[NVR]; int64_t n; char *label; double t; int terminated; char *name; char text[128];
+typedef struct {{ V v[NVR]; int64_t n; char *label; double t; int terminated; char *name; char text[128]; char tag[32];
                  const fmi2CallbackFunctions *cb; }} Inst;
 static void say(Inst *m, fmi2Status s, const char *cat, const char *msg) {{
     if (m->cb && m->cb->logger) m->cb->logger(m->cb->componentEnvironment, m->name, s, cat, msg);
@@ -359,14 +362,15 @@ fmi2Status fmi2Set{t}(fmi2Component c, const fmi2ValueReference vr[], size_t n, 
     head += f'''fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]) {{
     Inst *m = c;
     for (size_t k = 0; k < n; k++) {{
-        if (vr[k] != {by["label"]} && vr[k] != {by["text"]}) return refuse(m, "Get String", vr[k]);
-        v[k] = vr[k] == {by["text"]} ? m->text : m->label;
+        if (vr[k] != {by["label"]} && vr[k] != {by["text"]} && vr[k] != {by["tag"]}) return refuse(m, "Get String", vr[k]);
+        v[k] = vr[k] == {by["text"]} ? m->text : vr[k] == {by["tag"]} ? m->tag : m->label;
     }}
     return fmi2OK;
 }}
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]) {{
     Inst *m = c;
     for (size_t k = 0; k < n; k++) {{
+        if (vr[k] == {by["tag"]}) {{ snprintf(m->tag, sizeof m->tag, "%s", v[k]); continue; }}
         if (vr[k] != {by["label"]}) return refuse(m, "Set String", vr[k]);
         free(m->label); m->label = strdup(v[k]);
     }}

@@ -11,7 +11,7 @@ import sys
 
 import pytest
 
-from cosim.errors import FMUError
+from cosim.errors import FMUError, ScenarioError
 from cosim.runner import run
 from cosim.scenario import parse_scenario
 from cosim.trace import read_trace, trace_info
@@ -126,16 +126,19 @@ def test_every_type_matches_fmpy_sample_by_sample(typed, tmp_path, fmi):
 
 @pytest.mark.parametrize("fmi", [2, 3])
 def test_string_and_binary_outputs_are_recorded_when_they_change(typed, tmp_path, fmi):
-    # the model (tests/fmu_types.py): text = "<label> <n // 2>", data = bytes(n // 2, blob size)
-    # after n steps; it changes every second step, so of 11 steps 6 are written
+    # the model (tests/fmu_types.py): text = "<label><tag> <n // 2>", data = bytes(n // 2, blob size)
+    # after n steps; it changes every second step, so of 11 steps 6 are written, and once more
+    # after the event sets the String input tag at t = 0.5 (the plant steps 0.5 -> 0.6 with it)
     fmu = typed[fmi]
     out = tmp_path / "t.mcap"
-    run(load(scenario_text(fmu, stop=1.0, params="label: h\u00e9" + (", blob: 0a0b0c0d0e" if fmi == 3 else "")), fmu), out=str(out))
+    events = "events:\n  - {at: 0.5, set: {st.tag: '!'}}"
+    run(load(scenario_text(fmu, stop=1.0, params="label: h\u00e9" + (", blob: 0a0b0c0d0e" if fmi == 3 else ""),
+                           extra=events), fmu), out=str(out))
     got = messages(out, "/plants/st/text")
-    assert [t for t, _ in got] == list(range(0, 1_000_000_001, 200_000_000))
+    assert [t for t, _ in got] == [0, 200_000_000, 400_000_000, 600_000_000, 800_000_000, 1_000_000_000]
     for t_ns, msg in got:
         n = round(t_ns / 100_000_000)
-        assert msg["text"] == f"h\u00e9 {n // 2}"
+        assert msg["text"] == f"h\u00e9{'!' if n > 5 else ''} {n // 2}"
         if fmi == 3:
             assert msg["data"] == bytes([n // 2, 5]).hex()
     info = trace_info(out)
@@ -149,6 +152,20 @@ def test_string_and_binary_outputs_are_recorded_when_they_change(typed, tmp_path
     assert rows[1].split(",")[1] == "h\u00e9 0" and len(rows) == 7 and files
     same = [r for r in compare_traces(out, out) if r["topic"] == "/plants/st/text"]
     assert same and all(r["max_abs"] == 0.0 for r in same)
+
+
+@pytest.mark.parametrize("event, problem", [
+    ("{st.tag: 1.5}", "st.tag is a String variable; 1.5 is a number"),
+    ("{st.u_Int8: 'x'}", "st.u_Int8 takes a number; 'x' is text"),
+    ("{st.label: 'x'}", "st.label (parameter, fixed) cannot be set during the run"),
+    ("{st.blob: 'zz'}", "st.blob is a Binary variable; 'zz' is not hex text"),
+])
+def test_bad_text_events_are_refused_at_their_line(typed, event, problem):
+    fmu = typed[3]
+    text = scenario_text(fmu, stop=1.0, extra=f"events:\n  - {{at: 0.5, set: {event}}}")
+    with pytest.raises(ScenarioError) as info:
+        run(load(text, fmu), out=None, record=False)
+    assert problem in info.value.message() and "s.yaml:8" in info.value.message()
 
 
 @pytest.mark.parametrize("fmi", [2, 3])

@@ -120,7 +120,7 @@ CASES = [
     ("event_after_stop", edit("at: 0.05", "at: 0.5"), [], 11, ["after run.stop_time"]),
     ("event_off_grid", edit("at: 0.05", "at: 0.0505"), [], 11, ["not on the step grid"]),
     ("event_value_inf", edit("F_ext: 1.0", "F_ext: .inf"), [], 11, ["must be a finite number"]),
-    ("event_value_text", edit("F_ext: 1.0", "F_ext: push"), [], 11, ["must be a finite number, got 'push'"]),
+    ("event_value_text", edit("F_ext: 1.0", "F_ext: push"), [], 11, ["mass.F_ext takes a number; 'push' is text"]),
     ("event_no_set", edit("{at: 0.05, set: {mass.F_ext: 1.0}}", "{at: 0.05}"), [], 11, ["needs set:"]),
     ("event_empty_set", edit("{mass.F_ext: 1.0}", "{}"), [], 11, ["set must map"]),
     ("event_no_at", edit("at: 0.05, ", ""), [], 11, ["needs at:"]),
