@@ -3,7 +3,7 @@
 Index: `main`, and one ``_cmd_<name>(args) -> int`` per subcommand.
 
 Only this module prints, configures logging and maps errors to exit codes:
-0 success, 2 a user error (`CosimError`: bad scenario, unknown variable,
+0 success, 1 a claim of `cosim report` failed, 2 a user error (`CosimError`: bad scenario, unknown variable,
 missing FMU, vanished peer), 3 a diverged run, 128 + the signal for a stopped one (130 Ctrl-C,
 143 SIGTERM, 129 SIGHUP).
 Tracebacks only with --debug.
@@ -27,6 +27,7 @@ Examples::
     cosim trace info traces/quickstart.mcap --signal mass.x --signal adm.F
     cosim trace plot traces/quickstart.mcap --signal mass.x --signal mass.F_b --png x.png
     cosim trace diff inline.mcap lockstep.mcap
+    cosim report scenarios/seed00*.yaml --out docs/reproduction/
     cosim sweep scenarios/teleop_1dof.yaml --signal slave.x \\
         --vary 'connections[0].delay,connections[1].delay=0.005,0.02,0.05'
 """
@@ -534,6 +535,18 @@ def _cmd_sweep(args) -> int:
     return 0
 
 
+def _cmd_report(args) -> int:
+    from .report import command_line, make_report
+
+    argv = ["report", *args.scenarios, "--out", args.out] + (["--short"] if args.short else [])
+    results = make_report(args.scenarios, out=args.out, short=args.short, traces=args.traces,
+                          command=command_line(argv), progress=lambda line: print(line, file=sys.stderr, flush=True))
+    failed = [f"{r.name}: {row.claim}" for r in results for row in r.rows if row.verdict == "fail"]
+    for text in failed:
+        print(f"{'short run, not judged' if args.short else 'FAIL'}: {text}", file=sys.stderr)
+    return 1 if failed and not args.short else 0
+
+
 def _cmd_analyze_aob_margins(args) -> int:
     import numpy as np
 
@@ -693,6 +706,16 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("file")
     p.add_argument("--csv", required=True, metavar="DIR", help="folder for the CSV files")
     p.set_defaults(execute=_cmd_trace_export)
+
+    p = sub.add_parser("report", help="run scenarios with a report: section and write the papers' claims "
+                                      "against the runs, with figures, as Markdown and HTML")
+    p.add_argument("scenarios", nargs="+", help="scenario YAML files, each with a report: section")
+    p.add_argument("--out", default="docs/reproduction", help="directory of index.md, index.html and the PNGs")
+    p.add_argument("--short", action="store_true",
+                   help="shortened runs (each scenario's report.short): a check that the report runs, not of "
+                        "the claims (exit 0 whatever they say)")
+    p.add_argument("--traces", help="keep the runs' traces in this directory (default: a temporary one)")
+    p.set_defaults(execute=_cmd_report)
 
     analyze = sub.add_parser("analyze", help="controller design analyses").add_subparsers(
         dest="analyze_command", metavar="ANALYSIS")

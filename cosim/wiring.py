@@ -791,7 +791,10 @@ def _build_wiring(scenario: Scenario, system: System, node_of: dict[str, str] | 
     const_events, param_events = [], []
     for ev in sc.events:
         if ev.target.instance in system.controllers:
-            _controller_event(b, ev, system.controllers[ev.target.instance], input_slot, const_events)
+            if isinstance(ev.value, str):
+                b.err(ev.where, f"{ev.target} is a controller input; {ev.value!r} is text", "give a number in SI units")
+            else:
+                _controller_event(b, ev, system.controllers[ev.target.instance], input_slot, const_events)
             continue
         if ev.target.instance not in system.plants:
             names = list(system.plants) + list(system.controllers)

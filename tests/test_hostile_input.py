@@ -121,6 +121,8 @@ CASES = [
     ("event_off_grid", edit("at: 0.05", "at: 0.0505"), [], 11, ["not on the step grid"]),
     ("event_value_inf", edit("F_ext: 1.0", "F_ext: .inf"), [], 11, ["must be a finite number"]),
     ("event_value_text", edit("F_ext: 1.0", "F_ext: push"), [], 11, ["mass.F_ext takes a number; 'push' is text"]),
+    ("event_value_text_controller", edit("mass.F_ext: 1.0", "gain.u: push"), [], 11,
+     ["is a controller input; 'push' is text"]),
     ("event_no_set", edit("{at: 0.05, set: {mass.F_ext: 1.0}}", "{at: 0.05}"), [], 11, ["needs set:"]),
     ("event_empty_set", edit("{mass.F_ext: 1.0}", "{}"), [], 11, ["set must map"]),
     ("event_no_at", edit("at: 0.05, ", ""), [], 11, ["needs at:"]),
