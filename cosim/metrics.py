@@ -470,6 +470,8 @@ def evaluate_metrics(scenario, path: str | Path, *, info=None) -> Verdict:
         elif m.kind == "passivity":
             energy = passivity_observer(t, y, series["velocity"][1][keep])
             out = {"energy": (float(energy[-1]), "J"), "energy_min": (float(energy.min()), "J")}
+        elif m.kind == "final":
+            out = {"value": (float(y[-1]), unit), "change": (float(y[-1] - y[0]), unit)}
         elif m.kind == "growth":
             grows, best = envelope_growth(t, y, window=m.window_s, cycles=m.cycles, ratio=m.ratio)
             out = {"envelope_ratio": (best, ""), "grows": (1.0 if grows else 0.0, "")}

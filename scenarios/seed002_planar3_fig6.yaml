@@ -63,3 +63,29 @@ events:
 record:
   path: traces/seed002_planar3_fig6.mcap
   every: 4           # every 2 ms
+metrics:
+  - {name: step_x, kind: step, signal: 'robot.p[1]', band: 0.02}   # the x response to the 1 N step
+  - {name: moved, kind: final, signal: 'robot.p[1]'}                # x's displacement at 3 s
+report:
+  paper: seed 002
+  title: "Fig. 6: law (24), gain set L, 1 N force step in x"
+  short: {run.stop_time: 0.3}
+  claims:
+    - claim: "x follows the desired impedance 5 x'' + 31.3 x' + 100 x = F (Table III): its overshoot"
+      metric: step_x overshoot
+      expected: {from: "closed form exp(-pi zeta / sqrt(1 - zeta^2)), zeta = 31.3 / (2 sqrt(5 * 100))", value: 0.04603}
+      tolerance: {rel: 0.1}
+      why: "the joint PD loop (set L) is not ideal: its slowest mode, about 10 times the desired 4.5 rad/s, distorts the response by a few per cent"
+    - claim: "... and its 2 % settling time"
+      metric: step_x settling_time
+      expected: {from: "python-control step_info of 1 / (5 s^2 + 31.3 s + 100), 2 % band", value: 1.3375}
+      tolerance: {rel: 0.1}
+      why: "as the overshoot; the 2 % band is crossed on the decay after the peak, so a few per cent of overshoot move it by as much"
+    - claim: "law (24) ends at Kd^-1 F + J P^-1 J^T F (eq. 26), not at Kd^-1 F = 1 cm"
+      metric: moved change
+      expected: {from: "eq. 26 with the arm's Jacobian at q0 (pinocchio)", value: 0.010050}
+      tolerance: {abs: 2.0e-6}
+      why: "the joint springs add 5e-5 m, so 2e-6 m tells the laws apart 25 times over"
+  figures:
+    - signals: ['robot.p[1]', 'robot.p[3]']
+      caption: "Compare with Fig. 6 of the paper (law 24, set L): x rises like the desired second-order response and ends above 1 cm (eq. 26); z moves off zero during the step."
