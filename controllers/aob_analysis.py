@@ -2,8 +2,10 @@
 
 Index: `MarginRow`, `PLANTS`, `design_from_params`, `loop_transfer_function`,
 `closed_loop_matrix`, `closed_loop_system`, `spectral_radius`, `aob_margins`,
-`critical_mismatch`, `format_margins_table`, `plot_margins`,
-`aob_params_from_scenario`.
+`critical_mismatch`, `format_margins_table`, `OCR_READINGS`,
+`PAPER_CRITICAL_DKS`, `readings_margins`, `plot_margins`,
+`with_input_delay`, `MarginMap`, `margin_map`, `format_margin_map`,
+`plot_margin_map`, `aob_params_from_scenario`.
 
 The AOB of `controllers.aob` is designed for a stiffness Ks; the real
 environment has Ks + dKs. Breaking the loop at the plant input gives the loop
@@ -373,14 +375,41 @@ def format_margins_table(rows: Sequence[MarginRow]) -> str:
     return "\n".join(lines)
 
 
-def plot_margins(rows: Sequence[MarginRow], path: str | Path) -> Path:
+#: The plausible readings of seed 000's OCR for the two parameters Fig. 4 depends on
+#: (docs/controllers_aob.md, Readings): K2 (not printed; eq. 11 gives 2/tau_p = 80 1/s, the
+#: plant-pole reading of tau_p 40 1/s) and the last Q entry of eq. 59 (OCR `1075`: 1e-3, as
+#: eq. 60's gain ratios fix it; 1e-5, the literal digits; 1e5, the minus sign dropped).
+#: The first is the adopted one.
+OCR_READINGS = ((80.0, 1e-3), (80.0, 1e-5), (80.0, 1e5), (40.0, 1e-3), (40.0, 1e-5), (40.0, 1e5))
+
+#: Seed 000 Section 8.2: "stable up to dKs ~ 800 N/m" for Ks = 100 N/m (Fig. 4).
+PAPER_CRITICAL_DKS = 800.0
+
+
+def readings_margins(params: Mapping[str, Any], dks: np.ndarray,
+                     readings: Sequence[tuple[float, float]] = OCR_READINGS) -> dict[str, list[MarginRow]]:
+    """`aob_margins` for each reading (K2, Qp) of seed 000's OCR, the other parameters as given.
+
+    Returns
+    -------
+    dict
+        Label ``"K2 = .., Qp = .."`` -> rows, in the order of ``readings``.
+    """
+    return {f"K2 = {K2:g} 1/s, Qp = {Qp:g}": aob_margins(dict(params, K2=K2, Qp=Qp), dks) for K2, Qp in readings}
+
+
+def plot_margins(rows: Sequence[MarginRow] | Mapping[str, Sequence[MarginRow]], path: str | Path, *,
+                 mark_dks: float | None = None) -> Path:
     """Write a PNG of gain margin (dB) and phase margin (deg) against dKs, like Fig. 4.
 
     Parameters
     ----------
-    rows : sequence of MarginRow
+    rows : sequence of MarginRow, or a mapping label -> rows
+        One curve, or one per label (the readings of `readings_margins`).
     path : str or Path
         Output PNG file.
+    mark_dks : float, optional
+        A dKs to mark with a vertical line (the paper's ~800 N/m).
 
     Returns
     -------
@@ -392,19 +421,203 @@ def plot_margins(rows: Sequence[MarginRow], path: str | Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    dks = [r.dKs for r in rows]
-    gm = [20 * math.log10(r.gain_margin) if math.isfinite(r.gain_margin) else np.nan for r in rows]
-    pm = [r.phase_margin if math.isfinite(r.phase_margin) else np.nan for r in rows]
-    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(6, 6))
-    ax1.plot(dks, gm)
-    ax1.axhline(0.0, color="k", lw=0.8)
+    curves = dict(rows) if isinstance(rows, Mapping) else {"": rows}
+    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(7, 6.5))
+    for label, rr in curves.items():
+        dks = [r.dKs for r in rr]
+        gm = [20 * math.log10(r.gain_margin) if math.isfinite(r.gain_margin) else np.nan for r in rr]
+        pm = [r.phase_margin if math.isfinite(r.phase_margin) else np.nan for r in rr]
+        ax1.plot(dks, gm, label=label or None)
+        ax2.plot(dks, pm, label=label or None)
+    for ax in (ax1, ax2):
+        ax.axhline(0.0, color="k", lw=0.8)
+        if mark_dks is not None:
+            ax.axvline(mark_dks, color="k", ls="--", lw=1.0, label=f"paper: stable up to ~{mark_dks:g} N/m")
     ax1.set_ylabel("gain margin [dB]")
     ax1.set_title("(a) Gain margin")
-    ax2.plot(dks, pm)
-    ax2.axhline(0.0, color="k", lw=0.8)
     ax2.set_ylabel("phase margin [deg]")
-    ax2.set_xlabel("dKs [N/m]")
+    ax2.set_xlabel("stiffness mismatch dKs [N/m]")
     ax2.set_title("(b) Phase margin")
+    if len(curves) > 1 or mark_dks is not None:
+        ax1.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    out = Path(path)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
+def with_input_delay(lti: control.StateSpace, steps: int) -> control.StateSpace:
+    """The loop with ``steps`` more samples of dead time at the plant input.
+
+    Parameters
+    ----------
+    lti : control.StateSpace
+        A discrete loop transfer function (`loop_transfer_function`).
+    steps : int
+        Extra delay, in samples, >= 0: the plant sees u_k-steps.
+
+    Returns
+    -------
+    control.StateSpace
+        ``lti`` times z^-steps: a shift register of ``steps`` states in front
+        of the plant input. The design (the AOB's Td) is unchanged, so this
+        is dead time the AOB does not know of, as a network delay on the
+        command link adds.
+    """
+    steps = int(steps)
+    if steps < 0:
+        raise ValueError(f"the extra delay must be >= 0 steps, found {steps}")
+    if steps == 0:
+        return lti
+    n = lti.A.shape[0]
+    A = np.zeros((n + steps, n + steps))
+    A[:n, :n] = lti.A
+    A[:n, n] = np.asarray(lti.B).ravel()  # the oldest held input drives the plant
+    for i in range(steps - 1):
+        A[n + i, n + i + 1] = 1.0
+    B = np.zeros((n + steps, 1))
+    B[-1, 0] = 1.0
+    C = np.hstack([np.asarray(lti.C), np.zeros((1, steps))])
+    return control.ss(A, B, C, np.zeros((1, 1)), True)
+
+
+@dataclass(frozen=True)
+class MarginMap:
+    """Gain/phase margins of the AOB loop over extra delay x stiffness mismatch.
+
+    Attributes
+    ----------
+    delays : ndarray of int, shape (a,)
+        Extra dead time at the plant input, in samples (beyond the design's Td).
+    h : float
+        Sampling time (s): delay d steps is d h seconds.
+    dks : ndarray, shape (b,)
+        Stiffness mismatches (N/m).
+    gain_margin, phase_margin : ndarray, shape (a, b)
+        Ratio and degrees (inf where there is no crossover).
+    stable : ndarray of bool, shape (a, b)
+        Closed-loop eigenvalues inside the unit circle.
+    critical : ndarray, shape (a,)
+        dKs where the loop goes unstable for each delay: Ks (GM(0) - 1) (the
+        loop gain scales by (Ks + dKs)/Ks, eq. 61-63; nan if GM(0) < 1).
+    Ks : float
+        The design stiffness (N/m).
+    """
+
+    delays: np.ndarray
+    h: float
+    dks: np.ndarray
+    gain_margin: np.ndarray
+    phase_margin: np.ndarray
+    stable: np.ndarray
+    critical: np.ndarray
+    Ks: float
+
+
+def margin_map(params: Mapping[str, Any], delays: Sequence[int], dks: np.ndarray) -> MarginMap:
+    """Margins of the AOB loop for each (extra delay, stiffness mismatch) pair, from the model.
+
+    Parameters
+    ----------
+    params : Mapping
+        AOB parameters plus ``h`` (s), as `aob_params_from_scenario` returns.
+    delays : sequence of int
+        Extra dead time at the plant input, in samples (0: the design's own Td).
+    dks : ndarray
+        Stiffness mismatches dKs (N/m).
+
+    Returns
+    -------
+    MarginMap
+
+    Notes
+    -----
+    The loop transfer function of seed 000 eq. (57) (`loop_transfer_function`)
+    in series with z^-delay (`with_input_delay`): the plant's dead time is
+    Td + delay h while the AOB is designed for Td. Stability is judged by
+    the eigenvalues of the closed loop, the margins by
+    `control.stability_margins`, as `aob_margins` does.
+    """
+    design = design_from_params(params)
+    Ks = _design_Ks(params)
+    delays = np.asarray([int(d) for d in delays], dtype=int)
+    dks = np.asarray(dks, dtype=float)
+    gm = np.empty((delays.size, dks.size))
+    pm = np.empty_like(gm)
+    stable = np.zeros(gm.shape, dtype=bool)
+    critical = np.empty(delays.size)
+    for i, d in enumerate(delays):
+        for j, dk in enumerate(dks):
+            gm[i, j], pm[i, j], stable[i, j] = _margins(
+                with_input_delay(loop_transfer_function(design, dKs=float(dk), Ks=Ks), int(d)))
+        zero = np.flatnonzero(dks == 0.0)
+        gm0, _, stable0 = ((gm[i, zero[0]], None, stable[i, zero[0]]) if zero.size else
+                           _margins(with_input_delay(loop_transfer_function(design, dKs=0.0, Ks=Ks), int(d))))
+        critical[i] = Ks * (gm0 - 1.0) if stable0 and gm0 > 1.0 else math.nan
+    return MarginMap(delays, float(params["h"]), dks, gm, pm, stable, critical, Ks)
+
+
+def format_margin_map(mm: MarginMap) -> str:
+    """The margin map as text: one line per delay, the critical dKs and a stable/unstable row.
+
+    Parameters
+    ----------
+    mm : MarginMap
+
+    Returns
+    -------
+    str
+        Columns: extra delay (steps and ms), critical dKs (N/m), GM and PM at
+        dKs = the first grid value, then one mark per grid value ('+' stable,
+        'x' unstable), the grid's dKs named in the header.
+    """
+    lines = [f"stability over dKs = {mm.dks[0]:g} .. {mm.dks[-1]:g} N/m ({mm.dks.size} values; + stable, x unstable)",
+             f"{'delay':>5} {'[ms]':>6} {'crit dKs [N/m]':>15} {'GM [dB]':>8} {'PM [deg]':>8}  map"]
+    for i, d in enumerate(mm.delays):
+        g = mm.gain_margin[i, 0]
+        gm_db = 20 * math.log10(g) if math.isfinite(g) and g > 0 else math.inf
+        marks = "".join("+" if s else "x" for s in mm.stable[i])
+        crit = f"{mm.critical[i]:15.1f}" if math.isfinite(mm.critical[i]) else f"{'unstable':>15}"
+        lines.append(f"{d:5d} {d * mm.h * 1e3:6.1f} {crit} {gm_db:8.2f} {mm.phase_margin[i, 0]:8.2f}  {marks}")
+    return "\n".join(lines)
+
+
+def plot_margin_map(mm: MarginMap, path: str | Path) -> Path:
+    """Write a PNG: gain margin (dB) over extra delay x dKs, the stability boundary drawn.
+
+    Parameters
+    ----------
+    mm : MarginMap
+    path : str or Path
+        Output PNG file.
+
+    Returns
+    -------
+    Path
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    gm_db = np.where(np.isfinite(mm.gain_margin) & (mm.gain_margin > 0),
+                     20 * np.log10(np.where(mm.gain_margin > 0, mm.gain_margin, 1.0)), np.nan)
+    delay_ms = mm.delays * mm.h * 1e3
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    lim = np.nanmax(np.abs(gm_db)) if np.any(np.isfinite(gm_db)) else 1.0
+    mesh = ax.pcolormesh(mm.dks, delay_ms, gm_db, shading="nearest", cmap="RdBu", vmin=-lim, vmax=lim)
+    fig.colorbar(mesh, ax=ax, label="gain margin [dB]")
+    ax.plot(mm.critical, delay_ms, "k-", lw=1.5, label="stability boundary (GM = 0 dB)")
+    unstable = ~mm.stable
+    if np.any(unstable):
+        jj, ii = np.meshgrid(mm.dks, delay_ms)
+        ax.plot(jj[unstable], ii[unstable], "kx", ms=3, label="unstable (closed-loop eigenvalues)")
+    ax.set_xlabel("stiffness mismatch dKs [N/m]")
+    ax.set_ylabel("dead time beyond the design's Td [ms]")
+    ax.set_xlim(mm.dks[0], mm.dks[-1])
+    ax.set_title(f"AOB loop margins, Ks = {mm.Ks:g} N/m, h = {mm.h * 1e3:g} ms")
+    ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
     out = Path(path)
     fig.savefig(out, dpi=100)

@@ -560,10 +560,30 @@ def _cmd_analyze_aob_margins(args) -> int:
         raise CosimError(f"--dks {args.dks!r}: STEP must be positive and STOP >= START",
                          fix="for example --dks 0:2000:50")
     dks = np.arange(lo, hi + step / 2, step)
+    delays = None
+    if args.delays is not None:
+        try:
+            d_lo, d_hi, d_step = (int(x) for x in args.delays.split(":"))
+        except ValueError:
+            raise CosimError(f"--delays {args.delays!r} is not START:STOP:STEP in whole steps", fix="for example --delays 0:10:1")
+        if d_step < 1 or d_lo < 0 or d_hi < d_lo or (d_hi - d_lo) // d_step > 1000:
+            raise CosimError(f"--delays {args.delays!r}: 0 <= START <= STOP, STEP >= 1, at most 1000 values",
+                             fix="for example --delays 0:10:1")
+        delays = range(d_lo, d_hi + 1, d_step)
     params = analysis.aob_params_from_scenario(args.scenario, controller=args.controller)
-    rows = analysis.aob_margins(params, dks)
-    print(analysis.format_margins_table(rows))
-    analysis.plot_margins(rows, args.png)
+    if args.readings:
+        curves = analysis.readings_margins(params, dks)
+        for label, rows in curves.items():
+            print(f"{label}:\n{analysis.format_margins_table(rows)}\n")
+        analysis.plot_margins(curves, args.png, mark_dks=analysis.PAPER_CRITICAL_DKS)
+    elif delays is None:
+        rows = analysis.aob_margins(params, dks)
+        print(analysis.format_margins_table(rows))
+        analysis.plot_margins(rows, args.png)
+    else:
+        mm = analysis.margin_map(params, delays, dks)
+        print(analysis.format_margin_map(mm))
+        analysis.plot_margin_map(mm, args.png)
     print(f"wrote {args.png}")
     return 0
 
@@ -724,6 +744,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", help="scenario with an aob controller")
     p.add_argument("--dks", default="0:2000:50", help="stiffness mismatch range START:STOP:STEP in N/m")
     p.add_argument("--controller", help="which aob controller (default: the only one)")
+    p.add_argument("--delays", metavar="START:STOP:STEP",
+                   help="margin map: extra dead time at the plant input in steps of the AOB's period (beyond its "
+                        "Td) x the --dks grid; a table and a heat map instead of Fig. 4's curves")
+    p.add_argument("--readings", action="store_true",
+                   help="Fig. 4's curves for every plausible reading of seed 000's OCR (K2, last Q entry), "
+                        "the paper's ~800 N/m marked")
     p.add_argument("--png", default="aob_margins.png", help="plot file")
     p.set_defaults(execute=_cmd_analyze_aob_margins)
     return parser

@@ -41,12 +41,26 @@ ADOPTED = dict(Ks=100.0, K2=80.0, tau=0.075, Td=3 * H, Q11=1e-9, Qii=1e-12, Qp=1
 
 
 def test_stable_at_zero_mismatch_with_positive_margins():
+    """Seed 000 Fig. 4: the matched loop (dKs = 0) is stable with positive margins."""
     (row,) = aob_margins(ADOPTED, np.array([0.0]))
     assert row.stable
     assert row.gain_margin > 1.0 and row.phase_margin > 0.0
-    # adopted reading: 21.8 dB and 51.3 deg (regression values, 0.1 dB / 0.1 deg)
+
+
+def test_regression_margins_at_zero_mismatch():
+    """Adopted reading: 21.8 dB and 51.3 deg (the code's own output, 0.1 dB / 0.1 deg; the
+    paper prints no margin at dKs = 0, only the curves of Fig. 4)."""
+    (row,) = aob_margins(ADOPTED, np.array([0.0]))
     assert 20 * np.log10(row.gain_margin) == pytest.approx(21.76, abs=0.1)
     assert row.phase_margin == pytest.approx(51.31, abs=0.1)
+
+
+def test_robustness_grows_with_the_nominal_stiffness():
+    """Seed 000 Section 8.2 and Conclusions: "robustness increases with the nominal value of Ks".
+    The claim is qualitative: the critical dKs must grow with Ks (1124, 2002, 3977 N/m found for
+    Ks = 100, 300, 1000 N/m)."""
+    crit = [critical_mismatch(dict(ADOPTED, Ks=Ks), tol=1.0)["from_eigenvalues"] for Ks in (100.0, 300.0, 1000.0)]
+    assert crit[0] < crit[1] < crit[2]
 
 
 def test_gain_margin_scales_with_the_plant_gain():
@@ -70,7 +84,7 @@ READINGS = [
 
 
 @pytest.mark.parametrize("K2, Qp, expected", READINGS)
-def test_critical_mismatch_per_reading(K2, Qp, expected):
+def test_regression_critical_mismatch_per_reading(K2, Qp, expected):
     crit = critical_mismatch(dict(ADOPTED, K2=K2, Qp=Qp))
     assert crit["from_eigenvalues"] == pytest.approx(expected, rel=5e-3)
     assert crit["from_margin"] == pytest.approx(crit["from_eigenvalues"], abs=1.0)
@@ -169,7 +183,6 @@ def test_critical_mismatch_from_margins_and_eigenvalues_agree():
     # loop leaves the unit circle: the same dKs to the bisection tolerance (0.1 N/m) plus the
     # margin routine's accuracy (1e-4 relative on GM, 0.1 N/m here)
     assert crit["from_eigenvalues"] == pytest.approx(crit["from_margin"], abs=1.0)
-    assert crit["from_eigenvalues"] == pytest.approx(1124.4, rel=5e-3)  # regression
     c = crit["from_eigenvalues"]
     rows = aob_margins(ADOPTED, np.array([c - 5.0, c + 5.0]))
     assert rows[0].stable and rows[0].gain_margin > 1.0
@@ -227,7 +240,7 @@ def test_the_controller_class_goes_unstable_where_the_eigenvalues_say(Qp):
 
 
 @pytest.mark.parametrize("plant, expected", [("eq12", 1332.9), ("spring_on_mass", 32898.0)])
-def test_critical_mismatch_of_other_true_plants(plant, expected):
+def test_regression_critical_mismatch_of_other_true_plants(plant, expected):
     """The same design on the plant variants of docs/controllers_aob.md (regression, 0.5 %).
 
     eq12: the damping K2 v delayed with the command (eq. 12 instead of eq. 13): 19 % more.
@@ -266,14 +279,14 @@ def test_table_and_plot(tmp_path):
     lines = text.splitlines()
     assert lines[0].split() == ["dKs", "[N/m]", "GM", "[dB]", "PM", "[deg]", "stable"]
     assert len(lines) == 6
-    assert lines[1].split() == ["0.0", "21.76", "51.31", "yes"]
+    assert lines[1].split() == ["0.0", f"{20 * np.log10(rows[0].gain_margin):.2f}", f"{rows[0].phase_margin:.2f}", "yes"]
     assert lines[2].split()[-1] == "yes" and lines[3].split()[-1] == "NO"  # 1124 N/m lies between
     png = plot_margins(rows, tmp_path / "m.png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 @pytest.mark.parametrize("K2, expected", [(80.0, 3447.3), (40.0, 2810.2)])
-def test_critical_mismatch_with_the_printed_gains_of_eq_60(K2, expected):
+def test_regression_critical_mismatch_with_the_printed_gains_of_eq_60(K2, expected):
     """The LTF with eq. (60)'s printed K (read x 1e-3) in place of the computed one.
 
     A what-if for docs/controllers_aob.md: even the printed gains give ~3000 N/m, not 800.
@@ -290,7 +303,7 @@ def test_critical_mismatch_with_the_printed_gains_of_eq_60(K2, expected):
     assert 100.0 * (gm - 1.0) == pytest.approx(expected, rel=5e-3)
 
 
-def test_position_mode_is_analysed_on_the_unit_plant():
+def test_regression_position_mode_is_analysed_on_the_unit_plant():
     """Seed 001 null space (1/s^2, Table I): Ks is 1 whatever the force default says."""
     h = 0.0007
     params = dict(mode="position", K2=0.0, tau=0.0035, Td=5 * h, Q11=0.7, Qii=1e-12, Qp=3500.0, R=100.0,
@@ -333,3 +346,103 @@ def test_the_framework_imports_no_controllers_module():
             if any(n == "controllers" or n.startswith("controllers.") for n in names):
                 found.append((path.name, node.lineno, id(node) in top_level))
     assert [(name, top) for name, _, top in found] == [("cli.py", False)], found
+
+
+# --- the margin map (issue 13 item 5): extra dead time x stiffness mismatch ---------------------
+
+
+def _delayed_closed_loop(A, B, C, steps):
+    """The test's own closed loop u_k = -y_k with u reaching the loop `steps` samples late."""
+    n = A.shape[0]
+    Acl = np.zeros((n + steps, n + steps))
+    if steps == 0:
+        return A - B @ C
+    Acl[:n, :n], Acl[:n, n] = A, B.ravel()
+    Acl[n:-1, n + 1:] = np.eye(steps - 1)
+    Acl[-1, :n] = -C.ravel()
+    return Acl
+
+
+def _margins_by_sweep(A, B, C, steps):
+    """GM (ratio) and PM (deg) of H(e^jw) e^(-jw steps) from a dense sweep refined by brentq."""
+    def H(x):
+        return _freqresp(A, B, C, [x])[0] * np.exp(-1j * x * steps)
+
+    w = np.geomspace(1e-3, np.pi, 3000)
+    Hw = _freqresp(A, B, C, w) * np.exp(-1j * w * steps)
+    i = np.nonzero((np.sign(Hw.imag[:-1]) != np.sign(Hw.imag[1:])) & (Hw.real[:-1] < 0))[0][0]
+    gm = -1.0 / H(brentq(lambda x: H(x).imag, w[i], w[i + 1])).real
+    j = np.nonzero((np.abs(Hw[:-1]) - 1) * (np.abs(Hw[1:]) - 1) <= 0)[0][0]
+    pm = 180.0 + np.degrees(np.angle(H(brentq(lambda x: abs(H(x)) - 1.0, w[j], w[j + 1]))))
+    return gm, pm
+
+
+def test_margin_map_against_the_paper_loop_rebuilt_with_its_own_delay():
+    """margin_map at grid points against eq. (53)-(57) rebuilt in this file plus the test's own
+    delay line: stability from the closed loop's eigenvalues, GM and PM from a frequency sweep
+    of H(e^jw) e^(-jw d) refined by brentq (no python-control margins involved). Tolerances:
+    1e-4 relative on GM and 0.05 deg on PM (stability_margins' frd interpolation, found within
+    1e-6 and 2e-5 deg); the stable/unstable flags exactly, at points 20 N/m either side of
+    each delay's boundary."""
+    from controllers.aob_analysis import margin_map
+
+    Phi_n, Gamma, C, L, K = _paper_design(Ks=100.0, K2=80.0, tau=0.075, h=H, d=3, Q11=1e-9, Qii=1e-12,
+                                          Qp=1e-3, R=85.0)
+    points = [(0, 0.0), (4, 500.0), (10, 300.0)]
+    mm = margin_map(ADOPTED, [0, 4, 10], np.array([0.0, 300.0, 500.0]))
+    for d, dk in points:
+        A, B, Cm = _paper_ltf(Phi_n, Gamma, C, L, K, ratio=(100.0 + dk) / 100.0)
+        gm, pm = _margins_by_sweep(A, B, Cm, d)
+        i, j = list(mm.delays).index(d), list(mm.dks).index(dk)
+        assert mm.gain_margin[i, j] == pytest.approx(gm, rel=1e-4)
+        assert mm.phase_margin[i, j] == pytest.approx(pm, abs=0.05)
+    for i, d in enumerate(mm.delays):
+        crit = mm.critical[i]
+        # the boundary moves inward with the delay (more dead time, less robustness)
+        assert i == 0 or crit < mm.critical[i - 1]
+        side = margin_map(ADOPTED, [int(d)], np.array([crit - 20.0, crit + 20.0]))
+        for dk, flag in zip((crit - 20.0, crit + 20.0), side.stable[0]):
+            A, B, Cm = _paper_ltf(Phi_n, Gamma, C, L, K, ratio=(100.0 + dk) / 100.0)
+            # the rebuilt 12-state loop keeps the real p's pole at z = 1 (uncontrollable, eq. 53):
+            # judge the other poles (the margin map's reduced loop leaves it out)
+            lam = np.linalg.eigvals(_delayed_closed_loop(A, B, Cm, int(d)))
+            lam = np.delete(lam, np.argmin(np.abs(lam - 1.0)))
+            assert flag == bool(np.max(np.abs(lam)) < 1.0), (d, dk)
+        assert side.stable[0].tolist() == [True, False]
+
+
+def test_the_aob_margins_command_writes_a_margin_map(tmp_path, capsys):
+    from cosim.cli import main
+
+    scenario = ROOT / "scenarios" / "aob_margins.yaml"
+    png = tmp_path / "map.png"
+    assert main(["analyze", "aob-margins", str(scenario), "--dks", "0:2000:1000", "--delays", "0:10:5",
+                 "--png", str(png)]) == 0
+    rows = [line.split() for line in capsys.readouterr().out.splitlines() if line.strip()[:1].isdigit()]
+    assert [int(r[0]) for r in rows] == [0, 5, 10]
+    assert [float(r[1]) for r in rows] == [0.0, 10.0, 20.0]  # ms at h = 2 ms
+    # 1000 N/m: inside the boundary with the design's Td alone (1124 N/m), beyond it once 10 ms more
+    # dead time are added (899 N/m there, test_margin_map_against_the_paper_loop_rebuilt_with_its_own_delay)
+    assert [r[-1] for r in rows] == ["++x", "+xx", "+xx"]
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    for bad in ("0:x:1", "5:0:1", "0:10:0", "-1:3:1"):
+        assert main(["analyze", "aob-margins", str(scenario), f"--delays={bad}", "--png", str(png)]) == 2
+        assert "--delays" in capsys.readouterr().err
+
+
+def test_the_aob_margins_command_draws_every_reading(tmp_path, capsys):
+    """`--readings`: Fig. 4's curves for each reading of docs/controllers_aob.md, the paper's
+    ~800 N/m marked; each reading's table agrees with aob_margins on that reading."""
+    from controllers.aob_analysis import OCR_READINGS
+    from cosim.cli import main
+
+    png = tmp_path / "fig4.png"
+    assert main(["analyze", "aob-margins", str(ROOT / "scenarios" / "aob_margins.yaml"), "--readings",
+                 "--dks", "0:1000:1000", "--png", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert out.count("K2 = ") == len(OCR_READINGS) == 6
+    for K2, Qp in OCR_READINGS:
+        (row,) = aob_margins(dict(ADOPTED, K2=K2, Qp=Qp), np.array([1000.0]))
+        block = out.split(f"K2 = {K2:g} 1/s, Qp = {Qp:g}:")[1].split("\n\n")[0]
+        assert block.splitlines()[-1].split()[-1] == ("yes" if row.stable else "NO")
+    assert png.read_bytes()[:4] == b"\x89PNG"
