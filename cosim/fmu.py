@@ -52,6 +52,49 @@ _BYTES = {"Float32": 4, "Int8": 1, "UInt8": 1, "Int16": 2, "UInt16": 2, "Int32":
           "UInt64": 8, "Boolean": 1, "Integer": 4}
 
 
+#: The values an integer type holds: (low, high), both included. An FMI 2.0 Integer and
+#: Enumeration are fmi2Integer (int); FMI 3.0 gets and sets an Enumeration as Int64.
+INTEGER_RANGES = {
+    "Int8": (-2 ** 7, 2 ** 7 - 1), "UInt8": (0, 2 ** 8 - 1), "Int16": (-2 ** 15, 2 ** 15 - 1),
+    "UInt16": (0, 2 ** 16 - 1), "Int32": (-2 ** 31, 2 ** 31 - 1), "UInt32": (0, 2 ** 32 - 1),
+    "Int64": (-2 ** 63, 2 ** 63 - 1), "UInt64": (0, 2 ** 64 - 1), "Integer": (-2 ** 31, 2 ** 31 - 1),
+}
+
+
+def value_problem(var: "Variable", value: Any, *, fmi3: bool) -> str | None:
+    """What is wrong with `value` as `var`'s start or event value, before any FMU sees it; None if nothing.
+
+    A Boolean takes true/false (or 0/1); a float type a finite number; an integer type
+    a whole number within its C type and its declared min/max (a value beyond would be
+    wrapped by the FMI call, not refused: 3e9 as an fmi2Integer arrives as -1294967296).
+    """
+    kind = kind_of(var.type)
+    if kind is None:
+        return None
+    if kind == "boolean":
+        return None if isinstance(value, bool) or value in (0, 1) else f"{value!r} is not a boolean (true or false)"
+    if isinstance(value, bool):
+        return f"{str(value).lower()} is a boolean; {var.name} is of type {var.type}"
+    if not isinstance(value, (int, float)) or value != value or value in (float("inf"), float("-inf")):
+        return f"{value!r} is not a finite number"
+    if kind == "number":
+        return None
+    if value != int(value):
+        return f"{value!r} is not a whole number"
+    type_ = var.type if var.type != "Enumeration" else ("Int64" if fmi3 else "Integer")
+    low, high = INTEGER_RANGES[type_]
+    for bound, text in ((0, var.min), (1, var.max)):
+        try:
+            declared = int(text) if text is not None else None
+        except ValueError:
+            declared = None
+        if declared is not None:
+            low, high = (max(low, declared), high) if bound == 0 else (low, min(high, declared))
+    if not low <= int(value) <= high:
+        return f"{value:g} is outside {var.name}'s range [{low}, {high}] ({var.type})"
+    return None
+
+
 def kind_of(type_: str) -> str | None:
     """The trace kind of a variable type: number, integer or boolean; None for String, Binary, Clock."""
     if type_ in FLOAT64_TYPES:
@@ -94,6 +137,8 @@ class Variable:
     unit: str
     start: str | None
     description: str
+    min: str | None = None      # the declared range (text, as the model description has it)
+    max: str | None = None
 
 
 @dataclass(frozen=True)
@@ -173,6 +218,8 @@ def read_info(unzipdir: str | os.PathLike, *, source: str = "") -> FMUInfo:
             unit=_unit_of(v),
             start=None if v.start is None else str(v.start),
             description=v.description or "",
+            min=None if getattr(v, "min", None) is None else str(v.min),
+            max=None if getattr(v, "max", None) is None else str(v.max),
         )
         for v in md.modelVariables
     )

@@ -40,7 +40,7 @@ import numpy as np
 
 from .controller import Controller, Port, exception_text, resolve_controller, user_frame
 from .errors import CosimError, ScenarioError, suggest
-from .fmu import FLOAT64_TYPES, FMUInfo, Variable, kind_of, locate, parse_start
+from .fmu import FLOAT64_TYPES, FMUInfo, Variable, kind_of, locate, parse_start, value_problem
 from .links import LinkSpec, link_seed, record_fields
 from .profile import phase
 from .scenario import Endpoint, Scenario
@@ -442,6 +442,10 @@ def _start_values(b: "_Builder", info: FMUInfo, p, where_of, pi: int) -> dict[st
                 b.err(where, f"{p.name}.{vname} takes one {var.type} value, got {shown!r}",
                       f"give one number{' in ' + var.unit if var.unit else ''}, e.g. {vname}: "
                       f"{var.start if var.start is not None else 1.0}")
+            elif (problem := value_problem(var, x, fmi3=info.fmi_version.startswith("3"))) is not None:
+                b.err(where, f"{p.name}.{vname}: {problem}",
+                      f"give {vname} a value of type {var.type}{' in ' + var.unit if var.unit else ''}, e.g. {vname}: "
+                      f"{var.start if var.start is not None else 1}")
             else:
                 out[vname] = x
     return out
@@ -824,6 +828,10 @@ def _build_wiring(scenario: Scenario, system: System, node_of: dict[str, str] | 
                 continue
             const_events.append((ev.step, slot, ev.value))
         elif var is not None and vname in tunable:
+            problem = value_problem(var, ev.value, fmi3=info.fmi_version.startswith("3"))
+            if problem is not None:
+                b.err(ev.where, f"{ev.target}: {problem}", f"give {vname} a value of type {var.type}")
+                continue
             param_events.append((ev.step, ev.target.instance, vname, ev.value))
         else:
             b.err(ev.where, f"{ev.target} is neither an unconnected input nor a tunable parameter",

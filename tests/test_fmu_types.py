@@ -168,6 +168,25 @@ def test_bad_text_events_are_refused_at_their_line(typed, event, problem):
     assert problem in info.value.message() and "s.yaml:8" in info.value.message()
 
 
+@pytest.mark.parametrize("fmi, param, problem", [
+    (3, "u_Int8: 300", "st.u_Int8: 300 is outside u_Int8's range [-128, 127] (Int8)"),
+    (3, "u_UInt64: -1", "st.u_UInt64: -1 is outside u_UInt64's range [0, 18446744073709551615] (UInt64)"),
+    (2, "u_Integer: 3000000000", "st.u_Integer: 3e+09 is outside u_Integer's range [-2147483648, 2147483647]"),
+    (2, "u_Integer: 2.5", "st.u_Integer: 2.5 is not a whole number"),
+    (3, "u_Float64: .inf", "st.u_Float64: inf is not a finite number"),
+    (3, "u_Float32: .nan", "st.u_Float32: nan is not a finite number"),
+    (3, "u_Float64: true", "st.u_Float64: true is a boolean; u_Float64 is of type Float64"),
+    (3, "u_Boolean: 2", "st.u_Boolean: 2 is not a boolean (true or false)"),
+])
+def test_a_start_value_its_type_cannot_hold_is_refused_at_its_line(typed, fmi, param, problem):
+    # an integer beyond its C type would be wrapped by the FMI call (3e9 as an fmi2Integer is
+    # -1294967296), not refused by the FMU: cosim refuses it before any FMU is instantiated
+    fmu = typed[fmi]
+    with pytest.raises(ScenarioError) as info:
+        run(load(scenario_text(fmu, params=param), fmu), out=None, record=False)
+    assert problem in info.value.message() and "s.yaml:6" in info.value.message()
+
+
 @pytest.mark.parametrize("fmi", [2, 3])
 def test_typed_connections_between_plants(typed, tmp_path, fmi):
     # b.u_T <- a.y_T for every type: at t_k (Jacobi) b.y = a.y(t_{k-1}) + k = a.u + 2k - 1
