@@ -321,11 +321,15 @@ def _read_replay_csv(path: str, field: str) -> tuple[tuple[int, int], ...]:
     increasing, delay >= 0.
     """
     try:
-        with open(path, newline="") as f:
+        with open(path, newline="", encoding="utf-8") as f:
             lines = list(enumerate(csv.reader(f), start=1))
     except OSError as exc:
         raise ValueError(f"{field}: cannot read {path!r} ({exc.strerror}); give the path of a CSV "
                          f"file with columns t, delay (seconds), relative to the scenario's folder")
+    except (UnicodeDecodeError, csv.Error) as exc:
+        what = "is not UTF-8 text" if isinstance(exc, UnicodeDecodeError) else f"is not a CSV file ({exc})"
+        raise ValueError(f"{field}: {path} {what}; give a text file of lines t, delay in seconds "
+                         f"(e.g. 0.5,0.020)") from None
     points: list[tuple[int, int]] = []
     seen_data = False
     for line, row in lines:

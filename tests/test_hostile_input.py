@@ -330,6 +330,19 @@ def test_a_replay_file_too_large_to_read_quickly_is_refused_unread(tmp_path, cap
     assert time.perf_counter() - t0 < 1.0
 
 
+@pytest.mark.parametrize("content, problem", [
+    (b"t,delay\n0,0.0\xe9\n", "is not UTF-8 text"),
+    (bytes(range(256)) * 4, "is not UTF-8 text"),
+    (b"t,delay\n0,0.001\x00\n", "is not two numbers"),
+])
+def test_a_replay_file_of_any_bytes_is_one_message(tmp_path, capsys, content, problem):
+    (tmp_path / "bytes.csv").write_bytes(content)
+    path = _write(tmp_path, edit("to: gain.u}", "to: gain.u, link: {replay: bytes.csv}}"))
+    assert main(["check", path]) == 2
+    err = capsys.readouterr().err
+    assert f"error: {path}:13: connections[0].link" in err and problem in err and "Traceback" not in err, err
+
+
 def test_a_parameter_the_fmu_refuses_is_reported_at_its_line(tmp_path, capsys):
     path = _write(tmp_path, edit("{M: 2.0}", "{M: -2.0}"))
     assert main(["check", path]) == 2
