@@ -1610,7 +1610,8 @@ def _memory_budget(doc: _Doc, probs: _Problems, connections: list[ConnectionSpec
     """Refuse a run whose delay rings (and realtime per-step records) exceed MEMORY_BUDGET_BYTES.
 
     A ring is sized for one element per slot here (the port sizes are the FMUs'):
-    a vector port multiplies its floats, so this is the least the run needs.
+    a vector port multiplies its floats, so this is the least the run needs;
+    `cosim.wiring.build_wiring` checks again with the ports' sizes.
     """
     rings = [(link_buffer_bytes(c.link, h_ns), i, c) for i, c in enumerate(connections) if c.link is not None]
     per_step = 16 * (n_steps + 1) if mode == "realtime" else 0    # lateness and work, one float each a step

@@ -43,7 +43,7 @@ from .errors import CosimError, ScenarioError, suggest
 from .fmu import FLOAT64_TYPES, FMUInfo, Variable, kind_of, locate, parse_start, value_problem
 from .links import LinkSpec, link_seed, record_fields
 from .profile import phase
-from .scenario import Endpoint, Scenario
+from .scenario import MEMORY_BUDGET_BYTES, Endpoint, Scenario, link_buffer_bytes
 
 #: the units of a link channel's record fields (`cosim.links.record_fields`)
 _RECORD_UNITS = {"delay_ns": "ns", "sent_step": "", "dropped": "", "n_dropped": "", "n_sent": ""}
@@ -637,6 +637,7 @@ def _build_wiring(scenario: Scenario, system: System, node_of: dict[str, str] | 
     links: list[LinkWiring] = []
     zero_edges: set[tuple[str, str]] = set()
     link_consumer: list[str] = []
+    ring_bytes: list[tuple[int, int, Any, int]] = []   # (its ring's bytes, connection index, connection, width)
     rejected: set[tuple[str, str]] = set()   # inputs whose connection failed a check: not "not connected"
     for ci, conn in enumerate(sc.connections):
         src = b.source(conn.src, sc.where("connections", ci, "from"))
@@ -696,12 +697,20 @@ def _build_wiring(scenario: Scenario, system: System, node_of: dict[str, str] | 
                                     conn.dst.instance, conn.link is not None,
                                     link_spec.min_delay_steps(sc.run.h_ns), rec))
             link_consumer.append(conn.dst.instance)
+            ring_bytes.append((link_buffer_bytes(link_spec, sc.run.h_ns, width=len(idx) + 2), ci, conn, len(idx)))
             idx = np.arange(out_start, out_start + len(idx))
             if links[-1].lookahead == 0:
                 zero_edges.add((conn.src.instance, conn.dst.instance))
         else:
             zero_edges.add((conn.src.instance, conn.dst.instance))
         sources_of.setdefault((conn.dst.instance, conn.dst.port), []).append((conn.dst.element, idx))
+    if sum(r[0] for r in ring_bytes) > MEMORY_BUDGET_BYTES:   # the scenario's check counted one element a slot
+        n, ci, conn, width = max(ring_bytes, key=lambda r: r[0])
+        b.err(sc.where("connections", ci), f"the link {conn.src} -> {conn.dst} carries {width} "
+              f"elements over {conn.link.max_delay_steps(sc.run.h_ns) + 1} slots: its buffer needs "
+              f"{n / 2 ** 30:.3g} GiB, and all links {sum(r[0] for r in ring_bytes) / 2 ** 30:.3g} GiB, over "
+              f"the run's memory budget of {MEMORY_BUDGET_BYTES / 2 ** 30:g} GiB",
+              "give a shorter delay or jitter, a longer run.step, or connect fewer elements")
 
     def gathered(inst: str, port: str, size: int, defaults: list[float], label: str,
                  kinds: list[str] | None = None) -> np.ndarray:

@@ -343,6 +343,29 @@ def test_a_replay_file_of_any_bytes_is_one_message(tmp_path, capsys, content, pr
     assert f"error: {path}:13: connections[0].link" in err and problem in err and "Traceback" not in err, err
 
 
+def test_a_vector_link_whose_buffer_exceeds_the_budget_is_refused_with_its_width(tmp_path, capsys):
+    # 6e6 slots of 8 B a float and 3 x 40 B of stamps: 0.72 GiB counted as one element a slot (the
+    # scenario's check passes it), 1.03 GiB for the 8 floats a slot of this 6-element port needs (6
+    # values and two record fields): over the 1 GiB budget
+    text = """\
+run: {stop_time: 0.01, step: 0.001}
+plants:
+  - name: wall
+    fmu: contact
+controllers:
+  - name: gain
+    type: fixture_controllers:Gain
+    parameters: {size: 6}
+connections:
+  - {from: wall.F, to: gain.u, delay: 6000}
+"""
+    path = _write(tmp_path, text)
+    assert main(["check", path]) == 2
+    err = capsys.readouterr().err
+    assert f"error: {path}:10: connections[0]" in err and "carries 6 elements" in err, err
+    assert "memory budget of 1 GiB" in err and "Traceback" not in err
+
+
 def test_a_parameter_the_fmu_refuses_is_reported_at_its_line(tmp_path, capsys):
     path = _write(tmp_path, edit("{M: 2.0}", "{M: -2.0}"))
     assert main(["check", path]) == 2
