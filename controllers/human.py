@@ -1,12 +1,16 @@
 """A human arm holding a haptic master: a spring-damper towards an intended position.
 
-Index: `intent_sine`, `intent_waypoints`, `HumanArm`.
+Index: `intent_sine`, `intent_waypoints`, `multisine_design`, `intent_multisine`, `HumanArm`.
 
 The operator is modelled as an impedance: F_h = K_h (x_i(t) - x_m) - D_h v_m,
 pulling the master towards the intended position x_i(t). The papers give no
 arm model; K_h = 200 N/m and D_h = 8 N.s/m are the project's defaults (a
 relaxed grasp; arm stiffnesses of a few hundred N/m are typical). The intent
-is a sine per axis or a piecewise-linear list of waypoints.
+is a sine per axis, a piecewise-linear list of waypoints, or a band-limited
+random motion (`multisine_design`): per axis a sum of sines with random
+frequencies in a band and random phases from a seed, amplitudes falling as
+1/f (every component has the same speed amplitude), faded in so that the hand
+starts at rest.
 """
 
 from __future__ import annotations
@@ -65,6 +69,83 @@ def intent_waypoints(t: float, *, times: np.ndarray, points: np.ndarray) -> np.n
     return np.array([np.interp(t, times, points[:, j]) for j in range(points.shape[1])])
 
 
+def multisine_design(
+    *, n: int, rms: np.ndarray, band: tuple[float, float], components: int, seed: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Frequencies, phases and amplitudes of a band-limited random motion, per axis.
+
+    Parameters
+    ----------
+    n : int
+        Number of axes.
+    rms : numpy.ndarray, shape (n,)
+        RMS position of each axis (without the fade-in), m.
+    band : (float, float)
+        Lowest and highest frequency, Hz (0 < f_lo <= f_hi).
+    components : int
+        Sines per axis (>= 1).
+    seed : int
+        Seed of the frequencies and phases (numpy's default generator).
+
+    Returns
+    -------
+    omega, phase, amplitude : numpy.ndarray, shape (n, components)
+        rad/s, rad and m: frequencies drawn log-uniformly in the band, phases
+        uniformly in [0, 2 pi), amplitudes proportional to 1/omega (a flat
+        speed spectrum) scaled so that sqrt(sum(a^2) / 2) = rms per axis.
+
+    Notes
+    -----
+    The papers give no hand motion but a plot (seed 001 Fig. 6); this is the
+    project's stand-in for a surgeon's voluntary motion: band-limited, all
+    axes, not periodic over a run.
+    """
+    f_lo, f_hi = (float(b) for b in band)
+    if not 0.0 < f_lo <= f_hi or not math.isfinite(f_hi):
+        raise ValueError(f"HumanArm: band {list(band)} Hz; expected 0 < f_lo <= f_hi, finite")
+    if components < 1:
+        raise ValueError(f"HumanArm: components = {components}; expected an integer >= 1")
+    rng = np.random.default_rng(int(seed))
+    freq = np.sort(np.exp(rng.uniform(math.log(f_lo), math.log(f_hi), size=(n, components))), axis=1)
+    phase = rng.uniform(0.0, 2.0 * math.pi, size=(n, components))
+    omega = 2.0 * math.pi * freq
+    shape = 1.0 / omega
+    amplitude = shape * (np.asarray(rms, dtype=float) / np.sqrt(0.5 * np.sum(shape**2, axis=1)))[:, None]
+    return omega, phase, amplitude
+
+
+def intent_multisine(
+    t: float, *, center: np.ndarray, omega: np.ndarray, phase: np.ndarray, amplitude: np.ndarray, fade_in: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Intended position and velocity of the band-limited motion at time t.
+
+    Parameters
+    ----------
+    t : float
+        Time, s.
+    center : numpy.ndarray, shape (n,)
+        Start and mean position, m.
+    omega, phase, amplitude : numpy.ndarray, shape (n, k)
+        From `multisine_design`.
+    fade_in : float
+        Duration of the raised-cosine fade-in w(t) = (1 - cos(pi t / T)) / 2, s (0: none).
+
+    Returns
+    -------
+    x_i, v_i : numpy.ndarray, shape (n,)
+        center + w(t) s(t) and its derivative, with
+        s(t) = sum_j a_j (sin(omega_j t + phase_j) - sin(phase_j)), so x_i(0) = center.
+    """
+    arg = omega * t + phase
+    s = np.sum(amplitude * (np.sin(arg) - np.sin(phase)), axis=1)
+    ds = np.sum(amplitude * omega * np.cos(arg), axis=1)
+    if fade_in > 0.0 and t < fade_in:
+        w = 0.5 * (1.0 - math.cos(math.pi * t / fade_in))
+        dw = 0.5 * math.pi / fade_in * math.sin(math.pi * t / fade_in)
+        return center + w * s, dw * s + w * ds
+    return center + s, ds
+
+
 def _axes(name: str, value: Any, n: int) -> np.ndarray:
     """A scalar or n values as an array of shape (n,)."""
     arr = np.asarray(value, dtype=float).reshape(-1)
@@ -99,6 +180,10 @@ class HumanArm(Controller):
     -----
     With ``waypoints`` set (rows [t, x_1 .. x_n], s and m) the intent is
     interpolated linearly between them and the sine parameters are ignored.
+    With ``multisine_rms`` > 0 on some axis the intent is `intent_multisine`
+    about ``center`` (the sine and waypoint parameters are ignored) and the
+    arm damps the velocity relative to the intent's: F_h = K_h (x_i - x_m) +
+    D_h (v_i - v_m), as a hand moving with its intent does.
     The arm model is the project's, not a paper's (the papers only say a
     human holds the master, seed 000 Sec. 1 and seed 001 Fig. 3).
     """
@@ -112,6 +197,12 @@ class HumanArm(Controller):
         Param("frequency", 0.0, "Hz", "frequency of the sine intent (scalar or n values)"),
         Param("phase", 0.0, "rad", "phase of the sine intent (scalar or n values)"),
         Param("waypoints", (), "s, m", "rows [t, x_1 .. x_n]; if given, replaces the sine"),
+        Param("multisine_rms", 0.0, "m", "RMS position of the band-limited intent (scalar or n values); "
+                                        "> 0 replaces the sine and the waypoints"),
+        Param("band", (0.2, 1.0), "Hz", "frequency band of the band-limited intent [f_lo, f_hi]"),
+        Param("components", 6, "", "sines per axis of the band-limited intent"),
+        Param("seed", 1, "", "seed of the band-limited intent's frequencies and phases"),
+        Param("fade_in", 1.0, "s", "raised-cosine fade-in of the band-limited intent"),
     )
 
     def reset(self, params: Mapping[str, Any], *, dt: float) -> None:
@@ -120,7 +211,22 @@ class HumanArm(Controller):
         if n < 1:
             raise ValueError(f"HumanArm: n = {p['n']} axes; expected an integer >= 1")
         self.n, self.K_h, self.D_h = n, float(p["K_h"]), float(p["D_h"])
-        if len(p["waypoints"]) > 0:
+        rms = _axes("multisine_rms", p["multisine_rms"], n)
+        self._multisine = None
+        if np.any(rms > 0.0):
+            if np.any(rms < 0.0) or not np.all(np.isfinite(rms)):
+                raise ValueError(f"HumanArm: multisine_rms {rms.tolist()} m; expected finite values >= 0")
+            fade_in = float(p["fade_in"])
+            if not (fade_in >= 0.0 and math.isfinite(fade_in)):
+                raise ValueError(f"HumanArm: fade_in = {fade_in} s; expected a finite value >= 0")
+            omega, phase, amplitude = multisine_design(n=n, rms=rms, band=tuple(p["band"]),
+                                                       components=int(p["components"]), seed=int(p["seed"]))
+            ms = dict(center=_axes("center", p["center"], n), omega=omega, phase=phase, amplitude=amplitude,
+                      fade_in=fade_in)
+            self._multisine = lambda t: intent_multisine(t, **ms)
+            self._intent = lambda t: intent_multisine(t, **ms)[0]
+            self._sine = None
+        elif len(p["waypoints"]) > 0:
             times, points = _waypoints(p["waypoints"], n)
             self._intent = lambda t: intent_waypoints(t, times=times, points=points)
             self._sine = None
@@ -142,6 +248,14 @@ class HumanArm(Controller):
             x_i = center + amplitude * math.sin(w * t + phase)
             return {"F": self.K_h * (x_i - inputs["x_m"]) - self.D_h * inputs["v_m"], "x_i": x_i}
         x_i, F = self._x_i, self._F
+        if self._multisine is not None:  # F_h = K_h (x_i - x_m) + D_h (v_i - v_m)
+            x_i[:], v_i = self._multisine(t)
+            np.subtract(x_i, inputs["x_m"], out=F)
+            F *= self.K_h
+            F += self.D_h * (v_i - np.asarray(inputs["v_m"], dtype=float))
+            if self.n == 1:
+                return {"F": float(F[0]), "x_i": float(x_i[0])}
+            return self._out
         if self._sine is None:
             x_i[:] = self._intent(t)
         else:  # center + amplitude sin(2 pi f t + phase), as intent_sine

@@ -2,7 +2,8 @@
 
 Index: `OpSpaceTerms`, `operational_space`, `task_space_torque`,
 `null_space_projector`, `trocar_projection`, `trocar_distance`,
-`critically_damped_gains`, `OpSpace`.
+`critically_damped_gains`, `scale_inertias`, `wrist_force_in_base`, `OpSpace`,
+`WristForceSensor`.
 
 The task is the 3-D position of a point of the robot (the instrument tip).
 With the dynamically consistent pseudo-inverse J+ = M^-1 J^T Lambda
@@ -19,7 +20,15 @@ end-effector P_null is the point of the instrument closest to the trocar
 (eq. 41-42), controlled in x and y towards the trocar, so the instrument
 pivots about it; the distance d_tr (eq. 43) measures how well it does. Its
 torque (eq. 47), with the task's induced force removed (eq. 48), is projected
-into the task's null space and added to the task torque (eq. 49).
+into the task's null space and added to the task torque (eq. 49). The null
+robot's command f*_null comes from a critically damped PD or, as in the
+paper's Fig. 5, from a position-mode AOB per axis (`controllers.aob.AOB`).
+
+The controller's model may differ from the plant's (`scale_inertias`: every
+body's mass and rotational inertia scaled), and `WristForceSensor` turns a
+wrist force/torque sensor's reading into the base-frame force the AOB tracks
+("y_k is computed from force sensor measures projected into the base frame",
+seed 001 Sec. III), quantised to the sensor's resolution.
 """
 
 from __future__ import annotations
@@ -360,6 +369,69 @@ def critically_damped_gains(tau: float) -> tuple[float, float]:
     return 1.0 / tau**2, 2.0 / tau
 
 
+def scale_inertias(model: pin.Model, scale: Any) -> pin.Model:
+    """A copy of `model` whose bodies' masses and rotational inertias are scaled.
+
+    Parameters
+    ----------
+    model : pin.Model
+        The robot model.
+    scale : float or sequence of float
+        One factor for every body, or one per joint (model.njoints - 1), > 0.
+
+    Returns
+    -------
+    pin.Model
+        The copy: body i has mass s_i m_i and inertia s_i I_i about the same
+        centre of mass, so M(q) and v(q, qd) of a controller built on it are
+        those of a robot whose link data are off by the factors (the plant
+        keeps the true ones).
+    """
+    factors = np.asarray(scale, dtype=float).reshape(-1)
+    n = model.njoints - 1
+    if factors.size == 1:
+        factors = np.full(n, float(factors[0]))
+    if factors.size != n or not np.all(np.isfinite(factors)) or np.any(factors <= 0.0):
+        raise ValueError(f"OpSpace: inertia_scale {factors.tolist()}; expected one factor > 0 or {n}, one per joint")
+    out = model.copy()
+    for i, s in enumerate(factors, start=1):
+        body = out.inertias[i]
+        out.inertias[i] = pin.Inertia(body.mass * s, body.lever, body.inertia * s)
+    return out
+
+
+def wrist_force_in_base(F_wrist: Any, R: Any, *, resolution: float = 0.0) -> np.ndarray:
+    """The force the tool applies to the environment, base frame, from a wrist F/T reading.
+
+    Parameters
+    ----------
+    F_wrist : array_like, shape (3,)
+        Force the tool side exerts on the last link, tool frame, N (the robot
+        FMU's F_wrist[1..3]).
+    R : array_like, shape (9,) or (3, 3)
+        Rotation of the tool frame in the base frame (row-major if flat).
+    resolution : float
+        The sensor's force resolution, N: each channel is rounded to a
+        multiple of it before the rotation (0: none).
+
+    Returns
+    -------
+    numpy.ndarray, shape (3,)
+        -R q(F_wrist): positive along a base axis when the tool pushes the
+        environment that way (the sign of `controllers.aob.AOB`'s input f).
+
+    Notes
+    -----
+    Seed 001 Sec. III: "y_k is computed from force sensor measures projected
+    into the base frame". Quantisation acts on the sensor's own channels (its
+    ADC), hence before the projection.
+    """
+    F = np.asarray(F_wrist, dtype=float)
+    if resolution > 0.0:
+        F = resolution * np.round(F / resolution)
+    return -(np.asarray(R, dtype=float).reshape(3, 3) @ F)
+
+
 def _vector(name: str, value: Any, size: int) -> np.ndarray:
     arr = np.asarray(value, dtype=float).reshape(-1)
     if arr.size != size:
@@ -427,6 +499,20 @@ class OpSpace(Controller):
     adds -D qd to tau_null (it damps what neither robot controls, e.g. the
     PUMA's sixth joint). Xdot is not low-pass filtered (the paper filters
     it; the controller sees the plant's exact qd).
+
+    With ``null_control: aob`` f*_null is the command a of a position-mode
+    AOB per null axis (seed 001 Fig. 5, eq. 44-46: plant 1/s^2 with the
+    deadtime ``null_Td``, time constant ``tau_null``, Table I's null rows
+    ``null_Q11``, ``null_Qii``, ``null_Qp``, ``null_R``), measuring P_null's
+    x, y and holding them at the trocar's (it measures P_null - trocar, with
+    set-point 0, so that its state estimate starts where the robot is).
+    ``null_inertia: projected`` replaces Lambda_null by the inertia the null
+    robot has inside the task's null space, (J_null M^-1 N^T J_null^T)^-1:
+    with it the projected null robot is eq. 44's unit double integrator; with
+    the virtual robot's own Lambda_null (eq. 47 as printed) only a few per cent
+    of f*_null reaches P_null on the d2m2 model. ``inertia_scale`` builds the
+    controller on `scale_inertias` of the model: the plant is then not the
+    controller's model.
     """
 
     parameters = (
@@ -445,11 +531,23 @@ class OpSpace(Controller):
         Param("tau_null", 0.0035, "s", "null-space time constant (seed 001 Table I: 0.0035)"),
         Param("compensate_induced", True, "", "remove the induced force F_i,null of eq. 48"),
         Param("joint_damping", 0.0, "N.m.s/rad", "joint damping added to the null-space torque"),
+        Param("null_control", "pd", "", "null robot command: 'pd' (critically damped, tau_null) or 'aob' (Fig. 5)"),
+        Param("null_Td", 0.0035, "s", "null AOB: deadtime of its design (seed 001 eq. 1: 5h)"),
+        Param("null_Q11", 0.7, "", "null AOB: Q entry of the position state (Table I)"),
+        Param("null_Qii", 1e-12, "", "null AOB: Q entries of the other states (Table I)"),
+        Param("null_Qp", 3500.0, "", "null AOB: Q entry of the active state (Table I Q_8,8)"),
+        Param("null_R", 100.0, "", "null AOB: measurement noise (Table I R_k)"),
+        Param("null_inertia", "virtual", "", "Lambda_null of eq. 47: 'virtual' (the null robot's own) or "
+                                             "'projected' ((J_null M^-1 N^T J_null^T)^-1, docs/seed001_rig.md)"),
+        Param("inertia_scale", 1.0, "", "factor on every body's mass and inertia in the controller's model "
+                                        "(scalar or one per joint); 1: the model as loaded"),
     )
 
     def reset(self, params: Mapping[str, Any], *, dt: float) -> None:
         p = self.merged_params(params)
         self.model = _load(p["model"])
+        if np.any(np.asarray(p["inertia_scale"], dtype=float) != 1.0):
+            self.model = scale_inertias(self.model, p["inertia_scale"])
         self.data = self.model.createData()
         self.frame_id = _tool_id(self.model, str(p["tool"]))
         n = self.model.nv
@@ -471,6 +569,21 @@ class OpSpace(Controller):
         self.K1_null, self.K2_null = critically_damped_gains(float(p["tau_null"]))
         self.compensate_induced = bool(p["compensate_induced"])
         self.joint_damping = float(p["joint_damping"])
+        self.null_control = str(p["null_control"])
+        if self.null_control not in ("pd", "aob"):
+            raise ValueError(f"OpSpace: null_control {self.null_control!r}; expected 'pd' or 'aob'")
+        self.null_inertia = str(p["null_inertia"])
+        if self.null_inertia not in ("virtual", "projected"):
+            raise ValueError(f"OpSpace: null_inertia {self.null_inertia!r}; expected 'virtual' or 'projected'")
+        self._null_aob = None
+        if self.null_control == "aob" and self.trocar is not None:
+            self._null_aob_params = {
+                "axes": len(self.null_axes), "mode": "position", "K2": 0.0, "tau": float(p["tau_null"]),
+                "Td": float(p["null_Td"]), "Q11": float(p["null_Q11"]), "Qii": float(p["null_Qii"]),
+                "Qp": float(p["null_Qp"]), "R": float(p["null_R"]), "kalman": "online",
+                "f_d": 0.0,  # it measures P_null - trocar: x_hat starts at the true 0, not at 0 m from the base
+            }
+            self._null_aob = self._new_null_aob(dt)
         unit = _joint_unit(self.model)
         rate = f"{unit}/s" if unit else ""
         inputs = [Port("q", n, unit, "joint positions"), Port("qd", n, rate, "joint velocities")]
@@ -497,6 +610,14 @@ class OpSpace(Controller):
         self._trocar_axes = self.trocar[self._null_rows] if self.trocar is not None else None
         self._x, self._xd, self._p_null, self._tau = np.empty(3), np.empty(3), np.empty(3), np.empty(n)
         self._out: dict[str, Any] = {"x": self._x, "xd": self._xd, "tau": self._tau}
+
+    def _new_null_aob(self, dt: float) -> Controller:
+        """The null robot's position AOB (seed 001 Fig. 5), reset with ``_null_aob_params``."""
+        from controllers.aob import AOB
+
+        aob = AOB()
+        aob.reset(self._null_aob_params, dt=dt)
+        return aob
 
     def _reference(self, t: float, inputs: Mapping[str, Any], x: np.ndarray):
         """Desired position, velocity, acceleration of the task (m, m/s, m/s^2)."""
@@ -573,8 +694,15 @@ class OpSpace(Controller):
             a_n = _point_acc(Jdot_qd.tolist(), pin.getFrameVelocity(model, data, fid, _LWA).angular.tolist(),
                              acc.angular.tolist(), r.tolist())
             Lam_n, V_n, _, _ = operational_space_terms(M, J_n, np.array(a_n)[axes], v, g)
+            if self.null_inertia == "projected":  # (J_null M^-1 N^T J_null^T)^-1: eq. 44's unit plant
+                Lam_n = np.linalg.inv(J_n @ np.linalg.solve(M, (self._eye - J.T @ Jpinv.T) @ J_n.T))
             x_n = x + r
-            f_null = self.K1_null * (self._trocar_axes - x_n[axes]) - self.K2_null * (J_n @ qd)
+            if self._null_aob is None:
+                f_null = self.K1_null * (self._trocar_axes - x_n[axes]) - self.K2_null * (J_n @ qd)
+            else:  # Fig. 5: the AOB's command a (its own array: copied)
+                e = x_n[axes] - self._trocar_axes
+                f_null = np.array(self._null_aob.step(t, {"x": e if e.size > 1 else float(e[0])})["a"],
+                                  dtype=float).reshape(-1)
             F_null = Lam_n @ f_null + V_n + f_hat[axes]  # eq. (47)
             if self.compensate_induced:
                 F_null = F_null - (Lam @ f_t)[axes]  # eq. (48)
@@ -585,3 +713,40 @@ class OpSpace(Controller):
         # eq. (49): tau = tau_t + (I - J^T J+^T) tau_null
         np.add(tau, (self._eye - J.T @ Jpinv.T) @ tau_null, out=self._tau)
         return out
+
+
+class WristForceSensor(Controller):
+    """A wrist force sensor read into the base frame: f = -R q(F_wrist) (`wrist_force_in_base`).
+
+    Ports
+    -----
+    inputs: F_wrist (3, N): the tool side's force on the last link, tool
+    frame (the robot FMU's F_wrist[1..3], with its own Gaussian noise_force);
+    R (9): the tool frame's rotation in the base frame, row-major (the robot
+    FMU's R[1..9]).
+    outputs: f (3, N): the force the tool applies to the environment, base
+    frame, positive into it (the aob's input f).
+
+    Notes
+    -----
+    Seed 001 Sec. III ("y_k is computed from force sensor measures projected
+    into the base frame"); ``resolution`` is the sensor's quantum per
+    channel, applied before the projection.
+    """
+
+    parameters = (
+        Param("resolution", 0.0, "N", "force resolution of each sensor channel (0: not quantised)"),
+    )
+
+    def reset(self, params: Mapping[str, Any], *, dt: float) -> None:
+        p = self.merged_params(params)
+        self.resolution = float(p["resolution"])
+        if not (self.resolution >= 0.0 and math.isfinite(self.resolution)):
+            raise ValueError(f"WristForceSensor: resolution = {p['resolution']} N; expected a finite value >= 0")
+        self.inputs = (Port("F_wrist", 3, "N", "tool side's force on the last link, tool frame"),
+                       Port("R", 9, "", "tool frame rotation in the base frame, row-major"))
+        self.outputs = (Port("f", 3, "N", "force into the environment, base frame"),)
+
+    def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
+        """f = -R q(F_wrist)."""
+        return {"f": wrist_force_in_base(inputs["F_wrist"], inputs["R"], resolution=self.resolution)}

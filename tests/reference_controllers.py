@@ -36,7 +36,16 @@ from controllers.teleop import TeleopMaster, TeleopSlave, _port_value, coupling_
 
 
 class RefOpSpace(OpSpace):
-    """`controllers.opspace.OpSpace` with its straightforward step (eq. 40-49 of seed 001)."""
+    """`controllers.opspace.OpSpace` with its straightforward step (eq. 40-49 of seed 001).
+
+    With ``null_control: aob`` the null robot's AOB is a `RefAOB` (the fast
+    controller's is an `AOB`).
+    """
+
+    def _new_null_aob(self, dt: float):
+        aob = RefAOB()
+        aob.reset(self._null_aob_params, dt=dt)
+        return aob
 
     def _reference(self, t: float, inputs: Mapping[str, Any], x: np.ndarray):
         """Desired position, velocity, acceleration of the task (m, m/s, m/s^2)."""
@@ -73,8 +82,16 @@ class RefOpSpace(OpSpace):
             p_init = data.oMf[self.frame_id].act(self.instrument_base)
             p_null, _ = trocar_projection(task.x, p_init, self.trocar)
             null = _point_terms(model, data, M, v, g, qd, frame_id=self.frame_id, offset=p_null - task.x, axes=axes)
-            f_null = self.K1_null * (self.trocar[axes] - null.x[axes]) - self.K2_null * null.xd
-            F_null = linearizing_force(null.Lambda, null.V, np.zeros(len(axes)), f_null, F_e_hat=-f_hat[axes])
+            if self._null_aob is None:
+                f_null = self.K1_null * (self.trocar[axes] - null.x[axes]) - self.K2_null * null.xd
+            else:  # seed 001 Fig. 5: a position AOB per null axis
+                e = null.x[axes] - self.trocar[axes]
+                f_null = np.atleast_1d(np.asarray(
+                    self._null_aob.step(t, {"x": e if e.size > 1 else float(e[0])})["a"], dtype=float))
+            Lam_null = null.Lambda
+            if self.null_inertia == "projected":
+                Lam_null = np.linalg.inv(null.J @ np.linalg.solve(M, null_space_projector(task) @ null.J.T))
+            F_null = linearizing_force(Lam_null, null.V, np.zeros(len(axes)), f_null, F_e_hat=-f_hat[axes])
             if self.compensate_induced:
                 F_null = F_null - (task.Lambda @ f_t)[axes]  # eq. 48
             tau_null = tau_null + null.J.T @ F_null
@@ -141,6 +158,11 @@ class RefHumanArm(HumanArm):
     """`controllers.human.HumanArm` with its straightforward step."""
 
     def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
+        if self._multisine is not None:  # the band-limited intent damps relative to its velocity
+            x_i, v_i = self._multisine(t)
+            F = self.K_h * (x_i - np.asarray(inputs["x_m"], dtype=float)) + self.D_h * (
+                v_i - np.asarray(inputs["v_m"], dtype=float))
+            return {"F": _port_value(F, self.n), "x_i": _port_value(x_i, self.n)}
         x_i = self._intent(t)
         F = self.K_h * (x_i - np.asarray(inputs["x_m"], dtype=float)) - self.D_h * np.asarray(
             inputs["v_m"], dtype=float

@@ -77,6 +77,13 @@ OPSPACE_CASES = {
                 "trocar": [0.4, 0.05, 0.1], "null_axes": [1], "compensate_induced": False,
                 "use_f_hat": True}, "target", True),
     "x_des": ({"model": "puma560", "command": "x_des", "joint_damping": 0.1}, "x_des", False),
+    # seed001_paper_rig.yaml's ops: the null robot's AOB (Fig. 5, Table I) and a model 15 % heavy
+    "null_aob": ({"model": "d2m2", "command": "f_star", "gravity": False, "trocar": [0.438791281, 0.0, 0.1],
+                  "instrument_base": [0.0, 0.0, 0.4], "null_control": "aob", "null_inertia": "projected",
+                  "inertia_scale": 1.15},
+                 "f_star", False),
+    "null_aob_one_axis": ({"model": "d2m2", "trocar": [0.4, 0.05, 0.1], "null_axes": [1], "null_control": "aob",
+                           "null_inertia": "projected", "inertia_scale": [1.1, 0.9, 1.2, 0.85, 1.15]}, "target", True),
 }
 
 
@@ -179,6 +186,9 @@ HUMAN_CASES = {
     "sine3": {"n": 3, "center": [0.1, 0.0, -0.1], "amplitude": [0.05, 0.02, 0.0], "frequency": 0.25},
     "waypoints2": {"n": 2, "waypoints": [[0.0, 0.0, 0.0], [0.05, 0.1, -0.1], [0.2, 0.0, 0.3]]},
     "waypoints1": {"n": 1, "waypoints": [[0.01, 0.0], [0.1, 0.2]]},
+    # seed001_paper_rig.yaml's hand: the band-limited intent, fading in over the 300 steps
+    "multisine3": {"n": 3, "multisine_rms": [0.01, 0.01, 0.007], "center": [0.1, 0.0, -0.1], "fade_in": 0.2},
+    "multisine1": {"n": 1, "multisine_rms": 0.01, "seed": 4, "fade_in": 0.0},
 }
 
 

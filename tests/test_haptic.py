@@ -128,3 +128,98 @@ def test_figure_eight_intent(plane: int, a: int, b: int) -> None:
         np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
         dev.do_step(t, h)
     dev.close()
+
+
+# ------------------------------------------------------------------ phantom: the 3-R device
+
+
+def _phantom(params: dict | None = None, q0: np.ndarray | None = None) -> FMUInstance:
+    flat = dict(params or {})
+    if q0 is not None:
+        flat.update({f"q0[{k + 1}]": float(q0[k]) for k in range(3)})
+    return open_fmu("phantom", "phantom", flat)
+
+
+def _vec(dev: FMUInstance, name: str) -> np.ndarray:
+    return np.array([dev.get_value(f"{name}[{k}]") for k in (1, 2, 3)])
+
+
+def _tip(q: np.ndarray) -> np.ndarray:
+    """The tip of a phantom FMU started at q (its own forward kinematics, read back)."""
+    dev = _phantom(q0=q)
+    p = _vec(dev, "p")
+    dev.close()
+    return p
+
+
+def test_phantom_fmu_validates() -> None:
+    assert validate_fmu(str(build_fmu("phantom").fmu_path)) == []
+
+
+def test_phantom_home_pose_and_the_published_kinematics() -> None:
+    """q = 0 is the home pose at the origin; a pure q1, q2 or q3 rotation moves the tip as the
+    3-R geometry says: q1 swings the arm of reach l1 about the vertical (x = l1 sin q1,
+    z = l1 (cos q1 - 1)), q2 lifts the upper arm (y = l1 sin q2, z = l1 (cos q2 - 1)), q3
+    the forearm (y = l2 (1 - cos q3), z = l2 sin q3). These are the arm's circles, written
+    from the geometry, not from the FMU's formula; to 1e-12 m."""
+    l1 = l2 = 0.215
+    assert np.allclose(_tip(np.zeros(3)), 0.0, atol=1e-15)
+    a = 0.3
+    np.testing.assert_allclose(_tip(np.array([a, 0, 0])), [l1 * math.sin(a), 0.0, l1 * (math.cos(a) - 1)], atol=1e-12)
+    np.testing.assert_allclose(_tip(np.array([0, a, 0])), [0.0, l1 * math.sin(a), l1 * (math.cos(a) - 1)], atol=1e-12)
+    np.testing.assert_allclose(_tip(np.array([0, 0, a])), [0.0, l2 * (1 - math.cos(a)), l2 * math.sin(a)], atol=1e-12)
+
+
+def test_phantom_motor_torque_is_the_jacobian_transpose_of_finite_differences() -> None:
+    """tau = J^T F_applied with J from central differences of the tip position over
+    perturbed start poses (independent of the FMU's analytic Jacobian); 1e-7 relative
+    (the differences' truncation error, eps = 1e-5 rad). The force is above F_max = 8.5 N, so
+    F_applied is F_fb scaled to 8.5 N with the direction kept."""
+    q = np.array([0.2, -0.3, 0.4])
+    eps = 1e-5
+    J = np.column_stack([(_tip(q + eps * e) - _tip(q - eps * e)) / (2 * eps) for e in np.eye(3)])
+    dev = _phantom(q0=q)
+    F = np.array([6.0, -8.0, 3.0])
+    for k in range(3):
+        dev.set_value(f"F_fb[{k + 1}]", F[k])
+    F_app, tau = _vec(dev, "F_applied"), _vec(dev, "tau")
+    dev.close()
+    np.testing.assert_allclose(F_app, F * 8.5 / np.linalg.norm(F), rtol=1e-12)
+    np.testing.assert_allclose(tau, J.T @ F_app, rtol=1e-7, atol=1e-9)
+
+
+def test_phantom_swing_keeps_its_energy_and_the_velocity_is_the_tip_rate() -> None:
+    """Friction off: a hand push of (3, 2, -1) N for 0.2 s, then nothing. The push's work
+    integral F . v dt equals the kinetic energy 1/2 m |v|^2 + 1/2 I_j |qd|^2 it leaves (to 1e-4
+    relative, trapezoidal rule on a 0.1 ms grid), and the energy stays constant during the
+    free swing after it (to 1e-6 relative over 0.5 s: a wrong Coriolis term m J^T Jdot qd
+    would pump or drain it). The output v equals the central difference of p (1e-4
+    relative, the difference's h^2 error; the sample at the push's end left out), so the
+    Jacobian the dynamics use is the kinematics'."""
+    h = 1e-4
+    dev = _phantom({"F_c": 0.0, "b_j": 0.0}, q0=np.array([0.1, 0.2, -0.1]))
+    m, I_j = start(dev, "m_tip") + start(dev, "m_h"), start(dev, "I_j")
+    F = np.array([3.0, 2.0, -1.0])
+    P, V, E = [], [], []
+    work, prev = 0.0, None
+    for k in range(int(0.7 / h) + 1):
+        push = k * h < 0.2 - 1e-12
+        for i in range(3):
+            dev.set_value(f"F_h[{i + 1}]", F[i] if push else 0.0)
+        p, v, qd = _vec(dev, "p"), _vec(dev, "v"), _vec(dev, "qd")
+        P.append(p)
+        V.append(v)
+        E.append(0.5 * m * v @ v + 0.5 * I_j * qd @ qd)
+        if prev is not None and prev[0]:
+            work += 0.5 * h * (F @ prev[1] + F @ v)
+        prev = (push, v)
+        dev.do_step(k * h, h)
+    dev.close()
+    P, V, E = np.array(P), np.array(V), np.array(E)
+    k_free = int(round(0.2 / h))
+    assert E[k_free] == pytest.approx(work, rel=1e-4)
+    assert np.ptp(E[k_free:]) < 1e-6 * E[k_free]
+    assert np.linalg.norm(P[-1] - P[k_free]) > 0.05  # it really swung
+    dp = (P[2:] - P[:-2]) / (2 * h)
+    smooth = np.abs(np.arange(1, len(P) - 1) - k_free) > 1  # the push's end is a jump in acceleration
+    np.testing.assert_allclose(V[1:-1][smooth], dp[smooth], rtol=1e-4, atol=1e-4 * np.abs(V).max())
