@@ -849,7 +849,7 @@ def _build_wiring(scenario: Scenario, system: System, node_of: dict[str, str] | 
     # limits
     limit_idx, lo, hi = [], [], []
     for ep, low, high in sc.run.limits:
-        src = b.source(ep, f"{sc.file}: run.limits.{ep}")
+        src = b.source(ep, sc.where("run", "limits", str(ep)))
         if src is not None:
             limit_idx += list(src[0])
             lo += [low] * len(src[0])
