@@ -355,7 +355,7 @@ def _cmd_trace_info(args) -> int:
             print(f"{key + ':':15s}{meta[key]}")
     print("channels:")
     for topic, ch in sorted(info.channels.items()):
-        print(f"  {topic:40s} {ch.count:8d} messages  fields: {', '.join(ch.fields)}")
+        print(f"  {topic:40s} {ch.count:8d} messages  " + (ch.foxglove or f"fields: {', '.join(ch.fields)}"))
     for line in _link_lines(args.file, info):
         print(line)
     verdict = judge_trace(args.file, info=info)
@@ -447,6 +447,25 @@ def _cmd_trace_plot(args) -> int:
     out = args.png or str(Path(args.files[0]).with_suffix(".png"))
     plot_signals(args.files, args.signal, out=out, start_s=args.t_from, end_s=args.t_to)
     print(f"wrote {out}")
+    return 0
+
+
+def _cmd_trace_layout(args) -> int:
+    from .foxglove import layout_text
+    from .scenario import load_scenario
+    from .wiring import build_wiring, resolve_system
+
+    scenario = load_scenario(args.scenario, overrides=args.set)
+    system = resolve_system(scenario)
+    text = layout_text(scenario, build_wiring(scenario, system), system)
+    out = Path(args.out or f"{Path(args.scenario).stem}.layout.json")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text)
+    except OSError as exc:
+        raise CosimError(f"cannot write {out}: {exc.strerror}", where=str(out),
+                         fix="give a writable path with -o") from None
+    print(f"wrote {out} (Foxglove: Layouts, Import from file)")
     return 0
 
 
@@ -726,6 +745,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("file")
     p.add_argument("--csv", required=True, metavar="DIR", help="folder for the CSV files")
     p.set_defaults(execute=_cmd_trace_export)
+    p = trace.add_parser("layout", help="write a Foxglove layout for a scenario's traces (3D panel, metric plots)")
+    p.add_argument("scenario", help="the scenario whose traces the layout shows")
+    p.add_argument("-o", "--out", default=None, metavar="FILE",
+                   help="the layout file (default: <scenario stem>.layout.json)")
+    p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", help="the runs' overrides")
+    p.set_defaults(execute=_cmd_trace_layout)
 
     p = sub.add_parser("report", help="run scenarios with a report: section and write the papers' claims "
                                       "against the runs, with figures, as Markdown and HTML")

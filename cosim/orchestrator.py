@@ -322,6 +322,7 @@ class StepPlan:
     record_texts: list                   # TextRecorder.record of each local plant with String/Binary outputs
     pace: Callable | None
     profile: Profile | None
+    foxglove: Callable | None = None     # writes Foxglove's frames and scene when the loop ends (cosim.foxglove)
 
     @classmethod
     def build(cls, sc: Scenario, wiring: Wiring, state: RunState, *, part: Part, writer: TraceWriter | None,
@@ -375,7 +376,7 @@ class StepPlan:
                 inputs, idx, buf, scalars, list(cw.outputs),
                 [(release(li), y_view(link_w[li])) for li in cw.in_links],
                 [(push(li), source(link_w[li])) for li in cw.out_links]))
-        recorder = record = None
+        recorder = record = foxglove = None
         record_texts = []
         if writer is not None:
             channels = []
@@ -393,6 +394,9 @@ class StepPlan:
             record = recorder.record if profile is None else profile.timed("recording", recorder.record)
             if recorder.deferred:
                 pace.idle_work = recorder.drain if profile is None else profile.timed("recording", recorder.drain)
+            if sc.record.frames_rate:
+                from .foxglove import attach
+                foxglove = attach(sc, wiring, state.plants, writer, recorder)
         if profile is not None:
             step_plants = profile.timed("plants", step_plants)
             if pace is not None:
@@ -407,7 +411,8 @@ class StepPlan:
             param_events=[ev for ev in wiring.param_events if ev[1] in part.plants],
             plants_by_name={p.name: p for p in state.plants},
             stepper=stepper, step_plants=step_plants, check=check, step_ref=step_ref, check_in_step=check_in_step,
-            recorder=recorder, record=record, record_texts=record_texts, pace=pace, profile=profile)
+            recorder=recorder, record=record, record_texts=record_texts, pace=pace, profile=profile,
+            foxglove=foxglove)
 
 
 def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, plan: StepPlan, *, progress) -> RunResult:
@@ -514,6 +519,8 @@ def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, plan: StepPlan, *, 
         state.k = k     # the steps done, also when a step raised (a distributed part reports them)
         if recorder is not None:
             recorder.finish()
+        if plan.foxglove is not None:
+            plan.foxglove()
     wall = time.perf_counter() - t_wall0
     for name, n in plan.stepper.events().items():   # FMI 3.0: detected and said, not acted on
         log.warning("plant %s set eventHandlingNeeded in %d doStep(s); cosim instantiates without event mode, "

@@ -717,6 +717,7 @@ class RecordSpec:
     path: str
     variables: tuple[Endpoint, ...] | None  # None: everything
     every: int
+    frames_rate: float = 60.0               # Hz: Foxglove's robot frames (cosim.foxglove); 0: none
 
 
 #: The kinds of a ``metrics:`` item and the signals each needs (`cosim.metrics.evaluate_metrics`).
@@ -954,6 +955,11 @@ SCHEMA: tuple[Key, ...] = (
         doc="the trace file, relative to the current directory (--out overrides it)"),
     Key("record.variables", "endpoints", "all", doc="`all`, or a list of `instance.port`"),
     Key("record.every", "integer", 1, 1, _MAX_COUNT, unit="steps", doc="record every N-th step"),
+    Key("record.frames", "section", doc="Foxglove's 3D panel: robot body frames and the scene (docs/traces.md, "
+                                        "Foxglove); written for scenarios with a robot plant"),
+    Key("record.frames.rate", "number", 60.0, 0, 1e6, unit="Hz",
+        doc="FrameTransforms of every robot body frame at this rate (the recorded step nearest each 1 / rate); "
+            "0: no frames and no scene"),
     Key("stations", "mapping", {}, doc="distributed modes: `station: [instance, ...]`, who runs where"),
     Key("metrics", "items", [], doc="what a run is judged by, computed from its trace after the run "
                                     "(docs/scenarios.md, Metrics)"),
@@ -1458,7 +1464,9 @@ def _record(doc: _Doc, probs: _Problems, raw: Any, stem: str) -> RecordSpec:
         else:
             rec_vars = tuple(e for j, v in enumerate(variables)
                              if (e := _endpoint(doc, probs, v, ("record", "variables", j))))
-    return RecordSpec(path, rec_vars, rec["every"] or 1)
+    frames = _section(doc, probs, raw.get("frames", {}) or {}, "record.frames", ("record", "frames"))
+    rate = frames["rate"] if frames["rate"] is not None else 0.0
+    return RecordSpec(path, rec_vars, rec["every"] or 1, rate)
 
 
 def _metrics(doc: _Doc, probs: _Problems, data: dict) -> list[MetricSpec]:

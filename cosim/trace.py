@@ -322,6 +322,10 @@ class TraceWriter:
         text = {"string", "binary"} & set(kinds)
         return cid, "" if text else message_template(fields, sizes, kinds)
 
+    def add_json_channel(self, topic: str, schema_name: str, schema: dict) -> int:
+        """Register a channel of JSON messages written with `write` (Foxglove's, `cosim.foxglove`); return its id."""
+        return self._register(topic, schema_name, json.dumps(schema).encode())
+
     def _register(self, topic: str, schema_name: str, schema: bytes) -> int:
         """Register a JSON channel with its JSON Schema; return the channel id."""
         s = Schema(id=len(self._schemas) + 1, data=schema, encoding=SchemaEncoding.JSONSchema, name=schema_name)
@@ -587,7 +591,15 @@ class StepRecorder:
         self._first = 0          # the oldest waiting row's slot
         self._waiting = 0
         self._ns_per_row = 100_000.0     # drain's estimate, updated as it writes
+        #: callables given every block of rows as it is written: (log times, wall times, rows),
+        #: the rows' columns as `columns` says (Foxglove's frames take their joint positions)
+        self.taps: list = []
         _orjson_agrees()                 # its probe (~10 ms) before step 0, not in a step's slack
+
+    def columns(self, slots) -> np.ndarray:
+        """Where the Y `slots` are in a recorded row (KeyError if one is not recorded)."""
+        where = {int(s): i for i, s in enumerate(self._all.tolist())}
+        return np.array([where[int(s)] for s in slots], dtype=np.intp)
 
     def record(self, t_ns: int, Y: np.ndarray, wall_ns: int) -> None:
         """Record the channels' values of the step at simulation time `t_ns`."""
@@ -621,6 +633,8 @@ class StepRecorder:
         """Format the messages of rows a..b of the ring and add them to the writer as one block."""
         m, n_ch = b - a, len(self._layout)
         n = self._values.shape[1]
+        for tap in self.taps:
+            tap(self._t[a:b], self._wall[a:b], self._values[a:b])
         texts = float_texts(self._values[a:b])
         if self._ints:      # an FMU's integers: their own JSON numbers (exact in float64 up to 2^53)
             values = self._values[a:b, self._ints].astype(np.int64).reshape(-1)
@@ -677,6 +691,8 @@ class ChannelInfo:
     last_ns: int | None = None
     fields: list[str] = field(default_factory=list)
     units: dict[str, str] = field(default_factory=dict)   # field -> unit ("" dimensionless)
+    #: a Foxglove schema name (``foxglove.FrameTransform``...): not a channel of signals, no `fields`
+    foxglove: str = ""
 
 
 @dataclass
@@ -795,18 +811,22 @@ def trace_info(path: str | os.PathLike) -> TraceInfo:
     channels: dict[int, ChannelInfo] = {}
     meta: dict[str, dict[str, str]] = {}
     schemas: dict[int, bytes] = {}
+    names: dict[int, str] = {}            # schema id -> schema name
     to_end = True
     with _open(path) as f:
         try:
             for record in StreamReader(f).records:  # every record, chunk contents included
                 if isinstance(record, Schema):
                     schemas[record.id] = record.data
+                    names[record.id] = record.name
                 elif isinstance(record, McapChannel):
                     ch = ChannelInfo(record.topic)
                     try:
                         props = json.loads(schemas.get(record.schema_id, b"{}")).get("properties", {})
                     except ValueError:
                         props = {}
+                    if names.get(record.schema_id, "").startswith("foxglove."):
+                        ch.foxglove, props = names[record.schema_id], {}
                     ch.fields = list(props)
                     ch.units = {name: str(prop.get("description", "")).removeprefix("unit: ")
                                 .replace("dimensionless", "") for name, prop in props.items()}
@@ -879,6 +899,7 @@ def export_csv(path: str | os.PathLike, out_dir: str | os.PathLike) -> list[Path
     ``units.csv`` has the columns ``file, column, unit`` for every column of every
     CSV written (``""``: dimensionless), since the channel CSVs hold numbers only
     (``pandas.read_csv`` and MATLAB's ``readtable`` take them as they are).
+    Foxglove's channels (``/frames/...``, ``/scene/...``: `cosim.foxglove`) are not exported.
     """
     info = trace_info(path)
     out = Path(out_dir)
@@ -887,7 +908,8 @@ def export_csv(path: str | os.PathLike, out_dir: str | os.PathLike) -> list[Path
     written = []
     unit_rows: list[tuple[str, str, str]] = []
     try:
-        for topic, t_ns, msg in read_trace(path):
+        signals = [tp for tp, ch in info.channels.items() if not ch.foxglove]   # not Foxglove's frames, scene
+        for topic, t_ns, msg in read_trace(path, topics=signals):
             if topic not in files:
                 name = topic.strip("/").replace("/", "__").replace(">", "").replace("-", "_") + ".csv"
                 fh = open(out / name, "w", newline="")
