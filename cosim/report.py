@@ -38,7 +38,7 @@ class ClaimRow:
     paper: str           # the paper's value as shown ("" if it prints none)
     reproduced: str      # the reproduced value as shown
     tolerance: str       # the tolerance or bound, and why
-    verdict: str         # pass | fail | shown | not reproducible
+    verdict: str         # pass | fail | shown | tested | not reproducible
     reason: str = ""     # why it fails, or is not reproducible
     value: float | None = None   # the reproduced value itself (None for status and not_reproducible claims)
 
@@ -125,6 +125,9 @@ def judge_claim(claim, *, scenario: str, status: str, verdict, notes: Sequence[s
     row = ClaimRow(scenario, claim.claim, paper, "", "", "")
     if claim.not_reproducible:
         row.verdict, row.reason = "not reproducible", claim.not_reproducible
+        return row
+    if claim.test:
+        row.verdict, row.reproduced = "tested", f"`{claim.test}`"
         return row
     if claim.status:
         row.reproduced, row.tolerance = f"run {status}", f"the run ends {claim.status}"
@@ -310,7 +313,8 @@ def _cell(text: str) -> str:
     return str(text).replace("|", r"\|").replace("\n", " ")
 
 
-_VERDICT = {"pass": "**pass**", "fail": "**FAIL**", "shown": "shown", "not reproducible": "not reproducible"}
+_VERDICT = {"pass": "**pass**", "fail": "**FAIL**", "shown": "shown", "tested": "tested (by the test named)",
+            "not reproducible": "not reproducible"}
 
 
 def _markdown(results: Sequence[ScenarioResult], *, command: str, short: bool, out: Path) -> str:
@@ -324,11 +328,12 @@ def _markdown(results: Sequence[ScenarioResult], *, command: str, short: bool, o
     papers: dict[str, list[ScenarioResult]] = {}
     for r in results:
         papers.setdefault(r.paper, []).append(r)
-    lines += ["| paper | scenarios | pass | fail | shown | not reproducible |", "|---|---|---|---|---|---|"]
+    lines += ["| paper | scenarios | pass | fail | shown | tested | not reproducible |",
+              "|---|---|---|---|---|---|---|"]
     for paper, rs in sorted(papers.items()):
         c = _counts([row for r in rs for row in r.rows])
         lines.append(f"| [{paper}](#{_anchor(paper)}) | {len(rs)} | {c.get('pass', 0)} | {c.get('fail', 0)} | "
-                     f"{c.get('shown', 0)} | {c.get('not reproducible', 0)} |")
+                     f"{c.get('shown', 0)} | {c.get('tested', 0)} | {c.get('not reproducible', 0)} |")
     lines.append("")
     for paper, rs in sorted(papers.items()):
         lines += [f"## {paper}", ""]

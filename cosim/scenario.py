@@ -749,7 +749,7 @@ class MetricSpec:
 class ClaimSpec:
     """One claim of ``report.claims``: a row of the paper's table (docs/reproduction/README-format.md).
 
-    Exactly one of `metric`, `status`, `not_reproducible` is set. `tolerance` holds ``rel``,
+    Exactly one of `metric`, `status`, `test`, `not_reproducible` is set. `tolerance` holds ``rel``,
     ``abs``, ``min``, ``max`` as given; `expected` is ``(how, value)`` or None.
     """
 
@@ -762,6 +762,7 @@ class ClaimSpec:
     tolerance: tuple[tuple[str, float], ...]
     why: str
     where: str
+    test: str = ""                 # the test that checks it, where no metric can
 
 
 @dataclass(frozen=True)
@@ -1011,6 +1012,8 @@ SCHEMA: tuple[Key, ...] = (
     Key("report.claims[].why", "text", "", doc="why this tolerance (or bound)"),
     Key("report.claims[].not_reproducible", "text", "", doc="instead of metric: why the co-simulation cannot "
                                                             "check this claim"),
+    Key("report.claims[].test", "text", "", doc="instead of metric: the test that checks this claim where no "
+                                                "metric can (`file::name`, what it compares); named, not run"),
     Key("report.figures", "items", [], doc="PNGs of this run, drawn by `cosim.plot.plot_signals`"),
     Key("report.figures[].signals", "names", REQUIRED, doc="`instance.field` or `instance.field[i]`, one "
                                                            "panel each"),
@@ -1528,11 +1531,12 @@ def _report(doc: _Doc, probs: _Problems, data: dict, metrics: list[MetricSpec]) 
         if not isinstance(item, dict):
             continue
         path = ("report", "claims", i)
-        given = [k for k in ("metric", "status", "not_reproducible") if c.get(k)]
+        given = [k for k in ("metric", "status", "not_reproducible", "test") if c.get(k)]
         if len(given) != 1:
-            probs.add(doc, path, f"a claim needs one of metric:, status:, not_reproducible: (got "
+            probs.add(doc, path, f"a claim needs one of metric:, status:, test:, not_reproducible: (got "
                                  f"{', '.join(given) or 'none'})",
-                      fix="metric: the reproduced value; status: the run's end; not_reproducible: why not")
+                      fix="metric: the reproduced value; status: the run's end; test: the test that checks it; "
+                          "not_reproducible: why not")
             continue
         metric, status = c["metric"] or "", c["status"] or ""
         if metric and metric.split(" ")[0] not in names:
@@ -1570,7 +1574,7 @@ def _report(doc: _Doc, probs: _Problems, data: dict, metrics: list[MetricSpec]) 
             probs.add(doc, path + ("tolerance",), "a rel or abs tolerance needs paper: or expected: to be "
                                                   "around", fix="give the paper's value, or a bound {max: b}")
         claims.append(ClaimSpec(c["claim"], metric, status, c["not_reproducible"] or "", c["paper"], expected,
-                                tuple(tol), c["why"] or "", doc.where(path)))
+                                tuple(tol), c["why"] or "", doc.where(path), c["test"] or ""))
     figures = []
     for i, f, item in parts["figures"]:
         if not isinstance(item, dict) or f["signals"] is None or f["caption"] is None:

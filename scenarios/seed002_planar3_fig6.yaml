@@ -64,28 +64,39 @@ record:
   path: traces/seed002_planar3_fig6.mcap
   every: 4           # every 2 ms
 metrics:
-  - {name: step_x, kind: step, signal: 'robot.p[1]', band: 0.02}   # the x response to the 1 N step
-  - {name: moved, kind: final, signal: 'robot.p[1]'}                # x's displacement at 3 s
+  - {name: step_x, kind: step, signal: 'robot.p[1]', band: 0.02}      # the x response to the 1 N step
+  - {name: moved_x, kind: final, signal: 'robot.p[1]'}                # x's displacement at 3 s
+  - {name: moved_z, kind: final, signal: 'robot.p[3]'}                # z's
+  - {name: track_z, kind: tracking, signal: 'adm.p[2]', reference: 'adm.p_d[2]'}   # the joint loop's z error
 report:
   paper: seed 002
   title: "Fig. 6: law (24), gain set L, 1 N force step in x"
+  notes: ../docs/reproduction/notes/seed002.md
   short: {run.stop_time: 0.3}
   claims:
-    - claim: "x follows the desired impedance 5 x'' + 31.3 x' + 100 x = F (Table III): its overshoot"
+    - claim: "x follows the desired impedance 5 x'' + 31.3 x' + 100 x = F of Table III: its overshoot"
       metric: step_x overshoot
-      expected: {from: "closed form exp(-pi zeta / sqrt(1 - zeta^2)), zeta = 31.3 / (2 sqrt(5 * 100))", value: 0.04603}
+      expected: {from: "closed form exp(-pi zeta / sqrt(1 - zeta^2)), zeta = 31.3 / (2 sqrt(5 * 100)) = 0.700", value: 0.04603}
       tolerance: {rel: 0.1}
-      why: "the joint PD loop (set L) is not ideal: its slowest mode, about 10 times the desired 4.5 rad/s, distorts the response by a few per cent"
+      why: "the achieved impedance is the desired one 'slightly distorted' by the joint loop (Section III); 10 % of the overshoot is 0.05 mm of the 1 cm step"
     - claim: "... and its 2 % settling time"
       metric: step_x settling_time
       expected: {from: "python-control step_info of 1 / (5 s^2 + 31.3 s + 100), 2 % band", value: 1.3375}
       tolerance: {rel: 0.1}
-      why: "as the overshoot; the 2 % band is crossed on the decay after the peak, so a few per cent of overshoot move it by as much"
-    - claim: "law (24) ends at Kd^-1 F + J P^-1 J^T F (eq. 26), not at Kd^-1 F = 1 cm"
-      metric: moved change
+      why: "as the overshoot; the 2 % band is entered on the decay after the 4.6 % peak, so the settling time moves about as much as the overshoot does"
+    - claim: "law (24) ends at Kd^-1 F + J P^-1 J^T F (eq. 26), not at the Kd^-1 F = 1 cm of the desired impedance"
+      metric: moved_x change
       expected: {from: "eq. 26 with the arm's Jacobian at q0 (pinocchio)", value: 0.010050}
       tolerance: {abs: 2.0e-6}
-      why: "the joint springs add 5e-5 m, so 2e-6 m tells the laws apart 25 times over"
+      why: "the joint springs add 5.0e-5 m to Kd^-1 F, so 2e-6 m tells law (24) from law (28) 25 times over"
+    - claim: "... and z ends off zero (eq. 26)"
+      metric: moved_z change
+      expected: {from: "eq. 26 with the arm's Jacobian at q0 (pinocchio)", value: -6.0e-5}
+      tolerance: {abs: 3.0e-6}
+      why: "eq. 26 is first order in the deflection: second-order terms are about 5 % of it"
+    - claim: "during the step the joint loop lags its set-point in z (Fig. 6: z does not stay at zero)"
+      metric: track_z max
+      why: "our arm is not the paper's (its link data are not given), so only the ordering against Fig. 8 carries over"
   figures:
     - signals: ['robot.p[1]', 'robot.p[3]']
-      caption: "Compare with Fig. 6 of the paper (law 24, set L): x rises like the desired second-order response and ends above 1 cm (eq. 26); z moves off zero during the step."
+      caption: "Compare with Fig. 6 of the paper (law 24, set L): x rises like the desired second-order response and ends above 1 cm (eq. 26); z moves off zero during the step and stays off."

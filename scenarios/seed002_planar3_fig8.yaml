@@ -60,3 +60,36 @@ events:
 record:
   path: traces/seed002_planar3_fig8.mcap
   every: 4           # every 2 ms
+metrics:
+  - {name: step_x, kind: step, signal: 'robot.p[1]', band: 0.02}      # the x response to the 1 N step
+  - {name: moved_x, kind: final, signal: 'robot.p[1]'}                # x's displacement at 3 s
+  - {name: moved_z, kind: final, signal: 'robot.p[3]'}                # z's
+  - {name: track_z, kind: tracking, signal: 'adm.p[2]', reference: 'adm.p_d[2]'}   # the joint loop's z error
+report:
+  paper: seed 002
+  title: "Fig. 8: corrected law (28), gain set H, 1 N force step in x"
+  notes: ../docs/reproduction/notes/seed002.md
+  short: {run.stop_time: 0.3}
+  claims:
+    - claim: "x follows the desired impedance 5 x'' + 31.3 x' + 100 x = F of Table III: its overshoot"
+      metric: step_x overshoot
+      expected: {from: "closed form exp(-pi zeta / sqrt(1 - zeta^2)), zeta = 31.3 / (2 sqrt(5 * 100)) = 0.700", value: 0.04603}
+      tolerance: {rel: 0.1}
+      why: "the achieved impedance is the desired one 'slightly distorted' by the joint loop (Section III), less so with set H; 10 % of the overshoot is 0.05 mm of the 1 cm step"
+    - claim: "... and its 2 % settling time"
+      metric: step_x settling_time
+      expected: {from: "python-control step_info of 1 / (5 s^2 + 31.3 s + 100), 2 % band", value: 1.3375}
+      tolerance: {rel: 0.1}
+      why: "as the overshoot; the 2 % band is entered on the decay after the 4.6 % peak, so the settling time moves about as much as the overshoot does"
+    - claim: "with set H x still ends at Kd^-1 F = 1 cm"
+      metric: moved_x change
+      expected: {from: "Kd^-1 F = 1 N / 100 N/m (Table III)", value: 0.01}
+      tolerance: {abs: 2.0e-6}
+      why: "as Fig. 7"
+    - claim: "'the desired impedance is realized much better during the transient' with the higher gains (Fig. 8)"
+      metric: track_z max
+      why: "compare with Fig. 7's row: the joint loop's z error falls with 1/P, so about 10 x (tests/test_seed002_scenarios.py asserts at least 5 x)"
+  figures:
+    - signals: ['robot.p[1]', 'robot.p[3]']
+      with: [seed002_planar3_fig7]
+      caption: "Compare with Fig. 8 of the paper (law 28, set H), drawn over Fig. 7's run (set L): x is the same; z's excursion during the transient is about ten times smaller with set H."
