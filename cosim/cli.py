@@ -27,6 +27,7 @@ Examples::
     cosim trace info traces/quickstart.mcap --signal mass.x --signal adm.F
     cosim trace plot traces/quickstart.mcap --signal mass.x --signal mass.F_b --png x.png
     cosim trace diff inline.mcap lockstep.mcap
+    cosim plot traces/sweep/summary.csv --x 'connections[0].delay,connections[1].delay' --y 'track rms'
     cosim report scenarios/seed00*.yaml --out docs/reproduction/
     cosim sweep scenarios/teleop_1dof.yaml --signal slave.x \\
         --vary 'connections[0].delay,connections[1].delay=0.005,0.02,0.05'
@@ -36,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import os
 import sys
 import time
@@ -445,7 +447,50 @@ def _cmd_trace_plot(args) -> int:
     from .plot import plot_signals
 
     out = args.png or str(Path(args.files[0]).with_suffix(".png"))
-    plot_signals(args.files, args.signal, out=out, start_s=args.t_from, end_s=args.t_to)
+    plot_signals(args.files, args.signal, out=out, start_s=args.t_from, end_s=args.t_to, overlay=args.overlay,
+                 xy=[_pair(text, "--xy") for text in args.xy])
+    print(f"wrote {out}")
+    return 0
+
+
+def _pair(text: str, option: str) -> tuple[str, str]:
+    """``A,B`` -> (A, B) for --xy."""
+    a, sep, b = text.partition(",")
+    if not sep or not a.strip() or not b.strip() or "," in b:
+        raise CosimError(f"{option} {text!r} is not A,B", fix=f"for example {option} robot.p[1],robot.p[2]")
+    return a.strip(), b.strip()
+
+
+def _mark(text: str) -> tuple[float, str]:
+    """--mark X[=LABEL]: a finite number and its legend label."""
+    value, _, label = text.partition("=")
+    try:
+        x = float(value)
+    except ValueError:
+        x = float("nan")
+    if not math.isfinite(x):
+        raise CosimError(f"--mark {text!r}: {value!r} is not a finite number", fix="for example --mark '0.0131=limit'")
+    return x, label or f"x = {x:g}"
+
+
+def _cmd_plot(args) -> int:
+    from .plot import plot_map, plot_summary, read_summary, split_pair, summary_metrics
+
+    summary = read_summary(args.summary)
+    out = args.png or str(Path(args.summary).with_name(Path(args.summary).stem + "_plot.png"))
+    if args.map:
+        if not args.z:
+            raise CosimError("--map needs --z METRIC", fix="for example --map 'connections[0].delay,Kv' --z 'track rms'")
+        x, y = split_pair(summary, args.map, option="--map")
+        plot_map(summary, x, y, args.z, out=out, where=args.where)
+    else:
+        if args.z:
+            raise CosimError("--z is for --map X,Y", fix="give --map X,Y too, or --y METRIC for a line plot")
+        x = args.x or (summary.varied[0] if summary.varied else None)
+        if x is None:
+            raise CosimError(f"{args.summary} has no varied field", fix="give --x COLUMN")
+        plot_summary(summary, x, args.y or summary_metrics(summary), out=out, hue=args.hue, where=args.where,
+                     marks=[_mark(m) for m in args.mark], logy=args.log_y)
     print(f"wrote {out}")
     return 0
 
@@ -503,13 +548,17 @@ def _sweep_progress(interval_s: float = 10.0):
 
 
 def _cmd_sweep(args) -> int:
-    from .sweep import format_table, parse_vary, run_label, sweep, write_summary_csv, write_summary_parquet
+    from .sweep import format_table, parse_vary, sweep, write_summary_csv, write_summary_parquet
 
     vary = [parse_vary(v) for v in args.vary]
     if not vary:
         raise CosimError("nothing to vary", fix="give at least one --vary PATH=V1,V2,...")
     if args.plot and not args.signal:
-        raise CosimError("--plot needs a signal", fix="add --signal INSTANCE.FIELD (repeatable)")
+        from .scenario import load_scenario
+
+        if not load_scenario(args.scenario, overrides=args.set).metrics:
+            raise CosimError("--plot needs a signal (or a scenario with metrics:)",
+                             fix="add --signal INSTANCE.FIELD (repeatable)")
     if args.jobs is not None and args.jobs < 1:
         raise CosimError(f"--jobs {args.jobs}: at least one run at a time", fix="give --jobs 1 or more, "
                          "or leave it out for one per CPU")
@@ -536,16 +585,11 @@ def _cmd_sweep(args) -> int:
     print(f"traces in {args.out_dir}/" + (f" ({sum(r.resumed for r in rows)} of {len(rows)} runs resumed from "
                                           "earlier traces)" if args.resume else ""))
     write_tables(rows)
-    plotted = [r for r in rows if r.metrics]
-    if args.plot and plotted:
-        from .plot import plot_signals
+    if args.plot and any(r.metrics or r.verdict for r in rows):
+        from .plot import plot_sweep
 
-        out = Path(args.out_dir) / "sweep.png"
-        labels = [run_label(r) for r in plotted]
-        complete = [r.status == "complete" for r in plotted]
-        # diverged runs dashed, and off the scale the completed runs set (if any completed)
-        plot_signals([r.trace for r in plotted], args.signal, out=out, labels=labels,
-                     focus=complete if any(complete) else None)
+        out = Path(args.out_dir) / "sweep.png"      # the figure of cosim plot OUT_DIR/summary.csv
+        plot_sweep(Path(args.out_dir) / "summary.csv", out=out)
         print(f"wrote {out}")
     failed = [r for r in rows if r.status == "error"]
     if failed:
@@ -682,7 +726,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="folder for the runs' traces and summary.csv (one line per run)")
     p.add_argument("--jobs", type=int, default=None, help="parallel runs (default: the number of cores; one at a time for realtime runs)")
     p.add_argument("--plot", action="store_true",
-                   help="also plot every --signal of every run, one line per run, to OUT_DIR/sweep.png")
+                   help="also plot every --signal's peak and the scenario's metrics against the first --vary "
+                        "(a line per value of the others), to OUT_DIR/sweep.png (as cosim plot draws it)")
     p.add_argument("--samples", type=int, default=None, metavar="N",
                    help="N points drawn over the --vary fields (LOW:HIGH bounds or lists) instead of the grid")
     p.add_argument("--sample-seed", type=int, default=0, metavar="S",
@@ -693,6 +738,23 @@ def _parser() -> argparse.ArgumentParser:
                    help="skip runs whose effective scenario already has a finished trace in OUT_DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
     p.set_defaults(execute=_cmd_sweep)
+
+    p = sub.add_parser("plot", help="plot a sweep's summary: metrics against a varied field, or a heat map")
+    p.add_argument("summary", metavar="SUMMARY", help="a sweep's summary.csv or summary.parquet")
+    p.add_argument("--x", default=None, metavar="FIELD", help="the x axis (default: the first varied field)")
+    p.add_argument("--y", action="append", default=[], metavar="METRIC",
+                   help="a metric column, one panel each (repeatable; default: what cosim sweep --plot draws)")
+    p.add_argument("--hue", default=None, metavar="FIELD", help="one line per value of this field")
+    p.add_argument("--map", default=None, metavar="X,Y", help="a heat map over two varied fields, with --z")
+    p.add_argument("--z", default=None, metavar="METRIC", help="the heat map's colour")
+    p.add_argument("--where", action="append", default=[], metavar="FIELD=VALUE",
+                   help="only the runs with this value (repeatable)")
+    p.add_argument("--mark", action="append", default=[], metavar="X[=LABEL]",
+                   help="a reference line at x = X, e.g. an analytic limit (repeatable)")
+    p.add_argument("--log-y", action="store_true", default=None,
+                   help="logarithmic y axes (default: where the values span more than three decades)")
+    p.add_argument("--png", default=None, help="output file (default: SUMMARY's folder, <stem>_plot.png)")
+    p.set_defaults(execute=_cmd_plot)
 
     fmu = sub.add_parser("fmu", help="build, list and inspect FMUs").add_subparsers(dest="fmu_command",
                                                                                      metavar="ACTION")
@@ -733,8 +795,11 @@ def _parser() -> argparse.ArgumentParser:
     p.set_defaults(execute=_cmd_trace_diff)
     p = trace.add_parser("plot", help="plot signals of one or more traces against time, to a PNG")
     p.add_argument("files", nargs="+", metavar="FILE", help="traces (several: one line each, to compare)")
-    _signal_option(p, "a signal to plot, one panel each (repeatable), e.g. mass.x or "
-                      "/links/master/x/coupling_s/x_m.value")
+    _signal_option(p, "a signal to plot, one panel each (repeatable), e.g. mass.x, dev.p[2] (an element, "
+                      "1-based) or /links/master/x/coupling_s/x_m.value")
+    p.add_argument("--overlay", action="store_true", help="all --signal in one panel")
+    p.add_argument("--xy", action="append", default=[], metavar="A,B",
+                   help="a panel of signal B against signal A (scalars or elements; repeatable)")
     p.add_argument("--png", default=None, help="output file (default: the first trace with .png)")
     p.add_argument("--from", dest="t_from", type=float, default=None, metavar="S",
                    help="start of the window, s of simulated time")

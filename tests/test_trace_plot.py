@@ -17,6 +17,7 @@ from cosim.scenario import load_scenario
 from cosim.trace import trace_info
 
 QUICKSTART = ROOT / "scenarios" / "quickstart.yaml"
+TELEOP = ROOT / "scenarios" / "teleop_1dof.yaml"
 LINK = "/links/mass/F_b/adm/F_b"     # the quickstart's delayed force-sensor link
 
 
@@ -27,6 +28,14 @@ def traces(tmp_path_factory):
     run(load_scenario(QUICKSTART), out=str(soft))
     run(load_scenario(QUICKSTART, overrides=["controllers.adm.parameters.Kd=200.0"]), out=str(stiff))
     return soft, stiff
+
+
+@pytest.fixture(scope="module")
+def teleop(tmp_path_factory):
+    """2 s of teleop_1dof: master and slave masses, the wall's vector ports (p, F), 5 ms links."""
+    out = tmp_path_factory.mktemp("teleop") / "teleop.mcap"
+    run(load_scenario(TELEOP, overrides=["run.stop_time=2.0"]), out=str(out))
+    return out
 
 
 def test_one_panel_per_signal_one_line_per_trace_with_the_traces_data(traces, tmp_path):
@@ -107,3 +116,92 @@ def test_diff_finds_where_two_runs_differ_and_that_a_run_equals_itself(traces, c
     r = subprocess.run([sys.executable, "-m", "cosim.cli", "trace", "diff", str(traces[0]), str(traces[0]),
                         "--exit-code"], env=cosim_env, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and "the traces agree" in r.stdout
+
+
+def test_an_element_of_a_vector_is_one_line_with_its_unit(teleop, tmp_path):
+    fig = plot_signals([teleop], ["wall.p[1]", "wall.F"], out=tmp_path / "e.png")
+    p_line, = fig.axes[0].lines                         # one element, one line
+    t, p = read_series(teleop, "/plants/wall", "p")
+    assert p.shape[1] == 3 and np.array_equal(p_line.get_xdata(), t) and np.array_equal(p_line.get_ydata(), p[:, 0])
+    # the wall's p[1] is wired from slave.x: the element drawn is the slave's position, not p[2] or p[3] (0)
+    _, x_s = read_series(teleop, "/plants/slave", "x")
+    assert np.array_equal(p_line.get_ydata(), x_s) and np.ptp(x_s) > 0.01
+    assert fig.axes[0].get_ylabel() == "wall.p[1] [m]"
+    _, F = read_series(teleop, "/plants/wall", "F")
+    assert [line.get_label() for line in fig.axes[1].lines] == [f"wall.F[{i}]" for i in range(1, F.shape[1] + 1)]
+    assert np.array_equal(fig.axes[1].lines[0].get_ydata(), F[:, 0])
+    assert fig.axes[1].get_ylabel() == "wall.F [N, N.m]"       # the schema's units of F (forces, torques)
+
+
+def test_overlay_draws_every_signal_in_one_panel_with_its_unit(teleop, tmp_path):
+    fig = plot_signals([teleop], ["master.x", "coupling_s.f"], out=tmp_path / "o.png", overlay=True)
+    ax, = fig.axes
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["master.x [m]", "coupling_s.f [N]"]
+    assert ax.get_ylabel() == "value [m, N]" and ax.get_xlabel() == "simulated time [s]"
+    _, x_m = read_series(teleop, "/plants/master", "x")
+    _, f = read_series(teleop, "/controllers/coupling_s", "f")
+    assert np.array_equal(ax.lines[0].get_ydata(), x_m) and np.array_equal(ax.lines[1].get_ydata(), f)
+
+
+def test_xy_draws_one_signal_against_another_at_the_same_times(teleop, traces, tmp_path):
+    fig = plot_signals([teleop], xy=[("master.x", "slave.x")], out=tmp_path / "xy.png")
+    ax, = fig.axes
+    _, x_m = read_series(teleop, "/plants/master", "x")
+    _, x_s = read_series(teleop, "/plants/slave", "x")
+    line, = ax.lines
+    assert np.array_equal(line.get_xdata(), x_m) and np.array_equal(line.get_ydata(), x_s)
+    assert ax.get_xlabel() == "master.x [m]" and ax.get_ylabel() == "slave.x [m]"
+    assert ax.get_aspect() == 1.0                        # both in m: one scale
+    # time panels and XY panels in one figure; a vector needs an element
+    fig = plot_signals([teleop], ["slave.x"], xy=[("wall.p[1]", "wall.F[1]")], out=tmp_path / "both.png")
+    assert len(fig.axes) == 2 and fig.axes[1].get_ylabel() == "wall.F[1] [N, N.m]"
+    assert fig.axes[1].get_aspect() == "auto"           # m against N: no common scale
+    with pytest.raises(CosimError, match="wall.p is a vector of 3 elements") as exc:
+        plot_signals([teleop], xy=[("wall.p", "slave.x")], out=tmp_path / "n.png")
+    assert "wall.p[1]" in exc.value.message()
+
+
+def test_no_offset_notation_and_titles_that_name_the_traces(traces, tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    # 5 ms at the end of the run: x settles at 1 cm within 1e-6 m, which matplotlib's default
+    # would label as "1e-7 + 9.995e-3" with ticks 0..10; the ticks are to read as metres
+    fig = plot_signals(traces[:1], ["mass.x"], out=tmp_path / "w.png", start_s=1.9, end_s=1.905)
+    ax = fig.axes[0]
+    assert ax.xaxis.get_offset_text().get_text() == "" and ax.yaxis.get_offset_text().get_text() == ""
+    ticks = [float(t.get_text().replace("\u2212", "-")) for t in ax.get_yticklabels() if t.get_text()]
+    assert ticks and all(0.0099 <= v <= 0.0101 for v in ticks)
+    with matplotlib.rc_context({"axes.formatter.useoffset": True}):   # the same data, matplotlib's default
+        ref, rax = plt.subplots()
+        rax.plot(ax.lines[0].get_xdata(), ax.lines[0].get_ydata())
+        ref.canvas.draw()
+        assert rax.yaxis.get_offset_text().get_text() != ""          # so the check above can fail
+        plt.close(ref)
+    fig = plot_signals(traces, ["mass.x"], out=tmp_path / "t.png")
+    title = fig._suptitle.get_text().splitlines()
+    assert title[0] == "kd100.mcap: quickstart (complete)"
+    assert title[1] == "kd200.mcap: quickstart (complete), --set controllers.adm.parameters.Kd=200.0"
+
+
+def test_bad_signals_exit_2_with_what_the_trace_has(teleop, tmp_path, capsys):
+    from cosim.cli import main
+
+    def cosim(*args) -> tuple[int, str]:
+        code = main(["trace", "plot", str(teleop), *map(str, args)])
+        return code, capsys.readouterr().err
+
+    code, err = cosim("--signal", "wall.p[4]", "--png", tmp_path / "a.png")
+    assert code == 2 and "has 3 elements" in err and "wall.p[1]..wall.p[3]" in err
+    code, err = cosim("--signal", "wall.pp", "--png", tmp_path / "b.png")
+    assert code == 2 and "fields of /plants/wall: F, delta, f_n, K_eff, p, v" in err
+    code, err = cosim("--signal", "slave.x[1]", "--png", tmp_path / "c.png")     # a scalar has no elements
+    assert code == 2 and "slave.x (a scalar)" in err
+    code, err = cosim("--xy", "master.x", "--png", tmp_path / "d.png")
+    assert code == 2 and "is not A,B" in err
+    assert not any((tmp_path / f"{n}.png").exists() for n in "abcd")
+    code, err = cosim("--signal", "master.x", "--signal", "wall.F[1]", "--overlay", "--xy", "master.x,slave.x",
+                      "--png", tmp_path / "ok.png")
+    assert code == 0 and (tmp_path / "ok.png").read_bytes()[:4] == b"\x89PNG", err
