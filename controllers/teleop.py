@@ -152,7 +152,9 @@ class TeleopSlave(Controller):
     inputs: x_m (n, m): master position as received; x_s (n, m), v_s (n, m/s):
     slave position and velocity.
     outputs: F (n, N): force applied to the slave, Kv (beta_p x_m - x_s) - B_s v_s;
-    f (n, N): the coupling force alone, Kv (beta_p x_m - x_s).
+    f (n, N): the coupling force alone, Kv (beta_p x_m - x_s); x_ref (n, m):
+    beta_p x_m, the position the coupling pulls the slave to (the reference of
+    seed 001's RMS task errors, eq. 50).
 
     Notes
     -----
@@ -170,17 +172,18 @@ class TeleopSlave(Controller):
         self.n = _check_common("TeleopSlave", p)
         self.Kv, self.beta_p, self.B_s = float(p["Kv"]), float(p["beta_p"]), float(p["B_s"])
         self.inputs = (Port("x_m", self.n, "m"), Port("x_s", self.n, "m"), Port("v_s", self.n, "m/s"))
-        self.outputs = (Port("F", self.n, "N"), Port("f", self.n, "N"))
-        self._F, self._f = np.zeros(self.n), np.zeros(self.n)
-        self._out = {"F": self._F, "f": self._f}
+        self.outputs = (Port("F", self.n, "N"), Port("f", self.n, "N"), Port("x_ref", self.n, "m"))
+        self._F, self._f, self._x_ref = np.zeros(self.n), np.zeros(self.n), np.zeros(self.n)
+        self._out = {"F": self._F, "f": self._f, "x_ref": self._x_ref}
 
     def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
         """F = f - B_s v_s: floats for one axis, in place otherwise (the output arrays are reused)."""
         if self.n == 1:
             f = self.Kv * (self.beta_p * inputs["x_m"] - inputs["x_s"])
-            return {"F": float(f - self.B_s * inputs["v_s"]), "f": float(f)}
+            return {"F": float(f - self.B_s * inputs["v_s"]), "f": float(f), "x_ref": float(self.beta_p * inputs["x_m"])}
         f, F = self._f, self._F
         _coupling_force_into(f, inputs["x_m"], inputs["x_s"], self.Kv, self.beta_p)
+        np.multiply(inputs["x_m"], self.beta_p, out=self._x_ref)
         np.multiply(inputs["v_s"], self.B_s, out=F)
         np.subtract(f, F, out=F)
         return self._out

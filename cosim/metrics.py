@@ -472,6 +472,9 @@ def evaluate_metrics(scenario, path: str | Path, *, info=None) -> Verdict:
             out = {"energy": (float(energy[-1]), "J"), "energy_min": (float(energy.min()), "J")}
         elif m.kind == "final":
             out = {"value": (float(y[-1]), unit), "change": (float(y[-1] - y[0]), unit)}
+        elif m.kind == "mean":  # a vector signal: of its norm
+            mag = np.linalg.norm(y, axis=1) if y.ndim == 2 else y
+            out = {"mean": (float(np.mean(mag)), unit), "max": (float(np.max(mag)), unit)}
         elif m.kind == "growth":
             grows, best = envelope_growth(t, y, window=m.window_s, cycles=m.cycles, ratio=m.ratio)
             out = {"envelope_ratio": (best, ""), "grows": (1.0 if grows else 0.0, "")}

@@ -723,7 +723,8 @@ class RecordSpec:
 #: The kinds of a ``metrics:`` item and the signals each needs (`cosim.metrics.evaluate_metrics`).
 METRIC_KINDS: dict[str, tuple[str, ...]] = {
     "tracking": ("signal", "reference"), "peak": ("signal",), "step": ("signal",), "steady_state": ("signal",),
-    "passivity": ("force", "velocity"), "growth": ("signal",), "final": ("signal",)}
+    "passivity": ("force", "velocity"), "growth": ("signal",), "final": ("signal",),
+    "mean": ("signal",)}
 
 
 @dataclass(frozen=True)
@@ -969,7 +970,7 @@ SCHEMA: tuple[Key, ...] = (
     Key("metrics[].kind", "choice", REQUIRED, choices=tuple(METRIC_KINDS),
         doc="tracking (rms, max of reference - signal), peak, step (overshoot, settling_time), steady_state "
             "(error), passivity (energy into a port), growth (`unstable` when the oscillation grows), final (value: "
-            "the last value; change: last - first)"),
+            "the last value; change: last - first), mean (mean, max)"),
     Key("metrics[].signal", "endpoint", None, doc="the signal judged, `instance.field` or `instance.field[i]` "
                                                   "(every kind but passivity)"),
     Key("metrics[].reference", "endpoint", None, doc="tracking: the signal to follow"),

@@ -151,7 +151,8 @@ class RefTeleopSlave(TeleopSlave):
     def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
         f = coupling_force(inputs["x_m"], inputs["x_s"], Kv=self.Kv, beta_p=self.beta_p)
         F = f - self.B_s * np.asarray(inputs["v_s"], dtype=float)
-        return {"F": _port_value(F, self.n), "f": _port_value(f, self.n)}
+        x_ref = self.beta_p * np.asarray(inputs["x_m"], dtype=float)
+        return {"F": _port_value(F, self.n), "f": _port_value(f, self.n), "x_ref": _port_value(x_ref, self.n)}
 
 
 class RefHumanArm(HumanArm):

@@ -39,7 +39,7 @@ def test_several_axes_at_once():
     master.reset({"n": 3, "Kv": 100.0, "beta_p": 2.0, "beta_f": 0.25}, dt=1e-3)
     slave.reset({"n": 3, "Kv": 100.0, "beta_p": 2.0, "B_s": 10.0}, dt=1e-3)
     assert [(p.name, p.size, p.unit) for p in master.inputs] == [("x_m", 3, "m"), ("x_s", 3, "m")]
-    assert [(p.name, p.size, p.unit) for p in slave.outputs] == [("F", 3, "N"), ("f", 3, "N")]
+    assert [(p.name, p.size, p.unit) for p in slave.outputs] == [("F", 3, "N"), ("f", 3, "N"), ("x_ref", 3, "m")]
     x_m, x_s, v_s = np.array([0.1, 0.0, -0.1]), np.array([0.1, 0.1, 0.0]), np.array([1.0, 0.0, -1.0])
     f = 100.0 * (2.0 * x_m - x_s)  # (10, -10, -20) N
     np.testing.assert_allclose(master.step(0.0, {"x_m": x_m, "x_s": x_s})["F"], -0.25 * f, atol=1e-12)
