@@ -190,3 +190,75 @@ def test_ltf_critical_mismatch():
     crit = critical_mismatch(params)["from_eigenvalues"]
     assert abs(crit - 1124.0) < 0.005 * 1124.0, crit
     assert 300.0 - 100.0 < crit < 3000.0 - 100.0
+
+
+def _free_space_closed_form(n_steps: int) -> dict[str, np.ndarray]:
+    """Seed 000 eq. (44)-(46) for y_k = 0, on the design rebuilt in tests/test_analysis.py.
+
+    With y = 0 the AOB's x_r recursion does not see p (u_k-1 = r - L_r x_r - p cancels the
+    Gamma_r p of the prediction): x_r,k = (I - K_r C_r) ((Phi_r - Gamma_r L_r) x_r,k-1 +
+    Gamma_r r), whose fixed point is eq. (44); p_k = p_k-1 - K_p C_r x_pred,k (eq. 45), and
+    u_k = r - L_r x_r,k - p_k (eq. 46). Stepped here from x = 0 and no previous command (as the
+    controller starts: its first prediction is 0) with the steady gains; returns p_k, u_k, the
+    eq. 44 fixed point and eq. 45's increment at it.
+    """
+    from test_analysis import _paper_design
+
+    Phi_n, Gamma_n, C_a, L, K = _paper_design(Ks=100.0, K2=80.0, tau=0.075, h=H, d=3, Q11=1e-9, Qii=1e-12,
+                                              Qp=1e-3, R=85.0)
+    m = Phi_n.shape[0] - 1
+    Phi_r, Gamma_r, C_r, L_r, K_r, K_p = Phi_n[:m, :m], Gamma_n[:m], C_a[:m], L[:m], K[:m], K[m]
+    r = L_r[0] * F_D  # r = L_r1 f_d (Fig. 2)
+    IKC = np.eye(m) - np.outer(K_r, C_r)
+    x_ss = np.linalg.solve(np.eye(m) - IKC @ (Phi_r - np.outer(Gamma_r, L_r)), IKC @ Gamma_r * r)  # eq. (44)
+    x, p = np.zeros(m), 0.0
+    ps, us = np.empty(n_steps), np.empty(n_steps)
+    for k in range(n_steps):
+        pred = (Phi_r - np.outer(Gamma_r, L_r)) @ x + Gamma_r * r if k else np.zeros(m)
+        x, p = IKC @ pred, p - K_p * (C_r @ pred)  # eq. (31) with y = 0, split as eq. (44)-(45)
+        ps[k], us[k] = p, r - L_r @ x - p  # eq. (46)
+    return {"p": ps, "u": us, "x_ss": x_ss, "dp": -K_p * (C_r @ ((Phi_r - np.outer(Gamma_r, L_r)) @ x_ss + Gamma_r * r))}
+
+
+def test_free_space_motion_follows_eq_44_to_46(tmp_path):
+    """Seed 000 Section 6.1 run as a scenario (scenarios/seed000_free_space.yaml, 1 s, no contact)
+    against eq. (44)-(46) computed in this file from the design rebuilt in test_analysis.py.
+
+    p_hat and u: the same linear recursion, so to 1e-6 relative (rounding in the two designs:
+    acker vs Ackermann's polynomial, dlqe vs solve_discrete_are, found 1e-9). The force estimate
+    ends at eq. 44's x_r[0] (1e-6). p falls by the same amount every step once x_r has settled
+    (the increments over the last 0.2 s within 1e-4 of eq. 45's and approaching it). The axis: v' = u + f_hat - K2 v
+    (a = u - K2 v, F = M a + f_hat, M = 1), so with u rising by du per step the velocity rises by
+    du / (h K2) per second (eq. 46: it "follows the input"); asserted to 0.1 % over the last 0.2 s
+    (the ZOH lag of the unit mass is a constant offset, not a slope error).
+    """
+    from cosim import trace
+    from cosim.runner import run
+    from cosim.scenario import load_scenario
+
+    scenario = load_scenario(str(SCENARIOS / "seed000_free_space.yaml"))
+    out = tmp_path / "fs.mcap"
+    assert run(scenario, out=str(out)).status == "complete"
+    p, u, fh, v = [], [], [], []
+    for topic, _, msg in trace.read_trace(out, topics=["/controllers/aob", "/plants/axis"]):
+        if topic == "/controllers/aob":
+            p.append(msg["p_hat"]), u.append(msg["u"]), fh.append(msg["f_hat"])
+        else:
+            v.append(msg["v"])
+    p, u, v = np.array(p), np.array(u), np.array(v)
+    cf = _free_space_closed_form(len(p))
+    np.testing.assert_allclose(p, cf["p"], rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(u, cf["u"], rtol=1e-6, atol=1e-9)
+    assert fh[-1] == pytest.approx(cf["x_ss"][0], rel=1e-6, abs=1e-12)
+    tail = slice(-int(0.2 / H), None)
+    # x_r's slowest pole leaves 3e-5 of its transient at 1 s: the increments approach eq. 45's
+    dp = np.diff(p)[tail]
+    np.testing.assert_allclose(dp, cf["dp"], rtol=1e-4)
+    assert abs(dp[-1] - cf["dp"]) < abs(dp[0] - cf["dp"])
+    slope_v = np.polyfit(np.arange(v.size)[tail] * H, v[tail], 1)[0]
+    assert slope_v == pytest.approx(-cf["dp"] / (H * 80.0), rel=1e-3)
+    # the report's expected value is this closed form's p at the end of the run
+    import yaml
+
+    claims = yaml.safe_load((SCENARIOS / "seed000_free_space.yaml").read_text())["report"]["claims"]
+    assert claims[0]["expected"]["value"] == pytest.approx(cf["p"][-1], rel=1e-3)
