@@ -564,6 +564,11 @@ def _cmd_sweep(args) -> int:
                          "or leave it out for one per CPU")
     if args.samples is not None and args.samples < 1:
         raise CosimError(f"--samples {args.samples}: at least one point", fix="give --samples 1 or more")
+    if args.cluster is None and args.cluster_send_traces:
+        raise CosimError("--cluster-send-traces is for a sweep on a cluster", fix="add --cluster tcp://HOST:8786")
+    if args.cluster is not None and args.jobs is not None:
+        raise CosimError("--jobs is for a sweep on this machine; on a cluster the workers' threads set how many "
+                         "runs go at once", fix="leave out --jobs (or --cluster)")
     from .errors import Interrupted
 
     def write_tables(rows) -> None:
@@ -576,7 +581,8 @@ def _cmd_sweep(args) -> int:
     try:
         rows = sweep(args.scenario, vary=vary, overrides=args.set, signals=args.signal, out_dir=args.out_dir,
                      jobs=args.jobs, samples=args.samples, sample_seed=args.sample_seed, sampling=args.sampling,
-                     resume=args.resume, progress=None if args.no_progress else _sweep_progress())
+                     resume=args.resume, progress=None if args.no_progress else _sweep_progress(),
+                     cluster=args.cluster, send_traces=args.cluster_send_traces)
     except Interrupted as exc:     # Ctrl-C: the runs so far, in the table and summary.csv, then 128 + the signal
         print(format_table(exc.rows, args.signal))
         write_tables(exc.rows)
@@ -737,6 +743,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true",
                    help="skip runs whose effective scenario already has a finished trace in OUT_DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
+    p.add_argument("--cluster", default=None, metavar="tcp://HOST:8786",
+                   help="run on this Dask scheduler's workers (pip install 'cosim[cluster]'; docs/traces.md)")
+    p.add_argument("--cluster-send-traces", action="store_true",
+                   help="--cluster: each worker sends its trace back (workers without OUT_DIR on a shared path)")
     p.set_defaults(execute=_cmd_sweep)
 
     p = sub.add_parser("plot", help="plot a sweep's summary: metrics against a varied field, or a heat map")

@@ -7,7 +7,7 @@ Index: `parse_vary`, `Range`, `sample_points`, `sweep`, `SweepRow`, `format_tabl
 A sweep varies one or more scenario fields (any ``--set`` path; several paths
 joined by commas take the same value, e.g. both directions of a master-slave
 link). Every combination of the values runs as its own scenario, in parallel
-processes, each leaving its trace; the result is one row per run with its
+processes or on a Dask cluster's workers (`cosim.cluster`), each leaving its trace; the result is one row per run with its
 status (a run status of `cosim.errors.STATUSES` and when it stopped, or error: a
 run that could not start or failed, with its message; the sweep goes on) and
 summary metrics of chosen
@@ -336,7 +336,8 @@ def _resumed_row(scenario, values: dict, trace: str, signals: Sequence[str]) -> 
 def sweep(scenario_path: str, *, vary: Sequence[tuple[tuple[str, ...], list[object] | Range]],
           overrides: Sequence[str] = (), signals: Sequence[str] = (), out_dir: str = "traces/sweep",
           jobs: int | None = None, samples: int | None = None, sample_seed: int = 0, sampling: str = "lhs",
-          resume: bool = False, progress: Callable[[int, int, SweepRow], None] | None = None) -> list[SweepRow]:
+          resume: bool = False, progress: Callable[[int, int, SweepRow], None] | None = None,
+          cluster=None, send_traces: bool = False) -> list[SweepRow]:
     """Run every combination of the varied values, or `samples` points; return one row per run, in order.
 
     Parameters
@@ -365,6 +366,12 @@ def sweep(scenario_path: str, *, vary: Sequence[tuple[tuple[str, ...], list[obje
         that ended by itself (`REUSABLE`); its row is read from that trace (``resumed``).
     progress : callable, optional
         ``progress(done, total, row)`` as each run finishes (resumed ones first), in this process.
+    cluster : str or distributed.Client, optional
+        Run on this Dask cluster (a scheduler address, `cosim.cluster.connect`, or a connected
+        client) instead of local processes (`jobs` is then unused); the same runs, rows and traces.
+    send_traces : bool
+        On a cluster: each worker sends its trace back to be written in `out_dir` (for workers
+        that do not share the folder); otherwise the workers write into `out_dir` (absolute) itself.
 
     Every point's scenario is loaded (and so checked) before any run starts, so
     a value the scenario rejects fails at once. A run that diverges, or that fails
@@ -377,6 +384,48 @@ def sweep(scenario_path: str, *, vary: Sequence[tuple[tuple[str, ...], list[obje
     CosimError
         The scenario, an override or a grid point is invalid, or a signal is not recorded.
     """
+    client = None
+    if isinstance(cluster, str):       # a wrong address fails at once, before the points are loaded
+        from .cluster import connect
+
+        client = cluster = connect(cluster)
+    try:
+        jobs_args, scenarios = _points(scenario_path, vary, overrides, signals, out_dir,
+                                       samples=samples, sample_seed=sample_seed, sampling=sampling)
+        Path(out_dir).mkdir(parents=True, exist_ok=True)
+        rows: list[SweepRow | None] = [None] * len(jobs_args)
+        done = 0
+        if resume:
+            finished = _finished_traces(out_dir)
+            for i, (sc, args) in enumerate(zip(scenarios, jobs_args)):
+                if sc.effective_sha256 in finished:
+                    rows[i] = _resumed_row(sc, args[2], finished[sc.effective_sha256], signals)
+                    done += 1
+                    if progress is not None:
+                        progress(done, len(rows), rows[i])
+        todo = [i for i, r in enumerate(rows) if r is None]
+        if not todo:
+            return rows
+        if cluster is None:
+            if jobs is None:
+                realtime = any(sc.run.mode == "realtime" for sc in scenarios)
+                jobs = 1 if realtime else os.cpu_count() or 1
+            pool = _LocalPool(min(jobs, len(todo)))
+        else:
+            from .cluster import ClusterPool, check_workers
+
+            check_workers(cluster, scenario_path=os.path.abspath(scenario_path),
+                          out_dir=None if send_traces else os.path.abspath(out_dir))
+            pool = ClusterPool(cluster, send_traces=send_traces)
+        return _run_points(pool, jobs_args, todo, rows, done, progress, where=scenario_path, out_dir=out_dir)
+    finally:
+        if client is not None:
+            client.close()
+
+
+def _points(scenario_path: str, vary, overrides: Sequence[str], signals: Sequence[str], out_dir: str, *,
+            samples: int | None, sample_seed: int, sampling: str) -> tuple[list[tuple], list]:
+    """The sweep's points as `_run_one` arguments, and their loaded (so checked) scenarios."""
     from .scenario import load_scenario
     from .wiring import build_wiring, resolve_system
 
@@ -389,7 +438,6 @@ def sweep(scenario_path: str, *, vary: Sequence[tuple[tuple[str, ...], list[obje
     else:
         grid = list(itertools.product(*[values for _, values in vary]))
     jobs_args, scenarios = [], []
-    realtime = False
     for i, combo in enumerate(grid):
         sets = list(overrides)
         values = {}
@@ -409,53 +457,82 @@ def sweep(scenario_path: str, *, vary: Sequence[tuple[tuple[str, ...], list[obje
         jobs_args.append((scenario_path, tuple(sets), values, os.path.join(out_dir, _trace_name(i, vary, combo)),
                           tuple(signals)))
         scenarios.append(sc)
-        realtime = realtime or sc.run.mode == "realtime"
-    Path(out_dir).mkdir(parents=True, exist_ok=True)
-    rows: list[SweepRow | None] = [None] * len(jobs_args)
-    done = 0
-    if resume:
-        finished = _finished_traces(out_dir)
-        for i, (sc, args) in enumerate(zip(scenarios, jobs_args)):
-            if sc.effective_sha256 in finished:
-                rows[i] = _resumed_row(sc, args[2], finished[sc.effective_sha256], signals)
-                done += 1
-                if progress is not None:
-                    progress(done, len(rows), rows[i])
-    todo = [i for i, r in enumerate(rows) if r is None]
-    if not todo:
-        return rows
-    if jobs is None:
-        jobs = 1 if realtime else os.cpu_count() or 1
-    # forkserver, not fork: a worker forked from a process that has used Zenoh (a distributed
-    # run earlier in the same process) inherits a Zenoh runtime without its threads, and hangs
-    pool = ProcessPoolExecutor(max_workers=min(jobs, len(todo)), initializer=_worker_init,
-                               mp_context=multiprocessing.get_context("forkserver"))
-    futures = {pool.submit(_run_one, jobs_args[i]): i for i in todo}
+    return jobs_args, scenarios
+
+
+def _run_points(pool, jobs_args: list[tuple], todo: list[int], rows: list, done: int, progress, *,
+                where: str, out_dir: str) -> list[SweepRow]:
+    """Run the points `todo` in `pool` (`_LocalPool` or `cosim.cluster.ClusterPool`) into `rows`."""
+    futures = {pool.submit(i, jobs_args[i]): i for i in todo}
     try:
-        for f in as_completed(futures):
-            rows[futures[f]] = f.result()
+        for f in pool.completed(futures):
+            i = futures[f]
+            rows[i] = _finished_row(pool, f, jobs_args[i])
             done += 1
             if progress is not None:
-                progress(done, len(rows), rows[futures[f]])
+                progress(done, len(rows), rows[i])
         return rows
     except KeyboardInterrupt:
-        # Ctrl-C reaches the workers too (one process group): the running runs stop and
-        # mark their traces interrupted; the runs not started yet are dropped, not run
-        for f in futures:
-            f.cancel()
-        pool.shutdown(wait=True, cancel_futures=True)
+        # locally, Ctrl-C reaches the workers too (one process group): the running runs stop
+        # and mark their traces interrupted; the runs not started yet are dropped, not run
+        pool.stop(futures)
         for f, i in futures.items():
             _, _, values, trace, _ = jobs_args[i]
-            row = f.result() if f.done() and not f.cancelled() and f.exception() is None else None
-            rows[i] = row or SweepRow(values, "not run" if f.cancelled() else "interrupted", 0.0, trace,
-                                      "" if f.cancelled() else "interrupted by the user")
+            if f.done() and not f.cancelled() and f.exception() is None:
+                rows[i] = _finished_row(pool, f, jobs_args[i])
+            else:
+                rows[i] = SweepRow(values, "not run" if f.cancelled() else "interrupted", 0.0, trace,
+                                   pool.cancel_note if f.cancelled() else "interrupted by the user")
         exc = Interrupted(f"the sweep was interrupted: {sum(r.status == 'complete' for r in rows)} of "
-                          f"{len(rows)} runs complete", where=scenario_path,
+                          f"{len(rows)} runs complete", where=where,
                           fix=f"the traces so far are in {out_dir}/; rerun with --resume to run only the rest")
         exc.rows = rows
         raise exc from None
     finally:
-        pool.shutdown(wait=True)
+        pool.close()
+
+
+def _finished_row(pool, future, args) -> SweepRow:
+    """The row of a finished run; a run whose process failed or died is an ``error`` row with why."""
+    try:
+        return pool.row(future, args)
+    except Exception as exc:       # the worker process died (BrokenProcessPool, KilledWorker), or a bug
+        _, _, values, trace, _ = args
+        return SweepRow(values, "error", 0.0, trace, f"the run's worker failed: {type(exc).__name__}: {exc}")
+
+
+class _LocalPool:
+    """The runs in processes of this machine (`cosim.cluster.ClusterPool` is the same on a Dask cluster)."""
+
+    cancel_note = ""
+
+    def __init__(self, workers: int):
+        # forkserver, not fork: a worker forked from a process that has used Zenoh (a distributed
+        # run earlier in the same process) inherits a Zenoh runtime without its threads, and hangs
+        self.pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
+                                        mp_context=multiprocessing.get_context("forkserver"))
+
+    def submit(self, i: int, args):
+        """Start run `i` (`_run_one`'s arguments); a future of its row."""
+        return self.pool.submit(_run_one, args)
+
+    def completed(self, futures):
+        """The futures as they finish."""
+        return as_completed(futures)
+
+    def row(self, future, args) -> SweepRow:
+        """The finished run's row (raises what its process raised)."""
+        return future.result()
+
+    def stop(self, futures) -> None:
+        """Ctrl-C: drop the runs not started and wait for the running ones to stop."""
+        for f in futures:
+            f.cancel()
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+    def close(self) -> None:
+        """Wait for the processes to end."""
+        self.pool.shutdown(wait=True)
 
 
 def _check_signals(wiring, signals: Sequence[str], *, where: str) -> None:
