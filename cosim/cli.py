@@ -28,6 +28,7 @@ Examples::
     cosim trace plot traces/quickstart.mcap --signal mass.x --signal mass.F_b --png x.png
     cosim trace diff inline.mcap lockstep.mcap
     cosim plot traces/sweep/summary.csv --x 'connections[0].delay,connections[1].delay' --y 'track rms'
+    cosim trace recover traces/teleop_1dof.mcap
     cosim report scenarios/seed00*.yaml --out docs/reproduction/
     cosim sweep scenarios/teleop_1dof.yaml --signal slave.x \\
         --vary 'connections[0].delay,connections[1].delay=0.005,0.02,0.05'
@@ -195,7 +196,7 @@ def _cmd_node(args) -> int:
         print(f"cosim node {args.station}: {text}", file=sys.stderr, flush=True)
 
     return run_node(scenario, node=args.station, run_id=args.run, connect=args.connect, listen=args.listen,
-                    record=not args.no_record, profile=args.profile, report=report)
+                    record=not args.no_record, profile=args.profile, part_dir=args.part_dir, report=report)
 
 
 def _cmd_export(args) -> int:
@@ -523,6 +524,31 @@ def _cmd_trace_export(args) -> int:
     return 0
 
 
+def _print_parts(status: str, out, parts) -> None:
+    print(f"trace:  {out} ({status})")
+    for part in parts:
+        cut = f", {part.cut_bytes} bytes past its last whole chunk left out" if part.cut_bytes else ""
+        print(f"  {part.process + ':':14s} {part.messages} messages to t = {(part.end_ns or 0) / 1e9:.6g} s, "
+              f"{'finished ' + part.status if part.finished else 'unfinished (its process was killed)'}{cut}")
+
+
+def _cmd_trace_merge(args) -> int:
+    from .trace_merge import list_parts, merge_parts
+
+    status, parts = merge_parts(list_parts(args.parts), out=args.out)
+    _print_parts(status, args.out, parts)
+    return 0
+
+
+def _cmd_trace_recover(args) -> int:
+    from .trace_merge import parts_dir, recover
+
+    status, parts = recover(args.file)
+    _print_parts(status, args.file, parts)
+    print(f"(assembled from {parts_dir(args.file)}, now removed; a recovered trace is never marked complete)")
+    return 0
+
+
 def _sweep_progress(interval_s: float = 10.0):
     """Progress of a sweep on stderr: a line updated in place on a terminal, else a line each `interval_s`."""
     t0 = time.perf_counter()
@@ -707,6 +733,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="the same overrides as the orchestrator's")
     p.add_argument("--no-record", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--profile", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--part-dir", metavar="DIR",
+                   help="folder this node writes its part of the trace to as it runs (the orchestrator gives it; "
+                        "default: <the scenario's record.path>.parts)")
     _network_options(p)
     p.set_defaults(execute=_cmd_node)
 
@@ -826,6 +855,13 @@ def _parser() -> argparse.ArgumentParser:
                    help="the layout file (default: <scenario stem>.layout.json)")
     p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", help="the runs' overrides")
     p.set_defaults(execute=_cmd_trace_layout)
+    p = trace.add_parser("merge", help="assemble one trace from a distributed run's parts folder (<trace>.parts)")
+    p.add_argument("parts", metavar="PARTS_DIR")
+    p.add_argument("-o", "--out", required=True, help="the merged trace")
+    p.set_defaults(execute=_cmd_trace_merge)
+    p = trace.add_parser("recover", help="assemble the trace a killed distributed run left in <TRACE>.parts")
+    p.add_argument("file", metavar="TRACE")
+    p.set_defaults(execute=_cmd_trace_recover)
 
     p = sub.add_parser("report", help="run scenarios with a report: section and write the papers' claims "
                                       "against the runs, with figures, as Markdown and HTML")

@@ -411,10 +411,14 @@ def _metric_series(path, info, ep) -> tuple[np.ndarray, np.ndarray, str]:
     """Times, values and unit of a metric's ``instance.field`` or ``instance.field[i]`` in a trace."""
     topic, field_ = signal_channel(info, f"{ep.instance}.{ep.port}")
     t, y = read_series(path, topic, field_)
+    width = y.shape[1] if y.ndim == 2 else 1
     if ep.element is not None:
         y = y[:, ep.element - 1] if y.ndim == 2 else y
     units = info.channels[topic].units.get(field_, "")
-    return t, y, units.split(", ")[ep.element - 1] if ep.element and ", " in units else units
+    parts = units.split(", ")
+    if ep.element and len(parts) > 1:   # one unit per element, or (a mixed chain's "rad, m") a list of kinds
+        units = parts[ep.element - 1] if len(parts) == width else ""
+    return t, y, units
 
 
 def evaluate_metrics(scenario, path: str | Path, *, info=None) -> Verdict:

@@ -1,6 +1,6 @@
 """How a run is stopped from outside: SIGINT, SIGTERM and SIGHUP, all as a Ctrl-C.
 
-Index: `install`, `installed`, `held`, `stop_signal`, `stopped_by`, `exit_code`, `STOP_SIGNALS`.
+Index: `install`, `installed`, `held`, `stop_signal`, `stopped_by`, `note`, `exit_code`, `STOP_SIGNALS`.
 
 `timeout`, systemd, Slurm and docker stop a program with SIGTERM, a closed terminal sends
 SIGHUP, and ``kill -INT PID`` (or Ctrl-C) SIGINT. `install` (called by `cosim.cli` only)
@@ -75,6 +75,12 @@ def stopped_by() -> str:
     """``the user (Ctrl-C)`` for SIGINT, else the signal's name: how a trace's message says it."""
     sig = stop_signal()
     return "the user" if sig == signal.SIGINT else signal.Signals(sig).name
+
+
+def note(signum) -> None:
+    """Take `signum` as the signal that stopped the run, one another process of it received (a node's)."""
+    if signum in [int(s) for s in STOP_SIGNALS]:
+        _stopped_by[0] = signal.Signals(signum)
 
 
 def exit_code() -> int:

@@ -1,7 +1,7 @@
 """MCAP traces: writing while the run goes, reading back, summaries, CSV export.
 
 Index: `TraceWriter`, `StepRecorder`, `float_texts`, `read_trace`, `trace_info`, `export_csv`,
-`merge_traces`, `TraceInfo`, `STATUS_TOPIC`, `REALTIME_STATUS_KEYS`.
+`TraceInfo`, `STATUS_TOPIC`, `REALTIME_STATUS_KEYS`.
 
 One JSON channel per plant (``/plants/<name>``), controller
 (``/controllers/<name>``) and delayed link (``/links/<src>/<port>/<dst>/<port>``), each with
@@ -107,6 +107,11 @@ _holding = False      # a `_sigint_deferred` block is open (in the main thread)
 
 def package_versions() -> dict[str, str]:
     """Versions of the packages a trace depends on."""
+    return dict(_package_versions())
+
+
+@functools.cache
+def _package_versions() -> dict[str, str]:
     out = {"python": platform.python_version()}
     for pkg in ("cosim", "fmpy", "numpy", "scipy", "control", "mcap", "orjson", "eclipse-zenoh", "pin"):
         try:
@@ -272,6 +277,10 @@ class TraceWriter:
         The .mcap to write (its folder is created).
     metadata : mapping of str to str
         Written as the ``cosim`` metadata record (scenario text, seed, ...).
+    id_base : int
+        Schema and channel ids start after it: each process of a distributed run has
+        its own range, so its part's chunks are copied into the merged trace as they
+        are (`cosim.trace_merge`).
 
     Notes
     -----
@@ -284,8 +293,9 @@ class TraceWriter:
     or when the caller says (`flush`), with Ctrl-C held back meanwhile.
     """
 
-    def __init__(self, path: str | os.PathLike, *, metadata: dict[str, str]) -> None:
+    def __init__(self, path: str | os.PathLike, *, metadata: dict[str, str], id_base: int = 0) -> None:
         self.path = Path(path)
+        self.id_base = id_base
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")
         self._zstd = zstandard.ZstdCompressor(level=_ZSTD_LEVEL)
@@ -299,6 +309,7 @@ class TraceWriter:
         meta = {"versions": json.dumps(package_versions()), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
         meta.update(metadata)
         self._add_metadata("cosim", meta)
+        self._file.flush()               # a process killed before its first chunk leaves a readable file
         self.status = "interrupted"
         self.status_info: dict[str, str] = {}
         self._next_flush = time.monotonic() + _FLUSH_EVERY_S
@@ -328,8 +339,9 @@ class TraceWriter:
 
     def _register(self, topic: str, schema_name: str, schema: bytes) -> int:
         """Register a JSON channel with its JSON Schema; return the channel id."""
-        s = Schema(id=len(self._schemas) + 1, data=schema, encoding=SchemaEncoding.JSONSchema, name=schema_name)
-        c = Channel(id=len(self._channels) + 1, topic=topic, message_encoding=MessageEncoding.JSON,
+        s = Schema(id=self.id_base + len(self._schemas) + 1, data=schema, encoding=SchemaEncoding.JSONSchema,
+                   name=schema_name)
+        c = Channel(id=self.id_base + len(self._channels) + 1, topic=topic, message_encoding=MessageEncoding.JSON,
                     metadata={}, schema_id=s.id)
         self._schemas.append(s)
         self._channels.append(c)
@@ -458,6 +470,33 @@ class TraceWriter:
             chunk_length=len(head) + len(compressed), message_index_offsets=offsets,
             message_index_length=at - start - len(head) - len(compressed), compression=_COMPRESSION,
             compressed_size=len(compressed), uncompressed_size=len(records)))
+
+    def copy_chunk(self, record: bytes, indexes: Sequence[tuple[int, bytes]], *, start_ns: int, end_ns: int,
+                   compression: str, compressed_size: int, uncompressed_size: int) -> None:
+        """Append a closed chunk of another trace as it is, with its Message Index records.
+
+        `record` is the whole Chunk record (opcode to data), `indexes` each channel's
+        Message Index record as (channel id, record bytes). The schemas and channels its
+        messages use are registered with `adopt`; their ids must be this file's.
+        """
+        start = self._file.tell()
+        at, offsets = start + len(record), {}
+        for cid, index in indexes:
+            offsets[cid] = at
+            at += len(index)
+            self._counts[cid] = self._counts.get(cid, 0) + (len(index) - 15) // 16
+        self._file.write(b"".join([record] + [index for _, index in indexes]))
+        self.n_messages += sum((len(index) - 15) // 16 for _, index in indexes)
+        self._chunk_indexes.append(ChunkIndex(
+            message_start_time=start_ns, message_end_time=end_ns, chunk_start_offset=start,
+            chunk_length=len(record), message_index_offsets=offsets, message_index_length=at - start - len(record),
+            compression=compression, compressed_size=compressed_size, uncompressed_size=uncompressed_size))
+
+    def adopt(self, schema: Schema, channel: Channel) -> None:
+        """List another trace's schema and channel in the summary (their records are in copied chunks)."""
+        if all(s.id != schema.id for s in self._schemas):
+            self._schemas.append(schema)
+        self._channels.append(channel)
 
     def _add_metadata(self, name: str, data: dict[str, str]) -> None:
         record = _record(Metadata(name=name, metadata=data))
@@ -843,51 +882,6 @@ def trace_info(path: str | os.PathLike) -> TraceInfo:
             to_end = False
     status = meta.get(STATUS_TOPIC, {}).get("status", "unfinished")
     return TraceInfo(str(path), {c.topic: c for c in channels.values()}, meta, status, to_end)
-
-
-def merge_traces(parts: dict[str, bytes], *, out: str | os.PathLike, metadata: dict[str, str], status: str,
-                 info: dict[str, str]) -> None:
-    """Merge the traces several processes recorded into one MCAP, in log-time order.
-
-    Parameters
-    ----------
-    parts : mapping of node name to MCAP bytes
-        Each process's part (its own channels). A part that does not read to
-        its end contributes what it holds.
-    out : path
-        The merged trace.
-    metadata : mapping
-        The run's ``cosim`` metadata record.
-    status : str
-        A status of `cosim.errors.STATUSES`; written as ``cosim.status``.
-    info : mapping
-        More fields of the status record (message, steps, realtime figures).
-    """
-    import heapq
-    import io
-
-    from mcap.reader import make_reader
-
-    streams = []
-    channels: dict[tuple[str, int], tuple[str, str, bytes]] = {}
-    for node, data in sorted(parts.items()):
-        def messages(node=node, data=data):
-            reader = make_reader(io.BytesIO(data))
-            try:
-                for schema, channel, message in reader.iter_messages(log_time_order=True):
-                    channels.setdefault((node, channel.id), (channel.topic, schema.name, schema.data))
-                    yield message.log_time, node, channel.id, message.data, message.publish_time
-            except Exception:  # a part cut short: keep what it holds
-                return
-        streams.append(messages())
-    with TraceWriter(out, metadata=metadata) as writer:
-        ids: dict[tuple[str, int], int] = {}
-        for t, node, cid, data, publish in heapq.merge(*streams, key=lambda m: m[0]):
-            key = (node, cid)
-            if key not in ids:
-                ids[key] = writer._register(*channels[key])
-            writer.write(ids[key], t, data, publish)
-        writer.set_status(status, **info, nodes_recorded=json.dumps(sorted(parts)))
 
 
 def export_csv(path: str | os.PathLike, out_dir: str | os.PathLike) -> list[Path]:

@@ -128,3 +128,40 @@ connections:
 record:
   path: traces/seed004_adaptive_0kg.mcap
   every: 10            # every 1 ms
+metrics:
+  - {name: track_q2, kind: tracking, signal: 'robot.q[2]', reference: 'dec.q_nom[2]'}   # rad
+  - {name: track_q5, kind: tracking, signal: 'robot.q[5]', reference: 'dec.q_nom[5]'}   # rad
+  - {name: end_x, kind: steady_state, signal: 'robot.p[1]', target: -0.31, window: 0.01}   # B_x - x over the last 10 ms
+  - {name: end_z, kind: steady_state, signal: 'robot.p[3]', target: 1.65, window: 0.01}    # B_z - z
+  - {name: theta_peak, kind: peak, signal: dec.theta}   # kg
+report:
+  paper: seed 004
+  title: "Fig. 3-4: adaptive control carrying nothing"
+  notes: ../docs/reproduction/notes/seed004.md
+  short: {run.stop_time: 0.1}
+  claims:
+    - claim: "Fig. 3: with adaptation the arm tracks the nominal trajectory; joint 2's largest error (rad)"
+      metric: track_q2 max
+      tolerance: {max: 2.0e-3}
+      why: "the paper's Fig. 3-4 show errors of the order of 1e-3 rad with adaptation; the plots are not readable beyond that order"
+    - claim: "... and joint 5's (the largest of the revolute joints)"
+      metric: track_q5 max
+      tolerance: {max: 2.0e-3}
+      why: "as joint 2"
+    - claim: "the tool ends at B = (-0.31, 1.14, 1.65) m: B_x - x at 1 s"
+      metric: end_x error
+      paper: 0.0
+      tolerance: {abs: 1.0e-3}
+      why: "1 mm: the 1e-3 rad error order of the joints times the 1.2 m links"
+    - claim: "... and B_z - z"
+      metric: end_z error
+      paper: 0.0
+      tolerance: {abs: 1.0e-3}
+      why: "as x"
+    - claim: "with no payload the estimate stays near zero"
+      metric: theta_peak
+      tolerance: {max: 0.5}
+      why: "5 % of the 10 kg range the estimator covers"
+  figures:
+    - signals: ['robot.q[2]', 'dec.q_nom[2]', 'robot.q[5]', 'dec.q_nom[5]']
+      caption: "Compare with Fig. 3 of the paper (adaptive control, no payload): joints 2 and 5 against their nominal trajectories."

@@ -130,3 +130,48 @@ connections:
 record:
   path: traces/seed004_adaptive_10kg.mcap
   every: 10            # every 1 ms
+metrics:
+  - {name: track_q2, kind: tracking, signal: 'robot.q[2]', reference: 'dec.q_nom[2]'}   # rad
+  - {name: track_q5, kind: tracking, signal: 'robot.q[5]', reference: 'dec.q_nom[5]'}   # rad
+  - {name: end_x, kind: steady_state, signal: 'robot.p[1]', target: -0.31, window: 0.01}   # B_x - x over the last 10 ms
+  - {name: end_z, kind: steady_state, signal: 'robot.p[3]', target: 1.65, window: 0.01}    # B_z - z
+  - {name: theta_end, kind: steady_state, signal: dec.theta, target: 10.0, window: 0.1}   # kg
+report:
+  paper: seed 004
+  title: "Fig. 3-4: adaptive control carrying 10 kg (estimate from 0 kg)"
+  notes: ../docs/reproduction/notes/seed004.md
+  short: {run.stop_time: 0.1}
+  claims:
+    - claim: "Fig. 3: with adaptation the arm tracks the nominal trajectory; joint 2's largest error (rad)"
+      metric: track_q2 max
+      tolerance: {max: 2.0e-3}
+      why: "the paper's Fig. 3-4 show errors of the order of 1e-3 rad with adaptation; the plots are not readable beyond that order"
+    - claim: "... and joint 5's (the largest of the revolute joints)"
+      metric: track_q5 max
+      tolerance: {max: 2.0e-3}
+      why: "as joint 2"
+    - claim: "the tool ends at B = (-0.31, 1.14, 1.65) m: B_x - x at 1 s"
+      metric: end_x error
+      paper: 0.0
+      tolerance: {abs: 1.0e-3}
+      why: "1 mm: the 1e-3 rad error order of the joints times the 1.2 m links"
+    - claim: "... and B_z - z"
+      metric: end_z error
+      paper: 0.0
+      tolerance: {abs: 1.0e-3}
+      why: "as x"
+    - claim: "Fig. 4: the payload estimate converges to the 10 kg carried"
+      metric: theta_end error
+      paper: 0.0
+      tolerance: {abs: 0.1}
+      why: "1 % of the payload: at rest one estimator step with a = 1 solves the static torque balance (eq. 18-19), so only the hold's residual motion is left"
+    - claim: "Fig. 4: the acceleration switch at t = 0.4 s disturbs the estimate 'only about 10 %'"
+      test: "tests/test_seed004_scenarios.py::test_payload_estimate_converges (within 10 % of 10 kg from 0.1 s on; the dip is 6.5 %)"
+    - claim: "p. 646: the end-effector acceleration changes from 3.8 to -3.8 m/s^2 at t = 0.4 s; the paper's own A, B and T = 0.8 s give 4 |AB| / T^2 = 2.731 m/s^2"
+      paper: 3.8
+      test: "tests/test_seed004_scenarios.py::test_tool_acceleration_is_the_triangle_profiles (+-2.731 m/s^2 within 2 %; no reading of the text gives 3.8: notes below)"
+    - claim: "Table 2's gains"
+      not_reproducible: "their units and the actuator data behind them are not in the text; the gains are designed from our actuator table (docs/controllers_hybrid_decentralized_admittance.md)"
+  figures:
+    - signals: ['robot.q[2]', 'dec.q_nom[2]', 'robot.q[5]', 'dec.q_nom[5]']
+      caption: "Compare with Fig. 3 of the paper (adaptive control, 10 kg): joints 2 and 5 against their nominal trajectories; the errors stay of the order of 1e-3 rad."

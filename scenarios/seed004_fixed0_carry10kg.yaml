@@ -129,3 +129,29 @@ connections:
 record:
   path: traces/seed004_fixed0_carry10kg.mcap
   every: 10            # every 1 ms
+metrics:
+  - {name: track_q2, kind: tracking, signal: 'robot.q[2]', reference: 'dec.q_nom[2]'}   # rad
+  - {name: track_q5, kind: tracking, signal: 'robot.q[5]', reference: 'dec.q_nom[5]'}   # rad
+  - {name: end_x, kind: steady_state, signal: 'robot.p[1]', target: -0.31, window: 0.01}   # B_x - x over the last 10 ms
+  - {name: end_z, kind: steady_state, signal: 'robot.p[3]', target: 1.65, window: 0.01}    # B_z - z
+report:
+  paper: seed 004
+  title: "Fig. 3: fixed gains for 0 kg, carrying 10 kg"
+  notes: ../docs/reproduction/notes/seed004.md
+  short: {run.stop_time: 0.1}
+  claims:
+    - claim: "Fig. 3: fixed gains and nominal control for the wrong payload track poorly (local gains too low); joint 2's largest error (rad)"
+      metric: track_q2 max
+      tolerance: {min: 1.0e-2}
+      why: "'poor' read as an order of magnitude above the adaptive runs' 1e-3 rad (Fig. 3)"
+    - claim: "... and joint 5's"
+      metric: track_q5 max
+      tolerance: {min: 1.0e-2}
+      why: "as joint 2"
+    - claim: "the tool misses B at 1 s: B_z - z"
+      metric: end_z error
+      why: "shown: how far the wrong feed-forward leaves the tool (the paper gives no number)"
+  figures:
+    - signals: ['robot.q[2]', 'dec.q_nom[2]', 'robot.q[5]', 'dec.q_nom[5]']
+      with: [seed004_adaptive_10kg]
+      caption: "Compare with Fig. 3 of the paper (fixed gains): the same joints as the adaptive run drawn beside it, an order of magnitude further from their nominal trajectories."

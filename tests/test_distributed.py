@@ -227,7 +227,7 @@ def wait_until_recording(pid: int, *, deadline: float, min_bytes: int = 40_000) 
         try:
             for fd in Path(f"/proc/{pid}/fd").iterdir():
                 target = os.readlink(fd)
-                if target.endswith("part.mcap") and os.path.getsize(target) >= min_bytes:
+                if ".mcap.parts/" in target and os.path.getsize(target) >= min_bytes:
                     return
         except OSError:
             pass

@@ -23,14 +23,16 @@ REVOLUTE = [0, 1, 3, 4, 5]  # joint 3 (index 2) is prismatic (m)
 
 
 def _run(name: str, tmp_path: Path) -> dict[str, np.ndarray]:
-    """Run a scenario; return t (s), q, q_nom (rad or m), theta (kg) and the tool position (m)."""
+    """Run a scenario; return t (s), q, q_nom (rad or m), theta (kg), the tool position (m), the scenario,
+    its trace and status."""
     from cosim.runner import run
     from cosim.scenario import load_scenario
     from cosim.trace import read_trace
 
     scenario = load_scenario(str(SCENARIOS / f"{name}.yaml"))
     out = tmp_path / f"{name}.mcap"
-    assert run(scenario, out=str(out)).status == "complete"
+    status = run(scenario, out=str(out)).status
+    assert status == "complete"
     rows: dict[int, dict[str, dict]] = {}
     for topic, log_ns, msg in read_trace(out, topics=["/plants/robot", "/controllers/dec"]):
         rows.setdefault(log_ns, {})[topic] = msg
@@ -39,7 +41,7 @@ def _run(name: str, tmp_path: Path) -> dict[str, np.ndarray]:
     dec = [rows[k]["/controllers/dec"] for k in ts]
     return {"t": np.array(ts) * 1e-9, "q": np.array([m["q"] for m in robot]),
             "q_nom": np.array([m["q_nom"] for m in dec]), "theta": np.array([m["theta"] for m in dec]),
-            "p": np.array([m["p"] for m in robot])}
+            "p": np.array([m["p"] for m in robot]), "scenario": scenario, "trace": out, "status": status}
 
 
 @pytest.fixture(scope="module")
@@ -66,11 +68,10 @@ def test_scenario_checks(name):
 
 @pytest.mark.parametrize("name", ["seed004_adaptive_10kg", "seed004_adaptive_0kg"])
 def test_adaptive_control_tracks_the_line(runs, name):
-    # Adaptive gains and estimated payload: found max |q - q_nom| over the 1 s run 0.86 mrad
-    # (joint 5, 10 kg) and 0.16 mrad (0 kg); joint 3 0.02 mm; the tool ends within 0.02 mm of B.
-    # Bounds: 2 mrad and 0.1 mm for the joints, 0.1 mm for the tool at B (the paper's Fig. 3-4
-    # show tracking errors of the order of 1e-3 rad with adaptation; its plots are not
-    # readable to more than that).
+    # Adaptive gains and estimated payload. Bounds from the paper: its Fig. 3-4 show tracking
+    # errors of the order of 1e-3 rad with adaptation (its plots are not readable to more than
+    # that), so 2 mrad on every revolute joint; joint 3 (prismatic, 1.2 m links) 0.1 mm; the tool
+    # at B to 0.1 mm after the 0.2 s hold. The values found are test_regression_seed004_errors's.
     r = runs[name]
     err = _max_error(r)
     assert err[REVOLUTE].max() < 2e-3
@@ -79,9 +80,10 @@ def test_adaptive_control_tracks_the_line(runs, name):
 
 
 def test_fixed_gains_for_the_wrong_payload_miss(runs):
-    # Fixed gains and nominal control designed for 0 kg carrying 10 kg: found 33.6 mrad (joint 5)
-    # and 15.6 mrad (joint 2) over the 1 s run, the tool 17 mm below B at the end; designed for
-    # 10 kg carrying nothing: 15.4 mrad (joint 5), 14 mm above B. Asserted: both miss by more than 10 mrad, at least 10x the adaptive runs' error.
+    # Fig. 3: fixed gains and nominal control for the wrong payload track "poorly". Read as an
+    # order of magnitude worse than adaptation: both miss by more than 10 mrad (10 x the
+    # paper's 1e-3 rad order with adaptation) and by at least 10 x the adaptive runs' own
+    # error. The values found are test_regression_seed004_errors's.
     for fixed, adaptive in (("seed004_fixed0_carry10kg", "seed004_adaptive_10kg"),
                             ("seed004_fixed10_carry0kg", "seed004_adaptive_0kg")):
         worst_fixed = _max_error(runs[fixed])[REVOLUTE].max()
@@ -91,11 +93,11 @@ def test_fixed_gains_for_the_wrong_payload_miss(runs):
 
 def test_payload_estimate_converges(runs):
     # Eq. (18)-(19) with a = 1 from theta = 0: at rest the scalar Kaczmarz step solves the static
-    # torque balance at once (theta = 10.0 kg at the first sample); it dips to 9.35 kg (6.5 %)
-    # for a few ms after the acceleration reversal at 0.4 s, where the nominal acceleration
-    # jumps, and is 10.0 at 1 s. The paper reports about 10 % at the reversal.
-    # Asserted: within 1 % of 10 kg by 0.1 s; within 10 % from then on; within 1 % at the end.
-    # With no payload the estimate must stay near zero (found at most 0.06 kg): below 0.5 kg.
+    # torque balance at once (the design, eq. 19 with a = 1: one step projects onto the exact
+    # solution), so within 1 % of 10 kg by 0.1 s and at the end (the hold); the paper reports a
+    # disturbance of "about 10 %" at the acceleration reversal (0.4 s): within 10 % from 0.1 s
+    # on (found: a dip to 9.35 kg, 6.5 %). With no payload the estimate must stay near zero:
+    # below 0.5 kg, 5 % of the 10 kg range (found 0.06 kg).
     r = runs["seed004_adaptive_10kg"]
     after = r["t"] >= 0.1
     assert abs(r["theta"][np.searchsorted(r["t"], 0.1)] - 10.0) < 0.1
@@ -108,7 +110,7 @@ def test_tool_acceleration_is_the_triangle_profiles(runs):
     # The paper: "at t ~ 0.4 s the end-effector acceleration changes from 3.8 to -3.8 m/s^2".
     # Its own A, B (m, reference frame) and T = 0.8 s with a triangular velocity profile give
     # +-4 |AB| / T^2 = +-4 (0.437 m) / (0.8 s)^2 = +-2.73 m/s^2, switching at T/2 = 0.4 s; no
-    # reading of the text gives 3.8 (docs/reproduction_seed002_004.md, Seed 004), so the 3.8
+    # reading of the text gives 3.8 (docs/reproduction/notes/seed004.md), so the 3.8
     # is NOT asserted. Measured here (second differences of the recorded tool position along
     # A-B, 1 ms samples, 10 kg adaptive): median +2.714 m/s^2 over 0.1-0.35 s (the tail of the
     # start-up transient, which peaks at 3.85 m/s^2 at 0.019 s while the actuators catch up),
@@ -131,3 +133,28 @@ def test_tool_acceleration_is_the_triangle_profiles(runs):
     assert np.median(acc[second]) == pytest.approx(-nominal, rel=0.02)
     assert speed.max() == pytest.approx(2.0 * length / T, rel=0.02)
     assert abs(tc[np.argmax(speed)] - T / 2) < 5e-3
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_report_claims_hold(runs, name):
+    """The scenario's report: claims hold on its run (the bounds and their reasons are in the scenario)."""
+    from cosim.metrics import evaluate_metrics
+    from cosim.report import judge_claim
+
+    r = runs[name]
+    verdict = evaluate_metrics(r["scenario"], r["trace"])
+    rows = [judge_claim(c, scenario=name, status=r["status"], verdict=verdict) for c in r["scenario"].report.claims]
+    assert "fail" not in {row.verdict for row in rows}, [(row.claim, row.reason) for row in rows]
+    assert sum(row.verdict == "pass" for row in rows) >= 2
+
+
+def test_regression_seed004_errors(runs):
+    # Regression values, the code's own output on 2026-12-23 (docs/reproduction/notes/seed004.md
+    # quotes them): max |q - q_nom| of joints 2 and 5 (mrad), 10 % either way, so a change of
+    # the controller, the actuators or the robot that moves them is seen even inside the paper's
+    # loose bounds above.
+    found = {"seed004_adaptive_10kg": (0.65, 0.86), "seed004_adaptive_0kg": (0.087, 0.162),
+             "seed004_fixed0_carry10kg": (15.6, 33.6), "seed004_fixed10_carry0kg": (13.3, 15.4)}
+    for name, (q2, q5) in found.items():
+        err = _max_error(runs[name]) * 1e3
+        assert err[1] == pytest.approx(q2, rel=0.1) and err[4] == pytest.approx(q5, rel=0.1), (name, err)

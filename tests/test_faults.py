@@ -1,0 +1,314 @@
+"""What cosim promises when a run is stopped or one of its processes dies (issue 12 item 1).
+
+docs/faults.md lists the promises and names these tests. Real `cosim run` and `cosim
+node` processes over Zenoh on loopback, real signals, real MCAP files read back with the
+mcap library. The deadlines allow a loaded machine (2 cores, two CPU hogs); every wait is
+for an event (a file growing, a process gone), never a fixed sleep.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import ROOT
+from cosim.cli import main
+from cosim.trace import TraceWriter, trace_info
+from cosim.trace_merge import merge_parts, part_end_ns, parts_dir
+from test_distributed import node_pids, wait_for
+
+TELEOP = ROOT / "scenarios" / "teleop_1dof.yaml"
+ADMITTANCE = ROOT / "scenarios" / "admittance_1dof.yaml"
+#: admittance_1dof with its controller in a process of its own
+SEPARATE = ["--set", "controllers[0].process=separate"]
+
+
+def messages(path) -> list[tuple[str, int, bytes]]:
+    """(topic, log time, data) of every message, in log-time order, read with the mcap library."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        return [(c.topic, m.log_time, m.data) for _, c, m in make_reader(f).iter_messages(log_time_order=True)]
+
+
+def write_part(path: Path, process: str, id_base: int, steps: int) -> list[tuple[str, int, bytes]]:
+    """A part as a process of a run writes it: its own channel ids, chunks closed as it goes."""
+    w = TraceWriter(path, metadata={"h_ns": "1000000", "process": process}, id_base=id_base)
+    cid, template = w.add_channel(f"/plants/{process}", ["x", "v"], [1, 1], ["m", "m/s"])
+    written = []
+    for k in range(steps):
+        data = (template % (k * 1e-3, -k / 7)).encode()
+        w.write(cid, k * 1_000_000, data, 0)
+        written.append((f"/plants/{process}", k * 1_000_000, data))
+    w.set_status("complete", steps=str(steps))
+    w.close()
+    return written
+
+
+def cosim_temp_dirs() -> set[str]:
+    """The temp folders cosim's processes made (the node parts of earlier versions lived there)."""
+    return {p.name for p in Path(tempfile.gettempdir()).glob("cosim-*") if not p.name.startswith("cosim-test-")}
+
+
+# ---------------------------------------------------------------------------
+# merging and recovering parts (no processes)
+
+
+def test_parts_are_merged_by_copying_their_chunks_and_read_back_whole(tmp_path):
+    a = write_part(tmp_path / "p" / "orchestrator.mcap", "orchestrator", 0, 6000)
+    b = write_part(tmp_path / "p" / "slave.mcap", "slave", 1000, 5000)
+    status, parts = merge_parts({"orchestrator": tmp_path / "p" / "orchestrator.mcap",
+                                 "slave": tmp_path / "p" / "slave.mcap"}, out=tmp_path / "m.mcap")
+    assert status == "complete"
+    assert sorted(messages(tmp_path / "m.mcap")) == sorted(a + b)
+    got = messages(tmp_path / "m.mcap")
+    assert [t for _, t, _ in got] == sorted(t for _, t, _ in got)     # mcap's reader merges the chunks in order
+    # the chunks are the parts' own bytes: the merged file is their size plus one summary
+    size = sum(os.path.getsize(tmp_path / "p" / f) for f in ("orchestrator.mcap", "slave.mcap"))
+    assert os.path.getsize(tmp_path / "m.mcap") < size + 4096
+    info = trace_info(tmp_path / "m.mcap")
+    assert info.readable_to_end and info.channels["/plants/slave"].count == 5000
+
+
+def test_parts_that_share_channel_ids_are_refused(tmp_path):
+    write_part(tmp_path / "a.mcap", "a", 0, 10)
+    write_part(tmp_path / "b.mcap", "b", 0, 10)
+    from cosim.errors import CosimError
+
+    with pytest.raises(CosimError, match="both have channel id 1"):
+        merge_parts({"a": tmp_path / "a.mcap", "b": tmp_path / "b.mcap"}, out=tmp_path / "m.mcap")
+    assert not (tmp_path / "m.mcap").exists() and not list(tmp_path.glob("*.tmp"))
+
+
+def test_a_part_cut_at_any_byte_is_recovered_up_to_its_last_whole_chunk(tmp_path, capsys):
+    # a process killed by SIGKILL leaves its file cut wherever its last write stopped; the
+    # recovered trace holds exactly the messages of the chunks before the cut, and is marked
+    # incomplete: `cosim trace recover` never makes a killed run look complete
+    src = tmp_path / "whole.mcap"
+    written = write_part(src, "slave", 1000, 8000)
+    data = src.read_bytes()
+    other = write_part(tmp_path / "orch.mcap", "orchestrator", 0, 500)
+    for cut in (len(data) // 3, len(data) // 2 + 17, len(data) - 40, 20):
+        trace = tmp_path / f"cut{cut}.mcap"
+        folder = parts_dir(trace)
+        folder.mkdir()
+        (folder / "slave.mcap").write_bytes(data[:cut])
+        (folder / "orchestrator.mcap").write_bytes((tmp_path / "orch.mcap").read_bytes())
+        assert main(["trace", "recover", str(trace)]) == 0
+        out = capsys.readouterr().out
+        assert "(incomplete)" in out and "unfinished (its process was killed)" in out
+        assert not folder.exists()
+        info = trace_info(trace)
+        assert info.status == "incomplete" and info.readable_to_end
+        assert "recovered from the parts a run left" in info.metadata["cosim.status"]["message"]
+        merged = messages(trace)
+        got = [m for m in merged if m[0] == "/plants/slave"]
+        assert got == written[:len(got)]                      # a prefix, every message whole
+        assert [m for m in merged if m[0] == "/plants/orchestrator"] == other
+        if cut > len(data) // 3:
+            assert len(got) > 1000
+
+
+def test_trace_merge_and_recover_say_what_is_wrong_and_exit_2(tmp_path, capsys):
+    assert main(["trace", "recover", str(tmp_path / "none.mcap")]) == 2
+    assert "no parts of" in capsys.readouterr().err
+    (tmp_path / "p").mkdir()
+    assert main(["trace", "merge", str(tmp_path / "p"), "-o", str(tmp_path / "m.mcap")]) == 2
+    assert "holds no part" in capsys.readouterr().err
+    (tmp_path / "p" / "x.mcap").write_text("not a trace")
+    assert main(["trace", "merge", str(tmp_path / "p"), "-o", str(tmp_path / "m.mcap")]) == 2
+    err = capsys.readouterr().err
+    assert "x.mcap is not an MCAP file" in err and "Traceback" not in err
+    write_part(tmp_path / "q" / "orchestrator.mcap", "orchestrator", 0, 100)
+    assert main(["trace", "merge", str(tmp_path / "q"), "-o", str(tmp_path / "m.mcap")]) == 0
+    assert trace_info(tmp_path / "m.mcap").status == "complete"
+    assert (tmp_path / "q").is_dir()            # merge keeps the parts; recover removes them
+
+
+# ---------------------------------------------------------------------------
+# a node's start-up
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_node_given_an_address_where_nobody_answers_says_so_and_fails_after_the_startup_timeout(cosim_env):
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    t0 = time.time()
+    node = subprocess.run([sys.executable, "-m", "cosim.cli", "node", str(TELEOP), "--station", "slave",
+                           "--run", "nobody", "--connect", endpoint, "--set", "run.mode=lockstep",
+                           "--set", "run.startup_timeout=2"], env=cosim_env, capture_output=True, text=True,
+                          timeout=120)
+    err = node.stderr
+    assert node.returncode == 2, err
+    assert f"cosim node slave: waiting for the orchestrator of run 'nobody' at {endpoint}: nobody answers" in err
+    assert f"nobody answered at {endpoint} within 2 s (run.startup_timeout)" in err
+    assert "Zenoh" not in err and "Traceback" not in err
+    assert time.time() - t0 < 60     # 2 s and the interpreter's start-up, on a loaded machine
+
+
+@pytest.mark.slow
+def test_a_node_started_before_its_orchestrator_waits_for_it_and_joins(tmp_path, cosim_env):
+    port = _free_port()
+    run_id = f"early-{os.getpid()}"
+    out = tmp_path / "e.mcap"
+    common = ["--set", "run.mode=lockstep", "--set", "run.stop_time=0.5"]
+    node = subprocess.Popen([sys.executable, "-m", "cosim.cli", "node", str(TELEOP), "--station", "slave",
+                             "--run", run_id, "--connect", f"tcp/127.0.0.1:{port}", *common,
+                             "--part-dir", str(parts_dir(out))],
+                            env=cosim_env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        line = node.stderr.readline()      # the node says what it waits for before the orchestrator exists
+        assert "waiting for the orchestrator of run" in line and "nobody answers there yet" in line, line
+        orch = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(TELEOP), "--out", str(out), *common,
+                               "--listen", f"tcp/127.0.0.1:{port}", "--remote", "slave", "--run", run_id,
+                               "--no-progress"], env=cosim_env, capture_output=True, text=True, timeout=120)
+        rest = node.communicate(timeout=60)[1]
+    finally:
+        if node.poll() is None:
+            node.kill()
+    assert orch.returncode == 0, orch.stderr
+    assert node.returncode == 0, rest
+    phases = [ln.split(": ", 1)[1].split(" ")[0] for ln in rest.splitlines() if ln.startswith("cosim node slave:")]
+    assert {"connected", "ready;", "running", "finished:", "its"} <= set(phases), rest
+    info = trace_info(out)
+    assert info.status == "complete" and info.channels["/plants/slave"].count == 501
+    assert not parts_dir(out).exists()
+
+
+# ---------------------------------------------------------------------------
+# kill -9 and signals, each process kind
+
+
+def start_run(out: Path, run_id: str, cosim_env, *, scenario=TELEOP, mode="lockstep", extra=()) -> subprocess.Popen:
+    """A long `cosim run` (600 s of simulated time), its parts growing in ``<out>.parts``."""
+    return subprocess.Popen([sys.executable, "-m", "cosim.cli", "run", str(scenario), "--out", str(out),
+                             "--set", f"run.mode={mode}", "--set", "run.stop_time=600", "--run", run_id,
+                             "--no-progress", *extra], env=cosim_env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def wait_recording(out: Path, processes, proc: subprocess.Popen, *, seconds: float = 120) -> None:
+    """Wait until each process's part holds a closed chunk past t = 0.2 s (the run is under way)."""
+    def recording():
+        ends = [part_end_ns(parts_dir(out) / f"{p}.mcap") for p in processes]
+        return all(e is not None and e > 200_000_000 for e in ends)
+
+    if not wait_for(lambda: recording() or proc.poll() is not None, seconds=seconds) or proc.poll() is not None:
+        proc.kill()
+        raise AssertionError(f"the run recorded nothing in time: {proc.communicate()[1] if proc.poll() is not None else ''}")
+
+
+def pid_of(run_id: str, station: str) -> int:
+    pids = [p for p in node_pids(run_id) if station.encode() in Path(f"/proc/{p}/cmdline").read_bytes().split(b"\0")]
+    assert pids, f"no {station} node process"
+    return pids[0]
+
+
+@pytest.mark.slow
+def test_kill_9_of_the_orchestrator_leaves_readable_parts_that_recover_assembles(tmp_path, cosim_env):
+    out = tmp_path / "k.mcap"
+    run_id = f"kill-orch-{os.getpid()}"
+    before = cosim_temp_dirs()
+    proc = start_run(out, run_id, cosim_env)
+    wait_recording(out, ["master", "slave"], proc)
+    proc.send_signal(signal.SIGKILL)
+    t_kill = time.time()
+    proc.wait(timeout=30)
+    assert wait_for(lambda: node_pids(run_id) == [], seconds=10), "nodes outlived the orchestrator"
+    gone_s = time.time() - t_kill
+    assert gone_s < 5.0      # 2 s on an idle machine (the nodes watch its liveliness token)
+    ends = {p: part_end_ns(parts_dir(out) / f"{p}.mcap") for p in ("master", "slave")}
+    assert all(e is not None and e > 200_000_000 for e in ends.values()), ends
+    assert not out.exists()
+    r = subprocess.run([sys.executable, "-m", "cosim.cli", "trace", "recover", str(out)], env=cosim_env,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    info = trace_info(out)
+    assert info.status == "incomplete" and info.readable_to_end
+    for topic in ("/plants/master", "/plants/slave"):
+        assert info.channels[topic].count > 200, topic
+    assert not parts_dir(out).exists() and cosim_temp_dirs() <= before
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind, station, scenario, extra", [
+    ("station", "slave", TELEOP, ()),
+    ("separate controller", "adm", ADMITTANCE, SEPARATE),
+])
+def test_kill_9_of_a_node_names_it_with_the_time_and_merges_its_part(tmp_path, cosim_env, kind, station,
+                                                                      scenario, extra):
+    out = tmp_path / "n.mcap"
+    run_id = f"kill-node-{os.getpid()}-{station}"
+    before = cosim_temp_dirs()
+    proc = start_run(out, run_id, cosim_env, scenario=scenario, extra=extra)
+    wait_recording(out, [station], proc)
+    os.kill(pid_of(run_id, station), signal.SIGKILL)
+    t_kill = time.time()
+    stderr = proc.communicate(timeout=60)[1]
+    elapsed = time.time() - t_kill
+    assert proc.returncode == 2, stderr
+    assert re.search(rf"node '{station}' vanished at t = [0-9.]+ s .*its part of the trace up to t = [0-9.]+ s "
+                     "is kept", stderr), stderr
+    assert "Traceback" not in stderr and ".parts" not in stderr     # no message names a removed path
+    assert elapsed < 15.0          # detected within 2 s; then the others' grace and the merge
+    assert wait_for(lambda: node_pids(run_id) == [], seconds=10)
+    info = trace_info(out)
+    assert info.status == "incomplete" and info.readable_to_end
+    assert any(t.endswith(f"/{station}") and c.count > 200 for t, c in info.channels.items()), \
+        "the killed node's part up to its death is merged"
+    assert not parts_dir(out).exists() and cosim_temp_dirs() <= before
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
+def test_a_signal_to_the_orchestrator_stops_the_run_with_every_part_kept(tmp_path, cosim_env, sig, mode):
+    out = tmp_path / "s.mcap"
+    run_id = f"sig-{os.getpid()}-{sig}-{mode}"
+    before = cosim_temp_dirs()
+    proc = start_run(out, run_id, cosim_env, mode=mode)
+    wait_recording(out, ["master", "slave"], proc)
+    proc.send_signal(sig)
+    t_sig = time.time()
+    stderr = proc.communicate(timeout=60)[1]
+    assert time.time() - t_sig < 10.0, stderr      # 1 s on an idle machine
+    assert proc.returncode == 128 + sig, stderr
+    assert "Traceback" not in stderr
+    assert wait_for(lambda: node_pids(run_id) == [], seconds=10)
+    info = trace_info(out)
+    assert info.status == "interrupted" and info.readable_to_end
+    for topic in ("/plants/master", "/plants/slave"):
+        assert info.channels[topic].count > 200, topic
+    assert not parts_dir(out).exists() and cosim_temp_dirs() <= before
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_to_a_node_stops_the_run_naming_the_node_with_its_part_kept(tmp_path, cosim_env, sig):
+    out = tmp_path / "s.mcap"
+    run_id = f"signode-{os.getpid()}-{sig}"
+    proc = start_run(out, run_id, cosim_env)
+    wait_recording(out, ["slave"], proc)
+    os.kill(pid_of(run_id, "slave"), sig)
+    stderr = proc.communicate(timeout=60)[1]
+    assert proc.returncode == 128 + sig, stderr
+    assert re.search(rf"node 'slave': node 'slave' at t = [0-9.]+ s: interrupted by "
+                     rf"{'the user' if sig == signal.SIGINT else 'SIGTERM'}", stderr), stderr
+    assert wait_for(lambda: node_pids(run_id) == [], seconds=10)
+    info = trace_info(out)
+    assert info.status == "interrupted" and info.readable_to_end
+    assert info.channels["/plants/slave"].count > 200 and info.channels["/plants/master"].count > 200
+    assert not parts_dir(out).exists()
