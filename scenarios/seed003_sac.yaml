@@ -1,4 +1,6 @@
-# Seed 003: ADAPTIVE hybrid position/force control (simple adaptive control of the torque
+# Seed 003: the PROJECT'S COMPENSATED LAW, a departure from the paper (parallel feed-forward and a
+# bonded contact; the paper's law as printed is seed003_sac_paper.yaml, which diverges).
+# ADAPTIVE hybrid position/force control (simple adaptive control of the torque
 # x_c f_int, eq. 16-25, Gamma = diag(150, 50, 100, 10)) of the PUMA 560 on the flexible
 # aluminium beam, x_c = 0.2 m, f_d = 20 N, h = 2 ms.
 #   cosim run scenarios/seed003_sac.yaml
@@ -85,5 +87,29 @@ connections:
   - {from: robot.q, to: ops.q}
   - {from: robot.qd, to: ops.qd}
   - {from: ops.tau, to: robot.tau}
+metrics:
+  - {name: force, kind: final, signal: hyb.f_n}
+  - {name: force_peak, kind: peak, signal: hyb.f_n}
+report:
+  paper: seed 003
+  title: "the project's compensated law (departure: parallel feed-forward D_p = 2, tau_p = 1 s; bonded contact)"
+  short: {run.stop_time: 3.0}
+  claims:
+    - claim: "the force reaches its desired value 20 N (Fig. 6b)"
+      metric: force value
+      paper: 20.0
+      tolerance: {abs: 0.05}
+      why: "0.25 % of 20 N: the washout leaves no steady-state error, only the tool-beam mode's ripple (about 0.006 N)"
+    - claim: "... smoothly, without the conventional controller's oscillation (Fig. 6b): no overshoot"
+      metric: force_peak peak
+      tolerance: {max: 20.1}
+      why: "a ringing force overshoots by several newtons (seed003_conventional.yaml); 0.1 N is 0.5 %"
+    - claim: "the paper's law alone reaches it"
+      not_reproducible: "eq. 24-25 as printed diverge on the sampled chain (seed003_sac_paper.yaml); this run needs the PFC, which is not in the paper"
+  figures:
+    - signals: [hyb.f_n, hyb.x_c]
+      caption: "Compare with Fig. 6(b) of the paper: the force rises smoothly to 20 N, here about 3 s behind the reference model because of the PFC's washout (a departure)."
+    - signals: ['hyb.k[1]', 'hyb.k[2]', 'hyb.k[3]', 'hyb.k[4]']
+      caption: "Compare with Fig. 7 of the paper: the adaptive gains converge."
 record:
   path: traces/seed003_sac.mcap

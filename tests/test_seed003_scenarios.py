@@ -5,8 +5,10 @@ position loop, PI force loop), started in contact at the 20 N static equilibrium
 damping 1000 N s/m, ki = 0.5 1/s (below the Routh bound 4 c_b / m_eff = 0.83 1/s of the beam's
 own damping). scenarios/seed003_sac.yaml: the adaptive (SAC) case on the bonded contact of the
 paper's eq. 16-17 plant, with a parallel feed-forward compensator (D_p = 2, washout 1 s; not in
-the paper). Both at h = 2 ms, x_c = 0.2 m, f_d = 20 N. Why, and what was tried:
-docs/reproduction_seed002_004.md.
+the paper; a departure). scenarios/seed003_sac_paper.yaml: eq. 24-25 exactly as printed, which
+diverge. scenarios/seed003_sac_speed.yaml: the compensated law with a 1 cm position step, for
+the claim that the force loop is faster than the position loop. All at h = 2 ms, x_c = 0.2 m,
+f_d = 20 N. Why, and what was tried: docs/seed003_hybrid.md.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
-NAMES = ("seed003_conventional", "seed003_sac")
+NAMES = ("seed003_conventional", "seed003_sac", "seed003_sac_paper", "seed003_sac_speed")
 F_D, X_C = 20.0, 0.2  # N, m (seed 003)
 
 
@@ -135,19 +137,83 @@ def test_sac_gains_converge(sac_run):
     assert k[-1, 0] < 0.0
 
 
-def test_sac_without_the_pfc_diverges(tmp_path):
-    # The reason for the PFC: with the paper's law alone (D_p = 0) on the same bonded plant,
-    # k_e' = -Gamma_e e_y^2 winds k_e past the sampled loop's stable range (constant k_e
-    # below about -3 is unstable) and the run leaves the 500 N bound. Found: at 0.46 s, with
-    # k_e = -39 at 0.44 s. Asserted: diverged before 1 s, k_e below -3 before that.
-    status, r = _run("seed003_sac", tmp_path, ("run.stop_time=3", "controllers.hyb.parameters.D_p=0.0"),
-                     gains=True)
+def test_the_papers_law_as_printed_diverges(tmp_path):
+    """Eq. 24-25 exactly (scenarios/seed003_sac_paper.yaml: D_p = tau_p = sigma = 0) diverge.
+
+    The reason, checked here and in test_frozen_gains_bound_of_the_sampled_chain: eq. 25 makes
+    k_e' = -Gamma_e e_y^2 <= 0, so k_e only grows in magnitude (asserted: it never increases,
+    to rounding); the sampled chain with a constant k_e is stable only above a bound (between
+    -2 and -4 with the scenario's Jacobi plant coupling); k_e passes it (found: -3 at 0.38 s)
+    and the run leaves the 500 N bound soon after (found: 0.458 s, k_e = -39 at 0.44 s).
+    Asserted: diverged within 1 s, k_e monotone, below -4 before the end.
+    """
+    status, r = _run("seed003_sac_paper", tmp_path, gains=True)
     assert status == "diverged"
     assert r["t"][-1] < 1.0
-    assert r["k"][:, 0].min() < -3.0
+    k_e = r["k"][:, 0]
+    assert np.all(np.diff(k_e) <= 1e-12)
+    assert k_e.min() < -4.0
 
 
-def test_the_sampled_chain_is_unstable_at_the_soft_end(tmp_path):
+@pytest.mark.slow
+def test_frozen_gains_bound_of_the_sampled_chain(tmp_path):
+    """Constant gains (Gamma ~ 0, k = (k_e, 0, 0, 1)) on the paper's chain, 5 s each: where does
+    a fixed k_e stop being stable? (What eq. 25 drives k_e through; docs/seed003_hybrid.md.)
+
+    Jacobi coupling (the scenario's): k_e = -2 decays (force range 15.2 N over 1-2 s, 9.1 N over
+    4-5 s found), -4 grows (20.0 -> 112 N). Gauss-Seidel (the robot's new position reaches the
+    beam within the step): -12 decays (6.8 -> 0.6 N), -30 diverges at 0.25 s. So the explicit
+    coupling of the stiff bonded contact (50 kN/m) over one 2 ms step moves the bound from
+    between -20 and -30 to between -2 and -4. Asserted: the range over 4-5 s below / above the
+    one over 1-2 s, as found, and Gauss-Seidel at -30 diverged.
+    """
+    p = "controllers.hyb.parameters."
+
+    def ranges(k_e, algorithm):
+        status, r = _run("seed003_sac_paper", tmp_path, ("run.stop_time=5", f"run.algorithm={algorithm}",
+                         f"{p}Gamma=[1e-12, 1e-12, 1e-12, 1e-12]", f"{p}k0=[{k_e}, 0.0, 0.0, 1.0]"))
+        if status == "diverged":
+            return status, np.inf
+        return status, np.ptp(r["f"][_window(r, 4.0, 5.0)]) / np.ptp(r["f"][_window(r, 1.0, 2.0)])
+
+    assert ranges(-2.0, "jacobi")[1] < 1.0
+    assert ranges(-4.0, "jacobi")[1] > 1.0
+    assert ranges(-12.0, "gauss-seidel")[1] < 1.0
+    assert ranges(-30.0, "gauss-seidel")[0] == "diverged"
+
+
+@pytest.mark.slow
+def test_the_force_loop_is_not_faster_than_the_position_loop(tmp_path):
+    """Seed 003 Fig. 6: "the contact force responses faster than the relative position". The
+    claim FAILS in this reproduction (the report says fail), and this test asserts that finding.
+
+    scenarios/seed003_sac_speed.yaml (the compensated law, a departure) steps x_c^d by 1 cm and
+    drives the force from 0 to 20 N in the same 30 s run. Position: its 2 % settling time is the
+    LQR loop's, 1 / (s^2 + sqrt(3) s + 1) (eq. 9-15), computed here with python-control's
+    step_info, to 5 % (the decoupling of eq. 6 is exact up to the one-period-late force term;
+    4.26 s found against 4.35 s). Force: its 2 % settling time, by step_info on the trace,
+    exceeds the position's (12.4 s found: the force follows the reference model, which is the
+    position loop itself (eq. 21), and the PFC's washout adds about tau_p (1 + D_p) = 3 s).
+    """
+    import control
+
+    status, r = _run("seed003_sac_speed", tmp_path)
+    assert status == "complete"
+    closed_form = control.step_info(control.tf([1.0], [1.0, np.sqrt(3.0), 1.0]), SettlingTimeThreshold=0.02)
+    pos = control.step_info(r["x_c"] - X_C, r["t"], yfinal=0.01, SettlingTimeThreshold=0.02)
+    force = control.step_info(r["f"], r["t"], yfinal=F_D, SettlingTimeThreshold=0.02)
+    assert pos["SettlingTime"] == pytest.approx(closed_form["SettlingTime"], rel=0.05)
+    assert force["SettlingTime"] > pos["SettlingTime"]
+    assert force["RiseTime"] > pos["RiseTime"]
+    # the scenario's report states the closed form it is judged against
+    import yaml
+
+    claims = yaml.safe_load((SCENARIOS / "seed003_sac_speed.yaml").read_text())["report"]["claims"]
+    assert claims[0]["expected"]["value"] == pytest.approx(closed_form["SettlingTime"], rel=1e-3)
+    assert claims[1]["tolerance"]["max"] == pytest.approx(closed_form["SettlingTime"], rel=1e-3)
+
+
+def test_regression_the_sampled_chain_is_unstable_at_the_soft_end(tmp_path):
     # Records a limit found (docs/reproduction_seed002_004.md): moved so that x_c = 0.45 m, the
     # decoupled tool's effective mass m2 / x_c^2 is 2.5 kg (12.5 kg at 0.2 m) and the one-period-
     # late force feedback of eq. 8's decoupling through the contact damper destabilises the loop
