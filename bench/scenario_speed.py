@@ -1,6 +1,6 @@
 """Real-time factor and where the time goes, for every scenario (issue: every run far faster than real time).
 
-    python bench/scenario_speed.py [--runs 3] [--max-time 2.0] [SCENARIO ...]
+    python bench/scenario_speed.py [--runs 3] [--max-time 2.0] [--frames] [SCENARIO ...]
 
 Runs each scenario in scenarios/ inline (``run.mode=inline``) for min(its stop time, 2 s)
 of simulated time, each run in a fresh process (so start-up is measured as a user meets
@@ -9,6 +9,12 @@ it, FMUs cached), ``--runs`` times with the scenario's recording and as many wit
 start-up (command to step 0) and the loop's phase shares (`cosim run --profile`) of the
 median recorded run. Targets are printed beside the figures; the machine is noisy, so the
 figures are medians and nothing here is a pass/fail test.
+
+``--frames``: instead, for each scenario with a robot plant, the cost of Foxglove's frames
+and scene (`cosim.foxglove`) at the default ``record.frames.rate`` (60 Hz): their
+``foxglove frames`` phase (computed and written when the loop ends) per step and per
+frame sample, and the ``recording`` phase per step with them and with
+``record.frames.rate=0`` (the frames' taps run inside it), medians of runs alternating.
 """
 
 from __future__ import annotations
@@ -29,7 +35,7 @@ DEFAULT_TARGET = (5, None)
 STARTUP_TARGET_S = 1.5
 
 
-def _child(scenario: str, stop: str, record: bool) -> None:
+def _child(scenario: str, stop: str, record: bool, extra: list[str]) -> None:
     """One run in this process: print its figures as one JSON line."""
     sys.path.insert(0, str(ROOT))
     from cosim.profile import Profile, activate, phase, process_age_s
@@ -41,10 +47,10 @@ def _child(scenario: str, stop: str, record: bool) -> None:
     from cosim.scenario import load_scenario
 
     with phase("load the scenario"):
-        sc = load_scenario(scenario, overrides=[f"run.stop_time={stop}", "run.mode=inline"])
+        sc = load_scenario(scenario, overrides=[f"run.stop_time={stop}", "run.mode=inline", *extra])
     out = f"/tmp/cosim-bench-{Path(scenario).stem}.mcap"
     res = run(sc, out=out, record=record, profile=prof)
-    print(json.dumps({"rtf": res.real_time_factor, "sim": res.sim_time, "wall": res.wall_time,
+    print(json.dumps({"rtf": res.real_time_factor, "sim": res.sim_time, "wall": res.wall_time, "steps": res.steps,
                       "startup": sum(prof.startup.values()), "profile": prof.as_dict()}))
 
 
@@ -58,8 +64,9 @@ def _stop_time(path: Path, max_time: float) -> str:
     return repr(n * sc.run.h_ns / 1e9)
 
 
-def _one(path: Path, stop: str, record: bool) -> dict:
+def _one(path: Path, stop: str, record: bool, extra: tuple[str, ...] = ()) -> dict:
     cmd = [sys.executable, __file__, "--child", str(path), stop] + ([] if record else ["--no-record"])
+    cmd += [f"--set={o}" for o in extra]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     if proc.returncode != 0:
         raise SystemExit(f"{path.name}: {proc.stderr.strip().splitlines()[-1] if proc.stderr else proc.returncode}")
@@ -73,11 +80,15 @@ def main() -> int:
     ap.add_argument("--max-time", type=float, default=2.0)
     ap.add_argument("--child", nargs=2, metavar=("SCENARIO", "STOP"), help=argparse.SUPPRESS)
     ap.add_argument("--no-record", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--set", action="append", default=[], help=argparse.SUPPRESS)
+    ap.add_argument("--frames", action="store_true", help="the cost of Foxglove's frames and scene instead")
     args = ap.parse_args()
     if args.child:
-        _child(args.child[0], args.child[1], not args.no_record)
+        _child(args.child[0], args.child[1], not args.no_record, args.set)
         return 0
     paths = [Path(s) for s in args.scenarios] or sorted((ROOT / "scenarios").glob("*.yaml"))
+    if args.frames:
+        return _frames(paths, args.runs, args.max_time)
     print(f"{'scenario':28s} {'sim s':>6s} {'rtf rec':>8s} {'target':>6s} {'rtf norec':>9s} {'target':>6s} "
           f"{'start s':>7s}  loop shares (recorded run)")
     for path in paths:
@@ -95,6 +106,37 @@ def main() -> int:
         print(f"{path.stem:28s} {float(stop):6.3g} {rtf_rec:8.1f} {t_rec or '-':>6} {rtf_norec:9.1f} "
               f"{t_norec or '-':>6} {startup:7.2f}  {shares}", flush=True)
     print(f"targets: real-time factor as listed (median of {args.runs}); start-up <= {STARTUP_TARGET_S} s")
+    return 0
+
+
+def _frames(paths: list[Path], runs: int, max_time: float) -> int:
+    """``--frames``: the frames' own phase, and recording with and without them, per step."""
+    sys.path.insert(0, str(ROOT))
+    from cosim.scenario import load_scenario
+
+    print(f"{'scenario':28s} {'steps':>6s} {'frames':>6s} {'fox us/step':>11s} {'us/frame':>8s} "
+          f"{'rec us/step':>11s} {'rec, rate 0':>11s} {'loop us/step':>12s}")
+    for path in paths:
+        sc = load_scenario(path)
+        if not any(p.fmu == "robot" for p in sc.plants):
+            continue
+        stop = _stop_time(path, max_time)
+        with_, without = [], []
+        for _ in range(runs):
+            with_.append(_one(path, stop, True))
+            without.append(_one(path, stop, True, ("record.frames.rate=0",)))
+        steps = with_[0]["steps"] + 1
+        samples = math.floor(float(stop) * sc.record.frames_rate + 1e-9) + 1
+
+        def per_step(rows, key):
+            return statistics.median(r["profile"]["loop"].get(key, 0.0) for r in rows) / steps * 1e6
+
+        fox = per_step(with_, "foxglove frames")
+        loop = statistics.median(r["profile"]["loop_wall"] for r in without) / steps * 1e6
+        print(f"{path.stem:28s} {steps:6d} {samples:6d} {fox:11.2f} {fox * steps / samples:8.1f} "
+              f"{per_step(with_, 'recording'):11.2f} {per_step(without, 'recording'):11.2f} {loop:12.1f}",
+              flush=True)
+    print(f"medians of {runs} runs each; loop us/step: the whole loop of the runs without frames")
     return 0
 
 

@@ -397,6 +397,8 @@ class StepPlan:
             if sc.record.frames_rate:
                 from .foxglove import attach
                 foxglove = attach(sc, wiring, state.plants, writer, recorder)
+                if foxglove is not None and profile is not None:
+                    foxglove = profile.timed("foxglove frames", foxglove)
         if profile is not None:
             step_plants = profile.timed("plants", step_plants)
             if pace is not None:

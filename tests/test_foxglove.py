@@ -284,3 +284,21 @@ def test_layout_of_a_robot_scenario(puma, tmp_path):
     assert [s["value"] for s in plot["paths"]] == ["/plants/robot.p[0]", "/plants/robot.p[1]",
                                                    "/plants/robot.p[2]"]
     assert all(_path_exists(s["value"], trace) for s in plot["paths"])
+
+
+@pytest.mark.slow
+def test_lockstep_frames_equal_inline(tmp_path):
+    # seed 001: the D2M2 slave robot runs in the slave station's process; its part of the trace
+    # carries the frames, and the merged trace has exactly the inline run's
+    scenario = SCENARIOS / "seed001_teleop_trocar.yaml"
+    inline = _run(tmp_path, scenario, "run.stop_time=0.105")    # 150 steps of 0.7 ms
+    lockstep = tmp_path / "lockstep.mcap"
+    run(load_scenario(scenario, overrides=["run.stop_time=0.105", "run.mode=lockstep"]), out=str(lockstep))
+
+    def foxglove(path):
+        return sorted((topic, t, json.dumps(m, sort_keys=True)) for topic, name, t, m, _ in _messages(path)
+                      if name.startswith("foxglove."))
+
+    frames = foxglove(inline)
+    assert {topic for topic, *_ in frames} == {"/frames/robot", "/scene/robot", "/scene/env"}
+    assert foxglove(lockstep) == frames
