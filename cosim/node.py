@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import array
 import collections
+import contextlib
 import ctypes
 import gc
 import hashlib
@@ -49,7 +50,9 @@ import json
 import logging
 import os
 import shlex
+import shutil
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -68,7 +71,8 @@ from .links import Link, make_link, write_transport_channel
 from .orchestrator import Part, RunResult, make_run_state, run_loop, trace_metadata
 from .profile import Profile, activate, phase, process_age_s
 from .scenario import Scenario, key_safe
-from .trace import TraceWriter, merge_traces
+from .trace import TraceWriter
+from .trace_merge import ID_SPAN, merge_parts, part_end_ns, part_path, parts_dir
 from .wiring import System, Wiring, build_wiring, resolve_system
 
 log = logging.getLogger("cosim.node")
@@ -289,6 +293,7 @@ class Network:
         self.fault_exc: type[CosimError] = PeerError
         self.fault_fix = ""     # the fix the failing process gave, if any
         self.t_ns_of_k = scenario.run.h_ns
+        self.k = -1             # the step this process's loop is at (-1: none runs here)
         #: node -> how far its wall clock is ahead of the orchestrator's, ns (measured at READY)
         self.clock_offsets_ns: dict[str, int] = {}
         self._waiting: tuple[float, _Incoming] | None = None   # (deadline, link) of a lockstep wait
@@ -338,6 +343,7 @@ class Network:
 
     def check(self, k: int) -> None:
         """Raise the pending fault, if any (called every step)."""
+        self.k = k
         if self.fault is not None:
             raise self.fault_exc(self.fault, where=f"node {self.node!r} at t = {k * self.t_ns_of_k / 1e9:.6g} s")
 
@@ -504,7 +510,7 @@ def _write_realtime_channels(writer: TraceWriter, node: str, pacer: Pacer, net: 
 @dataclass
 class PartResult:
     result: RunResult | None
-    trace: bytes | None
+    trace: Path | None      # its part of the trace (`cosim.trace_merge`)
     error: CosimError | None
     realtime: dict[str, str]
     steps: int      # steps completed (also when the part failed)
@@ -515,15 +521,30 @@ def _located(exc: CosimError) -> str:
     return f"{exc.where}: {exc.what}" if exc.where else exc.what
 
 
+def _id_base(node_of: dict[str, str], node: str) -> int:
+    """Where the schema and channel ids of ``node``'s part start (`cosim.trace_merge.ID_SPAN` apart)."""
+    nodes = sorted(set(node_of.values()))
+    if len(nodes) * ID_SPAN > 0xFFFF:
+        raise CosimError(f"{len(nodes)} processes: a distributed run has {0xFFFF // ID_SPAN} at most",
+                         fix="put more instances in each station")
+    return nodes.index(node) * ID_SPAN
+
+
 def _run_part(scenario: Scenario, system: System, wiring: Wiring, part: Part, net: Network, *, t0_wall_ns: int,
-              trace_file: str | None, progress=None) -> PartResult:
-    """Run this process's part of the loop; never raises a CosimError (it is returned)."""
+              trace_file: Path | None, id_base: int = 0, progress=None) -> PartResult:
+    """Run this process's part of the loop, writing its part of the trace to `trace_file` as it goes.
+
+    Never raises a CosimError (it is returned). The error's fix names no part file
+    (merged into the run's trace, then removed).
+    """
     state = make_run_state(scenario, system, wiring, part=part, links=net.links)
     pacer = (Pacer(t0_wall_ns=t0_wall_ns, h_ns=scenario.run.h_ns, n_steps=scenario.run.n_steps, net=net)
              if net.realtime else None)
     pace = pacer if pacer is not None else net.check
     result, error = None, None
-    writer = TraceWriter(trace_file, metadata=trace_metadata(scenario)) if trace_file else None
+    writer = (TraceWriter(trace_file, metadata={**trace_metadata(scenario), "process": part.node,
+                                                "run_id": net.run_id}, id_base=id_base)
+              if trace_file else None)
     try:
         try:
             result = run_loop(scenario, wiring, state, writer=writer, progress=progress, part=part, pace=pace)
@@ -545,8 +566,9 @@ def _run_part(scenario: Scenario, system: System, wiring: Wiring, part: Part, ne
             writer.close()
         for inst in state.plants:
             inst.close()
-    data = Path(trace_file).read_bytes() if trace_file else None
-    return PartResult(result, data, error, rt, result.steps if result is not None else state.k)
+    if error is not None and trace_file is not None and str(trace_file) in error.fix:
+        error.fix = "; ".join(f for f in error.fix.split("; ") if str(trace_file) not in f)
+    return PartResult(result, trace_file, error, rt, result.steps if result is not None else state.k)
 
 
 # ---------------------------------------------------------------------------
@@ -555,15 +577,19 @@ def _run_part(scenario: Scenario, system: System, wiring: Wiring, part: Part, ne
 
 def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[str] = (),
              listen: Sequence[str] = (), record: bool = True, profile: bool = False,
-             report: Callable[[str], None] | None = None) -> int:
+             part_dir: str | os.PathLike | None = None, report: Callable[[str], None] | None = None) -> int:
     """Run one station (or separate controller) of a distributed run; return an exit status.
 
-    ``report(text)`` receives what the node does, as it does it (connected to whom,
-    listening where, waiting for what, running, finished, its part of the trace
-    sent); `cosim node` prints it. A failure of the run raises its `CosimError`
-    once the orchestrator has fetched this node's part of the trace. With
-    `profile`, the node's wall time per phase goes back to the orchestrator in its
-    result (`cosim run --profile` prints it).
+    ``report(text)`` receives what the node does, one line per phase, as it does it
+    (connected to whom, listening where, waiting for what, running, finished, its part
+    of the trace handed over); `cosim node` prints it. An orchestrator that does not
+    answer at ``connect`` yet is waited for until ``run.startup_timeout``. The node
+    writes its part of the trace to ``part_dir`` (default: the parts folder of the
+    scenario's ``record.path``, `cosim.trace_merge.parts_dir`) as it goes; an
+    orchestrator on another host fetches it, and the node removes its copy then. A
+    failure of the run raises its `CosimError` once the orchestrator has its part.
+    With `profile`, the node's wall time per phase goes back to the orchestrator in
+    its result (`cosim run --profile` prints it).
     """
     from . import transport as T
 
@@ -581,8 +607,10 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
                          fix=f"use one of {', '.join(n for n in nodes if n != ORCHESTRATOR) or 'none'}")
     system = resolve_system(scenario)
     wiring = build_wiring(scenario, system, node_of=node_of)
+    deadline = time.monotonic() + scenario.run.startup_timeout_s
     with phase("transport: open the session"):
-        session = T.open_session(listen=listen, connect=connect, lease_ms=T.DEFAULT_LEASE_MS)
+        session = _open_node_session(listen, connect, deadline=deadline, say=say, run_id=run_id,
+                                     startup_timeout_s=scenario.run.startup_timeout_s, node=node)
     control = T.declare_sample_publisher(session, T.control_key(run_id, node))
     started = threading.Event()
     start_msg: list = []
@@ -616,7 +644,6 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
         token = T.declare_alive(session, run=run_id, node=node)
         scenario_queryable = session.declare_queryable(       # what the orchestrator compares, on a mismatch
             T.sample_key(run_id, node, "scenario"), lambda query: query.reply(query.key_expr, scenario.effective))
-        deadline = time.monotonic() + scenario.run.startup_timeout_s
         with phase("transport: READY until START"):
             if not watcher.wait_alive([ORCHESTRATOR], timeout_s=1.0):
                 say(f"waiting for the orchestrator of run {run_id!r} (cosim run ... --run {run_id})")
@@ -641,42 +668,53 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
         net.clock_offsets_ns = start.get("clock_offsets_ns", {})
         # the common start instant is on the orchestrator's clock; this host's is offset from it
         t0 = int(start.get("t0_ns", 0)) + int(net.clock_offsets_ns.get(node, 0)) or time.time_ns()
-        say(f"running {scenario.run.n_steps} steps ({scenario.run.mode})")
+        folder = Path(part_dir) if part_dir else parts_dir(scenario.record.path)
+        mine = part_path(folder, node) if record else None
+        say(f"running {scenario.run.n_steps} steps ({scenario.run.mode})"
+            + (f", writing its part of the trace to {mine}" if mine else ""))
         t_run = time.perf_counter()
-        with tempfile.TemporaryDirectory(prefix=f"cosim-{node}-") as tmp:
-            res = _run_part(scenario, system, wiring, part_of(scenario, node_of, node), net, t0_wall_ns=t0,
-                            trace_file=os.path.join(tmp, "part.mcap") if record else None)
+        res = _run_part(scenario, system, wiring, part_of(scenario, node_of, node), net, t0_wall_ns=t0,
+                        trace_file=mine, id_base=_id_base(node_of, node))
         say(f"finished: {res.steps} steps in {time.perf_counter() - t_run:.3f} s"
             + (f", stopped by: {_located(res.error)}" if res.error else ""))
-        served = threading.Event()
-
-        def serve_trace(query) -> None:
-            query.reply(query.key_expr, res.trace or b"")
-            served.set()
-
-        trace_queryable = session.declare_queryable(T.sample_key(run_id, node, "trace"), serve_trace)
+        handed = _PartServer(mine)
+        trace_queryable = session.declare_queryable(T.sample_key(run_id, node, "trace"), handed.serve)
         summary = {"status": res.result.status if res.result and not res.error else
-                   ("diverged" if isinstance(res.error, Diverged) else "incomplete"),
+                   ("diverged" if isinstance(res.error, Diverged) else
+                    "interrupted" if isinstance(res.error, Interrupted) else "incomplete"),
                    "message": _located(res.error) if res.error else "",
                    "fix": res.error.fix if res.error else "",
                    "steps": res.steps, **res.realtime}
+        if mine is not None:
+            summary["part"] = {"path": str(mine.resolve()), "host": socket.gethostname(),
+                               "bytes": mine.stat().st_size}
+        if isinstance(res.error, Interrupted):
+            summary["signal"] = stops.stop_signal()
         if prof is not None:
             summary["profile"] = prof.as_dict()
         kind = T.ControlKind.ERROR if res.error else T.ControlKind.STEP_DONE
         control.put(T.encode_control(T.ControlMsg(run_id, kind, node, k=summary["steps"],
                                                   text=json.dumps(summary))))
-        # stay until the orchestrator has fetched this part of the trace (a reply is acknowledged
-        # by the query's end, unlike a put that may still be queued when the session closes)
-        if record:
+        # stay until the orchestrator has this part of the trace (fetched, or found in its own
+        # parts folder): a reply is acknowledged by the query's end, unlike a put
+        if mine is not None:
             until = time.monotonic() + scenario.run.startup_timeout_s
-            while not served.wait(0.1) and not orchestrator_lost.is_set() and time.monotonic() < until:
+            while not handed.done.wait(0.1) and not orchestrator_lost.is_set() and time.monotonic() < until:
                 pass
-            if served.is_set():
-                say(f"sent its part of the trace ({len(res.trace or b'')} bytes) to the orchestrator")
+            if handed.done.is_set():
+                say("its part of the trace is with the orchestrator" + (
+                    f" ({handed.sent} bytes sent; this host's copy removed)" if handed.sent else
+                    f" (in its parts folder, {folder})"))
+                if handed.sent:
+                    mine.unlink(missing_ok=True)
+                    with contextlib.suppress(OSError):
+                        folder.rmdir()      # only if empty: the orchestrator's own folder is not
             else:
-                say("the orchestrator never fetched this node's part of the trace "
+                say(f"the orchestrator never took this node's part of the trace "
                     + ("(it vanished)" if orchestrator_lost.is_set() else
-                       f"(within {scenario.run.startup_timeout_s:g} s)"))
+                       f"(within {scenario.run.startup_timeout_s:g} s)")
+                    + f": it stays in {mine}; `cosim trace recover {_trace_of(folder)}` assembles the run's "
+                      "trace from its parts folder")
         time.sleep(0.1)
         del token, watcher, ctl_sub, trace_queryable, scenario_queryable
         if res.error is not None:
@@ -684,6 +722,79 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
         return 0
     finally:
         session.close()
+
+
+#: A part of the trace goes to an orchestrator on another host in replies of this many bytes.
+_PART_SLICE = 1 << 20
+
+
+class _PartServer:
+    """A node's part of the trace, handed to its orchestrator by a Zenoh queryable.
+
+    A query ``?offset=N`` gets the part's bytes from N on, `_PART_SLICE` at most (an
+    empty reply at its end); ``?in_place=1`` says the orchestrator found the file
+    itself (the same host and folder). `done` is set once it has the part either way.
+    """
+
+    def __init__(self, path: Path | None) -> None:
+        self.path = path
+        self.done = threading.Event()
+        self.sent = 0
+
+    def serve(self, query) -> None:
+        params = query.parameters
+        if params.get("in_place") or self.path is None:
+            query.reply(query.key_expr, b"")
+            self.done.set()
+            return
+        try:
+            offset = max(int(params.get("offset") or 0), 0)
+        except ValueError:
+            offset = 0
+        with open(self.path, "rb") as f:
+            f.seek(offset)
+            data = f.read(_PART_SLICE)
+        query.reply(query.key_expr, data)
+        self.sent = max(self.sent, offset + len(data))
+        if not data:
+            self.done.set()
+
+
+def _trace_of(folder: Path) -> Path:
+    """The trace a parts folder is of (``x.mcap.parts`` -> ``x.mcap``)."""
+    return folder.with_name(folder.name.removesuffix(".parts"))
+
+
+def _open_node_session(listen: Sequence[str], connect: Sequence[str], *, deadline: float,
+                       say: Callable[[str], None], run_id: str, startup_timeout_s: float, node: str):
+    """A node's Zenoh session, retried until `deadline` while nobody answers at ``connect`` yet.
+
+    A node may be started before its orchestrator (another host, a script): it says
+    what it waits for once, and tries again every few seconds, instead of failing at
+    the first attempt's timeout.
+    """
+    from . import transport as T
+
+    told = False
+    while True:
+        left = deadline - time.monotonic()
+        patience = T.DEFAULT_CONNECT_TIMEOUT_S if told else 1.0   # a first answer comes within 1 s, or it is waited for
+        try:
+            return T.open_session(listen=listen, connect=connect, lease_ms=T.DEFAULT_LEASE_MS,
+                                  connect_timeout_s=max(min(left, patience), 0.5))
+        except PeerError as exc:
+            if "Unable to connect" not in exc.what:
+                raise
+            if time.monotonic() >= deadline and told:
+                raise PeerError(f"nobody answered at {', '.join(connect)} within {startup_timeout_s:g} s "
+                                f"(run.startup_timeout)", where=f"node {node!r}",
+                                fix=f"start `cosim run ... --remote {node}` first and give this node the endpoint "
+                                    f"it prints (--connect), or raise run.startup_timeout") from None
+        if not told:
+            say(f"waiting for the orchestrator of run {run_id!r} at {', '.join(connect)}: nobody answers there "
+                f"yet; trying again until run.startup_timeout ({startup_timeout_s:g} s)")
+            told = True
+        time.sleep(min(0.5, max(deadline - time.monotonic(), 0.0)))
 
 
 def _peers_of(node: str, wiring: Wiring, node_of: dict[str, str]) -> set[str]:
@@ -831,6 +942,9 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
     wiring = build_wiring(scenario, system, node_of=node_of)
     run_id = run_id or new_run_id(scenario)
     trace_path = out or scenario.record.path
+    folder = parts_dir(trace_path)
+    if record:
+        _check_no_parts_left(folder, trace_path)
     with phase("transport: open the session"):
         session = T.open_session(listen=listen, connect=connect, lease_ms=T.DEFAULT_LEASE_MS)
     procs: dict[str, subprocess.Popen] = {}
@@ -842,7 +956,7 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
         ready: dict[str, dict] = {}      # node -> its latest READY (scenario digest, endpoints, peers missing)
         ready_since: dict[str, float] = {}
         done: dict[str, dict] = {}
-        parts: dict[str, bytes] = {}
+        parts: dict[str, Path] = {}
 
         def on_control(msg) -> None:
             with net.cond:
@@ -852,15 +966,17 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
                 elif msg.kind in (T.ControlKind.STEP_DONE, T.ControlKind.ERROR):
                     done[msg.node] = json.loads(msg.text or "{}")
                     if msg.kind == T.ControlKind.ERROR:
-                        exc = Diverged if done[msg.node].get("status") == "diverged" else PeerError
+                        exc = {"diverged": Diverged, "interrupted": Interrupted}.get(done[msg.node].get("status"),
+                                                                                     PeerError)
+                        if exc is Interrupted:      # a node stopped by a signal: the run exits 128 + its number
+                            stops.note(done[msg.node].get("signal"))
                         net.set_fault(f"node {msg.node!r}: {done[msg.node].get('message', 'failed')}", exc,
                                       fix=done[msg.node].get("fix", ""))
                 net.cond.notify_all()
 
         def on_lost(node: str) -> None:
             if node in others and node not in done:
-                net.set_fault(f"node {node!r} vanished (its liveliness token is gone: the process died or "
-                              "stopped answering)")
+                net.set_fault(_vanished(node, net, part_path(folder, node) if record else None))
 
         # kept referenced until the run ends: Zenoh undeclares a collected subscriber or token
         subs = [T.subscribe_control(session, run_id, on_control=on_control)]
@@ -872,11 +988,12 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
         reachable = sorted(endpoints, key=lambda e: "/127." in e or "/[::1]" in e)[:1]
         for node in others:
             if node in remote:   # started by hand on its host: one endpoint to reach us
-                cmd = ["cosim", *_node_args(scenario, node, run_id, reachable, record=record, profile=profile)]
+                cmd = ["cosim", *_node_args(scenario, node, run_id, reachable, record=record, profile=profile,
+                                            part_dir=_shown_path(folder))]
                 (announce or log.warning)(f"waiting for node {node!r}: start it with\n  {shlex.join(cmd)}")
                 continue
             cmd = [sys.executable, "-m", "cosim.cli", *_node_args(scenario, node, run_id, endpoints, record=record,
-                                                                  profile=profile)]
+                                                                  profile=profile, part_dir=str(folder.resolve()))]
             err = tempfile.TemporaryFile(mode="w+")
             procs[node] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
                                            text=True)
@@ -930,55 +1047,57 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
 
         mine = part_of(scenario, node_of, ORCHESTRATOR)
         own: PartResult | None = None
-        with tempfile.TemporaryDirectory(prefix="cosim-orchestrator-") as tmp:
-            if mine.plants or mine.controllers:
-                own = _run_part(scenario, system, wiring, mine, net, t0_wall_ns=t0 or time.time_ns(),
-                                trace_file=os.path.join(tmp, "part.mcap") if record else None, progress=progress)
-                if own.error is not None:
-                    net.set_fault(_located(own.error), type(own.error), fix=own.error.fix)
-                    control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.STOP, ORCHESTRATOR,
-                                                              text=own.error.message())))
-            # wait for every node's result (and its part of the trace). After a fault (an error, a
-            # lost node, a stop signal) STOP goes out at once, and the nodes still alive get
-            # _STOP_GRACE_S to stop and report, so their parts up to where they stopped are merged
-            # (a node that hangs is caught by its peers' timeouts, one that dies by its token)
-            grace_until = None
-            stop_sent = False
-            with net.cond:
-                while not all(n in done for n in others):
-                    now = time.monotonic()
-                    exited = [n for n, p in procs.items() if p.poll() is not None and n not in done]
-                    if net.fault is not None and not stop_sent:
-                        control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.STOP, ORCHESTRATOR,
-                                                                  text=net.fault)))
-                        stop_sent = True
-                        grace_until = now + _STOP_GRACE_S
-                    if exited and net.fault is None and grace_until is None:
-                        grace_until = now + 1.0  # its last messages may still be on their way
-                    waiting_for = [n for n in others if n not in done and n in watcher.alive and n not in exited]
-                    if grace_until is not None and (now > grace_until or not waiting_for):
-                        if net.fault is None:
-                            net.set_fault(f"node {exited[0]!r} exited (status {procs[exited[0]].returncode}) "
-                                          f"without reporting:\n{_tail(procs[exited[0]])}")
-                        break
-                    try:
-                        net.cond.wait(0.05)
-                    except KeyboardInterrupt:   # stop the nodes, keep their parts of the trace
-                        if net.fault is not None and stop_sent:
-                            break               # a second signal: stop waiting
-                        net.set_fault(f"interrupted by {stops.stopped_by()}", Interrupted)
-            if net.fault is not None and not stop_sent:
+        if mine.plants or mine.controllers:
+            own = _run_part(scenario, system, wiring, mine, net, t0_wall_ns=t0 or time.time_ns(),
+                            trace_file=part_path(folder, ORCHESTRATOR) if record else None,
+                            id_base=_id_base(node_of, ORCHESTRATOR), progress=progress)
+            if own.error is not None:
+                net.set_fault(_located(own.error), type(own.error), fix=own.error.fix)
                 control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.STOP, ORCHESTRATOR,
-                                                          text=net.fault)))
+                                                          text=own.error.message())))
+        # wait for every node's result (and its part of the trace). After a fault (an error, a
+        # lost node, a stop signal) STOP goes out at once, and the nodes still alive get
+        # _STOP_GRACE_S to stop and report, so their parts up to where they stopped are merged
+        # (a node that hangs is caught by its peers' timeouts, one that dies by its token)
+        grace_until = None
+        stop_sent = False
+        with net.cond:
+            while not all(n in done for n in others):
+                now = time.monotonic()
+                exited = [n for n, p in procs.items() if p.poll() is not None and n not in done]
+                if net.fault is not None and not stop_sent:
+                    control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.STOP, ORCHESTRATOR,
+                                                              text=net.fault)))
+                    stop_sent = True
+                    grace_until = now + _STOP_GRACE_S
+                if exited and net.fault is None and grace_until is None:
+                    grace_until = now + 1.0  # its last messages may still be on their way
+                waiting_for = [n for n in others if n not in done and n in watcher.alive and n not in exited]
+                if grace_until is not None and (now > grace_until or not waiting_for):
+                    if net.fault is None:
+                        net.set_fault(f"node {exited[0]!r} exited (status {procs[exited[0]].returncode}) "
+                                      f"without reporting:\n{_tail(procs[exited[0]])}")
+                    break
+                try:
+                    net.cond.wait(0.05)
+                except KeyboardInterrupt:   # stop the nodes, keep their parts of the trace
+                    if net.fault is not None and stop_sent:
+                        break               # a second signal: stop waiting
+                    net.set_fault(f"interrupted by {stops.stopped_by()}", Interrupted)
+        if net.fault is not None and not stop_sent:
+            control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.STOP, ORCHESTRATOR,
+                                                      text=net.fault)))
         wall = time.perf_counter() - t_wall0
         missing = []     # nodes that finished but whose part of the trace never arrived
         if record:
             for node in others:
-                if node in done:
-                    fetched = _fetch_part(session, run_id, node) if node in watcher.alive else {}
-                    parts.update(fetched)
-                    if not fetched:
-                        missing.append(node)
+                dest = part_path(folder, node)
+                if node in done and node in watcher.alive and _take_part(session, run_id, node, done[node], dest):
+                    parts[node] = dest
+                elif node in done:
+                    missing.append(node)
+                elif dest.is_file():     # a node that died: its part up to its last closed chunk
+                    parts[node] = dest
         status, message, exc_type = "complete", "", None
         late = _late_processes(scenario, done, own)
         if late:
@@ -1005,9 +1124,10 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
         if own is not None:
             info.update({f"{ORCHESTRATOR}.{k}": v for k, v in own.realtime.items()})
         if record:
-            if own is not None and own.trace is not None:
+            if own is not None and own.trace is not None and own.trace.is_file():
                 parts[ORCHESTRATOR] = own.trace
-            merge_traces(parts, out=trace_path, metadata=trace_metadata(scenario), status=status, info=info)
+            merge_parts(parts, out=trace_path, metadata=trace_metadata(scenario), status=status, info=info)
+            shutil.rmtree(folder, ignore_errors=True)
         result = RunResult(status, steps, steps * scenario.h, wall, trace_path if record else None, message)
         result.info = info
         result.profiles = {n: d["profile"] for n, d in done.items() if isinstance(d.get("profile"), dict)}
@@ -1102,23 +1222,74 @@ def _late_processes(scenario: Scenario, done: dict[str, dict], own: "PartResult 
 
 
 def _node_args(scenario: Scenario, node: str, run_id: str, endpoints: Sequence[str], *,
-               record: bool, profile: bool = False) -> list[str]:
+               record: bool, profile: bool = False, part_dir: str = "") -> list[str]:
     """The arguments of the `cosim node` command that runs ``node`` of this run."""
     args = ["node", str(scenario.file), "--station", node, "--run", run_id]
     args += sum((["--connect", e] for e in endpoints), [])
     args += sum((["--set", o] for o in scenario.overrides), [])
+    args += ["--part-dir", part_dir] if record and part_dir else []
     return args + ([] if record else ["--no-record"]) + (["--profile"] if profile else [])
 
 
-def _fetch_part(session, run_id: str, node: str) -> dict[str, bytes]:
-    """A finished node's part of the trace, fetched from its queryable ({} if it does not answer)."""
+def _check_no_parts_left(folder: Path, trace_path: str | os.PathLike) -> None:
+    """Refuse to overwrite the parts an earlier run of the same trace left (it was killed)."""
+    if folder.is_dir() and any(folder.glob("*.mcap")):
+        raise CosimError(f"{folder} holds the parts of an earlier run of this trace that never merged them "
+                         "(it was killed, or is still running)", where=str(trace_path),
+                         fix=f"assemble them with `cosim trace recover {trace_path}` (or delete the folder), "
+                             "then run again; or give another --out")
+
+
+def _shown_path(folder: Path) -> str:
+    """A parts folder as the printed `cosim node` command gives it: relative to here if it is below."""
+    try:
+        return str(folder.resolve().relative_to(Path.cwd()))
+    except ValueError:
+        return str(folder.resolve())
+
+
+def _vanished(node: str, net: Network, part: Path | None) -> str:
+    """The fault of a node whose liveliness token went: with the simulation time, and how much of its part is kept."""
+    end = part_end_ns(part) if part is not None and part.is_file() else None
+    at = net.k * net.t_ns_of_k if net.k >= 0 else end
+    when = f" at t = {at / 1e9:.6g} s" if at is not None else ""
+    kept = f"; its part of the trace up to t = {end / 1e9:.6g} s is kept" if end is not None else ""
+    return (f"node {node!r} vanished{when} (its liveliness token is gone: the process died or stopped "
+            f"answering){kept}")
+
+
+def _take_part(session, run_id: str, node: str, summary: dict, dest: Path) -> bool:
+    """Get a finished node's part of the trace into `dest`; False if it has none or never answers.
+
+    A node on this host that wrote `dest` itself is told so (``?in_place=1``); another's
+    part is fetched `_PART_SLICE` bytes a reply into `dest`, never whole in memory.
+    """
     from . import transport as T
 
-    for reply in session.get(T.sample_key(run_id, node, "trace"), timeout=30.0):
-        if reply.ok is not None:
-            data = reply.ok.payload.to_bytes()
-            return {node: data} if data else {}
-    return {}
+    key = T.sample_key(run_id, node, "trace")
+    part = summary.get("part") if isinstance(summary.get("part"), dict) else {}
+    if dest.is_file() and str(dest.resolve()) == part.get("path") and dest.stat().st_size == part.get("bytes"):
+        for _ in session.get(key + "?in_place=1", timeout=10.0):
+            pass
+        return True
+    tmp, got = dest.with_name(dest.name + ".fetching"), 0
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        with open(tmp, "wb") as f:
+            while True:
+                data = None
+                for reply in session.get(f"{key}?offset={got}", timeout=30.0):
+                    if reply.ok is not None:
+                        data = reply.ok.payload.to_bytes()
+                if not data:
+                    break
+                f.write(data)
+                got += len(data)
+        if got:
+            os.replace(tmp, dest)
+        return got > 0
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def _tail(proc: subprocess.Popen) -> str:
