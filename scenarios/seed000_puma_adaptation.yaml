@@ -70,5 +70,26 @@ connections:
   - {from: robot.q, to: ops.q}
   - {from: robot.qd, to: ops.qd}
   - {from: ops.tau, to: robot.tau}
+metrics:
+  - {name: force, kind: final, signal: "env.f_n[1]"}
+  - {name: Ks_hat, kind: final, signal: "aob.Ks_hat[1]"}
+report:
+  paper: seed 000
+  title: "Section 8.3: on-line stiffness adaptation on the desk (eq. 61, 64-65)"
+  short: {run.stop_time: 0.5}
+  claims:
+    - claim: "with Ks adapted on-line the force on the desk settles to its set-point"
+      metric: force value
+      paper: 1.0
+      tolerance: {abs: 0.02}
+      why: "2 % of the 1 N step, the band of the settling times the docs quote"
+    - claim: "the stiffness estimate reaches the desk's 6000 N/m (Table 1)"
+      metric: Ks_hat value
+      paper: 6000.0
+      tolerance: {rel: 0.1}
+      why: "the RLS fits f = Ks x + c on samples delayed by Td (not the estimator of the paper's [6], which is not given)"
+  figures:
+    - signals: ["env.f_n[1]", "aob.Ks_hat[1]"]
+      caption: "The paper shows no figure of the adaptation; Section 8.3 describes the scheme. Compare the force with seed000_puma_mismatch's (no adaptation)."
 record:
   path: traces/seed000_puma_adaptation.mcap

@@ -80,5 +80,25 @@ connections:
   - {from: robot.q, to: ops.q}
   - {from: robot.qd, to: ops.qd}
   - {from: ops.tau, to: robot.tau}
+metrics:
+  - {name: force, kind: step, signal: "env.f_n[1]", target: 1.0, band: 0.05}
+report:
+  paper: seed 000
+  title: "Section 6: 1 N force step on the matched 100 N/m surface"
+  notes: ../docs/seed000_aob.md
+  short: {run.stop_time: 0.5}
+  claims:
+    - claim: "the closed loop settles in about 5 tau = 0.375 s (Section 6)"
+      metric: force settling_time
+      paper: 0.375
+      tolerance: {rel: 0.1}
+      why: "'about' in the paper; the design model (eq. 13) leaves out that the spring acts on the robot at once while its cancellation arrives Td later, and the online Kalman gains start from P0 = Q"
+    - claim: "critically damped (zeta = 1, eq. 42-43): no overshoot"
+      metric: force overshoot
+      tolerance: {max: 0.01}
+      why: "1 % of the step: rounding and the unmodelled contact leave a trace at most"
+  figures:
+    - signals: ["env.f_n[1]", "aob.f_hat[1]"]
+      caption: "The paper shows no figure of this step; Section 6 states its settling time of about 0.375 s and no overshoot."
 record:
   path: traces/seed000_puma_force_step.mcap

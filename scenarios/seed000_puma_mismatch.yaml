@@ -11,7 +11,10 @@
 # 1124 N/m, so book and desk unstable there too; this co-simulation stays stable
 # on the desk and loses contact (bounces) at 30000 N/m. On the sponge the force
 # creeps in slowly (2 % settling 3.16 s: add --set run.stop_time=5 to see it).
-# docs/reproduction_seed000_001.md explains the difference.
+# Why: the robot is commanded F = Lambda a + f_hat with the AOB's estimate, which under a
+# mismatch is not the measured force; with the sensor's reading in its place
+# (seed000_puma_measured_cancel.yaml) the book and the desk bounce, near the model's limit.
+# docs/seed000_aob.md varies the differences one at a time.
 # Same robot, controllers and Td = 3h links as seed000_puma_force_step.yaml.
 name: seed000_puma_mismatch
 description: seed 000 AOB force step on the PUMA 560, Table 1 object, no stiffness adaptation
@@ -75,5 +78,19 @@ connections:
   - {from: robot.q, to: ops.q}
   - {from: robot.qd, to: ops.qd}
   - {from: ops.tau, to: robot.tau}
+metrics:
+  - {name: late_force, kind: peak, signal: "env.f_n[1]", from: 2.0}
+report:
+  paper: seed 000
+  title: "Section 8.2: the book without adaptation, the shipped chain (the contact cancelled with the AOB's f_hat)"
+  short: {run.stop_time: 1.0}
+  claims:
+    - claim: "without Ks adaptation the loop is unstable in contact with the book (Fig. 4, Table 1)"
+      metric: late_force peak
+      tolerance: {min: 2.0}
+      why: "fails on this chain: the robot is commanded F = Lambda a + f_hat with the AOB's estimate, which under a mismatch is the 100 N/m model's, so part of the real spring acts uncancelled and stiffens the loop; with the sensor's reading instead (seed000_puma_measured_cancel.yaml) the claim passes (docs/seed000_aob.md)"
+  figures:
+    - signals: ["env.f_n[1]"]
+      caption: "Compare with seed000_puma_measured_cancel's figure: here the force on the book converges to 1 N, there it bounces."
 record:
   path: traces/seed000_puma_mismatch.mcap

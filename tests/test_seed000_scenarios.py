@@ -14,14 +14,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.metrics import settling_time as _settling_time
+import control
+
 from cosim.wiring import resolve_system
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
 H = 0.002
 F_D = 1.0  # N
-NAMES = ("seed000_puma_force_step", "seed000_puma_mismatch", "seed000_puma_adaptation", "seed000_puma_approach")
+NAMES = ("seed000_puma_force_step", "seed000_puma_mismatch", "seed000_puma_adaptation", "seed000_puma_approach",
+         "seed000_puma_measured_cancel")
 
 
 def _run(name: str, tmp_path: Path, overrides: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
@@ -46,8 +48,13 @@ def _run(name: str, tmp_path: Path, overrides: tuple[str, ...] = ()) -> dict[str
 
 
 def settling_time(y: np.ndarray, target: float, h: float, band: float = 0.05) -> float:
-    """Time (s) after which y (sampled every h from t = 0, a step from 0) stays within band * |target|."""
-    return _settling_time(np.arange(len(y)) * h, y, t_step=0.0, initial=0.0, final=target, band=band)
+    """Time (s) after which y (sampled every h from t = 0, a step from 0) stays within band * |target|.
+
+    python-control's step_info on the recorded samples, not cosim.metrics (which wraps it for
+    the scenarios' metrics: the test measures with the library, not with the code under test).
+    """
+    t = np.arange(len(y)) * h
+    return float(control.step_info(y, t, yfinal=target, SettlingTimeThreshold=band)["SettlingTime"])
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -93,14 +100,16 @@ def test_matched_force_step_settles_in_five_tau(tmp_path):
 
 @pytest.mark.parametrize("preset, K, peak_min, ts2_max", [(1, 300.0, 1.5, 3.5), (2, 3000.0, 4.0, 1.6),
                                                             (3, 6000.0, 4.0, 1.45)])
-def test_table1_objects_without_adaptation_stay_stable(tmp_path, preset, K, peak_min, ts2_max):
-    """Sponge, book and desk with the 100 N/m design: the force overshoots but converges.
-
-    The paper's analysis (Fig. 4) calls book and desk unstable (dKs > 800 N/m); the LTF
-    of controllers.aob_analysis with the adopted readings agrees (limit 1124 N/m, see
-    test_ltf_critical_mismatch). In this co-simulation all three converge to 1 N: the
-    contact spring acts on the robot directly, which the design model leaves out
-    (docs/reproduction_seed000_001.md). Run for 5 s instead of the scenario's 3 s: the
+def test_regression_table1_objects_converge_when_f_hat_cancels_the_contact(tmp_path, preset, K, peak_min, ts2_max):
+    """Sponge, book and desk with the 100 N/m design, the shipped chain: the force overshoots
+    but converges. NOT the paper's claim (Fig. 4: book and desk unstable without adaptation),
+    and not asserted as if it were: a regression test of the shipped scenario, whose robot is
+    commanded F = Lambda a + f_hat with the AOB's estimate f_hat. Under a mismatch that estimate
+    is the 100 N/m model's, not the measured force, so part of the real spring acts on the
+    robot uncancelled and stiffens the loop. With the sensor's reading in its place (eq. 10's
+    cancellation, the plant of the paper's analysis) book and desk bounce:
+    test_with_the_measured_force_cancelled_the_loop_breaks_near_the_model_limit and
+    docs/seed000_aob.md, which varies one difference at a time. Run for 5 s instead of the scenario's 3 s: the
     sponge creeps in slowly (2 % settling 3.16 s found; book 1.44 s, desk 1.28 s;
     with Qp = 1e-5 it was 1.94 / 0.70 / 0.67 s). ts2_max is the measured 2 % settling
     time plus about 10 %, a regression bound. The peak grows with the mismatch (2.15 /
@@ -117,7 +126,7 @@ def test_table1_objects_without_adaptation_stay_stable(tmp_path, preset, K, peak
     assert abs(x - F_D / K) < 0.03 * F_D / K
 
 
-def test_far_beyond_the_desk_the_contact_is_lost(tmp_path):
+def test_regression_far_beyond_the_desk_the_contact_is_lost(tmp_path):
     """At 30 000 N/m (dKs = 300 Ks) the force loop no longer holds contact: the tool bounces.
 
     The first contact overshoots and the contact force drops to 0 (loss of contact) more
@@ -155,7 +164,7 @@ def test_adaptation_on_the_desk_lowers_the_peak_and_settles_sooner(tmp_path):
     assert np.all(without["Ks_hat"] == 100.0)
 
 
-def test_free_space_approach_makes_contact_without_switching(tmp_path):
+def test_regression_free_space_approach_makes_contact_without_switching(tmp_path):
     """From 5 mm in front of the book, one controller for free space and contact (Section 6.1, 9).
 
     Found: contact at 0.118 s at 45 mm/s, a 4.15 N impact peak, no loss of contact after
@@ -171,25 +180,88 @@ def test_free_space_approach_makes_contact_without_switching(tmp_path):
     assert settling_time(f, F_D, H, band=0.02) < 1.45
 
 
-def test_ltf_critical_mismatch():
+def test_ltf_splits_table1_as_the_paper_says():
+    """Seed 000 Section 8.2: without adaptation the loop is stable on the sponge and unstable
+    on the book and the desk (Table 1's 300, 3000, 6000 N/m against the design's 100 N/m).
+    Checked on the eq. 13 model with the scenario's own AOB design (the readings of
+    docs/controllers_aob.md): the critical mismatch from the closed-loop eigenvalues lies
+    between the sponge's dKs (200 N/m) and the book's (2900 N/m). The paper's own number,
+    ~800 N/m, is not reached (1124 N/m: test_regression_ltf_critical_mismatch; the report
+    shows it as a fail)."""
+    from controllers.aob_analysis import aob_params_from_scenario, critical_mismatch
+
+    params = aob_params_from_scenario(str(SCENARIOS / "seed000_puma_mismatch.yaml"))
+    crit = critical_mismatch(params)["from_eigenvalues"]
+    assert 300.0 - 100.0 < crit < 3000.0 - 100.0
+
+
+def test_regression_ltf_critical_mismatch():
     """The analysis of seed 000 eq. 47-57 on the scenario's own aob design: 1124 N/m.
 
-    Regression value from docs/controllers_aob.md (adopted reading, Qp = 1e-3; it was
-    3517 N/m with Qp = 1e-5); the paper prints ~800 N/m. Tolerance 0.5 %, as in
-    docs/controllers_aob.md: the bisection resolves 0.1 N/m, and 0.5 % leaves room for
-    rounding in the library design calls (acker, dlqe) while any change of reading or
-    design (the neighbouring readings are 806, 2488 and 3517 N/m) fails it. With this
-    limit the paper's qualitative claim holds for the eq. 13 model: the sponge (dKs =
-    200 N/m) is inside it, the book (2900) and the desk (5900) are beyond it.
+    The code's own output (adopted reading, Qp = 1e-3; 3517 N/m with Qp = 1e-5); the paper
+    prints ~800 N/m. Tolerance 0.5 %: the bisection resolves 0.1 N/m, and 0.5 % leaves room for
+    rounding in the library design calls (acker, dlqe) while any change of reading or design
+    (the neighbouring readings are 806, 2488 and 3517 N/m) fails it.
     """
     from controllers.aob_analysis import aob_params_from_scenario, critical_mismatch
 
     params = aob_params_from_scenario(str(SCENARIOS / "seed000_puma_mismatch.yaml"))
     assert params["Qp"] == pytest.approx(1e-3)  # the reading of docs/controllers_aob.md
-    params = dict(params, Ks=100.0, K2=80.0, tau=0.075)
     crit = critical_mismatch(params)["from_eigenvalues"]
     assert abs(crit - 1124.0) < 0.005 * 1124.0, crit
-    assert 300.0 - 100.0 < crit < 3000.0 - 100.0
+
+
+def _bounces(f: np.ndarray) -> int:
+    """How often the contact was lost (contact -> free transitions of the force)."""
+    touching = f > 0.0
+    return int(np.count_nonzero(touching[:-1] & ~touching[1:]))
+
+
+def test_with_the_measured_force_cancelled_the_loop_breaks_near_the_model_limit(tmp_path):
+    """The experiment of docs/seed000_aob.md: scenarios/seed000_puma_measured_cancel.yaml cancels
+    the contact force with the sensor's reading (eq. 10, the plant of the paper's analysis) and
+    uses the steady Kalman gains the LTF assumes. Where the eq. 13 model goes unstable, the
+    robot does too, within the contact's nonlinearity:
+
+    the LTF of this design says Ks + dKs = 1224 N/m (computed here). At 0.7 times that
+    (857 N/m) the force oscillation decays (its range over 3-4 s below a quarter of that over
+    1-2 s; found 0.03 against 1.5 N for 800 N/m with online gains); at 1.5 times (1836 N/m) it
+    does not: a sustained bounce, contact lost at least 5 times in 4 s (found 14 at 1800 N/m) and
+    a range over 3-4 s above 1 N. Found between: 1250 and 1300 N/m decay slowly (8 s runs),
+    1400 N/m bounces. Not asserted closer than 0.7 / 1.5: the contact is one-sided (a growing
+    oscillation turns into a bounce of bounded amplitude), the robot's Lambda is not the unit
+    mass, and the plants are coupled explicitly over each 2 ms step.
+    """
+    from controllers.aob_analysis import aob_params_from_scenario, critical_mismatch
+
+    params = aob_params_from_scenario(str(SCENARIOS / "seed000_puma_measured_cancel.yaml"))
+    limit = 100.0 + critical_mismatch(params)["from_eigenvalues"]
+    assert limit == pytest.approx(1224.0, rel=0.01)
+    env = "plants.env.parameters."
+    for factor, stable in ((0.7, True), (1.5, False)):
+        r = _run("seed000_puma_measured_cancel", tmp_path, (f"{env}s1_preset=0", f"{env}s1_K={factor * limit}",
+                                                             "run.stop_time=4.0"))
+        f, t = r["f"], np.arange(len(r["f"])) * H
+        early, late = np.ptp(f[(t >= 1.0) & (t < 2.0)]), np.ptp(f[(t >= 3.0) & (t < 4.0)])
+        if stable:
+            assert late < 0.25 * early, (early, late)
+        else:
+            assert _bounces(f) >= 5 and late > 1.0, (_bounces(f), late)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("override", ["connections[2].delay=0.006", "controllers.aob.parameters.kalman=steady",
+                                      "plants.env.parameters.s1_D=20.0"])
+def test_other_differences_do_not_destabilise_the_desk(tmp_path, override):
+    """The other candidates of docs/seed000_aob.md, one at a time on the shipped chain (the
+    desk, 6000 N/m, no adaptation): Td also on the contact path (env.F -> robot.F_ext), steady
+    Kalman gains, contact damping 20 N s/m. None of them makes the loop unstable: the force is
+    within 10 % of 1 N over the last 0.5 s of 3 s (found within 6 %) and the contact is lost at
+    most once."""
+    r = _run("seed000_puma_mismatch", tmp_path, ("plants.env.parameters.s1_preset=3", override))
+    f = r["f"]
+    assert np.all(np.abs(f[-int(0.5 / H):] - F_D) < 0.1 * F_D)
+    assert _bounces(f) <= 1
 
 
 def _free_space_closed_form(n_steps: int) -> dict[str, np.ndarray]:
