@@ -4,13 +4,12 @@
 # (eq. 9-15, Q = I, R = I) and its closed loop as the reference model (eq. 19-21).
 #   cosim run scenarios/seed003_sac_paper.yaml      # ends 'diverged' (exit 3) at about 0.46 s
 # Same chain as seed003_sac.yaml (the project's compensated law), with D_p = tau_p = 0.
-# Why it diverges (docs/seed003_hybrid.md): the controller samples the torque y_a at t_k and
-# holds its command over [t_k, t_k + h], so eq. 8's decoupling (-x_c f / m2) and u2 = k_e e_y
-# are torque feedback one period late; through the feedthrough I/(m2 + I) of eq. 17 the
-# sampled loop has the fast recursion y_k = (I / m2) (k_e - 1) y_k-1, unstable once
-# I (1 - k_e) / m2 > 1, i.e. k_e < 1 - m2 / I (-8.8 with the beam FMU's I = 0.051 kg m^2 at
-# x_c = 0.2 m, m2 = 0.5 kg m^2), at any h. Eq. 25 gives k_e' = -Gamma_e e_y^2 <= 0: k_e only
-# grows in magnitude, and crosses the bound (k_e = -39 at 0.44 s).
+# Why it diverges (docs/seed003_hybrid.md): eq. 25 gives k_e' = -Gamma_e e_y^2 <= 0, so k_e only
+# grows in magnitude; the sampled chain (torque sampled at t_k, command held over the step:
+# eq. 8's decoupling and u2 = k_e e_y are torque feedback one period late) is stable with a
+# frozen k_e only above a bound, between -2 and -3 with this Jacobi plant coupling (between
+# -20 and -30 with run.algorithm: gauss-seidel, which diverges too, at 1.03 s). k_e passes -3
+# at 0.38 s; the run leaves the 500 N bound at 0.46 s.
 name: seed003_sac_paper
 description: seed 003 SAC hybrid control exactly as printed (eq. 24-25, no PFC), PUMA 560 on the flexible beam (bonded contact)
 run:
@@ -28,7 +27,7 @@ plants:
     parameters:
       origin: [0.1922143, 0.1501, 0.5607056]
       w0_tip: 0.0
-      bonded: true         # the paper's permanent contact (eq. 16-17), see above
+      bonded: true         # the paper's permanent contact (eq. 16-17), see seed003_sac.yaml
       D_c: 1000.0
       p: [0.3922143, 0.1501, 0.5607056]
 controllers:
@@ -71,13 +70,14 @@ metrics:
 report:
   paper: seed 003
   title: "the paper's law (eq. 24-25) as printed, on the sampled chain"
+  notes: ../docs/seed003_hybrid.md
   short: {run.stop_time: 1.0}
   claims:
     - claim: "SAC (eq. 24-25) holds 20 N smoothly (Fig. 6b): with the law as printed the run diverges"
       status: diverged
-      why: "the one-period-late torque feedback through eq. 17's feedthrough is unstable once k_e < 1 - m2/I, and eq. 25 only winds k_e up (docs/seed003_hybrid.md)"
+      why: "eq. 25 only winds k_e up, and the sampled chain with a frozen k_e is unstable below about -3 (one-period-late torque feedback, Jacobi coupling of the stiff contact; docs/seed003_hybrid.md)"
   figures:
     - signals: [hyb.f_n, 'hyb.k[1]']
-      caption: "Compare with Fig. 6(b) and 7 of the paper: the force and k_e of the law as printed, until the run leaves the 500 N bound (k_e passes the sampled loop's bound 1 - m2/I = -8.8 first)."
+      caption: "Compare with Fig. 6(b) and 7 of the paper: the force and k_e of the law as printed, until the run leaves the 500 N bound (k_e passes the frozen-gain bound, about -3, at 0.38 s)."
 record:
   path: traces/seed003_sac_paper.mcap

@@ -24,7 +24,7 @@ plants:
     parameters:
       origin: [0.1922143, 0.1501, 0.5607056]
       w0_tip: 0.0
-      bonded: true         # the paper's permanent contact (eq. 16-17), see above
+      bonded: true         # the paper's permanent contact (eq. 16-17), see seed003_sac.yaml
       D_c: 1000.0
       p: [0.3922143, 0.1501, 0.5607056]
 controllers:
@@ -34,7 +34,7 @@ controllers:
     parameters:
       Gamma: [150.0, 50.0, 100.0, 10.0]   # seed 003 (Fig. 7 text)
       k0: [0.0, 0.0, 0.0, 0.0]
-      D_p: 2.0             # parallel feed-forward (not in the paper), see above
+      D_p: 2.0             # parallel feed-forward (not in the paper), see seed003_sac.yaml
       tau_p: 1.0           # s, its washout
       sigma: 0.0           # no leakage (not needed with the PFC; the paper has none)
       x_c_d: 0.21          # m: 1 cm beyond the start (0.2 m), so the position loop has a transient
