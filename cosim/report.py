@@ -13,10 +13,8 @@ that generated it at its top.
 from __future__ import annotations
 
 import math
-import os
 import re
 import shlex
-import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -183,8 +181,8 @@ def paper_citation(short_name: str, papers_md: str | Path | None = None) -> str:
     return ""
 
 
-def _run_one(scenario, trace: Path, progress: Callable[[str], None]):
-    """Run a scenario to `trace`; (status, message, verdict, sim_s, wall_s)."""
+def _run_one(scenario, trace: Path):
+    """Run a scenario to `trace`: its RunResult (a diverged run's too), its metrics' Verdict, the wall time (s)."""
     from .errors import Diverged
     from .metrics import judge_run
     from .runner import run
@@ -263,7 +261,7 @@ def make_report(paths: Sequence[str], *, out: str | Path, short: bool = False, t
         for i, s in enumerate(scenarios, 1):
             progress(f"report: [{i}/{len(scenarios)}] {s.name}: running {s.run.stop_ns / 1e9:g} s "
                      f"({s.run.n_steps} steps)")
-            result, verdict, wall = _run_one(s, trace_dir / f"{s.name}.mcap", progress)
+            result, verdict, wall = _run_one(s, trace_dir / f"{s.name}.mcap")
             rows = [judge_claim(c, scenario=s.name, status=result.status, verdict=verdict,
                                 notes=verdict.notes if verdict else ()) for c in s.report.claims]
             notes = str((Path(s.file).resolve().parent / s.report.notes).resolve()) if s.report.notes else ""
@@ -353,10 +351,10 @@ def _markdown(results: Sequence[ScenarioResult], *, command: str, short: bool, o
         lines.append("")
         for r in rs:
             lines += [f"### {r.title}", "",
-                      f"`{r.name}`: run {r.status}, {r.sim_s:g} s simulated in {r.wall_s:.1f} s"
-                      + (f" ({r.message})" if r.message else "") + ".", ""]
-            for png, caption in r.figures:
-                lines += [f"![{_cell(caption)}]({png})", "", caption, ""]
+                      f"`{r.name}`: run {r.status} at {r.sim_s:g} s" + (f" ({r.message})" if r.message else "")
+                      + ".", ""]
+            for k, (png, caption) in enumerate(r.figures, 1):
+                lines += [f"![{r.name}, figure {k}]({png})", "", caption, ""]
         seen = []
         for r in rs:
             if r.notes and r.notes not in seen:
