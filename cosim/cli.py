@@ -138,6 +138,7 @@ def _cmd_run(args) -> int:
         profile = Profile()
         profile.add_startup("python start-up and imports", process_age_s())
         activate(profile)
+    _use_credentials(args, node=False)
     with phase("load the scenario"):
         scenario = load_scenario(args.scenario, overrides=args.set)
     if not args.no_record:   # before anything is built: a trace that cannot be written is a message now
@@ -190,6 +191,7 @@ def _cmd_node(args) -> int:
     from .node import run_node
     from .scenario import load_scenario
 
+    _use_credentials(args, node=True)
     scenario = load_scenario(args.scenario, overrides=args.set)
 
     def report(text: str) -> None:   # a node on another host is never silent: what it does, as it does it
@@ -688,6 +690,43 @@ def _network_options(p: argparse.ArgumentParser) -> None:
                    help="Zenoh endpoint of a peer or router, e.g. tcp/10.0.0.2:7447 (repeatable)")
     p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                    help="Zenoh endpoint to listen on (default tcp/127.0.0.1:0, a free loopback port)")
+    p.add_argument("--secret-file", metavar="FILE",
+                   help="the run's secret (cosim secret new FILE; mode 0600): every process of a run started by "
+                        "hand on another host is given the same file (default: a new secret per run, or "
+                        "$COSIM_RUN_SECRET)")
+    p.add_argument("--tls", metavar="DIR",
+                   help="mutual TLS on tls/ endpoints with the certificates of cosim certs make DIR (copied to "
+                        "every host)")
+
+
+def _use_credentials(args, *, node: bool) -> None:
+    """--secret-file and --tls: this process's (and its children's) credentials (`cosim.run_secret`)."""
+    from . import run_secret
+
+    if args.secret_file:
+        run_secret.use_secret_file(args.secret_file)
+    elif node:       # a node never makes up a secret: it would be refused by every peer
+        run_secret.run_secret(create=False)
+    if args.tls:
+        run_secret.use_tls_dir(args.tls)
+
+
+def _cmd_secret_new(args) -> int:
+    from .run_secret import write_secret_file
+
+    write_secret_file(args.file)
+    print(f"wrote a new run secret to {args.file} (mode 0600): pass --secret-file {args.file} to cosim run and "
+          "cosim node, and copy the file to every host of the run", file=sys.stderr)
+    return 0
+
+
+def _cmd_certs_make(args) -> int:
+    from .run_secret import make_certificates
+
+    paths = make_certificates(args.dir, hosts=args.host, days=args.days)
+    print(f"wrote {', '.join(map(str, paths))}: copy {args.dir} to every host of the run and pass --tls "
+          f"{args.dir} to cosim run and cosim node, with tls/ endpoints", file=sys.stderr)
+    return 0
 
 
 def _signal_option(p: argparse.ArgumentParser, help_text: str) -> None:
@@ -738,6 +777,21 @@ def _parser() -> argparse.ArgumentParser:
                         "default: <the scenario's record.path>.parts)")
     _network_options(p)
     p.set_defaults(execute=_cmd_node)
+
+    secret = sub.add_parser("secret", help="a distributed run's secret").add_subparsers(
+        dest="secret_command", metavar="COMMAND")
+    p = secret.add_parser("new", help="write a new run secret to FILE (mode 0600), for --secret-file")
+    p.add_argument("file")
+    p.set_defaults(execute=_cmd_secret_new)
+
+    certs = sub.add_parser("certs", help="certificates of mutual TLS between the hosts of a run").add_subparsers(
+        dest="certs_command", metavar="COMMAND")
+    p = certs.add_parser("make", help="write a run's CA, certificate and key to DIR (for --tls DIR)")
+    p.add_argument("dir")
+    p.add_argument("--host", action="append", default=[], metavar="ADDRESS",
+                   help="an address or name the hosts are reached at (repeatable; 127.0.0.1 and localhost always)")
+    p.add_argument("--days", type=int, default=30, help="validity in days (default 30)")
+    p.set_defaults(execute=_cmd_certs_make)
 
     p = sub.add_parser("check", help="validate a scenario against its FMUs and controllers, run nothing")
     p.add_argument("scenario")

@@ -70,6 +70,7 @@ from .errors import REALTIME_STATUS_KEYS, CosimError, Diverged, Interrupted, Pee
 from .links import Link, make_link, write_transport_channel
 from .orchestrator import Part, RunResult, make_run_state, run_loop, trace_metadata
 from .profile import Profile, activate, phase, process_age_s
+from .run_secret import child_environment, remote_node_args, session_credentials
 from .scenario import Scenario, key_safe
 from .trace import TraceWriter
 from .trace_merge import ID_SPAN, merge_parts, part_end_ns, part_path, parts_dir
@@ -191,11 +192,15 @@ class _Incoming:
         self.latencies = array.array("q")
         self._last_push = -1
         self._held = None        # realtime: the newest sample not pushed yet
+        # every arriving payload is checked against the link: its sender from the key, then width and step
+        guard = T.LinkGuard(link=name, sender=source_node, width=link.width, period=period,
+                            n_steps=net.n_steps, h_ns=net.t_ns_of_k)
         if net.realtime:
             self.samples = None
-            self._sub = T.subscribe_samples(net.session, key, run=net.run_id, on_sample=self._on_sample)
+            self._sub = T.subscribe_samples(net.session, key, run=net.run_id, on_sample=self._on_sample,
+                                            guard=guard, on_refused=net.refused)
         else:
-            self.samples = T.SampleQueue(net.session, key, run=net.run_id, capacity=capacity)
+            self.samples = T.SampleQueue(net.session, key, run=net.run_id, capacity=capacity, guard=guard)
 
     def _on_sample(self, key: str, msg) -> None:
         with self.net.cond:
@@ -293,6 +298,7 @@ class Network:
         self.fault_exc: type[CosimError] = PeerError
         self.fault_fix = ""     # the fix the failing process gave, if any
         self.t_ns_of_k = scenario.run.h_ns
+        self.n_steps = scenario.run.n_steps
         self.k = -1             # the step this process's loop is at (-1: none runs here)
         #: node -> how far its wall clock is ahead of the orchestrator's, ns (measured at READY)
         self.clock_offsets_ns: dict[str, int] = {}
@@ -340,6 +346,10 @@ class Network:
                 self.fault, self.fault_exc, self.fault_fix = why, exc, fix
             self.cond.notify_all()
         self._wake_all()
+
+    def refused(self, exc: PeerError) -> None:
+        """A message a `cosim.transport.LinkGuard` or the control check refused: the run fails with it."""
+        self.set_fault(f"{exc.where + ': ' if exc.where else ''}{exc.what}", PeerError, fix=exc.fix)
 
     def check(self, k: int) -> None:
         """Raise the pending fault, if any (called every step)."""
@@ -639,7 +649,7 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
                 net.set_fault(f"node {peer!r} vanished (its liveliness token is gone)")
                 started.set()
 
-        ctl_sub = T.subscribe_control(session, run_id, on_control=on_control)
+        ctl_sub = T.subscribe_control(session, run_id, on_control=on_control, senders={ORCHESTRATOR, *nodes}, on_refused=net.refused)
         watcher = T.AliveWatcher(session, run=run_id, on_lost=on_lost)
         token = T.declare_alive(session, run=run_id, node=node)
         scenario_queryable = session.declare_queryable(       # what the orchestrator compares, on a mismatch
@@ -781,7 +791,8 @@ def _open_node_session(listen: Sequence[str], connect: Sequence[str], *, deadlin
         patience = T.DEFAULT_CONNECT_TIMEOUT_S if told else 1.0   # a first answer comes within 1 s, or it is waited for
         try:
             return T.open_session(listen=listen, connect=connect, lease_ms=T.DEFAULT_LEASE_MS,
-                                  connect_timeout_s=max(min(left, patience), 0.5))
+                                  connect_timeout_s=max(min(left, patience), 0.5),
+                                  **session_credentials(create=False))
         except PeerError as exc:
             if "Unable to connect" not in exc.what:
                 raise
@@ -789,7 +800,8 @@ def _open_node_session(listen: Sequence[str], connect: Sequence[str], *, deadlin
                 raise PeerError(f"nobody answered at {', '.join(connect)} within {startup_timeout_s:g} s "
                                 f"(run.startup_timeout)", where=f"node {node!r}",
                                 fix=f"start `cosim run ... --remote {node}` first and give this node the endpoint "
-                                    f"it prints (--connect), or raise run.startup_timeout") from None
+                                    f"it prints (--connect) and its secret file (--secret-file: a peer refuses "
+                                    f"a session without the run's secret), or raise run.startup_timeout") from None
         if not told:
             say(f"waiting for the orchestrator of run {run_id!r} at {', '.join(connect)}: nobody answers there "
                 f"yet; trying again until run.startup_timeout ({startup_timeout_s:g} s)")
@@ -945,8 +957,10 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
     folder = parts_dir(trace_path)
     if record:
         _check_no_parts_left(folder, trace_path)
+    credentials = session_credentials(create=True)    # this run's secret: the nodes get it in their environment
+    remote_args = remote_node_args(remote=remote) if remote else []
     with phase("transport: open the session"):
-        session = T.open_session(listen=listen, connect=connect, lease_ms=T.DEFAULT_LEASE_MS)
+        session = T.open_session(listen=listen, connect=connect, lease_ms=T.DEFAULT_LEASE_MS, **credentials)
     procs: dict[str, subprocess.Popen] = {}
     t_setup = time.perf_counter()
     try:
@@ -979,7 +993,8 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
                 net.set_fault(_vanished(node, net, part_path(folder, node) if record else None))
 
         # kept referenced until the run ends: Zenoh undeclares a collected subscriber or token
-        subs = [T.subscribe_control(session, run_id, on_control=on_control)]
+        subs = [T.subscribe_control(session, run_id, on_control=on_control, senders={ORCHESTRATOR, *node_of.values()},
+                                    on_refused=net.refused)]
         watcher = T.AliveWatcher(session, run=run_id, on_lost=on_lost)
         token = T.declare_alive(session, run=run_id, node=ORCHESTRATOR)
         clock = T.declare_clock(session, run=run_id)
@@ -989,14 +1004,14 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
         for node in others:
             if node in remote:   # started by hand on its host: one endpoint to reach us
                 cmd = ["cosim", *_node_args(scenario, node, run_id, reachable, record=record, profile=profile,
-                                            part_dir=_shown_path(folder))]
+                                            part_dir=_shown_path(folder)), *remote_args]
                 (announce or log.warning)(f"waiting for node {node!r}: start it with\n  {shlex.join(cmd)}")
                 continue
             cmd = [sys.executable, "-m", "cosim.cli", *_node_args(scenario, node, run_id, endpoints, record=record,
                                                                   profile=profile, part_dir=str(folder.resolve()))]
             err = tempfile.TemporaryFile(mode="w+")
             procs[node] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
-                                           text=True)
+                                           text=True, env=child_environment(credentials))
             procs[node].err_file = err
 
         def all_ready() -> bool:

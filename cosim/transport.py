@@ -10,8 +10,12 @@ Index:
   `decode_sample` / `decode_samples` (a batch), `ControlMsg` / `ControlKind` / `encode_control` /
   `decode_control`, `decode` (either kind). A message of another run decodes to
   None, so a subscriber ignores it.
+- Checking: `LinkGuard` (a link's receiver accepts exactly the samples its sender
+  sends: width, step, sequence), `control_sender` (a control message comes from
+  the key it was put on, not from what it says).
 - Subscribing: `subscribe_samples` (a callback, realtime mode), `SampleQueue` (read by
-  the step loop, lockstep mode), `subscribe_control` (decode and filter by run).
+  the step loop, lockstep mode), both checked by a `LinkGuard`; `subscribe_control`
+  (decode, filter by run, check the sender).
 - Liveliness: `declare_alive`, `AliveWatcher` (reports a node's disappearance).
 
 The embedded default is a Zenoh peer listening on ``tcp/127.0.0.1:0`` (a port
@@ -28,9 +32,11 @@ docs/architecture.md (Distributed runs).
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import functools
 import json
+import logging
 import os
 import re
 import socket
@@ -46,13 +52,15 @@ import zenoh
 
 from cosim.errors import PeerError
 
+log = logging.getLogger("cosim.transport")
+
 __all__ = [
     "DEFAULT_LISTEN", "DEFAULT_LEASE_MS", "open_session", "session_config", "default_listen",
     "listening_endpoints", "clock_key", "declare_clock", "measure_clock_offset", "clock_offset", "declare_sample_publisher", "wait_for_subscriber",
     "check_name", "sample_key", "sample_pattern", "control_key", "alive_key", "alive_pattern",
     "SampleMsg", "encode_sample", "decode_sample", "decode_samples", "ControlKind", "ControlMsg",
     "encode_control", "decode_control", "decode", "subscribe_samples", "SampleQueue",
-    "subscribe_control", "declare_alive", "AliveWatcher",
+    "subscribe_control", "declare_alive", "AliveWatcher", "LinkGuard", "control_sender",
 ]
 
 #: Where a session listens when no ``listen`` endpoint is given.
@@ -64,6 +72,19 @@ DEFAULT_LEASE_MS = 1000
 DEFAULT_CONNECT_TIMEOUT_S = 5.0
 
 KEY_ROOT = "cosim"
+
+#: Zenoh access control of every cosim session: the admin space (``@/**``: locators,
+#: subscribers, links) answers this process only; every other message is allowed (who
+#: may connect at all is the user/password authentication's business).
+_ADMIN_SPACE_LOCAL = {
+    "enabled": True, "default_permission": "allow",
+    "rules": [{"id": "admin-space-local", "permission": "deny", "flows": ["ingress", "egress"],
+               "messages": ["put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
+                            "liveliness_token", "liveliness_query", "declare_liveliness_subscriber"],
+               "key_exprs": ["@/**"]}],
+    "subjects": [{"id": "every-peer"}],
+    "policies": [{"id": "admin-space-local", "rules": ["admin-space-local"], "subjects": ["every-peer"]}],
+}
 _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.\-]*")
 
 
@@ -72,7 +93,8 @@ _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.\-]*")
 def session_config(*, listen: Iterable[str] = (), connect: Iterable[str] = (),
                    lease_ms: int = DEFAULT_LEASE_MS,
                    connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
-                   low_latency: bool = False) -> zenoh.Config:
+                   low_latency: bool = False, usrpwd: tuple[str, str, str] | None = None,
+                   tls_dir: str | os.PathLike | None = None) -> zenoh.Config:
     """Build the Zenoh configuration of a cosim session.
 
     Parameters
@@ -92,12 +114,23 @@ def session_config(*, listen: Iterable[str] = (), connect: Iterable[str] = (),
         Zenoh's low-latency unicast transport (no batching, no QoS lanes, no
         fragmentation of messages above 64 KiB). Every peer of the run, and a
         router if any, must use the same setting, or they cannot connect.
+    usrpwd : (str, str, str), optional
+        ``(user, password, dictionary_file)``: Zenoh's user/password
+        authentication; a peer is accepted only if it presents a pair the
+        dictionary holds, and this session presents ``user``/``password``
+        (`cosim.run_secret`). None: no authentication (tests of the transport only).
+    tls_dir : path, optional
+        A folder of `cosim.run_secret.make_certificates`: ``tls/`` endpoints
+        use mutual TLS, each side presenting ``cert.pem`` and checking the
+        other's against ``ca.pem`` (and its name against the address dialled).
 
     Returns
     -------
     zenoh.Config
-        Peer mode, multicast scouting off, admin space on (for
-        `listening_endpoints`).
+        Peer mode, multicast scouting off, admin space on for this process only
+        (`listening_endpoints` reads it; an access-control rule refuses every
+        ``@/**`` message to or from another process, so no peer lists this
+        one's subscribers or locators).
     """
     connect = list(connect)
     listen = list(listen) or default_listen(connect)
@@ -114,6 +147,18 @@ def session_config(*, listen: Iterable[str] = (), connect: Iterable[str] = (),
     config.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
     config.insert_json5("transport/link/tx/keep_alive", "4")
     config.insert_json5("adminspace/enabled", "true")
+    config.insert_json5("access_control", json.dumps(_ADMIN_SPACE_LOCAL))
+    if usrpwd is not None:
+        user, password, dictionary = usrpwd
+        config.insert_json5("transport/auth/usrpwd", json.dumps(
+            {"user": user, "password": password, "dictionary_file": str(dictionary)}))
+    if tls_dir is not None:
+        folder = os.fspath(tls_dir)
+        cert, key = os.path.join(folder, "cert.pem"), os.path.join(folder, "key.pem")
+        config.insert_json5("transport/link/tls", json.dumps(
+            {"root_ca_certificate": os.path.join(folder, "ca.pem"), "listen_certificate": cert,
+             "listen_private_key": key, "connect_certificate": cert, "connect_private_key": key,
+             "enable_mtls": True, "verify_name_on_connect": True}))
     if low_latency:
         config.insert_json5("transport/unicast/lowlatency", "true")
         config.insert_json5("transport/unicast/qos/enabled", "false")
@@ -123,13 +168,19 @@ def session_config(*, listen: Iterable[str] = (), connect: Iterable[str] = (),
 def open_session(*, listen: Iterable[str] = (), connect: Iterable[str] = (),
                  lease_ms: int = DEFAULT_LEASE_MS,
                  connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
-                 low_latency: bool = False) -> zenoh.Session:
+                 low_latency: bool = False, secret: str | None = None,
+                 tls_dir: str | os.PathLike | None = None) -> zenoh.Session:
     """Open a Zenoh session configured by `session_config`.
 
     Parameters
     ----------
-    listen, connect, lease_ms, connect_timeout_s, low_latency
+    listen, connect, lease_ms, connect_timeout_s, low_latency, tls_dir
         See `session_config`.
+    secret : str, optional
+        The run's secret (`cosim.run_secret`): the session authenticates with
+        the password derived from it and accepts only peers that do. Every
+        session of a distributed run gives it; None (no authentication) is
+        for tests of the transport alone.
 
     Returns
     -------
@@ -144,15 +195,20 @@ def open_session(*, listen: Iterable[str] = (), connect: Iterable[str] = (),
     """
     connect = tuple(connect)
     listen = tuple(listen) or tuple(default_listen(connect))
-    config = session_config(listen=listen, connect=connect, lease_ms=lease_ms,
-                            connect_timeout_s=connect_timeout_s, low_latency=low_latency)
-    try:
-        return zenoh.open(config)
-    except zenoh.ZError as exc:
-        raise PeerError(f"cannot open a Zenoh session: {exc}",
-                        where=f"listen={list(listen)} connect={list(connect)}",
-                        fix="check the endpoints (e.g. tcp/127.0.0.1:7447) and that the peer "
-                            "or router you connect to is running") from None
+    from .run_secret import ZENOH_USER, usrpwd_dictionary, zenoh_password
+
+    with (usrpwd_dictionary(secret) if secret is not None else contextlib.nullcontext()) as dictionary:
+        config = session_config(listen=listen, connect=connect, lease_ms=lease_ms,
+                                connect_timeout_s=connect_timeout_s, low_latency=low_latency, tls_dir=tls_dir,
+                                usrpwd=None if secret is None else (ZENOH_USER, zenoh_password(secret), dictionary))
+        try:
+            return zenoh.open(config)    # Zenoh has read the dictionary: it is removed on return
+        except zenoh.ZError as exc:
+            raise PeerError(f"cannot open a Zenoh session: {exc}",
+                            where=f"listen={list(listen)} connect={list(connect)}",
+                            fix="check the endpoints (e.g. tcp/127.0.0.1:7447), that the peer or router you "
+                                "connect to is running, and that it is a process of this run: it accepts only "
+                                "sessions with the run's secret (--secret-file)") from None
 
 
 _ENDPOINT = re.compile(r"(?P<proto>[a-z]+)/(?:\[(?P<ip6>[^\]]+)\]|(?P<host>[^:/\[\]]+)):(?P<port>\d+)")
@@ -588,10 +644,113 @@ def decode(data: bytes, *, run: str) -> SampleMsg | ControlMsg | None:
     return decode_control(data, run=run)
 
 
+# ------------------------------------------------------------------------ checking
+
+class LinkGuard:
+    """What the receiver of one link accepts: exactly the samples its sender sends, in order.
+
+    Parameters
+    ----------
+    link : str
+        The link's name (for messages).
+    sender : str
+        The process that sends it: the one whose key the samples arrive on
+        (``cosim/<run>/<sender>/<link>``), never a field of the payload.
+    width : int
+        Values per sample (the link's width).
+    period : int
+        Steps between two samples (the source's period; 1 for a plant).
+    n_steps : int
+        The run's last step.
+    h_ns : int
+        Macro step, ns.
+
+    Notes
+    -----
+    A sender publishes every sample its source pushes (a sample the link loses
+    included: the receiver's link model drops it), so the n-th sample of a link
+    is the one of step n * period, with sequence number n and simulation time
+    k * h_ns, and the last is at most the run's last step. Anything else (a
+    far-future step, a replay, a gap, another width, a null-message flag no
+    sender sets) did not come from the run's sender and is refused before it
+    reaches the link: `accept` raises a PeerError naming the link and the sender.
+    """
+
+    __slots__ = ("link", "sender", "width", "period", "n_steps", "h_ns", "next_k", "next_seq")
+
+    def __init__(self, *, link: str, sender: str, width: int, period: int, n_steps: int, h_ns: int) -> None:
+        self.link, self.sender, self.width = link, sender, int(width)
+        self.period, self.n_steps, self.h_ns = max(int(period), 1), int(n_steps), int(h_ns)
+        self.next_k = 0
+        self.next_seq = 0
+
+    def accept(self, msgs: list[SampleMsg]) -> list[SampleMsg]:
+        """Return ``msgs`` if each is the next sample of the link; else raise PeerError."""
+        for msg in msgs:
+            k = self.next_k
+            if (msg.k != k or msg.seq != self.next_seq or msg.t_ns != k * self.h_ns or msg.dropped
+                    or msg.value.size != self.width or k > self.n_steps):
+                raise self.refuse(self._why(msg))
+            self.next_k = k + self.period
+            self.next_seq += 1
+        return msgs
+
+    def _why(self, msg: SampleMsg) -> str:
+        if msg.value.size != self.width:
+            return f"a sample of {msg.value.size} value(s); the link carries {self.width}"
+        if msg.k != self.next_k or self.next_k > self.n_steps:
+            expected = (f"step {self.next_k}" if self.next_k <= self.n_steps
+                        else f"none after the run's last step {self.n_steps}")
+            return f"a sample of step {msg.k}; the next the sender sends is {expected}"
+        if msg.seq != self.next_seq:
+            return f"sequence number {msg.seq}; expected {self.next_seq}"
+        if msg.t_ns != msg.k * self.h_ns:
+            return f"simulation time {msg.t_ns} ns for step {msg.k}; expected {msg.k * self.h_ns} ns"
+        return "a null-message flag, which no cosim sender sets"
+
+    def refuse(self, why: str) -> PeerError:
+        """The error of a message that is not one of this link's (`why`: what is wrong with it)."""
+        return PeerError(f"link {self.link}: refused a message on the key of {self.sender!r}: {why}; it was not "
+                         "applied", fix=f"a process of this run other than {self.sender!r}, or a {self.sender!r} "
+                                        "of another cosim version, sent it: run the same cosim version everywhere "
+                                        "and keep the run's secret to the run's own processes")
+
+    def decode(self, data: bytes, *, run: str, recv_wall_ns: int = 0) -> list[SampleMsg]:
+        """Decode one payload of the link and `accept` it; a malformed one is refused the same way."""
+        try:
+            msgs = decode_samples(data, run=run)
+        except PeerError as exc:
+            raise self.refuse(exc.what) from None
+        if not msgs and data:
+            raise self.refuse("a message of another run")
+        if recv_wall_ns:
+            msgs = [m._replace(recv_wall_ns=recv_wall_ns) for m in msgs]
+        return self.accept(msgs)
+
+
+def control_sender(key: str, msg: ControlMsg) -> str:
+    """The node a control message comes from: the last chunk of its key, which must be the one it names.
+
+    Raises
+    ------
+    PeerError
+        The message names another node than the key it was put on
+        (`control_key`): it claims to come from a process it does not.
+    """
+    sender = key.rsplit("/", 1)[-1]
+    if msg.node != sender:
+        raise PeerError(f"refused a {msg.kind.name} control message on the key of {sender!r} that claims to come "
+                        f"from {msg.node!r}; it was not applied",
+                        fix="every process of a run sends control messages on its own key only: run the same "
+                            "cosim version everywhere and keep the run's secret to the run's own processes")
+    return sender
+
+
 # ------------------------------------------------------------------------ subscribing
 
 def subscribe_samples(session: zenoh.Session, key: str, *, run: str,
-                      on_sample: Callable[[str, SampleMsg], None]) -> zenoh.Subscriber:
+                      on_sample: Callable[[str, SampleMsg], None], guard: LinkGuard | None = None,
+                      on_refused: Callable[[PeerError], None] | None = None) -> zenoh.Subscriber:
     """Subscribe to sample messages of one run.
 
     Parameters
@@ -607,6 +766,12 @@ def subscribe_samples(session: zenoh.Session, key: str, *, run: str,
         message to the step loop, e.g. through a queue); ``msg.recv_wall_ns``
         is the wall clock at arrival, so ``msg.latency_ns`` is the measured
         transport latency when the sender set ``wall_ns``.
+    guard : LinkGuard, optional
+        Every payload is checked by it (`LinkGuard.decode`); one it refuses
+        never reaches ``on_sample``: ``on_refused(error)`` is called instead,
+        and every later payload of the key is dropped.
+    on_refused : callable (error: PeerError) -> None, optional
+        With ``guard``: told of the refused payload (called once).
 
     Returns
     -------
@@ -619,6 +784,24 @@ def subscribe_samples(session: zenoh.Session, key: str, *, run: str,
     arrival wall time. It needs the GIL, and waits for it while the step loop
     computes; lockstep reads `SampleQueue` instead (docs/links.md).
     """
+    if guard is not None:
+        refused: list[PeerError] = []
+
+        def checked(sample: zenoh.Sample) -> None:
+            if refused:
+                return
+            try:
+                msgs = guard.decode(sample.payload.to_bytes(), run=run, recv_wall_ns=time.time_ns())
+            except PeerError as exc:
+                refused.append(exc)
+                if on_refused is not None:
+                    on_refused(exc)
+                return
+            for msg in msgs:
+                on_sample(str(sample.key_expr), msg)
+
+        return session.declare_subscriber(key, checked)
+
     def callback(sample: zenoh.Sample) -> None:
         msg = decode_sample(sample.payload.to_bytes(), run=run, recv_wall_ns=time.time_ns())
         if msg is not None:
@@ -641,6 +824,9 @@ class SampleQueue:
     capacity : int
         Messages the queue holds before Zenoh's network thread waits; give at
         least the number the sender can send ahead, so that it never waits.
+    guard : LinkGuard, optional
+        Every payload is checked by it as it is read: `poll` and `wait` raise
+        its PeerError for one it refuses, before anything of it is returned.
 
     Notes
     -----
@@ -653,14 +839,19 @@ class SampleQueue:
     early (a fault, a timeout).
     """
 
-    def __init__(self, session: zenoh.Session, key: str, *, run: str, capacity: int) -> None:
+    def __init__(self, session: zenoh.Session, key: str, *, run: str, capacity: int,
+                 guard: LinkGuard | None = None) -> None:
         self.run = run
+        self.guard = guard
         self._sub = session.declare_subscriber(key, zenoh.handlers.FifoChannel(max(int(capacity), 16)))
         self._waker = session.declare_publisher(key, express=True,
                                                 allowed_destination=zenoh.Locality.SESSION_LOCAL)
 
     def _decode(self, sample: zenoh.Sample) -> list[SampleMsg]:
-        return decode_samples(sample.payload.to_bytes(), run=self.run)
+        data = sample.payload.to_bytes()
+        if self.guard is None:
+            return decode_samples(data, run=self.run)
+        return self.guard.decode(data, run=self.run) if data else []   # b"": a `wake`
 
     def poll(self) -> list[SampleMsg]:
         """Return the samples already here, oldest first, without blocking."""
@@ -703,7 +894,8 @@ class SampleQueue:
 
 
 def subscribe_control(session: zenoh.Session, run: str, *,
-                      on_control: Callable[[ControlMsg], None]) -> zenoh.Subscriber:
+                      on_control: Callable[[ControlMsg], None], senders: Iterable[str] | None = None,
+                      on_refused: Callable[[PeerError], None] | None = None) -> zenoh.Subscriber:
     """Subscribe to every control message of one run (others are ignored).
 
     Parameters
@@ -713,16 +905,42 @@ def subscribe_control(session: zenoh.Session, run: str, *,
     run : str
         The run id.
     on_control : callable (msg: ControlMsg) -> None
-        Called on Zenoh's thread for every message.
+        Called on Zenoh's thread for every message that comes from the node it
+        names (`control_sender`: the key it was put on) and, with ``senders``,
+        from one of those.
+    senders : iterable of str, optional
+        The run's processes; a message on the key of another is refused.
+    on_refused : callable (error: PeerError) -> None, optional
+        Called instead of ``on_control`` for a refused or malformed message
+        (without it such a message is logged and dropped).
 
     Returns
     -------
     zenoh.Subscriber
     """
+    allowed = None if senders is None else frozenset(senders)
+
+    def refuse(exc: PeerError) -> None:
+        if on_refused is not None:
+            on_refused(exc)
+        else:
+            log.warning("%s", exc.message())
+
     def callback(sample: zenoh.Sample) -> None:
-        msg = decode_control(sample.payload.to_bytes(), run=run)
-        if msg is not None:
-            on_control(msg)
+        key = str(sample.key_expr)
+        try:
+            msg = decode_control(sample.payload.to_bytes(), run=run)
+            if msg is None:
+                return
+            sender = control_sender(key, msg)
+            if allowed is not None and sender not in allowed:
+                raise PeerError(f"refused a {msg.kind.name} control message from {sender!r}, which is no process "
+                                f"of this run ({', '.join(sorted(allowed))}); it was not applied",
+                                fix="keep the run's secret to the run's own processes")
+        except PeerError as exc:
+            refuse(PeerError(exc.what, where=f"control key {key}", fix=exc.fix))
+            return
+        on_control(msg)
 
     return session.declare_subscriber(f"{KEY_ROOT}/{check_name(run, what='run')}/@control/*",
                                       callback)

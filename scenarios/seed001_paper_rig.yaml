@@ -6,8 +6,8 @@
 # - the hand: `hand` (controllers.human, band-limited intent) moves all three axes with a
 #   sum of 6 sines per axis, frequencies drawn log-uniformly in 0.2-1.0 Hz, phases from
 #   seed 1, amplitudes ~1/f, 10 mm RMS per axis at the hand (7 mm at the slave), faded in
-#   over 1 s: 21 mm/s RMS per axis, 37 mm/s RMS 3-D speed at the hand (our choice: the
-#   paper's Fig. 6 shows 3-D motions but its numbers are not in the text);
+#   over 1 s: 22-25 mm/s RMS per axis, 41 mm/s RMS 3-D speed at the hand (29 mm/s at the
+#   slave; our choice: the paper's Fig. 6 shows 3-D motions but its numbers are not in the text);
 # - the Phantom: `dev` is the phantom FMU, three revolute joints with the published
 #   Phantom Premium 1.5 kinematics (l1 = l2 = 0.215 m), the hand's force an input;
 # - Td = 5h = 3.5 ms (eq. 1) on the slave's torque command ops.tau -> robot.tau: every
@@ -140,5 +140,13 @@ connections:
 stations:
   master: [dev, hand, tm]
   slave: [robot, env, ts, fs, aob, ops]
+# what a run is judged by: eq. 50's RMS task errors (beta_p x_m as the slave received it
+# minus the tip, after the 1 s fade-in) and the mean d_tr (eq. 43)
+metrics:
+  - {name: track_x, kind: tracking, signal: "robot.p[1]", reference: "ts.x_ref[1]", from: 1.0}
+  - {name: track_y, kind: tracking, signal: "robot.p[2]", reference: "ts.x_ref[2]", from: 1.0}
+  - {name: track_z, kind: tracking, signal: "robot.p[3]", reference: "ts.x_ref[3]", from: 1.0}
+  - {name: d_tr, kind: mean, signal: ops.d_tr, from: 1.0}
+  - {name: growth, kind: growth, signal: "ts.f[1]", window: 2.0, cycles: 3, ratio: 2.0}
 record:
   path: traces/seed001_paper_rig.mcap

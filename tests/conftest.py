@@ -12,6 +12,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import pytest  # noqa: E402
 
+from cosim.run_secret import SECRET_ENV, new_secret  # noqa: E402
+
 TESTS = Path(__file__).resolve().parent
 ROOT = TESTS.parent
 sys.path.insert(0, str(TESTS))
@@ -51,6 +53,8 @@ def cosim_env():
     """Environment for `cosim` subprocesses: test controllers importable."""
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(TESTS), str(ROOT), env.get("PYTHONPATH", "")])
+    # a run's secret, as a user exports it: a node started by hand (--remote) authenticates with it
+    env.setdefault(SECRET_ENV, new_secret())
     return env
 
 

@@ -14,6 +14,7 @@ import pytest
 
 from conftest import ROOT
 from cosim.errors import PeerError
+from cosim.run_secret import SECRET_ENV, new_secret
 from cosim.runner import run
 from cosim.scenario import load_scenario
 from cosim.trace import read_trace, trace_info
@@ -405,7 +406,8 @@ def test_a_node_whose_part_of_the_trace_never_arrives_leaves_it_incomplete(tmp_p
     assert info.channels["/plants/master"].count == 501
 
 
-def test_a_peer_that_never_appears_fails_clearly(tmp_path):
+def test_a_peer_that_never_appears_fails_clearly(tmp_path, monkeypatch):
+    monkeypatch.setenv(SECRET_ENV, new_secret())     # --remote needs the run's secret given
     sc = load_scenario(TELEOP, overrides=["run.mode=lockstep", "run.startup_timeout=2.0"])
     t0 = time.time()
     with pytest.raises(PeerError) as info:
@@ -469,7 +471,7 @@ def test_a_node_says_what_it_waits_for_and_fails_with_the_fix(tmp_path, cosim_en
     # for that run's orchestrator, then fails after run.startup_timeout with the fix (exit 2)
     from cosim import transport as T
 
-    session = T.open_session()
+    session = T.open_session(secret=cosim_env[SECRET_ENV])     # a process of no run, with the node's secret
     try:
         node = subprocess.run([sys.executable, "-m", "cosim.cli", "node", str(TELEOP), "--station", "slave",
                                "--run", "nobody-runs-this", "--connect", T.listening_endpoints(session)[0],

@@ -24,6 +24,7 @@ import pytest
 from mcap.reader import make_reader
 
 from conftest import ROOT
+from cosim.run_secret import SECRET_ENV, new_secret
 from cosim.runner import run
 from cosim.scenario import load_scenario
 from cosim.trace import trace_info
@@ -162,6 +163,7 @@ def env(tmp_path):
     e = dict(os.environ)
     e["PYTHONPATH"] = os.pathsep.join([str(ROOT / "tests"), str(ROOT), e.get("PYTHONPATH", "")])
     e.setdefault("COSIM_CACHE", str(Path(os.environ.get("TMPDIR", "/tmp")) / "cosim-cache"))
+    e.setdefault(SECRET_ENV, new_secret())    # the run's secret, as exported on both hosts
     return e
 
 
