@@ -148,5 +148,49 @@ metrics:
   - {name: track_z, kind: tracking, signal: "robot.p[3]", reference: "ts.x_ref[3]", from: 1.0}
   - {name: d_tr, kind: mean, signal: ops.d_tr, from: 1.0}
   - {name: growth, kind: growth, signal: "ts.f[1]", window: 2.0, cycles: 3, ratio: 2.0}
+# what `cosim report` shows of it (docs/reproduction/README-format.md). The paper's values as
+# printed (Section V, eq. 50: "0.87, 0.79 and 0.49" mm, "2.62 [mm]"; the OCR is unambiguous
+# here); the tolerances are a factor 3 either way, why: below.
+report:
+  paper: seed 001
+  title: "the paper's rig: 3-D hand, Phantom 3-R, Td = 5h on the loop, null-space AOB, model 10-20 % off, friction, noisy quantised sensor"
+  notes: ../docs/seed001_rig.md
+  short: {run.stop_time: 2.1}
+  claims:
+    - claim: "eq. 50: RMS task error in x, 0.87 mm"
+      metric: track_x rms
+      paper: 0.00087
+      tolerance: {min: 0.00029, max: 0.00261}
+      why: &order "the same order of magnitude (a factor 3 either way): the D2M2's link data and friction and the hand's motion are not in the paper, so ours are stand-ins (docs/seed001_rig.md); a closer match would be luck, not reproduction"
+    - claim: "eq. 50: RMS task error in y, 0.79 mm"
+      metric: track_y rms
+      paper: 0.00079
+      tolerance: {min: 0.000263, max: 0.00237}
+      why: *order
+    - claim: "eq. 50: RMS task error in z, 0.49 mm"
+      metric: track_z rms
+      paper: 0.00049
+      tolerance: {min: 0.000163, max: 0.00147}
+      why: *order
+    - claim: "Section V: mean d_tr 2.62 mm (eq. 43)"
+      metric: d_tr mean
+      paper: 0.00262
+      tolerance: {min: 0.000873, max: 0.00786}
+      why: *order
+    - claim: "Conclusions: null space position errors below 3 mm"
+      metric: d_tr max
+      tolerance: {max: 0.003}
+      why: "the paper's bound"
+    - claim: "Conclusions: tracking errors below 1 mm (the largest axis' RMS, x)"
+      metric: track_x rms
+      tolerance: {max: 0.001}
+      why: "the paper's bound, read as the RMS errors of eq. 50"
+    - claim: "master and slave as two stations over Zenoh at h = 0.7 ms (Section II): lockstep gives the inline run"
+      test: "tests/test_seed001_scenarios.py::test_the_rig_in_lockstep_gives_the_inline_trace (every message bit for bit)"
+  figures:
+    - signals: ['robot.p[1]', 'robot.p[2]', 'robot.p[3]']
+      caption: "Compare with Fig. 6 of the paper (3-D position tracking of the task robot): the tip's x, y, z under the band-limited hand; the paper's motion is a surgeon's, ours a sum of sines (docs/seed001_rig.md)"
+    - signals: ['ops.d_tr']
+      caption: "Compare with Fig. 7 of the paper (the shortest distance between the instrument and the trocar, d_tr): ours stays about 10 times below the paper's 2.62 mm mean"
 record:
   path: traces/seed001_paper_rig.mcap
