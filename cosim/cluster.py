@@ -35,7 +35,6 @@ CONNECT_TIMEOUT_S = 5.0
 #: Seconds a sweep waits on a cluster without any worker before its runs not done are errors.
 NO_WORKER_TIMEOUT_S = 30.0
 
-_INSTALL = "pip install 'cosim[cluster]' (dask's distributed), on the client and on every worker"
 
 
 def _distributed():
@@ -43,7 +42,8 @@ def _distributed():
     try:
         import distributed
     except ImportError:
-        raise CosimError("--cluster needs dask's distributed package", fix=_INSTALL) from None
+        raise CosimError("--cluster needs dask's distributed package",
+                         fix="pip install -e '.[cluster]', here and on every worker machine") from None
     return distributed
 
 
@@ -167,8 +167,8 @@ def _ask_workers(client, *args) -> dict[str, dict]:
         w, exc = next(iter(broken.items()))
         raise CosimError(f"{len(broken)} of {len(answers)} Dask workers cannot run cosim (e.g. {w}: "
                          f"{type(exc).__name__}: {exc})",
-                         fix=f"install cosim {cosim.__version__} on every worker machine ({_INSTALL}) and "
-                             "restart the workers")
+                         fix=f"install cosim {cosim.__version__} on every worker machine (the same commit, "
+                             "pip install -e '.[cluster]') and restart the workers")
     return answers
 
 

@@ -161,6 +161,13 @@ def test_the_cosim_command_with_a_dead_address_exits_2_without_a_traceback(tmp_p
     assert len(proc.stderr.strip().splitlines()) == 2            # the message and its fix, nothing else
 
 
+def test_without_distributed_the_message_says_what_to_install(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "distributed", None)        # `import distributed` raises ImportError
+    assert main(SWEEP + ["--cluster", "tcp://127.0.0.1:8786", "--out-dir", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "--cluster needs dask's distributed package" in err and "pip install -e '.[cluster]'" in err
+
+
 def test_cluster_options_alone_are_refused(tmp_path, capsys):
     assert main(SWEEP + ["--cluster-send-traces", "--out-dir", str(tmp_path)]) == 2
     assert "--cluster-send-traces is for a sweep on a cluster" in capsys.readouterr().err
@@ -262,4 +269,27 @@ def test_connect_refuses_a_scheduler_without_workers():
         with pytest.raises(CosimError, match="has no workers"):
             cosim_cluster.connect(cl.scheduler_address)
     finally:
+        cl.close()
+
+
+@pytest.mark.slow
+def test_a_worker_that_cannot_import_cosim_is_named(tmp_path):
+    # a worker whose `import cosim` finds another package: the sweep must not start there
+    fake = tmp_path / "elsewhere" / "cosim"
+    fake.mkdir(parents=True)
+    (fake / "__init__.py").write_text("raise ImportError('not the cosim project')\n")
+    cl = distributed.LocalCluster(n_workers=0, processes=True, dashboard_address=":0", silence_logs=50)
+    env = dict(os.environ, PYTHONPATH=str(fake.parent))
+    worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", cl.scheduler_address,
+                               "--nthreads", "1"], env=env, cwd=tmp_path, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    try:
+        with distributed.Client(cl.scheduler_address, set_as_default=False) as client:
+            client.wait_for_workers(1, timeout=60)
+        with pytest.raises(CosimError, match="1 of 1 Dask workers cannot run cosim") as err:
+            cosim_cluster.connect(cl.scheduler_address)
+        assert "not the cosim project" in err.value.what and "install cosim" in err.value.fix
+    finally:
+        worker.kill()
+        worker.wait()
         cl.close()
