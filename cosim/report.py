@@ -345,7 +345,8 @@ def _markdown(results: Sequence[ScenarioResult], *, command: str, short: bool, o
                   "|---|---|---|---|---|---|"]
         for r in rs:
             for row in r.rows:
-                verdict = _VERDICT.get(row.verdict, row.verdict) + (f": {row.reason}" if row.reason else "")
+                verdict = (f"{row.verdict} (short run)" if short else _VERDICT.get(row.verdict, row.verdict)) + (
+                    f": {row.reason}" if row.reason else "")
                 lines.append(f"| `{r.name}` | {_cell(row.claim)} | {_cell(row.paper)} | {_cell(row.reproduced)} | "
                              f"{_cell(row.tolerance)} | {_cell(verdict)} |")
         lines.append("")
