@@ -146,7 +146,7 @@ def _read_signal(info, signal: str, start_ns: int | None, end_ns: int | None) ->
 
 
 def _trace_title(infos) -> str:
-    """The traces a figure shows: file name, scenario, status and overrides, one line each."""
+    """The traces a figure shows: file name, scenario, status and overrides, one line each (at most 110 characters)."""
     import json
 
     lines = []
@@ -163,7 +163,7 @@ def _trace_title(infos) -> str:
         if overrides:
             shown = ", ".join(overrides[:3]) + (f" and {len(overrides) - 3} more" if len(overrides) > 3 else "")
             text += f", --set {shown}"
-        lines.append(text)
+        lines.append(text if len(text) <= 110 else text[:107] + "...")
     if len(lines) > 6:
         lines = lines[:5] + [f"and {len(lines) - 5} more traces"]
     return "\n".join(lines)
@@ -587,7 +587,7 @@ def _filtered(summary: Summary, where: Sequence[str]) -> list[dict[str, object]]
         rows = [r for r in rows if r.get(col) == want or
                 (isinstance(want, float) and isinstance(r.get(col), float) and math.isclose(r[col], want))]
         if not rows:
-            have = sorted({str(r.get(col)) for r in summary.rows})
+            have = [_fmt(v) for v in _axis_values(summary.rows, col)[0]]
             raise CosimError(f"--where {item!r}: no run has {col} = {value.strip()}", where=str(summary.path),
                              fix=f"its values: {', '.join(have)}")
     return rows
