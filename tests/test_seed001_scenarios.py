@@ -31,6 +31,7 @@ import pytest
 
 from cosim.metrics import read_series, rms_error, trocar_distances
 from cosim.wiring import resolve_system
+from test_two_hosts import env, hosts  # noqa: F401  (fixtures of the two-host test)
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
@@ -222,6 +223,24 @@ def test_the_rig_in_lockstep_gives_the_inline_trace(tmp_path):
     assert sorted(a) == sorted(b)
     for topic in a:
         assert a[topic] == b[topic], topic
+
+
+@pytest.mark.slow
+def test_the_rig_across_two_hosts_gives_the_inline_trace(tmp_path, hosts, env):
+    """The master station and the orchestrator on host A, the slave station on host B (two
+    network namespaces joined by a veth, as tests/test_two_hosts.py makes them), lockstep at
+    h = 0.7 ms for 0.7 s: the trace is the inline run's, bit for bit."""
+    from cosim.runner import run
+    from test_distributed import payloads
+    from test_two_hosts import run_with_the_slave_on_host_b
+
+    h = hosts(2)
+    sets = ["run.mode=lockstep", "run.stop_time=0.7"]
+    out = tmp_path / "two_hosts.mcap"
+    run_with_the_slave_on_host_b(h, env, out, sets, scenario=SCENARIOS / "seed001_paper_rig.yaml")
+    inline = tmp_path / "inline.mcap"
+    run(_load("seed001_paper_rig", ("run.stop_time=0.7",)), out=str(inline))
+    assert payloads(inline) == payloads(out)
 
 
 # --- the paper's claims, on the full rig run -----------------------------------------------------

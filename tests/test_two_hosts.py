@@ -170,9 +170,9 @@ def env(tmp_path):
 COSIM = [sys.executable, "-m", "cosim.cli"]
 
 
-def run_with_the_slave_on_host_b(hosts: Hosts, env, out: Path, sets: list[str]) -> None:
+def run_with_the_slave_on_host_b(hosts: Hosts, env, out: Path, sets: list[str], *, scenario: Path = TELEOP) -> None:
     """The orchestrator on host A, the slave started on host B with the command it prints; both exit 0."""
-    orch, (cmd,) = start_remote_run(hosts, env, out, sets, remote=["slave"])
+    orch, (cmd,) = start_remote_run(hosts, env, out, sets, remote=["slave"], scenario=scenario)
     try:
         node = hosts.popen(1, [*COSIM, *cmd[1:]], env=env)
         assert node.finish(seconds=90) == 0, node.stderr
@@ -181,9 +181,10 @@ def run_with_the_slave_on_host_b(hosts: Hosts, env, out: Path, sets: list[str]) 
         orch.kill()
 
 
-def start_remote_run(hosts: Hosts, env, out: Path, sets: list[str], *, remote: list[str]) -> tuple[Process, list]:
+def start_remote_run(hosts: Hosts, env, out: Path, sets: list[str], *, remote: list[str],
+                     scenario: Path = TELEOP) -> tuple[Process, list]:
     """`cosim run --listen <host A>:7447 --remote ...` on host A; the commands it prints, one per remote node."""
-    argv = [*COSIM, "run", str(TELEOP), "--out", str(out), "--no-progress",
+    argv = [*COSIM, "run", str(scenario), "--out", str(out), "--no-progress",
             "--listen", f"tcp/{hosts.addresses[0]}:7447", "--run", f"two-hosts-{next(_COUNTER)}"]
     for s in sets:
         argv += ["--set", s]
