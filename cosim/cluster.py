@@ -26,7 +26,7 @@ import tempfile
 import time
 import uuid
 from pathlib import Path
-from typing import Iterable, Iterator
+from typing import Callable, Iterable, Iterator
 
 from .errors import CosimError
 
@@ -153,23 +153,10 @@ def worker_facts(scenario_path: str | None = None, probe: str | None = None) -> 
     return facts
 
 
-def _ask_workers(client, *args) -> dict[str, dict]:
-    """`worker_facts` of every worker; CosimError naming the workers that cannot run it (no cosim)."""
-    import cosim
-
-    answers = client.run(worker_facts, *args, on_error="return")
-    if not answers:
-        raise CosimError(f"the Dask scheduler at {client.scheduler.address} has no workers",
-                         fix="start `dask worker " + client.scheduler.address + "` on each machine (or wait "
-                             "until the batch system's worker jobs run) and run the sweep again")
-    broken = {w: a for w, a in answers.items() if isinstance(a, BaseException)}
-    if broken:
-        w, exc = next(iter(broken.items()))
-        raise CosimError(f"{len(broken)} of {len(answers)} Dask workers cannot run cosim (e.g. {w}: "
-                         f"{type(exc).__name__}: {exc})",
-                         fix=f"install cosim {cosim.__version__} on every worker machine (the same commit, "
-                             "pip install -e '.[cluster]') and restart the workers")
-    return answers
+def _refuse(failing: list[str], total: int, what: Callable[[str], str], fix: str) -> None:
+    """CosimError ``<n> of <total> Dask workers <what(first failing worker)>``, if any worker failed a check."""
+    if failing:
+        raise CosimError(f"{len(failing)} of {total} Dask workers {what(failing[0])}", fix=fix)
 
 
 def check_workers(client, *, scenario_path: str | None = None, out_dir: str | None = None) -> dict[str, dict]:
@@ -182,7 +169,7 @@ def check_workers(client, *, scenario_path: str | None = None, out_dir: str | No
     Raises
     ------
     CosimError
-        Naming the workers that fail a check and the fix.
+        The scheduler has no workers, or naming the workers that fail a check and the fix.
     """
     import cosim
 
@@ -191,34 +178,37 @@ def check_workers(client, *, scenario_path: str | None = None, out_dir: str | No
         probe = os.path.join(out_dir, f".cosim-cluster-probe-{uuid.uuid4().hex}")
         Path(probe).write_text("written by the cosim sweep's client; workers check that they see it\n")
     try:
-        facts = _ask_workers(client, scenario_path, probe)
+        facts = client.run(worker_facts, scenario_path, probe, on_error="return")
     finally:
         if probe is not None:
             os.unlink(probe)
+    address = client.scheduler.address
+    if not facts:
+        raise CosimError(f"the Dask scheduler at {address} has no workers",
+                         fix=f"start `dask worker {address}` on each machine (or wait until the batch system's "
+                             "worker jobs run) and run the sweep again")
     ours = cosim.__version__
-    other = {w: f for w, f in facts.items() if f["version"] != ours}
-    if other:
-        w, f = next(iter(other.items()))
-        raise CosimError(f"{len(other)} of {len(facts)} Dask workers run cosim {f['version']}, this client "
-                         f"{ours} (e.g. {w} on {f['host']})",
-                         fix=f"install cosim {ours} on every worker machine and restart the workers "
-                             "(or run the sweep from a client of their version)")
+    _refuse([w for w, f in facts.items() if isinstance(f, BaseException)], len(facts),
+            lambda w: f"cannot run cosim (e.g. {w}: {type(facts[w]).__name__}: {facts[w]})",
+            fix=f"install cosim {ours} on every worker machine (the same commit, pip install -e '.[cluster]') "
+                "and restart the workers")
+    _refuse([w for w, f in facts.items() if f["version"] != ours], len(facts),
+            lambda w: f"run cosim {facts[w]['version']}, this client {ours} (e.g. {w} on {facts[w]['host']})",
+            fix=f"install cosim {ours} on every worker machine and restart the workers "
+                "(or run the sweep from a client of their version)")
     if scenario_path is not None:
         digest = hashlib.sha256(Path(scenario_path).read_bytes()).hexdigest()
-        bad = [w for w, f in facts.items() if f["scenario_sha256"] != digest]
-        if bad:
-            seen = "cannot read it" if facts[bad[0]]["scenario_sha256"] is None else "reads a different file"
-            raise CosimError(f"{len(bad)} of {len(facts)} Dask workers do not have the scenario {scenario_path} "
-                             f"(e.g. {bad[0]} on {facts[bad[0]]['host']} {seen} there)",
-                             fix="put the scenario (and the files it names) on a path every worker reads, "
-                                 "the same on each machine: a shared folder or the same checkout")
+        _refuse([w for w, f in facts.items() if f["scenario_sha256"] != digest], len(facts),
+                lambda w: f"do not have the scenario {scenario_path} (e.g. {w} on {facts[w]['host']} "
+                          + ("cannot read it" if facts[w]["scenario_sha256"] is None else "reads a different file")
+                          + " there)",
+                fix="put the scenario (and the files it names) on a path every worker reads, the same on each "
+                    "machine: a shared folder or the same checkout")
     if out_dir is not None:
-        blind = [w for w, f in facts.items() if not f["sees_out_dir"]]
-        if blind:
-            raise CosimError(f"{len(blind)} of {len(facts)} Dask workers do not see the output folder {out_dir} "
-                             f"(e.g. {blind[0]} on {facts[blind[0]]['host']})",
-                             fix="give an --out-dir on a folder the workers share with this machine, or add "
-                                 "--cluster-send-traces to have each trace sent back")
+        _refuse([w for w, f in facts.items() if not f["sees_out_dir"]], len(facts),
+                lambda w: f"do not see the output folder {out_dir} (e.g. {w} on {facts[w]['host']})",
+                fix="give an --out-dir on a folder the workers share with this machine, or add "
+                    "--cluster-send-traces to have each trace sent back")
     return facts
 
 
