@@ -137,7 +137,27 @@ def _frames(paths: list[Path], runs: int, max_time: float) -> int:
               f"{per_step(with_, 'recording'):11.2f} {per_step(without, 'recording'):11.2f} {loop:12.1f}",
               flush=True)
     print(f"medians of {runs} runs each; loop us/step: the whole loop of the runs without frames")
+    print(f"the frames' tap in the recorder: {_tap_us():.3f} us a recorded row (best of 5, 100 blocks of 256 rows)")
     return 0
+
+
+def _tap_us() -> float:
+    """`cosim.foxglove.FrameRecorder.take` alone, on seed001's row width (153 values), 60 Hz at h = 0.7 ms."""
+    import time
+
+    import numpy as np
+
+    from cosim.foxglove import FrameRecorder, frame_grid
+    from cosim.models import d2m2
+
+    frames = FrameRecorder("robot", d2m2(), np.arange(40, 45), frame_grid(60.0, 10_000_000_000, 700_000))
+    rows, walls, best = np.random.default_rng(0).random((256, 153)), np.zeros(256, dtype=np.int64), float("inf")
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for b in range(100):
+            frames.take((np.arange(256) + 256 * b) * 700_000, walls, rows)
+        best = min(best, (time.perf_counter() - t0) / (100 * 256) * 1e6)
+    return best
 
 
 if __name__ == "__main__":
