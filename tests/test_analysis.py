@@ -438,7 +438,7 @@ def test_the_aob_margins_command_draws_every_reading(tmp_path, capsys):
 
     png = tmp_path / "fig4.png"
     assert main(["analyze", "aob-margins", str(ROOT / "scenarios" / "aob_margins.yaml"), "--readings",
-                 "--dks", "0:1000:1000", "--png", str(png)]) == 0
+                 "--dks", "1000:1000:1", "--png", str(png)]) == 0
     out = capsys.readouterr().out
     assert out.count("K2 = ") == len(OCR_READINGS) == 6
     for K2, Qp in OCR_READINGS:
