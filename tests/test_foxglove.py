@@ -302,3 +302,11 @@ def test_lockstep_frames_equal_inline(tmp_path):
     frames = foxglove(inline)
     assert {topic for topic, *_ in frames} == {"/frames/robot", "/scene/robot", "/scene/env"}
     assert foxglove(lockstep) == frames
+
+
+@pytest.mark.parametrize("value, says", [("-1", "at least 0"), ("nan", "must be a number"), ("1e300", "at most"),
+                                         ("fast", "must be a number")])
+def test_a_bad_frame_rate_is_one_message(value, says, capsys):
+    assert main(["check", str(PUMA), "--set", f"record.frames.rate={value}"]) == 2
+    err = capsys.readouterr().err
+    assert "record.frames.rate" in err and says in err and "Traceback" not in err
