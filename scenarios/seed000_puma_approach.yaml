@@ -68,5 +68,20 @@ connections:
   - {from: robot.q, to: ops.q}
   - {from: robot.qd, to: ops.qd}
   - {from: ops.tau, to: robot.tau}
+metrics:
+  - {name: force, kind: final, signal: "env.f_n[1]"}
+report:
+  paper: seed 000
+  title: "Sections 6.1 and 9: from free space into contact with the book, one controller, no switching"
+  short: {run.stop_time: 0.5}
+  claims:
+    - claim: "no control switching between contact and non-contact states is required (Section 9): the force settles at its set-point after the approach"
+      metric: force value
+      paper: 1.0
+      tolerance: {abs: 0.02}
+      why: "2 % of the 1 N set-point at the end of the 2 s run"
+  figures:
+    - signals: ["env.f_n[1]", "robot.p[1]"]
+      caption: "The paper shows no figure of the approach; compare the force with Section 6.1's free-space behaviour before contact (seed000_free_space) and the contact step after it."
 record:
   path: traces/seed000_puma_approach.mcap

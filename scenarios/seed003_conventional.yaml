@@ -92,5 +92,24 @@ connections:
   - {from: robot.q, to: ops.q}
   - {from: robot.qd, to: ops.qd}
   - {from: ops.tau, to: robot.tau}
+metrics:
+  - {name: force, kind: final, signal: hyb.f_n}
+  - {name: force_late, kind: peak, signal: hyb.f_n, from: 2.0}
+report:
+  paper: seed 003
+  title: "conventional hybrid control (the comparison of Fig. 6; its force law is ours, the paper's is lost in the OCR)"
+  short: {run.stop_time: 2.0}
+  claims:
+    - claim: "the conventional controller holds the force near 20 N"
+      metric: force value
+      paper: 20.0
+      tolerance: {abs: 0.5}
+      why: "the force still oscillates at the end of the 10 s run (range 19.8-20.2 N over 8-10 s): 0.5 N bounds that ripple"
+    - claim: "... with a large oscillation, because it does not consider the beam dynamics (Fig. 6b)"
+      metric: force_late peak
+      why: "shown, not judged: the paper gives no amplitude, and our PI gains are chosen (ki below the beam-damping Routh bound), not the paper's"
+  figures:
+    - signals: [hyb.f_n, hyb.x_c]
+      caption: "Compare with the dotted lines of Fig. 6 of the paper: the force rings after the start and settles in a slowly decaying 0.5 Hz oscillation."
 record:
   path: traces/seed003_conventional.mcap
