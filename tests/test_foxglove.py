@@ -273,13 +273,23 @@ def test_layout_plots_the_metrics_signals(tmp_path):
 
 
 def test_layout_of_a_robot_scenario(puma, tmp_path):
-    layout = _layout(tmp_path, PUMA)
-    config = layout["configById"]
+    import dataclasses
+
+    from cosim.foxglove import layout
+    from cosim.wiring import build_wiring, resolve_system
+
+    config = _layout(tmp_path, PUMA)["configById"]
     three_d = next(p for p in config if p.startswith("3D!"))
     trace = _first_messages(puma)
     assert sorted(config[three_d]["topics"]) == ["/scene/env", "/scene/robot"]
     assert all(topic in trace for topic in config[three_d]["topics"])
-    # no metrics: the robot's tool position, one series per element, Foxglove's 0-based index
+    plots = [config[p] for p in config if p.startswith("Plot!")]
+    assert [p["title"] for p in plots] == [m.name for m in load_scenario(PUMA).metrics]
+    assert all(_path_exists(s["value"], trace) for p in plots for s in p["paths"])
+    # without metrics: the robot's tool position, one series per element, Foxglove's 0-based index
+    sc = dataclasses.replace(load_scenario(PUMA), metrics=())
+    system = resolve_system(sc)
+    config = layout(sc, build_wiring(sc, system), system)["configById"]
     (plot,) = [config[p] for p in config if p.startswith("Plot!")]
     assert [s["value"] for s in plot["paths"]] == ["/plants/robot.p[0]", "/plants/robot.p[1]",
                                                    "/plants/robot.p[2]"]
