@@ -194,7 +194,11 @@ def open_session(*, listen: Iterable[str] = (), connect: Iterable[str] = (),
         answered within ``connect_timeout_s``.
     """
     connect = tuple(connect)
-    listen = tuple(listen) or tuple(default_listen(connect))
+    listen = tuple(listen)
+    if not listen:
+        listen = tuple(default_listen(connect))
+        if tls_dir is not None:      # with certificates the default listener is TLS too
+            listen = tuple("tls/" + e[4:] if e.startswith("tcp/") else e for e in listen)
     from .run_secret import ZENOH_USER, usrpwd_dictionary, zenoh_password
 
     with (usrpwd_dictionary(secret) if secret is not None else contextlib.nullcontext()) as dictionary:

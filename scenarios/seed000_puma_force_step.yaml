@@ -85,7 +85,6 @@ metrics:
 report:
   paper: seed 000
   title: "Section 6: 1 N force step on the matched 100 N/m surface"
-  notes: ../docs/seed000_aob.md
   short: {run.stop_time: 0.5}
   claims:
     - claim: "the closed loop settles in about 5 tau = 0.375 s (Section 6)"

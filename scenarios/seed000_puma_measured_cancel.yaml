@@ -87,7 +87,7 @@ metrics:
 report:
   paper: seed 000
   title: "Section 8.2: the book without adaptation, the contact force cancelled with the sensor reading (eq. 10)"
-  short: {run.stop_time: 1.0}
+  short: {run.stop_time: 2.5}
   claims:
     - claim: "without Ks adaptation the loop is unstable in contact with the book (Fig. 4, Table 1)"
       metric: late_force peak

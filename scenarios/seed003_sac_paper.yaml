@@ -70,7 +70,6 @@ metrics:
 report:
   paper: seed 003
   title: "the paper's law (eq. 24-25) as printed, on the sampled chain"
-  notes: ../docs/seed003_hybrid.md
   short: {run.stop_time: 1.0}
   claims:
     - claim: "SAC (eq. 24-25) holds 20 N smoothly (Fig. 6b): with the law as printed the run diverges"
