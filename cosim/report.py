@@ -247,6 +247,10 @@ def make_report(paths: Sequence[str], *, out: str | Path, short: bool = False, t
         dup = next(n for n in names if names.count(n) > 1)
         raise CosimError(f"two scenarios are named {dup!r}", fix="give each scenario of a report its own name")
     for s in scenarios:
+        notes = Path(s.file).resolve().parent / s.report.notes
+        if s.report.notes and not notes.is_file():     # before the runs, not after them
+            raise CosimError(f"no notes file {s.report.notes!r} ({notes})",
+                             where=s.where("report", "notes"), fix="the path is relative to the scenario file")
         for fig in s.report.figures:
             for other in fig.with_:
                 if other not in names:

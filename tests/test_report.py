@@ -170,6 +170,10 @@ def test_a_scenario_without_a_report_section_or_a_bad_one_exits_2(tmp_path):
     proc = _cosim("report", str(bad), "--out", str(tmp_path))
     assert proc.returncode == 2 and "figure with: 'elsewhere' is not a scenario of this report" in proc.stderr
     assert "Traceback" not in proc.stderr
+    bad.write_text(FALLING.format(name="bad", extra="").replace("  short:", "  notes: gone.md\n  short:"))
+    proc = _cosim("report", str(bad), "--out", str(tmp_path))
+    assert proc.returncode == 2 and f"{bad}:10: report.notes: no notes file 'gone.md'" in proc.stderr
+    assert ": running" not in proc.stderr and "Traceback" not in proc.stderr
 
 
 def _check_page(out: Path, scenarios: list[str], *, short: bool) -> str:
