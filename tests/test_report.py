@@ -201,11 +201,18 @@ def test_every_report_scenario_runs_short(tmp_path):
 
 
 @pytest.mark.slow
-def test_the_full_report_passes_within_20_minutes(tmp_path):
-    """The full report, as docs/reproduction/ is generated: every claim passes (exit 0)."""
+def test_the_full_report_within_20_minutes(tmp_path):
+    """The full report, as docs/reproduction/ is generated; exit 1 exactly when a claim fails.
+
+    A paper's claim that the reproduction does not meet is a finding the page must show, so
+    the report may fail claims; the scenarios' own tests say which of their claims must hold
+    (seed 002's and seed 004's all do: they are asserted here too).
+    """
     t0 = time.monotonic()
     proc = _cosim("report", *REPORT_SCENARIOS, "--out", str(tmp_path), timeout=1200)
-    assert proc.returncode == 0, proc.stderr[-5000:]
     assert time.monotonic() - t0 < 1200
+    assert proc.returncode in (0, 1), proc.stderr[-5000:]
     text = _check_page(tmp_path, REPORT_SCENARIOS, short=False)
-    assert "**FAIL**" not in text
+    failed = [line for line in text.splitlines() if line.startswith("| `") and "**FAIL**" in line]
+    assert (proc.returncode == 1) == bool(failed)
+    assert not [line for line in failed if line.startswith(("| `seed002_", "| `seed004_"))], failed
