@@ -20,11 +20,13 @@ from __future__ import annotations
 
 import asyncio
 import hashlib
+import logging
 import os
 import socket
 import tempfile
 import time
 import uuid
+from concurrent.futures import CancelledError
 from pathlib import Path
 from typing import Callable, Iterable, Iterator
 
@@ -125,6 +127,8 @@ def connect(address: str, *, timeout_s: float | None = None):
     except Exception as exc:
         raise CosimError(f"--cluster {address}: the scheduler answered but the client could not connect "
                          f"({type(exc).__name__}: {exc})", fix=fix) from None
+    # the client logs a lost scheduler with a traceback of its own; the sweep's rows say it
+    logging.getLogger("distributed.client").setLevel(logging.CRITICAL)
     try:
         check_workers(client)
     except BaseException:
@@ -281,6 +285,13 @@ class ClusterPool:
             try:
                 with self.client.as_current():      # wait() takes the current client (ours is not the default)
                     done, pending = distributed.wait(pending, timeout=2.0, return_when="FIRST_COMPLETED")
+            except CancelledError as exc:           # not by this sweep: the scheduler was lost, another client
+                why = {e.key: e.msg or e.reason for g in getattr(exc, "error_groups", ()) for e in g.errors}
+                done = {f for f in pending if f.cancelled()}
+                pending -= done
+                for f in done:
+                    self._lost[f] = "the run's task was cancelled on the cluster: " + why.get(
+                        f.key, "by another client, or the scheduler restarted or was lost")
             except (TimeoutError, distributed.TimeoutError):
                 if self._workers():
                     idle_since = None
@@ -291,7 +302,10 @@ class ClusterPool:
                 why = f"no worker on the cluster for {self.no_worker_timeout_s:g} s (all died or left)"
                 for f in pending:
                     self._lost[f] = why
-                self.client.cancel(list(pending))
+                try:
+                    self.client.cancel(list(pending))
+                except Exception:       # the scheduler is gone too: nothing to cancel there
+                    pass
                 done, pending = pending, set()
             yield from done
 

@@ -263,6 +263,39 @@ def test_a_cluster_left_without_workers_ends_the_runs_as_errors(tmp_path, monkey
     assert any("no worker on the cluster for 3 s" in r.message for r in rows)
 
 
+@pytest.mark.slow
+def test_a_lost_scheduler_ends_the_runs_as_error_rows(tmp_path):
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    scheduler = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--port", str(port),
+                                  "--dashboard-address", ":0"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address, "--nworkers", "2",
+                               "--nthreads", "1"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while True:                   # until the scheduler answers and has both workers
+            try:
+                with distributed.Client(address, timeout=2, set_as_default=False) as client:
+                    client.wait_for_workers(2, timeout=60)
+                break
+            except OSError:
+                assert time.monotonic() < deadline, "the scheduler did not start"
+        result = _sweep_in_thread(vary=[parse_vary(DELAYS)], overrides=["run.stop_time=30"], out_dir=str(tmp_path),
+                                  cluster=address)
+        _wait_for_running_traces(tmp_path, 2)
+        scheduler.kill()
+        result["thread"].join(timeout=60)
+        assert not result["thread"].is_alive(), "the sweep hung after its scheduler was lost"
+    finally:
+        for p in (scheduler, worker):
+            p.kill()
+            p.wait()
+    rows = result["rows"]
+    assert [r.status for r in rows] == ["error"] * 4
+    assert all(r.message.startswith("the run's task was cancelled on the cluster: Client lost the connection")
+               for r in rows), rows[0].message
+
+
 def test_connect_refuses_a_scheduler_without_workers():
     cl = distributed.LocalCluster(n_workers=0, processes=True, dashboard_address=":0", silence_logs=50)
     try:
