@@ -827,7 +827,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="skip runs whose effective scenario already has a finished trace in OUT_DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
     p.add_argument("--cluster", default=None, metavar="tcp://HOST:8786",
-                   help="run on this Dask scheduler's workers (pip install 'cosim[cluster]'; docs/traces.md)")
+                   help="run on this Dask scheduler's workers (pip install -e '.[cluster]'; docs/cluster.md)")
     p.add_argument("--cluster-send-traces", action="store_true",
                    help="--cluster: each worker sends its trace back (workers without OUT_DIR on a shared path)")
     p.set_defaults(execute=_cmd_sweep)

@@ -13,7 +13,8 @@ sweep runs, so the rows, summary.csv and traces are the local sweep's. A run's t
 submitted without retries; a worker that dies under a run is a row ``error`` with Dask's
 KilledWorker message once the scheduler gives up on it (``distributed.scheduler.allowed-failures``,
 Dask's default 3: the run is retried on other workers before that), and a cluster left with
-no worker for `NO_WORKER_TIMEOUT_S` ends the runs not done as ``error`` rows, not a hang.
+no worker for `NO_WORKER_TIMEOUT_S`, or a lost scheduler, ends the runs not done as ``error``
+rows, not a hang. docs/cluster.md has the set-up on several machines.
 """
 
 from __future__ import annotations
