@@ -49,7 +49,7 @@ import orjson
 import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Channel, ChunkIndex, DataEnd, Header, Metadata, MetadataIndex, Schema, Statistics,
+from mcap.records import (Channel, DataEnd, Header, Metadata, MetadataIndex, Schema, Statistics,
                           SummaryOffset)
 from mcap.stream_reader import StreamReader
 from mcap.well_known import MessageEncoding, SchemaEncoding
@@ -301,7 +301,11 @@ class TraceWriter:
         self._zstd = zstandard.ZstdCompressor(level=_ZSTD_LEVEL)
         self._schemas: list[Schema] = []
         self._channels: list[Channel] = []
-        self._chunk_indexes: list[ChunkIndex] = []
+        # the summary's Chunk Index records, packed as they go (an object each took 650 bytes:
+        # 110 MB for the 170 000 chunks of an hour's merged teleop_1dof trace)
+        self._chunk_index_records = bytearray()
+        self._chunk_count = 0
+        self._span: tuple[int, int] | None = None      # log time span of the chunks
         self._metadata_indexes: list[MetadataIndex] = []
         self._counts: dict[int, int] = {}        # messages per channel id
         self._new_chunk()
@@ -465,11 +469,20 @@ class TraceWriter:
         # one write (one system call, the file unbuffered past 8 KiB): a killed run's file
         # ends at a record's end, after a whole chunk and its indexes
         self._file.write(b"".join([head, compressed] + [index for _, index in indexes]))
-        self._chunk_indexes.append(ChunkIndex(
-            message_start_time=first, message_end_time=last, chunk_start_offset=start,
-            chunk_length=len(head) + len(compressed), message_index_offsets=offsets,
-            message_index_length=at - start - len(head) - len(compressed), compression=_COMPRESSION,
-            compressed_size=len(compressed), uncompressed_size=len(records)))
+        self._index_chunk(first, last, start, len(head) + len(compressed), offsets,
+                          at - start - len(head) - len(compressed), _COMPRESSION, len(compressed), len(records))
+
+    def _index_chunk(self, first: int, last: int, start: int, length: int, offsets: dict[int, int],
+                     index_length: int, compression: str, compressed_size: int, uncompressed_size: int) -> None:
+        """Add the Chunk Index record of a chunk written at `start` (MCAP spec, "Chunk Index")."""
+        pairs = b"".join(struct.pack("<HQ", cid, off) for cid, off in offsets.items())
+        name = compression.encode()
+        body = (struct.pack("<QQQQI", first, last, start, length, len(pairs)) + pairs
+                + struct.pack("<QI", index_length, len(name)) + name + struct.pack("<QQ", compressed_size,
+                                                                                 uncompressed_size))
+        self._chunk_index_records += struct.pack("<BQ", Opcode.CHUNK_INDEX, len(body)) + body
+        self._chunk_count += 1
+        self._span = (first, last) if self._span is None else (min(self._span[0], first), max(self._span[1], last))
 
     def copy_chunk(self, record: bytes, indexes: Sequence[tuple[int, bytes]], *, start_ns: int, end_ns: int,
                    compression: str, compressed_size: int, uncompressed_size: int) -> None:
@@ -487,10 +500,8 @@ class TraceWriter:
             self._counts[cid] = self._counts.get(cid, 0) + (len(index) - 15) // 16
         self._file.write(b"".join([record] + [index for _, index in indexes]))
         self.n_messages += sum((len(index) - 15) // 16 for _, index in indexes)
-        self._chunk_indexes.append(ChunkIndex(
-            message_start_time=start_ns, message_end_time=end_ns, chunk_start_offset=start,
-            chunk_length=len(record), message_index_offsets=offsets, message_index_length=at - start - len(record),
-            compression=compression, compressed_size=compressed_size, uncompressed_size=uncompressed_size))
+        self._index_chunk(start_ns, end_ns, start, len(record), offsets, at - start - len(record), compression,
+                          compressed_size, uncompressed_size)
 
     def adopt(self, schema: Schema, channel: Channel) -> None:
         """List another trace's schema and channel in the summary (their records are in copied chunks)."""
@@ -530,18 +541,17 @@ class TraceWriter:
         """DataEnd, the summary section, its offsets, the footer and the closing magic (MCAP spec, "Summary")."""
         self._file.write(_record(DataEnd(data_section_crc=0)))
         summary_start = self._file.tell()
-        spans = [(c.message_start_time, c.message_end_time) for c in self._chunk_indexes]
-        first, last = (min(a for a, _ in spans), max(b for _, b in spans)) if spans else (0, 0)
+        first, last = self._span or (0, 0)
         statistics = Statistics(
             message_count=self.n_messages, schema_count=len(self._schemas), channel_count=len(self._channels),
-            attachment_count=0, metadata_count=len(self._metadata_indexes), chunk_count=len(self._chunk_indexes),
+            attachment_count=0, metadata_count=len(self._metadata_indexes), chunk_count=self._chunk_count,
             message_start_time=first, message_end_time=last, channel_message_counts=dict(self._counts))
         groups, offsets = [], []
         at = summary_start
         for opcode, records in ((Opcode.SCHEMA, self._schemas), (Opcode.CHANNEL, self._channels),
-                                (Opcode.STATISTICS, [statistics]), (Opcode.CHUNK_INDEX, self._chunk_indexes),
+                                (Opcode.STATISTICS, [statistics]), (Opcode.CHUNK_INDEX, None),
                                 (Opcode.METADATA_INDEX, self._metadata_indexes)):
-            group = _record(*records)
+            group = bytes(self._chunk_index_records) if records is None else _record(*records)
             groups.append(group)
             offsets.append(SummaryOffset(group_opcode=opcode, group_start=at, group_length=len(group)))
             at += len(group)

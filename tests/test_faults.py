@@ -24,7 +24,7 @@ from conftest import ROOT
 from cosim.cli import main
 from cosim.trace import TraceWriter, trace_info
 from cosim.trace_merge import merge_parts, part_end_ns, parts_dir
-from test_distributed import node_pids, wait_for
+from test_distributed import _run_with_a_remote_slave, node_pids, wait_for
 
 TELEOP = ROOT / "scenarios" / "teleop_1dof.yaml"
 ADMITTANCE = ROOT / "scenarios" / "admittance_1dof.yaml"
@@ -54,9 +54,23 @@ def write_part(path: Path, process: str, id_base: int, steps: int) -> list[tuple
     return written
 
 
+#: the processes of the runs below: earlier versions kept their parts in temp folders cosim-<process>-*
+PROCESSES = ("orchestrator", "master", "slave", "adm")
+
+
 def cosim_temp_dirs() -> set[str]:
-    """The temp folders cosim's processes made (the node parts of earlier versions lived there)."""
-    return {p.name for p in Path(tempfile.gettempdir()).glob("cosim-*") if not p.name.startswith("cosim-test-")}
+    """The temp folders named as a run's processes made them (``cosim-<process>-*``)."""
+    return {p.name for p in Path(tempfile.gettempdir()).glob("cosim-*-*")
+            if p.is_dir() and p.name.split("-")[1] in PROCESSES}
+
+
+def assert_kept(out: Path, status: str, topics, temp_before: set[str]) -> None:
+    """The trace reads to its end with this status and more than 200 messages on each topic; nothing left."""
+    info = trace_info(out)
+    assert info.status == status and info.readable_to_end
+    for topic in topics:
+        assert info.channels[topic].count > 200, topic
+    assert not parts_dir(out).exists() and cosim_temp_dirs() <= temp_before
 
 
 # ---------------------------------------------------------------------------
@@ -77,6 +91,21 @@ def test_parts_are_merged_by_copying_their_chunks_and_read_back_whole(tmp_path):
     assert os.path.getsize(tmp_path / "m.mcap") < size + 4096
     info = trace_info(tmp_path / "m.mcap")
     assert info.readable_to_end and info.channels["/plants/slave"].count == 5000
+
+
+def test_the_chunk_index_records_the_writer_packs_are_mcaps_own(tmp_path):
+    # TraceWriter packs each chunk's index as bytes (an object each would hold 110 MB for an hour)
+    from mcap.records import ChunkIndex
+
+    from cosim.trace import _record
+
+    w = TraceWriter(tmp_path / "x.mcap", metadata={})
+    w._index_chunk(5, 9, 100, 2000, {1: 2100, 1003: 2200}, 48, "zstd", 1900, 32768)
+    assert bytes(w._chunk_index_records) == _record(ChunkIndex(
+        message_start_time=5, message_end_time=9, chunk_start_offset=100, chunk_length=2000,
+        message_index_offsets={1: 2100, 1003: 2200}, message_index_length=48, compression="zstd",
+        compressed_size=1900, uncompressed_size=32768))
+    w.close()
 
 
 def test_parts_that_share_channel_ids_are_refused(tmp_path):
@@ -132,6 +161,18 @@ def test_trace_merge_and_recover_say_what_is_wrong_and_exit_2(tmp_path, capsys):
     assert main(["trace", "merge", str(tmp_path / "q"), "-o", str(tmp_path / "m.mcap")]) == 0
     assert trace_info(tmp_path / "m.mcap").status == "complete"
     assert (tmp_path / "q").is_dir()            # merge keeps the parts; recover removes them
+
+
+def test_a_part_written_on_another_host_is_fetched_in_slices_and_removed_there(tmp_path, cosim_env):
+    # host B is simulated by a --part-dir the orchestrator does not see as its own folder:
+    # the part goes over Zenoh, 1 MiB a reply, and host B's copy is removed once sent
+    out, elsewhere = tmp_path / "r.mcap", tmp_path / "host_b" / "parts"
+    node, returncode, stderr = _run_with_a_remote_slave(out, cosim_env, ["--part-dir", str(elsewhere)])
+    assert node.returncode == 0 and returncode == 0, node.stderr + stderr
+    assert "bytes sent; this host's copy removed" in node.stderr
+    info = trace_info(out)
+    assert info.status == "complete" and info.channels["/plants/slave"].count == 501
+    assert not elsewhere.exists() and not parts_dir(out).exists()
 
 
 # ---------------------------------------------------------------------------
@@ -236,11 +277,7 @@ def test_kill_9_of_the_orchestrator_leaves_readable_parts_that_recover_assembles
     r = subprocess.run([sys.executable, "-m", "cosim.cli", "trace", "recover", str(out)], env=cosim_env,
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    info = trace_info(out)
-    assert info.status == "incomplete" and info.readable_to_end
-    for topic in ("/plants/master", "/plants/slave"):
-        assert info.channels[topic].count > 200, topic
-    assert not parts_dir(out).exists() and cosim_temp_dirs() <= before
+    assert_kept(out, "incomplete", ("/plants/master", "/plants/slave"), before)
 
 
 @pytest.mark.slow
@@ -288,11 +325,7 @@ def test_a_signal_to_the_orchestrator_stops_the_run_with_every_part_kept(tmp_pat
     assert proc.returncode == 128 + sig, stderr
     assert "Traceback" not in stderr
     assert wait_for(lambda: node_pids(run_id) == [], seconds=10)
-    info = trace_info(out)
-    assert info.status == "interrupted" and info.readable_to_end
-    for topic in ("/plants/master", "/plants/slave"):
-        assert info.channels[topic].count > 200, topic
-    assert not parts_dir(out).exists() and cosim_temp_dirs() <= before
+    assert_kept(out, "interrupted", ("/plants/master", "/plants/slave"), before)
 
 
 @pytest.mark.slow
@@ -300,6 +333,7 @@ def test_a_signal_to_the_orchestrator_stops_the_run_with_every_part_kept(tmp_pat
 def test_a_signal_to_a_node_stops_the_run_naming_the_node_with_its_part_kept(tmp_path, cosim_env, sig):
     out = tmp_path / "s.mcap"
     run_id = f"signode-{os.getpid()}-{sig}"
+    before = cosim_temp_dirs()
     proc = start_run(out, run_id, cosim_env)
     wait_recording(out, ["slave"], proc)
     os.kill(pid_of(run_id, "slave"), sig)
@@ -308,7 +342,4 @@ def test_a_signal_to_a_node_stops_the_run_naming_the_node_with_its_part_kept(tmp
     assert re.search(rf"node 'slave': node 'slave' at t = [0-9.]+ s: interrupted by "
                      rf"{'the user' if sig == signal.SIGINT else 'SIGTERM'}", stderr), stderr
     assert wait_for(lambda: node_pids(run_id) == [], seconds=10)
-    info = trace_info(out)
-    assert info.status == "interrupted" and info.readable_to_end
-    assert info.channels["/plants/slave"].count > 200 and info.channels["/plants/master"].count > 200
-    assert not parts_dir(out).exists()
+    assert_kept(out, "interrupted", ("/plants/master", "/plants/slave"), before)
