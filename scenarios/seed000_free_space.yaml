@@ -55,7 +55,7 @@ report:
   claims:
     - claim: "x_r converges to the constant of eq. 44, p decreases linearly (eq. 45): p_hat at 1 s"
       metric: p_hat value
-      expected: {from: "eq. 44-45 with the design rebuilt in tests/test_seed000_scenarios.py (c2d, Ackermann by its polynomial, solve_discrete_are)", value: -1.12130}
+      expected: {from: "eq. 44-45 with the design rebuilt in tests/test_seed000_scenarios.py (c2d, Ackermann by its polynomial, solve_discrete_are)", value: -1.1212979}
       tolerance: {rel: 1.0e-6}
       why: "the run computes the same linear recursion; 1e-6 covers rounding in the designs"
     - claim: "the Cartesian velocity follows the input, which changes linearly with time (eq. 46)"

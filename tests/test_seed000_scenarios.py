@@ -333,4 +333,4 @@ def test_free_space_motion_follows_eq_44_to_46(tmp_path):
     import yaml
 
     claims = yaml.safe_load((SCENARIOS / "seed000_free_space.yaml").read_text())["report"]["claims"]
-    assert claims[0]["expected"]["value"] == pytest.approx(cf["p"][-1], rel=1e-3)
+    assert claims[0]["expected"]["value"] == pytest.approx(cf["p"][-1], rel=1e-7)
