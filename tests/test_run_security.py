@@ -127,7 +127,7 @@ def test_cosim_secret_new_and_a_node_without_a_secret_exit_2_with_the_fix(tmp_pa
 # ------------------------------------------------------------------------ messages
 
 def guard(**kw) -> T.LinkGuard:
-    return T.LinkGuard(**{"link": "master/x->coupling_s/x_m", "sender": "master", "width": 2, "period": 1,
+    return T.LinkGuard(**{"link": "master/x/coupling_s/x_m", "sender": "master", "width": 2, "period": 1,
                           "n_steps": 100, "h_ns": 1_000_000, **kw})
 
 
@@ -148,7 +148,7 @@ def test_a_link_refuses_what_its_sender_would_never_send_naming_the_link_and_the
     with pytest.raises(PeerError) as info:
         guard().decode(payload, run="r")
     msg = info.value.message()
-    assert msg.startswith("link master/x->coupling_s/x_m: refused a message on the key of 'master': ")
+    assert msg.startswith("link master/x/coupling_s/x_m: refused a message on the key of 'master': ")
     assert why in msg and "it was not applied" in msg
 
 
