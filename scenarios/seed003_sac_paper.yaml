@@ -9,7 +9,7 @@
 # eq. 8's decoupling and u2 = k_e e_y are torque feedback one period late) is stable with a
 # frozen k_e only above a bound, between -2 and -3 with this Jacobi plant coupling (between
 # -20 and -30 with run.algorithm: gauss-seidel, which diverges too, at 1.03 s). k_e passes -3
-# at 0.38 s; the run leaves the 500 N bound at 0.46 s.
+# at 0.34 s; the run leaves the 500 N bound at 0.46 s.
 name: seed003_sac_paper
 description: seed 003 SAC hybrid control exactly as printed (eq. 24-25, no PFC), PUMA 560 on the flexible beam (bonded contact)
 run:
@@ -77,6 +77,6 @@ report:
       why: "eq. 25 only winds k_e up, and the sampled chain with a frozen k_e is unstable below about -3 (one-period-late torque feedback, Jacobi coupling of the stiff contact; docs/seed003_hybrid.md)"
   figures:
     - signals: [hyb.f_n, 'hyb.k[1]']
-      caption: "Compare with Fig. 6(b) and 7 of the paper: the force and k_e of the law as printed, until the run leaves the 500 N bound (k_e passes the frozen-gain bound, about -3, at 0.38 s)."
+      caption: "Compare with Fig. 6(b) and 7 of the paper: the force and k_e of the law as printed, until the run leaves the 500 N bound (k_e passes the frozen-gain bound, about -3, at 0.34 s)."
 record:
   path: traces/seed003_sac_paper.mcap

@@ -143,7 +143,7 @@ def test_the_papers_law_as_printed_diverges(tmp_path):
     The reason, checked here and in test_frozen_gains_bound_of_the_sampled_chain: eq. 25 makes
     k_e' = -Gamma_e e_y^2 <= 0, so k_e only grows in magnitude (asserted: it never increases,
     to rounding); the sampled chain with a constant k_e is stable only above a bound (between
-    -2 and -4 with the scenario's Jacobi plant coupling); k_e passes it (found: -3 at 0.38 s)
+    -2 and -4 with the scenario's Jacobi plant coupling); k_e passes it (found: -3 at 0.34 s)
     and the run leaves the 500 N bound soon after (found: 0.458 s, k_e = -39 at 0.44 s).
     Asserted: diverged within 1 s, k_e monotone, below -4 before the end.
     """
