@@ -9,6 +9,7 @@
 #ifndef COSIM_MODEL_H
 #define COSIM_MODEL_H
 
+#include <math.h>
 #include <stddef.h>
 #include "fmi2Functions.h"
 #include "model_vars.h"
@@ -49,6 +50,15 @@ void model_log(ModelInstance *m, fmi2Status status, const char *fmt, ...);
  * over its stable sub-step. Returns 0, after logging why, if that is not a
  * number or more than MAX_SUBSTEPS (a stiffness or a step too large). */
 int model_substeps(ModelInstance *m, double h, double rate, int min_n);
+
+/* Scale a 3-vector force down to |F| = fmax when it is longer (direction kept), in place;
+ * returns 1 when it did (a haptic device's saturation). */
+static inline int model_saturate3(double F[3], double fmax) {
+    double n = sqrt(F[0] * F[0] + F[1] * F[1] + F[2] * F[2]);
+    if (n <= fmax) return 0;
+    for (int k = 0; k < 3; k++) F[k] *= fmax / n;
+    return 1;
+}
 
 /* An index taken from a parameter, checked where it is used: i if
  * 0 <= i < n, else -1 (the caller then computes nothing from it). */

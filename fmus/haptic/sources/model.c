@@ -86,15 +86,8 @@ static void intent(const ModelInstance *m, double t, double xd[3], double vd[3])
 
 /* Saturated device force F_app from F_fb; returns 1 when it saturated. */
 static int applied(const ModelInstance *m, double F[3]) {
-    double n = 0.0, fmax = m->r[VR_F_max];
-    for (int k = 0; k < 3; k++) {
-        F[k] = m->r[VR_FFB[k]];
-        n += F[k] * F[k];
-    }
-    n = sqrt(n);
-    if (n <= fmax) return 0;
-    for (int k = 0; k < 3; k++) F[k] *= fmax / n;
-    return 1;
+    for (int k = 0; k < 3; k++) F[k] = m->r[VR_FFB[k]];
+    return model_saturate3(F, m->r[VR_F_max]);
 }
 
 static void human(const ModelInstance *m, double t, const double s[6], double Fh[3]) {

@@ -68,15 +68,8 @@ static void kinematics(const ModelInstance *m, const double q[3], const double q
 
 /* Saturated motor force F_app from F_fb; returns 1 when it saturated. */
 static int applied(const ModelInstance *m, double F[3]) {
-    double n = 0.0, fmax = m->r[VR_F_max];
-    for (int k = 0; k < 3; k++) {
-        F[k] = m->r[VR_FFB[k]];
-        n += F[k] * F[k];
-    }
-    n = sqrt(n);
-    if (n <= fmax) return 0;
-    for (int k = 0; k < 3; k++) F[k] *= fmax / n;
-    return 1;
+    for (int k = 0; k < 3; k++) F[k] = m->r[VR_FFB[k]];
+    return model_saturate3(F, m->r[VR_F_max]);
 }
 
 /* Solve the symmetric positive definite 3x3 system M x = b (Cholesky). Returns 1 if M is not SPD. */
