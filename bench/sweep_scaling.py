@@ -12,8 +12,10 @@ cosim, as a new worker's do). It checks that the three give the same summary tab
 prints the wall times, the speed-ups over ``jobs=1`` and the cluster's overhead per run:
 ``(T_cluster - T_jobs2) * 2 / runs`` (two lanes each), also as a share of one run's wall time
 (``T_jobs1 / runs``, a 10 s teleop_1dof run by default). Targets: two local jobs >= 1.8x on an
-idle machine (two cores), cluster overhead <= 5 % of a run. ``--repeat`` takes the median of
-that many rounds. The machine's load average is printed first: the figures mean something
+idle machine (two cores), cluster overhead <= 5 % of a run. It also prints the round trip of
+one task that takes and returns a trace's bytes (the dispatch and transfer alone, which the machine's
+load moves far less than the sweeps' wall times). ``--repeat`` takes the median of that many
+rounds. The machine's load average is printed first: the figures mean something
 only on an idle machine.
 """
 
@@ -53,6 +55,7 @@ def main() -> int:
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; {args.runs} runs of teleop_1dof, "
           f"{args.stop_time:g} s simulated each")
     times: dict[str, list[float]] = {"jobs 1": [], "jobs 2": [], "cluster 2": []}
+    round_trips: list[float] = []
     with tempfile.TemporaryDirectory(prefix="cosim-sweep-scaling-") as tmp:
         for r in range(args.repeat):
             tables = {}
@@ -67,6 +70,8 @@ def main() -> int:
                     rows = sweep(scenario, out_dir=out, jobs=None if cluster else int(name[-1]),
                                  cluster=cluster.scheduler_address if cluster else None, **common)
                     times[name].append(time.perf_counter() - t0)
+                    if cluster is not None:
+                        round_trips.append(_round_trip_s(cluster.scheduler_address, rows[0].trace))
                 finally:
                     if cluster is not None:
                         cluster.close()
@@ -88,7 +93,24 @@ def main() -> int:
     print(f"cluster 2   {tc:7.2f} s   speed-up {t1 / tc:.2f}x")
     print(f"cluster overhead per run {overhead:+.3f} s = {100 * overhead / per_run:+.1f} % of a run "
           f"(target <= {100 * OVERHEAD_TARGET:.0f} %)")
+    rt = statistics.median(round_trips)
+    print(f"a task's round trip on the cluster, a trace's bytes there and back: {1e3 * rt:.1f} ms = "
+          f"{100 * rt / per_run:.2f} % of a run (the dispatch cost alone, little moved by the machine's load)")
     return 0
+
+
+def _round_trip_s(address: str, trace: str, n: int = 20) -> float:
+    """Median wall time of a task on the cluster that is sent a trace's bytes and returns them."""
+    import distributed
+
+    data = Path(trace).read_bytes()
+    with distributed.Client(address, set_as_default=False) as client:
+        walls = []
+        for i in range(n):
+            t0 = time.perf_counter()
+            assert len(client.submit(bytes, data, pure=False).result()) == len(data)
+            walls.append(time.perf_counter() - t0)
+    return statistics.median(walls)
 
 
 if __name__ == "__main__":
