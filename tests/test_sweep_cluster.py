@@ -67,7 +67,11 @@ def test_a_sweep_on_a_cluster_gives_the_local_sweeps_table_and_traces(two_worker
 
     addr = two_workers.scheduler_address
     assert main(SWEEP + ["--jobs", "2", "--out-dir", str(tmp_path / "local")]) == 0
-    assert main(SWEEP + ["--cluster", addr, "--out-dir", str(tmp_path / "shared")]) == 0
+    capsys.readouterr()
+    with_progress = [a for a in SWEEP if a != "--no-progress"]
+    assert main(with_progress + ["--cluster", addr, "--out-dir", str(tmp_path / "shared")]) == 0
+    err = capsys.readouterr().err
+    assert "sweep: 4/4 runs done (100 %)" in err and "ETA" in err          # the local sweep's progress lines
     assert main(SWEEP + ["--cluster", addr, "--cluster-send-traces", "--out-dir", str(tmp_path / "sent")]) == 0
     capsys.readouterr()
     local = (tmp_path / "local" / "summary.csv").read_text()
