@@ -49,6 +49,7 @@ SCENE_TOPIC = "/scene/{}"
 SURFACE_SIDE = 1.0
 SURFACE_THICKNESS = 0.005
 _LINK_THICKNESS = 0.02       # m, the lines that draw a robot's links
+_SURFACES = 4                # the contact FMU's surfaces (docs/fmus.md, contact)
 _COLORS = {"link": (1.0, 0.55, 0.1, 1.0), "surface": (0.55, 0.6, 0.7, 0.5), "beam": (0.78, 0.8, 0.83, 1.0)}
 
 
@@ -263,7 +264,7 @@ def _contact_cubes(params: Mapping[str, float]) -> list[tuple[str, dict, dict]]:
     import pinocchio as pin
 
     out = []
-    for n in range(1, int(params.get("n_surfaces", 1)) + 1):
+    for n in range(1, min(int(params.get("n_surfaces", 1)), _SURFACES) + 1):
         point = np.array([params.get(f"s{n}_point[{i}]", 0.0) for i in (1, 2, 3)], dtype=float)
         normal = np.array([params.get(f"s{n}_normal[{i}]", 0.0) for i in (1, 2, 3)], dtype=float)
         length = np.linalg.norm(normal)
@@ -310,9 +311,10 @@ def scene_update(t_ns: int, plant: str, kind: str, params: Mapping[str, float],
         surfaces = _contact_cubes(params)
         entities = [_entity(t_ns, WORLD, f"{plant}/{sid}", cubes=[cube], metadata=meta)
                     for sid, cube, meta in surfaces]
-        # surfaces switched off by an event: an empty entity replaces each
-        entities += [_entity(t_ns, WORLD, f"{plant}/surface{n}")
-                     for n in range(len(surfaces) + 1, 5)]
+        # the others (inactive, or switched off by an event): an empty entity replaces each
+        drawn = {sid for sid, _, _ in surfaces}
+        entities += [_entity(t_ns, WORLD, f"{plant}/surface{n}") for n in range(1, _SURFACES + 1)
+                     if f"surface{n}" not in drawn]
     elif kind == "beam":
         entities = [_entity(t_ns, WORLD, f"{plant}/beam", cubes=[_beam_cube(params)])]
     else:
@@ -320,8 +322,8 @@ def scene_update(t_ns: int, plant: str, kind: str, params: Mapping[str, float],
     return {"deletions": [], "entities": entities}
 
 
-#: the variables whose change (an event) draws a plant's scene again
 def _geometry(kind: str, variable: str) -> bool:
+    """True for a variable whose change (an event) draws the plant's scene again."""
     return kind == "contact" and (variable == "n_surfaces" or "_point[" in variable or "_normal[" in variable)
 
 

@@ -320,3 +320,15 @@ def test_a_bad_frame_rate_is_one_message(value, says, capsys):
     assert main(["check", str(PUMA), "--set", f"record.frames.rate={value}"]) == 2
     err = capsys.readouterr().err
     assert "record.frames.rate" in err and says in err and "Traceback" not in err
+
+
+def test_a_geometry_event_draws_the_surface_again(tmp_path):
+    # the wall moves 5 cm along +x at t = 0.1 s: a second SceneUpdate at that time, the cube there
+    trace = _run(tmp_path, PUMA, "run.stop_time=0.2", "events=[{at: 0.1, set: {\"env.s1_point[1]\": 0.45}}]")
+    scenes = [(t, m) for topic, _, t, m, _ in _messages(trace) if topic == "/scene/env"]
+    assert [t for t, _ in scenes] == [0, 100_000_000]
+    centres = []
+    for _, update in scenes:
+        (surface,) = [e for e in update["entities"] if e["id"] == "env/surface1"]
+        centres.append(surface["cubes"][0]["pose"]["position"]["x"] - surface["cubes"][0]["size"]["z"] / 2)
+    np.testing.assert_allclose(centres, [0.3922143, 0.45], atol=1e-12)   # the normal is -x: top face at x
