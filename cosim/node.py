@@ -820,9 +820,10 @@ def _peers_of(node: str, wiring: Wiring, node_of: dict[str, str]) -> set[str]:
 
 
 #: How long a node waits for a peer's connection before it says so (s); the
-#: orchestrator gives up after `_REACH_TIMEOUT_S` with both nodes' addresses.
+#: orchestrator gives up after `_REACH_TIMEOUT_S` with both nodes' addresses (5 s was
+#: too short for two nodes on loopback on a loaded machine: Zenoh's gossip took longer).
 _REACH_WARN_S = 2.0
-_REACH_TIMEOUT_S = 5.0
+_REACH_TIMEOUT_S = 15.0
 
 
 def _announce_ready(node: str, control, started: threading.Event, watcher, peers: set[str],

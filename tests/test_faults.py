@@ -14,7 +14,6 @@ import signal
 import socket
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -54,23 +53,22 @@ def write_part(path: Path, process: str, id_base: int, steps: int) -> list[tuple
     return written
 
 
-#: the processes of the runs below: earlier versions kept their parts in temp folders cosim-<process>-*
-PROCESSES = ("orchestrator", "master", "slave", "adm")
+def private_tmp(out: Path) -> Path:
+    """The temp folder of the run writing `out` (its TMPDIR): other runs on the machine do not write there.
+
+    Earlier versions left each node's part in a temp folder ``cosim-<process>-*``.
+    """
+    return out.parent / "tmp"
 
 
-def cosim_temp_dirs() -> set[str]:
-    """The temp folders named as a run's processes made them (``cosim-<process>-*``)."""
-    return {p.name for p in Path(tempfile.gettempdir()).glob("cosim-*-*")
-            if p.is_dir() and p.name.split("-")[1] in PROCESSES}
-
-
-def assert_kept(out: Path, status: str, topics, temp_before: set[str]) -> None:
+def assert_kept(out: Path, status: str, topics) -> None:
     """The trace reads to its end with this status and more than 200 messages on each topic; nothing left."""
     info = trace_info(out)
     assert info.status == status and info.readable_to_end
     for topic in topics:
         assert info.channels[topic].count > 200, topic
-    assert not parts_dir(out).exists() and cosim_temp_dirs() <= temp_before
+    assert not parts_dir(out).exists()
+    assert list(private_tmp(out).iterdir()) == [], "a process of the run left a temp file"
 
 
 # ---------------------------------------------------------------------------
@@ -234,11 +232,12 @@ def test_a_node_started_before_its_orchestrator_waits_for_it_and_joins(tmp_path,
 
 
 def start_run(out: Path, run_id: str, cosim_env, *, scenario=TELEOP, mode="lockstep", extra=()) -> subprocess.Popen:
-    """A long `cosim run` (600 s of simulated time), its parts growing in ``<out>.parts``."""
+    """A long `cosim run` (600 s of simulated time), its parts growing in ``<out>.parts``, its TMPDIR its own."""
+    private_tmp(out).mkdir(exist_ok=True)
     return subprocess.Popen([sys.executable, "-m", "cosim.cli", "run", str(scenario), "--out", str(out),
                              "--set", f"run.mode={mode}", "--set", "run.stop_time=600", "--run", run_id,
-                             "--no-progress", *extra], env=cosim_env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                             "--no-progress", *extra], env={**cosim_env, "TMPDIR": str(private_tmp(out))},
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def wait_recording(out: Path, processes, proc: subprocess.Popen, *, seconds: float = 120) -> None:
@@ -262,7 +261,6 @@ def pid_of(run_id: str, station: str) -> int:
 def test_kill_9_of_the_orchestrator_leaves_readable_parts_that_recover_assembles(tmp_path, cosim_env):
     out = tmp_path / "k.mcap"
     run_id = f"kill-orch-{os.getpid()}"
-    before = cosim_temp_dirs()
     proc = start_run(out, run_id, cosim_env)
     wait_recording(out, ["master", "slave"], proc)
     proc.send_signal(signal.SIGKILL)
@@ -277,7 +275,7 @@ def test_kill_9_of_the_orchestrator_leaves_readable_parts_that_recover_assembles
     r = subprocess.run([sys.executable, "-m", "cosim.cli", "trace", "recover", str(out)], env=cosim_env,
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    assert_kept(out, "incomplete", ("/plants/master", "/plants/slave"), before)
+    assert_kept(out, "incomplete", ("/plants/master", "/plants/slave"))
 
 
 @pytest.mark.slow
@@ -289,7 +287,6 @@ def test_kill_9_of_a_node_names_it_with_the_time_and_merges_its_part(tmp_path, c
                                                                       scenario, extra):
     out = tmp_path / "n.mcap"
     run_id = f"kill-node-{os.getpid()}-{station}"
-    before = cosim_temp_dirs()
     proc = start_run(out, run_id, cosim_env, scenario=scenario, extra=extra)
     wait_recording(out, [station], proc)
     os.kill(pid_of(run_id, station), signal.SIGKILL)
@@ -306,7 +303,7 @@ def test_kill_9_of_a_node_names_it_with_the_time_and_merges_its_part(tmp_path, c
     assert info.status == "incomplete" and info.readable_to_end
     assert any(t.endswith(f"/{station}") and c.count > 200 for t, c in info.channels.items()), \
         "the killed node's part up to its death is merged"
-    assert not parts_dir(out).exists() and cosim_temp_dirs() <= before
+    assert not parts_dir(out).exists() and list(private_tmp(out).iterdir()) == []
 
 
 @pytest.mark.slow
@@ -315,7 +312,6 @@ def test_kill_9_of_a_node_names_it_with_the_time_and_merges_its_part(tmp_path, c
 def test_a_signal_to_the_orchestrator_stops_the_run_with_every_part_kept(tmp_path, cosim_env, sig, mode):
     out = tmp_path / "s.mcap"
     run_id = f"sig-{os.getpid()}-{sig}-{mode}"
-    before = cosim_temp_dirs()
     proc = start_run(out, run_id, cosim_env, mode=mode)
     wait_recording(out, ["master", "slave"], proc)
     proc.send_signal(sig)
@@ -325,7 +321,7 @@ def test_a_signal_to_the_orchestrator_stops_the_run_with_every_part_kept(tmp_pat
     assert proc.returncode == 128 + sig, stderr
     assert "Traceback" not in stderr
     assert wait_for(lambda: node_pids(run_id) == [], seconds=10)
-    assert_kept(out, "interrupted", ("/plants/master", "/plants/slave"), before)
+    assert_kept(out, "interrupted", ("/plants/master", "/plants/slave"))
 
 
 @pytest.mark.slow
@@ -333,7 +329,6 @@ def test_a_signal_to_the_orchestrator_stops_the_run_with_every_part_kept(tmp_pat
 def test_a_signal_to_a_node_stops_the_run_naming_the_node_with_its_part_kept(tmp_path, cosim_env, sig):
     out = tmp_path / "s.mcap"
     run_id = f"signode-{os.getpid()}-{sig}"
-    before = cosim_temp_dirs()
     proc = start_run(out, run_id, cosim_env)
     wait_recording(out, ["slave"], proc)
     os.kill(pid_of(run_id, "slave"), sig)
@@ -342,4 +337,4 @@ def test_a_signal_to_a_node_stops_the_run_naming_the_node_with_its_part_kept(tmp
     assert re.search(rf"node 'slave': node 'slave' at t = [0-9.]+ s: interrupted by "
                      rf"{'the user' if sig == signal.SIGINT else 'SIGTERM'}", stderr), stderr
     assert wait_for(lambda: node_pids(run_id) == [], seconds=10)
-    assert_kept(out, "interrupted", ("/plants/master", "/plants/slave"), before)
+    assert_kept(out, "interrupted", ("/plants/master", "/plants/slave"))
