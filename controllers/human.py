@@ -83,7 +83,7 @@ def multisine_design(
     band : (float, float)
         Lowest and highest frequency, Hz (0 < f_lo <= f_hi).
     components : int
-        Sines per axis (>= 1).
+        Sines per axis (1 to 1000).
     seed : int
         Seed of the frequencies and phases (numpy's default generator).
 
@@ -103,8 +103,8 @@ def multisine_design(
     f_lo, f_hi = (float(b) for b in band)
     if not 0.0 < f_lo <= f_hi or not math.isfinite(f_hi):
         raise ValueError(f"HumanArm: band {list(band)} Hz; expected 0 < f_lo <= f_hi, finite")
-    if components < 1:
-        raise ValueError(f"HumanArm: components = {components}; expected an integer >= 1")
+    if not 1 <= components <= 1000:
+        raise ValueError(f"HumanArm: components = {components}; expected an integer from 1 to 1000")
     rng = np.random.default_rng(int(seed))
     freq = np.sort(np.exp(rng.uniform(math.log(f_lo), math.log(f_hi), size=(n, components))), axis=1)
     phase = rng.uniform(0.0, 2.0 * math.pi, size=(n, components))

@@ -616,7 +616,10 @@ class OpSpace(Controller):
         from controllers.aob import AOB
 
         aob = AOB()
-        aob.reset(self._null_aob_params, dt=dt)
+        try:
+            aob.reset(self._null_aob_params, dt=dt)
+        except ValueError as exc:
+            raise ValueError(f"OpSpace: the null robot's AOB (tau_null, null_Td, null_Q11 .. null_R): {exc}") from None
         return aob
 
     def _reference(self, t: float, inputs: Mapping[str, Any], x: np.ndarray):
