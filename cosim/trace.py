@@ -546,19 +546,23 @@ class TraceWriter:
             message_count=self.n_messages, schema_count=len(self._schemas), channel_count=len(self._channels),
             attachment_count=0, metadata_count=len(self._metadata_indexes), chunk_count=self._chunk_count,
             message_start_time=first, message_end_time=last, channel_message_counts=dict(self._counts))
-        groups, offsets = [], []
-        at = summary_start
+        offsets = []
+        at, crc = summary_start, 0
         for opcode, records in ((Opcode.SCHEMA, self._schemas), (Opcode.CHANNEL, self._channels),
                                 (Opcode.STATISTICS, [statistics]), (Opcode.CHUNK_INDEX, None),
                                 (Opcode.METADATA_INDEX, self._metadata_indexes)):
-            group = bytes(self._chunk_index_records) if records is None else _record(*records)
-            groups.append(group)
+            # each group written as it is made: the chunk indexes (17 MB for an hour's merged
+            # teleop_1dof trace) are never copied
+            group = self._chunk_index_records if records is None else _record(*records)
+            self._file.write(group)
+            crc = zlib.crc32(group, crc)
             offsets.append(SummaryOffset(group_opcode=opcode, group_start=at, group_length=len(group)))
             at += len(group)
-        summary = b"".join(groups) + _record(*offsets)
+        offset_records = _record(*offsets)
         footer_head = struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, at)
-        self._file.write(summary)
-        self._file.write(footer_head + struct.pack("<I", zlib.crc32(footer_head, zlib.crc32(summary))) + _MAGIC)
+        self._file.write(offset_records)
+        self._file.write(footer_head + struct.pack("<I", zlib.crc32(footer_head, zlib.crc32(offset_records, crc)))
+                         + _MAGIC)
 
     def __enter__(self) -> "TraceWriter":
         return self
