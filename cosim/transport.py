@@ -26,8 +26,12 @@ once: its TCP connection closes). ``listen``/``connect`` endpoints reach other
 hosts or a router. A session that connects to another host listens, unless told
 otherwise, on the address this host reaches that one from (`default_listen`):
 Zenoh peers do not route for one another, so every process must listen where
-its peers can reach it; Zenoh's gossip tells them where. See docs/links.md and
-docs/architecture.md (Distributed runs).
+its peers can reach it; Zenoh's gossip tells them where. Every session of a
+distributed run authenticates with the run's secret (``secret``: Zenoh's
+user/password extension, `cosim.run_secret`), optionally over mutual TLS
+(``tls_dir``), and its admin space answers its own process only. See
+docs/links.md, docs/architecture.md (Distributed runs) and docs/distributed.md
+(Security).
 """
 
 from __future__ import annotations
@@ -139,6 +143,11 @@ def session_config(*, listen: Iterable[str] = (), connect: Iterable[str] = (),
     config = zenoh.Config()
     config.insert_json5("mode", json.dumps("peer"))
     config.insert_json5("scouting/multicast/enabled", "false")
+    # of two peers that learn of each other (gossip), only the one with the greater Zenoh id
+    # connects: with user/password authentication two simultaneous connections between the same
+    # pair are both refused on eclipse-zenoh 1.10 (its issue 2577), and the two stay apart
+    config.insert_json5("scouting/gossip/autoconnect_strategy",
+                        json.dumps({"peer": {"to_router": "always", "to_peer": "greater-zid"}}))
     config.insert_json5("listen/endpoints", json.dumps(listen))
     config.insert_json5("connect/endpoints", json.dumps(connect))
     if connect:

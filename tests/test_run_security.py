@@ -33,6 +33,7 @@ from cosim.runner import run
 from cosim.scenario import load_scenario
 from cosim.wiring import build_wiring, resolve_system
 from test_distributed import payloads
+from test_two_hosts import env, hosts, inline_trace  # noqa: F401  (env and hosts are fixtures)
 
 TELEOP = ROOT / "scenarios" / "teleop_1dof.yaml"
 COSIM = [sys.executable, "-m", "cosim.cli"]
@@ -236,7 +237,7 @@ def test_a_process_without_the_secret_cannot_join_a_lockstep_run_and_changes_not
     # (it has no secret) tries each port of the orchestrator and its nodes, without credentials
     # and with another secret, while the run waits for its slave and while it runs; had one
     # session connected it would have published forged samples and a STOP.
-    sets = ["run.mode=lockstep", "run.stop_time=2"]
+    sets = ["run.mode=lockstep", "run.stop_time=1"]
     out, run_id, port = tmp_path / "lockstep.mcap", f"sec-{os.getpid()}", free_port()
     orch = subprocess.Popen([*COSIM, "run", str(TELEOP), "--out", str(out), "--no-progress", "--run", run_id,
                              "--listen", f"tcp/127.0.0.1:{port}", "--remote", "slave",
@@ -279,7 +280,7 @@ def test_a_process_without_the_secret_cannot_join_a_lockstep_run_and_changes_not
     assert node.returncode == 0 and orch.returncode == 0, err
     assert joined == [] and port in before_start and len(before_start) >= 2, (tried, before_start)
     ref = tmp_path / "inline.mcap"
-    run(load_scenario(TELEOP, overrides=["run.stop_time=2"]), out=str(ref))
+    run(load_scenario(TELEOP, overrides=["run.stop_time=1"]), out=str(ref))
     assert payloads(ref) == payloads(out)          # the trace is the inline run's, bit for bit
 
 
@@ -360,42 +361,34 @@ def test_mutual_tls_refuses_a_peer_of_another_authority_or_without_certificates(
             assert T.listening_endpoints(b)[0].startswith("tls/127.0.0.1:")
 
 
-def test_mutual_tls_across_two_hosts_gives_the_inline_trace(tmp_path, cosim_env):
-    from test_two_hosts import Hosts, inline_trace
-
-    h = Hosts(2)
+@pytest.mark.slow    # about 17 s: two namespaces, certificates, a run and its inline reference
+def test_mutual_tls_across_two_hosts_gives_the_inline_trace(tmp_path, hosts, env):
+    # host A (orchestrator, master) and host B (slave) are network namespaces joined by a veth
+    # (tests/test_two_hosts.py); the certificates name both addresses
+    h = hosts(2)
+    certs, secret_file = tmp_path / "certs", tmp_path / "run.secret"
+    made = subprocess.run([*COSIM, "certs", "make", str(certs), "--host", h.addresses[0], "--host",
+                           h.addresses[1]], capture_output=True, text=True, timeout=60)
+    assert made.returncode == 0, made.stderr
+    subprocess.run([*COSIM, "secret", "new", str(secret_file)], check=True, capture_output=True, timeout=30)
+    env = {k: v for k, v in env.items() if k not in (SECRET_ENV, TLS_ENV)}    # only the files
+    sets = ["run.mode=lockstep", "run.stop_time=1"]
+    out = tmp_path / "tls.mcap"
+    orch = h.popen(0, [*COSIM, "run", str(TELEOP), "--out", str(out), "--no-progress",
+                       "--listen", f"tls/{h.addresses[0]}:7447", "--remote", "slave", "--run", "tls-run",
+                       "--secret-file", str(secret_file), "--tls", str(certs),
+                       *sum((["--set", s] for s in sets), [])], env=env)
     try:
-        h.create()
-    except (subprocess.CalledProcessError, FileNotFoundError) as exc:
-        h.remove()
-        pytest.skip(f"network namespaces are not permitted here: {getattr(exc, 'stderr', '') or exc}")
-    try:
-        certs, secret_file = tmp_path / "certs", tmp_path / "run.secret"
-        made = subprocess.run([*COSIM, "certs", "make", str(certs), "--host", h.addresses[0], "--host",
-                               h.addresses[1]], capture_output=True, text=True, timeout=60)
-        assert made.returncode == 0, made.stderr
-        subprocess.run([*COSIM, "secret", "new", str(secret_file)], check=True, capture_output=True, timeout=30)
-        env = {k: v for k, v in cosim_env.items() if k not in (SECRET_ENV, TLS_ENV)}
-        env.setdefault("COSIM_CACHE", str(Path(os.environ.get("TMPDIR", "/tmp")) / "cosim-cache"))
-        sets = ["run.mode=lockstep", "run.stop_time=1"]
-        out = tmp_path / "tls.mcap"
-        orch = h.popen(0, [*COSIM, "run", str(TELEOP), "--out", str(out), "--no-progress",
-                           "--listen", f"tls/{h.addresses[0]}:7447", "--remote", "slave", "--run", "tls-run",
-                           "--secret-file", str(secret_file), "--tls", str(certs),
-                           *sum((["--set", s] for s in sets), [])], env=env)
-        try:
-            orch.wait_for_line(r"waiting for node 'slave': start it with", seconds=60)
-            cmd = shlex.split(orch.wait_for_line(r"^\s+cosim node ", seconds=5))
-            assert cmd[cmd.index("--connect") + 1] == f"tls/{h.addresses[0]}:7447"
-            assert cmd[cmd.index("--secret-file") + 1] == str(secret_file)
-            assert cmd[cmd.index("--tls") + 1] == str(certs)
-            node = h.popen(1, [*COSIM, *cmd[1:]], env=env)
-            assert node.finish(seconds=90) == 0, node.stderr
-            assert orch.finish(seconds=60) == 0, orch.stderr
-        finally:
-            orch.kill()
-        # host B's node listened with TLS on its own address, towards host A
-        assert re.search(rf"listening on tls/{re.escape(h.addresses[1])}:\d+", node.stderr), node.stderr
-        assert inline_trace(tmp_path, sets) == payloads(out)
+        orch.wait_for_line(r"waiting for node 'slave': start it with", seconds=60)
+        cmd = shlex.split(orch.wait_for_line(r"^\s+cosim node ", seconds=5))
+        assert cmd[cmd.index("--connect") + 1] == f"tls/{h.addresses[0]}:7447"
+        assert cmd[cmd.index("--secret-file") + 1] == str(secret_file)
+        assert cmd[cmd.index("--tls") + 1] == str(certs)
+        node = h.popen(1, [*COSIM, *cmd[1:]], env=env)
+        assert node.finish(seconds=90) == 0, node.stderr
+        assert orch.finish(seconds=60) == 0, orch.stderr
     finally:
-        h.remove()
+        orch.kill()
+    # host B's node listened with TLS on its own address, towards host A
+    assert re.search(rf"listening on tls/{re.escape(h.addresses[1])}:\d+", node.stderr), node.stderr
+    assert inline_trace(tmp_path, sets) == payloads(out)
