@@ -254,12 +254,8 @@ def make_certificates(folder: str | os.PathLike, *, hosts: Iterable[str] = (), d
     except ImportError:
         raise CosimError("making certificates needs the cryptography package",
                          fix="pip install 'cosim[tls]' (or pip install cryptography)") from None
-    folder = Path(folder)
-    folder.mkdir(mode=0o700, parents=True, exist_ok=True)
-    paths = [folder / name for name in TLS_FILES]
-    if existing := [str(p) for p in paths if p.exists()]:
-        raise CosimError("the folder already holds certificates", where=", ".join(existing),
-                         fix="give an empty folder (a run's certificates are never overwritten)")
+    if isinstance(days, bool) or not isinstance(days, int) or not 1 <= days <= 3650:
+        raise CosimError(f"--days {days!r}: a validity of 1 to 3650 days", fix="e.g. --days 30 (the default)")
     names: list[x509.GeneralName] = []
     for host in dict.fromkeys([*hosts, "127.0.0.1", "localhost"]):
         try:
@@ -270,6 +266,16 @@ def make_certificates(folder: str | os.PathLike, *, hosts: Iterable[str] = (), d
                                  fix="give the address or name the other hosts reach this one at, "
                                      "e.g. --host 10.0.0.2") from None
             names.append(x509.DNSName(host))
+    folder = Path(folder)
+    try:
+        folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CosimError(f"cannot make the folder: {exc.strerror}", where=str(folder),
+                         fix="give a folder you can write") from None
+    paths = [folder / name for name in TLS_FILES]
+    if existing := [str(p) for p in paths if p.exists()]:
+        raise CosimError("the folder already holds certificates", where=", ".join(existing),
+                         fix="give an empty folder (a run's certificates are never overwritten)")
     now = datetime.datetime.now(datetime.timezone.utc)
     start, end = now - datetime.timedelta(minutes=5), now + datetime.timedelta(days=days)
     ca_key = ec.generate_private_key(ec.SECP256R1())

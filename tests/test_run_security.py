@@ -361,6 +361,18 @@ def test_mutual_tls_refuses_a_peer_of_another_authority_or_without_certificates(
             assert T.listening_endpoints(b)[0].startswith("tls/127.0.0.1:")
 
 
+@pytest.mark.parametrize("kw, message", [({"days": -5}, "a validity of 1 to 3650 days"),
+                                         ({"days": 10 ** 9}, "a validity of 1 to 3650 days"),
+                                         ({"hosts": ["a b"]}, "neither an IP address nor a host name")])
+def test_cosim_certs_make_refuses_bad_options_before_writing_anything(tmp_path, kw, message):
+    with pytest.raises(CosimError, match=message):
+        make_certificates(tmp_path / "certs", **kw)
+    assert not (tmp_path / "certs").exists()
+    make_certificates(tmp_path / "ok")
+    with pytest.raises(CosimError, match="already holds certificates"):     # never overwritten
+        make_certificates(tmp_path / "ok")
+
+
 @pytest.mark.slow    # about 17 s: two namespaces, certificates, a run and its inline reference
 def test_mutual_tls_across_two_hosts_gives_the_inline_trace(tmp_path, hosts, env):
     # host A (orchestrator, master) and host B (slave) are network namespaces joined by a veth
