@@ -171,3 +171,15 @@ def test_teleop_delay_sweep_unstable_marked_and_the_boundary_at_the_analytic_lim
     assert x_s < T < x_u and x_u - x_s <= 0.0021
     mark, = [ln for ln in fig.axes[0].lines if ln.get_gid() == "mark"]
     assert mark.get_xdata()[0] == T
+
+
+def test_the_delay_study_page_shows_its_figures_with_the_commands_that_made_them():
+    import re
+
+    text = (ROOT / "docs" / "delay_study.md").read_text()
+    figures = re.findall(r"\]\((figures/[^)]+\.png)\)", text)
+    assert len(figures) == 4
+    for fig in figures:
+        png = ROOT / "docs" / fig
+        assert png.read_bytes()[:4] == b"\x89PNG" and png.stat().st_size < 150_000, fig
+        assert f"--png docs/{fig}" in text, f"{fig}: no command writes it"
