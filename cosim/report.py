@@ -211,7 +211,8 @@ def make_report(paths: Sequence[str], *, out: str | Path, short: bool = False, t
     out : path
         The directory of index.md, index.html and the PNGs (created).
     short : bool
-        Run each scenario with its ``report.short`` overrides (default: a tenth of its stop time).
+        Run each scenario with its ``report.short`` overrides (default: a tenth of its stop time);
+        its figures' signals are checked against the traces, not drawn.
     traces : path, optional
         Keep the traces here (default: a temporary directory, removed at the end).
     command : str
@@ -276,9 +277,13 @@ def make_report(paths: Sequence[str], *, out: str | Path, short: bool = False, t
                      + (", ".join(f"{n} {v}" for v, n in counts.items()) or "no claims"))
         for s, r in zip(scenarios, results):
             for k, fig in enumerate(s.report.figures, 1):
+                traces = [trace_dir / f"{n}.mcap" for n in (s.name, *fig.with_)]
+                if short:             # checked, not drawn: rendering is most of a short report's time
+                    _check_figure(fig, traces)
+                    r.figures.append(("", fig.caption))
+                    continue
                 png = f"{s.name}_{k}.png"
-                _figure(fig, [trace_dir / f"{n}.mcap" for n in (s.name, *fig.with_)], [s.name, *fig.with_],
-                        out / png)
+                _figure(fig, traces, [s.name, *fig.with_], out / png)
                 size = (out / png).stat().st_size
                 if size > MAX_PNG_BYTES:
                     progress(f"report: warning: {png} is {size // 1000} kB (over {MAX_PNG_BYTES // 1000} kB)")
@@ -309,6 +314,17 @@ def _figure(fig, traces: Sequence[Path], labels: Sequence[str], png: Path) -> No
 
     plot_signals([str(t) for t in traces], list(fig.signals), out=png, start_s=fig.start_s, end_s=fig.end_s,
                  labels=list(labels) if len(traces) > 1 else None)
+
+
+def _check_figure(fig, traces: Sequence[Path]) -> None:
+    """That every signal of a figure is in each of its traces (`cosim.metrics.signal_channel`), without drawing."""
+    from .metrics import signal_channel
+    from .trace import trace_info
+
+    for trace in traces:
+        info = trace_info(trace)
+        for sig in fig.signals:
+            signal_channel(info, re.sub(r"\[\d+\]$", "", sig))
 
 
 def _cell(text: str) -> str:
@@ -359,7 +375,8 @@ def _markdown(results: Sequence[ScenarioResult], *, command: str, short: bool, o
                       f"`{r.name}`: run {r.status} at {r.sim_s:g} s" + (f" ({r.message})" if r.message else "")
                       + ".", ""]
             for k, (png, caption) in enumerate(r.figures, 1):
-                lines += [f"![{r.name}, figure {k}]({png})", "", caption, ""]
+                lines += ([f"![{r.name}, figure {k}]({png})", ""] if png else ["(figure not drawn in a short run)", ""]
+                          ) + [caption, ""]
         seen = []
         for r in rs:
             if r.notes and r.notes not in seen:

@@ -159,6 +159,7 @@ def test_the_report_judges_runs_and_exits_1_when_a_claim_fails(tmp_path):
     proc = _cosim("report", str(good), str(bad), "--out", str(out), "--short")   # not judged: exit 0
     assert proc.returncode == 0 and "[1/2] pushed: running 0.1 s (100 steps)" in proc.stderr
     assert "**Short runs**" in (out / "index.md").read_text()
+    assert "(figure not drawn in a short run)" in (out / "index.md").read_text()
 
 
 def test_a_scenario_without_a_report_section_or_a_bad_one_exits_2(tmp_path):
@@ -191,8 +192,8 @@ def _check_page(out: Path, scenarios: list[str], *, short: bool) -> str:
 
 
 def test_every_report_scenario_runs_short(tmp_path):
-    # CI's check that every report scenario still runs and its page is written (the claims of a
-    # short run are not judged). About 15 s on an idle machine, a minute with both cores busy.
+    # CI's check that every report scenario still runs, its figures' signals are in its trace
+    # and its page is written (the claims of a short run are not judged, its figures not drawn).
     assert len(REPORT_SCENARIOS) >= 8, REPORT_SCENARIOS
     proc = _cosim("report", *REPORT_SCENARIOS, "--out", str(tmp_path), "--short")
     assert proc.returncode == 0, proc.stderr[-3000:]
