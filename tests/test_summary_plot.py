@@ -183,3 +183,21 @@ def test_the_delay_study_page_shows_its_figures_with_the_commands_that_made_them
         png = ROOT / "docs" / fig
         assert png.read_bytes()[:4] == b"\x89PNG" and png.stat().st_size < 150_000, fig
         assert f"--png docs/{fig}" in text, f"{fig}: no command writes it"
+
+
+def test_the_units_of_varied_fields():
+    from cosim.plot import field_unit
+    from cosim.scenario import load_scenario
+
+    sc = load_scenario(str(TELEOP))
+    expected = {
+        "run.step": "s",                                            # the scenario schema
+        "connections[0].delay,connections[1].delay": "s",          # tied paths: the first's
+        "connections[0].link.jitter": "s",                         # the link model (docs/links.md)
+        "connections[1].link.loss.p": "",                          # a probability
+        "controllers.coupling_s.parameters.Kv": "N/m",             # the controller's parameter table
+        "controllers[0].parameters.K_h": "N/m",                    # by index: hand (human_arm)
+        "plants.master.parameters.M": "kg",                        # mass1d's variable M
+        "plants.nobody.parameters.M": "",                          # unknown: no unit, no error
+    }
+    assert {path: field_unit(path, sc) for path in expected} == expected
