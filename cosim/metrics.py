@@ -407,10 +407,15 @@ class Verdict:
     notes: list[str] = field(default_factory=list)
 
 
-def _metric_series(path, info, ep) -> tuple[np.ndarray, np.ndarray, str]:
-    """Times, values and unit of a metric's ``instance.field`` or ``instance.field[i]`` in a trace."""
+def _metric_series(path, info, ep, cache: dict) -> tuple[np.ndarray, np.ndarray, str]:
+    """Times, values and unit of a metric's ``instance.field`` or ``instance.field[i]`` in a trace.
+
+    ``cache``: (topic, field) -> (t, y) already read, so metrics on one field read the trace once.
+    """
     topic, field_ = signal_channel(info, f"{ep.instance}.{ep.port}")
-    t, y = read_series(path, topic, field_)
+    if (topic, field_) not in cache:
+        cache[(topic, field_)] = read_series(path, topic, field_)
+    t, y = cache[(topic, field_)]
     width = y.shape[1] if y.ndim == 2 else 1
     if ep.element is not None:
         y = y[:, ep.element - 1] if y.ndim == 2 else y
@@ -448,8 +453,9 @@ def evaluate_metrics(scenario, path: str | Path, *, info=None) -> Verdict:
 
     info = info or trace_info(path)
     verdict = Verdict()
+    read: dict = {}           # each (topic, field) read once, however many metrics use it
     for m in scenario.metrics:
-        series = {role: _metric_series(path, info, ep) for role, ep in m.signals}
+        series = {role: _metric_series(path, info, ep, read) for role, ep in m.signals}
         t, y, unit = series["force" if m.kind == "passivity" else "signal"]
         keep = t >= m.start_s
         if not np.any(keep):
