@@ -189,9 +189,10 @@ def plot_signals(paths: Sequence[str | Path], signals: Sequence[str] = (), *, ou
     labels : sequence of str, optional
         One legend label per trace (default: the file names' stems, when there are several).
     focus : sequence of bool, optional
-        One per trace: the traces whose values set each time panel's y range (default: all).
-        The others are drawn dashed and may leave the panel, so that a diverged run does
-        not flatten the runs being compared.
+        One per trace: the traces whose values set each time panel's y range. The others
+        are drawn dashed and may leave the panel, so that a diverged run does not flatten
+        the runs being compared. Default: the traces whose status is not ``diverged`` (all,
+        if every trace diverged).
     overlay : bool
         All ``signals`` in one time panel (legend entries ``signal [unit]``) instead of one
         panel each.
@@ -226,7 +227,10 @@ def plot_signals(paths: Sequence[str | Path], signals: Sequence[str] = (), *, ou
         labels = [Path(info.path).stem for info in infos] if len(infos) > 1 else [None]
     elif len(labels) != len(infos):
         raise ValueError(f"{len(labels)} labels for {len(infos)} traces")
-    focus = [True] * len(infos) if focus is None else list(focus)
+    if focus is None:
+        focus = [info.status != "diverged" for info in infos]
+        focus = focus if any(focus) else [True] * len(infos)
+    focus = list(focus)
     if len(focus) != len(infos):
         raise ValueError(f"{len(focus)} focus flags for {len(infos)} traces")
     if start_s is not None and end_s is not None and end_s <= start_s:

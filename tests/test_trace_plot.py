@@ -205,3 +205,20 @@ def test_bad_signals_exit_2_with_what_the_trace_has(teleop, tmp_path, capsys):
     code, err = cosim("--signal", "master.x", "--signal", "wall.F[1]", "--overlay", "--xy", "master.x,slave.x",
                       "--png", tmp_path / "ok.png")
     assert code == 0 and (tmp_path / "ok.png").read_bytes()[:4] == b"\x89PNG", err
+
+
+def test_a_diverged_trace_is_dashed_and_off_the_scale_of_the_others(traces, tmp_path):
+    # Md = 1 < M = 2: the admittance's inertia Md - M is negative (seed 002 eq. 12), the run diverges
+    from cosim.errors import Diverged
+
+    bad = tmp_path / "md1.mcap"
+    with pytest.raises(Diverged):
+        run(load_scenario(ROOT / "scenarios" / "admittance_1dof.yaml",
+                          overrides=["controllers.adm.parameters.Md=1.0", "run.stop_time=1.0"]), out=str(bad))
+    fig = plot_signals([traces[0], bad], ["mass.x"], out=tmp_path / "d.png")
+    ax = fig.axes[0]
+    assert [line.get_linestyle() for line in ax.lines] == ["-", "--"]
+    _, x = read_series(traces[0], "/plants/mass", "x")
+    _, x_bad = read_series(bad, "/plants/mass", "x")
+    lo, hi = ax.get_ylim()
+    assert lo <= x.min() and x.max() <= hi and np.abs(x_bad).max() > 10 * (hi - lo)
