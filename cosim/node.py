@@ -300,6 +300,7 @@ class Network:
         self.t_ns_of_k = scenario.run.h_ns
         self.n_steps = scenario.run.n_steps
         self.k = -1             # the step this process's loop is at (-1: none runs here)
+        self.lost_peer = ""     # the process whose vanishing stopped this one, if that was the fault
         #: node -> how far its wall clock is ahead of the orchestrator's, ns (measured at READY)
         self.clock_offsets_ns: dict[str, int] = {}
         self._waiting: tuple[float, _Incoming] | None = None   # (deadline, link) of a lockstep wait
@@ -646,6 +647,8 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
             if peer == ORCHESTRATOR:
                 orchestrator_lost.set()
             if peer != node:
+                if net.fault is None:
+                    net.lost_peer = peer    # the orchestrator names it with its time and part
                 net.set_fault(f"node {peer!r} vanished (its liveliness token is gone)")
                 started.set()
 
@@ -681,7 +684,7 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
         folder = Path(part_dir) if part_dir else parts_dir(scenario.record.path)
         mine = part_path(folder, node) if record else None
         say(f"running {scenario.run.n_steps} steps ({scenario.run.mode})"
-            + (f", writing its part of the trace to {mine}" if mine else ""))
+            + (", writing its part of the trace as it goes" if mine else ""))
         t_run = time.perf_counter()
         res = _run_part(scenario, system, wiring, part_of(scenario, node_of, node), net, t0_wall_ns=t0,
                         trace_file=mine, id_base=_id_base(node_of, node))
@@ -700,6 +703,8 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
                                "bytes": mine.stat().st_size}
         if isinstance(res.error, Interrupted):
             summary["signal"] = stops.stop_signal()
+        if res.error is not None and net.lost_peer:
+            summary["vanished"] = net.lost_peer
         if prof is not None:
             summary["profile"] = prof.as_dict()
         kind = T.ControlKind.ERROR if res.error else T.ControlKind.STEP_DONE
@@ -714,7 +719,7 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
             if handed.done.is_set():
                 say("its part of the trace is with the orchestrator" + (
                     f" ({handed.sent} bytes sent; this host's copy removed)" if handed.sent else
-                    f" (in its parts folder, {folder})"))
+                    " (written in its parts folder)"))
                 if handed.sent:
                     mine.unlink(missing_ok=True)
                     with contextlib.suppress(OSError):
@@ -985,6 +990,10 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
                                                                                      PeerError)
                         if exc is Interrupted:      # a node stopped by a signal: the run exits 128 + its number
                             stops.note(done[msg.node].get("signal"))
+                        lost = done[msg.node].get("vanished")
+                        if lost in others and lost not in done:     # a peer's death, seen first by this node
+                            net.set_fault(_vanished(lost, net, part_path(folder, lost) if record else None)
+                                          + f" (seen first by {msg.node!r})")
                         net.set_fault(f"node {msg.node!r}: {done[msg.node].get('message', 'failed')}", exc,
                                       fix=done[msg.node].get("fix", ""))
                 net.cond.notify_all()

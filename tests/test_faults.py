@@ -61,12 +61,12 @@ def private_tmp(out: Path) -> Path:
     return out.parent / "tmp"
 
 
-def assert_kept(out: Path, status: str, topics) -> None:
-    """The trace reads to its end with this status and more than 200 messages on each topic; nothing left."""
+def assert_kept(out: Path, status: str, topics, *, more_than: int = 200) -> None:
+    """The trace reads to its end with this status and `more_than` messages on each topic; nothing left."""
     info = trace_info(out)
     assert info.status == status and info.readable_to_end
     for topic in topics:
-        assert info.channels[topic].count > 200, topic
+        assert info.channels[topic].count > more_than, topic
     assert not parts_dir(out).exists()
     assert list(private_tmp(out).iterdir()) == [], "a process of the run left a temp file"
 
@@ -240,11 +240,12 @@ def start_run(out: Path, run_id: str, cosim_env, *, scenario=TELEOP, mode="locks
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def wait_recording(out: Path, processes, proc: subprocess.Popen, *, seconds: float = 120) -> None:
-    """Wait until each process's part holds a closed chunk past t = 0.2 s (the run is under way)."""
+def wait_recording(out: Path, processes, proc: subprocess.Popen, *, seconds: float = 120,
+                   past_ns: int = 200_000_000) -> None:
+    """Wait until each process's part holds a closed chunk past `past_ns` (the run is under way)."""
     def recording():
         ends = [part_end_ns(parts_dir(out) / f"{p}.mcap") for p in processes]
-        return all(e is not None and e > 200_000_000 for e in ends)
+        return all(e is not None and e >= past_ns for e in ends)
 
     if not wait_for(lambda: recording() or proc.poll() is not None, seconds=seconds) or proc.poll() is not None:
         proc.kill()
@@ -313,7 +314,10 @@ def test_a_signal_to_the_orchestrator_stops_the_run_with_every_part_kept(tmp_pat
     out = tmp_path / "s.mcap"
     run_id = f"sig-{os.getpid()}-{sig}-{mode}"
     proc = start_run(out, run_id, cosim_env, mode=mode)
-    wait_recording(out, ["master", "slave"], proc)
+    # realtime records in its steps' slack, seconds behind on a loaded machine, where
+    # teleop_1dof diverges after a few seconds of missed deadlines: stop it at its first chunk
+    realtime = mode == "realtime"
+    wait_recording(out, ["master", "slave"], proc, past_ns=0 if realtime else 200_000_000)
     proc.send_signal(sig)
     t_sig = time.time()
     stderr = proc.communicate(timeout=60)[1]
@@ -321,7 +325,7 @@ def test_a_signal_to_the_orchestrator_stops_the_run_with_every_part_kept(tmp_pat
     assert proc.returncode == 128 + sig, stderr
     assert "Traceback" not in stderr
     assert wait_for(lambda: node_pids(run_id) == [], seconds=10)
-    assert_kept(out, "interrupted", ("/plants/master", "/plants/slave"))
+    assert_kept(out, "interrupted", ("/plants/master", "/plants/slave"), more_than=20 if realtime else 200)
 
 
 @pytest.mark.slow
