@@ -204,8 +204,8 @@ def test_a_control_message_comes_from_the_key_it_was_put_on_and_from_a_process_o
 
 # ------------------------------------------------------------------------ runs
 
-def listening_ports(root_pid: int) -> set[int]:
-    """The TCP ports the process ``root_pid`` and its children listen on (from /proc, as any local user can)."""
+def run_pids(root_pid: int) -> set[int]:
+    """``root_pid`` and its children (a run's orchestrator and the nodes it spawned)."""
     pids = {root_pid}
     for d in Path("/proc").iterdir():
         if d.name.isdigit():
@@ -214,8 +214,13 @@ def listening_ports(root_pid: int) -> set[int]:
                     pids.add(int(d.name))
             except (OSError, ValueError, IndexError):
                 continue
+    return pids
+
+
+def listening_ports(root_pid: int) -> set[int]:
+    """The TCP ports the process ``root_pid`` and its children listen on (from /proc, as any local user can)."""
     inodes = set()
-    for pid in pids:
+    for pid in run_pids(root_pid):
         try:
             for fd in Path(f"/proc/{pid}/fd").iterdir():
                 link = os.readlink(fd)
@@ -268,6 +273,9 @@ def test_a_process_without_the_secret_cannot_join_a_lockstep_run_and_changes_not
             time.sleep(0.05)
         attack()                                   # while the run waits for its slave
         before_start = set(tried)
+        # the secret is on no command line: not the orchestrator's, nor its spawned master's
+        cmdlines = [Path(f"/proc/{pid}/cmdline").read_bytes() for pid in run_pids(orch.pid)]
+        assert len(cmdlines) >= 2 and not any(cosim_env[SECRET_ENV].encode() in c for c in cmdlines)
         node = subprocess.Popen([*COSIM, *cmd[1:]], env=cosim_env, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.PIPE, text=True)
         while node.poll() is None:                 # and while it runs
