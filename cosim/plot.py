@@ -613,7 +613,7 @@ def _short(col: str) -> str:
     return re.split(r"[.\[\]]+", col.split(",")[0].strip().strip("]"))[-1]
 
 
-def _status_legend(ax, statuses: Sequence[str]) -> list:
+def _status_legend(statuses: Sequence[str]) -> list:
     """Black marker handles, one per status shown."""
     from matplotlib.lines import Line2D
 
@@ -748,7 +748,7 @@ def plot_summary(summary: Summary | str | Path, x: str, ys: Sequence[str], *, ou
         raise CosimError(f"no run in {summary.path} has a value of {', '.join(ys)}", where=str(summary.path),
                          fix="the runs failed before recording it (see the status and message columns)")
     # one legend, beside the top panel: lines, boundaries and statuses are the same in every panel
-    handles = axes[0].get_legend_handles_labels()[0] + _status_legend(axes[0], sorted(statuses_shown))
+    handles = axes[0].get_legend_handles_labels()[0] + _status_legend(sorted(statuses_shown))
     axes[0].legend(handles=handles, fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0),
                    borderaxespad=0.0)
     axes[-1].set_xlabel(_label(x, units.get(x, "")))
