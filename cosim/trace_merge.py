@@ -350,7 +350,9 @@ def recover(trace: str | os.PathLike) -> tuple[str, list[PartSummary]]:
     folder = parts_dir(trace)
     if not folder.is_dir():
         raise CosimError(f"no parts of {trace} to recover: {folder} does not exist", where=str(trace),
-                         fix="a run that merged its own trace removed its parts; cosim trace info shows its status")
+                         fix="an inline run writes its trace itself (a killed one reads up to its last closed "
+                             "chunk), and a distributed run that merged its trace removed its parts: cosim trace "
+                             "info shows the trace's status")
     status, parts = merge_parts(list_parts(folder), out=trace, recovered=True)
     shutil.rmtree(folder, ignore_errors=True)
     return status, parts
