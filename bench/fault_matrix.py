@@ -27,18 +27,13 @@ ROOT = Path(__file__).resolve().parents[1]
 ENV = dict(os.environ, OPENBLAS_NUM_THREADS="1")
 
 
-def processes_of(run_id: str) -> list[tuple[int, list[bytes]]]:
-    """(PID, command line) of every process whose command line names the run id."""
-    found = []
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                cmd = (d / "cmdline").read_bytes().split(b"\0")
-            except OSError:
-                continue
-            if run_id.encode() in cmd:
-                found.append((int(d.name), cmd))
-    return found
+sys.path.insert(0, str(ROOT / "tests"))
+from test_distributed import node_pids  # noqa: E402  (the tests' own: a run's node processes by command line)
+
+
+def processes_of(run_id: str, orchestrator: subprocess.Popen) -> list[int]:
+    """The run's processes still alive: its nodes, and `cosim run` itself."""
+    return node_pids(run_id) + ([orchestrator.pid] if orchestrator.poll() is None else [])
 
 
 def one(sig: int, kind: str, mode: str, folder: Path, n: int) -> dict:
@@ -67,8 +62,8 @@ def one(sig: int, kind: str, mode: str, folder: Path, n: int) -> dict:
             break
         time.sleep(0.05)
     node = {"station": "slave", "controller": "adm"}.get(kind)
-    target = proc.pid if node is None else next(p for p, cmd in processes_of(run_id) if node.encode() in cmd
-                                                and b"node" in cmd)
+    target = proc.pid if node is None else next(
+        p for p in node_pids(run_id) if node.encode() in Path(f"/proc/{p}/cmdline").read_bytes().split(b"\0"))
     t0 = time.time()
     (os.killpg if kind == "group" else os.kill)(target, sig)
     try:
@@ -77,7 +72,7 @@ def one(sig: int, kind: str, mode: str, folder: Path, n: int) -> dict:
         proc.kill()
         err = proc.communicate()[1]
     stopped = time.time() - t0
-    while processes_of(run_id) and time.time() - t0 < 30:
+    while processes_of(run_id, proc) and time.time() - t0 < 30:
         time.sleep(0.02)
     gone = time.time() - t0
     recovered = not out.exists() and parts_dir(out).is_dir()
@@ -86,7 +81,7 @@ def one(sig: int, kind: str, mode: str, folder: Path, n: int) -> dict:
                        capture_output=True)
     info = trace_info(out)
     return dict(signal=signal.Signals(sig).name, to=kind, mode=mode, exit=proc.returncode,
-                stopped_s=round(stopped, 2), all_gone_s=round(gone, 2), left=len(processes_of(run_id)),
+                stopped_s=round(stopped, 2), all_gone_s=round(gone, 2), left=len(processes_of(run_id, proc)),
                 status=info.status, readable=info.readable_to_end, recovered=recovered,
                 channels={t: c.count for t, c in info.channels.items() if t.startswith(("/plants", "/controllers"))},
                 parts_left=parts_dir(out).exists(), temp_left=sorted(p.name for p in tmp.iterdir()),
