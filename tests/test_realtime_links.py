@@ -26,6 +26,10 @@ class _Net:
         self.run_id = "rt-test"
         self.realtime = True
         self.cond = threading.Condition()
+        self.n_steps = 1000           # the run's last step and macro step (the links' guards check them)
+        self.t_ns_of_k = H_NS
+        self.refused_errors: list = []
+        self.refused = self.refused_errors.append   # what the links' guards refuse goes here
 
 
 @pytest.fixture(scope="module")
