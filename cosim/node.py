@@ -652,7 +652,8 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
                 net.set_fault(f"node {peer!r} vanished (its liveliness token is gone)")
                 started.set()
 
-        ctl_sub = T.subscribe_control(session, run_id, on_control=on_control, senders={ORCHESTRATOR, *nodes}, on_refused=net.refused)
+        ctl_sub = T.subscribe_control(session, run_id, on_control=on_control, senders={ORCHESTRATOR, *nodes},
+                                      on_refused=net.refused)
         watcher = T.AliveWatcher(session, run=run_id, on_lost=on_lost)
         token = T.declare_alive(session, run=run_id, node=node)
         scenario_queryable = session.declare_queryable(       # what the orchestrator compares, on a mismatch
