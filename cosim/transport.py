@@ -60,7 +60,8 @@ log = logging.getLogger("cosim.transport")
 
 __all__ = [
     "DEFAULT_LISTEN", "DEFAULT_LEASE_MS", "open_session", "session_config", "default_listen",
-    "listening_endpoints", "clock_key", "declare_clock", "measure_clock_offset", "clock_offset", "declare_sample_publisher", "wait_for_subscriber",
+    "listening_endpoints", "clock_key", "declare_clock", "measure_clock_offset", "clock_offset",
+    "declare_sample_publisher", "wait_for_subscriber",
     "check_name", "sample_key", "sample_pattern", "control_key", "alive_key", "alive_pattern",
     "SampleMsg", "encode_sample", "decode_sample", "decode_samples", "ControlKind", "ControlMsg",
     "encode_control", "decode_control", "decode", "subscribe_samples", "SampleQueue",
