@@ -718,9 +718,9 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
             while not handed.done.wait(0.1) and not orchestrator_lost.is_set() and time.monotonic() < until:
                 pass
             if handed.done.is_set():
-                say("its part of the trace is with the orchestrator" + (
-                    f" ({handed.sent} bytes sent; this host's copy removed)" if handed.sent else
-                    " (written in its parts folder)"))
+                say(f"sent its part of the trace ({handed.sent} bytes) to the orchestrator; this host's copy removed"
+                    if handed.sent else f"its part of the trace ({summary['part']['bytes']} bytes) is in the "
+                                        "orchestrator's parts folder")
                 if handed.sent:
                     mine.unlink(missing_ok=True)
                     with contextlib.suppress(OSError):
@@ -1014,8 +1014,10 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
         reachable = sorted(endpoints, key=lambda e: "/127." in e or "/[::1]" in e)[:1]
         for node in others:
             if node in remote:   # started by hand on its host: one endpoint to reach us
+                # the node's own default is the parts folder of the scenario's record.path there
+                shown = "" if folder.resolve() == parts_dir(scenario.record.path).resolve() else _shown_path(folder)
                 cmd = ["cosim", *_node_args(scenario, node, run_id, reachable, record=record, profile=profile,
-                                            part_dir=_shown_path(folder)), *remote_args]
+                                            part_dir=shown), *remote_args]
                 (announce or log.warning)(f"waiting for node {node!r}: start it with\n  {shlex.join(cmd)}")
                 continue
             cmd = [sys.executable, "-m", "cosim.cli", *_node_args(scenario, node, run_id, endpoints, record=record,

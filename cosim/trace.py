@@ -313,7 +313,6 @@ class TraceWriter:
         meta = {"versions": json.dumps(package_versions()), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
         meta.update(metadata)
         self._add_metadata("cosim", meta)
-        self._file.flush()               # a process killed before its first chunk leaves a readable file
         self.status = "interrupted"
         self.status_info: dict[str, str] = {}
         self._next_flush = time.monotonic() + _FLUSH_EVERY_S

@@ -167,7 +167,8 @@ def test_a_part_written_on_another_host_is_fetched_in_slices_and_removed_there(t
     out, elsewhere = tmp_path / "r.mcap", tmp_path / "host_b" / "parts"
     node, returncode, stderr = _run_with_a_remote_slave(out, cosim_env, ["--part-dir", str(elsewhere)])
     assert node.returncode == 0 and returncode == 0, node.stderr + stderr
-    assert "bytes sent; this host's copy removed" in node.stderr
+    assert re.search(r"sent its part of the trace \(\d+ bytes\) to the orchestrator; this host's copy removed",
+                     node.stderr), node.stderr
     info = trace_info(out)
     assert info.status == "complete" and info.channels["/plants/slave"].count == 501
     assert not elsewhere.exists() and not parts_dir(out).exists()

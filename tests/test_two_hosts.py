@@ -219,12 +219,13 @@ def test_lockstep_across_two_hosts_gives_the_inline_trace_and_the_node_says_what
     finally:
         orch.kill()
     # the node said what it did, in order: connected, listening on host B's address, the
-    # clock, ready, running, finished, its part of the trace sent
+    # clock, ready, running, finished, its part of the trace handed over (the namespaces share
+    # one file system: the node wrote it in the orchestrator's parts folder)
     said = node.stderr
     expected = [rf"connected to tcp/{h.addresses[0]}:7447; listening on tcp/{h.addresses[1]}:\d+",
                 r"clock: [+-]\d+\.\d+ ms against the orchestrator's", r"ready; waiting for START \(samples to and "
                 r"from master\)", r"connected to node\(s\) 'master' \(directly", r"running 1000 steps \(lockstep\)", r"finished: 1000 steps",
-                r"sent its part of the trace \(\d+ bytes\)"]
+                r"its part of the trace \(\d+ bytes\) is in the orchestrator's parts folder"]
     positions = [re.search(p, said) for p in expected]
     assert all(positions), said
     assert [m.start() for m in positions] == sorted(m.start() for m in positions), said
