@@ -12,6 +12,7 @@ on traces and on a test's own simulation alike.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
@@ -426,6 +427,16 @@ def _metric_series(path, info, ep, cache: dict) -> tuple[np.ndarray, np.ndarray,
     return t, y, units
 
 
+def _on_common_times(series: dict[str, tuple[np.ndarray, np.ndarray, str]]) -> dict:
+    """A metric's signals at the times all of them have (a distributed run's processes may have
+    recorded different numbers of steps: one that stopped or diverged first has fewer)."""
+    times = [t for t, _, _ in series.values()]
+    if len(times) < 2 or all(len(t) == len(times[0]) and np.array_equal(t, times[0]) for t in times[1:]):
+        return series
+    common = functools.reduce(np.intersect1d, times)
+    return {role: (common, y[np.searchsorted(t, common)], unit) for role, (t, y, unit) in series.items()}
+
+
 def evaluate_metrics(scenario, path: str | Path, *, info=None) -> Verdict:
     """Judge a run by its scenario's ``metrics:``, from its trace (docs/scenarios.md, Metrics).
 
@@ -455,7 +466,7 @@ def evaluate_metrics(scenario, path: str | Path, *, info=None) -> Verdict:
     verdict = Verdict()
     read: dict = {}           # each (topic, field) read once, however many metrics use it
     for m in scenario.metrics:
-        series = {role: _metric_series(path, info, ep, read) for role, ep in m.signals}
+        series = _on_common_times({role: _metric_series(path, info, ep, read) for role, ep in m.signals})
         t, y, unit = series["force" if m.kind == "passivity" else "signal"]
         keep = t >= m.start_s
         if not np.any(keep):

@@ -144,3 +144,30 @@ def test_a_run_that_diverged_and_grew_is_diverged(tmp_path, capsys):
     assert "status:           diverged" in out and re.search(r"growth grows +1\n", out)
     assert "unstable" not in out
     assert "metric 'after': no sample from t = 5 s on" in out      # not judged, and no error: it is still exit 3
+
+
+def test_signals_of_processes_that_recorded_different_steps_are_judged_on_their_common_times(tmp_path):
+    # a distributed run whose processes stopped at different steps (one diverged first) has channels
+    # of different lengths; a tracking or passivity metric pairs the samples of the same times
+    from cosim.scenario import parse_scenario
+    from cosim.trace import TraceWriter
+
+    text = SPRING.split("metrics:")[0] + """metrics:
+  - {name: err, kind: tracking, signal: mass.x, reference: arm.x_i}
+  - {name: port, kind: passivity, force: arm.F, velocity: mass.v}
+"""
+    sc = parse_scenario(text, file=str(tmp_path / "s.yaml"))
+    out = tmp_path / "t.mcap"
+    with TraceWriter(out, metadata={}) as w:
+        mass, _ = w.add_channel("/plants/mass", ["x", "v"], [1, 1], ["m", "m/s"])
+        arm, _ = w.add_channel("/controllers/arm", ["F", "x_i"], [1, 1], ["N", "m"])
+        for k in range(10):                      # mass: steps 0..9; arm: steps 0..5
+            w.write(mass, k * 1000, b'{"x": %r, "v": 1.0}' % (0.1 * k), k * 1000)
+            if k <= 5:
+                w.write(arm, k * 1000, b'{"F": 2.0, "x_i": 0.0}', k * 1000)
+    verdict = evaluate_metrics(sc, out)
+    x = 0.1 * np.arange(6)                       # the common times: steps 0..5
+    assert verdict.values["err rms"] == pytest.approx(np.sqrt(np.mean(x ** 2)), rel=1e-12)
+    assert verdict.values["err max"] == pytest.approx(0.5, rel=1e-12)
+    # Hannaford and Ryu's E_obs = dt sum_{k <= n} F v over the six common samples, dt = 1 us
+    assert verdict.values["port energy"] == pytest.approx(6 * 2.0 * 1.0 * 1e-6, rel=1e-9)
