@@ -344,7 +344,7 @@ class SACHybrid(_Hybrid):
     in u2 and solved exactly: u2 = (k_e (e_y - D_p v) + k_r r) / (1 - k_e D_p),
     so the effective feedback gain on e_y stays below 1 / D_p however far
     k_e winds up. Why seed 003's scenario needs the PFC on the sampled loop:
-    docs/reproduction_seed002_004.md.
+    docs/seed003_hybrid.md.
     """
 
     parameters = _Hybrid.common + (

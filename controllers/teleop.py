@@ -20,7 +20,7 @@ Two placements of the master's side, both position-forward:
   UDP): the slave computes f and sends it back; the master feels the f it
   receives, scaled by beta_f. The round trip then closes a delayed loop of
   gain beta_f beta_p Kv on the master, which a long enough delay destabilises
-  (docs/reproduction.md, teleop_1dof).
+  (docs/reproduction/notes.md, teleop_1dof).
 """
 
 from __future__ import annotations

@@ -637,7 +637,8 @@ def _cmd_report(args) -> int:
 
     argv = ["report", *args.scenarios, "--out", args.out] + (["--short"] if args.short else [])
     results = make_report(args.scenarios, out=args.out, short=args.short, traces=args.traces,
-                          command=command_line(argv), progress=lambda line: print(line, file=sys.stderr, flush=True))
+                          command=command_line(argv, args.scenarios),
+                          progress=lambda line: print(line, file=sys.stderr, flush=True))
     failed = [f"{r.name}: {row.claim}" for r in results for row in r.rows if row.verdict == "fail"]
     for text in failed:
         print(f"{'short run, not judged' if args.short else 'FAIL'}: {text}", file=sys.stderr)

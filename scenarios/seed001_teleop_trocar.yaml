@@ -16,7 +16,7 @@
 # (connections 0 and 1): default 5.6 ms (8 steps) each way, our choice, the 5 ms of
 # scenarios/teleop_1dof.yaml rounded up to the step grid (the paper's UDP link on a LAN is
 # not quantified); sweep it with --set connections[0].delay=... --set connections[1].delay=...
-# Departures from the paper (docs/reproduction_seed000_001.md): the null-space
+# Departures from the paper (docs/reproduction/notes.md): the null-space
 # robot uses opspace's critically damped PD (tau_null = 3.5 ms), not an AOB; the
 # AOB's force estimate is not added to the task command (use_f_hat: false):
 # in free space it is no real force, and added on this d2m2 model (task inertia

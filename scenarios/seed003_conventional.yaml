@@ -2,7 +2,7 @@
 # aluminium beam (the comparison case of Fig. 6), x_c = 0.2 m, f_d = 20 N, h = 2 ms.
 #   cosim run scenarios/seed003_conventional.yaml
 # The adaptive (SAC) case is seed003_sac.yaml (bonded contact and a parallel feed-forward
-# compensator; see docs/reproduction_seed002_004.md).
+# compensator; see docs/seed003_hybrid.md).
 #
 # Control chain: `hyb` (conventional_hybrid: eq. 6 decoupling, LQR position loop of eq. 9-15
 # along the beam, PI force loop across it) commands the tool acceleration `a` and the contact

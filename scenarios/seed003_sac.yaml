@@ -5,7 +5,7 @@
 # aluminium beam, x_c = 0.2 m, f_d = 20 N, h = 2 ms.
 #   cosim run scenarios/seed003_sac.yaml
 # Reproduced with two departures from the paper, both explained in
-# docs/reproduction_seed002_004.md (section "Seed 003"): the force rises smoothly, without
+# docs/seed003_hybrid.md: the force rises smoothly, without
 # overshoot, to 20 N (19.998 N at 27-30 s) and the gains converge (Fig. 6-7); x_c stays at 0.2 m.
 # Same chain, frames, robot and contact damping as seed003_conventional.yaml (read its
 # comments). Differences:

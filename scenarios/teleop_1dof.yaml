@@ -10,7 +10,7 @@
 #   cosim run scenarios/teleop_1dof.yaml --set connections[0].delay=0.01 --set connections[1].delay=0.01
 #   (stable)  ... delay=0.02 (diverges, exit status 3)
 # With reflect: false and coupling_m fed x_m and the received x_s (seed 001 Fig. 3, the
-# coupling computed at the master), it is stable for any delay (docs/reproduction.md).
+# coupling computed at the master), it is stable for any delay (docs/reproduction/notes.md).
 # The slave's own loop (its coupling controller, its mass, the wall) has no delay here.
 name: teleop_1dof
 run:

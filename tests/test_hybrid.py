@@ -217,7 +217,7 @@ def test_sigma_leakage_and_pfc_are_the_stated_laws():
 
 
 def test_one_period_late_force_feedback_bounds_k_e():
-    # docs/reproduction_seed002_004.md, why the paper's law diverges when sampled: the force
+    # docs/seed003_hybrid.md, why the paper's law diverges when sampled: the force
     # sampled at t_k sets the acceleration held over [t_k, t_k + h] (eq. 8's decoupling plus
     # u2 = k_e y_a), while eq. 17 feeds the acceleration straight through to the torque,
     # y_a = I theta'' + d theta' + k theta. With state (theta, theta', theta''_held) the fast

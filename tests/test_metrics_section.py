@@ -4,7 +4,7 @@ Real runs (mass1d and the teleop FMUs built from the project's sources), judged 
 MCAP traces. The free response of a mass on the human_arm impedance (a spring-damper to
 x_i = 0) is a second-order step from x0 to 0, whose overshoot and settling time follow
 from zeta and w_n by hand; teleop_1dof's delayed loop is stable up to 13.1 ms each way
-(docs/reproduction.md), so at 14 ms its oscillation grows and at 10 ms it does not.
+(docs/reproduction/notes.md), so at 14 ms its oscillation grows and at 10 ms it does not.
 """
 
 from __future__ import annotations

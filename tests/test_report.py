@@ -156,6 +156,9 @@ def test_the_report_judges_runs_and_exits_1_when_a_claim_fails(tmp_path):
     proc = _cosim("report", str(good), str(bad), "--out", str(out))
     assert proc.returncode == 1 and "FAIL: pushed_wrong: a wrong claim" in proc.stderr
     assert "0.25 m is 0.25 m from 0.5 m, more than 0.005 m" in (out / "index.md").read_text()
+    proc = _cosim("report", str(good), "scenarios/quickstart.yaml", "--out", str(out))   # no report: named
+    assert proc.returncode == 0 and "scenarios/quickstart.yaml: no report: section, not run" in proc.stderr
+    assert "Given but not run (no `report:` section): `quickstart`." in (out / "index.md").read_text()
     proc = _cosim("report", str(good), str(bad), "--out", str(out), "--short")   # not judged: exit 0
     assert proc.returncode == 0 and "[1/2] pushed: running 0.1 s (100 steps)" in proc.stderr
     assert "**Short runs**" in (out / "index.md").read_text()
@@ -164,7 +167,8 @@ def test_the_report_judges_runs_and_exits_1_when_a_claim_fails(tmp_path):
 
 def test_a_scenario_without_a_report_section_or_a_bad_one_exits_2(tmp_path):
     proc = _cosim("report", "scenarios/quickstart.yaml", "--out", str(tmp_path))
-    assert proc.returncode == 2 and "has no report: section" in proc.stderr and "Traceback" not in proc.stderr
+    assert proc.returncode == 2 and "none of the scenarios has a report: section" in proc.stderr
+    assert "Traceback" not in proc.stderr
     bad = tmp_path / "bad.yaml"
     bad.write_text(FALLING.format(name="bad", extra="").replace(
         '      caption: "no figure', '      with: [elsewhere]\n      caption: "no figure'))
@@ -217,3 +221,14 @@ def test_the_full_report_within_20_minutes(tmp_path):
     failed = [line for line in text.splitlines() if line.startswith("| `") and "**FAIL**" in line]
     assert (proc.returncode == 1) == bool(failed)
     assert not [line for line in failed if line.startswith(("| `seed002_", "| `seed004_"))], failed
+
+
+def test_the_page_names_the_glob_the_shell_expanded(monkeypatch):
+    from cosim.report import command_line
+
+    monkeypatch.chdir(ROOT)
+    every = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "scenarios").glob("seed00*.yaml"))
+    assert command_line(["report", *every, "--out", "docs/reproduction/"], every) == \
+        "cosim report scenarios/seed00*.yaml --out docs/reproduction/"
+    some = every[:-1]            # not what the glob matches: the files as given
+    assert command_line(["report", *some, "--out", "d"], some) == "cosim report " + " ".join(some) + " --out d"

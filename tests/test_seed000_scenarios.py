@@ -1,7 +1,7 @@
 """Seed 000 scenarios on the PUMA 560: AOB force step, stiffness mismatch, adaptation.
 
 
-Numbers (docs/reproduction_seed000_001.md): h = 2 ms, Td = 3h on the links
+Numbers (docs/reproduction/notes.md): h = 2 ms, Td = 3h on the links
 from robot and sensor to the aob, 1 N step at t = 0, AOB designed for 100 N/m,
 Q = diag(1e-9, 1e-12 x4, Qp = 1e-3), R = 85 (the readings of docs/controllers_aob.md;
 every number below was measured again after Qp went from 1e-5 to 1e-3).
@@ -134,7 +134,7 @@ def test_regression_far_beyond_the_desk_the_contact_is_lost(tmp_path):
     20 000 N/m it still converges in the scenario's 3 s (not asserted here: see the docs).
     This limit is partly the explicit plant coupling at h = 2 ms (the contact force held
     over a macro step): with the plants stepped at 0.5 ms and the controllers every 4
-    steps, 30 000 N/m holds and 60 000 N/m bounces (docs/reproduction_seed000_001.md).
+    steps, 30 000 N/m holds and 60 000 N/m bounces (docs/reproduction/notes.md).
     """
     r = _run("seed000_puma_mismatch", tmp_path, ("plants.env.parameters.s1_preset=0",
                                                 "plants.env.parameters.s1_K=30000.0", "run.stop_time=1.0"))

@@ -4,7 +4,7 @@ The scenarios (scenarios/seed002_planar3_fig{6,7,8}.yaml) run cosim.models' plan
 our choice, see cosim.models.planar3) in the robot FMU, its base F/T sensor F_base feeding
 `cartesian_admittance`; a 1 N force step along +x at the tool at t = 0; Table III's impedance;
 Table II's joint gains L (Fig. 6, 7) or H (Fig. 8); law (24) (Fig. 6) or (28) (Fig. 7, 8);
-h = 0.5 ms for all three. Results and readings: docs/reproduction_seed002_004.md.
+h = 0.5 ms for all three. Results and readings: docs/reproduction/notes/seed002.md.
 
 Every scenario passes the checks; 0.3 s runs of Fig. 7 and Fig. 8 show the transient ordering
 of L and H; full 3 s runs of Fig. 6 and Fig. 7 (6000 steps: about 3 s each on an idle machine,

@@ -214,7 +214,7 @@ def test_the_force_loop_is_not_faster_than_the_position_loop(tmp_path):
 
 
 def test_regression_the_sampled_chain_is_unstable_at_the_soft_end(tmp_path):
-    # Records a limit found (docs/reproduction_seed002_004.md): moved so that x_c = 0.45 m, the
+    # Records a limit found (docs/reproduction/notes.md): moved so that x_c = 0.45 m, the
     # decoupled tool's effective mass m2 / x_c^2 is 2.5 kg (12.5 kg at 0.2 m) and the one-period-
     # late force feedback of eq. 8's decoupling through the contact damper destabilises the loop
     # even with FIXED gains (k = (0, 0, 0, 1): u2 = u_m, Gamma ~ 0), i.e. without any adaptation.

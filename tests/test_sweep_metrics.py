@@ -39,7 +39,7 @@ def test_paths_joined_by_commas_take_the_same_value(tmp_path):
     assert scenario_text  # the trace carries the scenario; the overrides are in the run's metadata
     assert all(r.status == "complete" for r in rows)
     # a 20 ms link delays the slave's motion: it has moved less after 0.3 s (0.0121 vs 0.0130 m;
-    # later the 20 ms run's growing oscillation, docs/reproduction.md, overtakes it)
+    # later the 20 ms run's growing oscillation, docs/reproduction/notes.md, overtakes it)
     assert rows[1].metrics["slave.x"]["peak"] < rows[0].metrics["slave.x"]["peak"]
 
 

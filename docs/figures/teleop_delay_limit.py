@@ -8,7 +8,7 @@ the round trip is L(s) e^{-2sT} with
 
     L = beta_f beta_p Kv (P_s - Kv) / (P_s P_m),  P_s = m_s s^2 + B_s s + Kv,  P_m = m_m s^2 + D_h s + K_h
 
-(docs/reproduction.md, "teleop_1dof and the delay it tolerates"). At a gain crossover w_c
+(docs/reproduction/notes.md, "teleop_1dof and the delay it tolerates"). At a gain crossover w_c
 of L, a delay adds the phase -2 w_c T, so the loop reaches -180 deg when 2 T = PM / w_c
 (PM the phase margin there, taken in [0, 360) deg); the limit is the smallest such T over
 the crossovers. The parameters are read from scenarios/teleop_1dof.yaml (its plants'
