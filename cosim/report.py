@@ -389,11 +389,31 @@ def _markdown(results: Sequence[ScenarioResult], *, command: str, short: bool, o
             if r.notes and r.notes not in seen:
                 seen.append(r.notes)
                 try:
-                    lines += [Path(r.notes).read_text(encoding="utf-8").rstrip(), ""]
+                    lines += [_under_paper(Path(r.notes).read_text(encoding="utf-8")).rstrip(), ""]
                 except OSError as exc:
                     raise CosimError(f"cannot read the notes {r.notes}: {exc.strerror}",
                                      fix="report.notes is relative to the scenario file") from None
     return "\n".join(lines).rstrip() + "\n"
+
+
+def _under_paper(notes: str) -> str:
+    """A notes file's Markdown with its headings moved so that the highest is ``###`` (under the paper's ``##``).
+
+    Lines in fenced code blocks (a YAML comment, a shell prompt) are not headings and stay.
+    """
+    lines, fenced, levels = notes.splitlines(), False, []
+    kinds = []
+    for line in lines:
+        if line.lstrip().startswith("```"):
+            fenced = not fenced
+        heading = not fenced and re.match(r"#{1,6} ", line)
+        kinds.append(bool(heading))
+        if heading:
+            levels.append(len(line) - len(line.lstrip("#")))
+    shift = 3 - min(levels) if levels else 0
+    return "\n".join(("#" * max(1, min(6, len(line) - len(line.lstrip("#")) + shift)) + " "
+                      + line.lstrip("#").lstrip() if heading else line)
+                     for line, heading in zip(lines, kinds)) + "\n"
 
 
 def _anchor(heading: str) -> str:

@@ -232,3 +232,11 @@ def test_the_page_names_the_glob_the_shell_expanded(monkeypatch):
         "cosim report scenarios/seed00*.yaml --out docs/reproduction/"
     some = every[:-1]            # not what the glob matches: the files as given
     assert command_line(["report", *some, "--out", "d"], some) == "cosim report " + " ".join(some) + " --out d"
+
+
+def test_a_paper_s_notes_go_under_its_heading_whatever_their_levels():
+    from cosim.report import _under_paper
+
+    assert _under_paper("# A\ntext\n## B\n```yaml\n# a comment\n```\n### C\n") == \
+        "### A\ntext\n#### B\n```yaml\n# a comment\n```\n##### C\n"
+    assert _under_paper("#### X\n##### Y\n#hashtag\n") == "### X\n#### Y\n#hashtag\n"
