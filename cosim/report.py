@@ -389,11 +389,26 @@ def _markdown(results: Sequence[ScenarioResult], *, command: str, short: bool, o
             if r.notes and r.notes not in seen:
                 seen.append(r.notes)
                 try:
-                    lines += [_under_paper(Path(r.notes).read_text(encoding="utf-8")).rstrip(), ""]
+                    text = _under_paper(Path(r.notes).read_text(encoding="utf-8"))
+                    lines += [_relinked(text, Path(r.notes).parent, out).rstrip(), ""]
                 except OSError as exc:
                     raise CosimError(f"cannot read the notes {r.notes}: {exc.strerror}",
                                      fix="report.notes is relative to the scenario file") from None
     return "\n".join(lines).rstrip() + "\n"
+
+
+def _relinked(notes: str, notes_dir: Path, out: Path) -> str:
+    """A notes file's relative links made relative to the page that includes it (`out`)."""
+    import os.path
+
+    def fix(m: re.Match) -> str:
+        target, anchor = m.group(2).partition("#")[::2]
+        if not target or re.match(r"[a-z]+:|/", target):
+            return m.group(0)
+        moved = os.path.relpath((notes_dir / target).resolve(), out.resolve())
+        return f"{m.group(1)}({moved}{'#' + anchor if anchor else ''})"
+
+    return re.sub(r"(\]\s?)\(([^)\s]+)\)", fix, notes)
 
 
 def _under_paper(notes: str) -> str:

@@ -190,6 +190,9 @@ def _check_page(out: Path, scenarios: list[str], *, short: bool) -> str:
     for png in re.findall(r"\]\(([^)]+\.png)\)", text):
         size = (out / png).stat().st_size
         assert 0 < size < MAX_PNG_BYTES, (png, size)
+    for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", text):      # the notes' links too
+        if not re.match(r"[a-z]+:", target):
+            assert (out / target).exists(), target
     assert ("**Short runs**" in text) == short
     assert (out / "index.html").stat().st_size > len(text) / 2
     return text
@@ -240,3 +243,13 @@ def test_a_paper_s_notes_go_under_its_heading_whatever_their_levels():
     assert _under_paper("# A\ntext\n## B\n```yaml\n# a comment\n```\n### C\n") == \
         "### A\ntext\n#### B\n```yaml\n# a comment\n```\n##### C\n"
     assert _under_paper("#### X\n##### Y\n#hashtag\n") == "### X\n#### Y\n#hashtag\n"
+
+
+def test_a_paper_s_notes_keep_their_links_when_included(tmp_path):
+    from cosim.report import _relinked
+
+    notes = ROOT / "docs" / "reproduction" / "notes"
+    text = _relinked("[a](../../papers.md#seed-002), [w](https://x.org/a.md), [s](#here)", notes, tmp_path)
+    target = re.search(r"\[a\]\(([^)#]+)#seed-002\)", text).group(1)
+    assert (tmp_path / target).resolve() == ROOT / "docs" / "papers.md"
+    assert "[w](https://x.org/a.md)" in text and "[s](#here)" in text
