@@ -79,7 +79,8 @@ def main() -> int:
                 if bad:
                     raise SystemExit(f"{name}: {bad[0].trace}: {bad[0].status}: {bad[0].message}")
                 tables[name] = summary_table(rows, ["slave.x"])
-                print(f"  round {r + 1}, {name}: {times[name][-1]:.2f} s", flush=True)
+                print(f"  round {r + 1}, {name}: {times[name][-1]:.2f} s (load average {os.getloadavg()[0]:.2f} "
+                      "after it)", flush=True)
             same = all(t == tables["jobs 1"] for t in tables.values())
             print(f"  round {r + 1}: the three summary tables are {'the same' if same else 'NOT the same'}")
             if not same:
