@@ -731,6 +731,30 @@ class StepRecorder:
         self.writer.maybe_flush()
 
 
+class TextRecorder:
+    """Records a plant's String and Binary outputs (`cosim.wiring.TextChannel`) when they change.
+
+    `record(t_ns, wall_ns)` reads them through `read` (the FMU's own get calls, a
+    Python call per recorded step for the plants that have such outputs) and adds a
+    message at step 0 and whenever a value differs from the last one written. The
+    message goes into the open chunk; the step recorder closes chunks.
+    """
+
+    def __init__(self, writer: TraceWriter, topic: str, fields: Sequence[str], types: Sequence[str],
+                 read: Callable[[], list[str]]) -> None:
+        self.writer, self.fields, self.read = writer, tuple(fields), read
+        kinds = ["binary" if t == "Binary" else "string" for t in types]
+        self.channel = writer.add_channel(topic, self.fields, [1] * len(self.fields), [""] * len(self.fields),
+                                          kinds=kinds)[0]
+        self._last: list[str] | None = None
+
+    def record(self, t_ns: int, wall_ns: int) -> None:
+        values = self.read()
+        if values != self._last:
+            self._last = values
+            self.writer.add(self.channel, t_ns, json.dumps(dict(zip(self.fields, values))).encode(), wall_ns)
+
+
 # ---------------------------------------------------------------------------
 # reading
 
@@ -765,30 +789,6 @@ class TraceInfo:
         ends = [c.last_ns for c in self.channels.values() if c.last_ns is not None]
         return max(ends) if ends else None
 
-
-
-class TextRecorder:
-    """Records a plant's String and Binary outputs (`cosim.wiring.TextChannel`) when they change.
-
-    `record(t_ns, wall_ns)` reads them through `read` (the FMU's own get calls, a
-    Python call per recorded step for the plants that have such outputs) and adds a
-    message at step 0 and whenever a value differs from the last one written. The
-    message goes into the open chunk; the step recorder closes chunks.
-    """
-
-    def __init__(self, writer: TraceWriter, topic: str, fields: Sequence[str], types: Sequence[str],
-                 read: Callable[[], list[str]]) -> None:
-        self.writer, self.fields, self.read = writer, tuple(fields), read
-        kinds = ["binary" if t == "Binary" else "string" for t in types]
-        self.channel = writer.add_channel(topic, self.fields, [1] * len(self.fields), [""] * len(self.fields),
-                                          kinds=kinds)[0]
-        self._last: list[str] | None = None
-
-    def record(self, t_ns: int, wall_ns: int) -> None:
-        values = self.read()
-        if values != self._last:
-            self._last = values
-            self.writer.add(self.channel, t_ns, json.dumps(dict(zip(self.fields, values))).encode(), wall_ns)
 
 
 def _open(path: str | os.PathLike):
