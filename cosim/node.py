@@ -156,10 +156,16 @@ class _Outgoing:
             self.flush()
 
     def flush(self) -> None:
-        """Publish the samples not sent yet, as one message."""
+        """Publish the samples not sent yet, as one message.
+
+        The batch is emptied before the put: a stop (SIGTERM, Ctrl-C) raised between the
+        two would otherwise leave a sent batch to be sent again by the next flush, which
+        its receiver refuses as a repeated step (`cosim.transport.LinkGuard`).
+        """
         if self._batch:
-            self._pub.put(b"".join(self._batch))
+            data = b"".join(self._batch)
             self._batch.clear()
+            self._pub.put(data)
 
 
 class _Incoming:
