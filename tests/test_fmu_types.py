@@ -154,6 +154,20 @@ def test_string_and_binary_outputs_are_recorded_when_they_change(typed, tmp_path
     assert same and all(r["max_abs"] == 0.0 for r in same)
 
 
+def test_text_outputs_of_a_station_in_lockstep_equal_the_inline_ones(typed, tmp_path, cosim_env):
+    # the station's node records its plant's text channel into its part; the merged trace has it as inline
+    fmu = typed[3]
+    from cosim.scenario import load_scenario
+
+    path = tmp_path / "s.yaml"       # every process of a distributed run loads the scenario's file
+    path.write_text(scenario_text(fmu, stop=1.0, params="label: n", extra="stations: {s1: [st]}"))
+    inline, lockstep = tmp_path / "i.mcap", tmp_path / "l.mcap"
+    run(load_scenario(path), out=str(inline))
+    run(load_scenario(path, overrides=["run.mode=lockstep"]), out=str(lockstep))
+    assert messages(lockstep, "/plants/st/text") == messages(inline, "/plants/st/text")
+    assert len(messages(inline, "/plants/st/text")) == 6
+
+
 @pytest.mark.parametrize("event, problem", [
     ("{st.tag: 1.5}", "st.tag is a String variable; 1.5 is a number"),
     ("{st.u_Int8: 'x'}", "st.u_Int8 takes a number; 'x' is text"),
