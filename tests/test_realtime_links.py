@@ -85,9 +85,18 @@ def test_lockstep_sender_batches_a_delayed_links_samples_no_later_than_needed(se
     got: list[list[int]] = []
 
     def receive() -> None:
-        time.sleep(0.1)
-        while (sample := raw.try_recv()) is not None:
-            got.append([m.k for m in T.decode_samples(sample.payload.to_bytes(), run="rt-test")])
+        """Take what the sender published so far: up to a marker put after it on the same publisher."""
+        out._pub.put(b"MARK")
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            sample = raw.try_recv()
+            if sample is None:
+                time.sleep(0.001)
+            elif (data := sample.payload.to_bytes()) == b"MARK":
+                return
+            else:
+                got.append([m.k for m in T.decode_samples(data, run="rt-test")])
+        raise AssertionError("the marker never arrived")
 
     for k in range(0, pushes * period, period):
         out.push(k, float(k))

@@ -162,8 +162,8 @@ def test_sample_published_on_one_session_arrives_decoded_on_the_other(pair):
     assert (second.k, second.seq, second.value.tolist()) == (8, 4, [4.0, 5.0, 6.0])
     # Realtime latency measurement: one wall clock here, so 0 < latency < 1 s.
     assert first.wall_ns == sent_wall and 0 < first.latency_ns < 1_000_000_000
-    time.sleep(0.1)
-    assert got.empty()                                  # the other run's two were ignored
+    # one publisher's samples are handled in order: the other run's two came before k = 8, ignored
+    assert got.empty()
 
 
 def test_sample_queue_receives_without_a_callback_and_wakes_a_blocked_wait(pair):
@@ -181,8 +181,11 @@ def test_sample_queue_receives_without_a_callback_and_wakes_a_blocked_wait(pair)
     while len(got) < 2 and time.monotonic() < deadline:
         got += samples.poll()
     assert [(m.k, m.value[0]) for m in got] == [(3, 3.0), (4, 4.0)]
-    time.sleep(0.1)
-    assert samples.poll() == []                         # the other run's sample was skipped
+    pub.put(T.encode_sample("run1", k=99, t_ns=99, seq=99, value=np.ones(1)))   # after the other run's
+    got, deadline = [], time.monotonic() + 2.0
+    while not got and time.monotonic() < deadline:
+        got = samples.poll()
+    assert [m.k for m in got] == [99]                   # the other run's sample, before it, was skipped
     # a wait with nothing coming is ended by wake() from another thread
     threading.Timer(0.2, samples.wake).start()
     t0 = time.monotonic()
@@ -198,8 +201,13 @@ def test_sample_queue_receives_without_a_callback_and_wakes_a_blocked_wait(pair)
     # wake() is session-local: the publishing session's own queue on the key sees nothing
     other = T.SampleQueue(a, key, run="run1", capacity=16)
     samples.wake()
-    time.sleep(0.2)
-    assert other.poll() == []
+    from_b = T.declare_sample_publisher(b, key)          # then a sample from b: a's queue sees only it
+    assert T.wait_for_subscriber(from_b, timeout_s=2.0)
+    from_b.put(T.encode_sample("run1", k=6, t_ns=6, seq=6, value=np.ones(1)))
+    seen, deadline = [], time.monotonic() + 2.0
+    while not seen and time.monotonic() < deadline:
+        seen = other.poll()
+    assert [m.k for m in seen] == [6]
     samples.close()
     other.close()
 
@@ -213,8 +221,7 @@ def test_control_messages_are_filtered_by_run(pair):
     pub.put(T.encode_control(T.ControlMsg("run2", T.ControlKind.STOP, "orch")))
     pub.put(T.encode_control(T.ControlMsg("run1", T.ControlKind.START, "orch", k=0)))
     assert got.get(timeout=2.0).kind == T.ControlKind.START
-    time.sleep(0.1)
-    assert got.empty()
+    assert got.empty()             # handled in publication order: run2's STOP, before START, was ignored
 
 
 def test_liveliness_loss_is_seen_within_a_second_after_close():
@@ -222,10 +229,10 @@ def test_liveliness_loss_is_seen_within_a_second_after_close():
     b = T.open_session(connect=T.listening_endpoints(a), lease_ms=LEASE_MS)
     lost: queue.Queue = queue.Queue()
     with T.AliveWatcher(a, run="run1", on_lost=lost.put) as watcher:
-        tokens = [T.declare_alive(b, run="run1", node="slave"),
-                  T.declare_alive(b, run="run2", node="intruder")]  # another run: not seen
+        # another run's token first: by the time "slave" is seen, the intruder's was handled, not seen
+        tokens = [T.declare_alive(b, run="run2", node="intruder"),
+                  T.declare_alive(b, run="run1", node="slave")]
         assert watcher.wait_alive(["slave"], timeout_s=2.0)
-        time.sleep(0.2)
         assert watcher.alive == {"slave"} and not watcher.lost
         t0 = time.monotonic_ns()
         b.close()
