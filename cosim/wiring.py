@@ -554,11 +554,13 @@ def _text_event(b: "_Builder", ev, var: Variable | None, vname: str, tunable: li
 
 def _is_hex(x: object) -> bool:
     """Whether `x` is hex text (`bytes.fromhex` takes it): a Binary variable's start value."""
+    if not isinstance(x, str):
+        return False
     try:
-        bytes.fromhex(x) if isinstance(x, str) else None
+        bytes.fromhex(x)
     except ValueError:
         return False
-    return isinstance(x, str)
+    return True
 
 
 def _text_outputs(info: FMUInfo) -> list[Variable]:
