@@ -633,6 +633,7 @@ class Link:
         # a ring row is the value, then (recorded) the delivery fields: delay ns, send step
         self._ring = np.zeros((self._cap, width + (len(DELIVERY_FIELDS) if self.record else 0)))
         self._values = [row[:width] for row in self._ring]    # each row's value: a view, made once
+        self._rows = list(self._ring)                          # each row: a view, made once
         # per slot: the arrival step held, its sequence number and send time; Python lists,
         # whose item access is several times faster than a numpy array's in the step loop
         self._ring_step = [-1] * self._cap
@@ -672,13 +673,14 @@ class Link:
     def __getstate__(self) -> dict:
         """Copy and pickle without the views into the ring and `out` (a copy would cut them off)."""
         state = dict(self.__dict__)
-        del state["_values"]
+        del state["_values"], state["_rows"]
         state["_out"] = state["_deliver"] = state["_counters"] = None
         return state
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self._values = [row[:self.width] for row in self._ring]
+        self._rows = list(self._ring)
 
     # ------------------------------------------------------------------ sender side
     def _delay_ns(self, t_send_ns: int) -> int:
@@ -725,7 +727,7 @@ class Link:
         if self._constant_steps >= 0:
             arrival = k + self._constant_steps
             slot = arrival % self._cap
-            self._values[slot][:] = value
+            self._values[slot][...] = value      # `[...] =` copies as `[:] =` does, without a slice object
             if self.record:
                 self._ring[slot, -1] = k
             self._ring_step[slot] = arrival
@@ -749,7 +751,7 @@ class Link:
         if self._ring_step[slot] == arrival and self._ring_seq[slot] > seq:
             return  # reordered: a newer sample already arrives at this step
         row = self._values[slot]
-        row[:] = value
+        row[...] = value
         if self._noise is not None:
             row += self._rng_noise.normal(0.0, self._noise)
         if self.record:
@@ -792,7 +794,7 @@ class Link:
             out = self._deliver
         slot = k % self._cap
         if self._ring_step[slot] == k:
-            out[:] = self._ring[slot]
+            out[...] = self._rows[slot]
             self._filled = True
             self.released_seq = int(self._ring_seq[slot])
             self.released_t_send_ns = int(self._ring_tsend[slot])

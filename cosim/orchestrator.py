@@ -198,6 +198,17 @@ def _bad_output(sc: Scenario, name: str, t: float, what: str) -> ControllerError
                                "size 1, a 1-D array of the port's size otherwise (docs/controllers.md)")
 
 
+def _store_checked(sc: Scenario, row: "_ControllerRow", result, Y: np.ndarray, t: float) -> None:
+    """Store a step's outputs the fast path could not: the values `_check_outputs` accepts (a size-1
+    port may get a 1-element array), or raise ControllerError naming the output."""
+    _check_outputs(sc, row.cw.name, row.outs, result, t)
+    try:
+        for name, start, size in row.outs:
+            Y[start:start + size] = np.reshape(np.asarray(result[name], dtype=float), size)
+    except Exception as exc:
+        raise _bad_output(sc, row.cw.name, t, f"step() returned outputs cosim cannot store ({exc})") from exc
+
+
 def _check_outputs(sc: Scenario, name: str, outs: list[tuple[str, int, int]], result, t: float) -> None:
     """Raise ControllerError if `result` is not {port: value} for exactly the declared output ports."""
     if not isinstance(result, Mapping):
@@ -293,8 +304,9 @@ class _ControllerRow:
     buf: np.ndarray                      # Y[idx], gathered in one call per step
     scalars: list                        # (name, position in buf, or Y slot if idx is None), set per step
     outs: list                           # (port, Y start, size)
+    out_views: list                      # (port, Y slot, None) for size 1, (port, None, Y view) for vectors
     releases: list                       # (link release, Y view): links into the controller
-    pushes: list                         # (link push, Y slice or indices): links out of it
+    pushes: list                         # (link push, sample view or buffer, Y indices or None): links out of it
 
 
 @dataclass
@@ -307,7 +319,7 @@ class StepPlan:
     """
 
     controllers: list[_ControllerRow]
-    plant_pushes: list                   # (push, Y slice or indices): links whose source is a plant
+    plant_pushes: list                   # (push, sample view or buffer, Y indices or None): from a plant
     plant_releases: list                 # (release, Y view): links into plants
     const_events: list                   # (step, slot, value), sorted
     param_events: list                   # (step, plant, variable, value), sorted
@@ -342,11 +354,12 @@ class StepPlan:
             return Y[lw.out_start:lw.out_stop]     # the value and its record fields (Link.release)
 
         def source(lw):
-            """Y[source] is the link's sample: a slice (a view, no copy) where its slots are contiguous."""
+            """(sample, idx): a view of the link's Y slots, made once, where they are contiguous (idx None);
+            else a buffer the loop gathers Y[idx] into before each push. A push copies its sample."""
             src = np.asarray(lw.src_idx)
             if src.size and np.array_equal(src, np.arange(src[0], src[0] + src.size)):
-                return slice(int(src[0]), int(src[0]) + src.size)
-            return src
+                return Y[int(src[0]):int(src[0]) + src.size], None
+            return np.empty(src.size), src
 
         local_pw = [pw for pw in wiring.plants if pw.name in part.plants]
         local_index = {pw.name: i for i, pw in enumerate(local_pw)}
@@ -374,8 +387,10 @@ class StepPlan:
             rows.append(_ControllerRow(
                 cw, ctrl, ctrl.step if profile is None else profile.timed(f"controller {cw.name}", ctrl.step),
                 inputs, idx, buf, scalars, list(cw.outputs),
+                [(name, start, None) if size == 1 else (name, None, Y[start:start + size])
+                 for name, start, size in cw.outputs],
                 [(release(li), y_view(link_w[li])) for li in cw.in_links],
-                [(push(li), source(link_w[li])) for li in cw.out_links]))
+                [(push(li), *source(link_w[li])) for li in cw.out_links]))
         recorder = record = foxglove = None
         record_texts = []
         if writer is not None:
@@ -405,7 +420,7 @@ class StepPlan:
                 pace = profile.timed("pace" if hasattr(pace, "idle_work") else "transport wait", pace)
         return cls(
             controllers=rows,
-            plant_pushes=[(push(i), source(link_w[i])) for i in wiring.plant_links
+            plant_pushes=[(push(i), *source(link_w[i])) for i in wiring.plant_links
                           if link_w[i].source in part.plants],
             plant_releases=[(release(i), y_view(link_w[i])) for i in wiring.plant_in_links
                             if link_w[i].consumer in part.plants],
@@ -447,8 +462,10 @@ def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, plan: StepPlan, *, 
                 Y[slot] = value
                 next_const = const_events[0][0] if const_events else -1
             # 2. plant-sourced links take the outputs of t_k
-            for push, src in plan.plant_pushes:
-                push(k, Y[src])
+            for push, sample, idx in plan.plant_pushes:
+                if idx is not None:
+                    gather(idx, out=sample)
+                push(k, sample)
             # 3. controllers
             for row in plan.controllers:
                 for release, out_view in row.releases:
@@ -470,17 +487,17 @@ def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, plan: StepPlan, *, 
                 if k < row.cw.period:   # the first call: the outputs must be exactly the declared ports
                     _check_outputs(sc, row.cw.name, row.outs, result, t)
                 try:
-                    for name, start, size in row.outs:
-                        if size == 1:
-                            Y[start] = result[name]
+                    for name, slot, view in row.out_views:
+                        if view is None:
+                            Y[slot] = result[name]
                         else:
-                            Y[start:start + size] = result[name]
-                except Exception as exc:
-                    _check_outputs(sc, row.cw.name, row.outs, result, t)
-                    raise _bad_output(sc, row.cw.name, t,
-                                      f"step() returned outputs cosim cannot store ({exc})") from exc
-                for push, src in row.pushes:
-                    push(k, Y[src])
+                            view[...] = result[name]
+                except Exception:
+                    _store_checked(sc, row, result, Y, t)   # a 1-element array for a size-1 port, or an error
+                for push, sample, idx in row.pushes:
+                    if idx is not None:
+                        gather(idx, out=sample)
+                    push(k, sample)
             # links into plants release what is due at t_k (before the record, which shows it)
             for release, out_view in plan.plant_releases:
                 release(k, out_view)

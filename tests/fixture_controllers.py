@@ -162,3 +162,18 @@ class SlowStart(Controller):
             time.sleep(self.first)
             self.first = 0.0
         return {"y": self.y0 + self.k * inputs["u"]}
+
+
+class OneElementArray(Controller):
+    """y = [k t] as a 1-element array for a size-1 port (a float or a 1-element array are both accepted)."""
+
+    parameters = (Param("k", 1.0),)
+
+    def reset(self, params, *, dt):
+        import numpy as np
+
+        self.k, self._np = float(params["k"]), np
+        self.outputs = (Port("y", 1, ""),)
+
+    def step(self, t, inputs):
+        return {"y": self._np.array([self.k * t])}

@@ -62,6 +62,21 @@ controllers:
     assert ys == [1, 1, 1, 2, 2, 2, 3, 3, 3, 4, 4]
 
 
+def test_a_size_1_output_given_as_a_1_element_array_is_stored(tmp_path):
+    # the output check accepts shape () and (1,) for a size-1 port; both must be stored, every step
+    text = """
+run: {stop_time: 0.005, step: 0.001}
+plants:
+  - {name: mass, fmu: mass1d}
+controllers:
+  - {name: arr, type: fixture_controllers:OneElementArray, parameters: {k: 2.0}}
+"""
+    out = tmp_path / "a.mcap"
+    assert run(parse_scenario(text), out=str(out)).status == "complete"
+    assert [y for _, y in channel(out, "/controllers/arr", "y")] == pytest.approx([2.0 * k * 0.001 for k in range(6)],
+                                                                                 rel=1e-15, abs=0)
+
+
 @pytest.fixture(scope="module")
 def integrator3(tmp_path_factory):
     from fmi3_integrator import build_integrator3
