@@ -107,7 +107,15 @@ def part_of(scenario: Scenario, node_of: dict[str, str], node: str) -> Part:
 
 
 def _link_port(name: str) -> str:
-    return name.replace("/", ".").replace("[", "_").replace("]", "")
+    """A link's name as one chunk of its Zenoh key, the same for any port name an FMU may use.
+
+    ``/`` becomes ``.``; ASCII letters, digits and ``-`` stay; every other character
+    (``_`` included, so that the mapping is one-to-one) becomes ``_xx`` per UTF-8 byte:
+    ``master/x/coupling_s/x_m`` -> ``master.x.coupling_5fs.x_5fm``, ``p/der(x)/c/u`` ->
+    ``p.der_28x_29.c.u``. Two links never share a key, and a name valid inline is valid here.
+    """
+    return "".join("." if c == "/" else c if c.isascii() and (c.isalnum() or c == "-")
+                   else "".join(f"_{b:02x}" for b in c.encode()) for c in name)
 
 
 def new_run_id(scenario: Scenario) -> str:

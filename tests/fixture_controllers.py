@@ -177,3 +177,17 @@ class OneElementArray(Controller):
 
     def step(self, t, inputs):
         return {"y": self._np.array([self.k * t])}
+
+
+class Renamed(Controller):
+    """y = k u on ports named by the parameters (any text an FMU variable may be named)."""
+
+    parameters = (Param("k", 1.0), Param("u_name", "u"), Param("y_name", "y"))
+
+    def reset(self, params, *, dt):
+        self.k, self.u_name, self.y_name = float(params["k"]), str(params["u_name"]), str(params["y_name"])
+        self.inputs = (Port(self.u_name, 1, ""),)
+        self.outputs = (Port(self.y_name, 1, ""),)
+
+    def step(self, t, inputs):
+        return {self.y_name: self.k * inputs[self.u_name]}

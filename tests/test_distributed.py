@@ -122,6 +122,26 @@ connections:
     assert a == b
 
 
+def test_port_names_that_are_no_zenoh_key_give_the_inline_trace_in_lockstep(tmp_path, write_scenario,
+                                                                             nodes_import_tests):
+    # an FMU may name a variable der(x) or with spaces and non-ASCII letters: a name valid inline is
+    # valid in every mode (the link's key encodes it, one-to-one: cosim.node._link_port)
+    path = write_scenario("""
+run: {stop_time: 0.05, step: 0.001, mode: lockstep}
+plants:
+  - {name: mass, fmu: mass1d, parameters: {x0: 0.1}}
+controllers:
+  - {name: odd, type: fixture_controllers:Renamed, process: separate,
+     parameters: {k: -5.0, u_name: "der(x)[a]", y_name: "F ü_1"}}
+connections:
+  - {from: mass.x, to: "odd.der(x)[a]", delay: 0.002}
+  - {from: "odd.F ü_1", to: mass.F, delay: 0.002}
+""")
+    a, b, res = inline_and_lockstep(tmp_path, path, [])
+    assert res.status == "complete", res.message
+    assert a == b
+
+
 def test_realtime_run_records_lateness_and_latency(tmp_path, capsys):
     out = tmp_path / "rt.mcap"
     res = run(load_scenario(TELEOP, overrides=["run.stop_time=1.0", "run.mode=realtime"]), out=str(out))
