@@ -127,12 +127,15 @@ def _reset_fix(cls: type[Controller], given: dict[str, Any], listing: str, exc: 
     """The fix line of a failed reset: a wrong signature, or a list given where the default is one number."""
     if isinstance(exc, TypeError) and not user_frame(exc):   # the call itself failed: the signature
         return "define it as def reset(self, params, *, dt): (dt is keyword-only)"
+    # a parameter the controller's own message names is its message's business: many take one
+    # number or a list ("scalar or per axis"), so "its default is one number" would mislead there
+    named = set(re.findall(r"[A-Za-z_][A-Za-z0-9_]*", str(exc)))
     suspects = [f"{q.name} is given {given[q.name]!r} but its default is one number ({q.default!r})"
                 for q in cls.parameters
-                if isinstance(given.get(q.name), list) and isinstance(q.default, (int, float))
-                and not isinstance(q.default, bool)]
+                if q.name not in named and isinstance(given.get(q.name), list)
+                and isinstance(q.default, (int, float)) and not isinstance(q.default, bool)]
     suspects += [f"{q.name} is given the text {given[q.name]!r}" for q in cls.parameters
-                 if isinstance(given.get(q.name), str) and (q.default is None or (
+                 if q.name not in named and isinstance(given.get(q.name), str) and (q.default is None or (
                      isinstance(q.default, (int, float)) and not isinstance(q.default, bool)))]
     return "; ".join(suspects) + ("; " if suspects else "") + listing
 

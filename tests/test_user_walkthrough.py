@@ -190,6 +190,18 @@ def test_a_scenario_mistake_is_one_clear_message(user, capsys, old, new, expecte
     assert "Traceback" not in err
 
 
+def test_a_wrong_length_list_for_a_scalar_or_vector_parameter_is_not_blamed_on_its_default(tmp_path, capsys):
+    # human_arm takes center as one number or n values: its own message says what is wrong, and the
+    # fix does not add "its default is one number", which would send the user the wrong way
+    path = tmp_path / "s.yaml"
+    path.write_text("run: {stop_time: 0.01, step: 0.001}\nplants:\n  - {name: mass, fmu: mass1d}\n"
+                    "controllers:\n  - {name: h, type: human_arm, parameters: {center: [1, 2, 3]}}\n")
+    assert main(["check", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "center has 3 values; expected 1 or n = 1" in err and "fix:" in err, err
+    assert "its default is one number" not in err, err
+
+
 @pytest.mark.parametrize("old, new, line, expected", [
     ("self.v_f = 0.0", "self.v_f = = 0.0", 17, "SyntaxError: invalid syntax"),
     ("import math", "import math\nimport numpyy", 2, "ModuleNotFoundError: No module named 'numpyy'"),
