@@ -19,11 +19,13 @@ eq. 18 is its n = 1, J = 1 case).
 
 from __future__ import annotations
 
+import math
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 import pinocchio as pin
 
+from controllers._linalg import eigh_generalized, eigvalsh, expm, inv, solve
 from cosim.controller import WRENCH_UNITS, Controller, Param, Port
 
 
@@ -55,20 +57,72 @@ def admittance_zoh(Ma: np.ndarray, Da: np.ndarray, K: np.ndarray, dt: float) -> 
     is not called: the Cartesian admittance discretises a new Ma every step,
     which no design cache can hold, and c2d would bring python-control (1-2 s)
     and scipy.signal (0.9 s) onto every run's import path at three times the
-    cost per call.
+    cost per call. `AdmittanceZOH` is the same computation on a workspace
+    kept between calls.
     """
-    from scipy.linalg import expm  # lazy: scipy.linalg is 0.2 s of start-up for those that only load a model
-
     Ma, Da, K = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (Ma, Da, K))
-    n = Ma.shape[0]
-    Minv = np.linalg.inv(Ma)
-    block = np.zeros((3 * n, 3 * n))
-    block[:n, n : 2 * n] = np.eye(n) * dt
-    block[n : 2 * n, :n] = -Minv @ K * dt
-    block[n : 2 * n, n : 2 * n] = -Minv @ Da * dt
-    block[n : 2 * n, 2 * n :] = Minv * dt
-    E = expm(block)
-    return E[: 2 * n, : 2 * n], E[: 2 * n, 2 * n :]
+    Ad, Bd = AdmittanceZOH(Ma.shape[0], dt).discretise(Ma, Da, K)
+    return Ad.copy(), Bd.copy()
+
+
+class AdmittanceZOH:
+    """`admittance_zoh` for one n and dt, on arrays kept between calls (a control step's).
+
+    Parameters
+    ----------
+    n : int
+        Degrees of freedom.
+    dt : float
+        Period, s.
+
+    Notes
+    -----
+    The exponential of the block matrix [[0, I, 0], [-Ma^-1 K, -Ma^-1 Da, Ma^-1], [0, 0, 0]] dt
+    (seed 002 eq. 13, 18, 24, 28 integrated over one period with F held), as
+    scipy.linalg.expm evaluates it (`controllers._linalg.expm`, its kernels without their
+    wrapper), bit for bit the straightforward evaluation.
+    """
+
+    def __init__(self, n: int, dt: float) -> None:
+        self.n, self.dt = n, float(dt)
+        self.block = np.zeros((3 * n, 3 * n))
+        self.block[:n, n : 2 * n] = np.eye(n) * dt
+        self._lower = self.block[n : 2 * n, :n]   # -Ma^-1 K dt
+        self._middle = self.block[n : 2 * n, n : 2 * n]  # -Ma^-1 Da dt
+        self._lower_middle = self.block[n : 2 * n, : 2 * n]
+        self._right = self.block[n : 2 * n, 2 * n :]  # Ma^-1 dt
+        self._Minv = np.empty((n, n))
+        self._Minv_rows = self._Minv[:, None, :]  # (n, 1, n): times a (2, n) of diagonals K, Da
+        self._product = np.empty((n, n))
+        self._products = np.empty((n, 2, n))  # Minv diag(K), Minv diag(Da), row by row
+        self._diagonals: tuple = (None, None, None)  # the last (K, Da) given as diagonals, and stacked
+        self._work = np.empty((5, 3 * n, 3 * n))
+
+    def discretise(self, Ma: np.ndarray, Da: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(Ad, Bd) of `admittance_zoh`; views valid until the next call.
+
+        Ma is a float64 (n, n); Da and K are (n, n), or (n,) for a diagonal matrix: Minv @ diag(k)
+        is then Minv * k, the same bits (the product's other terms are exact zeros).
+        """
+        n, dt, product = self.n, self.dt, self._product
+        Minv = inv(Ma, out=self._Minv)
+        # (-Minv @ K) * dt, as (Minv @ K) * -dt: a negation is exact, so the same bits
+        if K.ndim == 1 and Da.ndim == 1:
+            if self._diagonals[0] is not K or self._diagonals[1] is not Da:
+                self._diagonals = (K, Da, np.stack([K, Da]))
+            np.multiply(self._Minv_rows, self._diagonals[2], out=self._products)
+            np.multiply(self._products.reshape(n, 2 * n), -dt, out=self._lower_middle)
+        else:
+            for X, block in ((K, self._lower), (Da, self._middle)):
+                (np.multiply if X.ndim == 1 else np.matmul)(Minv, X, out=product)
+                np.multiply(product, -dt, out=block)
+        np.multiply(Minv, dt, out=self._right)
+        # dt I above the diagonal; below it -Minv K dt (scipy's generic case unless K = 0 and
+        # -Minv Da dt is upper triangular: then scipy.linalg.expm itself)
+        lower = self._lower
+        generic = lower[-1, 0] != 0.0 or bool(lower.any()) or bool(np.tril(self._middle, -1).any())
+        E = expm(self.block, self._work, generic=generic)
+        return E[: 2 * n, : 2 * n], E[: 2 * n, 2 * n :]
 
 
 def corrected_stiffness_matrix(Kd: np.ndarray, P: np.ndarray, J: np.ndarray) -> np.ndarray:
@@ -97,13 +151,14 @@ def corrected_stiffness_matrix(Kd: np.ndarray, P: np.ndarray, J: np.ndarray) -> 
     002; requires J^T Kd J < P (the paper's condition below eq. 28).
     """
     Kd, P, J = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (Kd, P, J))
-    S = P - J.T @ Kd @ J
-    if np.min(np.linalg.eigvalsh(0.5 * (S + S.T))) <= 0.0:
+    JtKd = J.T @ Kd
+    S = P - JtKd @ J
+    if eigvalsh(0.5 * (S + S.T)).min() <= 0.0:
         raise ValueError(
             "P - J^T Kd J is not positive definite: the position loop's gain P must exceed the "
             "desired stiffness Kd seen in joint space (eq. 27-28 of seed 002)"
         )
-    return Kd + Kd @ J @ np.linalg.solve(S, J.T @ Kd)
+    return Kd + Kd @ J @ solve(S, JtKd)
 
 
 def corrected_stiffness(Kd: float, P: float) -> float:
@@ -342,96 +397,144 @@ class CartesianAdmittance(Controller):
         if self.planar:
             outs += [Port("phi", 1, "rad"), Port("phi_d", 1, "rad")]
         self.outputs = tuple(outs)
+        self._prepare_step()
+        self._J_pose_at_q_d: tuple = (None, None)  # J(q_d) and f(q_d) at the last step's q_d
+
+    def _prepare_step(self) -> None:
+        """What the step reuses: live views of pinocchio's data, the transport's fixed entries, workspaces."""
+        model, data, n = self.model, self.data, self.n
+        frame_placement = data.oMf[self.fid]  # pinocchio's own element: its views follow every update
+        self._p_ee, self._R_ee = frame_placement.translation, frame_placement.rotation
+        self._roots = [(data.liMi[i], data.f[i]) for i in range(1, model.njoints) if model.parents[i] == 0]
+        self._units = [np.eye(n)[j] for j in range(n)]
+        self._Dd_diag, self._Kd_diag = np.diag(self.Dd).copy(), np.diag(self.Kd).copy()
+        self._P_diag = np.diag(self.P).copy()
+        self._two_zeta = 2.0 * self.zeta
+        self._sym = [(i, j) for i in range(n) for j in range(i)]  # (lower, its upper mirror) of M(q)
+        rows = self.rows
+        step = rows[1] - rows[0]
+        self._J_rows = (slice(rows[0], rows[-1] + 1, step)
+                        if all(b - a == step for a, b in zip(rows, rows[1:])) else rows)
+        # J_b^-T of _transport: rows of [[I, 0], [-[p]x, I]]; the moment rows' first three
+        # entries follow p each step, the rest (the identity, the -0.0 of -[p]x's diagonal) is fixed
+        T = np.eye(6)
+        T[3:, :3] = -np.zeros((3, 3))
+        self._Tb = np.ascontiguousarray(T[rows, :])
+        self._Tb_moment_rows = [(k, r - 3) for k, r in enumerate(rows) if r >= 3]
+        self._Mc = np.empty((6, n))
+        self._Mc_columns = [self._Mc[:, j] for j in range(n)]
+        self._zoh = AdmittanceZOH(n, self.dt)
+        self._pose_items = {"planar_xz": (0, 2, (0, 2), (0, 0)), "planar_xy": (0, 1, (1, 0), (0, 0))}.get(self.task)
 
     # -- kinematics ---------------------------------------------------------
+    def _frame_pose(self) -> np.ndarray:
+        """Task coordinates of the frame where pinocchio last placed it (eq. 19)."""
+        t = self._p_ee
+        if self._pose_items is None:
+            return t.copy()
+        a, b, sin_at, cos_at = self._pose_items
+        R = self._R_ee
+        return np.array([t[a], t[b], math.atan2(R[sin_at], R[cos_at])])
+
     def task_pose(self, q: np.ndarray) -> np.ndarray:
-        """Task coordinates f(q): (x, z, phi_y), (x, y, phi_z) or (x, y, z), eq. (19)."""
-        pin.forwardKinematics(self.model, self.data, q)
-        M = pin.updateFramePlacement(self.model, self.data, self.fid)
-        R, t = M.rotation, M.translation
-        if self.task == "planar_xz":
-            return np.array([t[0], t[2], np.arctan2(R[0, 2], R[0, 0])])
-        if self.task == "planar_xy":
-            return np.array([t[0], t[1], np.arctan2(R[1, 0], R[0, 0])])
-        return t.copy()
+        """Task coordinates f(q): (x, z, phi_y), (x, y, phi_z) or (x, y, z), eq. (19).
+
+        The frame placed by computeFrameJacobian (one call from Python): the same bits as
+        forwardKinematics and updateFramePlacement.
+        """
+        pin.computeFrameJacobian(self.model, self.data, q, self.fid, pin.LOCAL_WORLD_ALIGNED)
+        return self._frame_pose()
 
     def task_jacobian(self, q: np.ndarray) -> np.ndarray:
-        """Task Jacobian J(q) = df/dq, shape (n, n)."""
+        """Task Jacobian J(q) = df/dq, shape (n, n); pinocchio also places the frame at q."""
         J6 = pin.computeFrameJacobian(self.model, self.data, q, self.fid, pin.LOCAL_WORLD_ALIGNED)
         return J6[self.rows, :]
 
-    def _inverse_kinematics(self, x: np.ndarray, q: np.ndarray) -> np.ndarray:
-        for _ in range(self.ik_iterations):
-            err = x - self.task_pose(q)
-            q = q + np.linalg.solve(self.task_jacobian(q), err)
-        return q
+    def _root_wrench(self) -> np.ndarray:
+        """-base_wrench of pinocchio's last pass (its data.f): the forces the root joints carry.
 
-    def _transport(self, p_ee: np.ndarray) -> np.ndarray:
-        """J_b^-T, shape (n, 6): a base wrench about the root moved to the end-effector, task rows."""
-        T = np.eye(6)
-        px, py, pz = p_ee
-        T[3:, :3] = -np.array([[0.0, -pz, py], [pz, 0.0, -px], [-py, px, 0.0]])  # m_p = m - p x f
-        return T[self.rows, :]
+        A new array (each act() is a new pinocchio Force, its vector kept alive with it).
+        """
+        (liMi, f), *rest = self._roots
+        total = liMi.act(f).vector
+        for liMi, f in rest:
+            total += liMi.act(f).vector
+        return total
 
     # -- control ------------------------------------------------------------
     def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
-        import scipy.linalg  # lazy (see admittance_zoh); after the first step a dictionary look-up
+        """One period of eq. (25) and (24)/(28), bit for bit the straightforward evaluation.
 
-        model, data, n = self.model, self.data, self.n
-        q = np.array(inputs["q"], dtype=float).reshape(n)
-        dq = np.array(inputs["dq"], dtype=float).reshape(n)
-        F_b = np.array(inputs["F_b"], dtype=float).reshape(6)
+        That one (tests/reference_controllers.py's RefCartesianAdmittance) called RNEA for
+        each base wrench from the start, placed the frame three times more, and went through
+        scipy's and numpy's wrappers; this step reuses what pinocchio computed last (the
+        frame's placement from computeFrameJacobian, the gravity torque's forces for g_b)
+        and calls the same LAPACK and scipy kernels directly, in the same order.
+        """
+        model, data, n, fid = self.model, self.data, self.n, self.fid
+        q = np.asarray(inputs["q"], dtype=float).reshape(n)  # read, never kept
+        dq = np.asarray(inputs["dq"], dtype=float).reshape(n)
+        F_b = np.asarray(inputs["F_b"], dtype=float).reshape(6)
         x = self.task_pose(q)
+        s = self.s
         if self.q_d is None:
             self.q_d = q.copy()
             if self.x0 is None:
                 self.x0 = x.copy()
-            self.s[:n] = x - self.x0
-        x_d = self.x0 + self.s[:n]
-        self.q_d = self._inverse_kinematics(x_d, self.q_d)
-        J = self.task_jacobian(self.q_d)
-        qd_dot = np.linalg.solve(J, self.s[n:])
+            s[:n] = x - self.x0
+        x_d = self.x0 + s[:n]
+        # q_d = f^-1(x_d): Newton steps from the last q_d, whose J and f(q_d) the last step left
+        # (computeFrameJacobian places the frame too)
+        q_d, rows = self.q_d, self._J_rows
+        J, pose = self._J_pose_at_q_d
+        for _ in range(self.ik_iterations):
+            if J is None:
+                J = pin.computeFrameJacobian(model, data, q_d, fid, pin.LOCAL_WORLD_ALIGNED)[rows, :]
+                pose = self._frame_pose()
+            q_d = q_d + solve(J, x_d - pose)
+            J = None
+        self.q_d = q_d
+        J = np.ascontiguousarray(pin.computeFrameJacobian(model, data, q_d, fid, pin.LOCAL_WORLD_ALIGNED)[rows, :])
+        px, py, pz = self._p_ee.tolist()  # the end-effector at q_d
+        self._J_pose_at_q_d = (J, self._frame_pose())
+        qd_dot = solve(J, s[n:])
 
-        # inner loop, eq. (25): tau = P (q_d - q) + D (q_d' - q') + g(q)
+        # inner loop, eq. (25): tau = P (q_d - q) + D (q_d' - q') + g(q); D = Q diag(2 zeta w) Q^T
         Mq = pin.crba(model, data, q)
-        Mq = np.triu(Mq) + np.triu(Mq, 1).T
-        w2, V = scipy.linalg.eigh(self.P, Mq)  # V^T M V = I, V^T P V = diag(w2)
+        for i, j in self._sym:
+            Mq[i, j] = Mq[j, i]
+        Mq += 0.0  # as triu(M) + triu(M, 1).T: -0.0 becomes 0.0
+        w2, V = eigh_generalized(self.P, Mq)  # V^T M V = I, V^T P V = diag(w2)
         Q = Mq @ V
-        D = Q @ np.diag(2.0 * self.zeta * np.sqrt(w2)) @ Q.T
+        D = (Q * (self._two_zeta * np.sqrt(w2))) @ Q.T
         g = pin.computeGeneralizedGravity(model, data, q)
-        tau = self.P @ (self.q_d - q) + D @ (qd_dot - dq) + g
+        g_b_q = self._root_wrench()  # its forces: g_b(q) = -base_wrench(q, 0, 0)
+        tau = self._P_diag * (q_d - q) + D @ (qd_dot - dq) + g
 
-        # outer loop, eq. (24)/(28) at (q_d, q_d')
-        q_d = self.q_d
-        Tb = self._transport(self._ee_position(q_d))
-        W0 = base_wrench(model, data, q_d, self._zero, self._zero)  # = -g_b(q_d)
-        Wv = base_wrench(model, data, q_d, qd_dot, self._zero)      # = -C_1 q_d' - g_b
-        Mc = np.empty((6, n))
-        for j in range(n):
-            Mc[:, j] = -(base_wrench(model, data, q_d, self._zero, np.eye(n)[j]) - W0)
-        Jinv = np.linalg.inv(J)
-        Lc = Mc @ Jinv  # Lambda_c = M_c J^-1, eq. (21)
-        Jdot_qdot = self._jdot_qdot(q_d, qd_dot)
-        mu1_xdot = -(Wv - W0) - Lc @ Jdot_qdot  # mu_1 x_d' = (C_1 - M_c J^-1 J') q_d'
+        # outer loop, eq. (24)/(28) at (q_d, q_d'), from the root forces (-base_wrench) of RNEA
+        pin.computeGeneralizedGravity(model, data, q_d)
+        g_b_qd = self._root_wrench()                              # g_b(q_d)
+        pin.rnea(model, data, q_d, qd_dot, self._zero)
+        C1_qdot = self._root_wrench() - g_b_qd                    # C_1 q_d'
+        for e, column in zip(self._units, self._Mc_columns):     # M_c, column by column
+            pin.rnea(model, data, q_d, self._zero, e)
+            np.subtract(self._root_wrench(), g_b_qd, out=column)
+        Jinv = inv(J)
+        Lc = self._Mc @ Jinv  # Lambda_c = M_c J^-1, eq. (21)
+        pin.forwardKinematics(model, data, q_d, qd_dot, self._zero)
+        Jdot_qdot = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL_WORLD_ALIGNED).vector[rows]
+        mu1_xdot = C1_qdot - Lc @ Jdot_qdot  # mu_1 x_d' = (C_1 - M_c J^-1 J') q_d'
+        Tb = self._Tb
+        for k, r in self._Tb_moment_rows:  # row r of -[p]x: m_p = m - p x f
+            Tb[k, :3] = ((-0.0, pz, -py), (-pz, -0.0, px), (py, -px, -0.0))[r]
         Ma = self.Md - Tb @ Lc
-        g_b = -W0 if self.g_b_at_q_d else -base_wrench(model, data, q, self._zero, self._zero)
-        rhs = Tb @ (F_b + g_b + mu1_xdot)
-        K = corrected_stiffness_matrix(self.Kd, self.P, J) if self.corrected else self.Kd
-        Ad, Bd = admittance_zoh(Ma, self.Dd, K, self.dt)
-        self.s = Ad @ self.s + Bd @ rhs
+        rhs = Tb @ (F_b + (g_b_qd if self.g_b_at_q_d else g_b_q) + mu1_xdot)
+        K = corrected_stiffness_matrix(self.Kd, self.P, J) if self.corrected else self._Kd_diag
+        Ad, Bd = self._zoh.discretise(Ma, self._Dd_diag, K)
+        self.s = Ad @ s + Bd @ rhs
 
         k = 2 if self.planar else 3
         out = {"tau": tau, "p": x[:k], "p_d": x_d[:k]}
         if self.planar:
             out["phi"], out["phi_d"] = float(x[2]), float(x_d[2])
         return out
-
-    def _ee_position(self, q: np.ndarray) -> np.ndarray:
-        pin.forwardKinematics(self.model, self.data, q)
-        return pin.updateFramePlacement(self.model, self.data, self.fid).translation.copy()
-
-    def _jdot_qdot(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """J'(q, q') q' in task coordinates: the frame's classical acceleration at zero q''."""
-        pin.forwardKinematics(self.model, self.data, q, v, self._zero)
-        acc = pin.getFrameClassicalAcceleration(self.model, self.data, self.fid, pin.LOCAL_WORLD_ALIGNED)
-        return acc.vector[self.rows]

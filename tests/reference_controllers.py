@@ -1,6 +1,7 @@
 """The straightforward controller steps, kept as the reference of the fast ones (issue 10).
 
-Index: `RefOpSpace`, `RefAOB`, `RefTeleopMaster`, `RefTeleopSlave`, `RefHumanArm`, `RefDecentralized`.
+Index: `RefOpSpace`, `RefAOB`, `RefTeleopMaster`, `RefTeleopSlave`, `RefHumanArm`, `RefDecentralized`,
+`ref_admittance_zoh`, `ref_corrected_stiffness_matrix`, `RefCartesianAdmittance`.
 
 Each class is the controller itself with `step` replaced by the step the
 controller ran before it was optimised, verbatim (December 2026, commit
@@ -20,6 +21,7 @@ from typing import Any, Mapping
 import numpy as np
 import pinocchio as pin
 
+from controllers.admittance import CartesianAdmittance, base_wrench
 from controllers.aob import AOB, riccati_step
 from controllers.decentralized import Decentralized, estimator_update, payload_sensitivity
 from controllers.feedback_linearization import linearizing_force
@@ -199,3 +201,129 @@ class RefDecentralized(Decentralized):
             self.theta = estimator_update(self.theta, dP, S, gain=self.est_gain, eps=self.est_eps,
                                           bounds=self.bounds)
         return {"u": u, "q_nom": q0, "theta": self.theta}
+
+
+def ref_admittance_zoh(Ma: np.ndarray, Da: np.ndarray, K: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """`controllers.admittance.admittance_zoh` as it was: scipy.linalg.expm of the block matrix."""
+    from scipy.linalg import expm  # lazy: scipy.linalg is 0.2 s of start-up for those that only load a model
+
+    Ma, Da, K = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (Ma, Da, K))
+    n = Ma.shape[0]
+    Minv = np.linalg.inv(Ma)
+    block = np.zeros((3 * n, 3 * n))
+    block[:n, n : 2 * n] = np.eye(n) * dt
+    block[n : 2 * n, :n] = -Minv @ K * dt
+    block[n : 2 * n, n : 2 * n] = -Minv @ Da * dt
+    block[n : 2 * n, 2 * n :] = Minv * dt
+    E = expm(block)
+    return E[: 2 * n, : 2 * n], E[: 2 * n, 2 * n :]
+
+
+def ref_corrected_stiffness_matrix(Kd: np.ndarray, P: np.ndarray, J: np.ndarray) -> np.ndarray:
+    """`controllers.admittance.corrected_stiffness_matrix` as it was (numpy.linalg's wrappers)."""
+    Kd, P, J = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (Kd, P, J))
+    S = P - J.T @ Kd @ J
+    if np.min(np.linalg.eigvalsh(0.5 * (S + S.T))) <= 0.0:
+        raise ValueError(
+            "P - J^T Kd J is not positive definite: the position loop's gain P must exceed the "
+            "desired stiffness Kd seen in joint space (eq. 27-28 of seed 002)"
+        )
+    return Kd + Kd @ J @ np.linalg.solve(S, J.T @ Kd)
+
+
+class RefCartesianAdmittance(CartesianAdmittance):
+    """`controllers.admittance.CartesianAdmittance` with its straightforward step (eq. 24-28 of seed 002).
+
+    Verbatim as of commit f6048e7 (the step, its kinematics helpers, `admittance_zoh` and
+    `corrected_stiffness_matrix` as they were): six RNEA calls for the base wrenches, the
+    frame placed by forwardKinematics before every use, scipy.linalg.eigh and expm.
+    """
+
+    def _ref_task_pose(self, q: np.ndarray) -> np.ndarray:
+        pin.forwardKinematics(self.model, self.data, q)
+        M = pin.updateFramePlacement(self.model, self.data, self.fid)
+        R, t = M.rotation, M.translation
+        if self.task == "planar_xz":
+            return np.array([t[0], t[2], np.arctan2(R[0, 2], R[0, 0])])
+        if self.task == "planar_xy":
+            return np.array([t[0], t[1], np.arctan2(R[1, 0], R[0, 0])])
+        return t.copy()
+
+    def _ref_task_jacobian(self, q: np.ndarray) -> np.ndarray:
+        J6 = pin.computeFrameJacobian(self.model, self.data, q, self.fid, pin.LOCAL_WORLD_ALIGNED)
+        return J6[self.rows, :]
+
+    def _inverse_kinematics(self, x: np.ndarray, q: np.ndarray) -> np.ndarray:
+        for _ in range(self.ik_iterations):
+            err = x - self._ref_task_pose(q)
+            q = q + np.linalg.solve(self._ref_task_jacobian(q), err)
+        return q
+
+    def _transport(self, p_ee: np.ndarray) -> np.ndarray:
+        """J_b^-T, shape (n, 6): a base wrench about the root moved to the end-effector, task rows."""
+        T = np.eye(6)
+        px, py, pz = p_ee
+        T[3:, :3] = -np.array([[0.0, -pz, py], [pz, 0.0, -px], [-py, px, 0.0]])  # m_p = m - p x f
+        return T[self.rows, :]
+
+    def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
+        import scipy.linalg  # lazy (see admittance_zoh); after the first step a dictionary look-up
+
+        model, data, n = self.model, self.data, self.n
+        q = np.array(inputs["q"], dtype=float).reshape(n)
+        dq = np.array(inputs["dq"], dtype=float).reshape(n)
+        F_b = np.array(inputs["F_b"], dtype=float).reshape(6)
+        x = self._ref_task_pose(q)
+        if self.q_d is None:
+            self.q_d = q.copy()
+            if self.x0 is None:
+                self.x0 = x.copy()
+            self.s[:n] = x - self.x0
+        x_d = self.x0 + self.s[:n]
+        self.q_d = self._inverse_kinematics(x_d, self.q_d)
+        J = self._ref_task_jacobian(self.q_d)
+        qd_dot = np.linalg.solve(J, self.s[n:])
+
+        # inner loop, eq. (25): tau = P (q_d - q) + D (q_d' - q') + g(q)
+        Mq = pin.crba(model, data, q)
+        Mq = np.triu(Mq) + np.triu(Mq, 1).T
+        w2, V = scipy.linalg.eigh(self.P, Mq)  # V^T M V = I, V^T P V = diag(w2)
+        Q = Mq @ V
+        D = Q @ np.diag(2.0 * self.zeta * np.sqrt(w2)) @ Q.T
+        g = pin.computeGeneralizedGravity(model, data, q)
+        tau = self.P @ (self.q_d - q) + D @ (qd_dot - dq) + g
+
+        # outer loop, eq. (24)/(28) at (q_d, q_d')
+        q_d = self.q_d
+        Tb = self._transport(self._ee_position(q_d))
+        W0 = base_wrench(model, data, q_d, self._zero, self._zero)  # = -g_b(q_d)
+        Wv = base_wrench(model, data, q_d, qd_dot, self._zero)      # = -C_1 q_d' - g_b
+        Mc = np.empty((6, n))
+        for j in range(n):
+            Mc[:, j] = -(base_wrench(model, data, q_d, self._zero, np.eye(n)[j]) - W0)
+        Jinv = np.linalg.inv(J)
+        Lc = Mc @ Jinv  # Lambda_c = M_c J^-1, eq. (21)
+        Jdot_qdot = self._jdot_qdot(q_d, qd_dot)
+        mu1_xdot = -(Wv - W0) - Lc @ Jdot_qdot  # mu_1 x_d' = (C_1 - M_c J^-1 J') q_d'
+        Ma = self.Md - Tb @ Lc
+        g_b = -W0 if self.g_b_at_q_d else -base_wrench(model, data, q, self._zero, self._zero)
+        rhs = Tb @ (F_b + g_b + mu1_xdot)
+        K = ref_corrected_stiffness_matrix(self.Kd, self.P, J) if self.corrected else self.Kd
+        Ad, Bd = ref_admittance_zoh(Ma, self.Dd, K, self.dt)
+        self.s = Ad @ self.s + Bd @ rhs
+
+        k = 2 if self.planar else 3
+        out = {"tau": tau, "p": x[:k], "p_d": x_d[:k]}
+        if self.planar:
+            out["phi"], out["phi_d"] = float(x[2]), float(x_d[2])
+        return out
+
+    def _ee_position(self, q: np.ndarray) -> np.ndarray:
+        pin.forwardKinematics(self.model, self.data, q)
+        return pin.updateFramePlacement(self.model, self.data, self.fid).translation.copy()
+
+    def _jdot_qdot(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """J'(q, q') q' in task coordinates: the frame's classical acceleration at zero q''."""
+        pin.forwardKinematics(self.model, self.data, q, v, self._zero)
+        acc = pin.getFrameClassicalAcceleration(self.model, self.data, self.fid, pin.LOCAL_WORLD_ALIGNED)
+        return acc.vector[self.rows]
