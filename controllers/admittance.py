@@ -410,7 +410,6 @@ class CartesianAdmittance(Controller):
         self._Dd_diag, self._Kd_diag = np.diag(self.Dd).copy(), np.diag(self.Kd).copy()
         self._P_diag = np.diag(self.P).copy()
         self._two_zeta = 2.0 * self.zeta
-        self._sym = [(i, j) for i in range(n) for j in range(i)]  # (lower, its upper mirror) of M(q)
         rows = self.rows
         step = rows[1] - rows[0]
         self._J_rows = (slice(rows[0], rows[-1] + 1, step)
@@ -455,9 +454,9 @@ class CartesianAdmittance(Controller):
 
         A new array (each act() is a new pinocchio Force, its vector kept alive with it).
         """
-        (liMi, f), *rest = self._roots
+        liMi, f = self._roots[0]
         total = liMi.act(f).vector
-        for liMi, f in rest:
+        for liMi, f in self._roots[1:]:
             total += liMi.act(f).vector
         return total
 
@@ -500,10 +499,8 @@ class CartesianAdmittance(Controller):
         qd_dot = solve(J, s[n:])
 
         # inner loop, eq. (25): tau = P (q_d - q) + D (q_d' - q') + g(q); D = Q diag(2 zeta w) Q^T
-        Mq = pin.crba(model, data, q)
-        for i, j in self._sym:
-            Mq[i, j] = Mq[j, i]
-        Mq += 0.0  # as triu(M) + triu(M, 1).T: -0.0 becomes 0.0
+        Mq = pin.crba(model, data, q)  # pinocchio's binding copies the upper triangle to the lower
+        Mq += 0.0  # and so does triu(M) + triu(M, 1).T, which also makes -0.0 0.0
         w2, V = eigh_generalized(self.P, Mq)  # V^T M V = I, V^T P V = diag(w2)
         Q = Mq @ V
         D = (Q * (self._two_zeta * np.sqrt(w2))) @ Q.T
