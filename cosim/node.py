@@ -637,6 +637,8 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
         session = _open_node_session(listen, connect, deadline=deadline, say=say, run_id=run_id,
                                      startup_timeout_s=scenario.run.startup_timeout_s, node=node)
     control = T.declare_sample_publisher(session, T.control_key(run_id, node))
+    mine: Path | None = None
+    made: list[Path] = []       # the folders this node created for its part
     started = threading.Event()
     start_msg: list = []
     orchestrator_lost = threading.Event()
@@ -672,7 +674,19 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
         token = T.declare_alive(session, run=run_id, node=node)
         scenario_queryable = session.declare_queryable(       # what the orchestrator compares, on a mismatch
             T.sample_key(run_id, node, "scenario"), lambda query: query.reply(query.key_expr, scenario.effective))
-        with phase("transport: READY until START"):
+        # this node's part of the trace: served from now on, so that an orchestrator on another host
+        # fetches it as it grows (`_PartFetcher`); the marker tells one on this host that it is in place
+        folder = Path(part_dir) if part_dir else parts_dir(scenario.record.path)
+        mine = part_path(folder, node) if record else None
+        handed = _PartServer(mine)
+        trace_queryable = session.declare_queryable(T.sample_key(run_id, node, "trace"), handed.serve)
+        if mine is not None:
+            made = [d for d in (folder, *folder.parents) if not d.exists()]    # removed again if left empty
+            marker = _mark_part_folder(folder, node, run_id)
+        else:
+            marker = None
+        where = {"path": str(mine.resolve()), "host": socket.gethostname()} if mine is not None else None
+        with phase("transport: READY until START"), _removed(marker):
             if not watcher.wait_alive([ORCHESTRATOR], timeout_s=1.0):
                 say(f"waiting for the orchestrator of run {run_id!r} (cosim run ... --run {run_id})")
                 if not watcher.wait_alive([ORCHESTRATOR], timeout_s=max(deadline - time.monotonic(), 0.0)):
@@ -687,7 +701,8 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
             peers = _peers_of(node, wiring, node_of)
             say(f"ready; waiting for START (samples to and from {', '.join(sorted(peers)) or 'nobody'})")
             _announce_ready(node, control, started, watcher, peers, endpoints, clock, deadline, say,
-                            ready=dict(scenario=scenario_digest(scenario), listen=list(endpoints)),
+                            ready=dict(scenario=scenario_digest(scenario), listen=list(endpoints),
+                                       zid=str(session.zid()), **({"part": where} if where else {})),
                             run_id=run_id, startup_timeout_s=scenario.run.startup_timeout_s)
         if not start_msg:      # stopped (or the orchestrator vanished) before the start
             raise net.fault_exc(net.fault or "stopped before the start", where=f"node {node!r}",
@@ -696,8 +711,6 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
         net.clock_offsets_ns = start.get("clock_offsets_ns", {})
         # the common start instant is on the orchestrator's clock; this host's is offset from it
         t0 = int(start.get("t0_ns", 0)) + int(net.clock_offsets_ns.get(node, 0)) or time.time_ns()
-        folder = Path(part_dir) if part_dir else parts_dir(scenario.record.path)
-        mine = part_path(folder, node) if record else None
         say(f"running {scenario.run.n_steps} steps ({scenario.run.mode})"
             + (", writing its part of the trace as it goes" if mine else ""))
         t_run = time.perf_counter()
@@ -705,17 +718,13 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
                         trace_file=mine, id_base=_id_base(node_of, node))
         say(f"finished: {res.steps} steps in {time.perf_counter() - t_run:.3f} s"
             + (f", stopped by: {_located(res.error)}" if res.error else ""))
-        handed = _PartServer(mine)
-        trace_queryable = session.declare_queryable(T.sample_key(run_id, node, "trace"), handed.serve)
+        handed.closed = True    # its writer has closed it: a fetch that reaches its end has it whole
         summary = {"status": res.result.status if res.result and not res.error else
                    ("diverged" if isinstance(res.error, Diverged) else
                     "interrupted" if isinstance(res.error, Interrupted) else "incomplete"),
                    "message": _located(res.error) if res.error else "",
                    "fix": res.error.fix if res.error else "",
                    "steps": res.steps, **res.realtime}
-        if mine is not None:
-            summary["part"] = {"path": str(mine.resolve()), "host": socket.gethostname(),
-                               "bytes": mine.stat().st_size}
         if isinstance(res.error, Interrupted):
             summary["signal"] = stops.stop_signal()
         if res.error is not None and net.lost_peer:
@@ -733,12 +742,11 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
                 pass
             if handed.done.is_set():
                 say(f"sent its part of the trace ({handed.sent} bytes) to the orchestrator; this host's copy removed"
-                    if handed.sent else f"its part of the trace ({summary['part']['bytes']} bytes) is in the "
+                    if handed.sent else f"its part of the trace ({mine.stat().st_size} bytes) is in the "
                                         "orchestrator's parts folder")
                 if handed.sent:
                     mine.unlink(missing_ok=True)
-                    with contextlib.suppress(OSError):
-                        folder.rmdir()      # only if empty: the orchestrator's own folder is not
+                    _remove_empty(made)
             else:
                 say(f"the orchestrator never took this node's part of the trace "
                     + ("(it vanished)" if orchestrator_lost.is_set() else
@@ -752,28 +760,35 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
         return 0
     finally:
         session.close()
+        if mine is not None and not mine.exists():      # stopped before its part began: no empty folder left
+            _remove_empty(made)
 
 
-#: A part of the trace goes to an orchestrator on another host in replies of this many bytes.
+#: A part of the trace goes to an orchestrator on another host in replies of this many bytes at most.
 _PART_SLICE = 1 << 20
 
 
 class _PartServer:
-    """A node's part of the trace, handed to its orchestrator by a Zenoh queryable.
+    """A node's part of the trace, handed to its orchestrator by a Zenoh queryable, as it grows.
 
-    A query ``?offset=N`` gets the part's bytes from N on, `_PART_SLICE` at most (an
-    empty reply at its end); ``?in_place=1`` says the orchestrator found the file
-    itself (the same host and folder). `done` is set once it has the part either way.
+    A query ``?offset=N`` gets the part's bytes from N on as they are on disk now,
+    `_PART_SLICE` at most, with the attachment ``{"offset": N, "size": <bytes on disk>,
+    "closed": <its writer has closed it>}`` (`_PartFetcher` checks each); ``?in_place=1``
+    says the orchestrator found the file itself (the same host and folder). `done` is set
+    once it has the part either way: an in-place query, or a fetch that reached the end
+    of the closed part. Runs in Zenoh's threads: one read of 1 MiB at most, never waited
+    for by the step loop.
     """
 
     def __init__(self, path: Path | None) -> None:
         self.path = path
         self.done = threading.Event()
+        self.closed = path is None      # set by the node once its writer is closed
         self.sent = 0
 
     def serve(self, query) -> None:
         params = query.parameters
-        if params.get("in_place") or self.path is None:
+        if params.get("in_place"):
             query.reply(query.key_expr, b"")
             self.done.set()
             return
@@ -781,13 +796,72 @@ class _PartServer:
             offset = max(int(params.get("offset") or 0), 0)
         except ValueError:
             offset = 0
-        with open(self.path, "rb") as f:
-            f.seek(offset)
-            data = f.read(_PART_SLICE)
-        query.reply(query.key_expr, data)
+        closed = self.closed    # read first: a part closed after this read is not called closed
+        data, size = b"", 0
+        if self.path is not None:
+            try:
+                with open(self.path, "rb") as f:
+                    size = os.fstat(f.fileno()).st_size
+                    f.seek(offset)
+                    data = f.read(min(_PART_SLICE, max(size - offset, 0)))
+            except FileNotFoundError:     # its writer has not opened it yet
+                pass
+        query.reply(query.key_expr, data,
+                    attachment=json.dumps({"offset": offset, "size": size, "closed": closed}).encode())
         self.sent = max(self.sent, offset + len(data))
-        if not data:
+        if closed and offset + len(data) >= size:
             self.done.set()
+
+
+def _mark_part_folder(folder: Path, node: str, run_id: str) -> Path:
+    """Create ``folder`` and this node's marker in it (`_marker`); return the marker.
+
+    A part of an earlier run in the folder (a node killed there keeps its copy) is
+    refused, not overwritten: it may hold more than that run's trace merged.
+    """
+    marker, mine = _marker(folder, node, run_id), part_path(folder, node)
+    if mine.exists():
+        raise CosimError(f"{mine} is this node's part of an earlier run's trace (its node was killed or lost: "
+                         "its orchestrator merged it up to its last fetch, this copy may hold a few seconds more)",
+                         where=f"node {node!r}",
+                         fix=f"move it away or delete it (`cosim trace info {mine}` shows how far it goes), "
+                             "or give another --part-dir")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        marker.touch()
+    except OSError as exc:
+        raise CosimError(f"cannot write this node's part of the trace in {folder}: {exc.strerror}",
+                         where=f"node {node!r}", fix="give cosim node a --part-dir it can write") from None
+    return marker
+
+
+def _marker(folder: Path, node: str, run_id: str) -> Path:
+    """The file by which a node tells an orchestrator that its part folder is the orchestrator's own.
+
+    A node creates it before READY and removes it at START; the orchestrator looks for it
+    in its own parts folder: found, the node writes its part in place; not found, the
+    node's folder is another (another host's) and the part is fetched as the run goes.
+    Neither a path nor a host name can say that (the same path on two hosts, one file
+    system shared under two paths or host names).
+    """
+    return Path(folder) / f".{part_path(folder, node).name}.{run_id}.ready"
+
+
+def _remove_empty(folders: Sequence[Path]) -> None:
+    """Remove each of ``folders`` (deepest first) that is empty; one that is not (the orchestrator's) stays."""
+    for d in folders:
+        with contextlib.suppress(OSError):
+            d.rmdir()
+
+
+@contextlib.contextmanager
+def _removed(path: Path | None):
+    """Remove ``path`` (if any) when the block ends, however it ends."""
+    try:
+        yield
+    finally:
+        if path is not None:
+            path.unlink(missing_ok=True)
 
 
 def _trace_of(folder: Path) -> Path:
@@ -886,7 +960,9 @@ def _json_dict(text: str) -> dict:
     """A READY or START message's JSON object ({} if it is not one).
 
     READY: ``scenario`` (`scenario_digest`), ``listen``, ``missing`` (peers not
-    reached), ``clock_offset_ns``, ``clock_rtt_ns``. START: ``t0_ns`` (0 in
+    reached), ``clock_offset_ns``, ``clock_rtt_ns``, ``zid`` (the node's Zenoh session,
+    the only one whose replies with its part are taken) and ``part`` (``path`` and
+    ``host`` of its part of the trace, if it records one). START: ``t0_ns`` (0 in
     lockstep) and ``clock_offsets_ns`` per node.
     """
     try:
@@ -992,6 +1068,7 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
         ready_since: dict[str, float] = {}
         done: dict[str, dict] = {}
         parts: dict[str, Path] = {}
+        fetchers: dict[str, _PartFetcher] = {}  # node -> the fetch of its part from another host, as it grows
 
         def on_control(msg) -> None:
             with net.cond:
@@ -1007,15 +1084,15 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
                             stops.note(done[msg.node].get("signal"))
                         lost = done[msg.node].get("vanished")
                         if lost in others and lost not in done:     # a peer's death, seen first by this node
-                            net.set_fault(_vanished(lost, net, part_path(folder, lost) if record else None)
-                                          + f" (seen first by {msg.node!r})")
+                            net.set_fault(_vanished(lost, net, part_path(folder, lost) if record else None,
+                                                    fetchers.get(lost)) + f" (seen first by {msg.node!r})")
                         net.set_fault(f"node {msg.node!r}: {done[msg.node].get('message', 'failed')}", exc,
                                       fix=done[msg.node].get("fix", ""))
                 net.cond.notify_all()
 
         def on_lost(node: str) -> None:
             if node in others and node not in done:
-                net.set_fault(_vanished(node, net, part_path(folder, node) if record else None))
+                net.set_fault(_vanished(node, net, part_path(folder, node) if record else None, fetchers.get(node)))
 
         # kept referenced until the run ends: Zenoh undeclares a collected subscriber or token
         subs = [T.subscribe_control(session, run_id, on_control=on_control, senders={ORCHESTRATOR, *node_of.values()},
@@ -1081,6 +1158,12 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
             raise
         clocks, offsets = _clock_offsets(scenario, {n: ready[n] for n in others}, warn=announce or log.warning)
         net.clock_offsets_ns = offsets
+        if record:      # a part not in this host's folder is fetched as the run goes, from START on
+            for node in others:
+                if not _marker(folder, node, run_id).is_file():
+                    fetchers[node] = _PartFetcher(session, run_id, node, part_path(folder, node),
+                                                  ready[node], on_refused=net.refused)
+                    fetchers[node].start()
         t0 = time.time_ns() + 200_000_000 if scenario.run.mode == "realtime" else 0
         control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.START, ORCHESTRATOR,
                                                   text=json.dumps({"t0_ns": t0, "clock_offsets_ns": offsets}))))
@@ -1130,16 +1213,22 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
             control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.STOP, ORCHESTRATOR,
                                                       text=net.fault)))
         wall = time.perf_counter() - t_wall0
-        missing = []     # nodes that finished but whose part of the trace never arrived
+        info_fetched: dict[str, dict[str, str]] = {}     # node -> how its part came from another host
+        missing = []     # nodes that finished but whose part of the trace never arrived whole
         if record:
             for node in others:
-                dest = part_path(folder, node)
-                if node in done and node in watcher.alive and _take_part(session, run_id, node, done[node], dest):
+                dest, fetcher = part_path(folder, node), fetchers.get(node)
+                if node in done and node in watcher.alive and _take_part(session, run_id, node, dest, fetcher):
                     parts[node] = dest
-                elif node in done:
+                    continue
+                if fetcher is not None:
+                    fetcher.halt()
+                if node in done:
                     missing.append(node)
-                elif dest.is_file():     # a node that died: its part up to its last closed chunk
+                if dest.is_file():     # a node that died: its part up to its last closed chunk (fetched)
                     parts[node] = dest
+            for node, fetcher in fetchers.items():
+                info_fetched[node] = fetcher.figures()
         status, message, exc_type = "complete", "", None
         late = _late_processes(scenario, done, own)
         if late:
@@ -1149,9 +1238,11 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
             message, exc_type = net.fault, net.fault_exc
         elif missing:
             status, exc_type = "incomplete", PeerError
+            kept = [f"{n!r}'s up to t = {end / 1e9:.6g} s is kept" for n in missing
+                    if n in parts and (end := part_end_ns(parts[n])) is not None]
             message = (f"the run finished, but {' and '.join(map(repr, missing))} did not send "
-                       f"{'its' if len(missing) == 1 else 'their'} part of the trace (no answer within 30 s): "
-                       "the trace lacks those channels")
+                       f"{'its' if len(missing) == 1 else 'their'} part of the trace whole (no answer within 30 s): "
+                       + ("; ".join(kept) if kept else "the trace lacks those channels"))
         # the steps every process completed (a node that never reported counts for nothing)
         steps = min(([own.steps] if own else []) + [int(d.get("steps", 0)) for d in done.values()], default=0)
         info = {"message": message, "steps": str(steps), "run_id": run_id, "nodes": json.dumps(others),
@@ -1159,6 +1250,8 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
         for node, (offset, rtt) in clocks.items():
             info[f"{node}.clock_offset_s"] = f"{offset * 1e-9:.3e}"
             info[f"{node}.clock_rtt_s"] = f"{rtt * 1e-9:.3e}"
+        for node, figures in info_fetched.items():
+            info.update({f"{node}.{k}": v for k, v in figures.items()})
         for node, d in done.items():
             for key in REALTIME_STATUS_KEYS:
                 if key in d:
@@ -1181,6 +1274,8 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
             raise exc
         return result
     finally:
+        for fetcher in fetchers.values():
+            fetcher.halt()
         _stop(procs)
         session.close()
 
@@ -1290,48 +1385,192 @@ def _shown_path(folder: Path) -> str:
         return str(folder.resolve())
 
 
-def _vanished(node: str, net: Network, part: Path | None) -> str:
-    """The fault of a node whose liveliness token went: with the simulation time, and how much of its part is kept."""
+def _vanished(node: str, net: Network, part: Path | None, fetcher: "_PartFetcher | None" = None) -> str:
+    """The fault of a node whose liveliness token went: with the simulation time, and how much of its part is kept.
+
+    A part fetched from another host (`fetcher`) is halted first, so the part merged is the
+    one the message describes; the node's own copy stays on its host, where it was.
+    """
+    if fetcher is not None:
+        fetcher.halt()
     end = part_end_ns(part) if part is not None and part.is_file() else None
     at = net.k * net.t_ns_of_k if net.k >= 0 else end
     when = f" at t = {at / 1e9:.6g} s" if at is not None else ""
     kept = f"; its part of the trace up to t = {end / 1e9:.6g} s is kept" if end is not None else ""
+    if fetcher is not None and end is not None:
+        kept += (f" (fetched from host {fetcher.where.get('host', '?')!r} as the run went; the node's own copy "
+                 f"there, {fetcher.where.get('path', '?')}, may hold its last seconds)")
     return (f"node {node!r} vanished{when} (its liveliness token is gone: the process died or stopped "
             f"answering){kept}")
 
 
-def _take_part(session, run_id: str, node: str, summary: dict, dest: Path) -> bool:
-    """Get a finished node's part of the trace into `dest`; False if it has none or never answers.
+def _take_part(session, run_id: str, node: str, dest: Path, fetcher: "_PartFetcher | None") -> bool:
+    """Get a finished node's part of the trace into `dest`; False if it has none or it never came whole.
 
-    A node on this host that wrote `dest` itself is told so (``?in_place=1``); another's
-    part is fetched `_PART_SLICE` bytes a reply into `dest`, never whole in memory.
+    A node on this host that wrote `dest` itself (no `fetcher`) is told so
+    (``?in_place=1``); another's part is fetched to its end, `_PART_SLICE` bytes a reply
+    from where the fetch during the run got to, never whole in memory.
     """
     from . import transport as T
 
-    key = T.sample_key(run_id, node, "trace")
-    part = summary.get("part") if isinstance(summary.get("part"), dict) else {}
-    if dest.is_file() and str(dest.resolve()) == part.get("path") and dest.stat().st_size == part.get("bytes"):
-        for _ in session.get(key + "?in_place=1", timeout=10.0):
+    if fetcher is None:
+        for _ in session.get(T.sample_key(run_id, node, "trace") + "?in_place=1", timeout=10.0):
             pass
-        return True
-    tmp, got = dest.with_name(dest.name + ".fetching"), 0
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        with open(tmp, "wb") as f:
-            while True:
-                data = None
-                for reply in session.get(f"{key}?offset={got}", timeout=30.0):
-                    if reply.ok is not None:
-                        data = reply.ok.payload.to_bytes()
-                if not data:
-                    break
-                f.write(data)
-                got += len(data)
-        if got:
-            os.replace(tmp, dest)
-        return got > 0
-    finally:
-        tmp.unlink(missing_ok=True)
+        return dest.is_file()
+    return fetcher.finish()
+
+
+#: How often an orchestrator asks a node on another host for the new bytes of its part (s):
+#: with chunks closed every 2 s, what it holds is at most about 2.5 s behind the node's.
+_FETCH_PERIOD_S = 0.5
+
+
+class _PartFetcher:
+    """The part of a node on another host, pulled into this host's parts folder as it grows.
+
+    One thread asks every `_FETCH_PERIOD_S` for the bytes past what it holds (one query,
+    one reply of `_PART_SLICE` bytes at most: the node's `_PartServer` answers it in
+    Zenoh's threads, and its step loop never waits for it) and appends them to `dest`;
+    once the node has finished, `finish` fetches the rest. The file is the part cut
+    wherever the last reply ended, which `cosim.trace_merge` reads up to its last whole
+    chunk; so when the node vanishes, `halt` stops the fetch and what it holds is merged.
+
+    Every reply is checked before a byte is written (issue 12 item 3): one reply, from
+    the session that sent the node's READY (its Zenoh id), on the node's own key; its
+    bytes start where the fetch is (contiguous), are no more than the slice, and within a
+    part that never shrinks. A reply that fails is a `PeerError` naming the node, given
+    to `on_refused` (the run stops with it), and the fetch ends.
+    """
+
+    def __init__(self, session, run_id: str, node: str, dest: Path, ready: dict, *,
+                 on_refused: Callable[[PeerError], None], period_s: float = _FETCH_PERIOD_S) -> None:
+        from . import transport as T
+
+        self.session = session
+        self.node = node
+        self.dest = dest
+        self.key = T.sample_key(run_id, node, "trace")
+        self.zid = ready.get("zid") if isinstance(ready.get("zid"), str) else None
+        where = ready.get("part") if isinstance(ready.get("part"), dict) else {}
+        #: where the node writes its part, as its READY said (named in a message, never opened)
+        self.where = {k: where[k] for k in ("host", "path") if isinstance(where.get(k), str)}
+        self.on_refused = on_refused
+        self.period_s = period_s
+        self.got = 0            # bytes written to dest
+        self.size = 0           # the part's size as the node last said
+        self.replies = 0
+        self.during_run: int | None = None     # bytes fetched before `finish` (None: not finished)
+        self.closed = False     # the node said its part is closed, and dest has all of it
+        self.error: PeerError | None = None
+        self._file = None
+        self._lock = threading.Lock()
+        self._halted = False
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._poll, name=f"cosim-fetch-{node}", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def _poll(self) -> None:
+        while not self._stop.wait(self.period_s) and not self.closed and self.error is None:
+            self.fetch(timeout_s=5.0)
+
+    def fetch(self, *, timeout_s: float) -> bool:
+        """Ask for the bytes past `got` once and append them; False if nobody answered (or it is halted)."""
+        import zenoh
+
+        asked = self.got
+        try:
+            replies = [r for r in self.session.get(f"{self.key}?offset={asked}", timeout=timeout_s,
+                                                   target=zenoh.QueryTarget.ALL,
+                                                   consolidation=zenoh.ConsolidationMode.NONE)
+                       if r.ok is not None]
+        except zenoh.ZError:    # the session closed under the fetch (the run ends)
+            return False
+        if not replies:
+            return False
+        with self._lock:
+            if self._halted or self.error is not None:
+                return False
+            try:
+                data, size, closed = self._checked(replies, asked)
+            except PeerError as exc:
+                self.error = exc
+            else:
+                if data:
+                    if self._file is None:
+                        self.dest.parent.mkdir(parents=True, exist_ok=True)
+                        self._file = open(self.dest, "ab")
+                    self._file.write(data)
+                    self._file.flush()
+                self.got += len(data)
+                self.size, self.replies = size, self.replies + 1
+                self.closed = closed and self.got == size
+                return True
+        self.on_refused(self.error)
+        return False
+
+    def _checked(self, replies: list, asked: int) -> tuple[bytes, int, bool]:
+        """The bytes, part size and closed flag of the one valid reply to ``?offset=<asked>``; else PeerError."""
+        def refuse(why: str) -> PeerError:
+            return PeerError(f"a reply for the part of the trace of node {self.node!r} {why}: refused, nothing "
+                             "of it written", where=f"key {self.key}",
+                             fix="only the run's own processes may answer on its keys: check who holds the run's "
+                                 "secret")
+
+        if len(replies) > 1:
+            raise refuse(f"came {len(replies)} times (from {len({str(r.replier_id.zid) for r in replies})} "
+                         "sessions): only the node's own session answers there")
+        reply = replies[0]
+        if self.zid is not None and str(reply.replier_id.zid) != self.zid:
+            raise refuse(f"came from session {reply.replier_id.zid}, not from the node's ({self.zid}, its READY's)")
+        sample = reply.ok
+        if str(sample.key_expr) != self.key:
+            raise refuse(f"is on key {sample.key_expr}, not the node's")
+        try:
+            head = json.loads(sample.attachment.to_bytes()) if sample.attachment is not None else None
+        except ValueError:
+            head = None
+        fields = [head.get(k) for k in ("offset", "size", "closed")] if isinstance(head, dict) else []
+        if len(fields) != 3 or not all(type(v) is int and v >= 0 for v in fields[:2]) or type(fields[2]) is not bool:
+            raise refuse("has no valid offset, size and closed flag")
+        offset, size, closed = fields
+        data = sample.payload.to_bytes()
+        if offset != asked:
+            raise refuse(f"starts at byte {offset}, where {asked} was asked for: its bytes would not be contiguous")
+        if len(data) > _PART_SLICE:
+            raise refuse(f"holds {len(data)} bytes, more than the {_PART_SLICE} asked for")
+        if size < max(self.size, asked + len(data)):
+            raise refuse(f"says the part is {size} bytes, where {max(self.size, asked + len(data))} were seen: "
+                         "a part only grows")
+        return data, size, closed
+
+    def finish(self, *, timeout_s: float = 30.0) -> bool:
+        """Fetch the rest of a finished node's part; True once `dest` holds it whole."""
+        self._stop.set()
+        self._thread.join()
+        self.during_run = self.got
+        while not self.closed and self.error is None and not self._halted:
+            got = self.got
+            if not self.fetch(timeout_s=timeout_s) or self.got == got:     # no answer, or no progress
+                break
+        self.halt()
+        return self.closed and self.got > 0
+
+    def halt(self) -> None:
+        """Stop fetching (the node vanished, or the run ends); what `dest` holds stays, closed."""
+        self._stop.set()
+        with self._lock:
+            self._halted = True
+            if self._file is not None:
+                self._file.close()
+                self._file = None
+
+    def figures(self) -> dict[str, str]:
+        """How the part came, for the trace's status record."""
+        during = self.got if self.during_run is None else self.during_run
+        return {"part_fetched_bytes": str(self.got), "part_fetched_during_run_bytes": str(during),
+                "part_fetch_replies": str(self.replies)}
 
 
 def _tail(proc: subprocess.Popen) -> str:

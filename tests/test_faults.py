@@ -343,3 +343,132 @@ def test_a_signal_to_a_node_stops_the_run_naming_the_node_with_its_part_kept(tmp
                      rf"{'the user' if sig == signal.SIGINT else 'SIGTERM'}", stderr), stderr
     assert wait_for(lambda: node_pids(run_id) == [], seconds=10)
     assert_kept(out, "interrupted", ("/plants/master", "/plants/slave"))
+
+
+# ---------------------------------------------------------------------------
+# a part fetched from another host as it grows (the replies are untrusted)
+
+
+class _Answers:
+    """A queryable on a node's trace key that answers each query with the next scripted reply."""
+
+    def __init__(self, session, key: str, script) -> None:
+        self.script = list(script)
+        self.queryable = session.declare_queryable(key, self.answer)
+
+    def answer(self, query) -> None:
+        import json
+
+        if query.parameters.get("probe"):       # seen by the asker: not one of the scripted replies
+            query.reply(query.key_expr, b"")
+            return
+        data, head = self.script.pop(0) if self.script else (b"", None)
+        query.reply(query.key_expr, data, attachment=None if head is None else json.dumps(head).encode())
+
+
+def wait_answerers(session, key: str, n: int) -> None:
+    """Wait until `n` queryables (of `_Answers`) answer on `key` as seen from `session`."""
+    import zenoh
+
+    def seen() -> int:
+        return sum(r.ok is not None for r in session.get(key + "?probe=1", timeout=2.0, target=zenoh.QueryTarget.ALL,
+                                                         consolidation=zenoh.ConsolidationMode.NONE))
+    assert wait_for(lambda: seen() == n, seconds=30), f"{n} answerers never seen on {key}"
+
+
+def _head(offset, size, closed=False) -> dict:
+    return {"offset": offset, "size": size, "closed": closed}
+
+
+@pytest.mark.parametrize("case, script, forger, why", [
+    ("a reply larger than the slice", [(b"x" * ((1 << 20) + 1), _head(0, (1 << 20) + 1))], False,
+     r"holds 1048577 bytes, more than the 1048576 asked for"),
+    ("bytes that are not contiguous", [(b"a" * 100, _head(0, 300)), (b"b" * 100, _head(150, 300))], False,
+     r"starts at byte 150, where 100 was asked for: its bytes would not be contiguous"),
+    ("a part that shrinks", [(b"a" * 100, _head(0, 300)), (b"b" * 10, _head(100, 120))], False,
+     r"says the part is 120 bytes, where 300 were seen: a part only grows"),
+    ("no offset, size and closed flag", [(b"a" * 100, _head(0, 100)), (b"b" * 10, None)], False,
+     r"has no valid offset, size and closed flag"),
+    ("a second session answering on the node's key", [(b"a" * 100, _head(0, 300))], True,
+     r"came 2 times \(from 2 sessions\)"),
+])
+def test_a_reply_for_a_remote_part_that_the_node_would_not_send_is_refused_and_never_written(
+        tmp_path, case, script, forger, why):
+    # real Zenoh sessions on loopback: the orchestrator's `_PartFetcher`, the node's session
+    # answering as scripted, and for one case another session answering on the node's key
+    from cosim import transport as T
+    from cosim.errors import PeerError
+    from cosim.node import _PartFetcher
+
+    orchestrator = T.open_session(listen=["tcp/127.0.0.1:0"])
+    sessions = [T.open_session(connect=T.listening_endpoints(orchestrator)) for _ in range(1 + forger)]
+    try:
+        key = T.sample_key("fetch-test", "slave", "trace")
+        answers = [_Answers(s, key, script if i == 0 else [(b"f" * 100, _head(0, 100))])
+                   for i, s in enumerate(sessions)]
+        refused: list[PeerError] = []
+        dest = tmp_path / "slave.mcap"
+        fetcher = _PartFetcher(orchestrator, "fetch-test", "slave", dest, {"zid": str(sessions[0].zid())},
+                               on_refused=refused.append)
+        wait_answerers(orchestrator, key, 1 + forger)
+        while not refused and fetcher.got < 1 << 21:
+            assert fetcher.fetch(timeout_s=5.0) or refused, "no answer"
+        fetcher.halt()
+        assert len(refused) == 1, case
+        err = refused[0]
+        assert re.search(r"a reply for the part of the trace of node 'slave' " + why + ".*: refused, nothing of it "
+                         "written", err.what), err.what
+        assert "the run's secret" in err.fix
+        valid = b"".join(d for d, h in script[:-1]) if not forger else b""
+        assert (dest.read_bytes() if dest.exists() else b"") == valid     # only what came before, never the refused
+        del answers
+    finally:
+        for s in [*sessions, orchestrator]:
+            s.close()
+
+
+def test_a_reply_from_another_session_than_the_nodes_ready_is_refused(tmp_path):
+    from cosim import transport as T
+    from cosim.node import _PartFetcher
+
+    orchestrator = T.open_session(listen=["tcp/127.0.0.1:0"])
+    other = T.open_session(connect=T.listening_endpoints(orchestrator))
+    try:
+        answers = _Answers(other, T.sample_key("fetch-test", "slave", "trace"), [(b"a" * 10, _head(0, 10))])
+        refused = []
+        fetcher = _PartFetcher(orchestrator, "fetch-test", "slave", tmp_path / "slave.mcap",
+                               {"zid": "0123456789abcdef"}, on_refused=refused.append)
+        wait_answerers(orchestrator, T.sample_key("fetch-test", "slave", "trace"), 1)
+        fetcher.fetch(timeout_s=5.0)
+        fetcher.halt()
+        assert refused and f"came from session {other.zid()}, not from the node's (0123456789abcdef" in refused[0].what
+        assert not (tmp_path / "slave.mcap").exists()
+        del answers
+    finally:
+        other.close()
+        orchestrator.close()
+
+
+def test_a_one_host_distributed_run_fetches_nothing_its_parts_are_in_place(tmp_path, nodes_import_tests):
+    from cosim.runner import run
+    from cosim.scenario import load_scenario
+
+    res = run(load_scenario(TELEOP, overrides=["run.mode=lockstep", "run.stop_time=0.2"]), out=str(tmp_path / "o.mcap"))
+    assert res.status == "complete", res.message
+    assert not any("part_fetch" in k for k in res.info), res.info
+    assert not any("part_fetch" in k for k in trace_info(tmp_path / "o.mcap").metadata["cosim.status"])
+    assert not parts_dir(tmp_path / "o.mcap").exists()
+
+
+def test_a_node_refuses_to_overwrite_its_part_of_an_earlier_run(tmp_path, cosim_env):
+    # a node killed on its host keeps its copy there; the next node given that folder says so (exit 2)
+    folder = tmp_path / "host_b"
+    folder.mkdir()
+    (folder / "slave.mcap").write_bytes(b"\x89MCAP0\r\n")
+    node = subprocess.run([sys.executable, "-m", "cosim.cli", "node", str(TELEOP), "--station", "slave",
+                           "--run", "earlier", "--set", "run.mode=lockstep", "--part-dir", str(folder)],
+                          env=cosim_env, capture_output=True, text=True, timeout=120)
+    assert node.returncode == 2, node.stderr
+    assert f"{folder / 'slave.mcap'} is this node's part of an earlier run's trace" in node.stderr
+    assert "fix: move it away or delete it" in node.stderr and "Traceback" not in node.stderr
+    assert sorted(p.name for p in folder.iterdir()) == ["slave.mcap"]     # kept, and no marker left

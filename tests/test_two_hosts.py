@@ -28,7 +28,8 @@ from cosim.run_secret import SECRET_ENV, new_secret
 from cosim.runner import run
 from cosim.scenario import load_scenario
 from cosim.trace import trace_info
-from test_distributed import payloads
+from cosim.trace_merge import merge_parts, part_end_ns, parts_dir
+from test_distributed import node_pids, payloads, wait_for
 
 TELEOP = ROOT / "scenarios" / "teleop_1dof.yaml"
 _COUNTER = itertools.count()
@@ -233,6 +234,96 @@ def test_lockstep_across_two_hosts_gives_the_inline_trace_and_the_node_says_what
     assert inline_trace(tmp_path, sets) == payloads(out)
     meta = trace_info(out).metadata["cosim.status"]
     assert meta["status"] == "complete" and abs(float(meta["slave.clock_offset_s"])) < 1e-3
+    assert not any("part_fetch" in k for k in meta), meta     # in place: nothing was fetched
+
+
+def test_a_part_in_the_other_hosts_own_folder_is_fetched_as_it_grows_and_gives_the_inline_trace(tmp_path, hosts,
+                                                                                                env):
+    # host B writes its part in a folder of its own (not the orchestrator's, though the namespaces
+    # share one file system): the orchestrator pulls it over the veth as it grows and at the end,
+    # the merged trace is the inline one, and host B's copy and folder are removed
+    h = hosts(2)
+    sets = ["run.mode=lockstep", "run.stop_time=1"]
+    out, own = tmp_path / "fetched.mcap", tmp_path / "host_b" / "parts"
+    orch, (cmd,) = start_remote_run(h, env, out, sets, remote=["slave"])
+    try:
+        node = h.popen(1, [*COSIM, *cmd[1:], "--part-dir", str(own)], env=env)
+        assert node.finish(seconds=90) == 0, node.stderr
+        assert orch.finish(seconds=60) == 0, orch.stderr
+    finally:
+        orch.kill()
+    assert re.search(r"sent its part of the trace \((\d+) bytes\) to the orchestrator; this host's copy removed",
+                     node.stderr), node.stderr
+    assert inline_trace(tmp_path, sets) == payloads(out)
+    meta = trace_info(out).metadata["cosim.status"]
+    assert meta["status"] == "complete"
+    assert int(meta["slave.part_fetched_bytes"]) > 0 and int(meta["slave.part_fetch_replies"]) >= 1, meta
+    assert not own.exists() and not parts_dir(out).exists()
+
+
+def _slave_messages(part: Path, tmp_path: Path) -> list[tuple[str, int, bytes]]:
+    """(topic, log time, data) of a (possibly cut) part, read through the merge, in log-time order."""
+    whole = tmp_path / f"{part.stem}-read.mcap"
+    merge_parts({"slave": part}, out=whole)
+    with open(whole, "rb") as f:
+        return [(c.topic, m.log_time, m.data) for _, c, m in make_reader(f).iter_messages(log_time_order=True)
+                if c.topic != "cosim.status"]
+
+
+@pytest.mark.slow
+def test_kill_9_of_the_node_on_the_other_host_keeps_its_part_as_far_as_it_was_fetched(tmp_path, hosts, env):
+    # host B's slave writes its part in its own folder; once that holds a closed chunk past
+    # t = 0.5 s and the orchestrator's copy (fetched over the veth as the run goes) holds it
+    # too, the slave is killed with SIGKILL: the run names it with its time, the trace holds
+    # its channels at least to that chunk, a prefix of what it wrote, and nothing is left but
+    # host B's own copy of the dead node's part
+    h = hosts(2)
+    out, own_folder = tmp_path / "killed.mcap", tmp_path / "host_b" / "parts"
+    orch, (cmd,) = start_remote_run(h, env, out, ["run.mode=lockstep", "run.stop_time=600"], remote=["slave"])
+    run_id = cmd[cmd.index("--run") + 1]
+    own, fetched = own_folder / "slave.mcap", parts_dir(out) / "slave.mcap"
+    try:
+        node = h.popen(1, [*COSIM, *cmd[1:], "--part-dir", str(own_folder)], env=env)
+        assert wait_for(lambda: (part_end_ns(own) or 0) >= 500_000_000 or node.proc.poll() is not None,
+                        seconds=120) and node.proc.poll() is None, node.stderr
+        t_closed = part_end_ns(own)
+        # fetched every 0.5 s: on an idle machine the orchestrator's copy has it within a second
+        assert wait_for(lambda: (part_end_ns(fetched) or 0) >= t_closed, seconds=30), \
+            "the orchestrator did not fetch the part as it grew"
+        assert b"cosim.cli" in Path(f"/proc/{node.proc.pid}/cmdline").read_bytes()   # ip netns exec exec'd it
+        node.proc.kill()
+        t_kill = time.monotonic()
+        code = orch.finish(seconds=60)
+        stopped_s = time.monotonic() - t_kill
+    finally:
+        orch.kill()
+    err = orch.stderr
+    assert code == 2, err
+    m = re.search(r"node 'slave' vanished at t = ([0-9.]+) s \(.*\); its part of the trace up to t = ([0-9.]+) s is "
+                  r"kept \(fetched from host '[^']+' as the run went; the node's own copy there, (\S+), may hold its "
+                  r"last seconds\)", err)
+    assert m, err
+    assert float(m.group(2)) >= t_closed / 1e9 * (1 - 1e-6)      # the message's 6 significant digits
+    assert m.group(3).rstrip(",") == str(own.resolve())
+    assert "Traceback" not in err and stopped_s < 15.0, (stopped_s, err)
+    assert wait_for(lambda: node_pids(run_id) == [], seconds=10), "a process of the run was left"
+    info = trace_info(out)
+    assert info.status == "incomplete" and info.readable_to_end
+    assert info.channels["/plants/slave"].count > 0
+    # the dead node's messages in the trace: on each of its channels, the first messages it wrote,
+    # whole and in order (a prefix: its part as far as it was fetched), reaching the awaited chunk
+    written = _slave_messages(own, tmp_path)
+    topics = {t for t, _, _ in written}
+    with open(out, "rb") as f:
+        merged = [(c.topic, m.log_time, m.data) for _, c, m in make_reader(f).iter_messages(log_time_order=True)
+                  if c.topic in topics]
+    assert merged and max(t for _, t, _ in merged) >= t_closed
+    for topic in topics:
+        mine, theirs = [w for w in merged if w[0] == topic], [w for w in written if w[0] == topic]
+        assert mine == theirs[:len(mine)], topic
+    # the orchestrator's parts folder is gone; host B keeps the dead node's own copy (no marker)
+    assert not parts_dir(out).exists()
+    assert sorted(p.name for p in own_folder.iterdir()) == ["slave.mcap"]
 
 
 def test_realtime_across_two_hosts_completes_with_clock_offsets_and_latencies(tmp_path, hosts, env):
