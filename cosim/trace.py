@@ -39,6 +39,7 @@ import signal
 import struct
 import time
 import zlib
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from importlib import metadata as importlib_metadata
 from pathlib import Path
@@ -164,9 +165,32 @@ def message_template(fields: Sequence[str], sizes: Sequence[int], kinds: Sequenc
     return "{" + ",".join(parts) + "}"
 
 
-def _token_template(template: str) -> bytes:
-    """`message_template`'s template with each placeholder taking a value's text (bytes)."""
-    return "%%".join(re.sub("%[rds]", "%b", part) for part in template.split("%%")).encode()
+# MCAP records cosim builds itself (the MCAP spec, "Records"): a Message is opcode 0x05, its
+# length, channel id u16, sequence u32, log time u64, publish time u64, then the data
+_HEAD_BYTES = 31
+_pack_message_head = struct.Struct("<BQHIQQ").pack
+_MAGIC = b"\x89MCAP0\r\n"
+_COMPRESSION = "zstd"
+# a Chunk record's head: opcode 0x06, its length, message start and end time, uncompressed
+# size and CRC, the compression's name, the compressed size (then the compressed records)
+_pack_chunk_head = struct.Struct(f"<BQQQQII{len(_COMPRESSION)}sQ").pack
+# level 1: as small as level 3 on cosim's chunks (JSON numbers: 4.9x teleop_1dof, 3.5x
+# seed001), in 45 to 70 % of its time
+_ZSTD_LEVEL = 1
+
+
+def _template_pieces(template: str) -> list[bytes]:
+    """The text of a `message_template` around its placeholders (one more piece than placeholders)."""
+    pieces, text = [], ""
+    for part in re.split("(%%|%[rds])", template):
+        if part == "%%":
+            text += "%"
+        elif re.fullmatch("%[rds]", part):
+            pieces.append(text.encode())
+            text = ""
+        else:
+            text += part
+    return pieces + [text.encode()]
 
 
 def _template_kinds(template: str) -> list[str]:
@@ -175,89 +199,135 @@ def _template_kinds(template: str) -> list[str]:
     return [marks[m] for part in template.split("%%") for m in re.findall("%[rds]", part)]
 
 
-def float_texts(values: np.ndarray) -> list[bytes]:
-    """``repr(float(v)).encode()`` of every value of a C-contiguous float64 array, in order.
+_NUMPY = orjson.OPT_SERIALIZE_NUMPY
+_KIND_CODES = {"number": 0, "integer": 1, "boolean": 2}     # cosim/_trace_format.c's KIND_*
+_C_FORMAT = Path(__file__).with_name("_trace_format.c")
 
-    orjson writes the shortest text that reads back as the same double, the digits
-    `repr` writes (both take the closest of the shortest candidates), in repr's
-    notation wherever repr writes no exponent (1e-4 <= |v| < 1e16, and 0), at
-    about 30 ns a value where repr takes 100 to 1000. The other values are given
-    repr's notation of orjson's digits (`_e05_texts`, `_exponent_texts`); nan and inf, which
-    are never recorded, repr's own text. If the installed orjson writes other
-    text than repr for any of a probe of values (`_orjson_agrees`), repr is used.
+
+@functools.cache
+def _format_library():
+    """cosim/_trace_format.c, compiled into the cache on first use (`cosim.native.compiled_library`)."""
+    from ctypes import c_char_p, c_long, c_void_p
+
+    from .native import compiled_library
+
+    lib = compiled_library("trace-format", _C_FORMAT)
+    lib.cosim_format_records.argtypes = [c_void_p, c_long, c_long, c_char_p, c_long, c_void_p, c_long, c_void_p,
+                                         c_void_p, c_void_p, c_long, c_char_p, c_void_p, c_void_p, c_void_p,
+                                         c_void_p, c_long, c_void_p]
+    lib.cosim_format_records.restype = c_long
+    lib.cosim_crc32_many.argtypes = [c_void_p, c_void_p, c_long, c_void_p]
+    lib.cosim_crc32_many.restype = None
+    lib.cosim_message_indexes.argtypes = [c_void_p, c_void_p, c_void_p, c_long, c_void_p, c_void_p, c_void_p,
+                                          c_void_p]
+    lib.cosim_message_indexes.restype = c_long
+    lib.cosim_crc32_init()
+    return lib
+
+
+def _crc32s(buffers: Sequence[bytearray]) -> list[int]:
+    """zlib.crc32 of each buffer, in one foreign call (which releases the GIL once, not once a buffer)."""
+    import ctypes
+
+    views = [(ctypes.c_char * len(b)).from_buffer(b) for b in buffers]
+    addresses = np.array([ctypes.addressof(v) for v in views], dtype=np.uintp)
+    sizes = np.array([len(b) for b in buffers], dtype=np.int64)
+    crcs = np.zeros(len(buffers), dtype=np.uint32)
+    _format_library().cosim_crc32_many(addresses.ctypes.data, sizes.ctypes.data, len(buffers), crcs.ctypes.data)
+    return crcs.tolist()
+
+
+def _value_tokens(flat: np.ndarray) -> bytes:
+    """``[t,t,...]``: the shortest round-trip text of each value of a C-contiguous float64 array.
+
+    orjson's (about 40 ns a value, where repr takes 100 to 1000): the same digits as
+    repr (both write the closest of the shortest texts that read back as the
+    same double), in its own notation, which cosim/_trace_format.c writes as repr
+    does. If the installed orjson's texts do not become repr's for a probe of
+    values (`_orjson_agrees`), repr's own.
     """
-    flat = values.reshape(-1)
-    if not _orjson_agrees():
-        return [b"%r" % v for v in flat.tolist()]
-    return _fast_texts(flat)
+    if _orjson_agrees():
+        return orjson.dumps(flat, option=_NUMPY)
+    return b"[" + b",".join([b"%r" % v for v in flat.tolist()]) + b"]"
 
 
-def _fast_texts(flat: np.ndarray) -> list[bytes]:
+class _RecordFormat:
+    """The Message records of `channels` for a block of steps, built by cosim/_trace_format.c.
+
+    `channels` is [(channel id, message template, number of values)]; each value's
+    text goes where its template has a placeholder, in order, the integer and
+    boolean ones (``%d``, ``%s``) as JSON integers and booleans.
+    """
+
+    def __init__(self, channels: Sequence[tuple[int, str, int]], rows: int) -> None:
+        pieces, kinds = [], []
+        for _, template, n in channels:
+            cut = _template_pieces(template)
+            if len(cut) != n + 1:
+                raise ValueError(f"template {template!r} has {len(cut) - 1} placeholders for {n} values")
+            pieces += cut
+            kinds += _template_kinds(template)
+        self.n_values = len(kinds)
+        self.n_channels = len(channels)
+        self._kinds = np.array([_KIND_CODES[k] for k in kinds], dtype=np.int8)
+        self._ints = np.flatnonzero(self._kinds == _KIND_CODES["integer"])
+        self._glue = b"".join(pieces)
+        self._glue_at = np.cumsum([0] + [len(p) for p in pieces]).astype(np.int64)
+        self._per_channel = np.array([n for _, _, n in channels], dtype=np.int64)
+        self._ids = np.array([cid for cid, _, _ in channels], dtype=np.int64)
+        # at most 26 bytes a value (repr's longest float is 24, an int64 20), and each record's head
+        self._row_bytes = 26 * self.n_values + len(self._glue) + _HEAD_BYTES * self.n_channels
+        self.rows = rows
+        self._out = np.empty(rows * self._row_bytes, dtype=np.uint8)
+        self.lengths = np.empty((rows, self.n_channels), dtype=np.int64)
+
+    def records(self, values: np.ndarray, log_times: np.ndarray, publish_times: np.ndarray) -> memoryview:
+        """The records of up to `rows` steps (values: C-contiguous (m, n_values)); `lengths` holds their data sizes."""
+        m = len(values)
+        if values.shape != (m, self.n_values) or m > self.rows or not values.flags.c_contiguous:
+            raise ValueError(f"values of shape {values.shape}: {self.rows} rows of {self.n_values} at most")
+        tokens = _value_tokens(values.reshape(-1))
+        ints = np.ascontiguousarray(values[:, self._ints].astype(np.int64) if len(self._ints)
+                                    else np.zeros((m, 0), dtype=np.int64))
+        log_times = np.ascontiguousarray(log_times, dtype=np.int64)
+        publish_times = np.ascontiguousarray(publish_times, dtype=np.int64)
+        n = _format_library().cosim_format_records(values.ctypes.data, m, self.n_values, tokens, len(tokens), ints.ctypes.data,
+                              len(self._ints), self._kinds.ctypes.data, self._per_channel.ctypes.data,
+                              self._ids.ctypes.data, self.n_channels, self._glue, self._glue_at.ctypes.data,
+                              log_times.ctypes.data, publish_times.ctypes.data, self._out.ctypes.data,
+                              len(self._out), self.lengths.ctypes.data)
+        if n < 0:
+            raise RuntimeError(f"cosim/_trace_format.c failed ({n}) on a block of {m} steps")
+        return memoryview(self._out)[:n]
+
+
+def float_texts(values: np.ndarray) -> list[bytes]:
+    """``repr(float(v)).encode()`` of every value of a float64 array, in order, as a recorded message has them."""
+    flat = np.ascontiguousarray(values, dtype=np.float64).reshape(1, -1)
     if flat.size == 0:
         return []
-    texts = orjson.dumps(flat, option=_NUMPY)[1:-1].split(b",")
-    a = np.abs(flat)
-    exponent = ((a < 1e-4) | ~(a < 1e16)) & (flat != 0)
-    if not exponent.any():
-        return texts
-    finite = np.isfinite(flat)
-    e05 = (a >= 1e-5) & (a < 1e-4)
-    for where, convert in ((e05, _e05_texts), (exponent & finite & ~e05, _exponent_texts)):
-        where = np.flatnonzero(where)
-        if len(where):
-            for i, text in zip(where.tolist(), convert(flat[where])):
-                texts[i] = text
-    for i in np.flatnonzero(~finite).tolist():
-        texts[i] = b"%r" % float(flat[i])
-    return texts
-
-
-_NUMPY = orjson.OPT_SERIALIZE_NUMPY
-_BOOL_TEXT = {False: b"false", True: b"true"}
-_DIGITS = [bytes([d]) for d in b"0123456789"]
-
-
-def _e05_texts(values: np.ndarray) -> list[bytes]:
-    """repr's text of values 1e-5 <= |v| < 1e-4 from orjson's: ``0.000025`` -> ``2.5e-05``."""
-    out = []
-    for t in orjson.dumps(values, option=_NUMPY)[1:-1].split(b","):
-        s = 7 if t[0] == 45 else 6         # the first digit, after [-]0.0000
-        out.append(t[:s - 6] + t[s:s + 1] + (b"." + t[s + 1:] if len(t) > s + 1 else b"") + b"e-05")
-    return out
-
-
-def _exponent_texts(values: np.ndarray) -> list[bytes]:
-    """repr's text of values |v| < 1e-5 or >= 1e16 from orjson's: ``3.2e-7`` -> ``3.2e-07``, ``1e16`` -> ``1e+16``."""
-    s = orjson.dumps(values, option=_NUMPY)[1:-1] + b","
-    for d in _DIGITS[6:]:              # the one-digit exponents below 1e-5: -6 to -9
-        s = s.replace(b"e-" + d + b",", b"e-0" + d + b",")
-    if (np.abs(values) >= 1e16).any():
-        for d in _DIGITS[1:]:          # exponents 16 to 308
-            s = s.replace(b"e" + d, b"e+" + d)
-    return s[:-1].split(b",")
+    fmt = _RecordFormat([(1, ",".join(["%r"] * flat.size), flat.size)], 1)
+    data = fmt.records(flat, np.zeros(1), np.zeros(1))
+    return bytes(data[_HEAD_BYTES:]).split(b",")
 
 
 @functools.cache
 def _orjson_agrees() -> bool:
-    """True if `_fast_texts` gives repr's text for values of every decade, sign and digit count."""
+    """True if orjson's texts, as cosim/_trace_format.c writes them, are repr's for values of every decade, sign
+    and digit count."""
     k = np.arange(-324, 309, dtype=np.float64)
     with np.errstate(over="ignore"):
         probe = np.concatenate([10.0 ** k, 2.5 * 10.0 ** k, [0.0, -0.0, 1 / 3, 1.2345678901234567e-5]])
     probe = probe[np.isfinite(probe)]
     probe = np.concatenate([probe, -probe, np.nextafter(probe, 0)])
-    return _fast_texts(probe) == [b"%r" % v for v in probe.tolist()]
-
-
-# MCAP records cosim builds itself (the MCAP spec, "Records"): a Message is opcode 0x05, its
-# length, channel id u16, sequence u32, log time u64, publish time u64, then the data
-_MESSAGE_HEAD = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
-                          ("log_time", "<u8"), ("publish_time", "<u8")])
-_pack_message_head = struct.Struct("<BQHIQQ").pack
-_MAGIC = b"\x89MCAP0\r\n"
-_COMPRESSION = "zstd"
-# level 1: as small as level 3 on cosim's chunks (JSON numbers: 4.9x teleop_1dof, 3.5x
-# seed001), in 45 to 70 % of its time
-_ZSTD_LEVEL = 1
+    fmt = _RecordFormat([(1, ",".join(["%r"] * probe.size), probe.size)], 1)
+    tokens = orjson.dumps(probe, option=_NUMPY)
+    out = np.empty(len(tokens) * 2 + 64, dtype=np.uint8)
+    n = _format_library().cosim_format_records(probe.ctypes.data, 1, probe.size, tokens, len(tokens), 0, 0, fmt._kinds.ctypes.data,
+                          fmt._per_channel.ctypes.data, fmt._ids.ctypes.data, 1, fmt._glue, fmt._glue_at.ctypes.data,
+                          np.zeros(1, dtype=np.int64).ctypes.data, np.zeros(1, dtype=np.int64).ctypes.data,
+                          out.ctypes.data, len(out), fmt.lengths.ctypes.data)
+    return n > 0 and out[_HEAD_BYTES:n].tobytes() == b",".join([b"%r" % v for v in probe.tolist()])
 
 
 def _record(*records) -> bytes:
@@ -291,7 +361,17 @@ class TraceWriter:
     from `StepRecorder`) rather than one record object each. A chunk is closed at
     `chunk_bytes` (`write`, `add_block`), after a couple of seconds (`maybe_flush`)
     or when the caller says (`flush`), with Ctrl-C held back meanwhile.
+
+    With `background` (the default) the closed chunks are compressed and written by
+    the writer's own thread, which zstd and the file's write let run beside the step
+    loop (they release the GIL): the loop goes on with the next steps meanwhile, and
+    waits for it only when it closes the next chunks, writes another record or
+    closes the file. A chunk is written whole, with its indexes, in one write, as
+    before; a killed run loses at most the chunks in that thread's hands.
     """
+
+    #: compress and write closed chunks in the writer's thread (False: in the caller's, at once)
+    background = True
 
     def __init__(self, path: str | os.PathLike, *, metadata: dict[str, str], id_base: int = 0) -> None:
         self.path = Path(path)
@@ -308,6 +388,9 @@ class TraceWriter:
         self._span: tuple[int, int] | None = None      # log time span of the chunks
         self._metadata_indexes: list[MetadataIndex] = []
         self._counts: dict[int, int] = {}        # messages per channel id
+        self._closed_chunks: list[tuple] = []   # closed, not yet given to be compressed and written
+        self._worker: ThreadPoolExecutor | None = None
+        self._inflight: Future | None = None     # the chunks the worker is writing
         self._new_chunk()
         self._file.write(_MAGIC + _record(Header(profile="", library=f"cosim {package_versions().get('cosim', '')}")))
         meta = {"versions": json.dumps(package_versions()), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
@@ -370,15 +453,15 @@ class TraceWriter:
         self.n_messages += 1
         self._pending += len(data)
 
-    def add_block(self, pieces: list, channel_ids: np.ndarray, log_times: np.ndarray, lengths: np.ndarray, *,
+    def add_block(self, data, channel_ids: np.ndarray, log_times: np.ndarray, lengths: np.ndarray, *,
                   chunk_bytes: int | None) -> None:
         """Add the messages of several steps at once, in step-major order.
 
         Parameters
         ----------
-        pieces : list of bytes, length 2 m C
-            For every step then every channel: the message record's 31-byte head
-            (`_MESSAGE_HEAD`), then its data.
+        data : bytes-like
+            For every step then every channel, its Message record: the 31-byte head
+            (opcode, length, channel id, sequence, log and publish time), then its data.
         channel_ids : int array, shape (C,)
         log_times : int64 array, shape (m,)
             Each step's log time (ns).
@@ -391,6 +474,7 @@ class TraceWriter:
         lengths = lengths.reshape(-1)
         ids = np.tile(channel_ids, len(log_times))
         times = np.repeat(log_times, len(channel_ids))
+        ends = np.cumsum(lengths + _HEAD_BYTES)          # each record's end in `data`
         start, total = 0, len(lengths)
         while start < total:
             end = total
@@ -398,17 +482,22 @@ class TraceWriter:
                 full = np.cumsum(lengths[start:]) + self._pending
                 over = int(np.searchsorted(full, chunk_bytes))   # the first message reaching chunk_bytes
                 end = min(total, start + over + 1)
-            sizes = lengths[start:end] + _MESSAGE_HEAD.itemsize
-            offsets = np.cumsum(sizes) - sizes + len(self._records)
-            data = b"".join(pieces[2 * start:2 * end])
+            first = int(ends[start - 1]) if start else 0
+            offsets = ends[start:end] - lengths[start:end] - _HEAD_BYTES + (len(self._records) - first)
+            block = data[first:int(ends[end - 1])]
             with _sigint_deferred():   # a Ctrl-C leaves the chunk and its index as they were, or both updated
-                self._records += data
+                self._records += block
                 self._blocks.append((ids[start:end], times[start:end], offsets))
                 self.n_messages += end - start
-                self._pending += len(data) - _MESSAGE_HEAD.itemsize * (end - start)
+                self._pending += len(block) - _HEAD_BYTES * (end - start)
             if chunk_bytes is not None and self._pending >= chunk_bytes:
-                self.flush()
+                with _sigint_deferred():
+                    self._close_chunk()
             start = end
+        if self._closed_chunks:             # the chunks this block filled, written together
+            with _sigint_deferred():
+                self._write_closed()
+            self._next_flush = time.monotonic() + _FLUSH_EVERY_S
 
     @property
     def pending_bytes(self) -> int:
@@ -420,56 +509,97 @@ class TraceWriter:
         return self._pending >= chunk_bytes or (self._pending > 0 and time.monotonic() >= self._next_flush)
 
     def flush(self) -> None:
-        """Close the open chunk (compress and write it, then its message indexes), Ctrl-C held back meanwhile."""
+        """Close the open chunk and have it compressed and written with its message indexes (`background`:
+        by the writer's thread), Ctrl-C held back meanwhile."""
         with _sigint_deferred():
-            if self._blocks or self._singles:    # a chunk without messages is not written (its records wait)
-                self._write_chunk()
-                self._new_chunk()
-            self._file.flush()
+            self._close_chunk()
+            self._write_closed()
         self._next_flush = time.monotonic() + _FLUSH_EVERY_S
 
-    def _message_indexes(self) -> tuple[list[tuple[int, bytes]], int, int]:
-        """The open chunk's Message Index records, one per channel, and the log time span of its messages."""
+    def _close_chunk(self) -> None:
+        """Put the open chunk, with its Message Index records, among the closed ones; open a new one.
+
+        A chunk without messages is not closed (its records, schemas and channels, wait for a message).
+        """
+        if self._blocks or self._singles:
+            self._closed_chunks.append((self._records, *self._message_indexes()))
+            self._new_chunk()
+
+    def _write_closed(self) -> None:
+        """Compress and write the closed chunks: by the writer's thread (`background`), else now."""
+        chunks, self._closed_chunks = self._closed_chunks, []
+        if not chunks:
+            return
+        if not self.background:
+            self._write_chunks(chunks)
+            return
+        self._wait()
+        if self._worker is None:
+            self._worker = ThreadPoolExecutor(1, thread_name_prefix=f"cosim-trace-{self.path.name}")
+        self._inflight = self._worker.submit(self._write_chunks, chunks)
+
+    def _wait(self) -> None:
+        """Return once the writer's thread has written the chunks it was given (raising its error, if any)."""
+        if self._inflight is not None:
+            inflight, self._inflight = self._inflight, None
+            inflight.result()
+
+    def _message_indexes(self) -> tuple[list[int], list[bytes], int, int]:
+        """The open chunk's Message Index records (channel ids, records: one per channel, by id; built
+        by cosim/_trace_format.c) and the log time span of its messages."""
         parts = list(self._blocks)
         if self._singles:
             singles = np.array(self._singles, dtype=np.int64)
             parts.append((singles[:, 0], singles[:, 1], singles[:, 2]))
-        ids, times, offsets = parts[0] if len(parts) == 1 else (np.concatenate(c) for c in zip(*parts))
-        # by channel, each in the order its messages were added (a channel's messages come
-        # all in blocks, StepRecorder's, or all one by one)
-        order = np.argsort(ids, kind="stable")
-        ids = ids[order]
-        pairs = np.empty((len(order), 2), dtype="<u8")
-        pairs[:, 0] = times[order]
-        pairs[:, 1] = offsets[order]
-        cuts = [0] + (np.flatnonzero(ids[1:] != ids[:-1]) + 1).tolist() + [len(ids)]
-        indexes = []
-        for a, b in zip(cuts[:-1], cuts[1:]):
-            cid = int(ids[a])
-            self._counts[cid] = self._counts.get(cid, 0) + b - a
-            entries = pairs[a:b].tobytes()
-            indexes.append((cid, struct.pack("<BQHI", Opcode.MESSAGE_INDEX, 6 + len(entries), cid, len(entries))
-                            + entries))
-        return indexes, int(times.min()), int(times.max())
+        ids, times, offsets = (np.ascontiguousarray(np.concatenate(c) if len(parts) > 1 else c[0], dtype=np.int64)
+                               for c in zip(*parts))
+        n = len(ids)
+        out = np.empty(31 * n, dtype=np.uint8)
+        cids, sizes, span = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64), np.empty(2, dtype=np.int64)
+        k = _format_library().cosim_message_indexes(ids.ctypes.data, times.ctypes.data, offsets.ctypes.data, n,
+                                                    out.ctypes.data, cids.ctypes.data, sizes.ctypes.data,
+                                                    span.ctypes.data)
+        data = out[:int(sizes[:k].sum())].tobytes()
+        ends = np.cumsum(sizes[:k]).tolist()
+        cids = cids[:k].tolist()
+        counts = ((sizes[:k] - 15) // 16).tolist()
+        for cid, count in zip(cids, counts):
+            self._counts[cid] = self._counts.get(cid, 0) + count
+        return cids, [data[e - size:e] for e, size in zip(ends, sizes[:k].tolist())], int(span[0]), int(span[1])
 
-    def _write_chunk(self) -> None:
-        records = self._records
-        indexes, first, last = self._message_indexes()
-        compressed = self._zstd.compress(records)
-        head = struct.pack("<BQQQQII", Opcode.CHUNK, 40 + len(_COMPRESSION) + len(compressed), first, last,
-                           len(records), zlib.crc32(records), len(_COMPRESSION)) + _COMPRESSION.encode()
-        head += struct.pack("<Q", len(compressed))
+    def _write_chunks(self, chunks: list[tuple]) -> None:
+        """Compress closed chunks and write each with its Message Index records, all in one write.
+
+        The CRCs and the compression are one foreign call each for all the chunks, so
+        that the writer's thread takes the GIL back a few times per batch, not per chunk.
+        """
+        out = []
+        records = [records for records, _, _, _, _ in chunks]
+        crcs = _crc32s(records)
+        compressed_all = self._compress(records)
         start = self._file.tell()
-        at = start + len(head) + len(compressed)
-        offsets = {}
-        for cid, index in indexes:
-            offsets[cid] = at
-            at += len(index)
+        for (data, cids, indexes, first, last), crc, compressed in zip(chunks, crcs, compressed_all):
+            size = len(compressed)
+            head = _pack_chunk_head(Opcode.CHUNK, 40 + len(_COMPRESSION) + size, first, last, len(data), crc,
+                                    len(_COMPRESSION), _COMPRESSION.encode(), size)
+            at = start + len(head) + size
+            sizes = [len(index) for index in indexes]
+            offsets = dict(zip(cids, (at + np.cumsum([0] + sizes[:-1])).tolist()))
+            out += [head, compressed, *indexes]
+            self._index_chunk(first, last, start, len(head) + size, offsets, sum(sizes), _COMPRESSION, size,
+                              len(data))
+            start = at + sum(sizes)
         # one write (one system call, the file unbuffered past 8 KiB): a killed run's file
-        # ends at a record's end, after a whole chunk and its indexes
-        self._file.write(b"".join([head, compressed] + [index for _, index in indexes]))
-        self._index_chunk(first, last, start, len(head) + len(compressed), offsets,
-                          at - start - len(head) - len(compressed), _COMPRESSION, len(compressed), len(records))
+        # ends at a record's end, after whole chunks and their indexes
+        self._file.write(b"".join(out))
+        self._file.flush()
+
+    def _compress(self, buffers: list[bytearray]) -> list:
+        """zstd frames of the buffers: one call for all (zstandard's C backend), else one each."""
+        try:
+            return list(self._zstd.multi_compress_to_buffer(buffers))
+        except (AttributeError, NotImplementedError):      # zstandard's cffi backend
+            return [self._zstd.compress(b) for b in buffers]
 
     def _index_chunk(self, first: int, last: int, start: int, length: int, offsets: dict[int, int],
                      index_length: int, compression: str, compressed_size: int, uncompressed_size: int) -> None:
@@ -491,6 +621,7 @@ class TraceWriter:
         Message Index record as (channel id, record bytes). The schemas and channels its
         messages use are registered with `adopt`; their ids must be this file's.
         """
+        self._wait()
         start = self._file.tell()
         at, offsets = start + len(record), {}
         for cid, index in indexes:
@@ -509,6 +640,7 @@ class TraceWriter:
         self._channels.append(channel)
 
     def _add_metadata(self, name: str, data: dict[str, str]) -> None:
+        self._wait()
         record = _record(Metadata(name=name, metadata=data))
         self._metadata_indexes.append(MetadataIndex(offset=self._file.tell(), length=len(record), name=name))
         self._file.write(record)
@@ -534,6 +666,8 @@ class TraceWriter:
                                                   "messages": str(self.n_messages)})
                 self._write_summary()
             finally:
+                if self._worker is not None:
+                    self._worker.shutdown()          # after its chunks, if an error came first
                 self._file.close()
 
     def _write_summary(self) -> None:
@@ -608,45 +742,42 @@ class StepRecorder:
         and every couple of seconds. True (realtime): `record` only copies the values
         (about 1 us) and `drain` writes them when the step loop would otherwise sleep,
         chunk flushes included, so a step never pays for compression (a 1 MiB chunk
-        took 15 ms).
+        took 15 ms); the writer then compresses in the caller's thread (no
+        `TraceWriter.background`), in that slack, where no other thread can hold the
+        GIL when a step is due.
 
     Notes
     -----
-    The messages are the bytes ``template % tuple(values)`` gives (`float_texts`),
-    formatted for many steps at once: all values of a block of steps as one orjson
-    call, then each channel's messages with one C-level map over its template. A
-    Ctrl-C while a block is written waits for it (a few ms): every step recorded
-    before it is written once and whole.
+    The messages are the bytes ``template % tuple(values)`` gives, built for many
+    steps at once (`_RecordFormat`): orjson's text of all values of a block of
+    steps in one call, then cosim/_trace_format.c puts each value's text (in
+    repr's notation) into its channel's template and heads each message with its
+    record's header. A Ctrl-C while a block is written waits for it (a few ms):
+    every step recorded before it is written once and whole.
     """
 
     def __init__(self, writer: TraceWriter, channels: list, *, deferred: bool = False) -> None:
         self.writer = writer
         self.deferred = deferred
+        if deferred:
+            writer.background = False
         idx = [np.asarray(i, dtype=np.intp) for _, _, i in channels]
         self._all = np.concatenate(idx) if idx else np.zeros(0, dtype=np.intp)
-        bounds = np.cumsum([0] + [len(i) for i in idx])
-        self._layout = [(_token_template(template), int(a), int(b) - int(a))
-                        for (_, template, _), a, b in zip(channels, bounds[:-1], bounds[1:])]
-        kinds = [k for _, template, _ in channels for k in _template_kinds(template)]
-        self._ints = [i for i, k in enumerate(kinds) if k == "integer"]      # columns written as integers
-        self._bools = [i for i, k in enumerate(kinds) if k == "boolean"]
         self._ids = np.array([cid for cid, _, _ in channels], dtype=np.int64)
+        self._format_rows = _RecordFormat([(cid, template, len(i)) for (cid, template, _), i in zip(channels, idx)],
+                                          _BATCH)
         self._cap = _MAX_BACKLOG if deferred else _BATCH      # rows the ring holds
         self._values = np.zeros((self._cap, len(self._all)))
         self._slots = list(self._values)                       # one view per row, made once
         self._t = np.zeros(self._cap, dtype=np.int64)
         self._wall = np.zeros(self._cap, dtype=np.int64)
-        self._heads = np.zeros((self._cap, len(channels)), dtype=_MESSAGE_HEAD)
-        self._heads["opcode"] = Opcode.MESSAGE
-        self._heads["channel"] = self._ids
-        self._lengths = np.zeros((self._cap, len(channels)), dtype=np.int64)
         self._first = 0          # the oldest waiting row's slot
         self._waiting = 0
         self._ns_per_row = 100_000.0     # drain's estimate, updated as it writes
         #: callables given every block of rows as it is written: (log times, wall times, rows),
         #: the rows' columns as `columns` says (Foxglove's frames take their joint positions)
         self.taps: list = []
-        _orjson_agrees()                 # its probe (~10 ms) before step 0, not in a step's slack
+        _orjson_agrees()                 # its probe (and the C part's build, if not cached) before step 0
 
     def columns(self, slots) -> np.ndarray:
         """Where the Y `slots` are in a recorded row (KeyError if one is not recorded)."""
@@ -682,35 +813,14 @@ class StepRecorder:
             n -= b - a
 
     def _format(self, a: int, b: int, chunk_bytes: int | None) -> None:
-        """Format the messages of rows a..b of the ring and add them to the writer as one block."""
-        m, n_ch = b - a, len(self._layout)
-        n = self._values.shape[1]
+        """Format the messages of rows a..b of the ring and add them to the writer, `_BATCH` rows a block."""
         for tap in self.taps:
             tap(self._t[a:b], self._wall[a:b], self._values[a:b])
-        texts = float_texts(self._values[a:b])
-        if self._ints:      # an FMU's integers: their own JSON numbers (exact in float64 up to 2^53)
-            values = self._values[a:b, self._ints].astype(np.int64).reshape(-1)
-            ints = orjson.dumps(values, option=_NUMPY)[1:-1].split(b",")
-            for j, col in enumerate(self._ints):
-                texts[col::n] = ints[j::len(self._ints)]
-        for col in self._bools:
-            texts[col::n] = [_BOOL_TEXT[v] for v in (self._values[a:b, col] != 0).tolist()]
-        pieces = [None] * (2 * m * n_ch)
-        for j, (template, first, size) in enumerate(self._layout):
-            if size == 1:
-                pieces[2 * j + 1::2 * n_ch] = map(template.__mod__, texts[first::n])
-            elif size:
-                pieces[2 * j + 1::2 * n_ch] = map(template.__mod__, zip(*[texts[first + i::n] for i in range(size)]))
-            else:
-                pieces[2 * j + 1::2 * n_ch] = [template % ()] * m
-        lengths = self._lengths[a:b]
-        lengths.reshape(-1)[:] = list(map(len, pieces[1::2]))
-        heads = self._heads[a:b]
-        heads["length"] = lengths + (_MESSAGE_HEAD.itemsize - 9)
-        heads["log_time"] = self._t[a:b, None]
-        heads["publish_time"] = self._wall[a:b, None]
-        pieces[0::2] = heads.reshape(-1).view(f"V{_MESSAGE_HEAD.itemsize}").tolist()
-        self.writer.add_block(pieces, self._ids, self._t[a:b], lengths, chunk_bytes=chunk_bytes)
+        fmt = self._format_rows
+        for s in range(a, b, fmt.rows):
+            e = min(b, s + fmt.rows)
+            data = fmt.records(self._values[s:e], self._t[s:e], self._wall[s:e])
+            self.writer.add_block(data, self._ids, self._t[s:e], fmt.lengths[:e - s], chunk_bytes=chunk_bytes)
 
     def drain(self, until_ns: int) -> None:
         """Write waiting steps, and close a due chunk, until `time.monotonic_ns()` reaches `until_ns`."""

@@ -2,7 +2,9 @@
 
 The reference is the previous recording path, kept here: each channel's JSON from its
 %-template over Python floats (`repr`), handed to mcap's `Writer.add_message`, a chunk
-closed at 32 KiB of message data. Both files are read back with the mcap library.
+closed at 32 KiB of message data. Both files are read back with the mcap library. The
+messages `StepRecorder` builds in C (cosim/_trace_format.c) are also compared, value kind by
+value kind, with a straightforward Python formatter of each message (`reference_message`).
 """
 
 from __future__ import annotations
@@ -245,3 +247,120 @@ def test_a_ctrl_c_anywhere_in_the_recording_leaves_a_consistent_trace(tmp_path, 
                 assert int.from_bytes(chunk[offset + 15:offset + 23], "little") == log_time
                 n += 1
     assert n == len(messages)
+
+
+def reference_message(fields, sizes, kinds, values) -> bytes:
+    """A channel's message as a straightforward Python formatter writes it: json.dumps of each key,
+    repr of each float, str(int(v)) of an integer, true/false of a boolean (v != 0)."""
+    import json
+
+    text = {"number": lambda v: repr(v), "integer": lambda v: str(int(v)),
+            "boolean": lambda v: "true" if v != 0 else "false"}
+    parts, at = [], 0
+    for name, size, kind in zip(fields, sizes, kinds):
+        items = [text[kind](v) for v in values[at:at + size]]
+        at += size
+        parts.append(json.dumps(name) + ":" + (items[0] if size == 1 else "[" + ",".join(items) + "]"))
+    return ("{" + ",".join(parts) + "}").encode()
+
+
+def special_rows(steps: int, n: int, *, seed: int) -> np.ndarray:
+    """Random float64 bit patterns (every exponent, subnormals, nan), with inf, -0.0, 1e300 and both
+    notation switches (1e-4, 1e-5, 1e16) scattered in."""
+    rng = np.random.default_rng(seed)
+    out = rng.integers(0, 2 ** 64, size=(steps, n), dtype=np.uint64).view(np.float64)
+    specials = np.array([np.inf, -np.inf, np.nan, 0.0, -0.0, 1e300, -1e300, 5e-324, 2.2250738585072014e-308,
+                         1e-4, 1e-5, 2.5e-05, -1.5e-5, 9.999999999999999e-05, 1e16, 9999999999999998.0, 1e-7])
+    where = rng.uniform(size=out.shape) < 0.3
+    out[where] = rng.choice(specials, size=int(where.sum()))
+    scale = rng.uniform(size=out.shape) < 0.4          # and plenty of ordinary magnitudes
+    out[scale] = rng.normal(size=int(scale.sum())) * 10.0 ** rng.uniform(-8, 18, size=int(scale.sum()))
+    return out
+
+
+@pytest.mark.parametrize("tokens", ["orjson", "repr"])
+def test_the_c_formatter_writes_each_message_as_the_straightforward_formatter_does(tmp_path, monkeypatch, tokens):
+    if tokens == "repr":       # the texts an orjson that fails the probe would leave to repr
+        monkeypatch.setattr(trace, "_orjson_agrees", lambda: False)
+    layout = [("/plants/robot", ["q", "n", "flag", 'odd "%r" \\ key', "e"], [6, 1, 2, 1, 3],
+               ["number", "integer", "boolean", "number", "number"]),
+              ("/plants/counts", ["i"], [3], ["integer"]),
+              ("/links/a/x/b/x", ["value", "delay_ns", "sent_step"], [1, 1, 1], ["number"] * 3)]
+    n = sum(sum(sizes) for _, _, sizes, _ in layout)
+    data = special_rows(700, n, seed=3)
+    ints = [at for (_, _, sizes, kinds), first in zip(layout, np.cumsum([0] + [sum(l[2]) for l in layout]))
+            for at in _kind_columns(sizes, kinds, first, "integer")]
+    data[:, ints] = np.random.default_rng(4).integers(-2 ** 53, 2 ** 53, size=(len(data), len(ints)))
+    path = tmp_path / "t.mcap"
+    with TraceWriter(path, metadata={}) as writer:
+        channels, a = [], 0
+        for topic, fields, sizes, kinds in layout:
+            cid, template = writer.add_channel(topic, fields, sizes, [""] * len(fields), kinds=kinds)
+            channels.append((cid, template, np.arange(a, a + sum(sizes))))
+            a += sum(sizes)
+        recorder = StepRecorder(writer, channels)
+        for k, row in enumerate(data):
+            recorder.record(k * 1000, row, 7 * k)
+        recorder.finish()
+        writer.set_status("complete")
+    with open(path, "rb") as f:
+        got = [(c.topic, m.log_time, m.publish_time, m.data) for _, c, m in make_reader(f).iter_messages()]
+    expected = []
+    for k, row in enumerate(data.tolist()):
+        a = 0
+        for topic, fields, sizes, kinds in layout:
+            expected.append((topic, k * 1000, 7 * k, reference_message(fields, sizes, kinds, row[a:a + sum(sizes)])))
+            a += sum(sizes)
+    assert len(got) == len(expected) == 700 * len(layout)
+    assert got == expected
+
+
+def _kind_columns(sizes, kinds, first, kind):
+    at, out = first, []
+    for size, k in zip(sizes, kinds):
+        if k == kind:
+            out += list(range(at, at + size))
+        at += size
+    return out
+
+
+def test_the_chunk_crcs_are_zlibs():
+    import zlib
+
+    rng = np.random.default_rng(5)
+    buffers = [bytearray(rng.integers(0, 256, size=int(n), dtype=np.uint8).tobytes())
+               for n in [0, 1, 7, 8, 9, 63, 4096, 32768 + 13, 100_003]]
+    assert trace._crc32s(buffers) == [zlib.crc32(b) for b in buffers]
+
+
+def test_the_writers_thread_writes_what_the_caller_would(tmp_path, monkeypatch):
+    data = rows(2000, seed=9)
+    write_cosim(tmp_path / "background.mcap", data)
+    monkeypatch.setattr(TraceWriter, "background", False)
+    write_cosim(tmp_path / "inline.mcap", data)
+
+    def chunks(path):
+        with open(path, "rb") as f:
+            summary = make_reader(f).get_summary()
+        return [(c.message_start_time, c.message_end_time, c.uncompressed_size, c.compressed_size)
+                for c in summary.chunk_indexes]
+
+    with open(tmp_path / "background.mcap", "rb") as f:
+        background = contents(NonSeekingReader(f))
+    with open(tmp_path / "inline.mcap", "rb") as f:
+        assert contents(NonSeekingReader(f)) == background
+    assert chunks(tmp_path / "background.mcap") == chunks(tmp_path / "inline.mcap")
+
+
+def test_an_error_in_the_writers_thread_reaches_the_caller(tmp_path):
+    writer = TraceWriter(tmp_path / "t.mcap", metadata={})
+    cid, template = writer.add_channel("/plants/a", ["x"], [1], ["m"])
+    recorder = StepRecorder(writer, [(cid, template, np.array([0]))])
+    writer._file.close()                 # the file goes away under the writer (a disk that failed)
+    with pytest.raises(ValueError, match="closed file"):
+        for k in range(20_000):          # chunks close and go to the thread; its error comes back
+            recorder.record(k, np.array([1.0 * k]), 0)
+        writer.flush()
+        writer._wait()
+    with pytest.raises(ValueError, match="closed file"):
+        writer.close()
