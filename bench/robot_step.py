@@ -1,9 +1,9 @@
 """Cost of one robot FMU step and of one forward-dynamics evaluation inside it.
 
-Run:  python bench/robot_step.py [--steps 20000] [--repeat 5]
+Run:  python bench/robot_step.py [--model puma560] [--step 1e-3] [--steps 20000] [--repeat 5]
 
-Measures, in one run, on the puma560 robot FMU with a 1 ms macro step and
-fmpy's raw ctypes functions (the FMU's fmi2DoStep / fmi2SetReal / fmi2GetReal
+Measures, in one run, on the robot FMU of --model (default puma560) with a
+--step macro step (default 1 ms) and fmpy's raw ctypes functions (the FMU's fmi2DoStep / fmi2SetReal / fmi2GetReal
 called directly, no fmpy wrappers in the loop):
 
 - us per doStep with substeps = 1 (t1) and with substeps = 100 (t100);
@@ -32,10 +32,7 @@ from fmpy.fmi2 import FMU2Slave
 from cosim.build import build_fmu
 from cosim.models import load_model
 
-H = 1e-3
-
-
-def _instance(built, substeps: int):
+def _instance(built, substeps: int, nj: int):
     md = read_model_description(str(built.unzipdir))
     vr = {v.name: v.valueReference for v in md.modelVariables}
     fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(built.unzipdir), modelIdentifier="robot", instanceName="bench")
@@ -43,7 +40,7 @@ def _instance(built, substeps: int):
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
     fmu.setInteger([vr["substeps"]], [substeps])
-    fmu.setReal([vr[f"q0[{k}]"] for k in range(1, 7)], [0.1, -0.4, 0.6, 0.2, 0.5, -0.3])
+    fmu.setReal([vr[f"q0[{k}]"] for k in range(1, nj + 1)], [0.1, -0.4, 0.6, 0.2, 0.5, -0.3][:nj])
     fmu.exitInitializationMode()
     return fmu, vr
 
@@ -61,15 +58,20 @@ def _best(fn, n: int, repeat: int) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", default="puma560", help="a built-in robot model (cosim.models.MODELS)")
+    ap.add_argument("--step", type=float, default=1e-3, help="macro step, s")
     ap.add_argument("--steps", type=int, default=20000, help="steps per timed block with substeps = 1")
     ap.add_argument("--repeat", type=int, default=5, help="timed blocks; the best is reported")
     args = ap.parse_args()
 
-    built = build_fmu("robot", options={"model": "puma560"})
+    H = args.step
+    model = load_model(args.model)
+    nj = model.nq
+    built = build_fmu("robot", options={"model": args.model})
     do_step = None
     results = {}
     for substeps, n in ((1, args.steps), (100, max(args.steps // 50, 100))):
-        fmu, vr = _instance(built, substeps)
+        fmu, vr = _instance(built, substeps, nj)
         dll, comp = fmu.dll, fmu.component
         do_step = dll.fmi2DoStep
         do_step.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
@@ -87,14 +89,14 @@ def main() -> None:
                 f.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
                               ctypes.POINTER(ctypes.c_double)]
                 f.restype = ctypes.c_int
-            tau_vr = (ctypes.c_uint * 6)(*[vr[f"tau[{k}]"] for k in range(1, 7)])
-            out_names = [f"{v}[{k}]" for v in ("q", "qd") for k in range(1, 7)] + [f"F_base[{k}]" for k in range(1, 7)]
+            tau_vr = (ctypes.c_uint * nj)(*[vr[f"tau[{k}]"] for k in range(1, nj + 1)])
+            out_names = [f"{v}[{k}]" for v in ("q", "qd") for k in range(1, nj + 1)] + [f"F_base[{k}]" for k in range(1, 7)]
             out_vr = (ctypes.c_uint * len(out_names))(*[vr[x] for x in out_names])
-            tau = (ctypes.c_double * 6)()  # zero torque: a conservative free swing stays bounded
+            tau = (ctypes.c_double * nj)()  # zero torque: a conservative free swing stays bounded
             out = (ctypes.c_double * len(out_names))()
 
             def cycle(_k, comp=comp, counter=step_counter):
-                set_real(comp, tau_vr, 6, tau)
+                set_real(comp, tau_vr, nj, tau)
                 do_step(comp, counter[0] * H, H, 1)
                 counter[0] += 1
                 get_real(comp, out_vr, len(out_names), out)
@@ -103,17 +105,16 @@ def main() -> None:
         fmu.terminate()
         fmu.freeInstance()
 
-    model = load_model("puma560")
     data = model.createData()
-    q = np.array([0.1, -0.4, 0.6, 0.2, 0.5, -0.3])
-    v = np.full(6, 0.3)
-    tau = np.zeros(6)
+    q = np.array([0.1, -0.4, 0.6, 0.2, 0.5, -0.3][:nj])
+    v = np.full(nj, 0.3)
+    tau = np.zeros(nj)
     aba = pin.aba
     t_pin = _best(lambda _k: aba(model, data, q, v, tau), args.steps * 5, args.repeat)
 
     t1, t100 = results[1], results[100]
     t_eval = (t100 - t1) / 99 / 4  # RK4: 4 dynamics evaluations per sub-step
-    print(f"robot FMU (puma560), h = 1 ms, raw ctypes calls, best of {args.repeat}:")
+    print(f"robot FMU ({args.model}), h = {H * 1e3:g} ms, raw ctypes calls, best of {args.repeat}:")
     print(f"  doStep, substeps=1 (RK4, 4 ABA + outputs):   {t1 * 1e6:8.2f} us")
     print(f"  doStep, substeps=100:                        {t100 * 1e6:8.2f} us")
     print(f"  set tau + doStep + get q, qd, F_base:        {results['cycle'] * 1e6:8.2f} us")

@@ -41,6 +41,8 @@ typedef struct {
     /* model (constant after model_init) */
     int prismatic[NJ];
     double axis[NJ][3];
+    int ak[NJ];                /* k if axis is exactly +e_k (k = 0, 1, 2), else -1 */
+    int xk[NJ];                /* k if X[i].R is a rotation about e_k (ak[i] = k and place[i].R = I), else -1 */
     SE3 place[NJ];
     double mass[NJ], com[NJ][3], Ic[NJ][9];
     SE3 tool;
@@ -51,6 +53,8 @@ typedef struct {
     /* workspace */
     double I[NJ][36];          /* spatial inertia in the joint frame, payload included on the last link */
     double Ip[36];             /* payload's spatial inertia in the last joint frame */
+    double payload[4];         /* m_payload, c_payload that I and Ip were computed from */
+    int inertias_valid;
     double tau[NJ];            /* effective joint force: limited input minus friction */
     SE3 X[NJ], oM[NJ];         /* joint frame in parent frame; in base frame */
     double v[NJ][6], c[NJ][6], a[NJ][6], IA[NJ][36], pA[NJ][6], U[NJ][6], D[NJ], u[NJ];
@@ -90,20 +94,80 @@ static void se3_mul(const SE3 *A, const SE3 *B, SE3 *out) {  /* out = A * B */
     *out = r;
 }
 
-/* motion from parent to child coordinates: m_child = X^-1 m_parent */
-static void motion_inv(const SE3 *X, const double mp[6], double mc[6]) {
+/* Rotations about a coordinate axis. A joint whose axis is exactly +e_k and
+ * whose placement rotation is exactly the identity (every joint of the
+ * built-in models but the PUMA's) has X.R = R_k(q): R[k][k] = 1 and the rest
+ * of row and column k zero. The *_k products below take k (or -1 for a full
+ * R) and skip those structural zeros and the unit entry; each remaining term
+ * is multiplied and added in the order of the full product, so the result is
+ * the full product's to the last bit: x + 0 y = x and 1 x = x for finite y,
+ * except that a zero result may change sign (-0 + 0 = +0). */
+
+/* Each product is written once for an axis k with i < j the two other
+ * indices (the plane the rotation turns), inlined for the three axes with
+ * constant indices (BY_AXIS), so that the compiler sees fixed offsets. */
+#define INLINE static inline __attribute__((always_inline))
+#define BY_AXIS(k, f, ...)                    \
+    switch (k) {                              \
+    case 0: f(0, 1, 2, __VA_ARGS__); break;   \
+    case 1: f(1, 0, 2, __VA_ARGS__); break;   \
+    default: f(2, 0, 1, __VA_ARGS__); break;  \
+    }
+
+INLINE void rot_vec(int k, int i, int j, const double R[9], const double x[3], double y[3]) {  /* y = R x */
+    double a = R[3 * i + i] * x[i] + R[3 * i + j] * x[j];
+    double b = R[3 * j + i] * x[i] + R[3 * j + j] * x[j];
+    y[k] = x[k]; y[i] = a; y[j] = b;
+}
+
+INLINE void rotT_vec(int k, int i, int j, const double R[9], const double x[3], double y[3]) {  /* y = R^T x */
+    double a = R[3 * i + i] * x[i] + R[3 * j + i] * x[j];
+    double b = R[3 * i + j] * x[i] + R[3 * j + j] * x[j];
+    y[k] = x[k]; y[i] = a; y[j] = b;
+}
+
+INLINE void mul_rot(int k, int i, int j, const SE3 *A, const SE3 *B, SE3 *r) {  /* r->R = A.R B.R */
+    for (int a = 0; a < 3; a++) {
+        const double *Aa = A->R + 3 * a;
+        r->R[3 * a + k] = Aa[k];
+        r->R[3 * a + i] = Aa[i] * B->R[3 * i + i] + Aa[j] * B->R[3 * j + i];
+        r->R[3 * a + j] = Aa[i] * B->R[3 * i + j] + Aa[j] * B->R[3 * j + j];
+    }
+}
+
+static void mat3_vec_k(const double R[9], int k, const double x[3], double y[3]) {  /* y = R x */
+    if (k < 0) mat3_vec(R, x, y);
+    else BY_AXIS(k, rot_vec, R, x, y)
+}
+
+static void mat3T_vec_k(const double R[9], int k, const double x[3], double y[3]) {  /* y = R^T x */
+    if (k < 0) mat3T_vec(R, x, y);
+    else BY_AXIS(k, rotT_vec, R, x, y)
+}
+
+/* out = A * B with B.R a rotation about e_k (k >= 0) */
+static void se3_mul_k(const SE3 *A, const SE3 *B, int k, SE3 *out) {
+    SE3 r;
+    BY_AXIS(k, mul_rot, A, B, &r)
+    mat3_vec(A->R, B->p, r.p);
+    for (int a = 0; a < 3; a++) r.p[a] += A->p[a];
+    *out = r;
+}
+
+/* motion from parent to child coordinates: m_child = X^-1 m_parent (k: X.R about e_k, or -1) */
+static void motion_inv(const SE3 *X, int k, const double mp[6], double mc[6]) {
     double t[3];
     cross(X->p, mp + 3, t);
     for (int i = 0; i < 3; i++) t[i] = mp[i] - t[i];
-    mat3T_vec(X->R, t, mc);
-    mat3T_vec(X->R, mp + 3, mc + 3);
+    mat3T_vec_k(X->R, k, t, mc);
+    mat3T_vec_k(X->R, k, mp + 3, mc + 3);
 }
 
-/* force from child to parent coordinates: f_parent = X^* f_child */
-static void force_act(const SE3 *X, const double fc[6], double fp[6]) {
+/* force from child to parent coordinates: f_parent = X^* f_child (k: X.R about e_k, or -1) */
+static void force_act(const SE3 *X, int k, const double fc[6], double fp[6]) {
     double t[3];
-    mat3_vec(X->R, fc, fp);
-    mat3_vec(X->R, fc + 3, fp + 3);
+    mat3_vec_k(X->R, k, fc, fp);
+    mat3_vec_k(X->R, k, fc + 3, fp + 3);
     cross(X->p, fp, t);
     for (int i = 0; i < 3; i++) fp[3 + i] += t[i];
 }
@@ -142,9 +206,29 @@ static void mat6_vec(const double A[36], const double x[6], double y[6]) {
     }
 }
 
-/* R M R^T for a 3x3 block M of a 6x6 matrix (row stride 6) into out (3x3) */
-static void rotate_block(const double R[9], const double *M, double out[9]) {
+INLINE void rotate_rot(int k, int i, int j, const double R[9], const double *M, double out[9]) {
     double T[9];
+    for (int b = 0; b < 3; b++) {    /* T = R M */
+        T[3 * k + b] = M[6 * k + b];
+        T[3 * i + b] = R[3 * i + i] * M[6 * i + b] + R[3 * i + j] * M[6 * j + b];
+        T[3 * j + b] = R[3 * j + i] * M[6 * i + b] + R[3 * j + j] * M[6 * j + b];
+    }
+    for (int a = 0; a < 3; a++) {    /* out = T R^T */
+        const double *Ta = T + 3 * a;
+        out[3 * a + k] = Ta[k];
+        out[3 * a + i] = Ta[i] * R[3 * i + i] + Ta[j] * R[3 * i + j];
+        out[3 * a + j] = Ta[i] * R[3 * j + i] + Ta[j] * R[3 * j + j];
+    }
+}
+
+/* R M R^T for a 3x3 block M of a 6x6 matrix (row stride 6) into out (3x3);
+ * k >= 0: R is a rotation about e_k (see mat3_vec_k) */
+static void rotate_block(const double R[9], int k, const double *M, double out[9]) {
+    double T[9];
+    if (k >= 0) {
+        BY_AXIS(k, rotate_rot, R, M, out)
+        return;
+    }
     for (int i = 0; i < 3; i++)          /* T = R M */
         for (int j = 0; j < 3; j++)
             T[3 * i + j] = R[3 * i] * M[j] + R[3 * i + 1] * M[6 + j] + R[3 * i + 2] * M[12 + j];
@@ -153,18 +237,18 @@ static void rotate_block(const double R[9], const double *M, double out[9]) {
             out[3 * i + j] = T[3 * i] * R[3 * j] + T[3 * i + 1] * R[3 * j + 1] + T[3 * i + 2] * R[3 * j + 2];
 }
 
-/* IAp += Y^T Ia Y: an articulated inertia moved to the parent frame, with
+/* IAp = Ip + Y^T Ia Y: the parent's inertia Ip plus an articulated inertia moved to its frame, with
  * Y = X^{-1} = [[R^T, -R^T P], [0, R^T]] (parent -> child motion), P = [p]x.
  * With A', B', C' the blocks of Ia rotated by R (M' = R M R^T), W = P A',
  * Q = P B', Z = P W^T, the product is
  *     [[A',        B' + W^T          ],
  *      [B'^T + W,  C' + Q + Q^T + Z^T]]
  * (Featherstone 2008, eq. 2.66, written for the (linear, angular) order). */
-static void inertia_to_parent(const SE3 *X, const double Ia[36], double IAp[36]) {
+static void inertia_to_parent(const SE3 *X, int k, const double Ia[36], const double Ip[36], double IAp[36]) {
     double A[9], B[9], C[9], W[9], Q[9], Z[9];
-    rotate_block(X->R, Ia, A);
-    rotate_block(X->R, Ia + 3, B);
-    rotate_block(X->R, Ia + 21, C);
+    rotate_block(X->R, k, Ia, A);
+    rotate_block(X->R, k, Ia + 3, B);
+    rotate_block(X->R, k, Ia + 21, C);
     for (int j = 0; j < 3; j++) {        /* columns: W = p x A'_j, Q = p x B'_j */
         double a[3] = {A[j], A[3 + j], A[6 + j]}, b[3] = {B[j], B[3 + j], B[6 + j]}, wa[3], qb[3];
         cross(X->p, a, wa);
@@ -178,10 +262,10 @@ static void inertia_to_parent(const SE3 *X, const double Ia[36], double IAp[36])
     }
     for (int i = 0; i < 3; i++)
         for (int j = 0; j < 3; j++) {
-            IAp[6 * i + j] += A[3 * i + j];
-            IAp[6 * i + j + 3] += B[3 * i + j] + W[3 * j + i];
-            IAp[6 * (i + 3) + j] += B[3 * j + i] + W[3 * i + j];
-            IAp[6 * (i + 3) + j + 3] += C[3 * i + j] + Q[3 * i + j] + Q[3 * j + i] + Z[3 * j + i];
+            IAp[6 * i + j] = Ip[6 * i + j] + A[3 * i + j];
+            IAp[6 * i + j + 3] = Ip[6 * i + j + 3] + (B[3 * i + j] + W[3 * j + i]);
+            IAp[6 * (i + 3) + j] = Ip[6 * (i + 3) + j] + (B[3 * j + i] + W[3 * i + j]);
+            IAp[6 * (i + 3) + j + 3] = Ip[6 * (i + 3) + j + 3] + (C[3 * i + j] + Q[3 * i + j] + Q[3 * j + i] + Z[3 * j + i]);
         }
 }
 
@@ -224,8 +308,14 @@ static void draw_noise(Robot *r) {  /* Box-Muller, two normals per pair of unifo
 
 /* ------------------------------------------------------------------ dynamics */
 
-/* Spatial inertias from the model and the (tunable) payload. */
+/* Spatial inertias from the model and the (tunable) payload; recomputed only
+ * when m_payload or c_payload changed since the last call. */
 static void update_inertias(ModelInstance *m, Robot *r) {
+    const double *payload = &m->r[VR_m_payload];
+    double now[4] = {payload[0], m->r[VR_c_payload_1], m->r[VR_c_payload_1 + 1], m->r[VR_c_payload_1 + 2]};
+    if (r->inertias_valid && memcmp(now, r->payload, sizeof now) == 0) return;
+    memcpy(r->payload, now, sizeof now);
+    r->inertias_valid = 1;
     for (int i = 0; i < NJ; i++) {
         memset(r->I[i], 0, sizeof r->I[i]);
         add_inertia(r->I[i], r->mass[i], r->com[i], r->Ic[i]);
@@ -252,8 +342,8 @@ static void joint_forces(const ModelInstance *m, Robot *r, const double *qd) {
     }
 }
 
-/* Joint transforms and forward kinematics at q. */
-static void kinematics(Robot *r, const double *q) {
+/* Joint transforms at q, and forward kinematics (oM) if with_oM. */
+static void kinematics(Robot *r, const double *q, int with_oM) {
     for (int i = 0; i < NJ; i++) {
         const double *a = r->axis[i];
         SE3 J;
@@ -270,8 +360,11 @@ static void kinematics(Robot *r, const double *q) {
                 }
             J.p[0] = J.p[1] = J.p[2] = 0.0;
         }
-        se3_mul(&r->place[i], &J, &r->X[i]);
+        if (r->ak[i] >= 0) se3_mul_k(&r->place[i], &J, r->ak[i], &r->X[i]);  /* J.R is a rotation about e_k */
+        else se3_mul(&r->place[i], &J, &r->X[i]);
+        if (!with_oM) continue;
         if (i == 0) r->oM[0] = r->X[0];
+        else if (r->xk[i] >= 0) se3_mul_k(&r->oM[i - 1], &r->X[i], r->xk[i], &r->oM[i]);
         else se3_mul(&r->oM[i - 1], &r->X[i], &r->oM[i]);
     }
 }
@@ -289,42 +382,65 @@ static void external_wrench(const ModelInstance *m, Robot *r) {
     force_inv(oM, fo, r->fext);
 }
 
+/* The motion subspace S_i: axis[i] in the linear (prismatic) or angular
+ * (revolute) half. An axis exactly +e_k (r->ak) gives its one component
+ * without the products with the axis's zeros and one (as mat3_vec_k). */
 static void S_times(const Robot *r, int i, double s, double out[6]) {  /* out = S_i s */
+    int off = r->prismatic[i] ? 0 : 3;
     memset(out, 0, 6 * sizeof(double));
-    for (int k = 0; k < 3; k++) out[(r->prismatic[i] ? 0 : 3) + k] = r->axis[i][k] * s;
+    if (r->ak[i] >= 0) out[off + r->ak[i]] = s;
+    else
+        for (int k = 0; k < 3; k++) out[off + k] = r->axis[i][k] * s;
 }
 
 static double S_dot(const Robot *r, int i, const double x[6]) {  /* S_i^T x */
     const double *y = x + (r->prismatic[i] ? 0 : 3);
+    if (r->ak[i] >= 0) return y[r->ak[i]];
     return r->axis[i][0] * y[0] + r->axis[i][1] * y[1] + r->axis[i][2] * y[2];
+}
+
+/* F_ext is exactly zero: the external wrench and forward kinematics are not needed. */
+static int no_external_force(const ModelInstance *m) {
+    const double *F = &m->r[VR_F_ext_1];
+    for (int k = 0; k < 6; k++)
+        if (F[k] != 0.0) return 0;
+    return 1;
 }
 
 /* ABA: joint accelerations r->qdd at (q, qd) under r->tau, r->fext and
  * gravity g; leaves link velocities r->v and accelerations r->a (including
- * the fictitious -g) for the sensors. */
-static void aba(const ModelInstance *m, Robot *r, const double *q, const double *qd) {
-    kinematics(r, q);
-    external_wrench(m, r);
+ * the fictitious -g) for the sensors, and with with_oM (or when F_ext is not
+ * zero) the link poses r->oM. With F_ext exactly zero, r->fext is zero
+ * (force_inv's products with it give zeros: only a zero's sign differs). */
+static void aba(const ModelInstance *m, Robot *r, const double *q, const double *qd, int with_oM) {
+    int no_fext = no_external_force(m);
+    kinematics(r, q, with_oM || !no_fext);
+    if (no_fext) memset(r->fext, 0, sizeof r->fext);
+    else external_wrench(m, r);
     for (int i = 0; i < NJ; i++) {  /* pass 1: velocities, bias terms */
         double vJ[6], h[6];
         S_times(r, i, qd[i], vJ);
         if (i == 0) memcpy(r->v[0], vJ, sizeof vJ);
         else {
-            motion_inv(&r->X[i], r->v[i - 1], r->v[i]);
+            motion_inv(&r->X[i], r->xk[i], r->v[i - 1], r->v[i]);
             for (int k = 0; k < 6; k++) r->v[i][k] += vJ[k];
         }
         cross_m(r->v[i], vJ, r->c[i]);
-        memcpy(r->IA[i], r->I[i], sizeof r->IA[i]);
         mat6_vec(r->I[i], r->v[i], h);
         cross_f(r->v[i], h, r->pA[i]);
     }
     for (int k = 0; k < 6; k++) r->pA[NJ - 1][k] -= r->fext[k];
     for (int i = NJ - 1; i >= 0; i--) {  /* pass 2: articulated inertias */
-        double *IA = r->IA[i], *U = r->U[i];
-        int off = r->prismatic[i] ? 0 : 3;
-        for (int row = 0; row < 6; row++)
-            U[row] = IA[6 * row + off] * r->axis[i][0] + IA[6 * row + off + 1] * r->axis[i][1]
-                   + IA[6 * row + off + 2] * r->axis[i][2];
+        /* the last link's articulated inertia is its own; the others' are set by their child */
+        const double *IA = i == NJ - 1 ? r->I[i] : r->IA[i];
+        double *U = r->U[i];
+        int off = r->prismatic[i] ? 0 : 3, ak = r->ak[i];
+        if (ak >= 0)  /* IA S_i: the column of the axis (see S_times) */
+            for (int row = 0; row < 6; row++) U[row] = IA[6 * row + off + ak];
+        else
+            for (int row = 0; row < 6; row++)
+                U[row] = IA[6 * row + off] * r->axis[i][0] + IA[6 * row + off + 1] * r->axis[i][1]
+                       + IA[6 * row + off + 2] * r->axis[i][2];
         r->D[i] = S_dot(r, i, U);
         r->u[i] = r->tau[i] - S_dot(r, i, r->pA[i]);
         if (i > 0) {
@@ -334,15 +450,15 @@ static void aba(const ModelInstance *m, Robot *r, const double *q, const double 
                 for (int col = 0; col < 6; col++) Ia[6 * row + col] = IA[6 * row + col] - U[row] * U[col] * invD;
             mat6_vec(Ia, r->c[i], t);
             for (int k = 0; k < 6; k++) pa[k] = r->pA[i][k] + t[k] + U[k] * r->u[i] * invD;
-            inertia_to_parent(&r->X[i], Ia, r->IA[i - 1]);
-            force_act(&r->X[i], pa, pp);
+            inertia_to_parent(&r->X[i], r->xk[i], Ia, r->I[i - 1], r->IA[i - 1]);
+            force_act(&r->X[i], r->xk[i], pa, pp);
             for (int k = 0; k < 6; k++) r->pA[i - 1][k] += pp[k];
         }
     }
     double a0[6] = {-m->r[VR_g_1], -m->r[VR_g_1 + 1], -m->r[VR_g_1 + 2], 0, 0, 0};
     for (int i = 0; i < NJ; i++) {  /* pass 3: accelerations */
         double ap[6];
-        motion_inv(&r->X[i], i == 0 ? a0 : r->a[i - 1], ap);
+        motion_inv(&r->X[i], r->xk[i], i == 0 ? a0 : r->a[i - 1], ap);
         for (int k = 0; k < 6; k++) ap[k] += r->c[i][k];
         r->qdd[i] = (r->u[i] - (r->U[i][0] * ap[0] + r->U[i][1] * ap[1] + r->U[i][2] * ap[2]
                                + r->U[i][3] * ap[3] + r->U[i][4] * ap[4] + r->U[i][5] * ap[5])) / r->D[i];
@@ -355,7 +471,7 @@ static void aba(const ModelInstance *m, Robot *r, const double *q, const double 
 /* Joint accelerations of the state derivative (one ABA evaluation). */
 static void derivative(ModelInstance *m, Robot *r, const double *q, const double *qd, double *qdd) {
     joint_forces(m, r, qd);
-    aba(m, r, q, qd);
+    aba(m, r, q, qd, 0);
     memcpy(qdd, r->qdd, sizeof r->qdd);
 }
 
@@ -419,6 +535,14 @@ int model_init(ModelInstance *m) {
     }
     m->state = r;
     if (load_model(m, r) != 0) return 1;
+    static const double identity[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+    for (int i = 0; i < NJ; i++) {
+        const double *a = r->axis[i];
+        r->ak[i] = -1;
+        for (int k = 0; k < 3; k++)
+            if (a[k] == 1.0 && a[(k + 1) % 3] == 0.0 && a[(k + 2) % 3] == 0.0) r->ak[i] = k;
+        r->xk[i] = memcmp(r->place[i].R, identity, sizeof identity) == 0 ? r->ak[i] : -1;
+    }
     for (int i = 0; i < NJ; i++) {
         r->q[i] = m->r[VR_q0_1 + i];
         r->qd[i] = m->r[VR_qd0_1 + i];
@@ -433,7 +557,7 @@ void model_outputs(ModelInstance *m) {
     if (!r) return;
     update_inertias(m, r);
     joint_forces(m, r, r->qd);
-    aba(m, r, r->q, r->qd);
+    aba(m, r, r->q, r->qd, 1);
     for (int i = 0; i < NJ; i++) {
         m->r[VR_q_1 + i] = r->q[i];
         m->r[VR_qd_1 + i] = r->qd[i];
@@ -450,12 +574,12 @@ void model_outputs(ModelInstance *m) {
     for (int k = 0; k < 6; k++) r->f[NJ - 1][k] -= r->fext[k];
     for (int i = NJ - 1; i > 0; i--) {
         double fp[6];
-        force_act(&r->X[i], r->f[i], fp);
+        force_act(&r->X[i], r->xk[i], r->f[i], fp);
         for (int k = 0; k < 6; k++) r->f[i - 1][k] += fp[k];
     }
     double sf = m->r[VR_noise_force], st = m->r[VR_noise_torque];
     double fb[6];
-    force_act(&r->X[0], r->f[0], fb);
+    force_act(&r->X[0], r->xk[0], r->f[0], fb);
     for (int k = 0; k < 6; k++)
         m->r[VR_F_base_1 + k] = -fb[k] + (k < 3 ? sf : st) * r->noise[6 + k];
     /* wrist: the tool side's wrench on the last link = f_ext - (I_p a + v x* I_p v) */
