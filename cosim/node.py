@@ -748,11 +748,14 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
                     mine.unlink(missing_ok=True)
                     _remove_empty(made)
             else:
+                fetched = handed.sent > 0 or not folder.name.endswith(".parts")    # not in its folder
                 say(f"the orchestrator never took this node's part of the trace "
                     + ("(it vanished)" if orchestrator_lost.is_set() else
                        f"(within {scenario.run.startup_timeout_s:g} s)")
-                    + f": it stays in {mine}; `cosim trace recover {_trace_of(folder)}` assembles the run's "
-                      "trace from its parts folder")
+                    + (f": it stays in {mine} (the orchestrator holds it as far as it fetched it, "
+                       f"{handed.sent} bytes; `cosim trace info {mine}` shows how far this copy goes)" if fetched else
+                       f": it stays in {mine}; `cosim trace recover {_trace_of(folder)}` assembles the run's "
+                       "trace from its parts folder"))
         time.sleep(0.1)
         del token, watcher, ctl_sub, trace_queryable, scenario_queryable
         if res.error is not None:

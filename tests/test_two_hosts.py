@@ -271,12 +271,14 @@ def _slave_messages(part: Path, tmp_path: Path) -> list[tuple[str, int, bytes]]:
 
 
 @pytest.mark.slow
-def test_kill_9_of_the_node_on_the_other_host_keeps_its_part_as_far_as_it_was_fetched(tmp_path, hosts, env):
+@pytest.mark.parametrize("death", ["kill -9", "network cut"])
+def test_kill_9_of_the_node_on_the_other_host_keeps_its_part_as_far_as_it_was_fetched(tmp_path, hosts, env, death):
     # host B's slave writes its part in its own folder; once that holds a closed chunk past
     # t = 0.5 s and the orchestrator's copy (fetched over the veth as the run goes) holds it
-    # too, the slave is killed with SIGKILL: the run names it with its time, the trace holds
-    # its channels at least to that chunk, a prefix of what it wrote, and nothing is left but
-    # host B's own copy of the dead node's part
+    # too, the slave is killed with SIGKILL, or host B drops off the network (its end of the
+    # veth down: host A sees its token go after the 1 s lease, as for a host that died): the
+    # run names it with its time, the trace holds its channels at least to that chunk, a
+    # prefix of what it wrote, and nothing is left but host B's own copy of its part
     h = hosts(2)
     out, own_folder = tmp_path / "killed.mcap", tmp_path / "host_b" / "parts"
     orch, (cmd,) = start_remote_run(h, env, out, ["run.mode=lockstep", "run.stop_time=600"], remote=["slave"])
@@ -290,8 +292,11 @@ def test_kill_9_of_the_node_on_the_other_host_keeps_its_part_as_far_as_it_was_fe
         # fetched every 0.5 s: on an idle machine the orchestrator's copy has it within a second
         assert wait_for(lambda: (part_end_ns(fetched) or 0) >= t_closed, seconds=30), \
             "the orchestrator did not fetch the part as it grew"
-        assert b"cosim.cli" in Path(f"/proc/{node.proc.pid}/cmdline").read_bytes()   # ip netns exec exec'd it
-        node.proc.kill()
+        if death == "kill -9":
+            assert b"cosim.cli" in Path(f"/proc/{node.proc.pid}/cmdline").read_bytes()   # ip netns exec exec'd it
+            node.proc.kill()
+        else:
+            _ip("-n", h.names[1], "link", "set", "eth0", "down")
         t_kill = time.monotonic()
         code = orch.finish(seconds=60)
         stopped_s = time.monotonic() - t_kill
@@ -306,6 +311,11 @@ def test_kill_9_of_the_node_on_the_other_host_keeps_its_part_as_far_as_it_was_fe
     assert float(m.group(2)) >= t_closed / 1e9 * (1 - 1e-6)      # the message's 6 significant digits
     assert m.group(3).rstrip(",") == str(own.resolve())
     assert "Traceback" not in err and stopped_s < 15.0, (stopped_s, err)
+    if death == "network cut":      # the node sees the orchestrator go, and stops by itself
+        assert node.finish(seconds=30) == 2, node.stderr
+        assert re.search(rf"the orchestrator never took this node's part of the trace \(it vanished\): it stays in "
+                         rf"{re.escape(str(own))} \(the orchestrator holds it as far as it fetched it, [1-9]\d* bytes;",
+                         node.stderr), node.stderr
     assert wait_for(lambda: node_pids(run_id) == [], seconds=10), "a process of the run was left"
     info = trace_info(out)
     assert info.status == "incomplete" and info.readable_to_end
