@@ -1,19 +1,24 @@
 """Benchmark: µs per recorded message of `cosim.trace.StepRecorder` against the previous recording path.
 
-Records the same rows through both, in this run, for two channel layouts of
-the project's scenarios: ``teleop_1dof`` (8 channels, 43 values a step) and
-``seed001`` (``seed001_teleop_trocar``: 12 channels, 153 values a step). The
-values are smooth signals, full-precision floats, with the shares of exact
-zeros and of values below 1e-4 (which print with an exponent) that the two
-scenarios' own traces hold: 42 % and 0.1 % (teleop_1dof), 18 % and 12 % (seed001).
+Records the same rows through both, in this run, for the channel layouts of two
+of the project's scenarios: ``teleop_1dof`` (8 channels, 48 values a step) and
+``seed001`` (``seed001_teleop_trocar``: 12 channels, 167 values a step, one an
+FMU integer). The rows are the scenario's own: each scenario is first run
+inline for ``--steps`` steps (Foxglove frames off) and its trace read back, so
+the values hold the zeros, the tiny values (printed with an exponent) and the
+digit counts a run records.
 
 The previous path (`reference_recorder`, kept here as the yardstick) formats
 each channel's JSON with its %-template over Python floats and hands each
 message to mcap's `Writer.add_message`, closing zstd chunks at 32 KiB of
 message data, as cosim did before its batched writer. Both are timed from
 their first message to the closed file (opening it and registering the
-channels are left out). Prints the median of ``--repeat`` runs of each and their ratio (the
-issue's target: <= 2 µs a message).
+channels are left out). For cosim also: the wall time spent in its calls
+(`record`, `finish`: what the step loop pays, the writer's thread compressing
+beside it on another core) and the CPU time of the whole process (both
+threads) per message. Prints the median of ``--repeat`` runs of each and the
+ratio previous / cosim (the issue's target: <= 2 µs a message). Run under
+another checkout's ``PYTHONPATH`` to time its StepRecorder against the same yardstick.
 
     python bench/recording.py [--steps 5000] [--repeat 5]
 """
@@ -21,64 +26,56 @@ issue's target: <= 2 µs a message).
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
-#: (topic, fields, sizes) of the channels each scenario records
-LAYOUTS = {
-    "teleop_1dof": [
-        ("/plants/master", ["x", "v", "a", "F_b", "F", "F_ext"], [1] * 6),
-        ("/plants/slave", ["x", "v", "a", "F_b", "F", "F_ext"], [1] * 6),
-        ("/plants/wall", ["F", "delta", "f_n", "K_eff", "p", "v"], [6, 4, 4, 4, 3, 3]),
-        ("/controllers/hand", ["F", "x_i"], [1, 1]),
-        ("/controllers/coupling_m", ["F"], [1]),
-        ("/controllers/coupling_s", ["F", "f"], [1, 1]),
-        ("/links/master/x/coupling_s/x_m", ["value"], [1]),
-        ("/links/coupling_s/f/coupling_m/f_s", ["value"], [1]),
-    ],
-    "seed001": [
-        ("/plants/dev", ["p", "v", "F_applied", "F_h", "x_d", "F_fb"], [3] * 6),
-        ("/plants/robot", ["q", "qd", "qdd", "p", "R", "v", "w", "F_wrist", "F_base", "tau", "F_ext"],
-         [5, 5, 5, 3, 9, 3, 3, 6, 6, 5, 6]),
-        ("/plants/env", ["F", "delta", "f_n", "K_eff", "p", "v"], [6, 4, 4, 4, 3, 3]),
-        ("/controllers/tm", ["F"], [3]),
-        ("/controllers/ts", ["F", "f"], [3, 3]),
-        ("/controllers/aob", ["a", "u", "F", "f_hat", "p_hat", "Ks_hat"], [3] * 6),
-        ("/controllers/ops", ["tau", "x", "xd", "P_null", "d_tr"], [5, 3, 3, 3, 1]),
-        ("/links/dev/p/ts/x_m", ["value"], [3]),
-        ("/links/robot/p/tm/x_s", ["value"], [3]),
-        ("/links/env/f_n_1/aob/f_1", ["value"], [1]),
-        ("/links/robot/v/aob/v", ["value"], [3]),
-        ("/links/robot/p/aob/x", ["value"], [3]),
-    ],
-}
+ROOT = Path(__file__).resolve().parent.parent
+#: the scenarios whose channel layouts and values are recorded
+SCENARIOS = {"teleop_1dof": "scenarios/teleop_1dof.yaml", "seed001": "scenarios/seed001_teleop_trocar.yaml"}
 
 
-#: the shares of exact zeros and of values below 1e-4 in each scenario's trace
-VALUE_MIX = {"teleop_1dof": (0.42, 0.001), "seed001": (0.18, 0.12)}
+def recorded_rows(scenario: str, steps: int, tmp: str):
+    """([(topic, fields, sizes, kinds)], rows (steps, values)) of the scenario's recorded channels, from a run."""
+    from mcap.reader import make_reader
+
+    from cosim.runner import run
+    from cosim.scenario import load_scenario
+
+    sc = load_scenario(ROOT / scenario)
+    stop = repr(min(steps - 1, sc.run.n_steps) * sc.run.h_ns / 1e9)
+    sc = load_scenario(ROOT / scenario, overrides=[f"run.stop_time={stop}", "run.mode=inline",
+                                                   "record.frames.rate=0"])
+    path = f"{tmp}/{Path(scenario).stem}.mcap"
+    run(sc, out=path, record=True)
+    layout, values = [], {}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        for _, c in sorted(summary.channels.items()):
+            if c.topic.split("/")[1] not in ("plants", "controllers", "links"):
+                continue
+            props = json.loads(summary.schemas[c.schema_id].data)["properties"]
+            if any(p.get("type") == "string" for p in props.values()):
+                continue                     # a String or Binary output: TextRecorder's, not StepRecorder's
+            sizes = [p.get("maxItems", 1) for p in props.values()]
+            kinds = [p["items"]["type"] if p["type"] == "array" else p["type"] for p in props.values()]
+            layout.append((c.topic, list(props), sizes, kinds))
+            values[c.topic] = []
+        for _, c, m in reader.iter_messages(topics=list(values)):
+            row = []
+            for v in json.loads(m.data).values():
+                row += v if isinstance(v, list) else [v]
+            values[c.topic].append(row)
+    return layout, np.hstack([np.array(values[topic], dtype=float) for topic, _, _, _ in layout])
 
 
-def signal_rows(n_values: int, steps: int, *, zeros: float, tiny: float, seed: int = 0) -> np.ndarray:
-    """(steps, n_values) smooth signals, as a 1 ms run records them, with these shares of zeros and tiny values."""
-    rng = np.random.default_rng(seed)
-    t = 1e-3 * np.arange(steps)[:, None]
-    rows = rng.uniform(0.01, 10.0, n_values) * np.sin(
-        2 * np.pi * rng.uniform(0.1, 5.0, n_values) * t + rng.uniform(0, 6.3, n_values))
-    kind = rng.uniform(size=rows.shape)
-    rows[kind < zeros] = 0.0
-    small = (kind >= zeros) & (kind < zeros + tiny)
-    rows[small] *= 10.0 ** rng.uniform(-9, -5, size=int(small.sum()))
-    return rows
-
-
-def reference_recorder(path: str, layout, rows: np.ndarray) -> float:
-    """The previous recording path: %-template over floats, `Writer.add_message`, a flush every 32 KiB.
-
-    Returns the seconds from the first message to the finished file.
-    """
+def reference_recorder(path: str, layout, rows: np.ndarray) -> dict:
+    """The previous recording path: %-template over floats, `Writer.add_message`, a flush every 32 KiB."""
     from mcap.well_known import MessageEncoding, SchemaEncoding
     from mcap.writer import CompressionType, Writer
 
@@ -88,11 +85,11 @@ def reference_recorder(path: str, layout, rows: np.ndarray) -> float:
         writer = Writer(f, compression=CompressionType.ZSTD, chunk_size=2 ** 62)
         writer.start()
         channels, a = [], 0
-        for topic, fields, sizes in layout:
+        for topic, fields, sizes, kinds in layout:
             sid = writer.register_schema(topic, SchemaEncoding.JSONSchema,
-                                         json_schema(topic, fields, sizes, [""] * len(fields)))
+                                         json_schema(topic, fields, sizes, [""] * len(fields), kinds))
             cid = writer.register_channel(topic, MessageEncoding.JSON, sid)
-            channels.append((cid, message_template(fields, sizes), a, a + sum(sizes)))
+            channels.append((cid, message_template(fields, sizes, kinds), a, a + sum(sizes)))
             a += sum(sizes)
         pending = 0
         t0 = time.perf_counter()
@@ -107,37 +104,45 @@ def reference_recorder(path: str, layout, rows: np.ndarray) -> float:
                     writer.flush()
                     pending = 0
         writer.finish()
-    return time.perf_counter() - t0
+    return {"wall": time.perf_counter() - t0}
 
 
-def cosim_recorder(path: str, layout, rows: np.ndarray) -> float:
+def cosim_recorder(path: str, layout, rows: np.ndarray) -> dict:
     """cosim's path as the step loop calls it: `StepRecorder.record` per step over a signal vector Y.
 
-    Returns the seconds from the first message to the finished file.
+    Returns the seconds from the first message to the finished file (``wall``), spent in
+    the recorder's calls (``calls``) and of CPU in the process (``cpu``).
     """
     from cosim.trace import StepRecorder, TraceWriter
 
     writer = TraceWriter(path, metadata={})
     with writer:
         channels, a = [], 0
-        for topic, fields, sizes in layout:
-            cid, template = writer.add_channel(topic, fields, sizes, [""] * len(fields))
+        for topic, fields, sizes, kinds in layout:
+            cid, template = writer.add_channel(topic, fields, sizes, [""] * len(fields), kinds=kinds)
             channels.append((cid, template, np.arange(a, a + sum(sizes))))
             a += sum(sizes)
         recorder = StepRecorder(writer, channels)
         Y = np.empty(rows.shape[1])
-        t0 = time.perf_counter()
+        clock = time.perf_counter
+        calls = 0.0
+        t0, cpu0 = clock(), time.process_time()
         for k, row in enumerate(rows):
             Y[:] = row                      # the loop's signal vector at step k
-            recorder.record(k * 1_000_000, Y, time.time_ns())
+            wall = time.time_ns()
+            t = clock()
+            recorder.record(k * 1_000_000, Y, wall)
+            calls += clock() - t
+        t = clock()
         recorder.finish()
+        calls += clock() - t
         writer.set_status("complete")
-    return time.perf_counter() - t0
+    return {"wall": clock() - t0, "calls": calls, "cpu": time.process_time() - cpu0}
 
 
-def time_us_per_message(fn, layout, rows: np.ndarray) -> float:
+def time_us_per_message(fn, layout, rows: np.ndarray) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
-        return fn(f"{tmp}/t.mcap", layout, rows) / (len(rows) * len(layout)) * 1e6
+        return {k: v / (len(rows) * len(layout)) * 1e6 for k, v in fn(f"{tmp}/t.mcap", layout, rows).items()}
 
 
 def main() -> None:
@@ -145,17 +150,20 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=5000)
     parser.add_argument("--repeat", type=int, default=5, help="median of this many runs of each")
     args = parser.parse_args()
-    print(f"recording {args.steps} steps, median of {args.repeat} runs (us per message; target <= 2)")
-    print(f"{'layout':>12} {'messages/step':>14} {'previous':>9} {'cosim':>7} {'speed-up':>9}")
-    for name, layout in LAYOUTS.items():
-        zeros, tiny = VALUE_MIX[name]
-        rows = signal_rows(sum(sum(s) for _, _, s in layout), args.steps, zeros=zeros, tiny=tiny)
+    print(f"recording {args.steps} steps of each scenario's own rows, median of {args.repeat} runs "
+          f"(us per message; target <= 2)")
+    print(f"{'layout':>12} {'messages/step':>14} {'previous':>9} {'cosim':>7} {'in calls':>9} {'cpu':>6} "
+          f"{'speed-up':>9}")
+    for name, scenario in SCENARIOS.items():
+        with tempfile.TemporaryDirectory() as tmp:
+            layout, rows = recorded_rows(scenario, args.steps, tmp)
         ref, new = [], []
         for _ in range(args.repeat):       # interleaved, so both see the same machine load
-            ref.append(time_us_per_message(reference_recorder, layout, rows))
+            ref.append(time_us_per_message(reference_recorder, layout, rows)["wall"])
             new.append(time_us_per_message(cosim_recorder, layout, rows))
-        r, c = statistics.median(ref), statistics.median(new)
-        print(f"{name:>12} {len(layout):>14} {r:>9.2f} {c:>7.2f} {r / c:>8.1f}x")
+        r = statistics.median(ref)
+        c, calls, cpu = (statistics.median(x[k] for x in new) for k in ("wall", "calls", "cpu"))
+        print(f"{name:>12} {len(layout):>14} {r:>9.2f} {c:>7.2f} {calls:>9.2f} {cpu:>6.2f} {r / c:>8.1f}x")
 
 
 if __name__ == "__main__":

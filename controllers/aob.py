@@ -2,7 +2,7 @@
 
 Index: `force_axis_model`, `position_axis_model`, `deadtime_discretization`,
 `reference_poles`, `state_feedback_gain`, `augment`, `steady_kalman_gain`,
-`riccati_step`, `adapt_feedback_gain`, `AxisDesign`, `design_axis`,
+`riccati_step`, `adapt_feedback_gain`, `kalman_gain_table`, `AxisDesign`, `design_axis`,
 `StiffnessRLS`, `AOB`.
 
 Each axis is the unit mass of `controllers.feedback_linearization` with a
@@ -344,6 +344,50 @@ def adapt_feedback_gain(L_r: np.ndarray, *, Ks: np.ndarray, Ks_new: np.ndarray, 
     return out
 
 
+#: steps of the Kalman recursion an AOB tabulates at most (`kalman_gain_table`)
+KALMAN_TABLE_STEPS = 10000
+
+
+@cached_design("controllers.aob.kalman_gain_table", version="1")
+def kalman_gain_table(Phi_n: np.ndarray, C_a: np.ndarray, Q: np.ndarray, R: np.ndarray, *,
+                      max_steps: int) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The gains K_0, K_1, ... of the AOB Kalman recursion from P0 = Q, until they settle.
+
+    Parameters
+    ----------
+    Phi_n, C_a, Q, R : ndarray
+        A stack of axes as for `riccati_step`: shapes (n, m, m), (m,), (n, m, m), (n,).
+    max_steps : int
+        Steps to run at most.
+
+    Returns
+    -------
+    K : ndarray, shape (steps, n, m)
+        K_k of step k (k = 0 is the first step's).
+    P : ndarray, shape (n, m, m)
+        The last P_k (to go on from when the recursion has not settled).
+    settled : bool
+        P_k repeated P_k-1 to the last bit: every later K_k is the last one.
+
+    Notes
+    -----
+    Implements eq. (34)-(36) of seed 000 (eq. (35)-(37) of seed 001) by
+    `riccati_step`, step after step as the straightforward AOB step runs it:
+    the recursion depends on the design only, not on the measurements (P0 = Q,
+    seed 000 Section 8.1). About 4 200 steps settle seed 001's Table I design
+    at h = 0.7 ms; cached on disk by its arguments (`cosim.design_cache`).
+    """
+    P, gains = np.array(Q, dtype=float), []
+    for _ in range(int(max_steps)):
+        K, P_new = riccati_step(P, Phi_n, C_a, Q, R)
+        gains.append(K)
+        settled = bool(np.array_equal(P_new, P))
+        P = P_new
+        if settled:
+            break
+    return np.array(gains), P, settled
+
+
 @dataclass(frozen=True)
 class AxisDesign:
     """The design of one AOB axis (arrays are for one axis).
@@ -630,7 +674,7 @@ class AOB(Controller):
         self.adapt_tol = float(p["adapt_tol"])
         self.mass = per_axis("mass")
         self.rls = StiffnessRLS(n, forgetting=float(p["forgetting"]), Ks0=Ks) if self.adapt else None
-        self._pred = np.zeros((n, self.m))
+        self._pred = np.zeros((n, self.m))  # the reference step's (tests/reference_controllers.py)
         self._K_settled = False  # P_k == P_k-1: K_k no longer changes (see step)
 
         y, yu = ("f", "N") if mode == "force" else ("x", "m")
@@ -650,7 +694,77 @@ class AOB(Controller):
         if mode == "force":
             outputs.append(Port("Ks_hat", n, "N/m"))
         self.outputs = tuple(outputs)
-        self._o = {port.name: np.zeros(n) for port in outputs}
+        # the fast step's state: Z = [x_hat (axis after axis) | u_prev | f_d | v]; x_hat and u_prev are
+        # views of it (the reference step writes them in place)
+        m, nm = self.m, n * self.m
+        self._Z = np.zeros(nm + 3 * n)
+        self.x_hat = self._Z[:nm].reshape(n, m)
+        self.u_prev = self._Z[nm:nm + n]
+        self._Z[nm + n:nm + 2 * n] = self.f_d
+        self._fd, self._v = self._Z[nm + n:nm + 2 * n], self._Z[nm + 2 * n:]
+        self._xu = self._Z[:nm + n]
+        self._pred_flat = np.zeros(nm)
+        self._pred2 = self._pred_flat.reshape(n, m)
+        self._pred0 = self._pred2[:, 0]
+        self._e = np.zeros(n)
+        self._e_col = self._e[:, None]
+        self._O = np.zeros(3 * n)  # [u, a, F]
+        self._step_k = 0
+        self._K_table, self._P_after = np.zeros((0, n, m)), None
+        if self.online and not self.adapt:
+            self._K_table, P_last, settled = kalman_gain_table(self.Phi_n, self.C_a, self.Q, self.R,
+                                                               max_steps=KALMAN_TABLE_STEPS)
+            self._P_after = None if settled else P_last
+        self._build_maps()
+
+    def _build_maps(self) -> None:
+        """The fast step's matrices from Phi_n, Gamma_n, L, K2 and mass (reset, and after an adaptation).
+
+        Wp: pred = Phi_n x_hat + Gamma_n u_prev (eq. 28/31) for all axes from Z's first n (m + 1).
+        Wo: [u, a, F] from Z: u = L_r1 f_d - [L_r 1] x_hat (eq. 30), a = u - K2 v (seed 001 eq. 40),
+        F = mass a (+ f_hat in force mode).
+        """
+        n, m = self.n, self.m
+        nm = n * m
+        Wp = np.zeros((nm, nm + n))
+        Wo = np.zeros((3 * n, nm + 3 * n))
+        for i in range(n):
+            rows = slice(i * m, (i + 1) * m)
+            Wp[rows, rows] = self.Phi_n[i]
+            Wp[rows, nm + i] = self.Gamma_n[i]
+            Wo[i, rows] = -self.L[i]
+            Wo[i, nm + n + i] = self.L[i, 0]
+            Wo[n + i] = Wo[i]
+            Wo[n + i, nm + 2 * n + i] = -self.K2[i] if self.use_v else 0.0
+            Wo[2 * n + i] = self.mass[i] * Wo[n + i]
+            if self.mode == "force":
+                Wo[2 * n + i, i * m] += 1.0
+        self._Wp, self._Wo = Wp, Wo
+        O = self._O
+        self._o = {"a": O[n:2 * n], "u": O[:n], "F": O[2 * n:], self._hat: self.x_hat[:, 0],
+                   "p_hat": self.x_hat[:, -1]}
+        if self.mode == "force":
+            self._o["Ks_hat"] = self.Ks_now.copy()
+
+    def _gain(self) -> np.ndarray:
+        """K_k of this step: the design's (steady), the tabulated recursion's, or the recursion run now."""
+        if not self.online or self._K_settled:
+            return self.K
+        k = self._step_k
+        table = self._K_table
+        if k < len(table):
+            self._step_k = k + 1
+            self.K = table[k]
+            if k + 1 == len(table):
+                if self._P_after is None:
+                    self._K_settled = True
+                else:
+                    self.P = self._P_after
+            return self.K
+        K, P = riccati_step(self.P, self.Phi_n, self.C_a, self.Q, self.R)
+        self._K_settled = np.array_equal(P, self.P)
+        self.K, self.P = K, P
+        return K
 
     def _adapt_stiffness(self, f: np.ndarray, x: np.ndarray) -> None:
         """Eq. (61) and (65) of seed 000 for axes whose stiffness estimate moved."""
@@ -670,50 +784,42 @@ class AOB(Controller):
         self.Gamma_n[:, :nc] *= scale[:, None]
         self.Ks_now = Ks_new
         self._K_settled = False  # the recursion goes on with the new Phi_n
+        self._build_maps()
 
     def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
         """Eq. (28)-(40) of seed 000 for every axis at once (see the class Notes).
 
-        The arithmetic of the straightforward step (tests/reference_controllers.py),
-        bit for bit, without its allocations. The Kalman recursion (eq. 34-36)
-        depends on the design only; once P_k repeats P_k-1 to the last bit,
-        every later K_k is the same, so it is no longer re-solved (until an
-        adaptation changes Phi_n). Vector outputs are this controller's own
-        arrays, overwritten by the next step.
+        Two matrix products over all axes (`_build_maps`) around the correction:
+        pred = Wp [x_hat; u_prev], x_hat = pred + K_k (y - C pred) (eq. 32),
+        [u, a, F] = Wo [x_hat; u_prev; f_d; v]. K_k comes from the recursion
+        tabulated in reset (`kalman_gain_table`; with ``adapt`` it is run each step
+        until it settles, as an adaptation changes Phi_n). The result equals
+        the straightforward step (tests/reference_controllers.py) up to rounding:
+        the products sum in another order. Vector outputs are this controller's
+        own arrays, overwritten by the next step.
         """
         n = self.n
         y = inputs[self._y]
         if self.adapt:
             self._adapt_stiffness(np.broadcast_to(np.asarray(y, dtype=float), (n,)),
                                   np.broadcast_to(np.asarray(inputs["x"], dtype=float), (n,)))
-        # prediction with the augmented model and the command applied last step (eq. 28/31)
-        pred, x_hat = self._pred, self.x_hat
-        np.einsum("aij,aj->ai", self.Phi_n, x_hat, out=pred)
-        pred += self.Gamma_n * self.u_prev[:, None]
-        if self.online and not self._K_settled:
-            K, P = riccati_step(self.P, self.Phi_n, self.C_a, self.Q, self.R)
-            self._K_settled = np.array_equal(P, self.P)
-            self.K, self.P = K, P
-        # correction, eq. (32): x_hat = pred + K (y - C pred)
-        np.multiply(self.K, (y - pred[:, 0])[:, None], out=x_hat)
-        x_hat += pred
-        f_d = inputs[self._ref] if self.f_d_input else self.f_d
-        # eq. (30): u = L_r1 f_d - [L_r 1] x_hat (r = L_r1 f_d, Fig. 2)
-        u = self.u_prev
-        np.subtract(self.L[:, 0] * f_d, np.einsum("ai,ai->a", self.L, x_hat), out=u)
-        o = self._o
+        if self.f_d_input:
+            self._fd[:] = inputs[self._ref]
         if self.use_v:
-            np.subtract(u, self.K2 * inputs["v"], out=o["a"])
-        else:
-            o["a"][:] = u
-        np.multiply(self.mass, o["a"], out=o["F"])
-        if self.mode == "force":
-            o["F"] += x_hat[:, 0]
-        o["u"][:] = u
-        o[self._hat][:] = x_hat[:, 0]
-        o["p_hat"][:] = x_hat[:, -1]
-        if self.mode == "force":
-            o["Ks_hat"][:] = self.Ks_now
+            self._v[:] = inputs["v"]
+        K = self._gain()
+        x_hat = self.x_hat
+        np.matmul(self._Wp, self._xu, out=self._pred_flat)  # eq. (28/31)
+        np.subtract(y, self._pred0, out=self._e)
+        np.multiply(K, self._e_col, out=x_hat)  # eq. (32)
+        x_hat += self._pred2
+        O = self._O
+        np.matmul(self._Wo, self._Z, out=O)  # eq. (30), (40)
+        self.u_prev[:] = O[:n]
         if n == 1:
-            return {k: float(v[0]) for k, v in o.items()}
-        return o
+            u, a, F = O.tolist()
+            out = {"a": a, "u": u, "F": F, self._hat: float(x_hat[0, 0]), "p_hat": float(x_hat[0, -1])}
+            if self.mode == "force":
+                out["Ks_hat"] = float(self.Ks_now[0])
+            return out
+        return self._o

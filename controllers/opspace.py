@@ -321,11 +321,41 @@ def trocar_distance(p_tool: Any, p_init: Any, p_trocar: Any) -> float:
     return float(np.linalg.norm(np.cross(u, p_tool - p_trocar)) / np.linalg.norm(u))
 
 
+def _inv3(r0: Sequence[float], r1: Sequence[float], r2: Sequence[float]) -> list:
+    """Inverse of the 3 x 3 matrix of rows r0[:3], r1[:3], r2[:3] by its adjugate, in plain floats (nested lists).
+
+    A tenth of numpy.linalg.inv's cost on a 3 x 3; the matrices here are
+    Lambda^-1 = J M^-1 J^T, symmetric positive definite (well away from singular
+    where the task is).
+    """
+    (a, b, c), (d, e, f), (g, h, i) = r0[:3], r1[:3], r2[:3]
+    c00, c01, c02 = e * i - f * h, f * g - d * i, d * h - e * g
+    s = 1.0 / (a * c00 + b * c01 + c * c02)
+    return [[c00 * s, (c * h - b * i) * s, (b * f - c * e) * s],
+            [c01 * s, (a * i - c * g) * s, (c * d - a * f) * s],
+            [c02 * s, (b * g - a * h) * s, (a * e - b * d) * s]]
+
+
+def _inv_small(A: Sequence[Sequence[float]]) -> list:
+    """Inverse of a 1 x 1, 2 x 2 or 3 x 3 matrix (nested lists) in closed form."""
+    if len(A) == 1:
+        return [[1.0 / A[0][0]]]
+    if len(A) == 2:
+        (a, b), (c, d) = A
+        s = 1.0 / (a * d - b * c)
+        return [[d * s, -b * s], [-c * s, a * s]]
+    return _inv3(*A)
+
+
+def _dot3(u: Sequence[float], v: Sequence[float]) -> float:
+    return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+
+
 def _point_acc(a_o: Sequence[float], w: Sequence[float], alpha: Sequence[float], r: Sequence[float]) -> tuple:
     """a_p = a_o + alpha x r + w x (w x r), m/s^2: the acceleration of the body-fixed point o + r.
 
-    Plain floats in `_point_terms`' order and numpy.cross's (a1 b2 - a2 b1, ...),
-    so the result is the same to the last bit, at a tenth of the cost.
+    Plain floats, numpy.cross's products (a1 b2 - a2 b1, ...) in `_point_terms`' order,
+    at a tenth of the cost.
     """
     (o0, o1, o2), (w0, w1, w2), (a0, a1, a2), (r0, r1, r2) = a_o, w, alpha, r
     c0, c1, c2 = w1 * r2 - w2 * r1, w2 * r0 - w0 * r2, w0 * r1 - w1 * r0
@@ -602,13 +632,26 @@ class OpSpace(Controller):
             outputs += [Port("P_null", 3, "m"), Port("d_tr", 1, "m")]
         self.outputs = tuple(outputs)
         # the step's buffers
-        self._null_rows = list(self.null_axes)
-        self._zero_n, self._zero3, self._eye = np.zeros(n), np.zeros(3), np.eye(n)
-        self._M = np.empty((n, n))
+        n_null = len(self.null_axes) if self.trocar is not None else 0
+        self._k = k = 3 + n_null  # rows of A = [J; J_n]
+        self._zero_n = np.zeros(n)
+        self._Minv = np.empty((n, n))
         self._lower = np.tril(np.ones((n, n), dtype=bool), -1)
+        self._B = np.zeros((n, k + 3), order="F")  # columns A^T, v, g, tau_0 (contiguous)
+        self._AT, self._v_col, self._g_col, self._tau0_col = (self._B[:, :k], self._B[:, k], self._B[:, k + 1],
+                                                              self._B[:, k + 2])
+        self._model_g0 = self.model.copy()  # v(q, qd) = nle without gravity
+        self._model_g0.gravity = pin.Motion.Zero()
+        self._data_g0 = self._model_g0.createData()
+        self._tau0_coef = [0.0, 0.0, 1.0]  # B @ (coef + this) = A^T coef + tau_0
+        self._T = np.zeros((k, 6))  # A = T J6 (see step)
+        self._T[:3, :3] = np.eye(3)
+        for i, a in enumerate(self.null_axes[:n_null]):
+            self._T[3 + i, a] = 1.0
+        self._T_null, self._TT = self._T[3:, 3:], self._T.T
         self._trocar_list = self.trocar.tolist() if self.trocar is not None else None
-        self._trocar_axes = self.trocar[self._null_rows] if self.trocar is not None else None
-        self._x, self._xd, self._p_null, self._tau = np.empty(3), np.empty(3), np.empty(3), np.empty(n)
+        self._x, self._xd, self._x_des = np.empty(3), np.empty(3), np.empty(3)
+        self._p_null, self._tau = np.empty(3), np.empty(n)
         self._out: dict[str, Any] = {"x": self._x, "xd": self._xd, "tau": self._tau}
 
     def _new_null_aob(self, dt: float) -> Controller:
@@ -622,100 +665,134 @@ class OpSpace(Controller):
             raise ValueError(f"OpSpace: the null robot's AOB (tau_null, null_Td, null_Q11 .. null_R): {exc}") from None
         return aob
 
-    def _reference(self, t: float, inputs: Mapping[str, Any], x: np.ndarray):
-        """Desired position, velocity, acceleration of the task (m, m/s, m/s^2)."""
-        if self.command == "x_des":
-            return np.asarray(inputs["x_des"], dtype=float), np.asarray(inputs["v_des"], dtype=float), np.zeros(3)
-        if self._x_target is None:
-            self._x_target = x.copy()
-        r, w = self.radius, self.omega
-        c, s = np.cos(w * t), np.sin(w * t)
-        x_d = self._x_target + r * np.array([c - 1.0, s, 0.0])
-        v_d = r * w * np.array([-s, c, 0.0])
-        a_d = -r * w * w * np.array([c, s, 0.0])
-        return x_d, v_d, a_d
-
     def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
-        """Eq. (40)-(49) of seed 001, the arithmetic of `operational_space` without its overhead.
+        """Eq. (40)-(49) of seed 001 with one M^-1 for both robots (see the class Notes).
 
-        Bit for bit the result of `operational_space` for the task and the null
-        robot combined as in the class Notes (tests/reference_controllers.py
-        keeps that straightforward step): the same numpy calls on the same
-        arrays in the same order, minus what repeats or allocates. The frame's
-        Jacobian, velocity and acceleration are read once for both points
-        (they are the same calls), the point terms of the task (offset zero)
-        are the frame's own, the cross products of the null point are plain
-        floats in numpy.cross's order, and M's lower triangle is copied from
-        its upper one. Vector outputs are this controller's own arrays,
-        overwritten by the next step (copy what you keep).
+        With A = [J; J_n] the task's rows and the null robot's, everything the
+        step needs is G = A M^-1 [A^T, v, g, tau_0] (one M^-1 from pinocchio's
+        computeMinverse, two small matrix products): Lambda = (J M^-1 J^T)^-1
+        (eq. 5), J+^T y = Lambda J M^-1 y (eq. 9), so V + g_t = Lambda (J M^-1
+        (v + g) - Jdot qd) (eq. 6, 8), the projector of eq. (49) is N^T y =
+        y - J^T Lambda J M^-1 y, and the projected Lambda_null is (G_nn - G_nt
+        Lambda G_tn)^-1. The 3 x 3 (and null-robot) algebra is plain floats;
+        the torque is one product A^T coef + tau_0. The result equals the
+        straightforward step (tests/reference_controllers.py) up to rounding
+        (a few ulp per step, not bit for bit: tests/test_controller_fast_paths.py).
+        Vector outputs are this controller's own arrays, overwritten by the next
+        step (copy what you keep).
         """
         q = np.asarray(inputs["q"], dtype=float)
         qd = np.asarray(inputs["qd"], dtype=float)
         if q.ndim != 1 or qd.ndim != 1:
             q, qd = q.reshape(-1), qd.reshape(-1)
-        model, data, fid = self.model, self.data, self.frame_id
-        # joint space (eq. 2): M (crba fills the upper triangle), v = nle - g(q), g
-        M = self._M
-        U = pin.crba(model, data, q)
-        np.copyto(M, U)
-        np.copyto(M, U.T, where=self._lower)
-        nle = pin.nonLinearEffects(model, data, q, qd)
-        g_q = pin.computeGeneralizedGravity(model, data, q)
-        v = nle - g_q
-        g = g_q.copy() if self.gravity else self._zero_n
-        # kinematics at (q, qd, qdd = 0), after the dynamics (which overwrite data.v and data.a)
+        model, data, fid, k = self.model, self.data, self.frame_id, self._k
+        B, AT = self._B, self._AT  # B: columns A^T (k), v, g (0 without gravity), tau_0 = g - D qd
+        # joint space (eq. 2): M^-1 (pinocchio's Python binding returns it symmetric, both
+        # triangles), v from the model without gravity, g
+        Minv = pin.computeMinverse(model, data, q)
+        self._v_col[:] = pin.nonLinearEffects(self._model_g0, self._data_g0, q, qd)
+        if self.gravity:
+            g_q = pin.computeGeneralizedGravity(model, data, q)
+            self._g_col[:] = g_q
+            if self.joint_damping:
+                np.subtract(g_q, self.joint_damping * qd, out=self._tau0_col)
+            else:
+                self._tau0_col[:] = g_q
+        elif self.joint_damping:
+            np.multiply(qd, -self.joint_damping, out=self._tau0_col)
+        # kinematics at (q, qd, qdd = 0)
         pin.forwardKinematics(model, data, q, qd, self._zero_n)
         pin.computeJointJacobians(model, data, q)
         oMf = pin.updateFramePlacement(model, data, fid)
         J6 = pin.getFrameJacobian(model, data, fid, _LWA)
         acc = pin.getFrameClassicalAcceleration(model, data, fid, _LWA)
-        Jdot_qd = acc.linear
-        # task: the frame origin (J = J_v, Jdot qd = a_o), eq. (4)-(9)
-        J = J6[:3].copy()
-        Lam, V, g_t, Jpinv = operational_space_terms(M, J, Jdot_qd, v, g)
-        x, xd, out = self._x, self._xd, self._out
-        x[:] = oMf.translation
-        np.matmul(J, qd, out=xd)
-        if self.command == "f_star":
-            f_t = np.asarray(inputs["f_star"], dtype=float)
+        X = oMf.translation.tolist()
+        a_t = acc.linear.tolist()  # the task point is the frame origin: J = J_v, Jdot qd = a_o
+        out = self._out
+        if self.trocar is None:
+            AT[:] = J6[:3].T
         else:
-            x_d, v_d, a_d = self._reference(t, inputs, x)
-            f_t = a_d + self.K2 * (v_d - xd) + self.K1 * (x_d - x)
-            out["x_des"] = x_d
-        f_hat = np.asarray(inputs["f_hat"], dtype=float) if self.use_f_hat else self._zero3
-        # eq. (12), (7): F_t = Lambda f* + V + g_t + f_hat (f_hat is the force INTO the environment)
-        tau = J.T @ (Lam @ f_t + V + g_t + f_hat)
-        tau_null = g - self.joint_damping * qd
-        if self.trocar is not None:
-            axes = self._null_rows
-            X = x.tolist()
             p_null, d_tr = _trocar_point(X, oMf.act(self.instrument_base).tolist(), self._trocar_list)
-            r = np.array([p_null[0] - X[0], p_null[1] - X[1], p_null[2] - X[2]])
-            # the null robot's end-effector P_null, fixed on the instrument (eq. 41-42, footnote 7):
-            # J_p = J_v - [r]x J_w, a_p = a_o + alpha x r + w x (w x r)
-            J_n = (J6[:3] - _skew(r) @ J6[3:])[axes]
-            a_n = _point_acc(Jdot_qd.tolist(), pin.getFrameVelocity(model, data, fid, _LWA).angular.tolist(),
-                             acc.angular.tolist(), r.tolist())
-            Lam_n, V_n, _, _ = operational_space_terms(M, J_n, np.array(a_n)[axes], v, g)
-            if self.null_inertia == "projected":  # (J_null M^-1 N^T J_null^T)^-1: eq. 44's unit plant
-                Lam_n = np.linalg.inv(J_n @ np.linalg.solve(M, (self._eye - J.T @ Jpinv.T) @ J_n.T))
-            x_n = x + r
-            if self._null_aob is None:
-                f_null = self.K1_null * (self._trocar_axes - x_n[axes]) - self.K2_null * (J_n @ qd)
-            else:  # Fig. 5: the AOB's command a (its own array: copied)
-                e = x_n[axes] - self._trocar_axes
-                f_null = np.array(self._null_aob.step(t, {"x": e if e.size > 1 else float(e[0])})["a"],
-                                  dtype=float).reshape(-1)
-            F_null = Lam_n @ f_null + V_n + f_hat[axes]  # eq. (47)
-            if self.compensate_induced:
-                F_null = F_null - (Lam @ f_t)[axes]  # eq. (48)
-            tau_null = tau_null + J_n.T @ F_null
+            r = [p_null[0] - X[0], p_null[1] - X[1], p_null[2] - X[2]]
+            # the null robot's end-effector P_null = o + r on the same body (eq. 41-42, footnote 7):
+            # J_p = J_v - [r]x J_w, so A = [J; J_n] = T J6 with T = [[I, 0], [rows of I, rows of -[r]x]]
+            r0, r1, r2 = r
+            minus_skew = ((0.0, r2, -r1), (-r2, 0.0, r0), (r1, -r0, 0.0))
+            self._T_null[:] = [minus_skew[a] for a in self.null_axes]
+            np.matmul(J6.T, self._TT, out=AT)
+            a_p = _point_acc(a_t, pin.getFrameVelocity(model, data, fid, _LWA).angular.tolist(),
+                             acc.angular.tolist(), r)
+        G = (AT.T @ (Minv @ B)).tolist()  # A M^-1 [A^T, v, g, tau_0]: rows task (3) then null
+        xd_all = (qd @ AT).tolist()       # A qd: task velocity, then the null point's
+        self._xd[:] = xd_all[:3]
+        self._x[:] = X
+        if self.command == "f_star":
+            f_t = np.asarray(inputs["f_star"], dtype=float).tolist()
+        else:
+            f_t = self._task_command(t, inputs, X, xd_all)
+        f_hat = np.asarray(inputs["f_hat"], dtype=float).tolist() if self.use_f_hat else [0.0, 0.0, 0.0]
+        # Lambda (eq. 5) and eq. (12) with (6), (8): F_t = Lambda (f_t + J M^-1 (v + g) - Jdot qd) + f_hat
+        G0, G1, G2 = G[0], G[1], G[2]
+        Lam = L0, L1, L2 = _inv3(G0, G1, G2)
+        b = [f_t[0] + G0[k] + G0[k + 1] - a_t[0] - G0[k + 2], f_t[1] + G1[k] + G1[k + 1] - a_t[1] - G1[k + 2],
+             f_t[2] + G2[k] + G2[k + 1] - a_t[2] - G2[k + 2]]
+        if self.trocar is None:
+            # tau = J^T F_t + N^T tau_0, N^T tau_0 = tau_0 - J^T Lambda J M^-1 tau_0 (eq. 49)
+            coef = [f_hat[0] + _dot3(L0, b), f_hat[1] + _dot3(L1, b), f_hat[2] + _dot3(L2, b)]
+        else:
+            axes, nn = self.null_axes, k - 3
+            Gn = G[3:]
+            if self._null_aob is None:  # critically damped PD of P_null's axes to the trocar's, at rest
+                f_null = [self.K1_null * (self._trocar_list[a] - p_null[a]) - self.K2_null * xd_all[3 + i]
+                          for i, a in enumerate(axes)]
+            else:  # Fig. 5: a position AOB per null axis, measuring P_null - trocar
+                e = [p_null[a] - self._trocar_list[a] for a in axes]
+                a_cmd = self._null_aob.step(t, {"x": np.array(e) if nn > 1 else e[0]})["a"]
+                f_null = list(a_cmd) if nn > 1 else [float(a_cmd)]
+            # eq. (47): F_null = Lambda_null f*_null + V_null + f_hat, V_null = Lambda_n (J_n M^-1 v - Jdot_n qd)
+            # with the virtual robot's own Lambda_n = (J_n M^-1 J_n^T)^-1 (footnote 7)
+            Lam_n = _inv_small([row[3:k] for row in Gn])
+            c_n = [Gn[i][k] - a_p[a] for i, a in enumerate(axes)]
+            if self.null_inertia == "projected":  # (J_n M^-1 N^T J_n^T)^-1 = (G_nn - G_nt Lambda G_tn)^-1
+                LG = [[_dot3(Lam[i], [G[0][3 + j], G[1][3 + j], G[2][3 + j]]) for j in range(nn)] for i in range(3)]
+                Lam_p = _inv_small([[Gn[i][3 + j] - (Gn[i][0] * LG[0][j] + Gn[i][1] * LG[1][j] + Gn[i][2] * LG[2][j])
+                                     for j in range(nn)] for i in range(nn)])
+                F_null = [sum(Lam_p[i][j] * f_null[j] + Lam_n[i][j] * c_n[j] for j in range(nn)) + f_hat[a]
+                          for i, a in enumerate(axes)]
+            else:
+                F_null = [sum(Lam_n[i][j] * (f_null[j] + c_n[j]) for j in range(nn)) + f_hat[a]
+                          for i, a in enumerate(axes)]
+            if self.compensate_induced:  # eq. (48): minus the rows of Lambda f_t
+                F_null = [F_null[i] - _dot3(Lam[a], f_t) for i, a in enumerate(axes)]
+            # tau_null = tau_0 + J_n^T F_null; tau = tau_null + J^T (Lambda (b - J M^-1 J_n^T F_null) + f_hat)
+            c = [b[i] - sum(G[i][3 + j] * F_null[j] for j in range(nn)) for i in range(3)]
+            coef = [f_hat[0] + _dot3(L0, c), f_hat[1] + _dot3(L1, c), f_hat[2] + _dot3(L2, c)] + F_null
             self._p_null[:] = p_null
             out["P_null"] = self._p_null
             out["d_tr"] = d_tr
-        # eq. (49): tau = tau_t + (I - J^T J+^T) tau_null
-        np.add(tau, (self._eye - J.T @ Jpinv.T) @ tau_null, out=self._tau)
+        coef += self._tau0_coef
+        np.matmul(B, coef, out=self._tau)  # tau = A^T coef + tau_0 (B's v and g columns get 0)
         return out
+
+    def _task_command(self, t: float, inputs: Mapping[str, Any], X: list, xd: list) -> list:
+        """f*_t = a_d + K2 (v_d - xd) + K1 (x_d - x) (seed 000 eq. 11), on the x_des inputs or the target's circle."""
+        K1, K2 = self.K1, self.K2
+        if self.command == "x_des":
+            x_d, v_d = np.asarray(inputs["x_des"], dtype=float).tolist(), np.asarray(inputs["v_des"], dtype=float).tolist()
+            a_d = (0.0, 0.0, 0.0)
+        else:
+            if self._x_target is None:
+                self._x_target = np.array(X)
+            r, w = self.radius, self.omega
+            c, s = math.cos(w * t), math.sin(w * t)
+            x0, x1, x2 = self._x_target.tolist()
+            x_d = [x0 + r * (c - 1.0), x1 + r * s, x2 + r * 0.0]
+            rw, rww = r * w, -r * w * w
+            v_d = [rw * -s, rw * c, rw * 0.0]
+            a_d = (rww * c, rww * s, rww * 0.0)
+        self._x_des[:] = x_d
+        self._out["x_des"] = self._x_des
+        return [a_d[i] + K2 * (v_d[i] - xd[i]) + K1 * (x_d[i] - X[i]) for i in range(3)]
 
 
 class WristForceSensor(Controller):

@@ -207,34 +207,35 @@ void cosim_crc32_many(const unsigned char *const *buffers, const int64_t *sizes,
 /* The Message Index records of a chunk's n messages (MCAP spec, "Message Index": opcode 0x07,
    record length u64, channel id u16, entries' bytes u32, then (log time u64, offset u64) per
    message): one record per channel, by ascending channel id, each listing its messages in the
-   order given. Writes the records to out (at most 31 n bytes), each record's channel id and size
-   to channel_ids and sizes, the messages' log time span to span; returns the number of records. */
-long cosim_message_indexes(const int64_t *ids, const int64_t *times, const int64_t *offsets, long n, char *out,
-                           int64_t *channel_ids, int64_t *sizes, int64_t *span) {
+   order given. messages holds (channel id, log time, offset) per message. Writes the records to
+   out (at most 31 n bytes), each record's channel id and size to channel_ids and sizes, the
+   messages' log time span to span; returns the number of records. */
+long cosim_message_indexes(const int64_t *messages, long n, char *out, int64_t *channel_ids, int64_t *sizes,
+                           int64_t *span) {
     long records = 0;
     int64_t previous = -1;
     char *p = out;
-    span[0] = n ? times[0] : 0;
-    span[1] = n ? times[0] : 0;
+    span[0] = n ? messages[1] : 0;
+    span[1] = n ? messages[1] : 0;
     for (long i = 0; i < n; i++) {
-        if (times[i] < span[0])
-            span[0] = times[i];
-        if (times[i] > span[1])
-            span[1] = times[i];
+        if (messages[3 * i + 1] < span[0])
+            span[0] = messages[3 * i + 1];
+        if (messages[3 * i + 1] > span[1])
+            span[1] = messages[3 * i + 1];
     }
     for (;;) {
         int64_t id = -1;                        /* the smallest channel id above the previous one */
         for (long i = 0; i < n; i++)
-            if (ids[i] > previous && (id < 0 || ids[i] < id))
-                id = ids[i];
+            if (messages[3 * i] > previous && (id < 0 || messages[3 * i] < id))
+                id = messages[3 * i];
         if (id < 0)
             return records;
         char *record = p;
         p += 15;
         for (long i = 0; i < n; i++)
-            if (ids[i] == id) {
-                p = put_le(p, (uint64_t)times[i], 8);
-                p = put_le(p, (uint64_t)offsets[i], 8);
+            if (messages[3 * i] == id) {
+                p = put_le(p, (uint64_t)messages[3 * i + 1], 8);
+                p = put_le(p, (uint64_t)messages[3 * i + 2], 8);
             }
         uint64_t entries = (uint64_t)(p - record - 15);
         char *h = record;

@@ -17,13 +17,14 @@ Python floats: valid JSON for finite values, which the orchestrator checks
 before it records. A field of an FMU's integer or boolean variable is a JSON
 integer or boolean (``%d``, ``%s`` in the template; ``"type": "integer"`` or
 ``"boolean"`` in the schema); traces written before have numbers only, and
-every reader takes both. `StepRecorder` formats them many steps at a time
-(`float_texts`: orjson's shortest digits, in repr's notation) and adds them to
-the open chunk as one block; `TraceWriter` builds the chunks, their message
-indexes and the summary itself, as mcap's writer would. Chunks are
-zstd-compressed and closed at 32 KiB or every couple of seconds, so a run that
-crashes leaves a readable prefix. A realtime run writes its trace in each step's
-slack (`StepRecorder` deferred), not in the step.
+every reader takes both. `StepRecorder` builds the Message records of many steps
+at a time in C (cosim/_trace_format.c: orjson's shortest digits, in repr's
+notation) and adds them to the open chunk as one block; `TraceWriter` builds the
+chunks, their message indexes and the summary itself, as mcap's writer would.
+Chunks are zstd-compressed (by the writer's thread, beside the step loop) and
+closed at 32 KiB or every couple of seconds, so a run that crashes leaves a
+readable prefix. A realtime run writes its trace in each step's slack
+(`StepRecorder` deferred), not in the step.
 """
 
 from __future__ import annotations
@@ -218,8 +219,7 @@ def _format_library():
     lib.cosim_format_records.restype = c_long
     lib.cosim_crc32_many.argtypes = [c_void_p, c_void_p, c_long, c_void_p]
     lib.cosim_crc32_many.restype = None
-    lib.cosim_message_indexes.argtypes = [c_void_p, c_void_p, c_void_p, c_long, c_void_p, c_void_p, c_void_p,
-                                          c_void_p]
+    lib.cosim_message_indexes.argtypes = [c_void_p, c_long, c_void_p, c_void_p, c_void_p, c_void_p]
     lib.cosim_message_indexes.restype = c_long
     lib.cosim_crc32_init()
     return lib
@@ -252,14 +252,22 @@ def _value_tokens(flat: np.ndarray) -> bytes:
 
 
 class _RecordFormat:
-    """The Message records of `channels` for a block of steps, built by cosim/_trace_format.c.
+    """The Message records of `channels` for blocks of rows of a ring of values, built by cosim/_trace_format.c.
 
-    `channels` is [(channel id, message template, number of values)]; each value's
-    text goes where its template has a placeholder, in order, the integer and
-    boolean ones (``%d``, ``%s``) as JSON integers and booleans.
+    Parameters
+    ----------
+    channels : list of (channel id, message template, number of values)
+        Each value's text goes where its template has a placeholder, in order, the
+        integer and boolean ones (``%d``, ``%s``) as JSON integers and booleans.
+    values : float64 array, shape (R, n values), C-contiguous
+        The rows (steps); with `log_times` and `publish_times` (int64, shape (R,)),
+        kept and read where `records` says.
+    rows : int
+        The most rows `records` formats at once.
     """
 
-    def __init__(self, channels: Sequence[tuple[int, str, int]], rows: int) -> None:
+    def __init__(self, channels: Sequence[tuple[int, str, int]], values: np.ndarray, log_times: np.ndarray,
+                 publish_times: np.ndarray, *, rows: int) -> None:
         pieces, kinds = [], []
         for _, template, n in channels:
             cut = _template_pieces(template)
@@ -267,48 +275,63 @@ class _RecordFormat:
                 raise ValueError(f"template {template!r} has {len(cut) - 1} placeholders for {n} values")
             pieces += cut
             kinds += _template_kinds(template)
-        self.n_values = len(kinds)
-        self.n_channels = len(channels)
-        self._kinds = np.array([_KIND_CODES[k] for k in kinds], dtype=np.int8)
-        self._ints = np.flatnonzero(self._kinds == _KIND_CODES["integer"])
+        n_values, n_channels = len(kinds), len(channels)
+        if (values.dtype != np.float64 or values.shape[1:] != (n_values,) or not values.flags.c_contiguous
+                or log_times.dtype != np.int64 or publish_times.dtype != np.int64
+                or not len(values) == len(log_times) == len(publish_times)):
+            raise ValueError(f"a ring of {values.shape} {values.dtype} for {n_values} values a row")
+        self.n_values, self.n_channels, self.rows = n_values, n_channels, rows
+        self._values, self._t, self._wall = values, log_times, publish_times
+        kind_codes = np.array([_KIND_CODES[k] for k in kinds], dtype=np.int8)
+        self._ints = np.flatnonzero(kind_codes == _KIND_CODES["integer"])
+        self._int_rows = np.zeros((rows, len(self._ints)), dtype=np.int64)
         self._glue = b"".join(pieces)
-        self._glue_at = np.cumsum([0] + [len(p) for p in pieces]).astype(np.int64)
-        self._per_channel = np.array([n for _, _, n in channels], dtype=np.int64)
-        self._ids = np.array([cid for cid, _, _ in channels], dtype=np.int64)
         # at most 26 bytes a value (repr's longest float is 24, an int64 20), and each record's head
-        self._row_bytes = 26 * self.n_values + len(self._glue) + _HEAD_BYTES * self.n_channels
-        self.rows = rows
-        self._out = np.empty(rows * self._row_bytes, dtype=np.uint8)
-        self.lengths = np.empty((rows, self.n_channels), dtype=np.int64)
+        self._out = np.empty(rows * (26 * n_values + len(self._glue) + _HEAD_BYTES * n_channels), dtype=np.uint8)
+        self.lengths = np.empty((rows, n_channels), dtype=np.int64)
+        self._keep = (kind_codes, np.array([n for _, _, n in channels], dtype=np.int64),
+                      np.array([cid for cid, _, _ in channels], dtype=np.int64),
+                      np.cumsum([0] + [len(p) for p in pieces]).astype(np.int64))
+        # the arrays' addresses, looked up once (each lookup costs microseconds)
+        self._kinds_at, self._per_channel_at, self._ids_at, self._glue_at = (a.ctypes.data for a in self._keep)
+        self._values_at, self._t_at, self._wall_at = values.ctypes.data, log_times.ctypes.data, publish_times.ctypes.data
+        self._int_rows_at, self._out_at, self._lengths_at = (self._int_rows.ctypes.data, self._out.ctypes.data,
+                                                             self.lengths.ctypes.data)
 
-    def records(self, values: np.ndarray, log_times: np.ndarray, publish_times: np.ndarray) -> memoryview:
-        """The records of up to `rows` steps (values: C-contiguous (m, n_values)); `lengths` holds their data sizes."""
-        m = len(values)
-        if values.shape != (m, self.n_values) or m > self.rows or not values.flags.c_contiguous:
-            raise ValueError(f"values of shape {values.shape}: {self.rows} rows of {self.n_values} at most")
-        tokens = _value_tokens(values.reshape(-1))
-        ints = np.ascontiguousarray(values[:, self._ints].astype(np.int64) if len(self._ints)
-                                    else np.zeros((m, 0), dtype=np.int64))
-        log_times = np.ascontiguousarray(log_times, dtype=np.int64)
-        publish_times = np.ascontiguousarray(publish_times, dtype=np.int64)
-        n = _format_library().cosim_format_records(values.ctypes.data, m, self.n_values, tokens, len(tokens), ints.ctypes.data,
-                              len(self._ints), self._kinds.ctypes.data, self._per_channel.ctypes.data,
-                              self._ids.ctypes.data, self.n_channels, self._glue, self._glue_at.ctypes.data,
-                              log_times.ctypes.data, publish_times.ctypes.data, self._out.ctypes.data,
-                              len(self._out), self.lengths.ctypes.data)
+    def records(self, a: int, b: int, tokens: bytes | None = None) -> memoryview:
+        """The records of rows a..b (at most `rows`); `lengths` then holds each message's data size.
+
+        `tokens` is the values' texts (`_value_tokens` of the rows if not given).
+        """
+        m = b - a
+        if not 0 < m <= self.rows or b > len(self._values):
+            raise ValueError(f"rows {a}..{b}: {self.rows} at most, of {len(self._values)}")
+        if tokens is None:
+            tokens = _value_tokens(self._values[a:b].reshape(-1))
+        if len(self._ints):
+            self._int_rows[:m] = self._values[a:b, self._ints]      # as astype(int64): C's cast, truncating
+        n = _format_library().cosim_format_records(
+            self._values_at + 8 * self.n_values * a, m, self.n_values, tokens, len(tokens), self._int_rows_at,
+            len(self._ints), self._kinds_at, self._per_channel_at, self._ids_at, self.n_channels, self._glue,
+            self._glue_at, self._t_at + 8 * a, self._wall_at + 8 * a, self._out_at, len(self._out),
+            self._lengths_at)
         if n < 0:
-            raise RuntimeError(f"cosim/_trace_format.c failed ({n}) on a block of {m} steps")
+            raise RuntimeError(f"cosim/_trace_format.c failed ({n}) on rows {a}..{b}")
         return memoryview(self._out)[:n]
+
+
+def _one_row_format(values: np.ndarray) -> _RecordFormat:
+    """A `_RecordFormat` of one channel of the values, comma-separated, as one row."""
+    row = np.ascontiguousarray(values, dtype=np.float64).reshape(1, -1)
+    return _RecordFormat([(1, ",".join(["%r"] * row.size), row.size)], row, np.zeros(1, dtype=np.int64),
+                         np.zeros(1, dtype=np.int64), rows=1)
 
 
 def float_texts(values: np.ndarray) -> list[bytes]:
     """``repr(float(v)).encode()`` of every value of a float64 array, in order, as a recorded message has them."""
-    flat = np.ascontiguousarray(values, dtype=np.float64).reshape(1, -1)
-    if flat.size == 0:
+    if np.size(values) == 0:
         return []
-    fmt = _RecordFormat([(1, ",".join(["%r"] * flat.size), flat.size)], 1)
-    data = fmt.records(flat, np.zeros(1), np.zeros(1))
-    return bytes(data[_HEAD_BYTES:]).split(b",")
+    return bytes(_one_row_format(values).records(0, 1)[_HEAD_BYTES:]).split(b",")
 
 
 @functools.cache
@@ -320,14 +343,8 @@ def _orjson_agrees() -> bool:
         probe = np.concatenate([10.0 ** k, 2.5 * 10.0 ** k, [0.0, -0.0, 1 / 3, 1.2345678901234567e-5]])
     probe = probe[np.isfinite(probe)]
     probe = np.concatenate([probe, -probe, np.nextafter(probe, 0)])
-    fmt = _RecordFormat([(1, ",".join(["%r"] * probe.size), probe.size)], 1)
-    tokens = orjson.dumps(probe, option=_NUMPY)
-    out = np.empty(len(tokens) * 2 + 64, dtype=np.uint8)
-    n = _format_library().cosim_format_records(probe.ctypes.data, 1, probe.size, tokens, len(tokens), 0, 0, fmt._kinds.ctypes.data,
-                          fmt._per_channel.ctypes.data, fmt._ids.ctypes.data, 1, fmt._glue, fmt._glue_at.ctypes.data,
-                          np.zeros(1, dtype=np.int64).ctypes.data, np.zeros(1, dtype=np.int64).ctypes.data,
-                          out.ctypes.data, len(out), fmt.lengths.ctypes.data)
-    return n > 0 and out[_HEAD_BYTES:n].tobytes() == b",".join([b"%r" % v for v in probe.tolist()])
+    texts = _one_row_format(probe).records(0, 1, tokens=orjson.dumps(probe, option=_NUMPY))[_HEAD_BYTES:]
+    return bytes(texts) == b",".join([b"%r" % v for v in probe.tolist()])
 
 
 def _record(*records) -> bytes:
@@ -389,6 +406,7 @@ class TraceWriter:
         self._metadata_indexes: list[MetadataIndex] = []
         self._counts: dict[int, int] = {}        # messages per channel id
         self._closed_chunks: list[tuple] = []   # closed, not yet given to be compressed and written
+        self._index_scratch: tuple | None = None   # `_message_indexes`' buffers and their addresses
         self._worker: ThreadPoolExecutor | None = None
         self._inflight: Future | None = None     # the chunks the worker is writing
         self._new_chunk()
@@ -404,9 +422,9 @@ class TraceWriter:
 
     def _new_chunk(self) -> None:
         self._records = bytearray()      # the open chunk's records, uncompressed
-        # where its messages are: (channel ids, log times, offsets) arrays of each block
-        # added, and (channel id, log time, offset) of each message added alone
-        self._blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        # where its messages are: a (messages, 3) int64 array (channel id, log time, offset)
+        # of each block added, and (channel id, log time, offset) of each message added alone
+        self._blocks: list[np.ndarray] = []
         self._singles: list[tuple[int, int, int]] = []
         self._pending = 0                # message data bytes in the open chunk
 
@@ -472,22 +490,26 @@ class TraceWriter:
             bytes of data, as `write` does (None: never; the caller does, `flush`).
         """
         lengths = lengths.reshape(-1)
-        ids = np.tile(channel_ids, len(log_times))
-        times = np.repeat(log_times, len(channel_ids))
-        ends = np.cumsum(lengths + _HEAD_BYTES)          # each record's end in `data`
-        start, total = 0, len(lengths)
+        total = len(lengths)
+        messages = np.empty((total, 3), dtype=np.int64)      # channel id, log time, offset in `data`
+        messages[:, 0] = np.tile(channel_ids, len(log_times))
+        messages[:, 1] = np.repeat(log_times, len(channel_ids))
+        data_ends = np.cumsum(lengths)                   # message data bytes up to each message's end
+        ends = data_ends + _HEAD_BYTES * np.arange(1, total + 1)       # each record's end in `data`
+        messages[:, 2] = ends - lengths - _HEAD_BYTES
+        start = 0
         while start < total:
             end = total
-            if chunk_bytes is not None:
-                full = np.cumsum(lengths[start:]) + self._pending
-                over = int(np.searchsorted(full, chunk_bytes))   # the first message reaching chunk_bytes
-                end = min(total, start + over + 1)
+            if chunk_bytes is not None:                  # the first message that brings the chunk to chunk_bytes
+                before = int(data_ends[start - 1]) if start else 0
+                end = min(total, max(start, int(np.searchsorted(data_ends, chunk_bytes - self._pending + before))) + 1)
             first = int(ends[start - 1]) if start else 0
-            offsets = ends[start:end] - lengths[start:end] - _HEAD_BYTES + (len(self._records) - first)
+            part = messages[start:end]
+            part[:, 2] += len(self._records) - first
             block = data[first:int(ends[end - 1])]
             with _sigint_deferred():   # a Ctrl-C leaves the chunk and its index as they were, or both updated
                 self._records += block
-                self._blocks.append((ids[start:end], times[start:end], offsets))
+                self._blocks.append(part)
                 self.n_messages += end - start
                 self._pending += len(block) - _HEAD_BYTES * (end - start)
             if chunk_bytes is not None and self._pending >= chunk_bytes:
@@ -547,25 +569,25 @@ class TraceWriter:
     def _message_indexes(self) -> tuple[list[int], list[bytes], int, int]:
         """The open chunk's Message Index records (channel ids, records: one per channel, by id; built
         by cosim/_trace_format.c) and the log time span of its messages."""
-        parts = list(self._blocks)
-        if self._singles:
-            singles = np.array(self._singles, dtype=np.int64)
-            parts.append((singles[:, 0], singles[:, 1], singles[:, 2]))
-        ids, times, offsets = (np.ascontiguousarray(np.concatenate(c) if len(parts) > 1 else c[0], dtype=np.int64)
-                               for c in zip(*parts))
-        n = len(ids)
-        out = np.empty(31 * n, dtype=np.uint8)
-        cids, sizes, span = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64), np.empty(2, dtype=np.int64)
-        k = _format_library().cosim_message_indexes(ids.ctypes.data, times.ctypes.data, offsets.ctypes.data, n,
-                                                    out.ctypes.data, cids.ctypes.data, sizes.ctypes.data,
-                                                    span.ctypes.data)
-        data = out[:int(sizes[:k].sum())].tobytes()
-        ends = np.cumsum(sizes[:k]).tolist()
+        parts = self._blocks + ([np.array(self._singles, dtype=np.int64)] if self._singles else [])
+        messages = np.ascontiguousarray(np.concatenate(parts) if len(parts) > 1 else parts[0])
+        n = len(messages)
+        if self._index_scratch is None or len(self._index_scratch[1]) < n:
+            out, cids, sizes = (np.empty(31 * 2 * n, dtype=np.uint8), np.empty(2 * n, dtype=np.int64),
+                                np.empty(2 * n + 2, dtype=np.int64))
+            self._index_scratch = (out, cids, sizes, out.ctypes.data, cids.ctypes.data, sizes.ctypes.data)
+        out, cids, sizes, out_at, cids_at, sizes_at = self._index_scratch
+        k = _format_library().cosim_message_indexes(messages.ctypes.data, n, out_at, cids_at, sizes_at + 16,
+                                                    sizes_at)
+        first, last = sizes[:2].tolist()
+        ends = np.cumsum(sizes[2:2 + k]).tolist()
+        data = out[:ends[-1]].tobytes()
         cids = cids[:k].tolist()
-        counts = ((sizes[:k] - 15) // 16).tolist()
-        for cid, count in zip(cids, counts):
-            self._counts[cid] = self._counts.get(cid, 0) + count
-        return cids, [data[e - size:e] for e, size in zip(ends, sizes[:k].tolist())], int(span[0]), int(span[1])
+        indexes = []
+        for cid, a, b in zip(cids, [0] + ends[:-1], ends):
+            indexes.append(data[a:b])
+            self._counts[cid] = self._counts.get(cid, 0) + (b - a - 15) // 16
+        return cids, indexes, first, last
 
     def _write_chunks(self, chunks: list[tuple]) -> None:
         """Compress closed chunks and write each with its Message Index records, all in one write.
@@ -764,13 +786,13 @@ class StepRecorder:
         idx = [np.asarray(i, dtype=np.intp) for _, _, i in channels]
         self._all = np.concatenate(idx) if idx else np.zeros(0, dtype=np.intp)
         self._ids = np.array([cid for cid, _, _ in channels], dtype=np.int64)
-        self._format_rows = _RecordFormat([(cid, template, len(i)) for (cid, template, _), i in zip(channels, idx)],
-                                          _BATCH)
         self._cap = _MAX_BACKLOG if deferred else _BATCH      # rows the ring holds
         self._values = np.zeros((self._cap, len(self._all)))
         self._slots = list(self._values)                       # one view per row, made once
         self._t = np.zeros(self._cap, dtype=np.int64)
         self._wall = np.zeros(self._cap, dtype=np.int64)
+        self._format_rows = _RecordFormat([(cid, template, len(i)) for (cid, template, _), i in zip(channels, idx)],
+                                          self._values, self._t, self._wall, rows=_BATCH)
         self._first = 0          # the oldest waiting row's slot
         self._waiting = 0
         self._ns_per_row = 100_000.0     # drain's estimate, updated as it writes
@@ -819,8 +841,8 @@ class StepRecorder:
         fmt = self._format_rows
         for s in range(a, b, fmt.rows):
             e = min(b, s + fmt.rows)
-            data = fmt.records(self._values[s:e], self._t[s:e], self._wall[s:e])
-            self.writer.add_block(data, self._ids, self._t[s:e], fmt.lengths[:e - s], chunk_bytes=chunk_bytes)
+            self.writer.add_block(fmt.records(s, e), self._ids, self._t[s:e], fmt.lengths[:e - s],
+                                  chunk_bytes=chunk_bytes)
 
     def drain(self, until_ns: int) -> None:
         """Write waiting steps, and close a due chunk, until `time.monotonic_ns()` reaches `until_ns`."""

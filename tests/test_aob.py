@@ -32,6 +32,7 @@ from controllers.aob import (
     deadtime_discretization,
     design_axis,
     force_axis_model,
+    kalman_gain_table,
     position_axis_model,
     reference_poles,
     riccati_step,
@@ -190,6 +191,26 @@ def test_riccati_step_works_on_a_stack_of_axes():
     K2, P2 = riccati_step(d2.Q.copy(), d2.Phi_n, d2.C_a, d2.Q, np.float64(d2.R))
     np.testing.assert_allclose(K[1], K2, rtol=1e-14)
     np.testing.assert_allclose(P[1], P2, rtol=1e-14)
+
+
+def test_the_tabulated_recursion_is_the_step_by_step_one_and_ends_at_the_library_steady_gain():
+    # the AOB tabulates K_k in reset (its fast step looks them up): the same K_k as riccati_step run
+    # step by step, for a stack of axes, and its last gain is python-control's steady filter gain
+    d1 = design_axis(**SEED000, h=H)
+    d2 = design_axis(**dict(SEED000, Ks=300.0, R=10.0), h=H)
+    Phi, Q, R = np.stack([d1.Phi_n, d2.Phi_n]), np.stack([d1.Q, d2.Q]), np.array([d1.R, d2.R])
+    table, P_last, settled = kalman_gain_table.__wrapped__(Phi, d1.C_a, Q, R, max_steps=20000)
+    assert settled and 100 < len(table) < 20000  # P_k repeats P_k-1 to the last bit, after a while
+    P = Q.copy()
+    for k in range(len(table)):
+        K, P = riccati_step(P, Phi, d1.C_a, Q, R)
+        assert np.array_equal(K, table[k]), k
+    assert np.array_equal(P, P_last)
+    # the fixed point is the steady state of eq. (34)-(36), which dlqe computes (design_axis's K)
+    np.testing.assert_allclose(table[-1], np.stack([d1.K, d2.K]), rtol=1e-8)
+    # not settled within max_steps: the P to go on from
+    short, P_short, settled = kalman_gain_table.__wrapped__(Phi, d1.C_a, Q, R, max_steps=50)
+    assert not settled and np.array_equal(short, table[:50])
 
 
 #: eq. (60) as printed (OCR "K x 10^3 ~ [109 11 09 09 09 09]"), read as 1.09, 1.1, 0.9, ... x 1e-3

@@ -1,0 +1,105 @@
+"""Cost of one opspace and one aob step, the fast step against its straightforward reference.
+
+    python bench/controller_step.py [--steps 3000] [--repeat 5]
+
+Builds each case's controller (controllers.opspace.OpSpace, controllers.aob.AOB) and its
+reference (tests/reference_controllers.py) with the parameters of the scenarios' controllers
+(seed001_teleop_trocar's ops and aob, seed001_paper_rig's ops with the null robot's AOB,
+seed000's puma ops), feeds both the same precomputed inputs (a smooth path through a random
+state; for the aob after its Kalman recursion settled, as in a run), and prints us per step,
+the best of --repeat timed blocks of --steps steps, and the ratio reference / fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
+
+from controllers.aob import AOB  # noqa: E402
+from controllers.opspace import OpSpace  # noqa: E402
+from reference_controllers import RefAOB, RefOpSpace  # noqa: E402
+
+TROCAR = {"model": "d2m2", "command": "f_star", "gravity": False, "trocar": [0.438791281, 0.0, 0.1],
+          "instrument_base": [0.0, 0.0, 0.4]}
+OPSPACE = {
+    "ops seed001 trocar": TROCAR,
+    "ops seed001 paper rig (null aob, projected)": {**TROCAR, "null_control": "aob", "null_inertia": "projected",
+                                                    "inertia_scale": [1.15, 0.85, 1.2, 0.9, 1.1]},
+    "ops seed000 puma": {"model": "puma560", "command": "f_star", "use_f_hat": True, "gravity": True},
+}
+AOB_CASES = {
+    "aob seed001 (3 axes, online)": ({"axes": 3, "Ks": 300.0, "K2": 5.0, "tau": 0.05, "Td": 0.0035, "Q11": 1e-9,
+                                      "Qii": 1e-12, "Qp": 1e-3, "R": 100.0, "f_d_input": True}, 7e-4),
+    "aob seed000 (1 axis)": ({"axes": 1, "Ks": 100.0, "K2": 20.0, "tau": 0.05, "Td": 0.006, "Q11": 1e-9,
+                              "Qii": 1e-9, "Qp": 1e-2, "R": 1e-3, "f_d": 1.0}, 2e-3),
+}
+
+
+def _best(ctrl, inputs: list[dict], repeat: int) -> float:
+    """us per step, best of `repeat` passes over `inputs`."""
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for k, ins in enumerate(inputs):
+            ctrl.step(k * 1e-3, ins)
+        best = min(best, (time.perf_counter() - t0) / len(inputs))
+    return best * 1e6
+
+
+def _opspace_inputs(model, params: dict, steps: int) -> list[dict]:
+    rng = np.random.default_rng(0)
+    q0 = pin.neutral(model) + rng.uniform(-0.3, 0.3, model.nq)
+    out = []
+    for k in range(steps):
+        ins = {"q": q0 + 0.1 * np.sin(0.01 * k + np.arange(model.nq)), "qd": rng.normal(size=model.nv),
+               "f_star": rng.normal(size=3)}
+        if params.get("use_f_hat"):
+            ins["f_hat"] = rng.normal(size=3)
+        out.append(ins)
+    return out
+
+
+def _aob_inputs(ctrl, steps: int) -> list[dict]:
+    rng = np.random.default_rng(1)
+    n = ctrl.n
+    names = [p.name for p in ctrl.inputs]
+    value = (lambda v: float(v[0])) if n == 1 else (lambda v: v)
+    return [{m: value(rng.normal(size=n)) for m in names} for _ in range(steps)]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--repeat", type=int, default=5)
+    args = ap.parse_args()
+    print(f"{'step':46s} {'fast us':>8s} {'ref us':>8s} {'ref/fast':>8s}")
+    for name, params in OPSPACE.items():
+        times = []
+        for cls in (OpSpace, RefOpSpace):
+            ctrl = cls()
+            ctrl.reset(params, dt=7e-4)
+            times.append(_best(ctrl, _opspace_inputs(ctrl.model, params, args.steps), args.repeat))
+        print(f"{name:46s} {times[0]:8.1f} {times[1]:8.1f} {times[1] / times[0]:8.2f}")
+    for name, (params, dt) in AOB_CASES.items():
+        times = []
+        for cls in (AOB, RefAOB):
+            ctrl = cls()
+            ctrl.reset(params, dt=dt)
+            inputs = _aob_inputs(ctrl, args.steps)
+            for k, ins in enumerate(inputs):  # past the Kalman recursion's convergence, as in a run
+                ctrl.step(k * dt, ins)
+            times.append(_best(ctrl, inputs, args.repeat))
+        print(f"{name:46s} {times[0]:8.1f} {times[1]:8.1f} {times[1] / times[0]:8.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
