@@ -20,6 +20,7 @@ revolute joint through a lever arm r appears with displacement A_p r (m3/rad).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
@@ -185,7 +186,7 @@ def payload_inertia(mass: float, com: np.ndarray) -> pin.Inertia:
 
 
 def payload_sensitivity(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray, a: np.ndarray,
-                        com: np.ndarray) -> np.ndarray:
+                        com: np.ndarray, *, unit: np.ndarray | None = None) -> np.ndarray:
     """Sensitivity of the driving torques to the payload mass, S_n (eq. 17).
 
     Parameters
@@ -195,6 +196,9 @@ def payload_sensitivity(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.n
         Joint positions, velocities and (nominal) accelerations.
     com : ndarray, shape (3,)
         Payload centre of mass in the last joint's frame, m.
+    unit : ndarray, shape (10,), optional
+        ``payload_inertia(1.0, com).toDynamicParameters()``, for a caller that
+        made it once (the same values: computed here when not given).
 
     Returns
     -------
@@ -209,7 +213,7 @@ def payload_sensitivity(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.n
     """
     Y = pin.computeJointTorqueRegressor(model, data, q, v, a)
     last = model.njoints - 1
-    dpi = payload_inertia(1.0, com).toDynamicParameters()
+    dpi = payload_inertia(1.0, com).toDynamicParameters() if unit is None else unit
     return Y[:, 10 * (last - 1): 10 * last] @ dpi
 
 
@@ -239,14 +243,15 @@ def estimator_update(theta: float, dP: np.ndarray, S: np.ndarray, *, gain: float
 
     Notes
     -----
-    Implements eq. (18)-(19) of seed 004.
+    Implements eq. (18)-(19) of seed 004. The norm is numpy.linalg.norm's own
+    sqrt(r . r) and the projection numpy.clip's max-then-min, in floats.
     """
     residual = dP - S * theta
     ss = float(S @ S)
-    if np.linalg.norm(residual) < eps or ss == 0.0:
+    if math.sqrt(residual.dot(residual)) < eps or ss == 0.0:
         return theta
     theta = theta + gain * float(S @ residual) / ss
-    return float(np.clip(theta, bounds[0], bounds[1]))
+    return min(max(theta, bounds[0]), bounds[1])
 
 
 class GainSchedule:
@@ -332,6 +337,8 @@ class Decentralized(Controller):
         self.data = self.model.createData()
         self.actuators = self._actuators(p["actuators"], n)
         self._c = [4.0 * act.beta / act.V_t for act in self.actuators]  # eq. (1)'s 4 beta / V_t
+        self._load = [(act.M, act.B, act.disp) for act in self.actuators]  # nominal_pressure's numbers
+        self._u_terms = [(c, act.disp, act.K_ce, act.K_q, act.u_max) for act, c in zip(self.actuators, self._c)]
         if not self.model.existFrame(str(p["frame"])):
             raise ValueError(f"frame {p['frame']!r} not in the model")
         self.fid = self.model.getFrameId(str(p["frame"]))
@@ -342,8 +349,13 @@ class Decentralized(Controller):
         self.payload_com = tool.act(np.asarray(p["payload_com"], dtype=float))
         self.base_inertia = self.model.inertias[last].copy()
         self._inertia_0 = self.base_inertia + payload_inertia(0.0, self.payload_com)
+        self._inertia_last = (None, None)  # (mass, inertia) of the last set_payload with a mass
+        self._unit_payload = payload_inertia(1.0, self.payload_com).toDynamicParameters()
         self._ahead = None  # the step's look-ahead (see step)
+        self._gains_at = None  # (theta, the gains there) of the last step
         self.A, self.B = np.asarray(p["A"], dtype=float), np.asarray(p["B"], dtype=float)
+        self._line = self.B - self.A
+        self._zero_n = np.zeros(n)  # read only (pinocchio's zero acceleration)
         self.T, self.dt = float(p["T"]), dt
         self.q_wrist = np.asarray(p["q_wrist"], dtype=float)
         q = np.zeros(n)
@@ -380,7 +392,9 @@ class Decentralized(Controller):
         if mass == 0.0:  # made once in reset: the same sum every time
             self.model.inertias[self.model.njoints - 1] = self._inertia_0
             return
-        self.model.inertias[self.model.njoints - 1] = self.base_inertia + payload_inertia(mass, self.payload_com)
+        if self._inertia_last[0] != mass:  # the same sum for the same mass: made once while it holds
+            self._inertia_last = (mass, self.base_inertia + payload_inertia(mass, self.payload_com))
+        self.model.inertias[self.model.njoints - 1] = self._inertia_last[1]
 
     def free_subsystems(self, mass: float) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """Free subsystems (A_hat, b_hat, f_hat) of every joint for payload `mass` (kg).
@@ -421,26 +435,28 @@ class Decentralized(Controller):
         return J[:3, :3]
 
     def _solve_ik(self, target: np.ndarray, q: np.ndarray, *, iterations: int = 10) -> np.ndarray:
+        """Newton steps on joints 1-3 until the tool is within 1e-10 m of target (norms as numpy's)."""
         q = q.copy()
         for _ in range(iterations):
             err = target - self._tool(q)
-            if np.linalg.norm(err) < 1e-10:
-                break
+            if math.sqrt(err.dot(err)) < 1e-10:
+                return q  # within 1e-10 m, so within the 1e-6 m below: no second kinematics at the same q
             q[:3] += solve(self._arm_jacobian(q), err)
-        if np.linalg.norm(target - self._tool(q)) > 1e-6:
+        err = target - self._tool(q)
+        if math.sqrt(err.dot(err)) > 1e-6:
             raise ValueError(f"the tool cannot reach {target.tolist()} m with joints 1-3 (Newton did not converge)")
         return q
 
     def nominal(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Nominal joint position, velocity and acceleration at time t (s)."""
         s, sd, sdd = triangular_profile(t, self.T)
-        d = self.B - self.A
+        d = self._line
         q = self._solve_ik(self.A + s * d, self._q_ik)
         self._q_ik = q
         J = self._arm_jacobian(q)
         v = np.zeros(self.n)
         v[:3] = solve(J, sd * d)
-        pin.forwardKinematics(self.model, self.data, q, v, np.zeros(self.n))
+        pin.forwardKinematics(self.model, self.data, q, v, self._zero_n)
         jdot_v = pin.getFrameClassicalAcceleration(self.model, self.data, self.fid, pin.LOCAL_WORLD_ALIGNED).linear
         a = np.zeros(self.n)
         a[:3] = solve(J, sdd * d - jdot_v)
@@ -449,9 +465,16 @@ class Decentralized(Controller):
     def nominal_pressure(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """Load pressures p0 that make eq. (1) follow (q, v, a) under the model's load, Pa."""
         P0, v, a = pin.rnea(self.model, self.data, q, v, a).tolist(), v.tolist(), a.tolist()
-        return np.array([(act.M * a[i] + act.B * v[i] + P0[i]) / act.disp for i, act in enumerate(self.actuators)])
+        return np.array([(M * a[i] + B * v[i] + P0[i]) / disp for i, (M, B, disp) in enumerate(self._load)])
 
     # -- control -------------------------------------------------------------------
+    def _gains(self, theta: float) -> np.ndarray:
+        """The local gains at estimate theta, shape (n, 3); interpolated again only when theta moved."""
+        cached = self._gains_at
+        if cached is None or cached[0] != theta:
+            self._gains_at = cached = (theta, self.schedule(theta) if self.adaptive else self.fixed_gains)
+        return cached[1]
+
     def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
         """Eq. (15) with N(u), and eq. (18)-(19), of seed 004.
 
@@ -459,7 +482,10 @@ class Decentralized(Controller):
         step already computed taken from it: the nominal state at t (the last
         step's at t + dt when the two times are the same float) and its
         pressures (when the payload estimate has not moved either); the
-        model's payload-free inertia is made once.
+        model's payload-free inertia is made once, the payload's while the
+        estimate holds, and so are the scheduled gains. D_i dx_i stays numpy's
+        dot (BLAS ddot): summed in floats it matches ddot's Haswell and
+        Sandybridge kernels, not its Core2 and Prescott ones.
         """
         n = self.n
         q, dq, p, P = (np.asarray(inputs[k], dtype=float).reshape(n) for k in ("q", "dq", "p", "P"))
@@ -482,17 +508,18 @@ class Decentralized(Controller):
         p0_next = self.nominal_pressure(q1, v1, a1)
         self._ahead = (t1, nominal1, theta, p0_next)
         self.set_payload(0.0)
-        gains = self.schedule(theta) if self.adaptive else self.fixed_gains
-        u = np.empty(n)
+        gains = self._gains(theta)
         dt, qs, dqs, ps = self.dt, q.tolist(), dq.tolist(), p.tolist()
         q0s, v0s, p0s, p1s = q0.tolist(), v0.tolist(), p0.tolist(), p0_next.tolist()
-        for i, (act, c) in enumerate(zip(self.actuators, self._c)):
+        u = [0.0] * n
+        for i, (c, disp, K_ce, K_q, u_max) in enumerate(self._u_terms):
             p0_dot = (p1s[i] - p0s[i]) / dt
-            u0 = (p0_dot / c + act.disp * v0s[i] + act.K_ce * p0s[i]) / act.K_q
-            dx = np.array([qs[i] - q0s[i], dqs[i] - v0s[i], ps[i] - p0s[i]])
-            u[i] = min(max(u0 - gains[i] @ dx, -act.u_max), act.u_max)  # eq. (15) with N(u)
+            u0 = (p0_dot / c + disp * v0s[i] + K_ce * p0s[i]) / K_q
+            dx = np.array((qs[i] - q0s[i], dqs[i] - v0s[i], ps[i] - p0s[i]))
+            u[i] = min(max(u0 - gains[i] @ dx, -u_max), u_max)  # eq. (15) with N(u)
+        u = np.array(u)
         if self.adaptive:  # eq. (18)-(19): model without payload, real state, nominal acceleration
-            S = payload_sensitivity(self.model, self.data, q, dq, a0, self.payload_com)
+            S = payload_sensitivity(self.model, self.data, q, dq, a0, self.payload_com, unit=self._unit_payload)
             dP = P - pin.rnea(self.model, self.data0, q, dq, a0)
             self.theta = estimator_update(theta, dP, S, gain=self.est_gain, eps=self.est_eps,
                                           bounds=self.bounds)

@@ -1,6 +1,6 @@
 """The straightforward controller steps, kept as the reference of the fast ones (issue 10).
 
-Index: `RefOpSpace`, `RefAOB`, `RefTeleopMaster`, `RefTeleopSlave`, `RefHumanArm`, `RefDecentralized`,
+Index: `RefOpSpace`, `RefAOB`, `RefTeleopMaster`, `RefTeleopSlave`, `RefHumanArm`, `RefDecentralized`, `ref_estimator_update`,
 `ref_admittance_zoh`, `ref_corrected_stiffness_matrix`, `RefCartesianAdmittance`.
 
 Each class is the controller itself with `step` replaced by the step the
@@ -23,7 +23,7 @@ import pinocchio as pin
 
 from controllers.admittance import CartesianAdmittance, base_wrench
 from controllers.aob import AOB, riccati_step
-from controllers.decentralized import Decentralized, estimator_update, payload_sensitivity
+from controllers.decentralized import Decentralized, payload_inertia, payload_sensitivity, triangular_profile
 from controllers.feedback_linearization import linearizing_force
 from controllers.human import HumanArm
 from controllers.opspace import (
@@ -173,8 +173,57 @@ class RefHumanArm(HumanArm):
         return {"F": _port_value(F, self.n), "x_i": _port_value(x_i, self.n)}
 
 
+def ref_estimator_update(theta: float, dP: np.ndarray, S: np.ndarray, *, gain: float, eps: float,
+                         bounds: tuple[float, float]) -> float:
+    """`controllers.decentralized.estimator_update` as it was (numpy.linalg.norm, numpy.clip)."""
+    residual = dP - S * theta
+    ss = float(S @ S)
+    if np.linalg.norm(residual) < eps or ss == 0.0:
+        return theta
+    theta = theta + gain * float(S @ residual) / ss
+    return float(np.clip(theta, bounds[0], bounds[1]))
+
+
 class RefDecentralized(Decentralized):
-    """`controllers.decentralized.Decentralized` with its straightforward step (eq. 15-19 of seed 004)."""
+    """`controllers.decentralized.Decentralized` with its straightforward step (eq. 15-19 of seed 004).
+
+    The nominal trajectory, its pressures and the payload's inertia are the
+    controller's as they were too (December 2026, commit a48e581): a second
+    kinematics pass after Newton has converged, numpy.linalg.norm, a fresh
+    payload inertia per call.
+    """
+
+    def set_payload(self, mass: float) -> None:
+        self.model.inertias[self.model.njoints - 1] = self.base_inertia + payload_inertia(mass, self.payload_com)
+
+    def _solve_ik(self, target: np.ndarray, q: np.ndarray, *, iterations: int = 10) -> np.ndarray:
+        q = q.copy()
+        for _ in range(iterations):
+            err = target - self._tool(q)
+            if np.linalg.norm(err) < 1e-10:
+                break
+            q[:3] += np.linalg.solve(self._arm_jacobian(q), err)
+        if np.linalg.norm(target - self._tool(q)) > 1e-6:
+            raise ValueError(f"the tool cannot reach {target.tolist()} m with joints 1-3 (Newton did not converge)")
+        return q
+
+    def nominal(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        s, sd, sdd = triangular_profile(t, self.T)
+        d = self.B - self.A
+        q = self._solve_ik(self.A + s * d, self._q_ik)
+        self._q_ik = q
+        J = self._arm_jacobian(q)
+        v = np.zeros(self.n)
+        v[:3] = np.linalg.solve(J, sd * d)
+        pin.forwardKinematics(self.model, self.data, q, v, np.zeros(self.n))
+        jdot_v = pin.getFrameClassicalAcceleration(self.model, self.data, self.fid, pin.LOCAL_WORLD_ALIGNED).linear
+        a = np.zeros(self.n)
+        a[:3] = np.linalg.solve(J, sdd * d - jdot_v)
+        return q, v, a
+
+    def nominal_pressure(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        P0 = pin.rnea(self.model, self.data, q, v, a)
+        return np.array([(act.M * a[i] + act.B * v[i] + P0[i]) / act.disp for i, act in enumerate(self.actuators)])
 
     def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
         n = self.n
@@ -198,8 +247,8 @@ class RefDecentralized(Decentralized):
         if self.adaptive:  # eq. (18)-(19): model without payload, real state, nominal acceleration
             S = payload_sensitivity(self.model, self.data, q, dq, a0, self.payload_com)
             dP = P - pin.rnea(self.model, self.data0, q, dq, a0)
-            self.theta = estimator_update(self.theta, dP, S, gain=self.est_gain, eps=self.est_eps,
-                                          bounds=self.bounds)
+            self.theta = ref_estimator_update(self.theta, dP, S, gain=self.est_gain, eps=self.est_eps,
+                                              bounds=self.bounds)
         return {"u": u, "q_nom": q0, "theta": self.theta}
 
 
