@@ -1138,6 +1138,8 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
                             break
                         if time.monotonic() > deadline:
                             missing = sorted(set(others) - set(ready))
+                            if not missing:     # every node came, but two have not reached each other
+                                _check_reach(ready, ready_since, run_id, deadline=deadline)
                             raise PeerError(f"node(s) {', '.join(missing)} did not appear within "
                                             f"{scenario.run.startup_timeout_s:g} s",
                                             where=f"run {run_id}",
@@ -1149,7 +1151,7 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
                         if seen[node].get("scenario") != digest:
                             raise _scenario_mismatch(scenario, session, run_id, node)
                         agreed.add(node)
-                    _check_reach(seen, ready_since, run_id)
+                    _check_reach(seen, ready_since, run_id, deadline=deadline)
         except CosimError as exc:   # the nodes that are up stop now and say why, not after their timeout
             control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.STOP, ORCHESTRATOR,
                                                       text=exc.message())))
@@ -1324,16 +1326,20 @@ def _scenario_mismatch(scenario: Scenario, session, run_id: str, node: str) -> C
                           "(copy the printed command whole), and install the same cosim version on every host")
 
 
-def _check_reach(ready: dict[str, dict], since: dict[str, float], run_id: str) -> None:
-    """Raise once two READY nodes have not connected to each other within `_REACH_TIMEOUT_S`."""
+def _check_reach(ready: dict[str, dict], since: dict[str, float], run_id: str, *, deadline: float) -> None:
+    """Raise once two READY nodes have not connected to each other within `_REACH_TIMEOUT_S`, or
+    by the start-up's `deadline` (``run.startup_timeout``) if that comes first."""
     now = time.monotonic()
     for node, info in sorted(ready.items()):
         for peer in info.get("missing", []):
-            if peer in ready and now - max(since[node], since[peer]) > _REACH_TIMEOUT_S:
+            if peer not in ready:
+                continue
+            waited = now - max(since[node], since[peer])
+            if waited > _REACH_TIMEOUT_S or now > deadline:
                 where = {n: ", ".join(ready[n].get("listen", [])) or "?" for n in (node, peer)}
                 raise PeerError(f"nodes {node!r} and {peer!r} exchange samples but cannot reach each other: "
                                 f"{node!r} listens on {where[node]}, {peer!r} on {where[peer]}, and neither "
-                                f"connected to the other within {_REACH_TIMEOUT_S:g} s",
+                                f"connected to the other in the {waited:.1f} s since both were ready",
                                 where=f"run {run_id}",
                                 fix="Zenoh peers connect directly (nobody routes for them): start each on an "
                                     "address the other's host reaches, e.g. cosim node ... --listen "
@@ -1431,9 +1437,10 @@ _FETCH_PERIOD_S = 0.5
 class _PartFetcher:
     """The part of a node on another host, pulled into this host's parts folder as it grows.
 
-    One thread asks every `_FETCH_PERIOD_S` for the bytes past what it holds (one query,
-    one reply of `_PART_SLICE` bytes at most: the node's `_PartServer` answers it in
-    Zenoh's threads, and its step loop never waits for it) and appends them to `dest`;
+    One thread asks every `_FETCH_PERIOD_S` (at once after a full slice) for the bytes past
+    what it holds (one query, one reply of `_PART_SLICE` bytes at most: the node's
+    `_PartServer` answers it in Zenoh's threads, about 20 µs of reading for a poll's 80 kB,
+    and its step loop never waits for it) and appends them to `dest`;
     once the node has finished, `finish` fetches the rest. The file is the part cut
     wherever the last reply ended, which `cosim.trace_merge` reads up to its last whole
     chunk; so when the node vanishes, `halt` stops the fetch and what it holds is merged.
@@ -1468,6 +1475,7 @@ class _PartFetcher:
         self._file = None
         self._lock = threading.Lock()
         self._halted = False
+        self._behind = False    # the last reply was a full slice: more is there
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._poll, name=f"cosim-fetch-{node}", daemon=True)
 
@@ -1475,7 +1483,8 @@ class _PartFetcher:
         self._thread.start()
 
     def _poll(self) -> None:
-        while not self._stop.wait(self.period_s) and not self.closed and self.error is None:
+        """Fetch every `period_s`, and at once after a full slice (a part written faster than 2 MiB/s)."""
+        while not self._stop.wait(0 if self._behind else self.period_s) and not self.closed and self.error is None:
             self.fetch(timeout_s=5.0)
 
     def fetch(self, *, timeout_s: float) -> bool:
@@ -1506,8 +1515,9 @@ class _PartFetcher:
                         self._file = open(self.dest, "ab")
                     self._file.write(data)
                     self._file.flush()
-                self.got += len(data)
                 self.size, self.replies = size, self.replies + 1
+                self._behind = len(data) == _PART_SLICE
+                self.got += len(data)
                 self.closed = closed and self.got == size
                 return True
         self.on_refused(self.error)

@@ -356,9 +356,12 @@ def test_realtime_across_two_hosts_completes_with_clock_offsets_and_latencies(tm
 
 def test_nodes_that_cannot_reach_each_other_say_so_naming_their_addresses(tmp_path, hosts, env):
     # master on host A and slave on host B, both started by hand and both told to listen on their
-    # own loopback: each reaches the orchestrator, neither the other (Zenoh peers do not route)
+    # own loopback: each reaches the orchestrator, neither the other (Zenoh peers do not route).
+    # The run gives up at its run.startup_timeout, 10 s (the 15 s after both are ready otherwise):
+    # time for the two nodes to start and be ready and for the slave's 2 s warning, on a loaded machine
     h = hosts(2)
-    orch, cmds = start_remote_run(h, env, tmp_path / "r.mcap", ["run.mode=lockstep", "run.stop_time=1"],
+    orch, cmds = start_remote_run(h, env, tmp_path / "r.mcap",
+                                  ["run.mode=lockstep", "run.stop_time=1", "run.startup_timeout=10"],
                                   remote=["master", "slave"])
     try:
         by_node = {c[c.index("--station") + 1]: c for c in cmds}
@@ -373,7 +376,8 @@ def test_nodes_that_cannot_reach_each_other_say_so_naming_their_addresses(tmp_pa
         orch.kill()
     err = orch.stderr
     assert re.search(r"nodes 'master' and 'slave' exchange samples but cannot reach each other: 'master' listens "
-                     r"on tcp/127\.0\.0\.1:\d+, 'slave' on tcp/127\.0\.0\.1:\d+", err), err
+                     r"on tcp/127\.0\.0\.1:\d+, 'slave' on tcp/127\.0\.0\.1:\d+, and neither connected to the "
+                     r"other in the \d+\.\d s since both were ready", err), err
     assert "fix: Zenoh peers connect directly" in err and "Traceback" not in err
     for name, n in nodes.items():   # each node stops at once and prints the reason and the fix
         assert codes[name] == 2, n.stderr
