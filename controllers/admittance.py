@@ -151,6 +151,11 @@ def corrected_stiffness_matrix(Kd: np.ndarray, P: np.ndarray, J: np.ndarray) -> 
     002; requires J^T Kd J < P (the paper's condition below eq. 28).
     """
     Kd, P, J = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (Kd, P, J))
+    return _corrected_stiffness(Kd, P, J)
+
+
+def _corrected_stiffness(Kd: np.ndarray, P: np.ndarray, J: np.ndarray) -> np.ndarray:
+    """`corrected_stiffness_matrix` for float64 (m, m), (n, n), (m, n) arrays (a control step's)."""
     JtKd = J.T @ Kd
     S = P - JtKd @ J
     if eigvalsh(0.5 * (S + S.T)).min() <= 0.0:
@@ -526,7 +531,7 @@ class CartesianAdmittance(Controller):
             Tb[k, :3] = ((-0.0, pz, -py), (-pz, -0.0, px), (py, -px, -0.0))[r]
         Ma = self.Md - Tb @ Lc
         rhs = Tb @ (F_b + (g_b_qd if self.g_b_at_q_d else g_b_q) + mu1_xdot)
-        K = corrected_stiffness_matrix(self.Kd, self.P, J) if self.corrected else self._Kd_diag
+        K = _corrected_stiffness(self.Kd, self.P, J) if self.corrected else self._Kd_diag
         Ad, Bd = self._zoh.discretise(Ma, self._Dd_diag, K)
         self.s = Ad @ s + Bd @ rhs
 
