@@ -18,6 +18,10 @@
 #include <stdint.h>
 #include <string.h>
 
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ != __ORDER_LITTLE_ENDIAN__
+#error "the token scan reads 8 bytes as a little-endian word"
+#endif
+
 enum { KIND_FLOAT = 0, KIND_INT = 1, KIND_BOOL = 2 };
 
 static char *put_le(char *p, uint64_t v, int bytes) {
@@ -119,15 +123,35 @@ long cosim_format_records(const double *values, long m, long n, const char *toke
                 /* the value's token, copied as it is scanned: it ends at ',' or at the closing ']' */
                 if (tok >= tokens_end)
                     return -2;
-                char *start = p, ch;
-                const char *limit = tok + 25;   /* no shortest text of a double is longer than 24 */
-                while ((ch = *tok) != ',' && ch != ']' && tok < limit) {
-                    *p++ = ch;
+                char *start = p;
+                if (tokens_end - tok >= 32) {   /* 8 bytes at a time: copy 24, find the ',' or ']' in 32 */
+                    long len = -1;
+                    for (int w = 0; w < 4 && len < 0; w++) {
+                        uint64_t word;
+                        memcpy(&word, tok + 8 * w, 8);
+                        if (w < 3)
+                            memcpy(p + 8 * w, &word, 8);
+                        uint64_t a = word ^ 0x2C2C2C2C2C2C2C2Cull, b = word ^ 0x5D5D5D5D5D5D5D5Dull;
+                        uint64_t hit = ((a - 0x0101010101010101ull) & ~a) | ((b - 0x0101010101010101ull) & ~b);
+                        hit &= 0x8080808080808080ull;
+                        if (hit)
+                            len = 8 * w + __builtin_ctzll(hit) / 8;
+                    }
+                    if (len < 0 || len > 24)
+                        return -2;              /* no shortest text of a double is longer than 24 */
+                    p += len;
+                    tok += len + 1;
+                } else {
+                    char ch;
+                    const char *limit = tok + 25;
+                    while ((ch = *tok) != ',' && ch != ']' && tok < limit) {
+                        *p++ = ch;
+                        tok++;
+                    }
+                    if (tok == limit)
+                        return -2;
                     tok++;
                 }
-                if (tok == limit)
-                    return -2;
-                tok++;
                 double v = row[col];
                 switch (kinds[col]) {
                 case KIND_INT:

@@ -29,6 +29,7 @@ readable prefix. A realtime run writes its trace in each step's slack
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import csv
 import functools
@@ -81,12 +82,16 @@ def _sigint_deferred():
     A block inside another is the outer one's.
     """
     global _holding
-    if stops.installed():        # the cosim command: SIGINT, SIGTERM and SIGHUP held back alike
-        with stops.held():
-            yield
-        return
-    if _holding:
+    if _holding:                 # inside another block (checked first: `stops.installed` costs microseconds)
         yield
+        return
+    if stops.installed():        # the cosim command: SIGINT, SIGTERM and SIGHUP held back alike
+        _holding = True
+        try:
+            with stops.held():
+                yield
+        finally:
+            _holding = False
         return
     caught = []
     try:
@@ -497,29 +502,30 @@ class TraceWriter:
         data_ends = np.cumsum(lengths)                   # message data bytes up to each message's end
         ends = data_ends + _HEAD_BYTES * np.arange(1, total + 1)       # each record's end in `data`
         messages[:, 2] = ends - lengths - _HEAD_BYTES
+        data_ends, ends = data_ends.tolist(), ends.tolist()
         start = 0
-        while start < total:
-            end = total
-            if chunk_bytes is not None:                  # the first message that brings the chunk to chunk_bytes
-                before = int(data_ends[start - 1]) if start else 0
-                end = min(total, max(start, int(np.searchsorted(data_ends, chunk_bytes - self._pending + before))) + 1)
-            first = int(ends[start - 1]) if start else 0
-            part = messages[start:end]
-            part[:, 2] += len(self._records) - first
-            block = data[first:int(ends[end - 1])]
-            with _sigint_deferred():   # a Ctrl-C leaves the chunk and its index as they were, or both updated
+        # a Ctrl-C leaves each chunk and its index as they were, or both updated
+        with _sigint_deferred():
+            while start < total:
+                end = total
+                if chunk_bytes is not None:              # the first message that brings the chunk to chunk_bytes
+                    before = data_ends[start - 1] if start else 0
+                    end = min(total, max(start, bisect.bisect_left(data_ends, chunk_bytes - self._pending + before))
+                              + 1)
+                first = ends[start - 1] if start else 0
+                part = messages[start:end]
+                part[:, 2] += len(self._records) - first
+                block = data[first:ends[end - 1]]
                 self._records += block
                 self._blocks.append(part)
                 self.n_messages += end - start
                 self._pending += len(block) - _HEAD_BYTES * (end - start)
-            if chunk_bytes is not None and self._pending >= chunk_bytes:
-                with _sigint_deferred():
+                if chunk_bytes is not None and self._pending >= chunk_bytes:
                     self._close_chunk()
-            start = end
-        if self._closed_chunks:             # the chunks this block filled, written together
-            with _sigint_deferred():
+                start = end
+            if self._closed_chunks:             # the chunks this block filled, written together
                 self._write_closed()
-            self._next_flush = time.monotonic() + _FLUSH_EVERY_S
+                self._next_flush = time.monotonic() + _FLUSH_EVERY_S
 
     @property
     def pending_bytes(self) -> int:
@@ -566,11 +572,12 @@ class TraceWriter:
             inflight, self._inflight = self._inflight, None
             inflight.result()
 
-    def _message_indexes(self) -> tuple[list[int], list[bytes], int, int]:
-        """The open chunk's Message Index records (channel ids, records: one per channel, by id; built
-        by cosim/_trace_format.c) and the log time span of its messages."""
+    def _message_indexes(self) -> tuple[bytes, list[int], list[int], int, int]:
+        """The open chunk's Message Index records (built by cosim/_trace_format.c), one per channel by
+        id, as one bytes object, with each record's channel id and size, and the log time span of its
+        messages."""
         parts = self._blocks + ([np.array(self._singles, dtype=np.int64)] if self._singles else [])
-        messages = np.ascontiguousarray(np.concatenate(parts) if len(parts) > 1 else parts[0])
+        messages = np.concatenate(parts) if len(parts) > 1 else parts[0]      # C-contiguous (n, 3) rows
         n = len(messages)
         if self._index_scratch is None or len(self._index_scratch[1]) < n:
             out, cids, sizes = (np.empty(31 * 2 * n, dtype=np.uint8), np.empty(2 * n, dtype=np.int64),
@@ -579,15 +586,8 @@ class TraceWriter:
         out, cids, sizes, out_at, cids_at, sizes_at = self._index_scratch
         k = _format_library().cosim_message_indexes(messages.ctypes.data, n, out_at, cids_at, sizes_at + 16,
                                                     sizes_at)
-        first, last = sizes[:2].tolist()
-        ends = np.cumsum(sizes[2:2 + k]).tolist()
-        data = out[:ends[-1]].tobytes()
-        cids = cids[:k].tolist()
-        indexes = []
-        for cid, a, b in zip(cids, [0] + ends[:-1], ends):
-            indexes.append(data[a:b])
-            self._counts[cid] = self._counts.get(cid, 0) + (b - a - 15) // 16
-        return cids, indexes, first, last
+        first, last, *record_sizes = sizes[:k + 2].tolist()
+        return out[:sum(record_sizes)].tobytes(), cids[:k].tolist(), record_sizes, first, last
 
     def _write_chunks(self, chunks: list[tuple]) -> None:
         """Compress closed chunks and write each with its Message Index records, all in one write.
@@ -596,21 +596,24 @@ class TraceWriter:
         that the writer's thread takes the GIL back a few times per batch, not per chunk.
         """
         out = []
-        records = [records for records, _, _, _, _ in chunks]
+        records = [chunk[0] for chunk in chunks]
         crcs = _crc32s(records)
         compressed_all = self._compress(records)
         start = self._file.tell()
-        for (data, cids, indexes, first, last), crc, compressed in zip(chunks, crcs, compressed_all):
+        for (data, indexes, cids, sizes, first, last), crc, compressed in zip(chunks, crcs, compressed_all):
             size = len(compressed)
             head = _pack_chunk_head(Opcode.CHUNK, 40 + len(_COMPRESSION) + size, first, last, len(data), crc,
                                     len(_COMPRESSION), _COMPRESSION.encode(), size)
             at = start + len(head) + size
-            sizes = [len(index) for index in indexes]
-            offsets = dict(zip(cids, (at + np.cumsum([0] + sizes[:-1])).tolist()))
-            out += [head, compressed, *indexes]
-            self._index_chunk(first, last, start, len(head) + size, offsets, sum(sizes), _COMPRESSION, size,
+            offsets = {}
+            for cid, record_size in zip(cids, sizes):
+                offsets[cid] = at
+                at += record_size
+                self._counts[cid] = self._counts.get(cid, 0) + (record_size - 15) // 16
+            out += [head, compressed, indexes]
+            self._index_chunk(first, last, start, len(head) + size, offsets, len(indexes), _COMPRESSION, size,
                               len(data))
-            start = at + sum(sizes)
+            start = at
         # one write (one system call, the file unbuffered past 8 KiB): a killed run's file
         # ends at a record's end, after whole chunks and their indexes
         self._file.write(b"".join(out))

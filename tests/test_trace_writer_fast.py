@@ -288,17 +288,14 @@ def test_the_c_formatter_writes_each_message_as_the_straightforward_formatter_do
               ("/links/a/x/b/x", ["value", "delay_ns", "sent_step"], [1, 1, 1], ["number"] * 3)]
     n = sum(sum(sizes) for _, _, sizes, _ in layout)
     data = special_rows(700, n, seed=3)
-    ints = [at for (_, _, sizes, kinds), first in zip(layout, np.cumsum([0] + [sum(l[2]) for l in layout]))
-            for at in _kind_columns(sizes, kinds, first, "integer")]
+    starts = np.cumsum([0] + [sum(sizes) for _, _, sizes, _ in layout])
+    ints = [at for (_, _, sizes, kinds), first in zip(layout, starts) for at in _kind_columns(sizes, kinds, first, "integer")]
     data[:, ints] = np.random.default_rng(4).integers(-2 ** 53, 2 ** 53, size=(len(data), len(ints)))
     path = tmp_path / "t.mcap"
     with TraceWriter(path, metadata={}) as writer:
-        channels, a = [], 0
-        for topic, fields, sizes, kinds in layout:
-            cid, template = writer.add_channel(topic, fields, sizes, [""] * len(fields), kinds=kinds)
-            channels.append((cid, template, np.arange(a, a + sum(sizes))))
-            a += sum(sizes)
-        recorder = StepRecorder(writer, channels)
+        recorder = StepRecorder(writer, [
+            (*writer.add_channel(topic, fields, sizes, [""] * len(fields), kinds=kinds), np.arange(a, a + sum(sizes)))
+            for (topic, fields, sizes, kinds), a in zip(layout, starts)])
         for k, row in enumerate(data):
             recorder.record(k * 1000, row, 7 * k)
         recorder.finish()
