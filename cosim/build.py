@@ -1,7 +1,7 @@
 """Build the project's source FMUs (fmus/<name>/) into cached .fmu files.
 
-Index: `project_fmus`, `fmu_source_dir`, `build_fmu`, `extract_fmu`, `BuiltFMU`,
-`cache_dir`, `locked_cache_entry`, `RESOURCE_GENERATORS`.
+Index: `project_fmus`, `fmu_source_dir`, `build_fmu`, `build_fmus`, `extract_fmu`,
+`BuiltFMU`, `cache_dir`, `locked_cache_entry`, `RESOURCE_GENERATORS`.
 
 A project FMU is a folder ``fmus/<name>/`` holding ``modelDescription.xml``,
 ``sources/*.c`` with ``sources/buildDescription.xml`` and optionally
@@ -12,11 +12,16 @@ place a variable is declared.
 
 The binary is compiled with fmpy's build support (`fmpy.build.create_cmake_settings`
 and fmpy's CMake project) into a cache keyed by a SHA-256 over everything that
-goes into the FMU: the folder's files, the common glue, generated resources
-(for example a robot's model data), build options, the fmpy version and the
-platform. A changed input gives a new key, so a stale binary is never used; an
-unchanged one is never rebuilt. Two processes building the same key at once
-serialise on a file lock, and the result is moved into place atomically.
+goes into the FMU: the folder's files with the generated resources (for example a
+robot's model data) written over them, the common glue, the fmpy version and the
+platform. The build options count through what they generate, so two option sets
+that give the same files (``robot`` and ``robot`` with ``{model: puma560}``, or one
+URDF at two paths) share one binary. A changed input gives a new key, so a stale
+binary is never used; an unchanged one is never rebuilt. Two processes building the
+same key at once serialise on a file lock, and the result is moved into place
+atomically. `build_fmus` builds several at once, each worker configuring CMake once
+and reconfiguring its build folder for the next FMU (CMake's compiler checks are
+most of a configure).
 """
 
 from __future__ import annotations
@@ -27,18 +32,20 @@ import hashlib
 import importlib
 import io
 import os
+import queue
 import shutil
 import subprocess
 import tempfile
+import threading
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterator, Mapping
+from typing import Callable, Iterable, Iterator, Mapping
 
 from .errors import FMUError, suggest
 
-#: Bump when the way FMUs are assembled changes, to invalidate old caches.
-BUILD_FORMAT = "4"
+#: Bump when the way FMUs are assembled or keyed changes, to invalidate old caches.
+BUILD_FORMAT = "5"
 
 #: FMU name -> "module:function" that turns build options into generated files.
 #: The function takes the options mapping (str -> str) and returns
@@ -225,20 +232,18 @@ def model_vars_header(model_description) -> str:
     return "\n".join(lines)
 
 
-def _cache_key(name: str, resources: Mapping[str, bytes], options: Mapping[str, str]) -> str:
+def _cache_key(name: str, resources: Mapping[str, bytes]) -> str:
+    """The key of FMU `name` built with `resources` written over its folder (what `_assemble` makes)."""
     import fmpy
 
     h = hashlib.sha256()
     h.update(f"format={BUILD_FORMAT};fmpy={fmpy.__version__};platform={fmpy.platform}".encode())
-    for label, folder in (("fmu", fmu_source_dir(name)), ("common", COMMON_DIR)):
-        for rel, data in _files_of(folder):
-            h.update(f"\0{label}/{rel}\0{len(data)}\0".encode())
-            h.update(data)
-    for rel in sorted(resources):
-        h.update(f"\0resource/{rel}\0{len(resources[rel])}\0".encode())
-        h.update(resources[rel])
-    for k in sorted(options):
-        h.update(f"\0option/{k}={options[k]}".encode())
+    files = {"fmu/" + rel: data for rel, data in _files_of(fmu_source_dir(name))}
+    files.update(("fmu/" + rel, data) for rel, data in resources.items())
+    files.update(("common/" + rel, data) for rel, data in _files_of(COMMON_DIR))
+    for rel in sorted(files):
+        h.update(f"\0{rel}\0{len(files[rel])}\0".encode())
+        h.update(files[rel])
     return h.hexdigest()[:16]
 
 
@@ -281,25 +286,52 @@ def _list_sources_for_fmi2(staging: Path) -> None:
     tree.write(str(md_path), xml_declaration=True, encoding="UTF-8")
 
 
-def _compile(staging: Path, build_dir: Path) -> None:
-    """Compile with fmpy's CMake project; raise FMUError with the compiler's output."""
+@dataclass
+class _CMakeFolder:
+    """A build folder of fmpy's CMake project and the names of the settings it was configured with."""
+
+    path: Path
+    settings: frozenset[str] = frozenset()
+
+
+def _compile(staging: Path, build: _CMakeFolder) -> None:
+    """Compile with fmpy's CMake project; raise FMUError with the compiler's output.
+
+    fmpy's settings for this FMU (`fmpy.build.create_cmake_settings`) go to CMake as
+    ``-D`` cache entries. A folder configured before with settings of the same names
+    keeps its cache, so CMake skips its compiler checks and only the settings change;
+    the objects cannot be stale, as every staging folder is new and CMake names an
+    object after its source's path (the last library is removed all the same).
+    """
     from fmpy import build as fmpy_build
 
-    fmpy_build.create_cmake_settings(str(staging), str(build_dir))
+    with tempfile.TemporaryDirectory(dir=build.path.parent, prefix=".settings-") as tmp:
+        fmpy_build.create_cmake_settings(str(staging), tmp)
+        entries = [line for line in (Path(tmp) / "CMakeCache.txt").read_text().splitlines() if line.strip()]
+    names = frozenset(line.split("=", 1)[0].split(":", 1)[0] for line in entries)
+    if names != build.settings:
+        shutil.rmtree(build.path, ignore_errors=True)
+        build.path.mkdir()
+        build.settings = frozenset()
+    for old in build.path.iterdir():
+        if old.is_file() and old.suffix in (".so", ".dylib", ".dll"):
+            old.unlink()
     source_dir = Path(fmpy_build.__file__).parent / "c-code"
     for cmd in (
-        ["cmake", "-S", str(source_dir), "-B", str(build_dir)],
-        ["cmake", "--build", str(build_dir), "--target", "install", "--config", "Release"],
+        ["cmake", "-S", str(source_dir), "-B", str(build.path), *("-D" + entry for entry in entries)],
+        ["cmake", "--build", str(build.path), "--target", "install", "--config", "Release"],
     ):
         try:
             proc = subprocess.run(cmd, capture_output=True, text=True)
         except FileNotFoundError:
             raise FMUError("cmake is not on PATH", fix="pip install cmake (it is a dependency of cosim)")
         if proc.returncode != 0:
+            build.settings = frozenset()        # configure again from scratch next time
             raise FMUError(
                 f"building {staging.name} failed:\n{proc.stdout[-4000:]}{proc.stderr[-4000:]}",
                 fix="fix the C sources of the FMU",
             )
+        build.settings = names
 
 
 def _zip(folder: Path, out: Path) -> None:
@@ -327,27 +359,79 @@ def build_fmu(
     out : path, optional
         Also copy the standalone .fmu there.
     """
+    built = _build_cached(name, options, None)
+    if out is not None:
+        shutil.copyfile(built.fmu_path, out)
+    return built
+
+
+def build_fmus(requests: Iterable[tuple[str, Mapping[str, str] | None]], *, jobs: int = 2) -> list[BuiltFMU]:
+    """Build several project FMUs (or take them from the cache), `jobs` at a time.
+
+    `requests` are ``(name, options)`` pairs as `build_fmu` takes them, read as the
+    workers become free (it may be a generator that finds them as it goes); the built
+    FMUs are returned in that order. Each worker keeps one CMake build folder, configured
+    for its first FMU and reconfigured for the next. A request that fails does not stop
+    the others; the first failure is raised at the end.
+    """
+    pending = enumerate(requests)
+    lock = threading.Lock()
+    results: dict[int, BuiltFMU] = {}
+    failures: list[tuple[int, BaseException]] = []
+    root = cache_dir() / "fmus"
+    root.mkdir(parents=True, exist_ok=True)
+
+    def work() -> None:
+        with tempfile.TemporaryDirectory(dir=root, prefix=".cmake-") as tmp:
+            folder = _CMakeFolder(Path(tmp) / "build")
+            folder.path.mkdir()
+            while True:
+                with lock:
+                    try:
+                        i, (name, options) = next(pending)
+                    except StopIteration:
+                        return
+                    except Exception as exc:     # the requests' own iterator failed
+                        failures.append((-1, exc))
+                        return
+                try:
+                    results[i] = _build_cached(name, options, folder)
+                except Exception as exc:         # raised below, after the other requests
+                    failures.append((i, exc))
+
+    workers = [threading.Thread(target=work, name=f"build_fmus-{k}", daemon=True) for k in range(max(1, jobs))]
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join()
+    if failures:
+        raise min(failures, key=lambda f: f[0])[1]
+    return [results[i] for i in sorted(results)]
+
+
+def _build_cached(name: str, options: Mapping[str, str] | None, folder: _CMakeFolder | None) -> BuiltFMU:
+    """`build_fmu`'s work: the cached FMU of `name` and `options`, built in `folder` (a new one if None)."""
     options = dict(options or {})
     resources = _resources_for(name, options)
-    key = _cache_key(name, resources, options)
+    key = _cache_key(name, resources)
     with locked_cache_entry("fmus", f"{name}-{key}") as root:
         fmu_path = root / f"{name}-{key}.fmu"
         unzipdir = root / f"{name}-{key}"
         if not (fmu_path.is_file() and unzipdir.is_dir()):
             with tempfile.TemporaryDirectory(dir=root, prefix=f".{name}-") as tmp:
                 staging = Path(tmp) / name
-                build_dir = Path(tmp) / "build"
-                build_dir.mkdir()
                 _assemble(name, staging, resources)
-                _compile(staging, build_dir)
+                if folder is None:
+                    build_dir = Path(tmp) / "build"
+                    build_dir.mkdir()
+                    _compile(staging, _CMakeFolder(build_dir))
+                else:
+                    _compile(staging, folder)
                 _zip(staging, Path(tmp) / "out.fmu")
                 shutil.rmtree(unzipdir, ignore_errors=True)
                 os.replace(staging, unzipdir)
                 os.replace(Path(tmp) / "out.fmu", fmu_path)
-    built = BuiltFMU(name=name, key=key, fmu_path=fmu_path, unzipdir=unzipdir)
-    if out is not None:
-        shutil.copyfile(fmu_path, out)
-    return built
+    return BuiltFMU(name=name, key=key, fmu_path=fmu_path, unzipdir=unzipdir)
 
 
 def extract_fmu(path: str | os.PathLike) -> Path:

@@ -1,8 +1,10 @@
-"""Shared fixtures: scenario writing and the project's test controllers."""
+"""Shared fixtures: scenario writing and the project's test controllers; the FMU builds started
+at once in a process of their own (tests/fmu_prebuild.py) when a session runs a folder of tests."""
 
 from __future__ import annotations
 
 import os
+import subprocess
 import sys
 import textwrap
 from pathlib import Path
@@ -18,6 +20,32 @@ TESTS = Path(__file__).resolve().parent
 ROOT = TESTS.parent
 sys.path.insert(0, str(TESTS))
 
+_prebuild: subprocess.Popen | None = None
+
+
+def pytest_sessionstart(session):
+    """Over a folder of tests (the suite, as CI runs it), build the FMUs the tests will need on the
+    core the tests leave free (tests/fmu_prebuild.py): on a cold cache they are built while the first
+    tests run, not one by one when each is first needed. A session of named test files builds its own."""
+    global _prebuild
+    config = session.config
+    if not any((config.invocation_params.dir / arg.split("::")[0]).is_dir() for arg in config.args):
+        return
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
+    _prebuild = subprocess.Popen([sys.executable, str(TESTS / "fmu_prebuild.py")], cwd=ROOT, env=env,
+                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def pytest_sessionfinish(session):
+    """The builds end with the session at the latest (a short session waits for them: they are cached)."""
+    if _prebuild is not None:
+        try:
+            _prebuild.wait(timeout=600)
+        except subprocess.TimeoutExpired:
+            _prebuild.kill()
+            _prebuild.wait()
+
 
 @pytest.fixture
 def write_scenario(tmp_path):
@@ -32,11 +60,8 @@ def write_scenario(tmp_path):
 
 
 def urdf_file(text: str, name: str) -> str:
-    """Write a URDF to a path fixed by its content and return the path.
-
-    The robot FMU's build options hold the URDF's path, so a fresh temporary folder per
-    run would give a new cache key and rebuild the FMU every time.
-    """
+    """Write a URDF to a path fixed by its content and return the path (the same file for every
+    test and session that asks for this text; the robot FMU built from it is cached by content)."""
     import hashlib
     import tempfile
 

@@ -62,6 +62,57 @@ def test_two_processes_building_at_once_both_succeed(private_cache, tmp_path):
     assert not list((tmp_path / "cache" / "fmus").glob(".mass1d-*"))  # no staging folder left behind
 
 
+def test_build_fmus_reconfigures_one_folder_and_goes_on_past_a_failure(private_cache, monkeypatch):
+    # "double": mass1d with twice the acceleration, built first; then a request that fails (mass1d
+    # takes no build options), then mass1d, in the worker's folder, which CMake reconfigures without
+    # its compiler checks. Each binary is its own: x(1 s) = 0.5 m for double, mass1d's 0.25 m
+    # (1 N on 2 kg, closed form), so nothing of the first build is reused in the second.
+    from fmpy import simulate_fmu
+
+    shutil.copytree(private_cache / "mass1d", private_cache / "double")
+    model = private_cache / "double" / "sources" / "model.c"
+    assert "/ m->r[VR_M];" in model.read_text()
+    model.write_text(model.read_text().replace("/ m->r[VR_M];", "/ m->r[VR_M] * 2.0;", 1))
+    configures = []
+    run = subprocess.run
+
+    def recorded(cmd, *args, **kw):
+        proc = run(cmd, *args, **kw)
+        if cmd[:2] == ["cmake", "-S"]:
+            configures.append(proc.stdout)
+        return proc
+
+    monkeypatch.setattr(build.subprocess, "run", recorded)
+    with pytest.raises(build.FMUError) as info:
+        build.build_fmus([("double", None), ("mass1d", {"bogus": "1"}), ("mass1d", None)], jobs=1)
+    assert "FMU 'mass1d' takes no build options" in info.value.what
+    assert len(configures) == 2
+    assert "compiler identification" in configures[0] and "compiler identification" not in configures[1]
+    built = build.build_fmus([("mass1d", None), ("double", {})])      # both cached now
+    assert [b.name for b in built] == ["mass1d", "double"] and len(configures) == 2
+    for b, x in zip(built, (0.25, 0.5)):
+        res = simulate_fmu(str(b.fmu_path), stop_time=1.0, output_interval=0.1, start_values={"F_ext": 1.0})
+        assert res["x"][-1] == pytest.approx(x, rel=1e-12), b.name
+    assert not list((private_cache.parent / "cache" / "fmus").glob(".*"))   # no build folder left behind
+
+
+def test_the_key_is_the_content_so_equal_builds_share_one_binary(tmp_path):
+    # the robot FMU's folder holds the PUMA 560's generated files: robot and robot {model: puma560}
+    # are one build; a URDF's path is not in the key, only what it generates
+    from test_robot import URDF
+
+    def key(options):
+        return build._cache_key("robot", build._resources_for("robot", options))
+
+    assert key({}) == key({"model": "puma560"}) != key({"model": "d2m2"})
+    paths = [tmp_path / d / "arm.urdf" for d in "ab"]
+    for path in paths:
+        path.parent.mkdir()
+        path.write_text(URDF)
+    assert key({"urdf": str(paths[0])}) == key({"urdf": str(paths[1])})
+    assert key({"urdf": str(paths[0])}) != key({"urdf": str(paths[0]), "tool": "l3"})
+
+
 def test_cosim_fmu_build_writes_a_standalone_fmu_other_tools_load(tmp_path, capsys):
     out = tmp_path / "mass1d.fmu"
     assert main(["fmu", "build", "mass1d", "--out", str(out)]) == 0
