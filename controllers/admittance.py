@@ -19,7 +19,6 @@ eq. 18 is its n = 1, J = 1 case).
 
 from __future__ import annotations
 
-import math
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -438,7 +437,8 @@ class CartesianAdmittance(Controller):
             return t.copy()
         a, b, sin_at, cos_at = self._pose_items
         R = self._R_ee
-        return np.array([t[a], t[b], math.atan2(R[sin_at], R[cos_at])])
+        # numpy's arctan2, not math.atan2: with AVX-512 numpy may take its own (SVML) loop
+        return np.array([t[a], t[b], np.arctan2(R[sin_at], R[cos_at])])
 
     def task_pose(self, q: np.ndarray) -> np.ndarray:
         """Task coordinates f(q): (x, z, phi_y), (x, y, phi_z) or (x, y, z), eq. (19).
