@@ -55,6 +55,23 @@ def _cosim(*args: str, cwd: Path = ROOT, timeout: float = 600) -> subprocess.Com
                           timeout=timeout)
 
 
+@pytest.fixture
+def cosim(capsys, monkeypatch):
+    """``cosim ARGS`` run by `cosim.cli.main` in this process, in the project's folder: its exit status
+    and its stderr, as `_cosim` gives them, without a Python start-up and cosim's imports per call."""
+    from cosim.cli import main
+
+    monkeypatch.chdir(ROOT)
+
+    def run(*args: str) -> subprocess.CompletedProcess:
+        capsys.readouterr()
+        code = main(list(args))
+        out, err = capsys.readouterr()
+        return subprocess.CompletedProcess(list(args), code, out, err)
+
+    return run
+
+
 def _claim(**kw):
     """One parsed claim of a scenario whose metric `m` has the quantity `m q`."""
     item = ", ".join(f"{k}: {v}" for k, v in {"claim": "c", **kw}.items())
@@ -132,7 +149,7 @@ def test_a_claim_must_say_how_it_is_judged():
     assert "claim metric 'nothing' is not in this scenario's metrics" in info.value.message()
 
 
-def test_the_report_judges_runs_and_exits_1_when_a_claim_fails(tmp_path):
+def test_the_report_judges_runs_and_exits_1_when_a_claim_fails(tmp_path, cosim):
     # The pushed mass's claim passes (0.25 m, closed form); a second scenario adds one that fails.
     good = tmp_path / "pushed.yaml"
     good.write_text(FALLING.format(name="pushed", extra=""))
@@ -141,7 +158,7 @@ def test_the_report_judges_runs_and_exits_1_when_a_claim_fails(tmp_path):
         '    - claim: "a wrong claim"\n      metric: moved value\n      paper: 0.5\n      tolerance: {rel: 0.01}\n'
         '      why: "the mass moves 0.25 m, not 0.5"')))
     out = tmp_path / "rep"
-    proc = _cosim("report", str(good), "--out", str(out))
+    proc = cosim("report", str(good), "--out", str(out))
     assert proc.returncode == 0, proc.stderr
     assert "[1/1] pushed: running 1 s (1000 steps)" in proc.stderr and "1 pass" in proc.stderr
     text = (out / "index.md").read_text()
@@ -153,30 +170,30 @@ def test_the_report_judges_runs_and_exits_1_when_a_claim_fails(tmp_path):
     html = (out / "index.html").read_text()
     assert "<table>" in html and 'id="seed-002"' in html and 'src="pushed_1.png"' in html
 
-    proc = _cosim("report", str(good), str(bad), "--out", str(out))
+    proc = cosim("report", str(good), str(bad), "--out", str(out))
     assert proc.returncode == 1 and "FAIL: pushed_wrong: a wrong claim" in proc.stderr
     assert "0.25 m is 0.25 m from 0.5 m, more than 0.005 m" in (out / "index.md").read_text()
-    proc = _cosim("report", str(good), "scenarios/quickstart.yaml", "--out", str(out))   # no report: named
+    proc = cosim("report", str(good), "scenarios/quickstart.yaml", "--out", str(out))   # no report: named
     assert proc.returncode == 0 and "scenarios/quickstart.yaml: no report: section, not run" in proc.stderr
     assert "Given but not run (no `report:` section): `quickstart`." in (out / "index.md").read_text()
-    proc = _cosim("report", str(good), str(bad), "--out", str(out), "--short")   # not judged: exit 0
+    proc = cosim("report", str(good), str(bad), "--out", str(out), "--short")   # not judged: exit 0
     assert proc.returncode == 0 and "[1/2] pushed: running 0.1 s (100 steps)" in proc.stderr
     assert "**Short runs**" in (out / "index.md").read_text()
     assert "(figure not drawn in a short run)" in (out / "index.md").read_text()
 
 
-def test_a_scenario_without_a_report_section_or_a_bad_one_exits_2(tmp_path):
-    proc = _cosim("report", "scenarios/quickstart.yaml", "--out", str(tmp_path))
+def test_a_scenario_without_a_report_section_or_a_bad_one_exits_2(tmp_path, cosim):
+    proc = cosim("report", "scenarios/quickstart.yaml", "--out", str(tmp_path))
     assert proc.returncode == 2 and "none of the scenarios has a report: section" in proc.stderr
     assert "Traceback" not in proc.stderr
     bad = tmp_path / "bad.yaml"
     bad.write_text(FALLING.format(name="bad", extra="").replace(
         '      caption: "no figure', '      with: [elsewhere]\n      caption: "no figure'))
-    proc = _cosim("report", str(bad), "--out", str(tmp_path))
+    proc = cosim("report", str(bad), "--out", str(tmp_path))
     assert proc.returncode == 2 and "figure with: 'elsewhere' is not a scenario of this report" in proc.stderr
     assert "Traceback" not in proc.stderr
     bad.write_text(FALLING.format(name="bad", extra="").replace("  short:", "  notes: gone.md\n  short:"))
-    proc = _cosim("report", str(bad), "--out", str(tmp_path))
+    proc = cosim("report", str(bad), "--out", str(tmp_path))
     assert proc.returncode == 2 and f"{bad}:10: report.notes: no notes file 'gone.md'" in proc.stderr
     assert ": running" not in proc.stderr and "Traceback" not in proc.stderr
 
@@ -201,11 +218,35 @@ def _check_page(out: Path, scenarios: list[str], *, short: bool) -> str:
 def test_every_report_scenario_runs_short(tmp_path):
     # CI's check that every report scenario still runs, its figures' signals are in its trace
     # and its page is written (the claims of a short run are not judged, its figures not drawn).
+    # Two reports at once, one for each core, the papers alternating between them (a figure may
+    # draw its paper's other scenarios: with:), each page checked for its own scenarios.
     assert len(REPORT_SCENARIOS) >= 8, REPORT_SCENARIOS
-    proc = _cosim("report", *REPORT_SCENARIOS, "--out", str(tmp_path), "--short")
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    assert proc.stderr.count(": running ") == len(REPORT_SCENARIOS)
-    _check_page(tmp_path, REPORT_SCENARIOS, short=True)
+    from cosim.scenario import load_scenario
+
+    papers = {path: load_scenario(str(ROOT / path)).report.paper for path in REPORT_SCENARIOS}
+    order = sorted(set(papers.values()))
+    halves = [[p for p in REPORT_SCENARIOS if order.index(papers[p]) % 2 == k] for k in (0, 1)]
+    assert all(halves) and sum(map(len, halves)) == len(REPORT_SCENARIOS)
+    runs = []
+    for k, half in enumerate(halves):
+        err = (tmp_path / f"report{k}.err").open("w+")
+        runs.append((subprocess.Popen([sys.executable, "-m", "cosim.cli", "report", *half, "--out",
+                                       str(tmp_path / f"report{k}"), "--short"],
+                                      cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err),
+                     err, half, tmp_path / f"report{k}"))
+    try:
+        for proc, err, half, out in runs:
+            proc.wait(timeout=600)
+            err.seek(0)
+            stderr = err.read()
+            assert proc.returncode == 0, stderr[-3000:]
+            assert stderr.count(": running ") == len(half), stderr
+            _check_page(out, half, short=True)
+    finally:
+        for proc, err, *_ in runs:
+            proc.kill()
+            proc.wait()
+            err.close()
 
 
 @pytest.mark.slow

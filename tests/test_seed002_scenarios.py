@@ -49,18 +49,49 @@ def _run(name: str, tmp_path: Path, overrides: tuple[str, ...] = ()) -> dict:
     out = tmp_path / f"{name}.mcap"
     result = run(scenario, out=str(out))
     assert result.status == "complete"
+    return _poses(scenario, out, result.status)
+
+
+def _poses(scenario, out: Path, status: str) -> dict:
+    """`_run`'s dict from a scenario's trace."""
     adm = _series(out, "/controllers/adm")
     pose = np.column_stack([adm["p"], adm["phi"]])
     pose_d = np.column_stack([adm["p_d"], adm["phi_d"]])
     return {"t": adm["t"], "d": pose - pose[0], "e": pose - pose_d, "scenario": scenario, "trace": out,
-            "status": result.status}
+            "status": status}
 
 
 @pytest.fixture(scope="module")
 def full(tmp_path_factory):
-    """The full 3 s runs of Fig. 6 and Fig. 7, shared by the tests below (Fig. 8's is in the report's slow test)."""
+    """The full 3 s runs of Fig. 6 and Fig. 7, shared by the tests below (Fig. 8's is in the report's slow test).
+
+    Fig. 6 runs in a `cosim run` process while Fig. 7 runs in this one: one run on each core.
+    """
+    import subprocess
+    import sys
+
+    from cosim.scenario import load_scenario
+    from cosim.trace import trace_info
+
     folder = tmp_path_factory.mktemp("seed002")
-    return {name: _run(name, folder) for name in ("seed002_planar3_fig6", "seed002_planar3_fig7")}
+    fig6 = SCENARIOS / "seed002_planar3_fig6.yaml"
+    out6 = folder / "seed002_planar3_fig6.mcap"
+    with (folder / "fig6.err").open("w+") as err:
+        proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", "run", str(fig6), "--out", str(out6),
+                                 "--no-progress"], cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                stderr=err)
+        try:
+            runs = {"seed002_planar3_fig7": _run("seed002_planar3_fig7", folder)}
+            code = proc.wait(timeout=600)
+        finally:
+            proc.kill()
+            proc.wait()
+        err.seek(0)
+        assert code == 0, err.read()
+    status = trace_info(out6).status
+    assert status == "complete"
+    runs["seed002_planar3_fig6"] = _poses(load_scenario(str(fig6)), out6, status)
+    return runs
 
 
 def eq26_displacement(P: np.ndarray) -> np.ndarray:
