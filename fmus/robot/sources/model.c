@@ -58,6 +58,8 @@ typedef struct {
     double tau[NJ];            /* effective joint force: limited input minus friction */
     SE3 X[NJ], oM[NJ];         /* joint frame in parent frame; in base frame */
     double v[NJ][6], c[NJ][6], a[NJ][6], IA[NJ][36], pA[NJ][6], U[NJ][6], D[NJ], u[NJ];
+    double b[NJ][6], t[NJ][6], invD[NJ];  /* bias forces v x* I v; Ia c; 1 / D */
+    int motion_at_state;       /* the (q, qd) passes above hold for (r->q, r->qd), poses included */
     double fext[6];            /* external wrench in the last joint frame */
     double f[NJ][6];           /* force transmitted through joint i, joint i frame */
     double qdd[NJ];
@@ -316,6 +318,7 @@ static void update_inertias(ModelInstance *m, Robot *r) {
     if (r->inertias_valid && memcmp(now, r->payload, sizeof now) == 0) return;
     memcpy(r->payload, now, sizeof now);
     r->inertias_valid = 1;
+    r->motion_at_state = 0;
     for (int i = 0; i < NJ; i++) {
         memset(r->I[i], 0, sizeof r->I[i]);
         add_inertia(r->I[i], r->mass[i], r->com[i], r->Ic[i]);
@@ -407,16 +410,18 @@ static int no_external_force(const ModelInstance *m) {
     return 1;
 }
 
-/* ABA: joint accelerations r->qdd at (q, qd) under r->tau, r->fext and
- * gravity g; leaves link velocities r->v and accelerations r->a (including
- * the fictitious -g) for the sensors, and with with_oM (or when F_ext is not
- * zero) the link poses r->oM. With F_ext exactly zero, r->fext is zero
- * (force_inv's products with it give zeros: only a zero's sign differs). */
-static void aba(const ModelInstance *m, Robot *r, const double *q, const double *qd, int with_oM) {
-    int no_fext = no_external_force(m);
-    kinematics(r, q, with_oM || !no_fext);
-    if (no_fext) memset(r->fext, 0, sizeof r->fext);
-    else external_wrench(m, r);
+/* ABA (Featherstone's Table 7.1), in two parts: aba_motion the passes that
+ * depend only on (q, qd) and the inertias, aba_forces those that depend on
+ * the joint forces r->tau and F_ext. Each value is computed by the same
+ * operations as in one interleaved pass; model_step's first evaluation of a
+ * step, at the state model_outputs has just evaluated, runs aba_forces only. */
+
+/* Joint transforms (and poses r->oM with with_oM), link velocities r->v, bias
+ * accelerations r->c and forces r->b, articulated inertias and their U_i, D_i
+ * and articulated bias terms r->t = Ia_i c_i. */
+static void aba_motion(Robot *r, const double *q, const double *qd, int with_oM) {
+    r->motion_at_state = 0;
+    kinematics(r, q, with_oM);
     for (int i = 0; i < NJ; i++) {  /* pass 1: velocities, bias terms */
         double vJ[6], h[6];
         S_times(r, i, qd[i], vJ);
@@ -427,11 +432,9 @@ static void aba(const ModelInstance *m, Robot *r, const double *q, const double 
         }
         cross_m(r->v[i], vJ, r->c[i]);
         mat6_vec(r->I[i], r->v[i], h);
-        cross_f(r->v[i], h, r->pA[i]);
+        cross_f(r->v[i], h, r->b[i]);
     }
-    for (int k = 0; k < 6; k++) r->pA[NJ - 1][k] -= r->fext[k];
-    for (int i = NJ - 1; i >= 0; i--) {  /* pass 2: articulated inertias */
-        /* the last link's articulated inertia is its own; the others' are set by their child */
+    for (int i = NJ - 1; i >= 0; i--) {  /* pass 2, inertias: the last link's is its own, the others' set by their child */
         const double *IA = i == NJ - 1 ? r->I[i] : r->IA[i];
         double *U = r->U[i];
         int off = r->prismatic[i] ? 0 : 3, ak = r->ak[i];
@@ -442,15 +445,33 @@ static void aba(const ModelInstance *m, Robot *r, const double *q, const double 
                 U[row] = IA[6 * row + off] * r->axis[i][0] + IA[6 * row + off + 1] * r->axis[i][1]
                        + IA[6 * row + off + 2] * r->axis[i][2];
         r->D[i] = S_dot(r, i, U);
-        r->u[i] = r->tau[i] - S_dot(r, i, r->pA[i]);
         if (i > 0) {
-            double Ia[36], pa[6], t[6], pp[6];
-            double invD = 1.0 / r->D[i];
+            double Ia[36];
+            double invD = r->invD[i] = 1.0 / r->D[i];
             for (int row = 0; row < 6; row++)
                 for (int col = 0; col < 6; col++) Ia[6 * row + col] = IA[6 * row + col] - U[row] * U[col] * invD;
-            mat6_vec(Ia, r->c[i], t);
-            for (int k = 0; k < 6; k++) pa[k] = r->pA[i][k] + t[k] + U[k] * r->u[i] * invD;
+            mat6_vec(Ia, r->c[i], r->t[i]);
             inertia_to_parent(&r->X[i], r->xk[i], Ia, r->I[i - 1], r->IA[i - 1]);
+        }
+    }
+}
+
+/* Joint accelerations r->qdd and link accelerations r->a (including the
+ * fictitious -g) under r->tau, F_ext and gravity g, after aba_motion (with
+ * poses when F_ext is not zero). With F_ext exactly zero (no_fext), r->fext
+ * is zero (force_inv's products with it give zeros: only a zero's sign
+ * differs). */
+static void aba_forces(const ModelInstance *m, Robot *r, int no_fext) {
+    if (no_fext) memset(r->fext, 0, sizeof r->fext);
+    else external_wrench(m, r);
+    memcpy(r->pA, r->b, sizeof r->pA);
+    for (int k = 0; k < 6; k++) r->pA[NJ - 1][k] -= r->fext[k];
+    for (int i = NJ - 1; i >= 0; i--) {  /* pass 2, bias forces */
+        const double *U = r->U[i];
+        r->u[i] = r->tau[i] - S_dot(r, i, r->pA[i]);
+        if (i > 0) {
+            double pa[6], pp[6], invD = r->invD[i];
+            for (int k = 0; k < 6; k++) pa[k] = r->pA[i][k] + r->t[i][k] + U[k] * r->u[i] * invD;
             force_act(&r->X[i], r->xk[i], pa, pp);
             for (int k = 0; k < 6; k++) r->pA[i - 1][k] += pp[k];
         }
@@ -466,6 +487,13 @@ static void aba(const ModelInstance *m, Robot *r, const double *q, const double 
         S_times(r, i, r->qdd[i], sq);
         for (int k = 0; k < 6; k++) r->a[i][k] = ap[k] + sq[k];
     }
+}
+
+/* ABA at (q, qd): r->qdd, r->v, r->a, and the poses r->oM with with_oM. */
+static void aba(const ModelInstance *m, Robot *r, const double *q, const double *qd, int with_oM) {
+    int no_fext = no_external_force(m);
+    aba_motion(r, q, qd, with_oM || !no_fext);
+    aba_forces(m, r, no_fext);
 }
 
 /* Joint accelerations of the state derivative (one ABA evaluation). */
@@ -558,18 +586,16 @@ void model_outputs(ModelInstance *m) {
     update_inertias(m, r);
     joint_forces(m, r, r->qd);
     aba(m, r, r->q, r->qd, 1);
+    r->motion_at_state = 1;
     for (int i = 0; i < NJ; i++) {
         m->r[VR_q_1 + i] = r->q[i];
         m->r[VR_qd_1 + i] = r->qd[i];
         m->r[VR_qdd_1 + i] = r->qdd[i];
     }
-    /* RNEA backward pass with the ABA accelerations: f_i = I a + v x* I v - f_ext */
+    /* RNEA backward pass with the ABA accelerations: f_i = I a + v x* I v - f_ext (v x* I v: ABA's r->b) */
     for (int i = 0; i < NJ; i++) {
-        double h[6], b[6];
         mat6_vec(r->I[i], r->a[i], r->f[i]);
-        mat6_vec(r->I[i], r->v[i], h);
-        cross_f(r->v[i], h, b);
-        for (int k = 0; k < 6; k++) r->f[i][k] += b[k];
+        for (int k = 0; k < 6; k++) r->f[i][k] += r->b[i][k];
     }
     for (int k = 0; k < 6; k++) r->f[NJ - 1][k] -= r->fext[k];
     for (int i = NJ - 1; i > 0; i--) {
@@ -614,7 +640,12 @@ int model_step(ModelInstance *m, double h) {
     for (int s = 0; s < ns; s++) {
         double *q = r->q, *qd = r->qd;
         memcpy(k1q, qd, sizeof k1q);
-        derivative(m, r, q, qd, k1v);
+        if (s == 0 && r->motion_at_state) {  /* model_outputs evaluated this state: only the forces changed */
+            joint_forces(m, r, qd);
+            aba_forces(m, r, no_external_force(m));
+            memcpy(k1v, r->qdd, sizeof r->qdd);
+        } else
+            derivative(m, r, q, qd, k1v);
         for (int i = 0; i < NJ; i++) { q1[i] = q[i] + 0.5 * dt * k1q[i]; v1[i] = qd[i] + 0.5 * dt * k1v[i]; }
         memcpy(k2q, v1, sizeof k2q);
         derivative(m, r, q1, v1, k2v);
