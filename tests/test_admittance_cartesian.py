@@ -121,22 +121,29 @@ def test_base_wrench_at_rest_is_minus_gravity():
     assert W[0] == pytest.approx(0.0, abs=1e-12)
 
 
+def _steady_state(corrected: bool) -> tuple[np.ndarray, ...]:
+    """x - x0 and x_d - x0 after 8 s (slowest desired mode, phi: 1/(zeta w) = 1 s) of a 1 N step in
+    x, h = 2 ms; the task Jacobian at the end's q_d, and the controller's P and Kd."""
+    rows, ctrl = simulate({"corrected": corrected}, T=8.0, dt=2e-3, substeps=4)
+    J = ctrl.task_jacobian(ctrl.q_d)
+    return rows[-1, 1:4] - rows[0, 1:4], rows[-1, 4:7] - rows[0, 1:4], J, np.array(ctrl.P), np.array(ctrl.Kd)
+
+
 @pytest.fixture(scope="module")
 def steady_states():
-    """Steady states after 8 s (slowest desired mode, phi: 1/(zeta w) = 1 s) of a 1 N step in x, h = 2 ms."""
-    out = {}
-    for corrected in (False, True):
-        rows, ctrl = simulate({"corrected": corrected}, T=8.0, dt=2e-3, substeps=4)
-        J = ctrl.task_jacobian(ctrl.q_d)
-        out[corrected] = (rows[-1, 1:4] - rows[0, 1:4], rows[-1, 4:7] - rows[0, 1:4], J, ctrl)
-    return out
+    """`_steady_state` of law (24) and of law (28): (28)'s in a forked process while (24)'s runs here."""
+    import multiprocessing
+
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        corrected = pool.apply_async(_steady_state, (True,))
+        return {False: _steady_state(False), True: corrected.get(timeout=600)}
 
 
 def test_law_24_ends_with_kd_in_series_with_the_joint_loop(steady_states):
-    dx, dx_d, J, ctrl = steady_states[False]
+    dx, dx_d, J, P, Kd = steady_states[False]
     F = np.array([1.0, 0.0, 0.0])
-    joint_compliance = J @ np.linalg.inv(ctrl.P) @ J.T @ F  # eq. (26) to first order: (5e-5, -7e-5, -1e-4)
-    expected = np.linalg.solve(ctrl.Kd, F) + joint_compliance
+    joint_compliance = J @ np.linalg.inv(P) @ J.T @ F  # eq. (26) to first order: (5e-5, -7e-5, -1e-4)
+    expected = np.linalg.solve(Kd, F) + joint_compliance
     # Tolerance 10 % of the position loop's own deflection: what is left is second order
     # (J_b^-T evaluated at q_d instead of q moves the force's lever arm by that deflection).
     assert np.linalg.norm(dx - expected) < 0.1 * np.linalg.norm(joint_compliance)
@@ -145,14 +152,14 @@ def test_law_24_ends_with_kd_in_series_with_the_joint_loop(steady_states):
 
 
 def test_law_28_removes_the_position_loops_static_error_to_first_order(steady_states):
-    dx, dx_d, J, ctrl = steady_states[True]
+    dx, dx_d, J, P, Kd = steady_states[True]
     F = np.array([1.0, 0.0, 0.0])
-    joint_compliance = J @ np.linalg.inv(ctrl.P) @ J.T @ F
+    joint_compliance = J @ np.linalg.inv(P) @ J.T @ F
     # eq. (26-28) solved to first order: the robot (not x_d) ends at Kd^-1 F = (0.01, 0, 0).
     # Same 10 % tolerance as above; the uncorrected law misses by 100 % of joint_compliance.
-    assert np.linalg.norm(dx - np.linalg.solve(ctrl.Kd, F)) < 0.1 * np.linalg.norm(joint_compliance)
+    assert np.linalg.norm(dx - np.linalg.solve(Kd, F)) < 0.1 * np.linalg.norm(joint_compliance)
     # x_d is offset by minus the joint loop's deflection instead
-    np.testing.assert_allclose(dx_d, np.linalg.solve(ctrl.Kd, F) - joint_compliance, atol=2e-5)
+    np.testing.assert_allclose(dx_d, np.linalg.solve(Kd, F) - joint_compliance, atol=2e-5)
 
 
 def test_transient_follows_the_desired_impedance_in_x():
