@@ -230,15 +230,27 @@ def _format_library():
     return lib
 
 
+@functools.cache
+def _crc_library():
+    """`_format_library`, or None where it cannot be built (no C compiler: a host that only merges traces)."""
+    try:
+        return _format_library()
+    except CosimError:
+        return None
+
+
 def _crc32s(buffers: Sequence[bytearray]) -> list[int]:
     """zlib.crc32 of each buffer, in one foreign call (which releases the GIL once, not once a buffer)."""
     import ctypes
 
+    lib = _crc_library()
+    if lib is None:
+        return [zlib.crc32(b) for b in buffers]
     views = [(ctypes.c_char * len(b)).from_buffer(b) for b in buffers]
     addresses = np.array([ctypes.addressof(v) for v in views], dtype=np.uintp)
     sizes = np.array([len(b) for b in buffers], dtype=np.int64)
     crcs = np.zeros(len(buffers), dtype=np.uint32)
-    _format_library().cosim_crc32_many(addresses.ctypes.data, sizes.ctypes.data, len(buffers), crcs.ctypes.data)
+    lib.cosim_crc32_many(addresses.ctypes.data, sizes.ctypes.data, len(buffers), crcs.ctypes.data)
     return crcs.tolist()
 
 

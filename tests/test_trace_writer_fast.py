@@ -321,13 +321,16 @@ def _kind_columns(sizes, kinds, first, kind):
     return out
 
 
-def test_the_chunk_crcs_are_zlibs():
+def test_the_chunk_crcs_are_zlibs(monkeypatch):
     import zlib
 
     rng = np.random.default_rng(5)
     buffers = [bytearray(rng.integers(0, 256, size=int(n), dtype=np.uint8).tobytes())
                for n in [0, 1, 7, 8, 9, 63, 4096, 32768 + 13, 100_003]]
-    assert trace._crc32s(buffers) == [zlib.crc32(b) for b in buffers]
+    expected = [zlib.crc32(b) for b in buffers]
+    assert trace._crc_library() is not None and trace._crc32s(buffers) == expected
+    monkeypatch.setattr(trace, "_crc_library", lambda: None)      # a host without a C compiler
+    assert trace._crc32s(buffers) == expected
 
 
 def test_the_writers_thread_writes_what_the_caller_would(tmp_path, monkeypatch):
