@@ -1083,7 +1083,9 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
                     if msg.kind == T.ControlKind.ERROR:
                         exc = {"diverged": Diverged, "interrupted": Interrupted}.get(done[msg.node].get("status"),
                                                                                      PeerError)
-                        if exc is Interrupted:      # a node stopped by a signal: the run exits 128 + its number
+                        # a node stopped by a signal before anything else stopped the run: the run exits 128 +
+                        # its number (one stopped after, by `_stop`'s SIGTERM say, does not change the exit)
+                        if exc is Interrupted and net.fault is None:
                             stops.note(done[msg.node].get("signal"))
                         lost = done[msg.node].get("vanished")
                         if lost in others and lost not in done:     # a peer's death, seen first by this node

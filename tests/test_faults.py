@@ -472,3 +472,34 @@ def test_a_node_refuses_to_overwrite_its_part_of_an_earlier_run(tmp_path, cosim_
     assert f"{folder / 'slave.mcap'} is this node's part of an earlier run's trace" in node.stderr
     assert "fix: move it away or delete it" in node.stderr and "Traceback" not in node.stderr
     assert sorted(p.name for p in folder.iterdir()) == ["slave.mcap"]     # kept, and no marker left
+
+
+def test_a_part_written_faster_than_a_slice_a_poll_is_fetched_without_waiting_between_full_slices(tmp_path):
+    # 3.5 MiB already on disk, polls every 2 s: four replies, the last three at once after a
+    # full slice (waiting a period for each would take 8 s), appended byte for byte
+    from cosim import transport as T
+    from cosim.node import _PartFetcher, _PartServer
+
+    part = tmp_path / "node" / "slave.mcap"
+    part.parent.mkdir()
+    part.write_bytes(os.urandom(7 << 19))
+    orchestrator = T.open_session(listen=["tcp/127.0.0.1:0"])
+    node = T.open_session(connect=T.listening_endpoints(orchestrator))
+    try:
+        key = T.sample_key("fetch-test", "slave", "trace")
+        server = _PartServer(part)
+        queryable = node.declare_queryable(key, server.serve)
+        dest = tmp_path / "orchestrator" / "slave.mcap"
+        fetcher = _PartFetcher(orchestrator, "fetch-test", "slave", dest, {"zid": str(node.zid())},
+                               on_refused=pytest.fail, period_s=2.0)
+        t0 = time.monotonic()
+        fetcher.start()
+        assert wait_for(lambda: fetcher.got == 7 << 19, seconds=30)
+        took = time.monotonic() - t0
+        fetcher.halt()
+        assert took < 6.0, took        # one period, then three replies at once (8 s: a period each)
+        assert fetcher.replies == 4 and dest.read_bytes() == part.read_bytes()
+        del queryable
+    finally:
+        node.close()
+        orchestrator.close()
