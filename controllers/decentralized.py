@@ -435,25 +435,39 @@ class Decentralized(Controller):
         return J[:3, :3]
 
     def _solve_ik(self, target: np.ndarray, q: np.ndarray, *, iterations: int = 10) -> np.ndarray:
-        """Newton steps on joints 1-3 until the tool is within 1e-10 m of target (norms as numpy's)."""
+        """Joints with the tool at target: Newton steps on joints 1-3 from q (`_solve_ik_jacobian`)."""
+        return self._solve_ik_jacobian(target, q, iterations=iterations)[0]
+
+    def _solve_ik_jacobian(self, target: np.ndarray, q: np.ndarray, *,
+                           iterations: int = 10) -> tuple[np.ndarray, np.ndarray | None]:
+        """Newton steps on joints 1-3 until the tool is within 1e-10 m of target; (q, arm Jacobian at q).
+
+        The Jacobian is None when the iterations ran out (the tool then within
+        1e-6 m, else ValueError). computeFrameJacobian places the tool frame
+        too, bit for bit as forwardKinematics and updateFramePlacement do, so
+        one kinematics pass per iterate serves the error and the Newton step;
+        norms are numpy.linalg.norm's own sqrt(r . r).
+        """
         q = q.copy()
         for _ in range(iterations):
-            err = target - self._tool(q)
+            J = self._arm_jacobian(q)
+            err = target - self.data.oMf[self.fid].translation
             if math.sqrt(err.dot(err)) < 1e-10:
-                return q  # within 1e-10 m, so within the 1e-6 m below: no second kinematics at the same q
-            q[:3] += solve(self._arm_jacobian(q), err)
+                return q, J  # within 1e-10 m, so within 1e-6 m
+            q[:3] += solve(J, err)
         err = target - self._tool(q)
         if math.sqrt(err.dot(err)) > 1e-6:
             raise ValueError(f"the tool cannot reach {target.tolist()} m with joints 1-3 (Newton did not converge)")
-        return q
+        return q, None
 
     def nominal(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Nominal joint position, velocity and acceleration at time t (s)."""
         s, sd, sdd = triangular_profile(t, self.T)
         d = self._line
-        q = self._solve_ik(self.A + s * d, self._q_ik)
+        q, J = self._solve_ik_jacobian(self.A + s * d, self._q_ik)
         self._q_ik = q
-        J = self._arm_jacobian(q)
+        if J is None:
+            J = self._arm_jacobian(q)
         v = np.zeros(self.n)
         v[:3] = solve(J, sd * d)
         pin.forwardKinematics(self.model, self.data, q, v, self._zero_n)
