@@ -6,8 +6,9 @@ Builds each case's controller (controllers.opspace.OpSpace, controllers.aob.AOB)
 reference (tests/reference_controllers.py) with the parameters of the scenarios' controllers
 (seed001_teleop_trocar's ops and aob, seed001_paper_rig's ops with the null robot's AOB,
 seed000's puma ops), feeds both the same precomputed inputs (a smooth path through a random
-state; for the aob after its Kalman recursion settled, as in a run), and prints us per step,
-the best of --repeat timed blocks of --steps steps, and the ratio reference / fast.
+state; for the aob in its first steps, the Kalman recursion running, and after it settled), and
+prints us per step, the best of --repeat timed blocks of --steps steps, and the ratio
+reference / fast.
 """
 
 from __future__ import annotations
@@ -89,15 +90,24 @@ def main() -> int:
             times.append(_best(ctrl, _opspace_inputs(ctrl.model, params, args.steps), args.repeat))
         print(f"{name:46s} {times[0]:8.1f} {times[1]:8.1f} {times[1] / times[0]:8.2f}")
     for name, (params, dt) in AOB_CASES.items():
-        times = []
-        for cls in (AOB, RefAOB):
-            ctrl = cls()
-            ctrl.reset(params, dt=dt)
-            inputs = _aob_inputs(ctrl, args.steps)
-            for k, ins in enumerate(inputs):  # past the Kalman recursion's convergence, as in a run
-                ctrl.step(k * dt, ins)
-            times.append(_best(ctrl, inputs, args.repeat))
-        print(f"{name:46s} {times[0]:8.1f} {times[1]:8.1f} {times[1] / times[0]:8.2f}")
+        for settled in (False, True):
+            times = []
+            for cls in (AOB, RefAOB):
+                ctrl = cls()
+                ctrl.reset(params, dt=dt)
+                inputs = _aob_inputs(ctrl, args.steps)
+                if settled:  # past the Kalman recursion's convergence (seed001's: 4 189 steps)
+                    for k in range(5000):
+                        ctrl.step(k * dt, inputs[k % len(inputs)])
+                    times.append(_best(ctrl, inputs, args.repeat))
+                else:  # the first steps after reset, the recursion running (a fresh controller per block)
+                    best = float("inf")
+                    for _ in range(args.repeat):
+                        ctrl.reset(params, dt=dt)
+                        best = min(best, _best(ctrl, inputs, 1))
+                    times.append(best)
+            label = f"{name}, {'settled' if settled else 'first steps'}"
+            print(f"{label:46s} {times[0]:8.1f} {times[1]:8.1f} {times[1] / times[0]:8.2f}")
     return 0
 
 

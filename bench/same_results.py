@@ -23,8 +23,9 @@ the kernel difference being the larger of Haswell vs Sandybridge and Haswell vs 
 The factor 10: a faster step injects a few ulp per step at other operations than a kernel
 change does, so its amplified difference can be a small multiple of one kernel change's.
 A scenario whose traces use no BLAS-sensitive code has an envelope of 0 and must meet
-1e-12. Prints per scenario and field the candidate's difference, the envelope and the
-verdict (only the failing and the closest five fields unless ``--all``); exits 1 if any
+1e-12. A run that diverges (exit 3, e.g. seed003_sac_paper's law by design) is compared up to
+where it stopped, and the candidate must diverge too. Prints per scenario and field the
+candidate's difference, the envelope and the verdict (only the failing and the closest five fields unless ``--all``); exits 1 if any
 field fails, 2 on bad input.
 """
 
@@ -47,8 +48,12 @@ REL = 1e-12      # the issue's bar: 1e-12 x a field's largest |value|
 FACTOR = 10.0    # x the reference's own kernel difference
 
 
-def _run(tree: Path, scenario: Path, out: Path, coretype: str | None, overrides: list[str]) -> None:
-    """One inline run of `scenario` by the code in `tree`, its trace at `out`."""
+#: exit status of a run that diverged (cosim.errors): its trace up to that step is compared too
+DIVERGED = 3
+
+
+def _run(tree: Path, scenario: Path, out: Path, coretype: str | None, overrides: list[str]) -> int:
+    """One inline run of `scenario` by the code in `tree`, its trace at `out`; its exit status (0 or DIVERGED)."""
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=str(tree))
     env.pop("OPENBLAS_CORETYPE", None)
     if coretype:
@@ -56,10 +61,13 @@ def _run(tree: Path, scenario: Path, out: Path, coretype: str | None, overrides:
     cmd = [sys.executable, "-m", "cosim.cli", "run", str(scenario), "--out", str(out), "--no-progress",
            "--set", "run.mode=inline", *[a for o in overrides for a in ("--set", o)]]
     proc = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True)
+    if proc.returncode == DIVERGED and out.is_file():  # a scenario that diverges by design (seed003_sac_paper)
+        return DIVERGED
     if proc.returncode != 0:
         tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
         raise RuntimeError(f"{scenario.name} ({tree}, {coretype or 'default kernel'}): exit {proc.returncode}: "
                            + " | ".join(tail))
+    return 0
 
 
 def _series(path: Path) -> dict[tuple[str, str], tuple[np.ndarray, list]]:
@@ -113,9 +121,12 @@ def check(scenario: Path, base_tree: Path, cand_tree: Path, work: Path, jobs: in
     runs.update({k: (base_tree, k) for k in KERNELS})
     paths = {name: work / f"{stem}.{name}.mcap" for name in runs}
     with ThreadPoolExecutor(max_workers=jobs) as pool:
-        for f in [pool.submit(_run, tree, scenario, paths[name], core, overrides)
-                  for name, (tree, core) in runs.items()]:
-            f.result()
+        futures = {name: pool.submit(_run, tree, scenario, paths[name], core, overrides)
+                   for name, (tree, core) in runs.items()}
+        status = {name: f.result() for name, f in futures.items()}
+    if status["cand"] != status["ref"]:
+        raise RuntimeError(f"{scenario.name}: the candidate's run ended with exit {status['cand']}, "
+                           f"the reference's with {status['ref']}")
     series = {name: _series(path) for name, path in paths.items()}
     cand = _diffs(series["ref"], series["cand"])
     kernel = [_diffs(series["Haswell"], series[k]) for k in KERNELS[1:]]
