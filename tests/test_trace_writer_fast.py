@@ -287,7 +287,7 @@ def test_the_c_formatter_writes_each_message_as_the_straightforward_formatter_do
               ("/plants/counts", ["i"], [3], ["integer"]),
               ("/links/a/x/b/x", ["value", "delay_ns", "sent_step"], [1, 1, 1], ["number"] * 3)]
     n = sum(sum(sizes) for _, _, sizes, _ in layout)
-    data = special_rows(700, n, seed=3)
+    data = special_rows(3000, n, seed=3)      # several blocks of 256 steps and 32 KiB chunks
     starts = np.cumsum([0] + [sum(sizes) for _, _, sizes, _ in layout])
     ints = [at for (_, _, sizes, kinds), first in zip(layout, starts) for at in _kind_columns(sizes, kinds, first, "integer")]
     data[:, ints] = np.random.default_rng(4).integers(-2 ** 53, 2 ** 53, size=(len(data), len(ints)))
@@ -308,7 +308,7 @@ def test_the_c_formatter_writes_each_message_as_the_straightforward_formatter_do
         for topic, fields, sizes, kinds in layout:
             expected.append((topic, k * 1000, 7 * k, reference_message(fields, sizes, kinds, row[a:a + sum(sizes)])))
             a += sum(sizes)
-    assert len(got) == len(expected) == 700 * len(layout)
+    assert len(got) == len(expected) == 3000 * len(layout)
     assert got == expected
 
 
