@@ -190,42 +190,16 @@ long cosim_format_records(const double *values, long m, long n, const char *toke
     return (long)(p - out);
 }
 
-/* CRC-32 (ISO-HDLC, zlib's crc32) of each of n buffers, slicing by 8: a chunk's uncompressed_crc
-   (MCAP spec, "Chunk"), for many chunks in one call. cosim_crc32_init fills the tables, once,
-   when the library is loaded. */
-static uint32_t crc_table[8][256];
+/* zlib's crc32 (passed in: the address of libz's own, which is faster than a table here) of
+   each of n buffers: the chunks' uncompressed_crc (MCAP spec, "Chunk"), for many chunks in one
+   call, so that the writer's thread takes the GIL back once for all of them. */
+typedef unsigned long (*crc32_function)(unsigned long crc, const unsigned char *buf, unsigned int len);
 
-void cosim_crc32_init(void) {
-    for (uint32_t i = 0; i < 256; i++) {
-        uint32_t c = i;
-        for (int k = 0; k < 8; k++)
-            c = (c & 1) ? 0xEDB88320u ^ (c >> 1) : c >> 1;
-        crc_table[0][i] = c;
-    }
-    for (int i = 0; i < 256; i++)
-        for (int t = 1; t < 8; t++)
-            crc_table[t][i] = (crc_table[t - 1][i] >> 8) ^ crc_table[0][crc_table[t - 1][i] & 0xFF];
-}
-
-static uint32_t crc32_of(const unsigned char *p, size_t n) {
-    uint32_t c = 0xFFFFFFFFu;
-    while (n >= 8) {
-        uint32_t one = ((uint32_t)p[0] | (uint32_t)p[1] << 8 | (uint32_t)p[2] << 16 | (uint32_t)p[3] << 24) ^ c;
-        uint32_t two = (uint32_t)p[4] | (uint32_t)p[5] << 8 | (uint32_t)p[6] << 16 | (uint32_t)p[7] << 24;
-        c = crc_table[7][one & 0xFF] ^ crc_table[6][(one >> 8) & 0xFF] ^ crc_table[5][(one >> 16) & 0xFF] ^
-            crc_table[4][one >> 24] ^ crc_table[3][two & 0xFF] ^ crc_table[2][(two >> 8) & 0xFF] ^
-            crc_table[1][(two >> 16) & 0xFF] ^ crc_table[0][two >> 24];
-        p += 8;
-        n -= 8;
-    }
-    while (n--)
-        c = crc_table[0][(c ^ *p++) & 0xFF] ^ (c >> 8);
-    return ~c;
-}
-
-void cosim_crc32_many(const unsigned char *const *buffers, const int64_t *sizes, long n, uint32_t *crcs) {
+void cosim_crc32_many(void *crc32, const unsigned char *const *buffers, const int64_t *sizes, long n,
+                      uint32_t *crcs) {
+    crc32_function f = (crc32_function)crc32;
     for (long i = 0; i < n; i++)
-        crcs[i] = crc32_of(buffers[i], (size_t)sizes[i]);
+        crcs[i] = (uint32_t)f(0, buffers[i], (unsigned int)sizes[i]);
 }
 
 /* The Message Index records of a chunk's n messages (MCAP spec, "Message Index": opcode 0x07,

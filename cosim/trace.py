@@ -222,20 +222,25 @@ def _format_library():
                                          c_void_p, c_void_p, c_long, c_char_p, c_void_p, c_void_p, c_void_p,
                                          c_void_p, c_long, c_void_p]
     lib.cosim_format_records.restype = c_long
-    lib.cosim_crc32_many.argtypes = [c_void_p, c_void_p, c_long, c_void_p]
+    lib.cosim_crc32_many.argtypes = [c_void_p, c_void_p, c_void_p, c_long, c_void_p]
     lib.cosim_crc32_many.restype = None
     lib.cosim_message_indexes.argtypes = [c_void_p, c_long, c_void_p, c_void_p, c_void_p, c_void_p]
     lib.cosim_message_indexes.restype = c_long
-    lib.cosim_crc32_init()
     return lib
 
 
 @functools.cache
 def _crc_library():
-    """`_format_library`, or None where it cannot be built (no C compiler: a host that only merges traces)."""
+    """(`_format_library`, the address of libz's crc32), or None where either is missing (no C
+    compiler: a host that only merges traces)."""
+    import ctypes
+    import ctypes.util
+
     try:
-        return _format_library()
-    except CosimError:
+        lib = _format_library()
+        libz = ctypes.CDLL(ctypes.util.find_library("z") or "libz.so.1")
+        return lib, ctypes.cast(libz.crc32, ctypes.c_void_p).value
+    except (CosimError, OSError, AttributeError):
         return None
 
 
@@ -243,14 +248,15 @@ def _crc32s(buffers: Sequence[bytearray]) -> list[int]:
     """zlib.crc32 of each buffer, in one foreign call (which releases the GIL once, not once a buffer)."""
     import ctypes
 
-    lib = _crc_library()
-    if lib is None:
+    found = _crc_library()
+    if found is None:
         return [zlib.crc32(b) for b in buffers]
+    lib, crc32 = found
     views = [(ctypes.c_char * len(b)).from_buffer(b) for b in buffers]
     addresses = np.array([ctypes.addressof(v) for v in views], dtype=np.uintp)
     sizes = np.array([len(b) for b in buffers], dtype=np.int64)
     crcs = np.zeros(len(buffers), dtype=np.uint32)
-    lib.cosim_crc32_many(addresses.ctypes.data, sizes.ctypes.data, len(buffers), crcs.ctypes.data)
+    lib.cosim_crc32_many(crc32, addresses.ctypes.data, sizes.ctypes.data, len(buffers), crcs.ctypes.data)
     return crcs.tolist()
 
 
