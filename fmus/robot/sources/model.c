@@ -200,6 +200,54 @@ static void cross_f(const double v[6], const double f[6], double out[6]) {
     for (int i = 0; i < 3; i++) out[3 + i] = a[i] + b[i];
 }
 
+/* out = x times (w e_k), from cross() with y's zero components dropped (see mat3_vec_k) */
+static void cross_axis(const double x[3], int k, double w, double out[3]) {
+    switch (k) {
+    case 0: out[0] = 0.0; out[1] = x[2] * w; out[2] = -(x[1] * w); break;
+    case 1: out[0] = -(x[2] * w); out[1] = 0.0; out[2] = x[0] * w; break;
+    default: out[0] = x[1] * w; out[1] = -(x[0] * w); out[2] = 0.0; break;
+    }
+}
+
+/* cross_m(v, S_i w) for joint i's axis exactly +e_k (r->ak): the terms with
+ * the joint motion's five zeros dropped */
+static void cross_m_axis(const double v[6], int prismatic, int k, double w, double out[6]) {
+    if (prismatic) {                     /* S w = (w e_k, 0) */
+        cross_axis(v + 3, k, w, out);
+        out[3] = out[4] = out[5] = 0.0;
+    } else {                             /* S w = (0, w e_k) */
+        cross_axis(v, k, w, out);
+        cross_axis(v + 3, k, w, out + 3);
+    }
+}
+
+/* y = I x for a body's spatial inertia I (add_inertia): its upper-left block
+ * is m times the identity and its off-diagonal blocks are m [c]x with a zero
+ * diagonal, so 12 of the 36 entries are structural zeros, dropped (see
+ * mat3_vec_k; the sum otherwise in mat6_vec's order) */
+static void body_inertia_vec(const double I[36], const double x[6], double y[6]) {
+    double r[6];
+    for (int i = 0; i < 3; i++) {
+        const double *row = I + 6 * i;
+        double s = row[i] * x[i];
+        for (int j = 3; j < 6; j++)
+            if (j != i + 3) s += row[j] * x[j];
+        r[i] = s;
+    }
+    for (int i = 3; i < 6; i++) {
+        const double *row = I + 6 * i;
+        double s = 0.0;
+        int first = 1;
+        for (int j = 0; j < 6; j++) {
+            if (j == i - 3) continue;
+            if (first) { s = row[j] * x[j]; first = 0; }
+            else s += row[j] * x[j];
+        }
+        r[i] = s;
+    }
+    memcpy(y, r, sizeof r);
+}
+
 static void mat6_vec(const double A[36], const double x[6], double y[6]) {
     for (int i = 0; i < 6; i++) {
         double s = 0.0;
@@ -363,7 +411,12 @@ static void kinematics(Robot *r, const double *q, int with_oM) {
                 }
             J.p[0] = J.p[1] = J.p[2] = 0.0;
         }
-        if (r->ak[i] >= 0) se3_mul_k(&r->place[i], &J, r->ak[i], &r->X[i]);  /* J.R is a rotation about e_k */
+        if (r->xk[i] >= 0) {  /* place.R = I and J.R about e_k: X = (J.R, place.p + J.p), J.p zero but along a prismatic axis */
+            int k = r->xk[i];
+            memcpy(r->X[i].R, J.R, sizeof J.R);
+            memcpy(r->X[i].p, r->place[i].p, sizeof J.p);
+            if (r->prismatic[i]) r->X[i].p[k] = J.p[k] + r->place[i].p[k];
+        } else if (r->ak[i] >= 0) se3_mul_k(&r->place[i], &J, r->ak[i], &r->X[i]);  /* J.R is a rotation about e_k */
         else se3_mul(&r->place[i], &J, &r->X[i]);
         if (!with_oM) continue;
         if (i == 0) r->oM[0] = r->X[0];
@@ -430,8 +483,9 @@ static void aba_motion(Robot *r, const double *q, const double *qd, int with_oM)
             motion_inv(&r->X[i], r->xk[i], r->v[i - 1], r->v[i]);
             for (int k = 0; k < 6; k++) r->v[i][k] += vJ[k];
         }
-        cross_m(r->v[i], vJ, r->c[i]);
-        mat6_vec(r->I[i], r->v[i], h);
+        if (r->ak[i] >= 0) cross_m_axis(r->v[i], r->prismatic[i], r->ak[i], qd[i], r->c[i]);
+        else cross_m(r->v[i], vJ, r->c[i]);
+        body_inertia_vec(r->I[i], r->v[i], h);
         cross_f(r->v[i], h, r->b[i]);
     }
     for (int i = NJ - 1; i >= 0; i--) {  /* pass 2, inertias: the last link's is its own, the others' set by their child */
@@ -594,7 +648,7 @@ void model_outputs(ModelInstance *m) {
     }
     /* RNEA backward pass with the ABA accelerations: f_i = I a + v x* I v - f_ext (v x* I v: ABA's r->b) */
     for (int i = 0; i < NJ; i++) {
-        mat6_vec(r->I[i], r->a[i], r->f[i]);
+        body_inertia_vec(r->I[i], r->a[i], r->f[i]);
         for (int k = 0; k < 6; k++) r->f[i][k] += r->b[i][k];
     }
     for (int k = 0; k < 6; k++) r->f[NJ - 1][k] -= r->fext[k];
