@@ -634,7 +634,7 @@ class OpSpace(Controller):
         # the step's buffers
         n_null = len(self.null_axes) if self.trocar is not None else 0
         self._k = k = 3 + n_null  # rows of A = [J; J_n]
-        self._zero_n = np.zeros(n)
+        self._zero_n, self._zero3, self._eye, self._M = np.zeros(n), np.zeros(3), np.eye(n), np.empty((n, n))
         self._Minv = np.empty((n, n))
         self._lower = np.tril(np.ones((n, n), dtype=bool), -1)
         self._B = np.zeros((n, k + 3), order="F")  # columns A^T, v, g, tau_0 (contiguous)
@@ -668,7 +668,7 @@ class OpSpace(Controller):
     def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
         """Eq. (40)-(49) of seed 001 with one M^-1 for both robots (see the class Notes).
 
-        With A = [J; J_n] the task's rows and the null robot's, everything the
+        Without a trocar: `_task_step`. With A = [J; J_n] the task's rows and the null robot's, everything the
         step needs is G = A M^-1 [A^T, v, g, tau_0] (one M^-1 from pinocchio's
         computeMinverse, two small matrix products): Lambda = (J M^-1 J^T)^-1
         (eq. 5), J+^T y = Lambda J M^-1 y (eq. 9), so V + g_t = Lambda (J M^-1
@@ -685,6 +685,8 @@ class OpSpace(Controller):
         qd = np.asarray(inputs["qd"], dtype=float)
         if q.ndim != 1 or qd.ndim != 1:
             q, qd = q.reshape(-1), qd.reshape(-1)
+        if self.trocar is None:
+            return self._task_step(t, inputs, q, qd)
         model, data, fid, k = self.model, self.data, self.frame_id, self._k
         B, AT = self._B, self._AT  # B: columns A^T (k), v, g (0 without gravity), tau_0 = g - D qd
         # joint space (eq. 2): M^-1 (pinocchio's Python binding returns it symmetric, both
@@ -709,19 +711,16 @@ class OpSpace(Controller):
         X = oMf.translation.tolist()
         a_t = acc.linear.tolist()  # the task point is the frame origin: J = J_v, Jdot qd = a_o
         out = self._out
-        if self.trocar is None:
-            AT[:] = J6[:3].T
-        else:
-            p_null, d_tr = _trocar_point(X, oMf.act(self.instrument_base).tolist(), self._trocar_list)
-            r = [p_null[0] - X[0], p_null[1] - X[1], p_null[2] - X[2]]
-            # the null robot's end-effector P_null = o + r on the same body (eq. 41-42, footnote 7):
-            # J_p = J_v - [r]x J_w, so A = [J; J_n] = T J6 with T = [[I, 0], [rows of I, rows of -[r]x]]
-            r0, r1, r2 = r
-            minus_skew = ((0.0, r2, -r1), (-r2, 0.0, r0), (r1, -r0, 0.0))
-            self._T_null[:] = [minus_skew[a] for a in self.null_axes]
-            np.matmul(J6.T, self._TT, out=AT)
-            a_p = _point_acc(a_t, pin.getFrameVelocity(model, data, fid, _LWA).angular.tolist(),
-                             acc.angular.tolist(), r)
+        p_null, d_tr = _trocar_point(X, oMf.act(self.instrument_base).tolist(), self._trocar_list)
+        r = [p_null[0] - X[0], p_null[1] - X[1], p_null[2] - X[2]]
+        # the null robot's end-effector P_null = o + r on the same body (eq. 41-42, footnote 7):
+        # J_p = J_v - [r]x J_w, so A = [J; J_n] = T J6 with T = [[I, 0], [rows of I, rows of -[r]x]]
+        r0, r1, r2 = r
+        minus_skew = ((0.0, r2, -r1), (-r2, 0.0, r0), (r1, -r0, 0.0))
+        self._T_null[:] = [minus_skew[a] for a in self.null_axes]
+        np.matmul(J6.T, self._TT, out=AT)
+        a_p = _point_acc(a_t, pin.getFrameVelocity(model, data, fid, _LWA).angular.tolist(),
+                         acc.angular.tolist(), r)
         G = (AT.T @ (Minv @ B)).tolist()  # A M^-1 [A^T, v, g, tau_0]: rows task (3) then null
         xd_all = (qd @ AT).tolist()       # A qd: task velocity, then the null point's
         self._xd[:] = xd_all[:3]
@@ -736,42 +735,76 @@ class OpSpace(Controller):
         Lam = L0, L1, L2 = _inv3(G0, G1, G2)
         b = [f_t[0] + G0[k] + G0[k + 1] - a_t[0] - G0[k + 2], f_t[1] + G1[k] + G1[k + 1] - a_t[1] - G1[k + 2],
              f_t[2] + G2[k] + G2[k + 1] - a_t[2] - G2[k + 2]]
-        if self.trocar is None:
-            # tau = J^T F_t + N^T tau_0, N^T tau_0 = tau_0 - J^T Lambda J M^-1 tau_0 (eq. 49)
-            coef = [f_hat[0] + _dot3(L0, b), f_hat[1] + _dot3(L1, b), f_hat[2] + _dot3(L2, b)]
+        axes, nn = self.null_axes, k - 3
+        Gn = G[3:]
+        if self._null_aob is None:  # critically damped PD of P_null's axes to the trocar's, at rest
+            f_null = [self.K1_null * (self._trocar_list[a] - p_null[a]) - self.K2_null * xd_all[3 + i]
+                      for i, a in enumerate(axes)]
+        else:  # Fig. 5: a position AOB per null axis, measuring P_null - trocar
+            e = [p_null[a] - self._trocar_list[a] for a in axes]
+            a_cmd = self._null_aob.step(t, {"x": np.array(e) if nn > 1 else e[0]})["a"]
+            f_null = list(a_cmd) if nn > 1 else [float(a_cmd)]
+        # eq. (47): F_null = Lambda_null f*_null + V_null + f_hat, V_null = Lambda_n (J_n M^-1 v - Jdot_n qd)
+        # with the virtual robot's own Lambda_n = (J_n M^-1 J_n^T)^-1 (footnote 7)
+        Lam_n = _inv_small([row[3:k] for row in Gn])
+        c_n = [Gn[i][k] - a_p[a] for i, a in enumerate(axes)]
+        if self.null_inertia == "projected":  # (J_n M^-1 N^T J_n^T)^-1 = (G_nn - G_nt Lambda G_tn)^-1
+            LG = [[_dot3(Lam[i], [G[0][3 + j], G[1][3 + j], G[2][3 + j]]) for j in range(nn)] for i in range(3)]
+            Lam_p = _inv_small([[Gn[i][3 + j] - (Gn[i][0] * LG[0][j] + Gn[i][1] * LG[1][j] + Gn[i][2] * LG[2][j])
+                                 for j in range(nn)] for i in range(nn)])
+            F_null = [sum(Lam_p[i][j] * f_null[j] + Lam_n[i][j] * c_n[j] for j in range(nn)) + f_hat[a]
+                      for i, a in enumerate(axes)]
         else:
-            axes, nn = self.null_axes, k - 3
-            Gn = G[3:]
-            if self._null_aob is None:  # critically damped PD of P_null's axes to the trocar's, at rest
-                f_null = [self.K1_null * (self._trocar_list[a] - p_null[a]) - self.K2_null * xd_all[3 + i]
-                          for i, a in enumerate(axes)]
-            else:  # Fig. 5: a position AOB per null axis, measuring P_null - trocar
-                e = [p_null[a] - self._trocar_list[a] for a in axes]
-                a_cmd = self._null_aob.step(t, {"x": np.array(e) if nn > 1 else e[0]})["a"]
-                f_null = list(a_cmd) if nn > 1 else [float(a_cmd)]
-            # eq. (47): F_null = Lambda_null f*_null + V_null + f_hat, V_null = Lambda_n (J_n M^-1 v - Jdot_n qd)
-            # with the virtual robot's own Lambda_n = (J_n M^-1 J_n^T)^-1 (footnote 7)
-            Lam_n = _inv_small([row[3:k] for row in Gn])
-            c_n = [Gn[i][k] - a_p[a] for i, a in enumerate(axes)]
-            if self.null_inertia == "projected":  # (J_n M^-1 N^T J_n^T)^-1 = (G_nn - G_nt Lambda G_tn)^-1
-                LG = [[_dot3(Lam[i], [G[0][3 + j], G[1][3 + j], G[2][3 + j]]) for j in range(nn)] for i in range(3)]
-                Lam_p = _inv_small([[Gn[i][3 + j] - (Gn[i][0] * LG[0][j] + Gn[i][1] * LG[1][j] + Gn[i][2] * LG[2][j])
-                                     for j in range(nn)] for i in range(nn)])
-                F_null = [sum(Lam_p[i][j] * f_null[j] + Lam_n[i][j] * c_n[j] for j in range(nn)) + f_hat[a]
-                          for i, a in enumerate(axes)]
-            else:
-                F_null = [sum(Lam_n[i][j] * (f_null[j] + c_n[j]) for j in range(nn)) + f_hat[a]
-                          for i, a in enumerate(axes)]
-            if self.compensate_induced:  # eq. (48): minus the rows of Lambda f_t
-                F_null = [F_null[i] - _dot3(Lam[a], f_t) for i, a in enumerate(axes)]
-            # tau_null = tau_0 + J_n^T F_null; tau = tau_null + J^T (Lambda (b - J M^-1 J_n^T F_null) + f_hat)
-            c = [b[i] - sum(G[i][3 + j] * F_null[j] for j in range(nn)) for i in range(3)]
-            coef = [f_hat[0] + _dot3(L0, c), f_hat[1] + _dot3(L1, c), f_hat[2] + _dot3(L2, c)] + F_null
-            self._p_null[:] = p_null
-            out["P_null"] = self._p_null
-            out["d_tr"] = d_tr
+            F_null = [sum(Lam_n[i][j] * (f_null[j] + c_n[j]) for j in range(nn)) + f_hat[a]
+                      for i, a in enumerate(axes)]
+        if self.compensate_induced:  # eq. (48): minus the rows of Lambda f_t
+            F_null = [F_null[i] - _dot3(Lam[a], f_t) for i, a in enumerate(axes)]
+        # tau_null = tau_0 + J_n^T F_null; tau = tau_null + J^T (Lambda (b - J M^-1 J_n^T F_null) + f_hat)
+        c = [b[i] - sum(G[i][3 + j] * F_null[j] for j in range(nn)) for i in range(3)]
+        coef = [f_hat[0] + _dot3(L0, c), f_hat[1] + _dot3(L1, c), f_hat[2] + _dot3(L2, c)] + F_null
+        self._p_null[:] = p_null
+        out["P_null"] = self._p_null
+        out["d_tr"] = d_tr
         coef += self._tau0_coef
         np.matmul(B, coef, out=self._tau)  # tau = A^T coef + tau_0 (B's v and g columns get 0)
+        return out
+
+    def _task_step(self, t: float, inputs: Mapping[str, Any], q: np.ndarray, qd: np.ndarray) -> dict[str, Any]:
+        """The step without a null robot (seed 000's and seed 003's arms): eq. (40), (49).
+
+        The operations of the straightforward step (`operational_space`,
+        tests/reference_controllers.py) in its order, bit for bit, minus what
+        allocates: seed003_sac_paper's diverging law amplifies a change of
+        rounding beyond 10 x the reference's own spread across OpenBLAS kernels
+        (docs/BENCHMARKS.md), so here the shared M^-1 is not used.
+        """
+        model, data, fid = self.model, self.data, self.frame_id
+        M = self._M
+        U = pin.crba(model, data, q)  # crba fills the upper triangle
+        np.copyto(M, U)
+        np.copyto(M, U.T, where=self._lower)
+        nle = pin.nonLinearEffects(model, data, q, qd)
+        g_q = pin.computeGeneralizedGravity(model, data, q)
+        v = nle - g_q
+        g = g_q.copy() if self.gravity else self._zero_n
+        # kinematics at (q, qd, qdd = 0), after the dynamics (which overwrite data.v and data.a)
+        pin.forwardKinematics(model, data, q, qd, self._zero_n)
+        pin.computeJointJacobians(model, data, q)
+        oMf = pin.updateFramePlacement(model, data, fid)
+        J = pin.getFrameJacobian(model, data, fid, _LWA)[:3].copy()
+        acc = pin.getFrameClassicalAcceleration(model, data, fid, _LWA)
+        Lam, V, g_t, Jpinv = operational_space_terms(M, J, acc.linear, v, g)  # eq. (4)-(9)
+        x, xd, out = self._x, self._xd, self._out
+        x[:] = oMf.translation
+        np.matmul(J, qd, out=xd)
+        if self.command == "f_star":
+            f_t = np.asarray(inputs["f_star"], dtype=float)
+        else:
+            f_t = np.array(self._task_command(t, inputs, x.tolist(), xd.tolist()))
+        f_hat = np.asarray(inputs["f_hat"], dtype=float) if self.use_f_hat else self._zero3
+        # eq. (12), (7): F_t = Lambda f* + V + g_t + f_hat; eq. (49): tau = tau_t + (I - J^T J+^T) tau_0
+        tau = J.T @ (Lam @ f_t + V + g_t + f_hat)
+        np.add(tau, (self._eye - J.T @ Jpinv.T) @ (g - self.joint_damping * qd), out=self._tau)
         return out
 
     def _task_command(self, t: float, inputs: Mapping[str, Any], X: list, xd: list) -> list:

@@ -6,8 +6,8 @@ compares every output after every step.
 
 Tolerance. The steps checked by `assert_agree` do the reference's floating-point operations
 in the same order, so they must agree bit for bit (any difference is a bug). The
-operational-space and AOB steps do not: opspace shares one M^-1 between the task and the
-null robot and inverts the 3 x 3 task inertia by its adjugate in plain floats, the AOB runs
+operational-space step with a null robot and the AOB step do not: opspace shares one M^-1
+between the task and the null robot and inverts the 3 x 3 task inertia by its adjugate in plain floats, the AOB runs
 its prediction and command as two matrix products over all axes; both round differently
 from numpy's solve/inv and the reference's einsums. They are held to `REL_STEP` =
 1e-12 of each output's largest |value| over the run, at every step (`assert_close`). Why
@@ -131,8 +131,11 @@ def test_opspace_fast_step_matches_the_reference(case):
             ins["f_hat"] = rng.normal(size=3)
         return ins
 
-    rel = REL_PROJECTED if params.get("null_inertia") == "projected" else REL_STEP
-    assert_close(run_both(fast, ref, inputs_at, 300, 1e-3), rel)
+    got = run_both(fast, ref, inputs_at, 300, 1e-3)
+    if "trocar" not in params:  # the task alone keeps the reference's operations (OpSpace._task_step)
+        assert_agree(got)
+    else:
+        assert_close(got, REL_PROJECTED if params.get("null_inertia") == "projected" else REL_STEP)
 
 
 # ------------------------------------------------------------------ aob
