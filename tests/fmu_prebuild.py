@@ -1,13 +1,13 @@
 """Build what the tests will build, in a process of its own while the first tests run.
 
-Started by conftest.py at the start of a session over a folder of tests (the whole suite,
-as CI runs it): every project FMU with no build options, every project FMU a scenario in
-scenarios/ builds with its options, and the C parts of the step loop and the trace
-writer, into the session's FMU cache ($COSIM_CACHE). A test that needs an FMU first waits on its cache entry's lock
-(`cosim.build.locked_cache_entry`) or builds it itself, so nothing is built twice and
-nothing here can change a result: on a cold cache the builds only use the core the
-test process leaves free. A failure here is not reported: the test that needs the FMU
-meets the same error and fails with it.
+Started by conftest.py at the start of a session over a folder of tests (the whole suite, as
+CI runs it): every project FMU with no build options, every project FMU a scenario in
+scenarios/ builds with its options, and the C parts of the step loop and the trace writer,
+into the session's FMU cache ($COSIM_CACHE). A test that needs an FMU first waits on its
+cache entry's lock (`cosim.build.locked_cache_entry`) or builds it itself, so nothing is
+built twice and nothing here can change a result: on a cold cache the builds use the cores
+the test process leaves free (one worker each). A failure here is not reported: the test
+that needs the FMU meets the same error and fails with it.
 """
 
 from __future__ import annotations
@@ -65,8 +65,10 @@ def main() -> int:
 
     helpers = threading.Thread(target=_c_helpers)
     helpers.start()
+    # one worker a core beside the test process's (one on 2 cores): more would slow the tests
+    jobs = max(1, len(os.sched_getaffinity(0)) - 1)
     try:
-        build_fmus(requests(), jobs=2)
+        build_fmus(requests(), jobs=jobs)
     except Exception:
         return 1
     finally:
