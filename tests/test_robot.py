@@ -178,6 +178,62 @@ def test_urdf_robot_matches_pinocchio(urdf_path):
     assert (units["tau[1]"], units["tau[2]"], units["q[2]"], units["qd[3]"]) == ("N.m", "N", "m", "rad/s")
 
 
+def rk4_reference(model, tool_id, q, v, tau, F_ext, m_p, c_p, h, substeps):
+    """The FMU's integrator written over pinocchio: RK4 on (q, qd) with pin.aba, inputs held."""
+    def qdd(q, v):
+        return reference(model, tool_id, q, v, tau, F_ext, m_p, c_p)["qdd"]
+    dt = h / substeps
+    for _ in range(substeps):
+        k1v = qdd(q, v)
+        q2, v2 = q + 0.5 * dt * v, v + 0.5 * dt * k1v
+        k2v = qdd(q2, v2)
+        q3, v3 = q + 0.5 * dt * v2, v + 0.5 * dt * k2v
+        k3v = qdd(q3, v3)
+        q4, v4 = q + dt * v3, v + dt * k3v
+        k4v = qdd(q4, v4)
+        q, v = q + dt / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4), v + dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+    return q, v
+
+
+@pytest.mark.parametrize("name", ["puma560", "hydraulic6", "d2m2"])
+def test_steps_with_changing_inputs_and_payload_match_pinocchio(name):
+    """Steps whose inputs change between them the way a run changes them: the joint forces
+    every step, F_ext zero on some steps and not on others, the payload's mass and centre
+    of mass now and then. The FMU skips work on unchanged inputs (the payload inertias,
+    the first RK4 evaluation's (q, qd) passes, the wrench pass for a zero F_ext): each
+    step's state must still be RK4 over pin.aba with that step's inputs, and the outputs
+    pinocchio's at that state. Tolerance as assert_close: 1e-9 (1 + |reference|), round-off
+    of the two double-precision recursions only (a stale payload gives 1e-3 or more)."""
+    built = build_fmu("robot", options={"model": name})
+    model = models.load_model(name)
+    tool_id = models.tool_frame_id(model)
+    n, h, substeps = model.nv, 1e-3, 2
+    rng = np.random.default_rng(11)
+    q, v = rng.uniform(-1.0, 1.0, n), rng.normal(0.0, 0.5, n)
+    m_p, c_p = 1.0, np.array([0.0, 0.0, 0.02])
+    robot = Robot(built, q0=q, qd0=v, m_payload=m_p, c_payload=c_p, substeps=substeps,
+                  tau_max=np.full(n, 1e6), b_visc=np.zeros(n), f_coulomb=np.zeros(n))
+    for k in range(12):
+        tau = rng.normal(0.0, 5.0, n)
+        F = np.zeros(6) if k % 3 else rng.normal(0.0, 5.0, 6)
+        if k in (4, 9):
+            m_p = float(rng.uniform(0.5, 3.0))
+        if k == 7:
+            c_p = rng.normal(0.0, 0.05, 3)
+        robot.set(tau=tau, F_ext=F, m_payload=m_p, c_payload=c_p)
+        if k == 5:
+            robot.get("qdd")  # a read between the inputs and the step (the outputs refreshed there)
+        robot.fmu.doStep(currentCommunicationPoint=k * h, communicationStepSize=h)
+        q, v = rk4_reference(model, tool_id, q, v, tau, F, m_p, c_p, h, substeps)
+        assert_close(f"q after step {k}", robot.get("q"), q)
+        assert_close(f"qd after step {k}", robot.get("qd"), v)
+        q, v = robot.get("q"), robot.get("qd")  # the next step starts from the FMU's state
+        want = reference(model, tool_id, q, v, tau, F, m_p, c_p)
+        for key in ("qdd", "F_base", "F_wrist", "v"):
+            assert_close(f"{key} after step {k}", robot.get(key), want[key])
+    robot.close()
+
+
 @pytest.mark.parametrize("options", [{}, {"model": "d2m2"}, {"model": "planar3"}, {"model": "hydraulic6"}])
 def test_fmu_validates(options):
     built = build_fmu("robot", options=options)
