@@ -23,17 +23,22 @@ def c_compiler() -> str:
     return cc if shutil.which(cc) else "cc"
 
 
-def compiled_library(name: str, source: Path, *, flags: tuple[str, ...] = ()) -> ctypes.CDLL:
+def compiled_library(name: str, source: Path, *, flags: tuple[str, ...] = (),
+                     headers: tuple[Path, ...] = ()) -> ctypes.CDLL:
     """`source` compiled (``-O2 -shared -fPIC``) into ``<cache>/<name>/<name>-<hash>.so`` and loaded.
 
-    The hash covers the source, the compiler and `flags`, so an edited source is
-    compiled again; the cache entry is made under a file lock
-    (`cosim.build.locked_cache_entry`): two processes never compile it twice.
+    The hash covers the source, the compiler, `flags` and the `headers` it includes
+    (name and content), so an edited source or header is compiled again; the cache
+    entry is made under a file lock (`cosim.build.locked_cache_entry`): two processes
+    never compile it twice.
     """
     from .build import locked_cache_entry
 
     cc = c_compiler()
-    key = hashlib.sha256(source.read_bytes() + cc.encode() + "\0".join(flags).encode()).hexdigest()[:16]
+    h = hashlib.sha256(source.read_bytes() + cc.encode() + "\0".join(flags).encode())
+    for header in headers:
+        h.update(header.name.encode() + b"\0" + header.read_bytes())
+    key = h.hexdigest()[:16]
     with locked_cache_entry(name, f"{name}-{key}") as root:
         lib_path = root / f"{name}-{key}.so"
         if not lib_path.is_file():

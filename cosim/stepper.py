@@ -16,12 +16,6 @@ when a record comes between the check and the step.
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import shutil
-import subprocess
-import sysconfig
-import tempfile
 from dataclasses import dataclass
 from ctypes import POINTER, c_double, c_int, c_long, c_size_t, c_uint, c_void_p
 from pathlib import Path
@@ -100,31 +94,11 @@ def load_stepper():
     global _lib
     if _lib is not None:
         return _lib
-    from .build import locked_cache_entry
+    from .native import compiled_library
 
-    source = _SOURCE.read_bytes()
     headers = _fmi_headers()
-    cc = os.environ.get("CC") or sysconfig.get_config_var("CC") or "cc"
-    cc = cc.split()[0]
-    if shutil.which(cc) is None:
-        cc = "cc"
-    h = hashlib.sha256(source + cc.encode())
-    for header in sorted(headers.glob("fmi[23]*.h")):
-        h.update(header.name.encode() + b"\0" + header.read_bytes())
-    key = h.hexdigest()[:16]
-    with locked_cache_entry("stepper", f"stepper-{key}") as root:
-        lib_path = root / f"stepper-{key}.so"
-        if not lib_path.is_file():
-            fd, tmp = tempfile.mkstemp(dir=root, suffix=".so")
-            os.close(fd)
-            proc = subprocess.run([cc, "-O2", "-shared", "-fPIC", "-I", str(headers), "-o", tmp, str(_SOURCE), "-lm"],
-                                  capture_output=True, text=True)
-            if proc.returncode != 0:
-                os.unlink(tmp)
-                raise FMUError(f"compiling the step loop's C part failed:\n{proc.stderr[-2000:]}",
-                               fix="install a C compiler (gcc), as for building FMUs")
-            os.replace(tmp, lib_path)
-    lib = ctypes.CDLL(str(lib_path))
+    lib = compiled_library("stepper", _SOURCE, flags=("-I", str(headers)),
+                           headers=tuple(sorted(headers.glob("fmi[23]*.h"))))
     check_layout(lib)
     lib.cosim_step_plants.argtypes = [POINTER(_Plant), POINTER(c_long), c_size_t, POINTER(c_double), c_int,
                                       POINTER(c_int), POINTER(c_int), c_double, c_double]
