@@ -48,10 +48,15 @@ def _child(scenario: str, stop: str, record: bool, extra: list[str]) -> None:
 
     with phase("load the scenario"):
         sc = load_scenario(scenario, overrides=[f"run.stop_time={stop}", "run.mode=inline", *extra])
+    from cosim.errors import Diverged
+
     out = f"/tmp/cosim-bench-{Path(scenario).stem}.mcap"
-    res = run(sc, out=out, record=record, profile=prof)
+    try:
+        res = run(sc, out=out, record=record, profile=prof)
+    except Diverged as exc:     # a scenario that diverges by design (seed003_sac_paper): timed up to there
+        res = exc.result
     print(json.dumps({"rtf": res.real_time_factor, "sim": res.sim_time, "wall": res.wall_time, "steps": res.steps,
-                      "startup": sum(prof.startup.values()), "profile": prof.as_dict()}))
+                      "status": res.status, "startup": sum(prof.startup.values()), "profile": prof.as_dict()}))
 
 
 def _stop_time(path: Path, max_time: float) -> str:
@@ -103,8 +108,10 @@ def main() -> int:
         shares = ", ".join(f"{name} {100 * s / wall:.0f}%" for name, s in sorted(loop.items(), key=lambda kv: -kv[1])
                            if s / wall >= 0.02)
         t_rec, t_norec = TARGETS.get(path.stem, DEFAULT_TARGET)
+        ended = {r["status"] for r in rec + norec} - {"complete"}
+        note = f" ({', '.join(sorted(ended))} at t = {median_run['sim']:.3g} s, timed up to there)" if ended else ""
         print(f"{path.stem:28s} {float(stop):6.3g} {rtf_rec:8.1f} {t_rec or '-':>6} {rtf_norec:9.1f} "
-              f"{t_norec or '-':>6} {startup:7.2f}  {shares}", flush=True)
+              f"{t_norec or '-':>6} {startup:7.2f}  {shares}{note}", flush=True)
     print(f"targets: real-time factor as listed (median of {args.runs}); start-up <= {STARTUP_TARGET_S} s")
     return 0
 
