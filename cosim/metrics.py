@@ -90,10 +90,18 @@ def steady_state(t: np.ndarray, y: np.ndarray, *, window: float) -> np.ndarray:
 
 
 def _step_info(t: np.ndarray, y: np.ndarray, *, initial: float, final: float, band: float) -> dict:
-    """python-control's `step_info` of a response from `initial` to `final`, t from the step (s).
+    """python-control's `step_info` (0.10) ``Overshoot`` (%) and ``SettlingTime`` of a response
+    from `initial` to `final`, t from the step (s).
 
+    Its definitions for time-series data with ``final_output=1`` on the normalised response
+    rel = (y - initial) / (final - initial): the overshoot is 100 (max rel - 1) when positive,
+    else 0; the settling time is t at the sample after the last one with |rel - 1| >= band
+    (t[0] if none is). Written out here because ``import control`` costs 1.5-2.5 s (scipy.signal)
+    after every run that asks for a step metric, against the few array operations it does;
+    tests/test_sweep_metrics.py checks it against `control.step_info` on random responses.
     A response that never reaches 90 % of the step has no rise time, where `step_info`
-    fails: its overshoot is 0 and its settling time inf.
+    fails: its overshoot is 0 and its settling time inf; one that ends outside the band
+    has not settled (inf).
     """
     step = final - initial
     if step == 0:
@@ -101,13 +109,14 @@ def _step_info(t: np.ndarray, y: np.ndarray, *, initial: float, final: float, ba
     rel = (np.asarray(y, dtype=float) - initial) / step
     if not np.any(rel >= 0.9):
         return {"Overshoot": 0.0, "SettlingTime": float("inf")}
-    import control   # only the runs that ask for a step metric import it
-
-    info = control.step_info(rel, timepts=np.asarray(t, dtype=float), final_output=1.0,
-                             SettlingTimeThreshold=band)
-    if not np.isfinite(info["SettlingTime"]) or np.abs(rel[-1] - 1.0) >= band:
-        info["SettlingTime"] = float("inf")      # it ends outside the band: not settled
-    return info
+    dy = abs(rel.max()) - 1.0
+    overshoot_pct = abs(100.0 * dy) if dy > 0 else 0.0
+    outside = np.nonzero(np.abs(rel - 1.0) >= band)[0]
+    settled = 0 if outside.size == 0 else int(outside[-1]) + 1
+    settling = float(np.asarray(t, dtype=float)[settled]) if settled < len(rel) else float("inf")
+    if np.abs(rel[-1] - 1.0) >= band:
+        settling = float("inf")      # it ends outside the band: not settled
+    return {"Overshoot": float(overshoot_pct), "SettlingTime": settling}
 
 
 def overshoot(y: np.ndarray, *, initial: float, final: float) -> float:

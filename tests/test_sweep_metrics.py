@@ -73,6 +73,35 @@ def test_overshoot_and_settling_time_of_a_known_response():
     assert metrics.settling_time(t, y + 1, t_step=0.0, initial=0.0, final=1.0) == float("inf")
 
 
+def test_step_info_is_python_controls_on_random_responses():
+    # cosim.metrics computes step_info's Overshoot and SettlingTime itself (no 1.5-2.5 s import
+    # after a run): python-control's own step_info is the oracle, on damped, overdamped, noisy
+    # and negative steps, responses that end outside the band and ones that never leave it
+    control = pytest.importorskip("control")
+    rng = np.random.default_rng(7)
+    t = np.linspace(0.0, 3.0, 3001)
+    compared = 0
+    for case in range(60):
+        zeta, wn = rng.uniform(0.05, 2.0), rng.uniform(2.0, 30.0)
+        initial, final = rng.uniform(-2, 2), rng.choice([-1, 1]) * rng.uniform(0.1, 5)
+        sys2 = control.tf([wn ** 2], [1.0, 2 * zeta * wn, wn ** 2])
+        _, unit = control.step_response(sys2, t)
+        y = initial + (final - initial) * (unit + rng.normal(0, rng.choice([0.0, 1e-3, 0.03]), t.size))
+        if case % 10 == 9:
+            y = y + 0.2 * (final - initial) * (t > 2.5)        # ends outside the band
+        band = float(rng.choice([0.02, 0.05]))
+        mine = metrics._step_info(t, y, initial=initial, final=final, band=band)
+        rel = (y - initial) / (final - initial)
+        if not np.any(rel >= 0.9):
+            continue                                            # no rise: step_info has no answer
+        ref = control.step_info(rel, timepts=t, final_output=1.0, SettlingTimeThreshold=band)
+        assert mine["Overshoot"] == ref["Overshoot"], case      # the same arithmetic: equal
+        ends_out = abs(rel[-1] - 1.0) >= band
+        assert mine["SettlingTime"] == (float("inf") if ends_out else ref["SettlingTime"]), case
+        compared += 1
+    assert compared >= 50, compared
+
+
 def test_trocar_distance_by_hand():
     # instrument along the tool's z axis; trocar 3 cm off the line -> 0.03 m
     p = np.array([[0.0, 0.0, 0.0]])
