@@ -15,13 +15,19 @@ each process's misses per minute <= max(1.5 x the bare loop's, the bare loop's +
 its p99 lateness <= 1.5 x the bare loop's. bench/cpu_gaps.c measures the floor under that:
 how often the machine takes the CPU from a program that never sleeps.
 
+With ``$COSIM_RT_PRIORITY`` set (1..99, root or CAP_SYS_NICE) the stations' step loops run
+SCHED_FIFO (`cosim.node.fifo_scheduling`), and so does the bare loop, so the two stay
+comparable; the first line says which scheduling each got.
+
     python bench/realtime_jitter.py [--scenario S.yaml] [--stop-time 60]
+    COSIM_RT_PRIORITY=50 python bench/realtime_jitter.py --scenario scenarios/seed001_teleop_trocar.yaml
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import tempfile
 from pathlib import Path
@@ -30,31 +36,33 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from cosim.node import RT_PRIORITY_ENV, realtime_priority  # noqa: E402
 from cosim.runner import run  # noqa: E402
 from cosim.scenario import load_scenario  # noqa: E402
 
 TELEOP = Path(__file__).resolve().parents[1] / "scenarios" / "teleop_1dof.yaml"
 
 
-def bare_loop(seconds: float, h_ns: int = 1_000_000) -> np.ndarray:
-    """Lateness (s) of a plain paced loop: the machine's own floor."""
+def bare_loop(seconds: float, h_ns: int = 1_000_000) -> tuple[np.ndarray, bool]:
+    """Lateness (s) of a plain paced loop, the machine's own floor, and whether it ran SCHED_FIFO."""
     import time
 
-    from cosim.node import _reduce_timer_slack
+    from cosim.node import _reduce_timer_slack, fifo_scheduling, realtime_priority
 
     _reduce_timer_slack()
     n = int(seconds * 1e9 / h_ns)
-    t0 = time.monotonic_ns() + 10_000_000
     lat = np.zeros(n)
-    for k in range(n):
-        target = t0 + k * h_ns
-        now = time.monotonic_ns()
-        if now < target:
-            time.sleep((target - now) * 1e-9)
+    with fifo_scheduling(realtime_priority()) as fifo:
+        t0 = time.monotonic_ns() + 10_000_000
+        for k in range(n):
+            target = t0 + k * h_ns
             now = time.monotonic_ns()
-        lat[k] = (now - target) * 1e-9
-        sum(range(2000))  # about 30 us of work
-    return lat
+            if now < target:
+                time.sleep((target - now) * 1e-9)
+                now = time.monotonic_ns()
+            lat[k] = (now - target) * 1e-9
+            sum(range(2000))  # about 30 us of work
+    return lat, fifo
 
 
 def _figures(lat: np.ndarray, h: float, seconds: float) -> tuple[float, float, float, float]:
@@ -74,14 +82,19 @@ def main() -> None:
     stop = math.floor(args.stop_time * 1e9 / h_ns) * h_ns / 1e9
     seconds = stop
 
-    before = _figures(bare_loop(seconds, h_ns), h, seconds)
+    lat, fifo = bare_loop(seconds, h_ns)
+    before = _figures(lat, h, seconds)
     with tempfile.TemporaryDirectory() as tmp:
         res = run(load_scenario(args.scenario, overrides=[f"run.stop_time={stop!r}", "run.mode=realtime"]),
                   out=f"{tmp}/rt.mcap")
-    after = _figures(bare_loop(seconds, h_ns), h, seconds)
+    lat, fifo_after = bare_loop(seconds, h_ns)
+    after = _figures(lat, h, seconds)
     ref = tuple(max(a, b) for a, b in zip(before, after))
     name = Path(args.scenario).stem
-    print(f"{name} realtime, {seconds:g} s at h = {h * 1e3:g} ms, {res.steps} steps, status {res.status}")
+    sched = (f"SCHED_FIFO {realtime_priority()} (${RT_PRIORITY_ENV})" if fifo and fifo_after else
+             f"normal scheduling{' ($' + RT_PRIORITY_ENV + ' refused by the kernel)' if realtime_priority() else ''}")
+    print(f"{name} realtime, {seconds:g} s at h = {h * 1e3:g} ms, {res.steps} steps, status {res.status}; "
+          f"{sched}, load average {os.getloadavg()[0]:.1f}")
     print(f"{'process':>14} {'p50/h':>7} {'p99/h':>7} {'max/h':>7} {'miss/min':>9}  p99 ratio  misses target")
     for label, fig in (("bare before", before), ("bare after", after)):
         print(f"{label:>14} {fig[0]:>7.3f} {fig[1]:>7.3f} {fig[2]:>7.3f} {fig[3]:>9.1f}")

@@ -110,7 +110,9 @@ def _realtime_lines(info: dict[str, str], steps: int) -> list[str]:
         lines.append(f"realtime {node + ':':9s} step lateness p50 {us(f'{node}.lateness_p50_s')}, "
                      f"p99 {us(f'{node}.lateness_p99_s')}, max {us(f'{node}.lateness_max_s')}; "
                      f"{misses} deadline miss{'' if misses == 1 else 'es'} in {paced} steps "
-                     f"({100 * misses / max(paced, 1):.2g} %)")
+                     f"({100 * misses / max(paced, 1):.2g} %)"
+                     + (f"; {info[f'{node}.scheduling']}" if info.get(f"{node}.scheduling", "normal") != "normal"
+                        else ""))
     return lines
 
 

@@ -50,7 +50,8 @@ STATUSES: tuple[RunStatus, ...] = (
 )
 
 #: The entries a realtime process adds to the status record, each as ``<node>.<entry>``.
-REALTIME_STATUS_KEYS = ("lateness_p50_s", "lateness_p99_s", "lateness_max_s", "deadline_misses", "paced_steps")
+REALTIME_STATUS_KEYS = ("lateness_p50_s", "lateness_p99_s", "lateness_max_s", "deadline_misses", "paced_steps",
+                        "scheduling")
 
 
 def status_info(name: str) -> RunStatus:

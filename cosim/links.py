@@ -5,6 +5,7 @@ Index:
 - `LinkSpec` -- the immutable description of one link, from the scenario.
 - `link_spec_from_yaml(value, *, base_dir)` -- parse a scenario's ``link:`` value.
 - `Link` -- the run state of one link (one direction of one connection).
+- `LinkBank` -- the constant-delay links of a step loop, pushed and released together in C.
 - `make_links(wiring, h_ns)`, `make_link(link_wiring, h_ns)` -- the one place links are made.
 - `Sample` -- (value, sim send time ns, sequence number), what a link carries.
 - `link_seed(scenario_seed, *, index, own_seed)` -- the seed of one link.
@@ -25,6 +26,7 @@ from __future__ import annotations
 
 import bisect
 import csv
+import ctypes
 import functools
 import math
 import os
@@ -36,6 +38,7 @@ import numpy as np
 __all__ = [
     "LinkSpec",
     "Link",
+    "LinkBank",
     "Sample",
     "link_spec_from_yaml",
     "link_seed",
@@ -804,6 +807,111 @@ class Link:
             self._filled = True
             return True
         return False
+
+
+class LinkBank:
+    """The constant-delay links of one process's step loop, pushed and released in C (cosim/_links.c).
+
+    A `Link` whose delay is a constant ``d >= 1`` steps, with no loss, noise or jitter,
+    only copies: `push` writes the sample into the ring row of step ``k + d``,
+    `release` copies the row of step ``k`` out. Because ``d >= 1`` the row released at
+    step k is never the one pushed at step k, so all releases of a step can run at its
+    start and all pushes at the end of its controller phase (once every sender's value
+    of step k is in Y: plants' since the last plant step, controllers' since their
+    step), in two C calls instead of two Python calls per link. Step 0 keeps the
+    interleaved Python calls, because a link's initial fill (its first `release` after
+    its first `push`) depends on whether its sender ran before its receiver then;
+    `adopt` then takes each link's state over, and `restore` gives it back, so the
+    `Link` objects hold what they would have held (docs/architecture.md, "One step").
+
+    Parameters
+    ----------
+    links : list of Link
+        Links with `eligible` true.
+    sources : list of int arrays
+        Each link's sender Y slots.
+    outs : list of float64 arrays
+        Each link's receiver buffer, a view of Y (value and record fields).
+    periods : list of int
+        Each link's sender period in steps (a controller's; 1 for a plant).
+    Y : numpy.ndarray
+        The run's signal vector.
+    """
+
+    FIELDS = ("ring", "first", "out", "src", "ring_step", "ring_seq", "ring_tsend", "row", "width", "cap", "delay",
+              "period", "record", "h_ns", "seq", "filled", "last_push", "last_release", "released_seq",
+              "released_tsend")
+
+    def __init__(self, links: list[Link], sources: list, outs: list, periods: list[int], Y: np.ndarray) -> None:
+        from .native import fast_module
+
+        fast = fast_module()             # cosim/_links.c is compiled into it
+        n_fields = ctypes.CDLL(fast.__file__).cosim_links_fields()
+        if n_fields != len(self.FIELDS):
+            raise RuntimeError(f"cosim/_links.c has {n_fields} link fields, LinkBank {len(self.FIELDS)}: "
+                               "make LinkBank.FIELDS list the C enum")
+        self.links = list(links)
+        n = len(self.links)
+        col = {f: i for i, f in enumerate(self.FIELDS)}
+        self._col = col
+        self.table = np.zeros((n, len(self.FIELDS)), dtype=np.int64)
+        self._keep = []             # every array whose address the table holds
+        for i, (link, src, out, period) in enumerate(zip(self.links, sources, outs, periods)):
+            if not self.eligible(link):
+                raise ValueError(f"link {i}: not a constant delay of one step or more")
+            src = np.ascontiguousarray(src, dtype=np.int64)
+            if src.size != link.width or out.shape != (link._ring.shape[1],) or not out.flags.c_contiguous:
+                raise ValueError(f"link {i}: {src.size} sender slots and a receiver buffer of {out.shape} "
+                                 f"for a width {link.width}, row {link._ring.shape[1]}")
+            book = np.full((3, link._cap), -1, dtype=np.int64)      # ring step, seq, send time
+            self._keep += [src, book]
+            row = self.table[i]
+            row[[col["ring"], col["first"], col["out"], col["src"]]] = [
+                link._ring.ctypes.data, link._first.ctypes.data, out.ctypes.data, src.ctypes.data]
+            row[[col["ring_step"], col["ring_seq"], col["ring_tsend"]]] = [
+                book[0].ctypes.data, book[1].ctypes.data, book[2].ctypes.data]
+            row[[col["row"], col["width"], col["cap"], col["delay"], col["period"], col["record"], col["h_ns"]]] = [
+                link._ring.shape[1], link.width, link._cap, link._constant_steps, int(period), int(link.record),
+                link.h_ns]
+        self._books = self._keep[1::2]
+        self._push_fn, self._release_fn = fast.links_push, fast.links_release
+        self._table_at, self._n, self._Y_at = self.table.ctypes.data, n, Y.ctypes.data
+        self._Y = Y
+        self._adopted = False
+
+    @staticmethod
+    def eligible(link) -> bool:
+        """True for a plain `Link` with a constant delay of one step or more (nothing random)."""
+        return type(link) is Link and link._constant_steps >= 1
+
+    def push(self, k: int) -> None:
+        """Every link whose sender runs at step k sends its sender's Y slots of step k."""
+        self._push_fn(self._table_at, self._n, self._Y_at, k)
+
+    def release(self, k: int) -> None:
+        """Every link writes what is due at step k into its receiver's slots (`Link.release`)."""
+        self._release_fn(self._table_at, self._n, k)
+
+    def adopt(self) -> None:
+        """Take each link's state over from its `Link` (after the Python calls of step 0)."""
+        c = self._col
+        for link, book, row in zip(self.links, self._books, self.table):
+            book[0], book[1], book[2] = link._ring_step, link._ring_seq, link._ring_tsend
+            row[[c["seq"], c["filled"], c["last_push"], c["last_release"], c["released_seq"],
+                 c["released_tsend"]]] = [link.seq, int(link._filled), link._last_push_k, link._last_release_k,
+                                          link.released_seq, link.released_t_send_ns]
+        self._adopted = True
+
+    def restore(self) -> None:
+        """Give each `Link` the state the bank left it in (at the loop's end, however it ended)."""
+        if not self._adopted:
+            return
+        c = self._col
+        for link, book, row in zip(self.links, self._books, self.table.tolist()):
+            link._ring_step, link._ring_seq, link._ring_tsend = (b.tolist() for b in book)
+            link.seq, link._filled = row[c["seq"]], bool(row[c["filled"]])
+            link._last_push_k, link._last_release_k = row[c["last_push"]], row[c["last_release"]]
+            link.released_seq, link.released_t_send_ns = row[c["released_seq"]], row[c["released_tsend"]]
 
 
 def make_links(wiring, h_ns: int) -> list[Link]:

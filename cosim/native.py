@@ -1,6 +1,7 @@
 """The project's own C helpers, compiled on first use into the cache and loaded with ctypes.
 
-Index: `compiled_library`.
+Index: `compiled_library` (loaded with ctypes), `compiled_extension` (a CPython extension module, for
+calls made every step), `fast_module` (the step loop's own).
 """
 
 from __future__ import annotations
@@ -23,9 +24,8 @@ def c_compiler() -> str:
     return cc if shutil.which(cc) else "cc"
 
 
-def compiled_library(name: str, source: Path, *, flags: tuple[str, ...] = (),
-                     headers: tuple[Path, ...] = ()) -> ctypes.CDLL:
-    """`source` compiled (``-O2 -shared -fPIC``) into ``<cache>/<name>/<name>-<hash>.so`` and loaded.
+def _compiled(name: str, source: Path, *, flags: tuple[str, ...], headers: tuple[Path, ...]) -> Path:
+    """`source` compiled (``-O2 -shared -fPIC``) into ``<cache>/<name>/<name>-<hash>.so``: its path.
 
     The hash covers the source, the compiler, `flags` and the `headers` it includes
     (name and content), so an edited source or header is compiled again; the cache
@@ -51,4 +51,54 @@ def compiled_library(name: str, source: Path, *, flags: tuple[str, ...] = (),
                 raise CosimError(f"compiling {source.name} failed:\n{proc.stderr[-2000:]}", where=str(source),
                                  fix="install a C compiler (gcc), as for building FMUs")
             os.replace(tmp, lib_path)
-    return ctypes.CDLL(str(lib_path))
+    return lib_path
+
+
+def compiled_library(name: str, source: Path, *, flags: tuple[str, ...] = (),
+                     headers: tuple[Path, ...] = ()) -> ctypes.CDLL:
+    """`source` compiled into the cache (`_compiled`) and loaded with ctypes."""
+    return ctypes.CDLL(str(_compiled(name, source, flags=flags, headers=headers)))
+
+
+def compiled_extension(name: str, source: Path, *, flags: tuple[str, ...] = (), headers: tuple[Path, ...] = ()):
+    """`source`, a CPython extension module whose init function is ``PyInit_<name>``, compiled into
+    the cache (`_compiled`, against Python's own C headers) and imported.
+
+    For a C function called every step: a METH_FASTCALL function costs about 0.1 us a
+    call, where a ctypes call costs 1-2 us of argument conversion and GIL hand-off. The
+    module's ``__file__`` is a plain shared library too: ctypes can load it to reach its
+    other C functions.
+    """
+    import importlib.machinery
+    import importlib.util
+
+    include = sysconfig.get_paths()["include"]
+    if not (Path(include) / "Python.h").is_file():
+        raise CosimError(f"Python's C headers are not in {include}: cosim compiles {source.name} against them",
+                         fix="install them (Debian: apt install python3-dev)")
+    path = _compiled(name, source, flags=("-I", include, *flags), headers=headers)
+    loader = importlib.machinery.ExtensionFileLoader(name, str(path))
+    module = importlib.util.module_from_spec(importlib.util.spec_from_file_location(name, str(path), loader=loader))
+    loader.exec_module(module)
+    return module
+
+
+_FAST_SOURCE = Path(__file__).with_name("_fast.c")
+_fast = None
+
+
+def fast_module():
+    """cosim/_fast.c (`compiled_extension`): the step loop's per-step C calls, the plant step and
+    divergence check of cosim/_stepper.c and the constant-delay links of cosim/_links.c.
+
+    ``fast_module().__file__`` is loaded with ctypes too, by cosim/stepper.py and
+    cosim/links.py, to set their structs up.
+    """
+    global _fast
+    if _fast is None:
+        from .stepper import fmi_headers
+
+        fmi, here = fmi_headers(), _FAST_SOURCE.parent
+        _fast = compiled_extension("_fast", _FAST_SOURCE, flags=("-I", str(fmi), "-I", str(here)),
+                                   headers=(here / "_stepper.c", here / "_links.c", *sorted(fmi.glob("fmi[23]*.h"))))
+    return _fast

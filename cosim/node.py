@@ -86,6 +86,10 @@ _SWITCH_INTERVAL_S = 0.0002
 #: (their parts of the trace up to where they stopped are then merged).
 _STOP_GRACE_S = 3.0
 
+#: Realtime: the common start instant is this long after START (ns). Every process sets up
+#: its part and runs step 0 in it (about 0.1 s at load 7); a longer margin only delays the start.
+_START_MARGIN_NS = 500_000_000
+
 #: The node name of the `cosim run` process (the instances of no station).
 ORCHESTRATOR = "orchestrator"
 
@@ -451,6 +455,92 @@ def _reduce_timer_slack() -> None:
         pass
 
 
+#: The environment variable that opts a realtime process into SCHED_FIFO (`realtime_priority`).
+RT_PRIORITY_ENV = "COSIM_RT_PRIORITY"
+
+
+def realtime_priority() -> int:
+    """The SCHED_FIFO priority ``$COSIM_RT_PRIORITY`` asks for (1..99), or 0 (unset: normal scheduling).
+
+    Raises a CosimError naming the variable for anything else (text, 0, 100, inf, nan).
+    """
+    text = os.environ.get(RT_PRIORITY_ENV, "").strip()
+    if not text:
+        return 0
+    try:
+        prio = int(text)
+    except ValueError:
+        prio = 0
+    if not 1 <= prio <= 99:
+        raise CosimError(f"${RT_PRIORITY_ENV} = {text!r} is not a SCHED_FIFO priority",
+                         where=f"the environment of process {os.getpid()}",
+                         fix=f"give an integer from 1 to 99 (e.g. {RT_PRIORITY_ENV}=50), or unset it "
+                             "for normal scheduling")
+    return prio
+
+
+def _set_threads_policy(policy: int, main_priority: int) -> bool:
+    """Give this process's threads a scheduling policy: the calling thread `main_priority`,
+    every other thread (Zenoh's runtime, its callbacks) one less, so no helper thread of
+    either station preempts a step loop. False if the kernel refused (not root, no
+    CAP_SYS_NICE, or a container without real-time bandwidth): nothing is changed then.
+    """
+    me = threading.get_native_id()
+    try:
+        tids = sorted(int(t) for t in os.listdir("/proc/self/task"))
+    except OSError:
+        tids = [me]
+    done = []
+    try:
+        for tid in [me] + [t for t in tids if t != me]:
+            prio = main_priority if tid == me or policy != os.SCHED_FIFO else max(main_priority - 1, 1)
+            try:
+                os.sched_setscheduler(tid, policy, os.sched_param(prio))
+            except ProcessLookupError:     # a thread that ended meanwhile
+                continue
+            done.append(tid)
+    except (PermissionError, OSError):
+        for tid in done:
+            with contextlib.suppress(OSError):
+                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+        return False
+    return True
+
+
+@contextlib.contextmanager
+def fifo_scheduling(priority: int):
+    """While in the block, this process's threads run SCHED_FIFO (`_set_threads_policy`), if
+    `priority` > 0 and the kernel allows it; back to SCHED_OTHER on exit. Yields whether it
+    took effect (a refusal is logged once, and the run goes on with normal scheduling).
+
+    Opt-in (``$COSIM_RT_PRIORITY``): on a shared machine a FIFO step loop is not preempted by
+    other programs' CPU-bound work, which otherwise wakes it late and stretches its steps
+    (docs/distributed.md, "Realtime"). Linux's real-time throttling (95 % of each second by
+    default) keeps a runaway FIFO thread from locking a CPU.
+    """
+    on = priority > 0 and _set_threads_policy(os.SCHED_FIFO, priority)
+    if priority > 0 and not on:
+        log.warning("%s=%d: the kernel refused SCHED_FIFO (run as root or with CAP_SYS_NICE); "
+                    "running with normal scheduling", RT_PRIORITY_ENV, priority)
+    try:
+        yield on
+    finally:
+        if on:
+            _set_threads_policy(os.SCHED_OTHER, 0)
+
+
+def settle_heap() -> None:
+    """Collect the garbage and freeze what is left (modules, models, FMUs): kept for the run.
+
+    Without it a full collection walks it all, a pause of tens of ms in the middle of
+    the run. A process of a realtime run does it before READY (100-160 ms at load 7,
+    which after START ate the margin before the paced start); `Pacer` does it again
+    for what the set-up after START allocated, which takes microseconds then.
+    """
+    gc.collect()
+    gc.freeze()
+
+
 #: idle work (writing the trace) stops this long before the next step's wall time
 _IDLE_MARGIN_NS = 150_000
 
@@ -469,18 +559,17 @@ class Pacer:
 
     idle_work = None
 
-    def __init__(self, *, t0_wall_ns: int, h_ns: int, n_steps: int, net: Network | None) -> None:
+    def __init__(self, *, t0_wall_ns: int, h_ns: int, n_steps: int, net: Network | None,
+                 scheduling: str = "normal") -> None:
         _reduce_timer_slack()
-        # everything allocated so far (modules, models, FMUs) is kept: without this a full
-        # collection walks it all, a pause of tens of ms in the middle of the run
-        gc.collect()
-        gc.freeze()
+        settle_heap()       # cheap here: the process did it before READY (`settle_heap`)
         self.t0 = time.monotonic_ns() + (t0_wall_ns - time.time_ns())
         self.h_ns = h_ns
         self.lateness = np.zeros(n_steps + 1)
         self.work = np.zeros(n_steps + 1)     # s the previous step's work took
         self._done = None
         self.net = net
+        self.scheduling = scheduling     # the step loop's: "normal" or "SCHED_FIFO <priority>"
 
     def __call__(self, k: int) -> None:
         now = time.monotonic_ns()
@@ -510,7 +599,7 @@ class Pacer:
         h = self.h_ns * 1e-9
         return {"lateness_p50_s": f"{np.percentile(lat, 50):.3e}", "lateness_p99_s": f"{np.percentile(lat, 99):.3e}",
                 "lateness_max_s": f"{lat.max():.3e}", "deadline_misses": str(int((lat >= h).sum())),
-                "paced_steps": str(steps)}
+                "paced_steps": str(steps), "scheduling": self.scheduling}
 
 
 def _write_realtime_channels(writer: TraceWriter, node: str, pacer: Pacer, net: Network, steps: int,
@@ -562,17 +651,24 @@ def _run_part(scenario: Scenario, system: System, wiring: Wiring, part: Part, ne
     Never raises a CosimError (it is returned). The error's fix names no part file
     (merged into the run's trace, then removed).
     """
-    state = make_run_state(scenario, system, wiring, part=part, links=net.links)
-    pacer = (Pacer(t0_wall_ns=t0_wall_ns, h_ns=scenario.run.h_ns, n_steps=scenario.run.n_steps, net=net)
-             if net.realtime else None)
-    pace = pacer if pacer is not None else net.check
+    # realtime, opted in ($COSIM_RT_PRIORITY): SCHED_FIFO from START to the last step
+    fifo = contextlib.ExitStack()
+    priority = realtime_priority() if net.realtime else 0
+    fifo_on = fifo.enter_context(fifo_scheduling(priority))
+    state = writer = None
     result, error = None, None
-    writer = (TraceWriter(trace_file, metadata={**trace_metadata(scenario), "process": part.node,
-                                                "run_id": net.run_id}, id_base=id_base)
-              if trace_file else None)
     try:
+        state = make_run_state(scenario, system, wiring, part=part, links=net.links)
+        pacer = (Pacer(t0_wall_ns=t0_wall_ns, h_ns=scenario.run.h_ns, n_steps=scenario.run.n_steps, net=net,
+                       scheduling=f"SCHED_FIFO {priority}" if fifo_on else "normal")
+                 if net.realtime else None)
+        pace = pacer if pacer is not None else net.check
+        writer = (TraceWriter(trace_file, metadata={**trace_metadata(scenario), "process": part.node,
+                                                    "run_id": net.run_id}, id_base=id_base)
+                  if trace_file else None)
         try:
-            result = run_loop(scenario, wiring, state, writer=writer, progress=progress, part=part, pace=pace)
+            with fifo:
+                result = run_loop(scenario, wiring, state, writer=writer, progress=progress, part=part, pace=pace)
         except KeyboardInterrupt:   # run_loop has marked this part's trace interrupted
             error = Interrupted(f"interrupted by {stops.stopped_by()}",
                                 where=f"node {part.node!r} at t = {state.k * scenario.h:.6g} s")
@@ -587,9 +683,10 @@ def _run_part(scenario: Scenario, system: System, wiring: Wiring, part: Part, ne
         if writer is not None and pacer is not None:
             _write_realtime_channels(writer, part.node, pacer, net, state.k, scenario.run.h_ns)
     finally:
+        fifo.close()
         if writer is not None:
             writer.close()
-        for inst in state.plants:
+        for inst in state.plants if state is not None else ():
             inst.close()
     if error is not None and trace_file is not None and str(trace_file) in error.fix:
         error.fix = "; ".join(f for f in error.fix.split("; ") if str(trace_file) not in f)
@@ -624,6 +721,8 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
         prof.add_startup("python start-up and imports", process_age_s())
         activate(prof)
     sys.setswitchinterval(_SWITCH_INTERVAL_S)
+    if scenario.run.mode == "realtime":
+        realtime_priority()     # a malformed $COSIM_RT_PRIORITY is refused before anything starts
     node_of = assign_nodes(scenario)
     nodes = sorted(set(node_of.values()))
     if node not in nodes or node == ORCHESTRATOR:
@@ -699,6 +798,8 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
                 say(f"clock: {clock[0] / 1e6:+.3f} ms against the orchestrator's (round trip "
                     f"{clock[1] / 1e6:.3f} ms)")
             peers = _peers_of(node, wiring, node_of)
+            if scenario.run.mode == "realtime":
+                settle_heap()     # not in the margin between START and the paced start
             say(f"ready; waiting for START (samples to and from {', '.join(sorted(peers)) or 'nobody'})")
             _announce_ready(node, control, started, watcher, peers, endpoints, clock, deadline, say,
                             ready=dict(scenario=scenario_digest(scenario), listen=list(endpoints),
@@ -1038,6 +1139,8 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
     from . import transport as T
 
     sys.setswitchinterval(_SWITCH_INTERVAL_S)
+    if scenario.run.mode == "realtime":
+        realtime_priority()     # a malformed $COSIM_RT_PRIORITY is refused before any node starts
     node_of = assign_nodes(scenario)
     others = sorted(set(node_of.values()) - {ORCHESTRATOR})
     if not others:
@@ -1171,7 +1274,7 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
                     fetchers[node] = _PartFetcher(session, run_id, node, part_path(folder, node),
                                                   ready[node], on_refused=net.refused)
                     fetchers[node].start()
-        t0 = time.time_ns() + 200_000_000 if scenario.run.mode == "realtime" else 0
+        t0 = time.time_ns() + _START_MARGIN_NS if scenario.run.mode == "realtime" else 0
         control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.START, ORCHESTRATOR,
                                                   text=json.dumps({"t0_ns": t0, "clock_offsets_ns": offsets}))))
         t_wall0 = time.perf_counter()  # the run's wall time counts from START; set-up is reported apart

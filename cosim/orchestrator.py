@@ -40,7 +40,7 @@ from . import stops
 from .controller import exception_text, user_frame
 from .errors import ControllerError, CosimError, Diverged, FMUError
 from .fmu import FMUInstance
-from .links import make_links
+from .links import LinkBank, make_links
 from .profile import Profile, phase
 from .profile import active as profile_active
 from .scenario import Scenario
@@ -307,6 +307,8 @@ class _ControllerRow:
     out_views: list                      # (port, Y slot, None) for size 1, (port, None, Y view) for vectors
     releases: list                       # (link release, Y view): links into the controller
     pushes: list                         # (link push, sample view or buffer, Y indices or None): links out of it
+    in_links: list                       # the link index of each of `releases`
+    out_links: list                      # ... and of `pushes`
 
 
 @dataclass
@@ -335,6 +337,46 @@ class StepPlan:
     pace: Callable | None
     profile: Profile | None
     foxglove: Callable | None = None     # writes Foxglove's frames and scene when the loop ends (cosim.foxglove)
+    bank: LinkBank | None = None         # the constant-delay links, from step 1 on (`start_bank`)
+    bank_push: Callable | None = None    # bank.push, or its timed wrapper
+    bank_release: Callable | None = None
+    plant_push_links: list = field(default_factory=list)      # the link index of each of `plant_pushes`
+    plant_release_links: list = field(default_factory=list)   # ... and of `plant_releases`
+
+    def start_bank(self) -> tuple[Callable, Callable]:
+        """From this step on the bank's links are pushed and released in C: drop them from the Python
+        tables and hand their state to the bank (`cosim.links.LinkBank`); its release and push calls."""
+        banked = {id(link) for link in self.bank.links}
+        links = self._links
+
+        def keep(entries, link_ids):
+            return [e for e, li in zip(entries, link_ids) if id(links[li]) not in banked]
+
+        for row in self.controllers:
+            row.releases, row.pushes = keep(row.releases, row.in_links), keep(row.pushes, row.out_links)
+        self.plant_pushes = keep(self.plant_pushes, self.plant_push_links)
+        self.plant_releases = keep(self.plant_releases, self.plant_release_links)
+        self.bank.adopt()
+        return self.bank_release, self.bank_push
+
+    def _bank_links(self, links: list, wiring: Wiring, Y: np.ndarray, profile: Profile | None) -> None:
+        """The bank of the links this plan both pushes and releases that `LinkBank.eligible` takes."""
+        senders = {li: 1 for li in self.plant_push_links}
+        for row in self.controllers:
+            senders.update({li: row.cw.period for li in row.out_links})
+        released = set(self.plant_release_links).union(*(row.in_links for row in self.controllers))
+        chosen = [li for li in sorted(senders) if li in released and LinkBank.eligible(links[li])]
+        if not chosen:
+            return
+        lw = wiring.links
+        self._links = links
+        self.bank = LinkBank([links[li] for li in chosen], [lw[li].src_idx for li in chosen],
+                             [Y[lw[li].out_start:lw[li].out_stop] for li in chosen],
+                             [senders[li] for li in chosen], Y)
+        self.bank_push, self.bank_release = self.bank.push, self.bank.release
+        if profile is not None:
+            self.bank_push = profile.timed("links", self.bank_push)
+            self.bank_release = profile.timed("links", self.bank_release)
 
     @classmethod
     def build(cls, sc: Scenario, wiring: Wiring, state: RunState, *, part: Part, writer: TraceWriter | None,
@@ -390,7 +432,8 @@ class StepPlan:
                 [(name, start, None) if size == 1 else (name, None, Y[start:start + size])
                  for name, start, size in cw.outputs],
                 [(release(li), y_view(link_w[li])) for li in cw.in_links],
-                [(push(li), *source(link_w[li])) for li in cw.out_links]))
+                [(push(li), *source(link_w[li])) for li in cw.out_links],
+                list(cw.in_links), list(cw.out_links)))
         recorder = record = foxglove = None
         record_texts = []
         if writer is not None:
@@ -418,18 +461,21 @@ class StepPlan:
             step_plants = profile.timed("plants", step_plants)
             if pace is not None:
                 pace = profile.timed("pace" if hasattr(pace, "idle_work") else "transport wait", pace)
-        return cls(
+        plant_push_links = [i for i in wiring.plant_links if link_w[i].source in part.plants]
+        plant_release_links = [i for i in wiring.plant_in_links if link_w[i].consumer in part.plants]
+        plan = cls(
             controllers=rows,
-            plant_pushes=[(push(i), *source(link_w[i])) for i in wiring.plant_links
-                          if link_w[i].source in part.plants],
-            plant_releases=[(release(i), y_view(link_w[i])) for i in wiring.plant_in_links
-                            if link_w[i].consumer in part.plants],
+            plant_pushes=[(push(i), *source(link_w[i])) for i in plant_push_links],
+            plant_releases=[(release(i), y_view(link_w[i])) for i in plant_release_links],
+            plant_push_links=plant_push_links, plant_release_links=plant_release_links,
             const_events=list(wiring.const_events),
             param_events=[ev for ev in wiring.param_events if ev[1] in part.plants],
             plants_by_name={p.name: p for p in state.plants},
             stepper=stepper, step_plants=step_plants, check=check, step_ref=step_ref, check_in_step=check_in_step,
             recorder=recorder, record=record, record_texts=record_texts, pace=pace, profile=profile,
             foxglove=foxglove)
+        plan._bank_links(links, wiring, Y, profile)
+        return plan
 
 
 def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, plan: StepPlan, *, progress) -> RunResult:
@@ -451,11 +497,17 @@ def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, plan: StepPlan, *, 
     next_progress = t_wall0 + 0.25
     status, message, k = "complete", "", 0
     last = n_steps           # the last step recorded (earlier if a plant requests termination)
+    bank_from = 1 if plan.bank is not None else -1      # step 0 releases and pushes each link in Python
+    bank_release = bank_push = None
     try:
         for k in range(n_steps + 1):
             t = k * h
             if pace is not None:
                 pace(k)
+            if k == bank_from:
+                bank_release, bank_push = plan.start_bank()
+            if bank_release is not None:    # the constant-delay links' arrivals of step k (LinkBank)
+                bank_release(k)
             # 1. events
             while k == next_const:
                 _, slot, value = const_events.pop(0)
@@ -498,6 +550,8 @@ def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, plan: StepPlan, *, 
                     if idx is not None:
                         gather(idx, out=sample)
                     push(k, sample)
+            if bank_push is not None:       # every sender's value of step k is in Y now
+                bank_push(k)
             # links into plants release what is due at t_k (before the record, which shows it)
             for release, out_view in plan.plant_releases:
                 release(k, out_view)
@@ -536,6 +590,8 @@ def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, plan: StepPlan, *, 
         status, message = "interrupted", f"interrupted by {stops.stopped_by()} at t = {k * h:.9g} s"
     finally:
         state.k = k     # the steps done, also when a step raised (a distributed part reports them)
+        if plan.bank is not None:
+            plan.bank.restore()
         if recorder is not None:
             recorder.finish()
         if plan.foxglove is not None:

@@ -24,8 +24,8 @@ from typing import Sequence
 import numpy as np
 
 from .errors import FMUError
+from .native import fast_module
 
-_SOURCE = Path(__file__).with_name("_stepper.c")
 _lib = None
 
 
@@ -78,7 +78,7 @@ def check_layout(lib, *, layout: Sequence[tuple[str, type]] = _LAYOUT) -> None:
                        fix="make the _fields_ in cosim/stepper.py list the fields of the structs in cosim/_stepper.c")
 
 
-def _fmi_headers() -> Path:
+def fmi_headers() -> Path:
     """The folder of the FMI 2.0 and 3.0 headers fmpy ships (fmi3FunctionTypes.h and friends)."""
     from fmpy import build as fmpy_build
 
@@ -94,11 +94,7 @@ def load_stepper():
     global _lib
     if _lib is not None:
         return _lib
-    from .native import compiled_library
-
-    headers = _fmi_headers()
-    lib = compiled_library("stepper", _SOURCE, flags=("-I", str(headers)),
-                           headers=tuple(sorted(headers.glob("fmi[23]*.h"))))
+    lib = ctypes.CDLL(fast_module().__file__)     # _stepper.c is compiled into cosim/_fast.c's module
     check_layout(lib)
     lib.cosim_step_plants.argtypes = [POINTER(_Plant), POINTER(c_long), c_size_t, POINTER(c_double), c_int,
                                       POINTER(c_int), POINTER(c_int), c_double, c_double]
@@ -180,9 +176,11 @@ class PlantStepper:
             self._step_struct.lim_lo = lo.ctypes.data_as(POINTER(c_double))
             self._step_struct.lim_hi = hi.ctypes.data_as(POINTER(c_double))
             self._step_struct.n_lim = lim_idx.size
-        self._step_ref = ctypes.pointer(self._step_struct)
-        self._cosim_step = lib.cosim_step
-        self._cosim_check = lib.cosim_check
+        # the per-step calls take the struct's address (cosim/_fast.c: no ctypes conversion)
+        self._step_ref = ctypes.addressof(self._step_struct)
+        fast = fast_module()
+        self._cosim_step = fast.step
+        self._cosim_check = fast.check
 
     def fast_path(self, *, check_first: bool) -> tuple:
         """(step function, divergence check, their argument) for the hot loop.

@@ -169,6 +169,27 @@ def test_realtime_run_records_lateness_and_latency(tmp_path, capsys):
     assert all(line in printed for line in lines), printed
 
 
+def test_realtime_with_rt_priority_runs_its_loops_fifo_where_allowed_and_refuses_a_bad_value(tmp_path, monkeypatch,
+                                                                                            capsys):
+    import os
+
+    from cosim.cli import main
+
+    monkeypatch.setenv("COSIM_RT_PRIORITY", "20")
+    res = run(load_scenario(TELEOP, overrides=["run.stop_time=0.3", "run.mode=realtime"]), out=str(tmp_path / "rt.mcap"))
+    assert res.status in ("complete", "late")     # late: a loaded machine missed deadlines (reported)
+    # root (or CAP_SYS_NICE): each station's step loop ran SCHED_FIFO 20; else the run went on as normal
+    expected = "SCHED_FIFO 20" if os.geteuid() == 0 else "normal"
+    assert res.info["master.scheduling"] == res.info["slave.scheduling"] == expected
+    for bad in ("abc", "0", "100", "nan"):
+        monkeypatch.setenv("COSIM_RT_PRIORITY", bad)
+        assert main(["run", str(TELEOP), "--no-progress", "--set", "run.mode=realtime", "--set", "run.stop_time=0.1",
+                     "--out", str(tmp_path / "bad.mcap")]) == 2
+        err = capsys.readouterr().err
+        assert "$COSIM_RT_PRIORITY" in err and "1 to 99" in err and "Traceback" not in err
+    assert not (tmp_path / "bad.mcap").exists()
+
+
 def _first_link_values(path: Path, steps: int) -> dict[str, list]:
     """The first `steps` values every link channel of a trace delivered."""
     out: dict[str, list] = {}

@@ -12,6 +12,7 @@ from cosim.errors import CosimError
 
 from cosim.links import (
     Link,
+    LinkBank,
     LinkSpec,
     ceil_steps,
     link_seed,
@@ -348,3 +349,78 @@ def test_link_survives_copy_and_pickle_mid_run():
 
     expected = cont(link)
     assert all(cont(t) == expected for t in twins)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_link_bank_gives_what_each_link_gives_step_by_step(seed):
+    """LinkBank (cosim/_links.c) against `Link`'s own push and release, on random constant links.
+
+    Each link has a random delay of 1-6 steps, width, recording and sender period, and its
+    sender runs before or after its receiver at step 0 (which decides its initial fill). The
+    reference calls push and release per link in that order at every step; the bank's run
+    does so at step 0 only, then releases every link at the step's start and pushes at its
+    end. Every received value and record field, every step, and every link's state at the
+    end must be equal: the bank only copies, so to the bit.
+    """
+    rng = np.random.default_rng(seed)
+    h_ns = 1_000_000
+    n_links = 5
+    specs = [LinkSpec(delay_ns=int(rng.integers(1, 7)) * h_ns - int(rng.integers(0, h_ns))) for _ in range(n_links)]
+    widths = rng.integers(1, 4, n_links).tolist()
+    records = rng.integers(0, 2, n_links).astype(bool).tolist()
+    periods = rng.choice([1, 1, 2, 3], n_links).tolist()
+    sender_first = rng.integers(0, 2, n_links).astype(bool).tolist()
+    n_src = sum(widths)
+    row = [w + (2 if r else 0) for w, r in zip(widths, records)]
+    n_y = n_src + sum(row)
+    src_at = np.cumsum([0] + widths)
+    out_at = n_src + np.cumsum([0] + row)
+
+    def setup():
+        links = [Link(s, h_ns=h_ns, width=w, seed=i, record=r) for i, (s, w, r) in enumerate(zip(specs, widths, records))]
+        return links, np.zeros(n_y)
+
+    ref, Y_ref = setup()
+    banked, Y = setup()
+    srcs = [np.arange(src_at[i], src_at[i + 1]) for i in range(n_links)]
+    outs = [Y[out_at[i]:out_at[i + 1]] for i in range(n_links)]
+    outs_ref = [Y_ref[out_at[i]:out_at[i + 1]] for i in range(n_links)]
+    bank = LinkBank(banked, srcs, outs, periods, Y)
+
+    def python_step(links, Yk, outs_k, k):
+        for i, link in enumerate(links):
+            sends = k % periods[i] == 0
+            if sender_first[i] and sends:
+                link.push(k, Yk[srcs[i]])
+            link.release(k, outs_k[i])
+            if not sender_first[i] and sends:
+                link.push(k, Yk[srcs[i]])
+
+    for k in range(60):
+        values = rng.normal(size=n_src)
+        Y_ref[:n_src] = values
+        Y[:n_src] = values
+        python_step(ref, Y_ref, outs_ref, k)
+        if k == 0:
+            python_step(banked, Y, outs, k)
+            bank.adopt()
+        else:
+            bank.release(k)
+            bank.push(k)
+        assert np.array_equal(Y, Y_ref), f"step {k}: {Y[n_src:]} vs {Y_ref[n_src:]}"
+    bank.restore()
+    for a, b in zip(ref, banked):
+        for attr in ("seq", "_filled", "_last_push_k", "_last_release_k", "released_seq", "released_t_send_ns",
+                     "_ring_step", "_ring_seq", "_ring_tsend"):
+            assert getattr(a, attr) == getattr(b, attr), attr
+        assert np.array_equal(a._ring, b._ring) and np.array_equal(a._first, b._first)
+
+
+def test_link_bank_takes_only_constant_links_of_a_step_or_more():
+    h_ns = 1_000_000
+    assert LinkBank.eligible(Link(LinkSpec(delay_ns=h_ns), h_ns=h_ns, width=1, seed=0))
+    assert not LinkBank.eligible(Link(LinkSpec(delay_ns=0), h_ns=h_ns, width=1, seed=0))
+    assert not LinkBank.eligible(Link(LinkSpec(delay_ns=5 * h_ns, jitter_ns=h_ns), h_ns=h_ns, width=1, seed=0))
+    assert not LinkBank.eligible(Link(LinkSpec(delay_ns=5 * h_ns, loss="bernoulli", loss_p=0.1), h_ns=h_ns,
+                                      width=1, seed=0))
+    assert not LinkBank.eligible(Link(LinkSpec(delay_ns=5 * h_ns, noise_std=(0.1,)), h_ns=h_ns, width=1, seed=0))

@@ -48,6 +48,51 @@ connections:
     assert channel(out, "/links/count/y/echo/u", "value")[100][1] == 51
 
 
+def test_constant_delay_links_in_c_give_the_python_links_trace(tmp_path, monkeypatch):
+    # LinkBank (cosim/_links.c) takes over the constant links of a step or more from step 1:
+    # plant -> controller, controller -> controller with the sender before and after its
+    # receiver (their initial fills differ), a sender of period 3, controller -> plant; a
+    # zero-delay and a jittered link stay Python's. The trace is the all-Python loop's, bit
+    # for bit, and the bank really took the four delayed ones.
+    from cosim import orchestrator
+
+    text = """
+run: {stop_time: 0.3, step: 0.001}
+plants:
+  - {name: mass, fmu: mass1d}
+controllers:
+  - {name: late, type: fixture_controllers:Gain, parameters: {k: 2.0, unit: N}}
+  - {name: count, type: fixture_controllers:StepCounter, period: 3}
+  - {name: early, type: fixture_controllers:Gain, parameters: {k: -0.5, unit: N}}
+  - {name: pos, type: fixture_controllers:Gain, parameters: {k: 10.0, unit: m, out_unit: N}}
+  - {name: jit, type: fixture_controllers:Gain, parameters: {k: 1.0, unit: N}}
+  - {name: now, type: fixture_controllers:Gain, parameters: {k: 1.0, unit: N}}
+connections:
+  - {from: count.y, to: early.u, delay: 0.004}
+  - {from: early.y, to: late.u, delay: 0.0025}
+  - {from: late.y, to: mass.F, delay: 0.002}
+  - {from: mass.x, to: pos.u, delay: 0.001}
+  - {from: pos.y, to: jit.u, link: {delay: 0.005, jitter: 0.002}}
+  - {from: jit.y, to: now.u}
+"""
+    sc = parse_scenario(text)
+    banked = []
+    build = orchestrator.StepPlan._bank_links
+
+    def counting(plan, *args):
+        build(plan, *args)
+        banked.append(0 if plan.bank is None else len(plan.bank.links))
+
+    monkeypatch.setattr(orchestrator.StepPlan, "_bank_links", counting)
+    run(sc, out=str(tmp_path / "bank.mcap"))
+    monkeypatch.setattr(orchestrator.StepPlan, "_bank_links", lambda plan, *args: None)
+    run(sc, out=str(tmp_path / "python.mcap"))
+    assert banked == [4]
+    with_bank, python = list(read_trace(tmp_path / "bank.mcap")), list(read_trace(tmp_path / "python.mcap"))
+    assert len(with_bank) == len(python) > 300
+    assert with_bank == python
+
+
 def test_controller_period_holds_outputs_between_calls(tmp_path):
     text = """
 run: {stop_time: 0.01, step: 0.001}

@@ -109,3 +109,65 @@ def test_lockstep_sender_batches_a_delayed_links_samples_no_later_than_needed(se
     assert [len(b) for b in got] == payloads
     assert [s for b in got for s in b] == list(range(0, pushes * period, period))
     raw.undeclare()
+
+
+@pytest.mark.parametrize("text, expected", [("", 0), ("  ", 0), ("1", 1), ("50", 50), ("99", 99),
+                                            ("0", None), ("100", None), ("-5", None), ("abc", None),
+                                            ("inf", None), ("nan", None), ("1e300", None), ("50.5", None)])
+def test_rt_priority_is_1_to_99_or_unset_and_anything_else_is_refused_naming_the_variable(monkeypatch, text,
+                                                                                          expected):
+    from cosim.errors import CosimError
+    from cosim.node import RT_PRIORITY_ENV, realtime_priority
+
+    monkeypatch.setenv(RT_PRIORITY_ENV, text)
+    if expected is not None:
+        assert realtime_priority() == expected
+        return
+    with pytest.raises(CosimError) as err:
+        realtime_priority()
+    assert RT_PRIORITY_ENV in err.value.what and "1 to 99" in err.value.fix
+
+
+# run in a child process (its threads' scheduling is changed, not the test process's): a helper
+# thread stands for Zenoh's; each policy is read back from the kernel for every thread
+_SCHEDULING_PROBE = r"""
+import json, os, sys, threading
+from cosim.node import fifo_scheduling
+if sys.argv[1] == "nobody":
+    os.setuid(65534)            # an unprivileged user: the kernel refuses SCHED_FIFO (RLIMIT_RTPRIO 0)
+stop = threading.Event()
+helper = threading.Thread(target=stop.wait)
+helper.start()
+def policies():
+    return [(os.sched_getscheduler(t), os.sched_getparam(t).sched_priority)
+            for t in (threading.get_native_id(), helper.native_id)]
+with fifo_scheduling(20) as on:
+    inside = policies()
+after = policies()
+stop.set()
+print(json.dumps({"on": on, "inside": inside, "after": after}))
+"""
+
+
+@pytest.mark.parametrize("user", ["self", "nobody"])
+def test_fifo_scheduling_gives_the_loop_its_priority_and_helpers_one_less_then_restores(user):
+    import json
+    import os
+    import subprocess
+    import sys
+
+    if user == "nobody" and os.geteuid() != 0:
+        pytest.skip("dropping to an unprivileged user needs root")
+    if user == "self" and os.geteuid() != 0:
+        pytest.skip("SCHED_FIFO needs root (or CAP_SYS_NICE) here")
+    proc = subprocess.run([sys.executable, "-c", _SCHEDULING_PROBE, user], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    got = json.loads(proc.stdout)
+    normal = [[os.SCHED_OTHER, 0], [os.SCHED_OTHER, 0]]
+    assert got["after"] == normal
+    if user == "self":       # root: the step loop's thread at 20, every other thread at 19
+        assert got["on"] and got["inside"] == [[os.SCHED_FIFO, 20], [os.SCHED_FIFO, 19]]
+    else:                    # refused: said once, and the run goes on with normal scheduling
+        assert not got["on"] and got["inside"] == normal
+        assert "refused SCHED_FIFO" in proc.stderr and "COSIM_RT_PRIORITY=20" in proc.stderr
