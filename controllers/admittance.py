@@ -14,17 +14,20 @@ The one-DOF `Admittance` and the Cartesian `CartesianAdmittance` share the two
 pieces of the design: `admittance_zoh` (exact zero-order-hold integration of
 M_a e'' + D_a e' + K e = F over one period) and `corrected_stiffness_matrix`
 (the first-order solution of eq. 27; the scalar `corrected_stiffness` of
-eq. 18 is its n = 1, J = 1 case).
+eq. 18 is its n = 1, J = 1 case). The Cartesian step evaluates both, with the
+rest of its algebra, in compiled code (controllers/_admittance_step.c);
+tests/test_admittance_fast_step.py compares it with these.
 """
 
 from __future__ import annotations
 
+import ctypes
+from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 import pinocchio as pin
 
-from controllers._linalg import eigh_generalized, eigvalsh, expm, inv, solve
 from cosim.controller import WRENCH_UNITS, Controller, Param, Port
 
 
@@ -53,75 +56,22 @@ def admittance_zoh(Ma: np.ndarray, Da: np.ndarray, K: np.ndarray, dt: float) -> 
     It is the block exponential that ``control.c2d(sys, dt, "zoh")`` computes
     (through scipy.signal.cont2discrete), to the bit for 1- and 3-DOF
     admittances (tests/test_admittance_cartesian.py compares them). c2d itself
-    is not called: the Cartesian admittance discretises a new Ma every step,
-    which no design cache can hold, and c2d would bring python-control (1-2 s)
-    and scipy.signal (0.9 s) onto every run's import path at three times the
-    cost per call. `AdmittanceZOH` is the same computation on a workspace
-    kept between calls.
+    is not called: it would bring python-control (1-2 s) and scipy.signal
+    (0.9 s) onto every run's import path. The Cartesian admittance's step does
+    the same integration in compiled code (controllers/_admittance_step.c).
     """
+    from scipy.linalg import expm  # lazy: scipy.linalg is 0.2 s of start-up for those that only load a model
+
     Ma, Da, K = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (Ma, Da, K))
-    Ad, Bd = AdmittanceZOH(Ma.shape[0], dt).discretise(Ma, Da, K)
-    return Ad.copy(), Bd.copy()
-
-
-class AdmittanceZOH:
-    """`admittance_zoh` for one n and dt, on arrays kept between calls (a control step's).
-
-    Parameters
-    ----------
-    n : int
-        Degrees of freedom.
-    dt : float
-        Period, s.
-
-    Notes
-    -----
-    The exponential of the block matrix [[0, I, 0], [-Ma^-1 K, -Ma^-1 Da, Ma^-1], [0, 0, 0]] dt
-    (seed 002 eq. 13, 18, 24, 28 integrated over one period with F held), as
-    scipy.linalg.expm evaluates it (`controllers._linalg.expm`, its kernels without their
-    wrapper), bit for bit the straightforward evaluation.
-    """
-
-    def __init__(self, n: int, dt: float) -> None:
-        self.n, self.dt = n, float(dt)
-        self.block = np.zeros((3 * n, 3 * n))
-        self.block[:n, n : 2 * n] = np.eye(n) * dt
-        self._lower = self.block[n : 2 * n, :n]   # -Ma^-1 K dt
-        self._middle = self.block[n : 2 * n, n : 2 * n]  # -Ma^-1 Da dt
-        self._lower_middle = self.block[n : 2 * n, : 2 * n]
-        self._right = self.block[n : 2 * n, 2 * n :]  # Ma^-1 dt
-        self._Minv = np.empty((n, n))
-        self._Minv_rows = self._Minv[:, None, :]  # (n, 1, n): times a (2, n) of diagonals K, Da
-        self._product = np.empty((n, n))
-        self._products = np.empty((n, 2, n))  # Minv diag(K), Minv diag(Da), row by row
-        self._diagonals: tuple = (None, None, None)  # the last (K, Da) given as diagonals, and stacked
-        self._work = np.empty((5, 3 * n, 3 * n))
-
-    def discretise(self, Ma: np.ndarray, Da: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(Ad, Bd) of `admittance_zoh`; views valid until the next call.
-
-        Ma is a float64 (n, n); Da and K are (n, n), or (n,) for a diagonal matrix: Minv @ diag(k)
-        is then Minv * k, the same bits (the product's other terms are exact zeros).
-        """
-        n, dt, product = self.n, self.dt, self._product
-        Minv = inv(Ma, out=self._Minv)
-        # (-Minv @ K) * dt, as (Minv @ K) * -dt: a negation is exact, so the same bits
-        if K.ndim == 1 and Da.ndim == 1:
-            if self._diagonals[0] is not K or self._diagonals[1] is not Da:
-                self._diagonals = (K, Da, np.stack([K, Da]))
-            np.multiply(self._Minv_rows, self._diagonals[2], out=self._products)
-            np.multiply(self._products.reshape(n, 2 * n), -dt, out=self._lower_middle)
-        else:
-            for X, block in ((K, self._lower), (Da, self._middle)):
-                (np.multiply if X.ndim == 1 else np.matmul)(Minv, X, out=product)
-                np.multiply(product, -dt, out=block)
-        np.multiply(Minv, dt, out=self._right)
-        # dt I above the diagonal; below it -Minv K dt (scipy's generic case unless K = 0 and
-        # -Minv Da dt is upper triangular: then scipy.linalg.expm itself)
-        lower = self._lower
-        generic = lower[-1, 0] != 0.0 or bool(lower.any()) or bool(np.tril(self._middle, -1).any())
-        E = expm(self.block, self._work, generic=generic)
-        return E[: 2 * n, : 2 * n], E[: 2 * n, 2 * n :]
+    n = Ma.shape[0]
+    Minv = np.linalg.inv(Ma)
+    block = np.zeros((3 * n, 3 * n))
+    block[:n, n : 2 * n] = np.eye(n) * dt
+    block[n : 2 * n, :n] = -Minv @ K * dt
+    block[n : 2 * n, n : 2 * n] = -Minv @ Da * dt
+    block[n : 2 * n, 2 * n :] = Minv * dt
+    E = expm(block)
+    return E[: 2 * n, : 2 * n].copy(), E[: 2 * n, 2 * n :].copy()
 
 
 def corrected_stiffness_matrix(Kd: np.ndarray, P: np.ndarray, J: np.ndarray) -> np.ndarray:
@@ -150,19 +100,13 @@ def corrected_stiffness_matrix(Kd: np.ndarray, P: np.ndarray, J: np.ndarray) -> 
     002; requires J^T Kd J < P (the paper's condition below eq. 28).
     """
     Kd, P, J = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (Kd, P, J))
-    return _corrected_stiffness(Kd, P, J)
-
-
-def _corrected_stiffness(Kd: np.ndarray, P: np.ndarray, J: np.ndarray) -> np.ndarray:
-    """`corrected_stiffness_matrix` for float64 (m, m), (n, n), (m, n) arrays (a control step's)."""
-    JtKd = J.T @ Kd
-    S = P - JtKd @ J
-    if eigvalsh(0.5 * (S + S.T)).min() <= 0.0:
+    S = P - J.T @ Kd @ J
+    if np.min(np.linalg.eigvalsh(0.5 * (S + S.T))) <= 0.0:
         raise ValueError(
             "P - J^T Kd J is not positive definite: the position loop's gain P must exceed the "
             "desired stiffness Kd seen in joint space (eq. 27-28 of seed 002)"
         )
-    return Kd + Kd @ J @ solve(S, JtKd)
+    return Kd + Kd @ J @ np.linalg.solve(S, J.T @ Kd)
 
 
 def corrected_stiffness(Kd: float, P: float) -> float:
@@ -402,141 +346,164 @@ class CartesianAdmittance(Controller):
             outs += [Port("phi", 1, "rad"), Port("phi_d", 1, "rad")]
         self.outputs = tuple(outs)
         self._prepare_step()
-        self._J_pose_at_q_d: tuple = (None, None)  # J(q_d) and f(q_d) at the last step's q_d
+        self.s = self._s  # the compiled step's state, (x_d - x0, x_d')
 
     def _prepare_step(self) -> None:
-        """What the step reuses: live views of pinocchio's data, the transport's fixed entries, workspaces."""
+        """The compiled step's context: parameters, and where pinocchio's outputs and the step's buffers live."""
         model, data, n = self.model, self.data, self.n
-        frame_placement = data.oMf[self.fid]  # pinocchio's own element: its views follow every update
-        self._p_ee, self._R_ee = frame_placement.translation, frame_placement.rotation
-        self._roots = [(data.liMi[i], data.f[i]) for i in range(1, model.njoints) if model.parents[i] == 0]
-        self._units = [np.eye(n)[j] for j in range(n)]
-        self._Dd_diag, self._Kd_diag = np.diag(self.Dd).copy(), np.diag(self.Kd).copy()
-        self._P_diag = np.diag(self.P).copy()
-        self._two_zeta = 2.0 * self.zeta
-        rows = self.rows
-        step = rows[1] - rows[0]
-        self._J_rows = (slice(rows[0], rows[-1] + 1, step)
-                        if all(b - a == step for a, b in zip(rows, rows[1:])) else rows)
-        # J_b^-T of _transport: rows of [[I, 0], [-[p]x, I]]; the moment rows' first three
-        # entries follow p each step, the rest (the identity, the -0.0 of -[p]x's diagonal) is fixed
-        T = np.eye(6)
-        T[3:, :3] = -np.zeros((3, 3))
-        self._Tb = np.ascontiguousarray(T[rows, :])
-        self._Tb_moment_rows = [(k, r - 3) for k, r in enumerate(rows) if r >= 3]
-        self._Mc = np.empty((6, n))
-        self._Mc_columns = [self._Mc[:, j] for j in range(n)]
-        self._zoh = AdmittanceZOH(n, self.dt)
-        self._pose_items = {"planar_xz": (0, 2, (0, 2), (0, 0)), "planar_xy": (0, 1, (1, 0), (0, 0))}.get(self.task)
+        if n > _NMAX or sum(model.parents[i] == 0 for i in range(1, model.njoints)) > _RMAX:
+            raise ValueError(f"the Cartesian admittance handles up to {_NMAX} joints and {_RMAX} root joints")
+        self._lib = _step_library()
+        c = self._ctx = _StepContext()
+        c.n, c.task = n, ("planar_xz", "planar_xy", "position").index(self.task)
+        for k, r in enumerate(self.rows):
+            c.rows[k] = r
+        c.corrected, c.g_b_at_q_d, c.dt, c.two_zeta = self.corrected, self.g_b_at_q_d, self.dt, 2.0 * self.zeta
+        for k in range(n):
+            c.Md[k * n + k], c.Dd[k], c.Kd[k], c.P[k] = self.Md[k, k], self.Dd[k, k], self.Kd[k, k], self.P[k, k]
+        # pinocchio's own memory (each a view of its Data, valid while self.data lives) and the step's buffers
+        placement = data.oMf[self.fid]
+        self._views = [data.M, data.g, placement.rotation, placement.translation, data.Ag, data.dAg, data.com[0]]
+        for name, array in zip(("M", "g", "R_ee", "t_ee", "Ag", "dAg", "com"), self._views):
+            setattr(c, name, _view(array))
+        roots = [i for i in range(1, model.njoints) if model.parents[i] == 0]
+        c.nroots = len(roots)
+        for k, i in enumerate(roots):
+            R, t, f = data.liMi[i].rotation, data.liMi[i].translation, data.f[i].vector
+            self._views += [R, t, f]
+            c.liMi_R[k], c.liMi_t[k], c.f[k] = _view(R), _view(t), _view(f)
+        buffers = {name: np.zeros(size) for name, size in (("q", n), ("dq", n), ("F_b", 6), ("J6", 6 * n),
+                                                           ("acc", 6), ("q_d", n), ("qd_dot", n), ("s", 2 * n),
+                                                           ("x0", n), ("x", n), ("x_d", n), ("tau", n))}
+        for name, array in buffers.items():
+            setattr(c, name, array.ctypes.data)
+        b = buffers
+        self._q, self._dq, self._F_b, self._J6, self._acc = b["q"], b["dq"], b["F_b"], b["J6"].reshape(6, n), b["acc"]
+        self._q_d, self._qd_dot, self._s, self._x0, self._x, self._x_d, self._tau = (
+            b["q_d"], b["qd_dot"], b["s"], b["x0"], b["x"], b["x_d"], b["tau"])
+        if self.x0 is not None:
+            self._x0[:] = self.x0
+            c.have_x0 = 1
+        self._ctx_ref = ctypes.byref(c)
 
     # -- kinematics ---------------------------------------------------------
-    def _frame_pose(self) -> np.ndarray:
-        """Task coordinates of the frame where pinocchio last placed it (eq. 19)."""
-        t = self._p_ee
-        if self._pose_items is None:
-            return t.copy()
-        a, b, sin_at, cos_at = self._pose_items
-        R = self._R_ee
-        # numpy's arctan2, not math.atan2: with AVX-512 numpy may take its own (SVML) loop
-        return np.array([t[a], t[b], np.arctan2(R[sin_at], R[cos_at])])
-
     def task_pose(self, q: np.ndarray) -> np.ndarray:
-        """Task coordinates f(q): (x, z, phi_y), (x, y, phi_z) or (x, y, z), eq. (19).
-
-        The frame placed by computeFrameJacobian (one call from Python): the same bits as
-        forwardKinematics and updateFramePlacement.
-        """
-        pin.computeFrameJacobian(self.model, self.data, q, self.fid, pin.LOCAL_WORLD_ALIGNED)
-        return self._frame_pose()
+        """Task coordinates f(q): (x, z, phi_y), (x, y, phi_z) or (x, y, z), eq. (19)."""
+        pin.forwardKinematics(self.model, self.data, q)
+        M = pin.updateFramePlacement(self.model, self.data, self.fid)
+        R, t = M.rotation, M.translation
+        if self.task == "planar_xz":
+            return np.array([t[0], t[2], np.arctan2(R[0, 2], R[0, 0])])
+        if self.task == "planar_xy":
+            return np.array([t[0], t[1], np.arctan2(R[1, 0], R[0, 0])])
+        return t.copy()
 
     def task_jacobian(self, q: np.ndarray) -> np.ndarray:
         """Task Jacobian J(q) = df/dq, shape (n, n); pinocchio also places the frame at q."""
         J6 = pin.computeFrameJacobian(self.model, self.data, q, self.fid, pin.LOCAL_WORLD_ALIGNED)
         return J6[self.rows, :]
 
-    def _root_wrench(self) -> np.ndarray:
-        """-base_wrench of pinocchio's last pass (its data.f): the forces the root joints carry.
-
-        A new array (each act() is a new pinocchio Force, its vector kept alive with it).
-        """
-        liMi, f = self._roots[0]
-        total = liMi.act(f).vector
-        for liMi, f in self._roots[1:]:
-            total += liMi.act(f).vector
-        return total
-
     # -- control ------------------------------------------------------------
     def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
-        """One period of eq. (25) and (24)/(28), bit for bit the straightforward evaluation.
+        """One period of eq. (25) and (24)/(28): pinocchio's kinematics, controllers/_admittance_step.c's algebra.
 
-        That one (tests/reference_controllers.py's RefCartesianAdmittance) called RNEA for
-        each base wrench from the start, placed the frame three times more, and went through
-        scipy's and numpy's wrappers; this step reuses what pinocchio computed last (the
-        frame's placement from computeFrameJacobian, the gravity torque's forces for g_b)
-        and calls the same LAPACK and scipy kernels directly, in the same order.
+        The straightforward step (tests/reference_controllers.py's RefCartesianAdmittance) took
+        M_c and C_1 q_d' from six RNEA base wrenches, and D, the corrected stiffness and the
+        exponential from numpy's, LAPACK's and scipy's routines; this one takes M_c and C_1 q_d'
+        from pinocchio's centroidal map and its time variation (the momentum about the world
+        origin and its rate), g_b(q) from the gravity torque's RNEA forces, and does the algebra
+        in compiled code on pinocchio's own memory: equal to the reference to rounding
+        (tests/test_admittance_fast_step.py).
         """
-        model, data, n, fid = self.model, self.data, self.n, self.fid
-        q = np.asarray(inputs["q"], dtype=float).reshape(n)  # read, never kept
-        dq = np.asarray(inputs["dq"], dtype=float).reshape(n)
-        F_b = np.asarray(inputs["F_b"], dtype=float).reshape(6)
-        x = self.task_pose(q)
-        s = self.s
-        if self.q_d is None:
-            self.q_d = q.copy()
-            if self.x0 is None:
-                self.x0 = x.copy()
-            s[:n] = x - self.x0
-        x_d = self.x0 + s[:n]
+        model, data, fid, lib, ctx = self.model, self.data, self.fid, self._lib, self._ctx_ref
+        q, q_d, J6 = self._q, self._q_d, self._J6
+        q[:] = inputs["q"]
+        self._dq[:] = inputs["dq"]
+        self._F_b[:] = inputs["F_b"]
+        # at the measured q: the frame's placement, M(q), g(q) and RNEA's gravity forces
+        pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+        pin.crba(model, data, q)
+        pin.computeGeneralizedGravity(model, data, q)
+        stale = lib.adm_begin(ctx)
         # q_d = f^-1(x_d): Newton steps from the last q_d, whose J and f(q_d) the last step left
-        # (computeFrameJacobian places the frame too)
-        q_d, rows = self.q_d, self._J_rows
-        J, pose = self._J_pose_at_q_d
         for _ in range(self.ik_iterations):
-            if J is None:
-                J = pin.computeFrameJacobian(model, data, q_d, fid, pin.LOCAL_WORLD_ALIGNED)[rows, :]
-                pose = self._frame_pose()
-            q_d = q_d + solve(J, x_d - pose)
-            J = None
-        self.q_d = q_d
-        J = np.ascontiguousarray(pin.computeFrameJacobian(model, data, q_d, fid, pin.LOCAL_WORLD_ALIGNED)[rows, :])
-        px, py, pz = self._p_ee.tolist()  # the end-effector at q_d
-        self._J_pose_at_q_d = (J, self._frame_pose())
-        qd_dot = solve(J, s[n:])
-
-        # inner loop, eq. (25): tau = P (q_d - q) + D (q_d' - q') + g(q); D = Q diag(2 zeta w) Q^T
-        Mq = pin.crba(model, data, q)  # pinocchio's binding copies the upper triangle to the lower
-        Mq += 0.0  # and so does triu(M) + triu(M, 1).T, which also makes -0.0 0.0
-        w2, V = eigh_generalized(self.P, Mq)  # V^T M V = I, V^T P V = diag(w2)
-        Q = Mq @ V
-        D = (Q * (self._two_zeta * np.sqrt(w2))) @ Q.T
-        g = pin.computeGeneralizedGravity(model, data, q)
-        g_b_q = self._root_wrench()  # its forces: g_b(q) = -base_wrench(q, 0, 0)
-        tau = self._P_diag * (q_d - q) + D @ (qd_dot - dq) + g
-
-        # outer loop, eq. (24)/(28) at (q_d, q_d'), from the root forces (-base_wrench) of RNEA
-        pin.computeGeneralizedGravity(model, data, q_d)
-        g_b_qd = self._root_wrench()                              # g_b(q_d)
-        pin.rnea(model, data, q_d, qd_dot, self._zero)
-        C1_qdot = self._root_wrench() - g_b_qd                    # C_1 q_d'
-        for e, column in zip(self._units, self._Mc_columns):     # M_c, column by column
-            pin.rnea(model, data, q_d, self._zero, e)
-            np.subtract(self._root_wrench(), g_b_qd, out=column)
-        Jinv = inv(J)
-        Lc = self._Mc @ Jinv  # Lambda_c = M_c J^-1, eq. (21)
+            if stale:
+                J6[:] = pin.computeFrameJacobian(model, data, q_d, fid, pin.LOCAL_WORLD_ALIGNED)
+            lib.adm_newton(ctx, stale)
+            stale = 1
+        J6[:] = pin.computeFrameJacobian(model, data, q_d, fid, pin.LOCAL_WORLD_ALIGNED)
+        lib.adm_inner(ctx)  # q_d' and tau, eq. (25)
+        qd_dot = self._qd_dot
         pin.forwardKinematics(model, data, q_d, qd_dot, self._zero)
-        Jdot_qdot = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL_WORLD_ALIGNED).vector[rows]
-        mu1_xdot = C1_qdot - Lc @ Jdot_qdot  # mu_1 x_d' = (C_1 - M_c J^-1 J') q_d'
-        Tb = self._Tb
-        for k, r in self._Tb_moment_rows:  # row r of -[p]x: m_p = m - p x f
-            Tb[k, :3] = ((-0.0, pz, -py), (-pz, -0.0, px), (py, -px, -0.0))[r]
-        Ma = self.Md - Tb @ Lc
-        rhs = Tb @ (F_b + (g_b_qd if self.g_b_at_q_d else g_b_q) + mu1_xdot)
-        K = _corrected_stiffness(self.Kd, self.P, J) if self.corrected else self._Kd_diag
-        Ad, Bd = self._zoh.discretise(Ma, self._Dd_diag, K)
-        self.s = Ad @ s + Bd @ rhs
-
-        k = 2 if self.planar else 3
-        out = {"tau": tau, "p": x[:k], "p_d": x_d[:k]}
+        self._acc[:] = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL_WORLD_ALIGNED).vector
+        pin.computeCentroidalMapTimeVariation(model, data, q_d, qd_dot)
+        if self.g_b_at_q_d:
+            pin.computeGeneralizedGravity(model, data, q_d)
+        if lib.adm_outer(ctx):
+            raise ValueError(
+                "P - J^T Kd J is not positive definite: the position loop's gain P must exceed the "
+                "desired stiffness Kd seen in joint space (eq. 27-28 of seed 002)")
+        self.q_d = q_d
+        x, x_d = self._x, self._x_d
         if self.planar:
-            out["phi"], out["phi_d"] = float(x[2]), float(x_d[2])
-        return out
+            return {"tau": self._tau.copy(), "p": x[:2].copy(), "p_d": x_d[:2].copy(),
+                    "phi": float(x[2]), "phi_d": float(x_d[2])}
+        return {"tau": self._tau.copy(), "p": x.copy(), "p_d": x_d.copy()}
+
+
+#: controllers/_admittance_step.c's limits: joints, and joints whose parent is the universe
+_NMAX, _RMAX = 6, 4
+_STEP_SOURCE = Path(__file__).with_name("_admittance_step.c")
+_step_lib: list = []
+
+
+class _View(ctypes.Structure):
+    """A strided float64 array in pinocchio's memory (the C file's `view`)."""
+
+    _fields_ = [("p", ctypes.c_void_p), ("rs", ctypes.c_long), ("cs", ctypes.c_long)]
+
+
+def _view(array: np.ndarray) -> _View:
+    """The `_View` of a float64 numpy array of one or two dimensions (a column vector for one)."""
+    if array.dtype != np.float64:
+        raise TypeError(f"expected float64, found {array.dtype}")
+    strides = [s // 8 for s in array.strides] + [0]
+    return _View(array.ctypes.data, strides[0], strides[1])
+
+
+class _StepContext(ctypes.Structure):
+    """controllers/_admittance_step.c's `adm_ctx`, field for field (its size checked at load)."""
+
+    _D = ctypes.c_double
+    _fields_ = [
+        ("n", ctypes.c_long), ("nroots", ctypes.c_long), ("task", ctypes.c_long), ("rows", ctypes.c_long * _NMAX),
+        ("corrected", ctypes.c_long), ("g_b_at_q_d", ctypes.c_long), ("ik_iterations", ctypes.c_long),
+        ("dt", _D), ("two_zeta", _D),
+        ("Md", _D * (_NMAX * _NMAX)), ("Dd", _D * _NMAX), ("Kd", _D * _NMAX), ("P", _D * _NMAX),
+        *[(name, _View) for name in ("M", "g", "R_ee", "t_ee", "Ag", "dAg", "com")],
+        ("liMi_R", _View * _RMAX), ("liMi_t", _View * _RMAX), ("f", _View * _RMAX),
+        *[(name, ctypes.c_void_p) for name in ("q", "dq", "F_b", "J6", "acc", "q_d", "qd_dot", "s", "x0", "x",
+                                               "x_d", "tau")],
+        ("started", ctypes.c_long), ("have_x0", ctypes.c_long), ("J_valid", ctypes.c_long),
+        ("J", _D * (_NMAX * _NMAX)), ("pose", _D * _NMAX), ("D", _D * (_NMAX * _NMAX)), ("g_q", _D * _NMAX),
+        ("g_b_q", _D * 6), ("p_ee", _D * 3),
+    ]
+
+
+def _step_library() -> ctypes.CDLL:
+    """controllers/_admittance_step.c compiled into the cache on first use (`cosim.native.compiled_library`)."""
+    if not _step_lib:
+        from cosim.native import compiled_library
+
+        lib = compiled_library("admittance-step", _STEP_SOURCE)
+        lib.adm_ctx_size.restype = ctypes.c_long
+        if lib.adm_ctx_size() != ctypes.sizeof(_StepContext):
+            raise RuntimeError(f"{_STEP_SOURCE.name}'s adm_ctx is {lib.adm_ctx_size()} bytes, "
+                               f"_StepContext {ctypes.sizeof(_StepContext)}: the two layouts differ")
+        ctx = ctypes.POINTER(_StepContext)
+        for name, args, res in (("adm_begin", [ctx], ctypes.c_long), ("adm_newton", [ctx, ctypes.c_long], None),
+                                ("adm_inner", [ctx], None), ("adm_outer", [ctx], ctypes.c_long)):
+            fn = getattr(lib, name)
+            fn.argtypes, fn.restype = args, res
+        _step_lib.append(lib)
+    return _step_lib[0]

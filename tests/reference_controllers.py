@@ -1,7 +1,7 @@
 """The straightforward controller steps, kept as the reference of the fast ones (issue 10).
 
 Index: `RefOpSpace`, `RefAOB`, `RefTeleopMaster`, `RefTeleopSlave`, `RefHumanArm`, `RefDecentralized`, `ref_estimator_update`,
-`ref_admittance_zoh`, `ref_corrected_stiffness_matrix`, `RefCartesianAdmittance`.
+`RefCartesianAdmittance`.
 
 Each class is the controller itself with `step` replaced by the step the
 controller ran before it was optimised, verbatim (December 2026, commit
@@ -21,7 +21,7 @@ from typing import Any, Mapping
 import numpy as np
 import pinocchio as pin
 
-from controllers.admittance import CartesianAdmittance, base_wrench
+from controllers.admittance import CartesianAdmittance, admittance_zoh, base_wrench, corrected_stiffness_matrix
 from controllers.aob import AOB, riccati_step
 from controllers.decentralized import Decentralized, payload_inertia, payload_sensitivity, triangular_profile
 from controllers.feedback_linearization import linearizing_force
@@ -252,60 +252,18 @@ class RefDecentralized(Decentralized):
         return {"u": u, "q_nom": q0, "theta": self.theta}
 
 
-def ref_admittance_zoh(Ma: np.ndarray, Da: np.ndarray, K: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """`controllers.admittance.admittance_zoh` as it was: scipy.linalg.expm of the block matrix."""
-    from scipy.linalg import expm  # lazy: scipy.linalg is 0.2 s of start-up for those that only load a model
-
-    Ma, Da, K = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (Ma, Da, K))
-    n = Ma.shape[0]
-    Minv = np.linalg.inv(Ma)
-    block = np.zeros((3 * n, 3 * n))
-    block[:n, n : 2 * n] = np.eye(n) * dt
-    block[n : 2 * n, :n] = -Minv @ K * dt
-    block[n : 2 * n, n : 2 * n] = -Minv @ Da * dt
-    block[n : 2 * n, 2 * n :] = Minv * dt
-    E = expm(block)
-    return E[: 2 * n, : 2 * n], E[: 2 * n, 2 * n :]
-
-
-def ref_corrected_stiffness_matrix(Kd: np.ndarray, P: np.ndarray, J: np.ndarray) -> np.ndarray:
-    """`controllers.admittance.corrected_stiffness_matrix` as it was (numpy.linalg's wrappers)."""
-    Kd, P, J = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (Kd, P, J))
-    S = P - J.T @ Kd @ J
-    if np.min(np.linalg.eigvalsh(0.5 * (S + S.T))) <= 0.0:
-        raise ValueError(
-            "P - J^T Kd J is not positive definite: the position loop's gain P must exceed the "
-            "desired stiffness Kd seen in joint space (eq. 27-28 of seed 002)"
-        )
-    return Kd + Kd @ J @ np.linalg.solve(S, J.T @ Kd)
-
-
 class RefCartesianAdmittance(CartesianAdmittance):
     """`controllers.admittance.CartesianAdmittance` with its straightforward step (eq. 24-28 of seed 002).
 
-    Verbatim as of commit f6048e7 (the step, its kinematics helpers, `admittance_zoh` and
-    `corrected_stiffness_matrix` as they were): six RNEA calls for the base wrenches, the
-    frame placed by forwardKinematics before every use, scipy.linalg.eigh and expm.
+    Verbatim as of commit f6048e7 (the step and its kinematics helpers; `admittance_zoh` and
+    `corrected_stiffness_matrix` are that commit's again): six RNEA calls for the base wrenches,
+    the frame placed by forwardKinematics before every use, scipy.linalg.eigh and expm.
     """
-
-    def _ref_task_pose(self, q: np.ndarray) -> np.ndarray:
-        pin.forwardKinematics(self.model, self.data, q)
-        M = pin.updateFramePlacement(self.model, self.data, self.fid)
-        R, t = M.rotation, M.translation
-        if self.task == "planar_xz":
-            return np.array([t[0], t[2], np.arctan2(R[0, 2], R[0, 0])])
-        if self.task == "planar_xy":
-            return np.array([t[0], t[1], np.arctan2(R[1, 0], R[0, 0])])
-        return t.copy()
-
-    def _ref_task_jacobian(self, q: np.ndarray) -> np.ndarray:
-        J6 = pin.computeFrameJacobian(self.model, self.data, q, self.fid, pin.LOCAL_WORLD_ALIGNED)
-        return J6[self.rows, :]
 
     def _inverse_kinematics(self, x: np.ndarray, q: np.ndarray) -> np.ndarray:
         for _ in range(self.ik_iterations):
-            err = x - self._ref_task_pose(q)
-            q = q + np.linalg.solve(self._ref_task_jacobian(q), err)
+            err = x - self.task_pose(q)
+            q = q + np.linalg.solve(self.task_jacobian(q), err)
         return q
 
     def _transport(self, p_ee: np.ndarray) -> np.ndarray:
@@ -322,7 +280,7 @@ class RefCartesianAdmittance(CartesianAdmittance):
         q = np.array(inputs["q"], dtype=float).reshape(n)
         dq = np.array(inputs["dq"], dtype=float).reshape(n)
         F_b = np.array(inputs["F_b"], dtype=float).reshape(6)
-        x = self._ref_task_pose(q)
+        x = self.task_pose(q)
         if self.q_d is None:
             self.q_d = q.copy()
             if self.x0 is None:
@@ -330,7 +288,7 @@ class RefCartesianAdmittance(CartesianAdmittance):
             self.s[:n] = x - self.x0
         x_d = self.x0 + self.s[:n]
         self.q_d = self._inverse_kinematics(x_d, self.q_d)
-        J = self._ref_task_jacobian(self.q_d)
+        J = self.task_jacobian(self.q_d)
         qd_dot = np.linalg.solve(J, self.s[n:])
 
         # inner loop, eq. (25): tau = P (q_d - q) + D (q_d' - q') + g(q)
@@ -357,8 +315,8 @@ class RefCartesianAdmittance(CartesianAdmittance):
         Ma = self.Md - Tb @ Lc
         g_b = -W0 if self.g_b_at_q_d else -base_wrench(model, data, q, self._zero, self._zero)
         rhs = Tb @ (F_b + g_b + mu1_xdot)
-        K = ref_corrected_stiffness_matrix(self.Kd, self.P, J) if self.corrected else self.Kd
-        Ad, Bd = ref_admittance_zoh(Ma, self.Dd, K, self.dt)
+        K = corrected_stiffness_matrix(self.Kd, self.P, J) if self.corrected else self.Kd
+        Ad, Bd = admittance_zoh(Ma, self.Dd, K, self.dt)
         self.s = Ad @ self.s + Bd @ rhs
 
         k = 2 if self.planar else 3
