@@ -5,7 +5,7 @@
 Builds each case's controller (controllers.opspace.OpSpace, controllers.aob.AOB) and its
 reference (tests/reference_controllers.py) with the parameters of the scenarios' controllers
 (seed001_teleop_trocar's ops and aob, seed001_paper_rig's ops with the null robot's AOB,
-seed000's puma ops), feeds both the same precomputed inputs (a smooth path through a random
+seed000's puma ops, seed000_puma_adaptation's aob with its stiffness adaptation), feeds both the same precomputed inputs (a smooth path through a random
 state; for the aob in its first steps, the Kalman recursion running, and after it settled), and
 prints us per step, the best of --repeat timed blocks of --steps steps, and the ratio
 reference / fast.
@@ -41,6 +41,10 @@ AOB_CASES = {
                                       "Qii": 1e-12, "Qp": 1e-3, "R": 100.0, "f_d_input": True}, 7e-4),
     "aob seed000 (1 axis)": ({"axes": 1, "Ks": 100.0, "K2": 20.0, "tau": 0.05, "Td": 0.006, "Q11": 1e-9,
                               "Qii": 1e-9, "Qp": 1e-2, "R": 1e-3, "f_d": 1.0}, 2e-3),
+    # seed000_puma_adaptation's: the x axis on a 6000 N/m desk, the others in free space
+    "aob seed000 adaptation (3 axes)": ({"axes": 3, "Ks": 100.0, "K2": 80.0, "tau": 0.075, "Td": 0.006,
+                                         "Q11": 1e-9, "Qii": 1e-12, "Qp": 1e-3, "R": 85.0,
+                                         "f_d": [1.0, 0.0, 0.0], "adapt": True}, 2e-3),
 }
 
 
@@ -73,7 +77,13 @@ def _aob_inputs(ctrl, steps: int) -> list[dict]:
     n = ctrl.n
     names = [p.name for p in ctrl.inputs]
     value = (lambda v: float(v[0])) if n == 1 else (lambda v: v)
-    return [{m: value(rng.normal(size=n)) for m in names} for _ in range(steps)]
+    out = [{m: value(rng.normal(size=n)) for m in names} for _ in range(steps)]
+    if ctrl.adapt:  # x in contact with a 6000 N/m wall 1e-4 m deep (about 1 mm of motion), f its force
+        for k, ins in enumerate(out):
+            x = np.zeros(n)
+            x[0] = 1e-4 + 1e-4 * np.sin(0.01 * k)
+            ins["x"], ins["f"] = value(x), value(6000.0 * x + 0.01 * rng.normal(size=n))
+    return out
 
 
 def main() -> int:

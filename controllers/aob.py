@@ -520,7 +520,6 @@ class StiffnessRLS:
         self.theta[:, 0] = Ks0
         self.P = np.zeros((n, 2, 2))
         self.P[:, 0, 0], self.P[:, 1, 1] = P0
-        self._phi = np.ones((n, 2))
 
     @property
     def Ks(self) -> np.ndarray:
@@ -539,18 +538,44 @@ class StiffnessRLS:
         in_contact : ndarray of bool, shape (n,)
             Axes whose sample is used.
         """
-        phi = self._phi
-        phi[:, 0] = x
-        Pphi = np.einsum("aij,aj->ai", self.P, phi)
-        gain = Pphi / (self.forgetting + np.einsum("ai,ai->a", phi, Pphi))[:, None]
-        err = f - np.einsum("ai,ai->a", phi, self.theta)
-        use = np.asarray(in_contact, dtype=bool)
-        self.theta += np.where(use[:, None], gain * err[:, None], 0.0)
-        P_new = (self.P - gain[:, :, None] * Pphi[:, None, :]) / self.forgetting
-        trace = P_new[:, 0, 0] + P_new[:, 1, 1]
-        P_new *= np.minimum(1.0, self.P_max / trace)[:, None, None]
-        self.P = np.where(use[:, None, None], P_new, self.P)
+        for i, (fi, xi, use) in enumerate(zip(np.asarray(f, dtype=float).tolist(),
+                                             np.asarray(x, dtype=float).tolist(),
+                                             np.asarray(in_contact, dtype=bool).tolist())):
+            if use:
+                self.update_axis(i, fi, xi)
         return self.theta[:, 0]
+
+    def update_axis(self, i: int, f: float, x: float) -> float:
+        """Fold in one in-contact sample (f N, x m) of axis i, in plain floats; return its Ks estimate.
+
+        The RLS step with regressor phi = (x, 1): P phi, gain = P phi / (lambda + phi' P phi),
+        theta += gain (f - phi' theta), P = (P - gain (P phi)') / lambda, P scaled down to a
+        trace of P_max at most. Each sum in the order of the vectorised form it replaced
+        (tests/reference_controllers.py `ref_rls_update`), so the same bits.
+        """
+        P, th, lam = self.P[i], self.theta[i], self.forgetting
+        (p00, p01), (p10, p11) = P.tolist()
+        t0, t1 = th.tolist()
+        q0, q1 = p00 * x + p01, p10 * x + p11  # P phi
+        den = lam + (x * q0 + q1)
+        g0, g1 = q0 / den, q1 / den
+        err = f - (x * t0 + t1)
+        Ks = t0 + g0 * err
+        th[0], th[1] = Ks, t1 + g1 * err
+        n00, n01 = (p00 - g0 * q0) / lam, (p01 - g0 * q1) / lam
+        n10, n11 = (p10 - g1 * q0) / lam, (p11 - g1 * q1) / lam
+        trace = n00 + n11
+        scale = self.P_max / trace if trace > self.P_max else 1.0
+        P[0, 0], P[0, 1], P[1, 0], P[1, 1] = n00 * scale, n01 * scale, n10 * scale, n11 * scale
+        return Ks
+
+
+def _axis_floats(value: Any, n: int) -> list[float]:
+    """A port's value (a float or n values; one value for all n) as n plain floats."""
+    if isinstance(value, float):
+        return [value] * n
+    out = np.asarray(value, dtype=float).reshape(-1).tolist()
+    return out * n if len(out) == 1 else out
 
 
 class AOB(Controller):
@@ -711,10 +736,15 @@ class AOB(Controller):
         self._O = np.zeros(3 * n)  # [u, a, F]
         self._step_k = 0
         self._K_table, self._P_after = np.zeros((0, n, m)), None
-        if self.online and not self.adapt:
+        if self.online:
             self._K_table, P_last, settled = kalman_gain_table(self.Phi_n, self.C_a, self.Q, self.R,
                                                                max_steps=KALMAN_TABLE_STEPS)
             self._P_after = None if settled else P_last
+        # axes whose recursion runs in the step (their Phi_n was adapted; all axes once an unsettled
+        # table has run out): their rows of P are theirs, the other axes' K_k come from the table
+        self._run: list[int] = []
+        self._K_run = np.zeros((n, m))
+        self._Ks_design_f, self._Ks_now_f = Ks.tolist(), Ks.tolist()
         self._build_maps()
 
     def _build_maps(self) -> None:
@@ -747,34 +777,83 @@ class AOB(Controller):
             self._o["Ks_hat"] = self.Ks_now.copy()
 
     def _gain(self) -> np.ndarray:
-        """K_k of this step: the design's (steady), the tabulated recursion's, or the recursion run now."""
+        """K_k of this step: the design's (steady), the tabulated recursion's, or the recursion run now.
+
+        The recursion (eq. 34-36) depends on Phi_n alone, not on the measurements: the axes whose
+        Phi_n is still the design's take K_k from the table of reset (`kalman_gain_table`), the axes
+        in ``_run`` (adapted, eq. 61) run `riccati_step` on their own rows of P.
+        """
         if not self.online or self._K_settled:
             return self.K
         k = self._step_k
-        table = self._K_table
+        self._step_k = k + 1
+        table, run = self._K_table, self._run
         if k < len(table):
-            self._step_k = k + 1
-            self.K = table[k]
-            if k + 1 == len(table):
-                if self._P_after is None:
-                    self._K_settled = True
-                else:
-                    self.P = self._P_after
-            return self.K
-        K, P = riccati_step(self.P, self.Phi_n, self.C_a, self.Q, self.R)
-        self._K_settled = np.array_equal(P, self.P)
-        self.K, self.P = K, P
+            base = table[k]
+        elif self._P_after is not None and len(run) < self.n:  # the table ran out unsettled: all axes go on
+            idle = [i for i in range(self.n) if i not in run]
+            self.P[idle] = self._P_after[idle]
+            run[:] = range(self.n)
+            base = None
+        else:
+            base = table[-1]
+        if not run:
+            if k + 1 >= len(table) and self._P_after is None:
+                self._K_settled = True
+            self.K = base
+            return base
+        K = self._K_run
+        if base is not None:
+            K[:] = base
+        settled = True
+        P, Phi, C, Q, R = self.P, self.Phi_n, self.C_a, self.Q, self.R
+        for i in run:  # one axis at a time: the same products as the stacked recursion's slices
+            K[i], P_i = riccati_step(P[i], Phi[i], C, Q[i], R[i])
+            if settled and not np.array_equal(P_i, P[i]):
+                settled = False
+            P[i] = P_i
+        self._K_settled = settled and (base is None or (self._P_after is None and k + 1 >= len(table)))
+        self.K = K
         return K
 
-    def _adapt_stiffness(self, f: np.ndarray, x: np.ndarray) -> None:
-        """Eq. (61) and (65) of seed 000 for axes whose stiffness estimate moved."""
-        contact = np.abs(f) > self.f_contact
-        est = self.rls.update(f, x, contact)
-        target = np.where(contact, np.clip(est, self.Ks_design, self.Ks_max), self.Ks_design)
-        moved = np.abs(target - self.Ks_now) > self.adapt_tol * self.Ks_now
-        if not np.any(moved):
-            return
-        Ks_new = np.where(moved, target, self.Ks_now)
+    def _recursion_state(self, i: int) -> np.ndarray:
+        """P_k-1 of axis i at this step, by the design's recursion from P0 = Q (as the table's)."""
+        P, Phi, Q, R = self.Q[i], self.Phi_n[i], self.Q[i], self.R[i]
+        for _ in range(min(self._step_k, len(self._K_table))):
+            _, P = riccati_step(P, Phi, self.C_a, Q, R)
+        return P
+
+    def _adapt_stiffness(self, f: list[float], x: list[float]) -> None:
+        """Eq. (61) and (65) of seed 000 for axes whose stiffness estimate moved, in plain floats.
+
+        f, x: the axes' measured force (N) and position (m). An axis is in contact when |f| >
+        f_contact; its RLS estimate, clipped to [Ks, Ks_max], is the target stiffness, the design's
+        Ks out of contact. An axis whose target is more than adapt_tol from the stiffness in use is
+        rescaled (`_rescale`).
+        """
+        moved = []
+        f_contact, tol, Ks_max, rls = self.f_contact, self.adapt_tol, self.Ks_max, self.rls
+        for i, (fi, Ks_now, Ks_design) in enumerate(zip(f, self._Ks_now_f, self._Ks_design_f)):
+            if abs(fi) > f_contact:
+                target = min(max(rls.update_axis(i, fi, x[i]), Ks_design), Ks_max)  # np.clip's order
+            else:
+                target = Ks_design
+            if abs(target - Ks_now) > tol * Ks_now:
+                moved.append((i, target))
+        if moved:
+            self._rescale(moved)
+
+    def _rescale(self, moved: list[tuple[int, float]]) -> None:
+        """L_r by eq. (65) and Gamma_0, Gamma_1 in Phi_n by eq. (61) for the (axis, new Ks) in moved."""
+        if self.online:
+            for i, _ in moved:
+                if i not in self._run:
+                    self.P[i] = self._recursion_state(i)
+                    self._run.append(i)
+            self._run.sort()
+        Ks_new = self.Ks_now.copy()
+        for i, target in moved:
+            Ks_new[i] = target
         self.L = adapt_feedback_gain(self.L, Ks=self.Ks_now, Ks_new=Ks_new, n_core=self.n_core)
         nc = self.n_core
         # Gamma_1 and Gamma_0 (columns nc, nc+1 of the core rows) scale with Ks (eq. 61)
@@ -783,6 +862,7 @@ class AOB(Controller):
         self.Phi_n[:, :nc, nc:nc + 2] *= scale[:, None, None]
         self.Gamma_n[:, :nc] *= scale[:, None]
         self.Ks_now = Ks_new
+        self._Ks_now_f = Ks_new.tolist()
         self._K_settled = False  # the recursion goes on with the new Phi_n
         self._build_maps()
 
@@ -792,8 +872,8 @@ class AOB(Controller):
         Two matrix products over all axes (`_build_maps`) around the correction:
         pred = Wp [x_hat; u_prev], x_hat = pred + K_k (y - C pred) (eq. 32),
         [u, a, F] = Wo [x_hat; u_prev; f_d; v]. K_k comes from the recursion
-        tabulated in reset (`kalman_gain_table`; with ``adapt`` it is run each step
-        until it settles, as an adaptation changes Phi_n). The result equals
+        tabulated in reset (`kalman_gain_table`; with ``adapt`` an adapted axis runs it
+        each step on its own rows of P, as an adaptation changes its Phi_n, `_gain`). The result equals
         the straightforward step (tests/reference_controllers.py) up to rounding:
         the products sum in another order. Vector outputs are this controller's
         own arrays, overwritten by the next step.
@@ -801,8 +881,7 @@ class AOB(Controller):
         n = self.n
         y = inputs[self._y]
         if self.adapt:
-            self._adapt_stiffness(np.broadcast_to(np.asarray(y, dtype=float), (n,)),
-                                  np.broadcast_to(np.asarray(inputs["x"], dtype=float), (n,)))
+            self._adapt_stiffness(_axis_floats(y, n), _axis_floats(inputs["x"], n))
         if self.f_d_input:
             self._fd[:] = inputs[self._ref]
         if self.use_v:

@@ -1,6 +1,6 @@
 """The straightforward controller steps, kept as the reference of the fast ones (issue 10).
 
-Index: `RefOpSpace`, `RefAOB`, `RefTeleopMaster`, `RefTeleopSlave`, `RefHumanArm`, `RefDecentralized`, `ref_estimator_update`,
+Index: `RefOpSpace`, `RefAOB`, `ref_rls_update`, `RefTeleopMaster`, `RefTeleopSlave`, `RefHumanArm`, `RefDecentralized`, `ref_estimator_update`,
 `RefCartesianAdmittance`.
 
 Each class is the controller itself with `step` replaced by the step the
@@ -22,7 +22,7 @@ import numpy as np
 import pinocchio as pin
 
 from controllers.admittance import CartesianAdmittance, admittance_zoh, base_wrench, corrected_stiffness_matrix
-from controllers.aob import AOB, riccati_step
+from controllers.aob import AOB, adapt_feedback_gain, riccati_step
 from controllers.decentralized import Decentralized, payload_inertia, payload_sensitivity, triangular_profile
 from controllers.feedback_linearization import linearizing_force
 from controllers.human import HumanArm
@@ -103,14 +103,46 @@ class RefOpSpace(OpSpace):
         return out
 
 
+def ref_rls_update(rls, f: np.ndarray, x: np.ndarray, in_contact: np.ndarray) -> np.ndarray:
+    """`controllers.aob.StiffnessRLS.update` as it was: every axis at once, with einsums."""
+    phi = np.ones((len(f), 2))
+    phi[:, 0] = x
+    Pphi = np.einsum("aij,aj->ai", rls.P, phi)
+    gain = Pphi / (rls.forgetting + np.einsum("ai,ai->a", phi, Pphi))[:, None]
+    err = f - np.einsum("ai,ai->a", phi, rls.theta)
+    use = np.asarray(in_contact, dtype=bool)
+    rls.theta += np.where(use[:, None], gain * err[:, None], 0.0)
+    P_new = (rls.P - gain[:, :, None] * Pphi[:, None, :]) / rls.forgetting
+    trace = P_new[:, 0, 0] + P_new[:, 1, 1]
+    P_new *= np.minimum(1.0, rls.P_max / trace)[:, None, None]
+    rls.P = np.where(use[:, None, None], P_new, rls.P)
+    return rls.theta[:, 0]
+
+
 class RefAOB(AOB):
     """`controllers.aob.AOB` with its straightforward step (eq. 28-40 of seed 000)."""
+
+    def _ref_adapt_stiffness(self, f: np.ndarray, x: np.ndarray) -> None:
+        """Eq. (61) and (65) of seed 000 for axes whose stiffness estimate moved."""
+        contact = np.abs(f) > self.f_contact
+        est = ref_rls_update(self.rls, f, x, contact)
+        target = np.where(contact, np.clip(est, self.Ks_design, self.Ks_max), self.Ks_design)
+        moved = np.abs(target - self.Ks_now) > self.adapt_tol * self.Ks_now
+        if not np.any(moved):
+            return
+        Ks_new = np.where(moved, target, self.Ks_now)
+        self.L = adapt_feedback_gain(self.L, Ks=self.Ks_now, Ks_new=Ks_new, n_core=self.n_core)
+        nc = self.n_core
+        scale = Ks_new / self.Ks_now
+        self.Phi_n[:, :nc, nc:nc + 2] *= scale[:, None, None]
+        self.Gamma_n[:, :nc] *= scale[:, None]
+        self.Ks_now = Ks_new
 
     def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
         n = self.n
         y = np.broadcast_to(np.asarray(inputs[self._y], dtype=float), (n,))
         if self.adapt:
-            self._adapt_stiffness(y, np.broadcast_to(np.asarray(inputs["x"], dtype=float), (n,)))
+            self._ref_adapt_stiffness(y, np.broadcast_to(np.asarray(inputs["x"], dtype=float), (n,)))
         # prediction with the augmented model and the command applied last step (eq. 28/31)
         pred = self._pred
         np.einsum("aij,aj->ai", self.Phi_n, self.x_hat, out=pred)

@@ -154,6 +154,9 @@ AOB_CASES = {
     # seed000_puma_adaptation.yaml's: stiffness adaptation (eq. 61, 65) changes Phi_n and L on the way
     "adapt": ({"axes": 1, "Ks": 100.0, "K2": 20.0, "tau": 0.05, "Td": 0.006, "Q11": 1e-9, "Qii": 1e-9,
                "Qp": 1e-2, "R": 1e-3, "f_d": 5.0, "adapt": True, "adapt_tol": 0.01}, 2e-3),
+    # seed000_puma_adaptation.yaml's aob: 3 axes, adapted one at a time (the others' K_k from the table)
+    "adapt3": ({"axes": 3, "Ks": 100.0, "K2": 80.0, "tau": 0.075, "Td": 0.006, "Q11": 1e-9, "Qii": 1e-12,
+                "Qp": 1e-3, "R": 85.0, "f_d": [1.0, 0.0, 0.0], "adapt": True}, 2e-3),
 }
 
 
