@@ -2,7 +2,7 @@
  * compiled by cosim.native.compiled_library and called through ctypes.
  *
  * Pinocchio does every kinematic and dynamic evaluation (frame placement and Jacobian,
- * CRBA, RNEA's gravity forces, the frame's classical acceleration, the centroidal map and
+ * CRBA, RNEA's gravity forces, the joints' velocities and accelerations, the centroidal map and
  * its time variation); this file reads pinocchio's outputs where they live (strided views
  * of its Data, located once in reset) and does the small dense algebra in between: the
  * Newton steps of q_d = f^-1(x_d), the double-diagonalisation damping D (generalized
@@ -40,7 +40,9 @@ typedef struct {
     /* pinocchio's data and the step's buffers */
     view M, g, R_ee, t_ee, Ag, dAg, com;
     view liMi_R[RMAX], liMi_t[RMAX], f[RMAX];
-    const double *q, *dq, *F_b, *J6, *acc; /* J6: (6, n) row-major copy; acc: the frame's classical acceleration */
+    view v_j, a_j, R_j; /* the frame's joint: spatial velocity and acceleration (its frame), orientation */
+    double p_jf[3];     /* the frame's origin in its joint's frame */
+    const double *q, *dq, *F_b, *J6; /* J6: (6, n) row-major copy of pinocchio's frame Jacobian */
     double *q_d, *qd_dot, *s, *x0, *x, *x_d, *tau;
     /* state between calls */
     long started, have_x0, J_valid;
@@ -248,6 +250,31 @@ static void take_jacobian(adm_ctx *c) {
     frame_pose(c, c->pose);
 }
 
+/* The frame's classical acceleration, LOCAL_WORLD_ALIGNED (pinocchio's getFrameClassicalAcceleration)
+ * after forwardKinematics(q, v, a): with the joint's (v, w), (a, alpha) in its own frame and R its
+ * orientation, R (a + alpha x p) + (R w) x (R (v + w x p)), and R alpha. */
+static void frame_classical_acceleration(const adm_ctx *c, double *acc) {
+    const double *p = c->p_jf;
+    double v[3], a[3], w[3], al[3];
+    for (int i = 0; i < 3; i++)
+        v[i] = AT(c->v_j, i, 0), w[i] = AT(c->v_j, i + 3, 0), a[i] = AT(c->a_j, i, 0), al[i] = AT(c->a_j, i + 3, 0);
+    double vp[3] = {v[0] + (w[1] * p[2] - w[2] * p[1]), v[1] + (w[2] * p[0] - w[0] * p[2]),
+                    v[2] + (w[0] * p[1] - w[1] * p[0])};
+    double ap[3] = {a[0] + (al[1] * p[2] - al[2] * p[1]), a[1] + (al[2] * p[0] - al[0] * p[2]),
+                    a[2] + (al[0] * p[1] - al[1] * p[0])};
+    double vw[3], ww[3];
+    for (int i = 0; i < 3; i++) {
+        vw[i] = ww[i] = acc[i] = acc[i + 3] = 0.0;
+        for (int k = 0; k < 3; k++) {
+            double r = AT(c->R_j, i, k);
+            vw[i] += r * vp[k], ww[i] += r * w[k], acc[i] += r * ap[k], acc[i + 3] += r * al[k];
+        }
+    }
+    acc[0] += ww[1] * vw[2] - ww[2] * vw[1];
+    acc[1] += ww[2] * vw[0] - ww[0] * vw[2];
+    acc[2] += ww[0] * vw[1] - ww[1] * vw[0];
+}
+
 /* -- the step's three parts ---------------------------------------------- */
 
 /* After pinocchio's frame placement, CRBA and gravity torque at the measured q: the pose x, g(q),
@@ -324,7 +351,7 @@ void adm_inner(adm_ctx *c) {
     }
 }
 
-/* After the frame's classical acceleration at (q_d, q_d', 0), the centroidal map and its time
+/* After forwardKinematics at (q_d, q_d', 0), the centroidal map and its time
  * variation at (q_d, q_d') (and, for g_b_at q_d, RNEA's gravity forces at q_d): the outer loop,
  * eq. (21)-(24)/(28), integrated over one period. Returns 1 if P - J^T Kd J is not positive definite. */
 long adm_outer(adm_ctx *c) {
@@ -361,10 +388,11 @@ long adm_outer(adm_ctx *c) {
     for (int k = 0; k < 6; k++)
         for (long i = 0; i < n; i++) Lc[k * n + i] = LcT[i * 6 + k];
     /* mu_1 x_d' = C_1 q_d' - Lambda_c J' q_d'; the wrench moved to the end-effector, task rows (J_b^-T) */
-    double w[6], rhs[NMAX], Ma[NMAX * NMAX];
+    double acc[6], w[6], rhs[NMAX], Ma[NMAX * NMAX];
+    frame_classical_acceleration(c, acc); /* J' q_d' */
     for (int k = 0; k < 6; k++) {
         double v = 0.0;
-        for (long i = 0; i < n; i++) v += Lc[k * n + i] * c->acc[c->rows[i]];
+        for (long i = 0; i < n; i++) v += Lc[k * n + i] * acc[c->rows[i]];
         w[k] = c->F_b[k] + g_b[k] + (C1[k] - v);
     }
     const double *p = c->p_ee;

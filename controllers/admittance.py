@@ -372,13 +372,18 @@ class CartesianAdmittance(Controller):
             R, t, f = data.liMi[i].rotation, data.liMi[i].translation, data.f[i].vector
             self._views += [R, t, f]
             c.liMi_R[k], c.liMi_t[k], c.f[k] = _view(R), _view(t), _view(f)
+        joint = model.frames[self.fid].parentJoint
+        self._views += [data.v[joint].vector, data.a[joint].vector, data.oMi[joint].rotation]
+        c.v_j, c.a_j, c.R_j = (_view(a) for a in self._views[-3:])
+        for k, p_k in enumerate(model.frames[self.fid].placement.translation):
+            c.p_jf[k] = p_k
         buffers = {name: np.zeros(size) for name, size in (("q", n), ("dq", n), ("F_b", 6), ("J6", 6 * n),
-                                                           ("acc", 6), ("q_d", n), ("qd_dot", n), ("s", 2 * n),
+                                                           ("q_d", n), ("qd_dot", n), ("s", 2 * n),
                                                            ("x0", n), ("x", n), ("x_d", n), ("tau", n))}
         for name, array in buffers.items():
             setattr(c, name, array.ctypes.data)
         b = buffers
-        self._q, self._dq, self._F_b, self._J6, self._acc = b["q"], b["dq"], b["F_b"], b["J6"].reshape(6, n), b["acc"]
+        self._q, self._dq, self._F_b, self._J6 = b["q"], b["dq"], b["F_b"], b["J6"].reshape(6, n)
         self._q_d, self._qd_dot, self._s, self._x0, self._x, self._x_d, self._tau = (
             b["q_d"], b["qd_dot"], b["s"], b["x0"], b["x"], b["x_d"], b["tau"])
         if self.x0 is not None:
@@ -421,7 +426,7 @@ class CartesianAdmittance(Controller):
         self._dq[:] = inputs["dq"]
         self._F_b[:] = inputs["F_b"]
         # at the measured q: the frame's placement, M(q), g(q) and RNEA's gravity forces
-        pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+        pin.framesForwardKinematics(model, data, q)
         pin.crba(model, data, q)
         pin.computeGeneralizedGravity(model, data, q)
         stale = lib.adm_begin(ctx)
@@ -434,11 +439,12 @@ class CartesianAdmittance(Controller):
         J6[:] = pin.computeFrameJacobian(model, data, q_d, fid, pin.LOCAL_WORLD_ALIGNED)
         lib.adm_inner(ctx)  # q_d' and tau, eq. (25)
         qd_dot = self._qd_dot
-        pin.forwardKinematics(model, data, q_d, qd_dot, self._zero)
-        self._acc[:] = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL_WORLD_ALIGNED).vector
+        # at q_d: M_c and C_1 q_d' (the centroidal map and its rate), RNEA's gravity forces for g_b(q_d),
+        # the joints' velocities and accelerations at zero q_d'' for J' q_d' (last: it sets data.v, data.a)
         pin.computeCentroidalMapTimeVariation(model, data, q_d, qd_dot)
         if self.g_b_at_q_d:
             pin.computeGeneralizedGravity(model, data, q_d)
+        pin.forwardKinematics(model, data, q_d, qd_dot, self._zero)
         if lib.adm_outer(ctx):
             raise ValueError(
                 "P - J^T Kd J is not positive definite: the position loop's gain P must exceed the "
@@ -482,7 +488,8 @@ class _StepContext(ctypes.Structure):
         ("Md", _D * (_NMAX * _NMAX)), ("Dd", _D * _NMAX), ("Kd", _D * _NMAX), ("P", _D * _NMAX),
         *[(name, _View) for name in ("M", "g", "R_ee", "t_ee", "Ag", "dAg", "com")],
         ("liMi_R", _View * _RMAX), ("liMi_t", _View * _RMAX), ("f", _View * _RMAX),
-        *[(name, ctypes.c_void_p) for name in ("q", "dq", "F_b", "J6", "acc", "q_d", "qd_dot", "s", "x0", "x",
+        ("v_j", _View), ("a_j", _View), ("R_j", _View), ("p_jf", _D * 3),
+        *[(name, ctypes.c_void_p) for name in ("q", "dq", "F_b", "J6", "q_d", "qd_dot", "s", "x0", "x",
                                                "x_d", "tau")],
         ("started", ctypes.c_long), ("have_x0", ctypes.c_long), ("J_valid", ctypes.c_long),
         ("J", _D * (_NMAX * _NMAX)), ("pose", _D * _NMAX), ("D", _D * (_NMAX * _NMAX)), ("g_q", _D * _NMAX),
