@@ -183,9 +183,12 @@ class _Outgoing:
 class _Incoming:
     """Receiver side of a link whose source runs elsewhere: fills its Link, then releases.
 
-    Lockstep reads the link's `SampleQueue` from the step loop (no callback, no
-    lock); realtime takes samples in a callback, which stamps each with its
-    arrival wall time for the latency record and `compensate`.
+    Both modes read the link's `SampleQueue` from the step loop: Zenoh's thread only
+    puts each payload in its channel, and no Python runs there, so no thread takes the
+    GIL from a step (realtime took samples in a Python callback until 2026-12-23: a
+    delivery then stalled the step, or the wake-up after a short sleep). Realtime
+    stamps each sample with the wall time the step loop took it, for the latency
+    record.
     """
 
     profile_release = "transport wait"  # the loop phase of `release` in `cosim run --profile`
@@ -213,23 +216,21 @@ class _Incoming:
         # every arriving payload is checked against the link: its sender from the key, then width and step
         guard = T.LinkGuard(link=name, sender=source_node, width=link.width, period=period,
                             n_steps=net.n_steps, h_ns=net.t_ns_of_k)
-        if net.realtime:
-            self.samples = None
-            self._sub = T.subscribe_samples(net.session, key, run=net.run_id, on_sample=self._on_sample,
-                                            guard=guard, on_refused=net.refused)
-        else:
-            self.samples = T.SampleQueue(net.session, key, run=net.run_id, capacity=capacity, guard=guard)
-
-    def _on_sample(self, key: str, msg) -> None:
-        with self.net.cond:
-            self.queue.append((msg.k, np.array(msg.value), msg.wall_ns, time.time_ns()))
-            self.newest_k = msg.k
-            self.net.cond.notify_all()
+        self.samples = T.SampleQueue(net.session, key, run=net.run_id, capacity=capacity, guard=guard)
 
     def take(self, msgs) -> None:
-        """Queue lockstep messages read from `samples`."""
+        """Queue messages read from `samples` (realtime: stamped with the wall time now)."""
+        if self.net.realtime:
+            self.arrived(msgs, time.time_ns())
+            return
         for msg in msgs:
             self.queue.append((msg.k, msg.value))
+            self.newest_k = msg.k
+
+    def arrived(self, msgs, received_ns: int) -> None:
+        """Realtime: queue messages that the step loop took at wall time `received_ns`."""
+        for msg in msgs:
+            self.queue.append((msg.k, msg.value, msg.wall_ns, received_ns))
             self.newest_k = msg.k
 
     def push(self, k: int, value) -> None:  # never called: the source is elsewhere
@@ -269,14 +270,14 @@ class _Incoming:
         waits for it at step `lag` (every process runs step 0 before the paced start,
         `Pacer`), pushes it first, and from then on only the newest arrival matters.
         """
+        self.take(self.samples.poll())
         if self._last_push < 0:
             if k < self.lag:     # inline, the sender's step-0 sample reaches this link only at step `lag`
                 return
             if self.newest_k < 0:
-                self.net.wait_for_first_sample(self, k=k)
-        with self.net.cond:
-            arrived = list(self.queue)
-            self.queue.clear()
+                self.net.wait_for_sample(self, 0, k=k)
+        arrived = list(self.queue)
+        self.queue.clear()
         for item in arrived:     # each message's latency once, at the step that first sees it
             self.latencies.extend((k, item[0], item[2], item[3]))
         if arrived and self._last_push < 0:
@@ -401,22 +402,6 @@ class Network:
         finally:
             self._waiting = None
 
-    def wait_for_first_sample(self, inc: _Incoming, *, k: int) -> None:
-        """Realtime: block until link ``inc`` has its sender's first sample (sent at step 0).
-
-        Only at the start of a run: every process runs step 0 as soon as START arrives
-        and sends its step-0 samples then, before the paced steps begin.
-        """
-        deadline = time.monotonic() + self.timeout_s
-        with self.cond:
-            while inc.newest_k < 0:
-                self.check(k)
-                if time.monotonic() >= deadline:
-                    raise PeerError(f"waited {self.timeout_s:g} s for the first sample on link {inc.name} "
-                                    f"from {inc.source_node!r}", where=f"node {self.node!r} at the start",
-                                    fix="see that node's own error output; raise run.timeout for slow nodes")
-                self.cond.wait(0.05)
-
     def _start_watchdog(self) -> None:
         if self._watchdog is None:
             self._watchdog = threading.Thread(target=self._watch, name="cosim-watchdog", daemon=True)
@@ -438,8 +423,7 @@ class Network:
 
     def _wake_all(self) -> None:
         for inc in self.incoming:
-            if inc.samples is not None:
-                inc.samples.wake()
+            inc.samples.wake()
 
 
 # ---------------------------------------------------------------------------

@@ -13,8 +13,9 @@ Index:
 - Checking: `LinkGuard` (a link's receiver accepts exactly the samples its sender
   sends: width, step, sequence), `control_sender` (a control message comes from
   the key it was put on, not from what it says).
-- Subscribing: `subscribe_samples` (a callback, realtime mode), `SampleQueue` (read by
-  the step loop, lockstep mode), both checked by a `LinkGuard`; `subscribe_control`
+- Subscribing: `subscribe_samples` (a callback, for readers outside a step loop),
+  `SampleQueue` (read by the step loop, lockstep and realtime), both checked by a
+  `LinkGuard`; `subscribe_control`
   (decode, filter by run, check the sender).
 - Liveliness: `declare_alive`, `AliveWatcher` (reports a node's disappearance).
 
@@ -472,7 +473,8 @@ class SampleMsg(NamedTuple):
         The payload, float64 (read-only view onto the received bytes).
     recv_wall_ns : int
         Receiver's wall clock on arrival, ns (set by `subscribe_samples`; not
-        on the wire); 0 if not set.
+        on the wire); 0 if not set. A realtime run's step loop stamps its own
+        instead (`cosim.node`), when it takes the sample from its `SampleQueue`.
     """
 
     run: str
@@ -794,9 +796,9 @@ def subscribe_samples(session: zenoh.Session, key: str, *, run: str,
 
     Notes
     -----
-    The realtime receive path: the callback stamps each message with its
-    arrival wall time. It needs the GIL, and waits for it while the step loop
-    computes; lockstep reads `SampleQueue` instead (docs/links.md).
+    The callback stamps each message with its arrival wall time. It needs the
+    GIL, and waits for it while a step loop computes, so runs (lockstep and
+    realtime) read `SampleQueue` instead (docs/links.md).
     """
     if guard is not None:
         refused: list[PeerError] = []
@@ -844,9 +846,10 @@ class SampleQueue:
 
     Notes
     -----
-    The lockstep receive path. Zenoh's network thread puts each message into
-    a channel of its own without taking the GIL, and the step loop takes it
-    out (`poll`, or `wait` when it has to block, which releases the GIL).
+    The step loop's receive path (lockstep and realtime). Zenoh's network
+    thread puts each message into a channel of its own without taking the
+    GIL, and the step loop takes it out (`poll`, or `wait` when it has to
+    block, which releases the GIL).
     Against a Python callback this saves one thread hand-off and the
     callback's wait for the GIL while the step loop computes. `wake` puts an
     empty message on the key, visible in this session only, to end a `wait`

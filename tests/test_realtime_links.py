@@ -47,9 +47,9 @@ def deliveries(session, *, compensate: bool, sent_k: int, received_at_k: int, st
     got = {}
     for k in range(steps):
         if k == 0:  # a first sample, so the link is filled with 0.0
-            inc._on_sample("", SampleMsg("rt-test", 0, 0, 0, 0, False, np.array([0.0])))
+            inc.arrived([SampleMsg("rt-test", 0, 0, 0, 0, False, np.array([0.0]))], 0)
         if k == received_at_k:
-            inc._on_sample("", SampleMsg("rt-test", sent_k, sent_k * H_NS, 1, 0, False, np.array([7.0])))
+            inc.arrived([SampleMsg("rt-test", sent_k, sent_k * H_NS, 1, 0, False, np.array([7.0]))], 0)
         if inc.release(k, out) and out[0] == 7.0:
             got.setdefault("k", k)
     return got.get("k")
