@@ -34,7 +34,7 @@ typedef struct {
     /* parameters (set in reset) */
     long n, nroots, task; /* task: 0 planar_xz, 1 planar_xy, 2 position */
     long rows[NMAX];
-    long corrected, g_b_at_q_d, ik_iterations;
+    long corrected, g_b_at_q_d;
     double dt, two_zeta;
     double Md[NMAX * NMAX], Dd[NMAX], Kd[NMAX], P[NMAX];
     /* pinocchio's data and the step's buffers */

@@ -257,13 +257,15 @@ class CartesianAdmittance(Controller):
     -----
     Implements eq. (24) (``corrected: false``) or eq. (28) (``corrected:
     true``, eq. 27 solved to first order by `corrected_stiffness_matrix`) of
-    seed 002 as the outer loop, integrated by `admittance_zoh` with the
+    seed 002 as the outer loop, integrated as `admittance_zoh` does with the
     matrices frozen over one period, and eq. (25) (joint PD with gravity
     compensation; D from the double-diagonalisation design with damping
     factor ``zeta``) as the inner loop. q_d = f^-1(x_d) by Newton steps from
-    the previous q_d. Lambda_c, mu_1 and g_b of eq. (21) come from pinocchio's
-    RNEA base wrench. The task must have as many coordinates as the robot has
-    joints (the paper's non-redundant case).
+    the previous q_d. Lambda_c, mu_1 and g_b of eq. (21) are the terms of the
+    base wrench (`base_wrench`): M_c and C_1 q_d' from pinocchio's centroidal
+    map and its time variation, g_b from RNEA's gravity forces (the step's
+    algebra is compiled, controllers/_admittance_step.c). The task must have
+    as many coordinates as the robot has joints (the paper's non-redundant case).
 
     Departure: g_b is evaluated at the measured q by default (``g_b_at: q``,
     as in eq. 23); eq. (24) writes g_b(q_d), which leaves a static moment
@@ -483,7 +485,7 @@ class _StepContext(ctypes.Structure):
     _D = ctypes.c_double
     _fields_ = [
         ("n", ctypes.c_long), ("nroots", ctypes.c_long), ("task", ctypes.c_long), ("rows", ctypes.c_long * _NMAX),
-        ("corrected", ctypes.c_long), ("g_b_at_q_d", ctypes.c_long), ("ik_iterations", ctypes.c_long),
+        ("corrected", ctypes.c_long), ("g_b_at_q_d", ctypes.c_long),
         ("dt", _D), ("two_zeta", _D),
         ("Md", _D * (_NMAX * _NMAX)), ("Dd", _D * _NMAX), ("Kd", _D * _NMAX), ("P", _D * _NMAX),
         *[(name, _View) for name in ("M", "g", "R_ee", "t_ee", "Ag", "dAg", "com")],
