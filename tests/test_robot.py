@@ -234,6 +234,37 @@ def test_steps_with_changing_inputs_and_payload_match_pinocchio(name):
     robot.close()
 
 
+def test_outputs_read_before_a_step_change_nothing():
+    """fmi2DoStep does not compute the robot's outputs at new inputs before the step
+    (outputs_before_step = 0 in model_init): whatever model_outputs leaves behind must not
+    matter to the step. Two instances get the same inputs (joint forces every step, F_ext and
+    the payload now and then); one has its outputs read between the inputs and each step (the
+    glue computes them there), the other not: every output equal to the last bit after every
+    step. Checked to fail if model_step's first evaluation reused poses from before a payload
+    change (motion_at_state not cleared by update_inertias)."""
+    name = "hydraulic6"
+    built = build_fmu("robot", options={"model": name})
+    n = models.load_model(name).nv
+    rng = np.random.default_rng(12)
+    start = dict(q0=rng.uniform(-1.0, 1.0, n), qd0=rng.normal(0.0, 0.5, n), m_payload=1.0, substeps=4)
+    read, unread = Robot(built, **start), Robot(built, **start)
+    outputs = ("q", "qd", "qdd", "F_base", "F_wrist", "p", "R", "v", "w")
+    for k in range(20):
+        inputs = {"tau": rng.normal(0.0, 50.0, n), "F_ext": np.zeros(6) if k % 4 else rng.normal(0.0, 5.0, 6)}
+        if k in (6, 13):
+            inputs["m_payload"] = float(rng.uniform(0.0, 5.0))
+        for robot in (read, unread):
+            robot.set(**inputs)
+        for key in outputs:
+            read.get(key)
+        for robot in (read, unread):
+            robot.fmu.doStep(currentCommunicationPoint=k * 1e-4, communicationStepSize=1e-4)
+        for key in outputs:
+            np.testing.assert_array_equal(read.get(key), unread.get(key), err_msg=f"{key} after step {k}")
+    read.close()
+    unread.close()
+
+
 @pytest.mark.parametrize("options", [{}, {"model": "d2m2"}, {"model": "planar3"}, {"model": "hydraulic6"}])
 def test_fmu_validates(options):
     built = build_fmu("robot", options=options)

@@ -156,6 +156,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     m->cb = *functions;
     snprintf(m->instance_name, sizeof m->instance_name, "%s", instanceName);
     m->logging_on = loggingOn;
+    m->outputs_before_step = 1;
     set_start_values(m);
     uri_to_path(resourceLocation, m->resource_dir, sizeof m->resource_dir);
     return m;
@@ -308,7 +309,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
         return fail(m, "fmi2DoStep: currentCommunicationPoint = %g and communicationStepSize = %g: "
                     "both must be finite and the step size > 0 (FMI 2.0 section 4.2.2)", t, h);
     m->time = t;
-    refresh(m);
+    if (m->outputs_before_step) refresh(m);
     if (model_step(m, h) != 0) {  /* the model logged why */
         m->fmi_state = STATE_ERROR;
         return fmi2Error;

@@ -35,6 +35,9 @@ typedef struct ModelInstance {
     double time;               /* current communication point, s */
     ModelState fmi_state;      /* where the instance is in the FMI 2.0 state machine */
     int dirty;                 /* inputs changed since outputs were computed */
+    int outputs_before_step;   /* fmi2DoStep computes the outputs at changed inputs before model_step
+                                  (1 unless model_init clears it: a model whose step reads none of its
+                                  outputs, and keeps nothing from model_outputs that the inputs change) */
     char resource_dir[4096];   /* path of the FMU's resources/ folder */
     void *state;               /* model-owned data (allocated in model_init) */
     char instance_name[256];   /* a copy: importers may free theirs after fmi2Instantiate */

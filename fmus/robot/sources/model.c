@@ -37,6 +37,15 @@
 
 typedef struct { double R[9]; double p[3]; } SE3;  /* x_parent = R x_child + p */
 
+/* Spatial inertias in structured form (R. Featherstone, Rigid Body Dynamics
+ * Algorithms, 2008, sec. 2.13 and 7.3; pinocchio's Inertia does the same): a
+ * symmetric 6x6 inertia [[M, H], [H^T, J]] (motion (v, w) -> force (f, n):
+ * f = M v + H w, n = H^T v + J w) is kept as its symmetric blocks M and J
+ * (6 entries each, SYM order xx, xy, xz, yy, yz, zz) and the full block H.
+ * A rigid body's is m 1, H = -[h]x (h = m c), J = Ic - m [c]x^2 (Body). */
+typedef struct { double M[6], H[9], J[6]; } Inertia;
+typedef struct { double m, h[3], J[6]; } Body;
+
 typedef struct {
     /* model (constant after model_init) */
     int prismatic[NJ];
@@ -51,13 +60,15 @@ typedef struct {
     double noise[12];          /* standard normal draws for F_wrist, F_base */
     uint64_t rng;
     /* workspace */
-    double I[NJ][36];          /* spatial inertia in the joint frame, payload included on the last link */
+    Body I[NJ];                /* spatial inertia in the joint frame, payload included on the last link */
+    Inertia Ib[NJ];            /* the same in the articulated inertias' form */
     double Ip[36];             /* payload's spatial inertia in the last joint frame */
     double payload[4];         /* m_payload, c_payload that I and Ip were computed from */
     int inertias_valid;
     double tau[NJ];            /* effective joint force: limited input minus friction */
     SE3 X[NJ], oM[NJ];         /* joint frame in parent frame; in base frame */
-    double v[NJ][6], c[NJ][6], a[NJ][6], IA[NJ][36], pA[NJ][6], U[NJ][6], D[NJ], u[NJ];
+    double v[NJ][6], c[NJ][6], a[NJ][6], pA[NJ][6], U[NJ][6], D[NJ], u[NJ];
+    Inertia IA[NJ];            /* articulated inertias */
     double b[NJ][6], t[NJ][6], invD[NJ];  /* bias forces v x* I v; Ia c; 1 / D */
     int motion_at_state;       /* the (q, qd) passes above hold for (r->q, r->qd), poses included */
     double fext[6];            /* external wrench in the last joint frame */
@@ -67,19 +78,21 @@ typedef struct {
 
 /* ------------------------------------------------------------------ 3-vectors, SE3 */
 
-static void cross(const double a[3], const double b[3], double out[3]) {
+#define INLINE static inline __attribute__((always_inline))
+
+INLINE void cross(const double a[3], const double b[3], double out[3]) {
     double x = a[1] * b[2] - a[2] * b[1], y = a[2] * b[0] - a[0] * b[2], z = a[0] * b[1] - a[1] * b[0];
     out[0] = x; out[1] = y; out[2] = z;
 }
 
-static void mat3_vec(const double R[9], const double x[3], double y[3]) {
+INLINE void mat3_vec(const double R[9], const double x[3], double y[3]) {
     double a = R[0] * x[0] + R[1] * x[1] + R[2] * x[2];
     double b = R[3] * x[0] + R[4] * x[1] + R[5] * x[2];
     double c = R[6] * x[0] + R[7] * x[1] + R[8] * x[2];
     y[0] = a; y[1] = b; y[2] = c;
 }
 
-static void mat3T_vec(const double R[9], const double x[3], double y[3]) {
+INLINE void mat3T_vec(const double R[9], const double x[3], double y[3]) {
     double a = R[0] * x[0] + R[3] * x[1] + R[6] * x[2];
     double b = R[1] * x[0] + R[4] * x[1] + R[7] * x[2];
     double c = R[2] * x[0] + R[5] * x[1] + R[8] * x[2];
@@ -98,81 +111,72 @@ static void se3_mul(const SE3 *A, const SE3 *B, SE3 *out) {  /* out = A * B */
 
 /* Rotations about a coordinate axis. A joint whose axis is exactly +e_k and
  * whose placement rotation is exactly the identity (every joint of the
- * built-in models but the PUMA's) has X.R = R_k(q): R[k][k] = 1 and the rest
- * of row and column k zero. The *_k products below take k (or -1 for a full
- * R) and skip those structural zeros and the unit entry; each remaining term
- * is multiplied and added in the order of the full product, so the result is
- * the full product's to the last bit: x + 0 y = x and 1 x = x for finite y,
- * except that a zero result may change sign (-0 + 0 = +0). */
-
-/* Each product is written once for an axis k with i < j the two other
- * indices (the plane the rotation turns), inlined for the three axes with
- * constant indices (BY_AXIS), so that the compiler sees fixed offsets. */
-#define INLINE static inline __attribute__((always_inline))
-#define BY_AXIS(k, f, ...)                    \
-    switch (k) {                              \
-    case 0: f(0, 1, 2, __VA_ARGS__); break;   \
-    case 1: f(1, 0, 2, __VA_ARGS__); break;   \
-    default: f(2, 0, 1, __VA_ARGS__); break;  \
+ * built-in models but the PUMA's) has X.R = R_k(q): row and column k those of
+ * the identity. The functions below take K = k, or K = -1 for a full
+ * rotation; each is written once and inlined with K a constant (BY_K), so
+ * that for K >= 0 the compiler drops the structural zeros and ones and turns
+ * the index arithmetic into fixed offsets. AX_I, AX_J: the two other axes. */
+#define AX_I(K) ((K) == 0 ? 1 : 0)
+#define AX_J(K) ((K) == 2 ? 1 : 2)
+#define BY_K(k, f, ...)                         \
+    switch (k) {                                \
+    case 0: f(0, __VA_ARGS__); break;           \
+    case 1: f(1, __VA_ARGS__); break;           \
+    case 2: f(2, __VA_ARGS__); break;           \
+    default: f(-1, __VA_ARGS__); break;         \
     }
 
-INLINE void rot_vec(int k, int i, int j, const double R[9], const double x[3], double y[3]) {  /* y = R x */
+INLINE void rot_vec(int K, const double R[9], const double x[3], double y[3]) {  /* y = R x */
+    if (K < 0) { mat3_vec(R, x, y); return; }
+    const int i = AX_I(K), j = AX_J(K);
     double a = R[3 * i + i] * x[i] + R[3 * i + j] * x[j];
     double b = R[3 * j + i] * x[i] + R[3 * j + j] * x[j];
-    y[k] = x[k]; y[i] = a; y[j] = b;
+    y[K] = x[K]; y[i] = a; y[j] = b;
 }
 
-INLINE void rotT_vec(int k, int i, int j, const double R[9], const double x[3], double y[3]) {  /* y = R^T x */
+INLINE void rotT_vec(int K, const double R[9], const double x[3], double y[3]) {  /* y = R^T x */
+    if (K < 0) { mat3T_vec(R, x, y); return; }
+    const int i = AX_I(K), j = AX_J(K);
     double a = R[3 * i + i] * x[i] + R[3 * j + i] * x[j];
     double b = R[3 * i + j] * x[i] + R[3 * j + j] * x[j];
-    y[k] = x[k]; y[i] = a; y[j] = b;
+    y[K] = x[K]; y[i] = a; y[j] = b;
 }
 
-INLINE void mul_rot(int k, int i, int j, const SE3 *A, const SE3 *B, SE3 *r) {  /* r->R = A.R B.R */
+/* out = A * B with B.R a rotation about e_K */
+INLINE void se3_mul_K(int K, const SE3 *A, const SE3 *B, SE3 *out) {
+    if (K < 0) { se3_mul(A, B, out); return; }
+    const int i = AX_I(K), j = AX_J(K);
+    SE3 r;
     for (int a = 0; a < 3; a++) {
         const double *Aa = A->R + 3 * a;
-        r->R[3 * a + k] = Aa[k];
-        r->R[3 * a + i] = Aa[i] * B->R[3 * i + i] + Aa[j] * B->R[3 * j + i];
-        r->R[3 * a + j] = Aa[i] * B->R[3 * i + j] + Aa[j] * B->R[3 * j + j];
+        r.R[3 * a + K] = Aa[K];
+        r.R[3 * a + i] = Aa[i] * B->R[3 * i + i] + Aa[j] * B->R[3 * j + i];
+        r.R[3 * a + j] = Aa[i] * B->R[3 * i + j] + Aa[j] * B->R[3 * j + j];
     }
-}
-
-static void mat3_vec_k(const double R[9], int k, const double x[3], double y[3]) {  /* y = R x */
-    if (k < 0) mat3_vec(R, x, y);
-    else BY_AXIS(k, rot_vec, R, x, y)
-}
-
-static void mat3T_vec_k(const double R[9], int k, const double x[3], double y[3]) {  /* y = R^T x */
-    if (k < 0) mat3T_vec(R, x, y);
-    else BY_AXIS(k, rotT_vec, R, x, y)
-}
-
-/* out = A * B with B.R a rotation about e_k (k >= 0) */
-static void se3_mul_k(const SE3 *A, const SE3 *B, int k, SE3 *out) {
-    SE3 r;
-    BY_AXIS(k, mul_rot, A, B, &r)
     mat3_vec(A->R, B->p, r.p);
     for (int a = 0; a < 3; a++) r.p[a] += A->p[a];
     *out = r;
 }
 
-/* motion from parent to child coordinates: m_child = X^-1 m_parent (k: X.R about e_k, or -1) */
-static void motion_inv(const SE3 *X, int k, const double mp[6], double mc[6]) {
+/* motion from parent to child coordinates: m_child = X^-1 m_parent (X.R about e_K) */
+INLINE void motion_inv_K(int K, const SE3 *X, const double mp[6], double mc[6]) {
     double t[3];
     cross(X->p, mp + 3, t);
     for (int i = 0; i < 3; i++) t[i] = mp[i] - t[i];
-    mat3T_vec_k(X->R, k, t, mc);
-    mat3T_vec_k(X->R, k, mp + 3, mc + 3);
+    rotT_vec(K, X->R, t, mc);
+    rotT_vec(K, X->R, mp + 3, mc + 3);
 }
 
-/* force from child to parent coordinates: f_parent = X^* f_child (k: X.R about e_k, or -1) */
-static void force_act(const SE3 *X, int k, const double fc[6], double fp[6]) {
+/* force from child to parent coordinates: f_parent = X^* f_child (X.R about e_K) */
+INLINE void force_act_K(int K, const SE3 *X, const double fc[6], double fp[6]) {
     double t[3];
-    mat3_vec_k(X->R, k, fc, fp);
-    mat3_vec_k(X->R, k, fc + 3, fp + 3);
+    rot_vec(K, X->R, fc, fp);
+    rot_vec(K, X->R, fc + 3, fp + 3);
     cross(X->p, fp, t);
     for (int i = 0; i < 3; i++) fp[3 + i] += t[i];
 }
+
+static void force_act(const SE3 *X, int k, const double fc[6], double fp[6]) { BY_K(k, force_act_K, X, fc, fp) }
 
 /* force from parent to child coordinates */
 static void force_inv(const SE3 *X, const double fp[6], double fc[6]) {
@@ -184,7 +188,7 @@ static void force_inv(const SE3 *X, const double fp[6], double fc[6]) {
 }
 
 /* spatial cross products: motion x motion and motion x* force */
-static void cross_m(const double v[6], const double m[6], double out[6]) {
+INLINE void cross_m(const double v[6], const double m[6], double out[6]) {
     double a[3], b[3];
     cross(v + 3, m, a);
     cross(v, m + 3, b);
@@ -192,7 +196,7 @@ static void cross_m(const double v[6], const double m[6], double out[6]) {
     cross(v + 3, m + 3, out + 3);
 }
 
-static void cross_f(const double v[6], const double f[6], double out[6]) {
+INLINE void cross_f(const double v[6], const double f[6], double out[6]) {
     double a[3], b[3];
     cross(v + 3, f, out);
     cross(v + 3, f + 3, a);
@@ -200,8 +204,8 @@ static void cross_f(const double v[6], const double f[6], double out[6]) {
     for (int i = 0; i < 3; i++) out[3 + i] = a[i] + b[i];
 }
 
-/* out = x times (w e_k), from cross() with y's zero components dropped (see mat3_vec_k) */
-static void cross_axis(const double x[3], int k, double w, double out[3]) {
+/* out = x times (w e_k), cross() with the zero components of w e_k dropped */
+INLINE void cross_axis(const double x[3], int k, double w, double out[3]) {
     switch (k) {
     case 0: out[0] = 0.0; out[1] = x[2] * w; out[2] = -(x[1] * w); break;
     case 1: out[0] = -(x[2] * w); out[1] = 0.0; out[2] = x[0] * w; break;
@@ -211,7 +215,7 @@ static void cross_axis(const double x[3], int k, double w, double out[3]) {
 
 /* cross_m(v, S_i w) for joint i's axis exactly +e_k (r->ak): the terms with
  * the joint motion's five zeros dropped */
-static void cross_m_axis(const double v[6], int prismatic, int k, double w, double out[6]) {
+INLINE void cross_m_axis(const double v[6], int prismatic, int k, double w, double out[6]) {
     if (prismatic) {                     /* S w = (w e_k, 0) */
         cross_axis(v + 3, k, w, out);
         out[3] = out[4] = out[5] = 0.0;
@@ -221,31 +225,131 @@ static void cross_m_axis(const double v[6], int prismatic, int k, double w, doub
     }
 }
 
-/* y = I x for a body's spatial inertia I (add_inertia): its upper-left block
- * is m times the identity and its off-diagonal blocks are m [c]x with a zero
- * diagonal, so 12 of the 36 entries are structural zeros, dropped (see
- * mat3_vec_k; the sum otherwise in mat6_vec's order) */
-static void body_inertia_vec(const double I[36], const double x[6], double y[6]) {
+/* ------------------------------------------------------------------ spatial inertias */
+
+static const int SYM[3][3] = {{0, 1, 2}, {1, 3, 4}, {2, 4, 5}};
+
+/* y = I x for a rigid body: f = m v + w x h, n = h x v + J w */
+INLINE void body_vec(const Body *b, const double x[6], double y[6]) {
+    const double *v = x, *w = x + 3, *h = b->h, *J = b->J;
     double r[6];
-    for (int i = 0; i < 3; i++) {
-        const double *row = I + 6 * i;
-        double s = row[i] * x[i];
-        for (int j = 3; j < 6; j++)
-            if (j != i + 3) s += row[j] * x[j];
-        r[i] = s;
-    }
-    for (int i = 3; i < 6; i++) {
-        const double *row = I + 6 * i;
-        double s = 0.0;
-        int first = 1;
-        for (int j = 0; j < 6; j++) {
-            if (j == i - 3) continue;
-            if (first) { s = row[j] * x[j]; first = 0; }
-            else s += row[j] * x[j];
-        }
-        r[i] = s;
-    }
+    r[0] = b->m * v[0] + (w[1] * h[2] - w[2] * h[1]);
+    r[1] = b->m * v[1] + (w[2] * h[0] - w[0] * h[2]);
+    r[2] = b->m * v[2] + (w[0] * h[1] - w[1] * h[0]);
+    r[3] = (h[1] * v[2] - h[2] * v[1]) + (J[0] * w[0] + J[1] * w[1] + J[2] * w[2]);
+    r[4] = (h[2] * v[0] - h[0] * v[2]) + (J[1] * w[0] + J[3] * w[1] + J[4] * w[2]);
+    r[5] = (h[0] * v[1] - h[1] * v[0]) + (J[2] * w[0] + J[4] * w[1] + J[5] * w[2]);
     memcpy(y, r, sizeof r);
+}
+
+/* y = I x for an articulated inertia */
+INLINE void inertia_vec(const Inertia *I, const double x[6], double y[6]) {
+    const double *M = I->M, *H = I->H, *J = I->J, *v = x, *w = x + 3;
+    double r[6];
+    r[0] = M[0] * v[0] + M[1] * v[1] + M[2] * v[2] + H[0] * w[0] + H[1] * w[1] + H[2] * w[2];
+    r[1] = M[1] * v[0] + M[3] * v[1] + M[4] * v[2] + H[3] * w[0] + H[4] * w[1] + H[5] * w[2];
+    r[2] = M[2] * v[0] + M[4] * v[1] + M[5] * v[2] + H[6] * w[0] + H[7] * w[1] + H[8] * w[2];
+    r[3] = H[0] * v[0] + H[3] * v[1] + H[6] * v[2] + J[0] * w[0] + J[1] * w[1] + J[2] * w[2];
+    r[4] = H[1] * v[0] + H[4] * v[1] + H[7] * v[2] + J[1] * w[0] + J[3] * w[1] + J[4] * w[2];
+    r[5] = H[2] * v[0] + H[5] * v[1] + H[8] * v[2] + J[2] * w[0] + J[4] * w[1] + J[5] * w[2];
+    memcpy(y, r, sizeof r);
+}
+
+static void body_to_inertia(const Body *b, Inertia *I) {
+    const double *h = b->h;
+    double M[6] = {b->m, 0, 0, b->m, 0, b->m}, H[9] = {0, h[2], -h[1], -h[2], 0, h[0], h[1], -h[0], 0};  /* -[h]x */
+    memcpy(I->M, M, sizeof M);
+    memcpy(I->H, H, sizeof H);
+    memcpy(I->J, b->J, sizeof I->J);
+}
+
+/* out = R S R^T for a symmetric S (SYM order), R about e_K */
+INLINE void rotate_sym_K(int K, const double R[9], const double S[6], double out[6]) {
+    double r[6];
+    if (K >= 0) {  /* G = R's (i, j) block: out = [[S_kk, (G s_k)^T], [G s_k, G S_b G^T]] */
+        const int i = AX_I(K), j = AX_J(K);
+        double a = R[3 * i + i], b = R[3 * i + j], c = R[3 * j + i], d = R[3 * j + j];
+        double Sii = S[SYM[i][i]], Sij = S[SYM[i][j]], Sjj = S[SYM[j][j]], Ski = S[SYM[K][i]], Skj = S[SYM[K][j]];
+        double t0 = a * Sii + b * Sij, t1 = a * Sij + b * Sjj;   /* row i of G S_b */
+        double t2 = c * Sii + d * Sij, t3 = c * Sij + d * Sjj;   /* row j of G S_b */
+        r[SYM[K][K]] = S[SYM[K][K]];
+        r[SYM[K][i]] = a * Ski + b * Skj;
+        r[SYM[K][j]] = c * Ski + d * Skj;
+        r[SYM[i][i]] = t0 * a + t1 * b;
+        r[SYM[i][j]] = t0 * c + t1 * d;
+        r[SYM[j][j]] = t2 * c + t3 * d;
+    } else {
+        double T[9];
+        for (int a = 0; a < 3; a++)
+            for (int b = 0; b < 3; b++)
+                T[3 * a + b] = R[3 * a] * S[SYM[0][b]] + R[3 * a + 1] * S[SYM[1][b]] + R[3 * a + 2] * S[SYM[2][b]];
+        for (int a = 0; a < 3; a++)
+            for (int b = a; b < 3; b++)
+                r[SYM[a][b]] = T[3 * a] * R[3 * b] + T[3 * a + 1] * R[3 * b + 1] + T[3 * a + 2] * R[3 * b + 2];
+    }
+    memcpy(out, r, sizeof r);
+}
+
+/* out = R A R^T for a full 3x3 A, R about e_K */
+INLINE void rotate_full_K(int K, const double R[9], const double A[9], double out[9]) {
+    double T[9];
+    if (K >= 0) {
+        const int i = AX_I(K), j = AX_J(K);
+        double a = R[3 * i + i], b = R[3 * i + j], c = R[3 * j + i], d = R[3 * j + j];
+        for (int col = 0; col < 3; col++) {  /* T = R A */
+            T[3 * K + col] = A[3 * K + col];
+            T[3 * i + col] = a * A[3 * i + col] + b * A[3 * j + col];
+            T[3 * j + col] = c * A[3 * i + col] + d * A[3 * j + col];
+        }
+        for (int row = 0; row < 3; row++) {  /* out = T R^T */
+            const double *t = T + 3 * row;
+            out[3 * row + K] = t[K];
+            out[3 * row + i] = t[i] * a + t[j] * b;
+            out[3 * row + j] = t[i] * c + t[j] * d;
+        }
+        return;
+    }
+    for (int a = 0; a < 3; a++)
+        for (int b = 0; b < 3; b++)
+            T[3 * a + b] = R[3 * a] * A[b] + R[3 * a + 1] * A[3 + b] + R[3 * a + 2] * A[6 + b];
+    for (int a = 0; a < 3; a++)
+        for (int b = 0; b < 3; b++)
+            out[3 * a + b] = T[3 * a] * R[3 * b] + T[3 * a + 1] * R[3 * b + 1] + T[3 * a + 2] * R[3 * b + 2];
+}
+
+/* (P X)[a][b] = (p x column b of X)_a and (X^T P)[a][b] = (column a of X) . (p x e_b), P = [p]x */
+#define P_TIMES(p, X, a, b)                                                    \
+    ((a) == 0 ? (p)[1] * (X)[6 + (b)] - (p)[2] * (X)[3 + (b)]                  \
+     : (a) == 1 ? (p)[2] * (X)[(b)] - (p)[0] * (X)[6 + (b)]                    \
+                : (p)[0] * (X)[3 + (b)] - (p)[1] * (X)[(b)])
+#define T_TIMES_P(X, p, a, b)                                                  \
+    ((b) == 0 ? (X)[3 + (a)] * (p)[2] - (X)[6 + (a)] * (p)[1]                  \
+     : (b) == 1 ? (X)[6 + (a)] * (p)[0] - (X)[(a)] * (p)[2]                    \
+                : (X)[(a)] * (p)[1] - (X)[3 + (a)] * (p)[0])
+
+/* Ip += X^* Ia X^{-1}: an articulated inertia moved from the child frame to
+ * its parent's (X = (R, p), R about e_K; Featherstone 2008, eq. 2.66, in the
+ * (linear, angular) order). With M', H', J' the blocks rotated by R and
+ * P = [p]x:
+ *     M_p = M',  H_p = H' - M' P,  J_p = J' + P H_p - H'^T P
+ * (that is J' + P H' - H'^T P - P M' P, symmetric: only its upper half is formed). */
+INLINE void inertia_to_parent_K(int K, const SE3 *X, const Inertia *Ia, Inertia *Ip) {
+    double M[6], H[9], J[6], Hp[9];
+    const double *p = X->p;
+    rotate_sym_K(K, X->R, Ia->M, M);
+    rotate_full_K(K, X->R, Ia->H, H);
+    rotate_sym_K(K, X->R, Ia->J, J);
+    for (int a = 0; a < 3; a++) {  /* row a of M' P = (row a of M') x p */
+        double m0 = M[SYM[a][0]], m1 = M[SYM[a][1]], m2 = M[SYM[a][2]];
+        Hp[3 * a] = H[3 * a] - (m1 * p[2] - m2 * p[1]);
+        Hp[3 * a + 1] = H[3 * a + 1] - (m2 * p[0] - m0 * p[2]);
+        Hp[3 * a + 2] = H[3 * a + 2] - (m0 * p[1] - m1 * p[0]);
+    }
+#define J_ENTRY(a, b) Ip->J[SYM[a][b]] += J[SYM[a][b]] + P_TIMES(p, Hp, a, b) - T_TIMES_P(H, p, a, b)
+    J_ENTRY(0, 0); J_ENTRY(0, 1); J_ENTRY(0, 2); J_ENTRY(1, 1); J_ENTRY(1, 2); J_ENTRY(2, 2);
+#undef J_ENTRY
+    for (int e = 0; e < 6; e++) Ip->M[e] += M[e];
+    for (int e = 0; e < 9; e++) Ip->H[e] += Hp[e];
 }
 
 static void mat6_vec(const double A[36], const double x[6], double y[6]) {
@@ -254,69 +358,6 @@ static void mat6_vec(const double A[36], const double x[6], double y[6]) {
         for (int j = 0; j < 6; j++) s += A[6 * i + j] * x[j];
         y[i] = s;
     }
-}
-
-INLINE void rotate_rot(int k, int i, int j, const double R[9], const double *M, double out[9]) {
-    double T[9];
-    for (int b = 0; b < 3; b++) {    /* T = R M */
-        T[3 * k + b] = M[6 * k + b];
-        T[3 * i + b] = R[3 * i + i] * M[6 * i + b] + R[3 * i + j] * M[6 * j + b];
-        T[3 * j + b] = R[3 * j + i] * M[6 * i + b] + R[3 * j + j] * M[6 * j + b];
-    }
-    for (int a = 0; a < 3; a++) {    /* out = T R^T */
-        const double *Ta = T + 3 * a;
-        out[3 * a + k] = Ta[k];
-        out[3 * a + i] = Ta[i] * R[3 * i + i] + Ta[j] * R[3 * i + j];
-        out[3 * a + j] = Ta[i] * R[3 * j + i] + Ta[j] * R[3 * j + j];
-    }
-}
-
-/* R M R^T for a 3x3 block M of a 6x6 matrix (row stride 6) into out (3x3);
- * k >= 0: R is a rotation about e_k (see mat3_vec_k) */
-static void rotate_block(const double R[9], int k, const double *M, double out[9]) {
-    double T[9];
-    if (k >= 0) {
-        BY_AXIS(k, rotate_rot, R, M, out)
-        return;
-    }
-    for (int i = 0; i < 3; i++)          /* T = R M */
-        for (int j = 0; j < 3; j++)
-            T[3 * i + j] = R[3 * i] * M[j] + R[3 * i + 1] * M[6 + j] + R[3 * i + 2] * M[12 + j];
-    for (int i = 0; i < 3; i++)          /* out = T R^T */
-        for (int j = 0; j < 3; j++)
-            out[3 * i + j] = T[3 * i] * R[3 * j] + T[3 * i + 1] * R[3 * j + 1] + T[3 * i + 2] * R[3 * j + 2];
-}
-
-/* IAp = Ip + Y^T Ia Y: the parent's inertia Ip plus an articulated inertia moved to its frame, with
- * Y = X^{-1} = [[R^T, -R^T P], [0, R^T]] (parent -> child motion), P = [p]x.
- * With A', B', C' the blocks of Ia rotated by R (M' = R M R^T), W = P A',
- * Q = P B', Z = P W^T, the product is
- *     [[A',        B' + W^T          ],
- *      [B'^T + W,  C' + Q + Q^T + Z^T]]
- * (Featherstone 2008, eq. 2.66, written for the (linear, angular) order). */
-static void inertia_to_parent(const SE3 *X, int k, const double Ia[36], const double Ip[36], double IAp[36]) {
-    double A[9], B[9], C[9], W[9], Q[9], Z[9];
-    rotate_block(X->R, k, Ia, A);
-    rotate_block(X->R, k, Ia + 3, B);
-    rotate_block(X->R, k, Ia + 21, C);
-    for (int j = 0; j < 3; j++) {        /* columns: W = p x A'_j, Q = p x B'_j */
-        double a[3] = {A[j], A[3 + j], A[6 + j]}, b[3] = {B[j], B[3 + j], B[6 + j]}, wa[3], qb[3];
-        cross(X->p, a, wa);
-        cross(X->p, b, qb);
-        for (int i = 0; i < 3; i++) { W[3 * i + j] = wa[i]; Q[3 * i + j] = qb[i]; }
-    }
-    for (int j = 0; j < 3; j++) {        /* Z's column j = p x (row j of W) */
-        double z[3];
-        cross(X->p, W + 3 * j, z);
-        for (int i = 0; i < 3; i++) Z[3 * i + j] = z[i];
-    }
-    for (int i = 0; i < 3; i++)
-        for (int j = 0; j < 3; j++) {
-            IAp[6 * i + j] = Ip[6 * i + j] + A[3 * i + j];
-            IAp[6 * i + j + 3] = Ip[6 * i + j + 3] + (B[3 * i + j] + W[3 * j + i]);
-            IAp[6 * (i + 3) + j] = Ip[6 * (i + 3) + j] + (B[3 * j + i] + W[3 * i + j]);
-            IAp[6 * (i + 3) + j + 3] = Ip[6 * (i + 3) + j + 3] + (C[3 * i + j] + Q[3 * i + j] + Q[3 * j + i] + Z[3 * j + i]);
-        }
 }
 
 /* spatial inertia (6x6, motion (v, w) -> force (f, n)) of a body of mass m,
@@ -367,16 +408,23 @@ static void update_inertias(ModelInstance *m, Robot *r) {
     memcpy(r->payload, now, sizeof now);
     r->inertias_valid = 1;
     r->motion_at_state = 0;
-    for (int i = 0; i < NJ; i++) {
-        memset(r->I[i], 0, sizeof r->I[i]);
-        add_inertia(r->I[i], r->mass[i], r->com[i], r->Ic[i]);
-    }
     double cp[3], zero[9] = {0};
     mat3_vec(r->tool.R, &m->r[VR_c_payload_1], cp);
     for (int i = 0; i < 3; i++) cp[i] += r->tool.p[i];
     memset(r->Ip, 0, sizeof r->Ip);
     add_inertia(r->Ip, m->r[VR_m_payload], cp, zero);
-    for (int k = 0; k < 36; k++) r->I[NJ - 1][k] += r->Ip[k];
+    for (int i = 0; i < NJ; i++) {  /* the dense 6x6 in Body form: m, h from -[h]x = I[0:3, 3:6], J */
+        double I[36] = {0};
+        add_inertia(I, r->mass[i], r->com[i], r->Ic[i]);
+        if (i == NJ - 1)
+            for (int k = 0; k < 36; k++) I[k] += r->Ip[k];
+        Body *b = &r->I[i];
+        b->m = I[0];
+        b->h[0] = I[11]; b->h[1] = -I[5]; b->h[2] = I[4];
+        for (int a = 0; a < 3; a++)
+            for (int c = a; c < 3; c++) b->J[SYM[a][c]] = I[6 * (a + 3) + c + 3];
+        body_to_inertia(b, &r->Ib[i]);
+    }
 }
 
 /* Effective joint forces: input limited to +-tau_max, minus viscous and
@@ -393,35 +441,51 @@ static void joint_forces(const ModelInstance *m, Robot *r, const double *qd) {
     }
 }
 
+/* Joint i's transform X_i at q (joint frame in its parent's). K = r->xk[i]
+ * (place.R = I, axis +e_K: X.R = R_K(q) from one sincos) or -1 (Rodrigues:
+ * R = I + sin q [a]x + (1 - cos q) [a]x^2, times the placement). */
+INLINE void joint_transform_K(int K, Robot *r, int i, double q) {
+    SE3 *X = &r->X[i];
+    if (K >= 0) {
+        const int a = AX_I(K), b = AX_J(K);
+        memcpy(X->p, r->place[i].p, sizeof X->p);
+        memset(X->R, 0, sizeof X->R);
+        X->R[3 * K + K] = 1.0;
+        if (r->prismatic[i]) {
+            X->R[3 * a + a] = X->R[3 * b + b] = 1.0;
+            X->p[K] += q;
+        } else {
+            double s = sin(q), c = cos(q), sab = K == 1 ? s : -s;  /* [e_K]x[a][b] = -1, +1, -1 for K = 0, 1, 2 */
+            X->R[3 * a + a] = X->R[3 * b + b] = c;
+            X->R[3 * a + b] = sab;
+            X->R[3 * b + a] = -sab;
+        }
+        return;
+    }
+    const double *ax = r->axis[i];
+    SE3 J;
+    if (r->prismatic[i]) {
+        memcpy(J.R, (double[9]){1, 0, 0, 0, 1, 0, 0, 0, 1}, sizeof J.R);
+        for (int k = 0; k < 3; k++) J.p[k] = ax[k] * q;
+    } else {
+        double s = sin(q), cm = 1.0 - cos(q);
+        double axx[9] = {0, -ax[2], ax[1], ax[2], 0, -ax[0], -ax[1], ax[0], 0};
+        for (int u = 0; u < 3; u++)
+            for (int w = 0; w < 3; w++)
+                J.R[3 * u + w] = (u == w) + s * axx[3 * u + w] + cm * (ax[u] * ax[w] - (u == w));
+        J.p[0] = J.p[1] = J.p[2] = 0.0;
+    }
+    if (r->ak[i] >= 0) BY_K(r->ak[i], se3_mul_K, &r->place[i], &J, X)  /* J.R is a rotation about e_k */
+    else se3_mul(&r->place[i], &J, X);
+}
+
 /* Joint transforms at q, and forward kinematics (oM) if with_oM. */
 static void kinematics(Robot *r, const double *q, int with_oM) {
     for (int i = 0; i < NJ; i++) {
-        const double *a = r->axis[i];
-        SE3 J;
-        if (r->prismatic[i]) {
-            memcpy(J.R, (double[9]){1, 0, 0, 0, 1, 0, 0, 0, 1}, sizeof J.R);
-            for (int k = 0; k < 3; k++) J.p[k] = a[k] * q[i];
-        } else {  /* Rodrigues: R = I + sin q [a]x + (1 - cos q) [a]x^2 */
-            double s = sin(q[i]), cm = 1.0 - cos(q[i]);
-            double ax[9] = {0, -a[2], a[1], a[2], 0, -a[0], -a[1], a[0], 0};
-            for (int u = 0; u < 3; u++)
-                for (int w = 0; w < 3; w++) {
-                    double ax2 = a[u] * a[w] - (u == w);
-                    J.R[3 * u + w] = (u == w) + s * ax[3 * u + w] + cm * ax2;
-                }
-            J.p[0] = J.p[1] = J.p[2] = 0.0;
-        }
-        if (r->xk[i] >= 0) {  /* place.R = I and J.R about e_k: X = (J.R, place.p + J.p), J.p zero but along a prismatic axis */
-            int k = r->xk[i];
-            memcpy(r->X[i].R, J.R, sizeof J.R);
-            memcpy(r->X[i].p, r->place[i].p, sizeof J.p);
-            if (r->prismatic[i]) r->X[i].p[k] = J.p[k] + r->place[i].p[k];
-        } else if (r->ak[i] >= 0) se3_mul_k(&r->place[i], &J, r->ak[i], &r->X[i]);  /* J.R is a rotation about e_k */
-        else se3_mul(&r->place[i], &J, &r->X[i]);
+        BY_K(r->xk[i], joint_transform_K, r, i, q[i])
         if (!with_oM) continue;
         if (i == 0) r->oM[0] = r->X[0];
-        else if (r->xk[i] >= 0) se3_mul_k(&r->oM[i - 1], &r->X[i], r->xk[i], &r->oM[i]);
-        else se3_mul(&r->oM[i - 1], &r->X[i], &r->oM[i]);
+        else BY_K(r->xk[i], se3_mul_K, &r->oM[i - 1], &r->X[i], &r->oM[i])
     }
 }
 
@@ -440,8 +504,8 @@ static void external_wrench(const ModelInstance *m, Robot *r) {
 
 /* The motion subspace S_i: axis[i] in the linear (prismatic) or angular
  * (revolute) half. An axis exactly +e_k (r->ak) gives its one component
- * without the products with the axis's zeros and one (as mat3_vec_k). */
-static void S_times(const Robot *r, int i, double s, double out[6]) {  /* out = S_i s */
+ * without the products with the axis's zeros and one. */
+INLINE void S_times(const Robot *r, int i, double s, double out[6]) {  /* out = S_i s */
     int off = r->prismatic[i] ? 0 : 3;
     memset(out, 0, 6 * sizeof(double));
     if (r->ak[i] >= 0) out[off + r->ak[i]] = s;
@@ -449,7 +513,7 @@ static void S_times(const Robot *r, int i, double s, double out[6]) {  /* out = 
         for (int k = 0; k < 3; k++) out[off + k] = r->axis[i][k] * s;
 }
 
-static double S_dot(const Robot *r, int i, const double x[6]) {  /* S_i^T x */
+INLINE double S_dot(const Robot *r, int i, const double x[6]) {  /* S_i^T x */
     const double *y = x + (r->prismatic[i] ? 0 : 3);
     if (r->ak[i] >= 0) return y[r->ak[i]];
     return r->axis[i][0] * y[0] + r->axis[i][1] * y[1] + r->axis[i][2] * y[2];
@@ -465,9 +529,74 @@ static int no_external_force(const ModelInstance *m) {
 
 /* ABA (Featherstone's Table 7.1), in two parts: aba_motion the passes that
  * depend only on (q, qd) and the inertias, aba_forces those that depend on
- * the joint forces r->tau and F_ext. Each value is computed by the same
- * operations as in one interleaved pass; model_step's first evaluation of a
- * step, at the state model_outputs has just evaluated, runs aba_forces only. */
+ * the joint forces r->tau and F_ext; model_step's first evaluation of a
+ * step, at the state model_outputs has just evaluated, runs aba_forces only.
+ * Each pass's body is written once for a joint (the *_K functions) and
+ * inlined for K = r->xk[i] a constant (BY_K). */
+
+/* pass 1 at joint i: velocity v_i, bias acceleration c_i = v_i x S_i qd_i, bias force b_i = v_i x* I_i v_i */
+INLINE void velocity_K(int K, Robot *r, int i, double qd) {
+    double h[6];
+    double *v = r->v[i];
+    int off = r->prismatic[i] ? 0 : 3, ak = r->ak[i];
+    if (i == 0) memset(v, 0, 6 * sizeof(double));
+    else motion_inv_K(K, &r->X[i], r->v[i - 1], v);
+    if (ak >= 0) {
+        v[off + ak] += qd;
+        cross_m_axis(v, r->prismatic[i], ak, qd, r->c[i]);
+    } else {
+        double vJ[6];
+        S_times(r, i, qd, vJ);
+        for (int k = 0; k < 6; k++) v[k] += vJ[k];
+        cross_m(v, vJ, r->c[i]);
+    }
+    body_vec(&r->I[i], v, h);
+    cross_f(v, h, r->b[i]);
+}
+
+/* pass 2 at joint i (inertias): U_i = IA_i S_i, D_i = S_i^T U_i; for i > 0 the
+ * articulated inertia Ia = IA_i - U_i U_i^T / D_i, t_i = Ia c_i and Ia moved
+ * into IA_{i-1} */
+INLINE void articulated_K(int K, Robot *r, int i) {
+    const Inertia *IA = &r->IA[i];
+    double *U = r->U[i];
+    const double *a = r->axis[i], *M = IA->M, *H = IA->H, *J = IA->J;
+    int ak = r->ak[i];
+    if (r->prismatic[i]) {  /* U = (M a, H^T a) */
+        if (ak >= 0)
+            for (int row = 0; row < 3; row++) { U[row] = M[SYM[row][ak]]; U[3 + row] = H[3 * ak + row]; }
+        else
+            for (int row = 0; row < 3; row++) {
+                U[row] = M[SYM[row][0]] * a[0] + M[SYM[row][1]] * a[1] + M[SYM[row][2]] * a[2];
+                U[3 + row] = H[row] * a[0] + H[3 + row] * a[1] + H[6 + row] * a[2];
+            }
+    } else {                /* U = (H a, J a) */
+        if (ak >= 0)
+            for (int row = 0; row < 3; row++) { U[row] = H[3 * row + ak]; U[3 + row] = J[SYM[row][ak]]; }
+        else
+            for (int row = 0; row < 3; row++) {
+                U[row] = H[3 * row] * a[0] + H[3 * row + 1] * a[1] + H[3 * row + 2] * a[2];
+                U[3 + row] = J[SYM[row][0]] * a[0] + J[SYM[row][1]] * a[1] + J[SYM[row][2]] * a[2];
+            }
+    }
+    r->D[i] = S_dot(r, i, U);
+    if (i == 0) return;
+    Inertia Ia;
+    double invD = r->invD[i] = 1.0 / r->D[i];
+    const double *Ul = U, *Uw = U + 3;
+#pragma GCC unroll 3
+    for (int x = 0; x < 3; x++) {
+        double sl = Ul[x] * invD, sw = Uw[x] * invD;
+#pragma GCC unroll 3
+        for (int y = x; y < 3; y++) {
+            Ia.M[SYM[x][y]] = M[SYM[x][y]] - sl * Ul[y];
+            Ia.J[SYM[x][y]] = J[SYM[x][y]] - sw * Uw[y];
+        }
+        for (int y = 0; y < 3; y++) Ia.H[3 * x + y] = H[3 * x + y] - sl * Uw[y];
+    }
+    inertia_vec(&Ia, r->c[i], r->t[i]);
+    inertia_to_parent_K(K, &r->X[i], &Ia, &r->IA[i - 1]);
+}
 
 /* Joint transforms (and poses r->oM with with_oM), link velocities r->v, bias
  * accelerations r->c and forces r->b, articulated inertias and their U_i, D_i
@@ -475,72 +604,51 @@ static int no_external_force(const ModelInstance *m) {
 static void aba_motion(Robot *r, const double *q, const double *qd, int with_oM) {
     r->motion_at_state = 0;
     kinematics(r, q, with_oM);
-    for (int i = 0; i < NJ; i++) {  /* pass 1: velocities, bias terms */
-        double vJ[6], h[6];
-        S_times(r, i, qd[i], vJ);
-        if (i == 0) memcpy(r->v[0], vJ, sizeof vJ);
-        else {
-            motion_inv(&r->X[i], r->xk[i], r->v[i - 1], r->v[i]);
-            for (int k = 0; k < 6; k++) r->v[i][k] += vJ[k];
-        }
-        if (r->ak[i] >= 0) cross_m_axis(r->v[i], r->prismatic[i], r->ak[i], qd[i], r->c[i]);
-        else cross_m(r->v[i], vJ, r->c[i]);
-        body_inertia_vec(r->I[i], r->v[i], h);
-        cross_f(r->v[i], h, r->b[i]);
+    for (int i = 0; i < NJ; i++) {
+        BY_K(r->xk[i], velocity_K, r, i, qd[i])
     }
-    for (int i = NJ - 1; i >= 0; i--) {  /* pass 2, inertias: the last link's is its own, the others' set by their child */
-        const double *IA = i == NJ - 1 ? r->I[i] : r->IA[i];
-        double *U = r->U[i];
-        int off = r->prismatic[i] ? 0 : 3, ak = r->ak[i];
-        if (ak >= 0)  /* IA S_i: the column of the axis (see S_times) */
-            for (int row = 0; row < 6; row++) U[row] = IA[6 * row + off + ak];
-        else
-            for (int row = 0; row < 6; row++)
-                U[row] = IA[6 * row + off] * r->axis[i][0] + IA[6 * row + off + 1] * r->axis[i][1]
-                       + IA[6 * row + off + 2] * r->axis[i][2];
-        r->D[i] = S_dot(r, i, U);
-        if (i > 0) {
-            double Ia[36];
-            double invD = r->invD[i] = 1.0 / r->D[i];
-            for (int row = 0; row < 6; row++)
-                for (int col = 0; col < 6; col++) Ia[6 * row + col] = IA[6 * row + col] - U[row] * U[col] * invD;
-            mat6_vec(Ia, r->c[i], r->t[i]);
-            inertia_to_parent(&r->X[i], r->xk[i], Ia, r->I[i - 1], r->IA[i - 1]);
-        }
-    }
+    memcpy(r->IA, r->Ib, sizeof r->IA);
+    for (int i = NJ - 1; i >= 0; i--) BY_K(r->xk[i], articulated_K, r, i)
+}
+
+/* pass 2 at joint i (bias forces): u_i = tau_i - S_i^T pA_i; pA_i + t_i + U_i u_i / D_i moved into pA_{i-1} */
+INLINE void bias_force_K(int K, Robot *r, int i) {
+    const double *U = r->U[i];
+    r->u[i] = r->tau[i] - S_dot(r, i, r->pA[i]);
+    if (i == 0) return;
+    double pa[6], pp[6], invD = r->invD[i];
+    for (int k = 0; k < 6; k++) pa[k] = r->pA[i][k] + r->t[i][k] + U[k] * r->u[i] * invD;
+    force_act_K(K, &r->X[i], pa, pp);
+    for (int k = 0; k < 6; k++) r->pA[i - 1][k] += pp[k];
+}
+
+/* pass 3 at joint i: qdd_i = (u_i - U_i^T a'_i) / D_i with a'_i = X_i^-1 a_{i-1} + c_i; a_i = a'_i + S_i qdd_i */
+INLINE void acceleration_K(int K, Robot *r, int i, const double *a_parent) {
+    double ap[6];
+    const double *U = r->U[i];
+    motion_inv_K(K, &r->X[i], a_parent, ap);
+    for (int k = 0; k < 6; k++) ap[k] += r->c[i][k];
+    double qdd = r->qdd[i] = (r->u[i] - (U[0] * ap[0] + U[1] * ap[1] + U[2] * ap[2]
+                                         + U[3] * ap[3] + U[4] * ap[4] + U[5] * ap[5])) / r->D[i];
+    int off = r->prismatic[i] ? 0 : 3, ak = r->ak[i];
+    if (ak >= 0) ap[off + ak] += qdd;
+    else
+        for (int k = 0; k < 3; k++) ap[off + k] += r->axis[i][k] * qdd;
+    memcpy(r->a[i], ap, sizeof ap);
 }
 
 /* Joint accelerations r->qdd and link accelerations r->a (including the
  * fictitious -g) under r->tau, F_ext and gravity g, after aba_motion (with
  * poses when F_ext is not zero). With F_ext exactly zero (no_fext), r->fext
- * is zero (force_inv's products with it give zeros: only a zero's sign
- * differs). */
+ * is zero. */
 static void aba_forces(const ModelInstance *m, Robot *r, int no_fext) {
     if (no_fext) memset(r->fext, 0, sizeof r->fext);
     else external_wrench(m, r);
     memcpy(r->pA, r->b, sizeof r->pA);
     for (int k = 0; k < 6; k++) r->pA[NJ - 1][k] -= r->fext[k];
-    for (int i = NJ - 1; i >= 0; i--) {  /* pass 2, bias forces */
-        const double *U = r->U[i];
-        r->u[i] = r->tau[i] - S_dot(r, i, r->pA[i]);
-        if (i > 0) {
-            double pa[6], pp[6], invD = r->invD[i];
-            for (int k = 0; k < 6; k++) pa[k] = r->pA[i][k] + r->t[i][k] + U[k] * r->u[i] * invD;
-            force_act(&r->X[i], r->xk[i], pa, pp);
-            for (int k = 0; k < 6; k++) r->pA[i - 1][k] += pp[k];
-        }
-    }
+    for (int i = NJ - 1; i >= 0; i--) BY_K(r->xk[i], bias_force_K, r, i)
     double a0[6] = {-m->r[VR_g_1], -m->r[VR_g_1 + 1], -m->r[VR_g_1 + 2], 0, 0, 0};
-    for (int i = 0; i < NJ; i++) {  /* pass 3: accelerations */
-        double ap[6];
-        motion_inv(&r->X[i], r->xk[i], i == 0 ? a0 : r->a[i - 1], ap);
-        for (int k = 0; k < 6; k++) ap[k] += r->c[i][k];
-        r->qdd[i] = (r->u[i] - (r->U[i][0] * ap[0] + r->U[i][1] * ap[1] + r->U[i][2] * ap[2]
-                               + r->U[i][3] * ap[3] + r->U[i][4] * ap[4] + r->U[i][5] * ap[5])) / r->D[i];
-        double sq[6];
-        S_times(r, i, r->qdd[i], sq);
-        for (int k = 0; k < 6; k++) r->a[i][k] = ap[k] + sq[k];
-    }
+    for (int i = 0; i < NJ; i++) BY_K(r->xk[i], acceleration_K, r, i, i == 0 ? a0 : r->a[i - 1])
 }
 
 /* ABA at (q, qd): r->qdd, r->v, r->a, and the poses r->oM with with_oM. */
@@ -629,6 +737,10 @@ int model_init(ModelInstance *m) {
         r->q[i] = m->r[VR_q0_1 + i];
         r->qd[i] = m->r[VR_qd0_1 + i];
     }
+    /* model_step reads no outputs and recomputes the joint forces and the
+     * dynamics from the inputs (at the state model_outputs saw, only the
+     * force passes); the outputs at the new inputs are made after the step. */
+    m->outputs_before_step = 0;
     r->rng = (uint64_t)(int64_t)m->i[VR_seed];
     draw_noise(r);
     return 0;
@@ -648,7 +760,7 @@ void model_outputs(ModelInstance *m) {
     }
     /* RNEA backward pass with the ABA accelerations: f_i = I a + v x* I v - f_ext (v x* I v: ABA's r->b) */
     for (int i = 0; i < NJ; i++) {
-        body_inertia_vec(r->I[i], r->a[i], r->f[i]);
+        body_vec(&r->I[i], r->a[i], r->f[i]);
         for (int k = 0; k < 6; k++) r->f[i][k] += r->b[i][k];
     }
     for (int k = 0; k < 6; k++) r->f[NJ - 1][k] -= r->fext[k];
