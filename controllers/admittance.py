@@ -392,6 +392,28 @@ class CartesianAdmittance(Controller):
             self._x0[:] = self.x0
             c.have_x0 = 1
         self._ctx_ref = ctypes.byref(c)
+        self._sources: tuple = (None, None, None)  # the input arrays the context points at (`_take_inputs`)
+
+    def _take_inputs(self, q: Any, dq: Any, F_b: Any) -> np.ndarray:
+        """Point the compiled step at this step's inputs; the q that pinocchio is given.
+
+        The loop hands a controller the same arrays every step (views of its gather buffer,
+        refilled in place): float64 contiguous arrays of the ports' sizes are read where they
+        are, from this step on, with no copy. Anything else is copied into the step's own
+        buffers, this step only.
+        """
+        c, n = self._ctx, self.n
+        arrays = (q, dq, F_b)
+        if all(type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous and a.size == size
+               for a, size in zip(arrays, (n, n, 6))):
+            c.q, c.dq, c.F_b = (a.ctypes.data for a in arrays)
+            self._sources = arrays
+            return q
+        for own, a, size in zip((self._q, self._dq, self._F_b), arrays, (n, n, 6)):
+            own[:] = np.asarray(a, dtype=float).reshape(size)
+        c.q, c.dq, c.F_b = self._q.ctypes.data, self._dq.ctypes.data, self._F_b.ctypes.data
+        self._sources = (None, None, None)
+        return self._q
 
     # -- kinematics ---------------------------------------------------------
     def task_pose(self, q: np.ndarray) -> np.ndarray:
@@ -423,10 +445,10 @@ class CartesianAdmittance(Controller):
         (tests/test_admittance_fast_step.py).
         """
         model, data, fid, lib, ctx = self.model, self.data, self.fid, self._lib, self._ctx_ref
-        q, q_d, J6 = self._q, self._q_d, self._J6
-        q[:] = inputs["q"]
-        self._dq[:] = inputs["dq"]
-        self._F_b[:] = inputs["F_b"]
+        q, dq, F_b = inputs["q"], inputs["dq"], inputs["F_b"]
+        if q is not self._sources[0] or dq is not self._sources[1] or F_b is not self._sources[2]:
+            q = self._take_inputs(q, dq, F_b)
+        q_d, J6 = self._q_d, self._J6
         # at the measured q: the frame's placement, M(q), g(q) and RNEA's gravity forces
         pin.framesForwardKinematics(model, data, q)
         pin.crba(model, data, q)

@@ -96,3 +96,24 @@ def test_fast_step_rejects_a_stiffness_beyond_the_joint_gains_as_the_reference_d
     ctrl.reset({**params, "Kd": (1e6, 1e6, 1e5)}, dt=5e-4)
     with pytest.raises(ValueError, match="not positive definite"):
         ctrl.step(0.0, {"q": q0, "dq": np.zeros(3), "F_b": np.zeros(6)})
+
+
+def test_inputs_refilled_in_place_are_read_where_they_are_as_copies_are():
+    # the loop's way (the same arrays each step, refilled), against fresh arrays each step, and
+    # a non-contiguous view and a list (copied): the same outputs, bit for bit
+    params, q0 = CASES["fig8"]
+    ctrls = [CartesianAdmittance() for _ in range(3)]
+    for c in ctrls:
+        c.reset(params, dt=5e-4)
+    buf = np.zeros(12)
+    same = {"q": buf[:3], "dq": buf[3:6], "F_b": buf[6:12]}
+    rng = np.random.default_rng(24)
+    for k in range(50):
+        q, dq, F_b = q0 + 1e-3 * rng.normal(size=3), 1e-2 * rng.normal(size=3), rng.normal(size=6)
+        same["q"][:], same["dq"][:], same["F_b"][:] = q, dq, F_b
+        strided = np.zeros((3, 2))
+        strided[:, 0] = dq
+        outs = [ctrls[0].step(0.0, same), ctrls[1].step(0.0, {"q": q.copy(), "dq": dq.copy(), "F_b": F_b.copy()}),
+                ctrls[2].step(0.0, {"q": list(q), "dq": strided[:, 0], "F_b": F_b})]
+        for out in outs[1:]:
+            assert all(np.array_equal(out[name], outs[0][name]) for name in out), k
