@@ -226,6 +226,12 @@ class HumanArm(Controller):
             self._multisine = lambda t: intent_multisine(t, **ms)
             self._intent = lambda t: intent_multisine(t, **ms)[0]
             self._sine = None
+            # the step's form of intent_multisine, per axis in plain floats: (omega, phase, sin(phase),
+            # amplitude, amplitude omega) of each sine, the sums in np.sum's order (first to last)
+            self._ms_axes = [list(zip(omega[i].tolist(), phase[i].tolist(), np.sin(phase[i]).tolist(),
+                                      amplitude[i].tolist(), (amplitude[i] * omega[i]).tolist()))
+                             for i in range(n)]
+            self._ms_center, self._fade_in = ms["center"].tolist(), fade_in
         elif len(p["waypoints"]) > 0:
             times, points = _waypoints(p["waypoints"], n)
             self._intent = lambda t: intent_waypoints(t, times=times, points=points)
@@ -247,15 +253,9 @@ class HumanArm(Controller):
             w, phase, amplitude, center = self._sine_1
             x_i = center + amplitude * math.sin(w * t + phase)
             return {"F": self.K_h * (x_i - inputs["x_m"]) - self.D_h * inputs["v_m"], "x_i": x_i}
+        if self._multisine is not None:
+            return self._multisine_step(t, inputs)
         x_i, F = self._x_i, self._F
-        if self._multisine is not None:  # F_h = K_h (x_i - x_m) + D_h (v_i - v_m)
-            x_i[:], v_i = self._multisine(t)
-            np.subtract(x_i, inputs["x_m"], out=F)
-            F *= self.K_h
-            F += self.D_h * (v_i - np.asarray(inputs["v_m"], dtype=float))
-            if self.n == 1:
-                return {"F": float(F[0]), "x_i": float(x_i[0])}
-            return self._out
         if self._sine is None:
             x_i[:] = self._intent(t)
         else:  # center + amplitude sin(2 pi f t + phase), as intent_sine
@@ -270,4 +270,38 @@ class HumanArm(Controller):
         F -= self.D_h * np.asarray(inputs["v_m"], dtype=float)
         if self.n == 1:
             return {"F": float(F[0]), "x_i": float(x_i[0])}
+        return self._out
+
+    def _multisine_step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
+        """F_h = K_h (x_i - x_m) + D_h (v_i - v_m) with `intent_multisine`'s x_i, v_i, in plain floats.
+
+        The operations of `intent_multisine` and the straightforward step in their order
+        (tests/reference_controllers.py `RefHumanArm`), math.sin/cos for numpy's.
+        """
+        n, sin, cos = self.n, math.sin, math.cos
+        x_m, v_m = inputs["x_m"], inputs["v_m"]
+        x_m = [x_m] * n if isinstance(x_m, float) else np.asarray(x_m, dtype=float).reshape(-1).tolist()
+        v_m = [v_m] * n if isinstance(v_m, float) else np.asarray(v_m, dtype=float).reshape(-1).tolist()
+        T = self._fade_in
+        fading = T > 0.0 and t < T
+        if fading:
+            w = 0.5 * (1.0 - math.cos(math.pi * t / T))
+            dw = 0.5 * math.pi / T * math.sin(math.pi * t / T)
+        F, X = [], []
+        K_h, D_h = self.K_h, self.D_h
+        for sines, center, xm, vm in zip(self._ms_axes, self._ms_center, x_m, v_m):
+            s = ds = 0.0
+            for omega, phase, sin_phase, amplitude, a_omega in sines:
+                arg = omega * t + phase
+                s += amplitude * (sin(arg) - sin_phase)
+                ds += a_omega * cos(arg)
+            if fading:
+                x, v = center + w * s, dw * s + w * ds
+            else:
+                x, v = center + s, ds
+            F.append(K_h * (x - xm) + D_h * (v - vm))
+            X.append(x)
+        if n == 1:
+            return {"F": F[0], "x_i": X[0]}
+        self._F[:], self._x_i[:] = F, X
         return self._out

@@ -231,7 +231,13 @@ def test_human_arm_fast_step_matches_the_reference(case):
     n = fast.n
     rng = np.random.default_rng(14)
     value = (lambda v: float(v[0])) if n == 1 else (lambda v: v)
-    assert_agree(run_both(fast, ref, lambda k: {m: value(rng.normal(size=n)) for m in ("x_m", "v_m")}, 300, 1e-3))
+    got = run_both(fast, ref, lambda k: {m: value(rng.normal(size=n)) for m in ("x_m", "v_m")}, 300, 1e-3)
+    if "multisine_rms" in HUMAN_CASES[case]:
+        # math.sin/cos for np.sin/cos: the same bits where numpy calls libm (here), an ulp apart
+        # where it has its own SIMD sine; the rest in the reference's order
+        assert_close(got)
+    else:
+        assert_agree(got)
 
 
 # ------------------------------------------------------------------ decentralized (seed 004)
