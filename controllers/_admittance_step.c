@@ -278,9 +278,12 @@ static void frame_classical_acceleration(const adm_ctx *c, double *acc) {
 /* -- the step's three parts ---------------------------------------------- */
 
 /* After pinocchio's frame placement, CRBA and gravity torque at the measured q: the pose x, g(q),
- * g_b(q), the damping D of eq. (25), the set-point x_d (and the state on the first step).
- * Returns 1 if the last step's J(q_d), f(q_d) are not there to start the Newton steps from. */
-long adm_begin(adm_ctx *c) {
+ * g_b(q), the damping D of eq. (25), the set-point x_d (and the state on the first step), and,
+ * with `newton` > 0 and the last step's J(q_d), f(q_d) kept, the first Newton step of
+ * q_d = f^-1(x_d) from them. Returns the number of Newton steps taken (0 or 1). */
+static void newton_step(adm_ctx *c);
+
+long adm_begin(adm_ctx *c, long newton) {
     long n = c->n;
     frame_pose(c, c->x);
     for (long i = 0; i < n; i++) c->g_q[i] = AT(c->g, i, 0);
@@ -323,18 +326,25 @@ long adm_begin(adm_ctx *c) {
         c->started = 1, c->J_valid = 0;
     }
     for (long i = 0; i < n; i++) c->x_d[i] = c->x0[i] + c->s[i];
-    return !c->J_valid;
+    if (newton <= 0 || !c->J_valid) return 0;
+    newton_step(c);
+    return 1;
 }
 
-/* One Newton step of q_d = f^-1(x_d); `fresh`: pinocchio has just computed J6 and the pose at q_d. */
-void adm_newton(adm_ctx *c, long fresh) {
+/* One Newton step of q_d = f^-1(x_d) from c->J and c->pose. */
+static void newton_step(adm_ctx *c) {
     long n = c->n;
-    if (fresh) take_jacobian(c);
     double err[NMAX], dq[NMAX];
     for (long i = 0; i < n; i++) err[i] = c->x_d[i] - c->pose[i];
     solve_vec(n, c->J, err, dq);
     for (long i = 0; i < n; i++) c->q_d[i] += dq[i];
     c->J_valid = 0;
+}
+
+/* A Newton step after pinocchio computed J6 and placed the frame at q_d. */
+void adm_newton(adm_ctx *c) {
+    take_jacobian(c);
+    newton_step(c);
 }
 
 /* After the frame Jacobian at the final q_d: q_d' = J^-1 x_d' and the joint torque of eq. (25). */

@@ -381,13 +381,16 @@ class CartesianAdmittance(Controller):
             c.p_jf[k] = p_k
         buffers = {name: np.zeros(size) for name, size in (("q", n), ("dq", n), ("F_b", 6), ("J6", 6 * n),
                                                            ("q_d", n), ("qd_dot", n), ("s", 2 * n),
-                                                           ("x0", n), ("x", n), ("x_d", n), ("tau", n))}
+                                                           ("x0", n))}
+        self._out = np.zeros(3 * n)  # the outputs' (tau, x, x_d), one copy a step
+        buffers.update(tau=self._out[:n], x=self._out[n : 2 * n], x_d=self._out[2 * n :])
         for name, array in buffers.items():
             setattr(c, name, array.ctypes.data)
+        k = 2 if self.planar else 3
+        self._out_slices = (slice(0, n), slice(n, n + k), slice(2 * n, 2 * n + k))
         b = buffers
         self._q, self._dq, self._F_b, self._J6 = b["q"], b["dq"], b["F_b"], b["J6"].reshape(6, n)
-        self._q_d, self._qd_dot, self._s, self._x0, self._x, self._x_d, self._tau = (
-            b["q_d"], b["qd_dot"], b["s"], b["x0"], b["x"], b["x_d"], b["tau"])
+        self._q_d, self._qd_dot, self._s, self._x0 = b["q_d"], b["qd_dot"], b["s"], b["x0"]
         if self.x0 is not None:
             self._x0[:] = self.x0
             c.have_x0 = 1
@@ -453,13 +456,11 @@ class CartesianAdmittance(Controller):
         pin.framesForwardKinematics(model, data, q)
         pin.crba(model, data, q)
         pin.computeGeneralizedGravity(model, data, q)
-        stale = lib.adm_begin(ctx)
-        # q_d = f^-1(x_d): Newton steps from the last q_d, whose J and f(q_d) the last step left
-        for _ in range(self.ik_iterations):
-            if stale:
-                J6[:] = pin.computeFrameJacobian(model, data, q_d, fid, pin.LOCAL_WORLD_ALIGNED)
-            lib.adm_newton(ctx, stale)
-            stale = 1
+        # q_d = f^-1(x_d): Newton steps from the last q_d, the first from the J and f(q_d) the last
+        # step left (in adm_begin, unless it is the first step)
+        for _ in range(self.ik_iterations - lib.adm_begin(ctx, self.ik_iterations)):
+            J6[:] = pin.computeFrameJacobian(model, data, q_d, fid, pin.LOCAL_WORLD_ALIGNED)
+            lib.adm_newton(ctx)
         J6[:] = pin.computeFrameJacobian(model, data, q_d, fid, pin.LOCAL_WORLD_ALIGNED)
         lib.adm_inner(ctx)  # q_d' and tau, eq. (25)
         qd_dot = self._qd_dot
@@ -474,11 +475,12 @@ class CartesianAdmittance(Controller):
                 "P - J^T Kd J is not positive definite: the position loop's gain P must exceed the "
                 "desired stiffness Kd seen in joint space (eq. 27-28 of seed 002)")
         self.q_d = q_d
-        x, x_d = self._x, self._x_d
+        out = self._out.copy()  # (tau, x, x_d): the ports are views of this step's own copy
+        tau, p, p_d = self._out_slices
         if self.planar:
-            return {"tau": self._tau.copy(), "p": x[:2].copy(), "p_d": x_d[:2].copy(),
-                    "phi": float(x[2]), "phi_d": float(x_d[2])}
-        return {"tau": self._tau.copy(), "p": x.copy(), "p_d": x_d.copy()}
+            return {"tau": out[tau], "p": out[p], "p_d": out[p_d], "phi": float(out[p.stop]),
+                    "phi_d": float(out[p_d.stop])}
+        return {"tau": out[tau], "p": out[p], "p_d": out[p_d]}
 
 
 #: controllers/_admittance_step.c's limits: joints, and joints whose parent is the universe
@@ -532,7 +534,7 @@ def _step_library() -> ctypes.CDLL:
             raise RuntimeError(f"{_STEP_SOURCE.name}'s adm_ctx is {lib.adm_ctx_size()} bytes, "
                                f"_StepContext {ctypes.sizeof(_StepContext)}: the two layouts differ")
         ctx = ctypes.POINTER(_StepContext)
-        for name, args, res in (("adm_begin", [ctx], ctypes.c_long), ("adm_newton", [ctx, ctypes.c_long], None),
+        for name, args, res in (("adm_begin", [ctx, ctypes.c_long], ctypes.c_long), ("adm_newton", [ctx], None),
                                 ("adm_inner", [ctx], None), ("adm_outer", [ctx], ctypes.c_long)):
             fn = getattr(lib, name)
             fn.argtypes, fn.restype = args, res
