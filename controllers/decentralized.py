@@ -352,7 +352,8 @@ class Decentralized(Controller):
         self._inertia_last = (None, None)  # (mass, inertia) of the last set_payload with a mass
         self._unit_payload = payload_inertia(1.0, self.payload_com).toDynamicParameters()
         self._ahead = None  # the step's look-ahead (see step)
-        self._gains_at = None  # (theta, the gains there) of the last step
+        self._gains_at = None  # (theta, the gains there, as lists) of the last step
+        self._nominal_at = None  # ((s, s', s''), warm start, result) of the last nominal()
         self.A, self.B = np.asarray(p["A"], dtype=float), np.asarray(p["B"], dtype=float)
         self._line = self.B - self.A
         self._zero_n = np.zeros(n)  # read only (pinocchio's zero acceleration)
@@ -461,8 +462,20 @@ class Decentralized(Controller):
         return q, None
 
     def nominal(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Nominal joint position, velocity and acceleration at time t (s)."""
-        s, sd, sdd = triangular_profile(t, self.T)
+        """Nominal joint position, velocity and acceleration at time t (s).
+
+        A function of the profile (s, s', s'') at t and of the warm start
+        self._q_ik: when both are the last call's (bit for bit: in the hold
+        after the motion, once Newton has nothing left to do), the last
+        result, the same arrays (read only).
+        """
+        profile = triangular_profile(t, self.T)
+        s, sd, sdd = profile
+        last = self._nominal_at
+        warm = self._q_ik.tobytes()
+        if last is not None and last[0] == profile and last[1] == warm:
+            self._q_ik = last[2][0]
+            return last[2]
         d = self._line
         q, J = self._solve_ik_jacobian(self.A + s * d, self._q_ik)
         self._q_ik = q
@@ -474,6 +487,7 @@ class Decentralized(Controller):
         jdot_v = pin.getFrameClassicalAcceleration(self.model, self.data, self.fid, pin.LOCAL_WORLD_ALIGNED).linear
         a = np.zeros(self.n)
         a[:3] = solve(J, sdd * d - jdot_v)
+        self._nominal_at = (profile, warm, (q, v, a))
         return q, v, a
 
     def nominal_pressure(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
@@ -482,11 +496,12 @@ class Decentralized(Controller):
         return np.array([(M * a[i] + B * v[i] + P0[i]) / disp for i, (M, B, disp) in enumerate(self._load)])
 
     # -- control -------------------------------------------------------------------
-    def _gains(self, theta: float) -> np.ndarray:
-        """The local gains at estimate theta, shape (n, 3); interpolated again only when theta moved."""
+    def _gains(self, theta: float) -> list[list[float]]:
+        """The local gains at estimate theta, n lists of 3; interpolated again only when theta moved."""
         cached = self._gains_at
         if cached is None or cached[0] != theta:
-            self._gains_at = cached = (theta, self.schedule(theta) if self.adaptive else self.fixed_gains)
+            gains = self.schedule(theta) if self.adaptive else self.fixed_gains
+            self._gains_at = cached = (theta, np.asarray(gains, dtype=float).tolist())
         return cached[1]
 
     def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
@@ -498,8 +513,12 @@ class Decentralized(Controller):
         pressures (when the payload estimate has not moved either); the
         model's payload-free inertia is made once, the payload's while the
         estimate holds, and so are the scheduled gains. D_i dx_i stays numpy's
-        dot (BLAS ddot): summed in floats it matches ddot's Haswell and
-        Sandybridge kernels, not its Core2 and Prescott ones.
+        dot (BLAS ddot) in the reference: here it is summed in floats, left to
+        right, which is what ddot's Haswell and Sandybridge kernels give for 3
+        terms (Core2's and Prescott's round differently: within the
+        same-results envelope, which those kernels set). In the hold after
+        the motion the nominal state does not move (`nominal`), and its
+        pressures are the last step's too.
         """
         n = self.n
         q, dq, p, P = (np.asarray(inputs[k], dtype=float).reshape(n) for k in ("q", "dq", "p", "P"))
@@ -519,7 +538,10 @@ class Decentralized(Controller):
             p0 = ahead[3]
         else:
             p0 = self.nominal_pressure(q0, v0, a0)
-        p0_next = self.nominal_pressure(q1, v1, a1)
+        if ahead is not None and ahead[1] is nominal1 and ahead[2] == theta:
+            p0_next = ahead[3]  # nominal() returned the last result: the same pressures
+        else:
+            p0_next = self.nominal_pressure(q1, v1, a1)
         self._ahead = (t1, nominal1, theta, p0_next)
         self.set_payload(0.0)
         gains = self._gains(theta)
@@ -529,8 +551,9 @@ class Decentralized(Controller):
         for i, (c, disp, K_ce, K_q, u_max) in enumerate(self._u_terms):
             p0_dot = (p1s[i] - p0s[i]) / dt
             u0 = (p0_dot / c + disp * v0s[i] + K_ce * p0s[i]) / K_q
-            dx = np.array((qs[i] - q0s[i], dqs[i] - v0s[i], ps[i] - p0s[i]))
-            u[i] = min(max(u0 - gains[i] @ dx, -u_max), u_max)  # eq. (15) with N(u)
+            g = gains[i]
+            Ddx = g[0] * (qs[i] - q0s[i]) + g[1] * (dqs[i] - v0s[i]) + g[2] * (ps[i] - p0s[i])
+            u[i] = min(max(u0 - Ddx, -u_max), u_max)  # eq. (15) with N(u)
         u = np.array(u)
         if self.adaptive:  # eq. (18)-(19): model without payload, real state, nominal acceleration
             S = payload_sensitivity(self.model, self.data, q, dq, a0, self.payload_com, unit=self._unit_payload)
