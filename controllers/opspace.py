@@ -33,8 +33,10 @@ seed 001 Sec. III), quantised to the sensor's resolution.
 
 from __future__ import annotations
 
+import ctypes
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -321,62 +323,6 @@ def trocar_distance(p_tool: Any, p_init: Any, p_trocar: Any) -> float:
     return float(np.linalg.norm(np.cross(u, p_tool - p_trocar)) / np.linalg.norm(u))
 
 
-def _inv3(r0: Sequence[float], r1: Sequence[float], r2: Sequence[float]) -> list:
-    """Inverse of the 3 x 3 matrix of rows r0[:3], r1[:3], r2[:3] by its adjugate, in plain floats (nested lists).
-
-    A tenth of numpy.linalg.inv's cost on a 3 x 3; the matrices here are
-    Lambda^-1 = J M^-1 J^T, symmetric positive definite (well away from singular
-    where the task is).
-    """
-    (a, b, c), (d, e, f), (g, h, i) = r0[:3], r1[:3], r2[:3]
-    c00, c01, c02 = e * i - f * h, f * g - d * i, d * h - e * g
-    s = 1.0 / (a * c00 + b * c01 + c * c02)
-    return [[c00 * s, (c * h - b * i) * s, (b * f - c * e) * s],
-            [c01 * s, (a * i - c * g) * s, (c * d - a * f) * s],
-            [c02 * s, (b * g - a * h) * s, (a * e - b * d) * s]]
-
-
-def _inv_small(A: Sequence[Sequence[float]]) -> list:
-    """Inverse of a 1 x 1, 2 x 2 or 3 x 3 matrix (nested lists) in closed form."""
-    if len(A) == 1:
-        return [[1.0 / A[0][0]]]
-    if len(A) == 2:
-        (a, b), (c, d) = A
-        s = 1.0 / (a * d - b * c)
-        return [[d * s, -b * s], [-c * s, a * s]]
-    return _inv3(*A)
-
-
-def _dot3(u: Sequence[float], v: Sequence[float]) -> float:
-    return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
-
-
-def _point_acc(a_o: Sequence[float], w: Sequence[float], alpha: Sequence[float], r: Sequence[float]) -> tuple:
-    """a_p = a_o + alpha x r + w x (w x r), m/s^2: the acceleration of the body-fixed point o + r.
-
-    Plain floats, numpy.cross's products (a1 b2 - a2 b1, ...) in `_point_terms`' order,
-    at a tenth of the cost.
-    """
-    (o0, o1, o2), (w0, w1, w2), (a0, a1, a2), (r0, r1, r2) = a_o, w, alpha, r
-    c0, c1, c2 = w1 * r2 - w2 * r1, w2 * r0 - w0 * r2, w0 * r1 - w1 * r0
-    return (o0 + (a1 * r2 - a2 * r1) + (w1 * c2 - w2 * c1),
-            o1 + (a2 * r0 - a0 * r2) + (w2 * c0 - w0 * c2),
-            o2 + (a0 * r1 - a1 * r0) + (w0 * c1 - w1 * c0))
-
-
-def _trocar_point(p_tool: Sequence[float], p_init: Sequence[float], p_trocar: Sequence[float]
-                  ) -> tuple[list, float]:
-    """P_null (eq. 41-42) and d_tr (eq. 43) in plain floats: `trocar_projection`, `trocar_distance`."""
-    (x0, x1, x2), (i0, i1, i2), (t0, t1, t2) = p_tool, p_init, p_trocar
-    u0, u1, u2 = i0 - x0, i1 - x1, i2 - x2
-    e0, e1, e2 = x0 - t0, x1 - t1, x2 - t2
-    uu = u0 * u0 + u1 * u1 + u2 * u2
-    rho = -(e0 * u0 + e1 * u1 + e2 * u2) / uu
-    c0, c1, c2 = u1 * e2 - u2 * e1, u2 * e0 - u0 * e2, u0 * e1 - u1 * e0
-    d_tr = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2) / math.sqrt(uu)
-    return [x0 + u0 * rho, x1 + u1 * rho, x2 + u2 * rho], d_tr
-
-
 def critically_damped_gains(tau: float) -> tuple[float, float]:
     """Gains K1 = 1/tau^2 (1/s^2), K2 = 2/tau (1/s) of a critically damped unit mass.
 
@@ -456,10 +402,24 @@ def wrist_force_in_base(F_wrist: Any, R: Any, *, resolution: float = 0.0) -> np.
     into the base frame". Quantisation acts on the sensor's own channels (its
     ADC), hence before the projection.
     """
-    F = np.asarray(F_wrist, dtype=float)
+    return np.array(_wrist_force(F_wrist, R, resolution))
+
+
+def _wrist_force(F_wrist: Any, R: Any, resolution: float) -> list:
+    """`wrist_force_in_base` in plain floats: round half to even (np.round's) and -R F row by row.
+
+    A quarter of the numpy form's cost; the rotation's sums round as written here (r0 F0 + r1 F1) + r2 F2,
+    where numpy's 3 x 3 product may fuse them (BLAS): an ulp apart.
+    """
+    F = np.asarray(F_wrist, dtype=float).reshape(-1).tolist()
+    r = np.asarray(R, dtype=float).reshape(-1).tolist()
+    if len(F) != 3 or len(r) != 9:
+        raise ValueError(f"wrist_force_in_base: F_wrist has {len(F)} values and R {len(r)}; expected 3 and 9")
     if resolution > 0.0:
-        F = resolution * np.round(F / resolution)
-    return -(np.asarray(R, dtype=float).reshape(3, 3) @ F)
+        F = [resolution * (round(q) if math.isfinite(q) else q) for q in (f / resolution for f in F)]
+    f0, f1, f2 = F
+    return [-(r[0] * f0 + r[1] * f1 + r[2] * f2), -(r[3] * f0 + r[4] * f1 + r[5] * f2),
+            -(r[6] * f0 + r[7] * f1 + r[8] * f2)]
 
 
 def _vector(name: str, value: Any, size: int) -> np.ndarray:
@@ -491,6 +451,45 @@ def _joint_unit(model: pin.Model) -> str:
     """
     kinds = {"m" if j.shortname().startswith("JointModelP") else "rad" for j in model.joints[1:]}
     return kinds.pop() if len(kinds) == 1 else ""
+
+
+_NMAX, _KMAX = 8, 6  # controllers/_opspace_step.c's NMAX (joints) and KMAX (rows of A)
+_STEP_SOURCE = Path(__file__).with_name("_opspace_step.c")
+_step_lib: list = []
+
+
+class _TrocarContext(ctypes.Structure):
+    """controllers/_opspace_step.c's `ops_ctx`, field for field (its size checked at load)."""
+
+    _D = ctypes.c_double
+    _fields_ = [
+        ("n", ctypes.c_long), ("k", ctypes.c_long), ("nn", ctypes.c_long), ("axes", ctypes.c_long * 3),
+        ("gravity", ctypes.c_long), ("null_pd", ctypes.c_long), ("projected", ctypes.c_long),
+        ("compensate", ctypes.c_long),
+        ("joint_damping", _D), ("K1_null", _D), ("K2_null", _D), ("trocar", _D * 3),
+        ("Minv", _D * (_NMAX * _NMAX)), ("v", _D * _NMAX), ("g", _D * _NMAX), ("qd", _D * _NMAX),
+        ("J6", _D * (6 * _NMAX)), ("acc", _D * 6), ("w", _D * 3), ("X", _D * 3), ("p_init", _D * 3),
+        ("f_t", _D * 3), ("f_hat", _D * 3), ("f_null", _D * 3),
+        ("tau", _D * _NMAX), ("xd_all", _D * _KMAX), ("p_null", _D * 3), ("e", _D * 3), ("d_tr", _D),
+        ("A", _D * (_KMAX * _NMAX)), ("G", _D * (_KMAX * (_KMAX + 3))), ("tau0", _D * _NMAX), ("a_p", _D * 3),
+    ]
+
+
+def _trocar_library() -> ctypes.CDLL:
+    """controllers/_opspace_step.c compiled into the cache on first use (`cosim.native.compiled_library`)."""
+    if not _step_lib:
+        from cosim.native import compiled_library
+
+        lib = compiled_library("opspace-step", _STEP_SOURCE)
+        lib.ops_ctx_size.restype = ctypes.c_long
+        if lib.ops_ctx_size() != ctypes.sizeof(_TrocarContext):
+            raise RuntimeError(f"{_STEP_SOURCE.name}'s ops_ctx is {lib.ops_ctx_size()} bytes, "
+                               f"_TrocarContext {ctypes.sizeof(_TrocarContext)}: the two layouts differ")
+        for name in ("ops_begin", "ops_end"):
+            fn = getattr(lib, name)
+            fn.argtypes, fn.restype = [ctypes.POINTER(_TrocarContext)], None
+        _step_lib.append(lib)
+    return _step_lib[0]
 
 
 class OpSpace(Controller):
@@ -632,27 +631,42 @@ class OpSpace(Controller):
             outputs += [Port("P_null", 3, "m"), Port("d_tr", 1, "m")]
         self.outputs = tuple(outputs)
         # the step's buffers
-        n_null = len(self.null_axes) if self.trocar is not None else 0
-        self._k = k = 3 + n_null  # rows of A = [J; J_n]
         self._zero_n, self._zero3, self._eye, self._M = np.zeros(n), np.zeros(3), np.eye(n), np.empty((n, n))
-        self._Minv = np.empty((n, n))
         self._lower = np.tril(np.ones((n, n), dtype=bool), -1)
-        self._B = np.zeros((n, k + 3), order="F")  # columns A^T, v, g, tau_0 (contiguous)
-        self._AT, self._v_col, self._g_col, self._tau0_col = (self._B[:, :k], self._B[:, k], self._B[:, k + 1],
-                                                              self._B[:, k + 2])
+        self._x, self._xd, self._x_des = np.empty(3), np.empty(3), np.empty(3)
+        self._tau = np.empty(n)
+        self._out: dict[str, Any] = {"x": self._x, "xd": self._xd, "tau": self._tau}
+        if self.trocar is not None:
+            self._reset_trocar_step()
+
+    def _reset_trocar_step(self) -> None:
+        """The trocar step's context for controllers/_opspace_step.c (`_trocar_library`) and its numpy views."""
+        n = self.model.nv
+        if n > _NMAX:
+            raise ValueError(f"OpSpace: a trocar step for {n} joints; it handles up to {_NMAX}")
         self._model_g0 = self.model.copy()  # v(q, qd) = nle without gravity
         self._model_g0.gravity = pin.Motion.Zero()
         self._data_g0 = self._model_g0.createData()
-        self._tau0_coef = [0.0, 0.0, 1.0]  # B @ (coef + this) = A^T coef + tau_0
-        self._T = np.zeros((k, 6))  # A = T J6 (see step)
-        self._T[:3, :3] = np.eye(3)
-        for i, a in enumerate(self.null_axes[:n_null]):
-            self._T[3 + i, a] = 1.0
-        self._T_null, self._TT = self._T[3:, 3:], self._T.T
-        self._trocar_list = self.trocar.tolist() if self.trocar is not None else None
-        self._x, self._xd, self._x_des = np.empty(3), np.empty(3), np.empty(3)
-        self._p_null, self._tau = np.empty(3), np.empty(n)
-        self._out: dict[str, Any] = {"x": self._x, "xd": self._xd, "tau": self._tau}
+        self._lib = _trocar_library()
+        c = self._ctx = _TrocarContext()
+        nn = len(self.null_axes)
+        c.n, c.k, c.nn = n, 3 + nn, nn
+        for i, a in enumerate(self.null_axes):
+            c.axes[i] = a
+        c.gravity, c.null_pd = int(self.gravity), int(self._null_aob is None)
+        c.projected, c.compensate = int(self.null_inertia == "projected"), int(self.compensate_induced)
+        c.joint_damping, c.K1_null, c.K2_null = self.joint_damping, self.K1_null, self.K2_null
+        c.trocar[:] = self.trocar.tolist()
+        view = lambda name, *shape: np.ctypeslib.as_array(getattr(c, name))[:math.prod(shape)].reshape(shape)  # noqa: E731
+        self._c = {name: view(name, *shape) for name, shape in (
+            ("Minv", (n, n)), ("v", (n,)), ("g", (n,)), ("qd", (n,)), ("J6", (6, n)), ("acc", (6,)), ("w", (3,)),
+            ("X", (3,)), ("p_init", (3,)), ("f_t", (3,)), ("f_hat", (3,)), ("f_null", (nn,)), ("tau", (n,)),
+            ("xd_all", (3 + nn,)), ("p_null", (3,)), ("e", (nn,)))}
+        # outputs are the context's own memory (overwritten by the next step)
+        self._tau, self._p_null, self._xd = self._c["tau"], self._c["p_null"], self._c["xd_all"][:3]
+        self._out = {"x": self._c["X"], "xd": self._xd, "tau": self._tau, "P_null": self._p_null}
+        ref = ctypes.byref(c)
+        self._begin, self._end = (lambda: self._lib.ops_begin(ref)), (lambda: self._lib.ops_end(ref))
 
     def _new_null_aob(self, dt: float) -> Controller:
         """The null robot's position AOB (seed 001 Fig. 5), reset with ``_null_aob_params``."""
@@ -687,86 +701,37 @@ class OpSpace(Controller):
             q, qd = q.reshape(-1), qd.reshape(-1)
         if self.trocar is None:
             return self._task_step(t, inputs, q, qd)
-        model, data, fid, k = self.model, self.data, self.frame_id, self._k
-        B, AT = self._B, self._AT  # B: columns A^T (k), v, g (0 without gravity), tau_0 = g - D qd
+        model, data, fid, c = self.model, self.data, self.frame_id, self._c
         # joint space (eq. 2): M^-1 (pinocchio's Python binding returns it symmetric, both
         # triangles), v from the model without gravity, g
-        Minv = pin.computeMinverse(model, data, q)
-        self._v_col[:] = pin.nonLinearEffects(self._model_g0, self._data_g0, q, qd)
+        np.copyto(c["Minv"], pin.computeMinverse(model, data, q))
+        np.copyto(c["v"], pin.nonLinearEffects(self._model_g0, self._data_g0, q, qd))
         if self.gravity:
-            g_q = pin.computeGeneralizedGravity(model, data, q)
-            self._g_col[:] = g_q
-            if self.joint_damping:
-                np.subtract(g_q, self.joint_damping * qd, out=self._tau0_col)
-            else:
-                self._tau0_col[:] = g_q
-        elif self.joint_damping:
-            np.multiply(qd, -self.joint_damping, out=self._tau0_col)
+            np.copyto(c["g"], pin.computeGeneralizedGravity(model, data, q))
+        np.copyto(c["qd"], qd)
         # kinematics at (q, qd, qdd = 0)
         pin.forwardKinematics(model, data, q, qd, self._zero_n)
         pin.computeJointJacobians(model, data, q)
         oMf = pin.updateFramePlacement(model, data, fid)
-        J6 = pin.getFrameJacobian(model, data, fid, _LWA)
-        acc = pin.getFrameClassicalAcceleration(model, data, fid, _LWA)
-        X = oMf.translation.tolist()
-        a_t = acc.linear.tolist()  # the task point is the frame origin: J = J_v, Jdot qd = a_o
-        out = self._out
-        p_null, d_tr = _trocar_point(X, oMf.act(self.instrument_base).tolist(), self._trocar_list)
-        r = [p_null[0] - X[0], p_null[1] - X[1], p_null[2] - X[2]]
-        # the null robot's end-effector P_null = o + r on the same body (eq. 41-42, footnote 7):
-        # J_p = J_v - [r]x J_w, so A = [J; J_n] = T J6 with T = [[I, 0], [rows of I, rows of -[r]x]]
-        r0, r1, r2 = r
-        minus_skew = ((0.0, r2, -r1), (-r2, 0.0, r0), (r1, -r0, 0.0))
-        self._T_null[:] = [minus_skew[a] for a in self.null_axes]
-        np.matmul(J6.T, self._TT, out=AT)
-        a_p = _point_acc(a_t, pin.getFrameVelocity(model, data, fid, _LWA).angular.tolist(),
-                         acc.angular.tolist(), r)
-        G = (AT.T @ (Minv @ B)).tolist()  # A M^-1 [A^T, v, g, tau_0]: rows task (3) then null
-        xd_all = (qd @ AT).tolist()       # A qd: task velocity, then the null point's
-        self._xd[:] = xd_all[:3]
-        self._x[:] = X
+        np.copyto(c["J6"], pin.getFrameJacobian(model, data, fid, _LWA))
+        np.copyto(c["acc"], pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector)
+        np.copyto(c["w"], pin.getFrameVelocity(model, data, fid, _LWA).angular)
+        np.copyto(c["X"], oMf.translation)
+        np.copyto(c["p_init"], oMf.act(self.instrument_base))
+        if self.use_f_hat:
+            np.copyto(c["f_hat"], inputs["f_hat"])
+        self._begin()
+        if self._null_aob is not None:  # Fig. 5: a position AOB per null axis, measuring P_null - trocar
+            e = c["e"]
+            a_cmd = self._null_aob.step(t, {"x": e.copy() if len(e) > 1 else float(e[0])})["a"]
+            c["f_null"][:] = a_cmd
         if self.command == "f_star":
-            f_t = np.asarray(inputs["f_star"], dtype=float).tolist()
+            np.copyto(c["f_t"], inputs["f_star"])
         else:
-            f_t = self._task_command(t, inputs, X, xd_all)
-        f_hat = np.asarray(inputs["f_hat"], dtype=float).tolist() if self.use_f_hat else [0.0, 0.0, 0.0]
-        # Lambda (eq. 5) and eq. (12) with (6), (8): F_t = Lambda (f_t + J M^-1 (v + g) - Jdot qd) + f_hat
-        G0, G1, G2 = G[0], G[1], G[2]
-        Lam = L0, L1, L2 = _inv3(G0, G1, G2)
-        b = [f_t[0] + G0[k] + G0[k + 1] - a_t[0] - G0[k + 2], f_t[1] + G1[k] + G1[k + 1] - a_t[1] - G1[k + 2],
-             f_t[2] + G2[k] + G2[k + 1] - a_t[2] - G2[k + 2]]
-        axes, nn = self.null_axes, k - 3
-        Gn = G[3:]
-        if self._null_aob is None:  # critically damped PD of P_null's axes to the trocar's, at rest
-            f_null = [self.K1_null * (self._trocar_list[a] - p_null[a]) - self.K2_null * xd_all[3 + i]
-                      for i, a in enumerate(axes)]
-        else:  # Fig. 5: a position AOB per null axis, measuring P_null - trocar
-            e = [p_null[a] - self._trocar_list[a] for a in axes]
-            a_cmd = self._null_aob.step(t, {"x": np.array(e) if nn > 1 else e[0]})["a"]
-            f_null = list(a_cmd) if nn > 1 else [float(a_cmd)]
-        # eq. (47): F_null = Lambda_null f*_null + V_null + f_hat, V_null = Lambda_n (J_n M^-1 v - Jdot_n qd)
-        # with the virtual robot's own Lambda_n = (J_n M^-1 J_n^T)^-1 (footnote 7)
-        Lam_n = _inv_small([row[3:k] for row in Gn])
-        c_n = [Gn[i][k] - a_p[a] for i, a in enumerate(axes)]
-        if self.null_inertia == "projected":  # (J_n M^-1 N^T J_n^T)^-1 = (G_nn - G_nt Lambda G_tn)^-1
-            LG = [[_dot3(Lam[i], [G[0][3 + j], G[1][3 + j], G[2][3 + j]]) for j in range(nn)] for i in range(3)]
-            Lam_p = _inv_small([[Gn[i][3 + j] - (Gn[i][0] * LG[0][j] + Gn[i][1] * LG[1][j] + Gn[i][2] * LG[2][j])
-                                 for j in range(nn)] for i in range(nn)])
-            F_null = [sum(Lam_p[i][j] * f_null[j] + Lam_n[i][j] * c_n[j] for j in range(nn)) + f_hat[a]
-                      for i, a in enumerate(axes)]
-        else:
-            F_null = [sum(Lam_n[i][j] * (f_null[j] + c_n[j]) for j in range(nn)) + f_hat[a]
-                      for i, a in enumerate(axes)]
-        if self.compensate_induced:  # eq. (48): minus the rows of Lambda f_t
-            F_null = [F_null[i] - _dot3(Lam[a], f_t) for i, a in enumerate(axes)]
-        # tau_null = tau_0 + J_n^T F_null; tau = tau_null + J^T (Lambda (b - J M^-1 J_n^T F_null) + f_hat)
-        c = [b[i] - sum(G[i][3 + j] * F_null[j] for j in range(nn)) for i in range(3)]
-        coef = [f_hat[0] + _dot3(L0, c), f_hat[1] + _dot3(L1, c), f_hat[2] + _dot3(L2, c)] + F_null
-        self._p_null[:] = p_null
-        out["P_null"] = self._p_null
-        out["d_tr"] = d_tr
-        coef += self._tau0_coef
-        np.matmul(B, coef, out=self._tau)  # tau = A^T coef + tau_0 (B's v and g columns get 0)
+            c["f_t"][:] = self._task_command(t, inputs, c["X"].tolist(), self._xd.tolist())
+        self._end()
+        out = self._out
+        out["d_tr"] = self._ctx.d_tr
         return out
 
     def _task_step(self, t: float, inputs: Mapping[str, Any], q: np.ndarray, qd: np.ndarray) -> dict[str, Any]:
@@ -859,7 +824,10 @@ class WristForceSensor(Controller):
         self.inputs = (Port("F_wrist", 3, "N", "tool side's force on the last link, tool frame"),
                        Port("R", 9, "", "tool frame rotation in the base frame, row-major"))
         self.outputs = (Port("f", 3, "N", "force into the environment, base frame"),)
+        self._f = np.zeros(3)
+        self._out = {"f": self._f}
 
     def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
-        """f = -R q(F_wrist)."""
-        return {"f": wrist_force_in_base(inputs["F_wrist"], inputs["R"], resolution=self.resolution)}
+        """f = -R q(F_wrist), into the reused output array (`wrist_force_in_base`)."""
+        self._f[:] = _wrist_force(inputs["F_wrist"], inputs["R"], self.resolution)
+        return self._out

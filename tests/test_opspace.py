@@ -325,3 +325,26 @@ def test_robot_fmu_model_mismatch_gives_the_static_offset_by_hand():
     # 1e-6: the instrument stays vertical on the trocar, so z is decoupled from the other rows
     # and the transient has decayed (exp(-30) times 30^2); what is left is RK4 / round-off
     assert e_z == pytest.approx(0.3 * 9.81 * 0.05**2 / 1.3, rel=1e-6)
+
+
+def test_wrist_force_sensor_is_minus_R_times_the_quantised_reading():
+    """WristForceSensor's plain-float step against the numpy form -R (res round(F / res)) (np.round:
+    half to even) on random readings and rotations: equal to a few ulp (the float step sums each row
+    as written, numpy's product may fuse them), the quantum's ties rounded to even, non-finite kept."""
+    from controllers.opspace import WristForceSensor, wrist_force_in_base
+
+    rng = np.random.default_rng(3)
+    sensor = WristForceSensor()
+    sensor.reset({"resolution": 0.025}, dt=1e-3)
+    for _ in range(500):
+        F, R = rng.normal(scale=5.0, size=3), pin.Quaternion(*rng.normal(size=4)).normalized().matrix()
+        want = -(R @ (0.025 * np.round(F / 0.025)))
+        got = sensor.step(0.0, {"F_wrist": F, "R": R.reshape(-1)})["f"]
+        np.testing.assert_allclose(got, want, rtol=0, atol=4 * np.finfo(float).eps * np.max(np.abs(F) + 0.025))
+        np.testing.assert_allclose(wrist_force_in_base(F, R, resolution=0.0), -(R @ F), rtol=0, atol=1e-14 * 15)
+    # ties round to even as np.round does: 0.5 -> 0, 1.5 -> 2, -2.5 -> -2 quanta; inf and nan pass through
+    # the quantiser as numpy's do (and 0 x inf makes every row nan, as in numpy's product)
+    for F in (np.array([0.5, 1.5, -2.5]) * 0.025, np.array([np.inf, 1.0, 2.0]), np.array([1.0, np.nan, 2.0])):
+        with np.errstate(invalid="ignore"):
+            want = -(np.eye(3) @ (0.025 * np.round(F / 0.025)))
+        np.testing.assert_array_equal(wrist_force_in_base(F, np.eye(3), resolution=0.025), want)
