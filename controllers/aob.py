@@ -22,8 +22,10 @@ leading dimension and steps them all with array operations.
 
 from __future__ import annotations
 
+import ctypes
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
@@ -570,6 +572,24 @@ class StiffnessRLS:
         return Ks
 
 
+_RICCATI_SOURCE = Path(__file__).with_name("_aob_riccati.c")
+_RICCATI_MMAX = 16  # its MMAX: states of one axis (2 + d + 1)
+_riccati_fn: list = []
+
+
+def _riccati_step_c():
+    """controllers/_aob_riccati.c's aob_riccati_step (`riccati_step` for one axis, in place), compiled
+    into the cache on first use (`cosim.native.compiled_library`)."""
+    if not _riccati_fn:
+        from cosim.native import compiled_library
+
+        fn = compiled_library("aob-riccati", _RICCATI_SOURCE).aob_riccati_step
+        p = ctypes.c_void_p
+        fn.argtypes, fn.restype = [ctypes.c_long, p, p, p, p, ctypes.c_double, p], ctypes.c_long
+        _riccati_fn.append(fn)
+    return _riccati_fn[0]
+
+
 def _axis_floats(value: Any, n: int) -> list[float]:
     """A port's value (a float or n values; one value for all n) as n plain floats."""
     if isinstance(value, float):
@@ -744,6 +764,13 @@ class AOB(Controller):
         # table has run out): their rows of P are theirs, the other axes' K_k come from the table
         self._run: list[int] = []
         self._K_run = np.zeros((n, m))
+        self._riccati_args = None
+        if self.online and self.adapt and m <= _RICCATI_MMAX:  # aob_riccati_step's arguments per axis (in place)
+            self.P, self.Phi_n, self.Q = (np.ascontiguousarray(a) for a in (self.P, self.Phi_n, self.Q))
+            self.C_a = np.ascontiguousarray(self.C_a, dtype=float)
+            ptr = lambda a, i: a.ctypes.data + i * a.strides[0]  # noqa: E731
+            self._riccati_args = [(m, ptr(self.P, i), ptr(self.Phi_n, i), self.C_a.ctypes.data, ptr(self.Q, i),
+                                   float(R[i]), ptr(self._K_run, i)) for i in range(n)]
         self._Ks_design_f, self._Ks_now_f = Ks.tolist(), Ks.tolist()
         self._build_maps()
 
@@ -781,7 +808,8 @@ class AOB(Controller):
 
         The recursion (eq. 34-36) depends on Phi_n alone, not on the measurements: the axes whose
         Phi_n is still the design's take K_k from the table of reset (`kalman_gain_table`), the axes
-        in ``_run`` (adapted, eq. 61) run `riccati_step` on their own rows of P.
+        in ``_run`` (adapted, eq. 61) run the recursion on their own rows of P and K, in C
+        (controllers/_aob_riccati.c, `riccati_step`'s operations in index order: equal to rounding).
         """
         if not self.online or self._K_settled:
             return self.K
@@ -806,12 +834,18 @@ class AOB(Controller):
         if base is not None:
             K[:] = base
         settled = True
-        P, Phi, C, Q, R = self.P, self.Phi_n, self.C_a, self.Q, self.R
-        for i in run:  # one axis at a time: the same products as the stacked recursion's slices
-            K[i], P_i = riccati_step(P[i], Phi[i], C, Q[i], R[i])
-            if settled and not np.array_equal(P_i, P[i]):
-                settled = False
-            P[i] = P_i
+        if self._riccati_args is not None:
+            step, args = _riccati_step_c(), self._riccati_args
+            for i in run:  # one axis at a time, in place on its rows of P and K
+                if step(*args[i]) != 1:
+                    settled = False
+        else:  # more states than the C step takes (Td beyond 13 h): numpy, the same products per axis
+            P = self.P
+            for i in run:
+                K[i], P_i = riccati_step(P[i], self.Phi_n[i], self.C_a, self.Q[i], self.R[i])
+                if settled and not np.array_equal(P_i, P[i]):
+                    settled = False
+                P[i] = P_i
         self._K_settled = settled and (base is None or (self._P_after is None and k + 1 >= len(table)))
         self.K = K
         return K

@@ -193,6 +193,30 @@ def test_riccati_step_works_on_a_stack_of_axes():
     np.testing.assert_allclose(P[1], P2, rtol=1e-14)
 
 
+def test_the_compiled_one_axis_recursion_is_riccati_step_to_rounding_and_settles():
+    # an adapted axis runs the recursion in C (controllers/_aob_riccati.c): every K_k and P_k within
+    # a few ulp of numpy's riccati_step (sums in another order; condition of the products ~1, so
+    # 1e-13 of each one's largest entry is ~500 ulp of room), and it settles to dlqe's steady gain
+    from controllers.aob import _riccati_step_c
+
+    step = _riccati_step_c()
+    d = design_axis(**dict(SEED000, Ks=6000.0), h=H)
+    P_ref, P, K = d.Q.copy(), d.Q.copy(), np.zeros(len(d.C_a))
+    C, Q = np.ascontiguousarray(d.C_a), np.ascontiguousarray(d.Q)
+    Phi = np.ascontiguousarray(d.Phi_n)
+    for k in range(20000):
+        K_ref, P_ref = riccati_step(P_ref, d.Phi_n, d.C_a, d.Q, np.float64(d.R))
+        settled = step(len(C), P.ctypes.data, Phi.ctypes.data, C.ctypes.data, Q.ctypes.data, d.R, K.ctypes.data)
+        if k % 97 == 0 or settled:
+            assert np.max(np.abs(K - K_ref)) <= 1e-13 * np.max(np.abs(K_ref)), k
+            assert np.max(np.abs(P - P_ref)) <= 1e-13 * np.max(np.abs(P_ref)), k
+        if settled == 1:
+            break
+    assert settled == 1 and k > 100
+    np.testing.assert_allclose(K, d.K, rtol=1e-8)
+    assert step(99, P.ctypes.data, Phi.ctypes.data, C.ctypes.data, Q.ctypes.data, d.R, K.ctypes.data) == -1
+
+
 def test_the_tabulated_recursion_is_the_step_by_step_one_and_ends_at_the_library_steady_gain():
     # the AOB tabulates K_k in reset (its fast step looks them up): the same K_k as riccati_step run
     # step by step, for a stack of axes, and its last gain is python-control's steady filter gain
