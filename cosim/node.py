@@ -553,7 +553,7 @@ class Pacer:
         self.work = np.zeros(n_steps + 1)     # s the previous step's work took
         self._done = None
         self.net = net
-        self.scheduling = scheduling     # the step loop's: "normal" or "SCHED_FIFO <priority>"
+        self.scheduling = scheduling     # the step loop's: "normal", "SCHED_FIFO <priority>" or refused
 
     def __call__(self, k: int) -> None:
         now = time.monotonic_ns()
@@ -644,7 +644,8 @@ def _run_part(scenario: Scenario, system: System, wiring: Wiring, part: Part, ne
     try:
         state = make_run_state(scenario, system, wiring, part=part, links=net.links)
         pacer = (Pacer(t0_wall_ns=t0_wall_ns, h_ns=scenario.run.h_ns, n_steps=scenario.run.n_steps, net=net,
-                       scheduling=f"SCHED_FIFO {priority}" if fifo_on else "normal")
+                       scheduling=f"SCHED_FIFO {priority}" if fifo_on else
+                       f"normal (SCHED_FIFO {priority} refused)" if priority else "normal")
                  if net.realtime else None)
         pace = pacer if pacer is not None else net.check
         writer = (TraceWriter(trace_file, metadata={**trace_metadata(scenario), "process": part.node,

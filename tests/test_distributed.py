@@ -171,15 +171,16 @@ def test_realtime_run_records_lateness_and_latency(tmp_path, capsys):
 
 def test_realtime_with_rt_priority_runs_its_loops_fifo_where_allowed_and_refuses_a_bad_value(tmp_path, monkeypatch,
                                                                                             capsys):
-    import os
-
     from cosim.cli import main
 
     monkeypatch.setenv("COSIM_RT_PRIORITY", "20")
     res = run(load_scenario(TELEOP, overrides=["run.stop_time=0.3", "run.mode=realtime"]), out=str(tmp_path / "rt.mcap"))
     assert res.status in ("complete", "late")     # late: a loaded machine missed deadlines (reported)
-    # root (or CAP_SYS_NICE): each station's step loop ran SCHED_FIFO 20; else the run went on as normal
-    expected = "SCHED_FIFO 20" if os.geteuid() == 0 else "normal"
+    # where the kernel grants SCHED_FIFO (root, CAP_SYS_NICE; not in a container without real-time
+    # bandwidth) each station's step loop ran so at 20; else the run went on with normal scheduling
+    probe = subprocess.run([sys.executable, "-c", "import os; os.sched_setscheduler(0, os.SCHED_FIFO, "
+                            "os.sched_param(20))"], capture_output=True, timeout=30)
+    expected = "SCHED_FIFO 20" if probe.returncode == 0 else "normal (SCHED_FIFO 20 refused)"
     assert res.info["master.scheduling"] == res.info["slave.scheduling"] == expected
     for bad in ("abc", "0", "100", "nan"):
         monkeypatch.setenv("COSIM_RT_PRIORITY", bad)
