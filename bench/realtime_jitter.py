@@ -39,6 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from cosim.node import RT_PRIORITY_ENV, realtime_priority  # noqa: E402
 from cosim.runner import run  # noqa: E402
 from cosim.scenario import load_scenario  # noqa: E402
+from cosim.trace import read_trace  # noqa: E402
 
 TELEOP = Path(__file__).resolve().parents[1] / "scenarios" / "teleop_1dof.yaml"
 
@@ -65,6 +66,15 @@ def bare_loop(seconds: float, h_ns: int = 1_000_000) -> tuple[np.ndarray, bool]:
     return lat, fifo
 
 
+def _work_per_step(trace: str, nodes: list[str]) -> dict[str, tuple[float, float]]:
+    """node -> p50 and p99 (s) of its steps' own work (`/realtime/<node>`'s ``work``, paced steps only)."""
+    work: dict[str, list[float]] = {}
+    for topic, _, msg in read_trace(trace, topics=[f"/realtime/{n}" for n in nodes]):
+        work.setdefault(topic[len("/realtime/"):], []).append(msg["work"])
+    return {node: (float(np.percentile(w[2:], 50)), float(np.percentile(w[2:], 99)))
+            for node, w in work.items() if len(w) > 2}
+
+
 def _figures(lat: np.ndarray, h: float, seconds: float) -> tuple[float, float, float, float]:
     """p50/h, p99/h, max/h and misses per minute."""
     return (np.percentile(lat, 50) / h, np.percentile(lat, 99) / h, lat.max() / h,
@@ -87,6 +97,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         res = run(load_scenario(args.scenario, overrides=[f"run.stop_time={stop!r}", "run.mode=realtime"]),
                   out=f"{tmp}/rt.mcap")
+        nodes = sorted({k.rpartition(".")[0] for k in res.info if k.endswith(".deadline_misses")})
+        work = _work_per_step(f"{tmp}/rt.mcap", nodes)
     lat, fifo_after = bare_loop(seconds, h_ns)
     after = _figures(lat, h, seconds)
     ref = tuple(max(a, b) for a, b in zip(before, after))
@@ -95,19 +107,21 @@ def main() -> None:
              f"normal scheduling{' ($' + RT_PRIORITY_ENV + ' refused by the kernel)' if realtime_priority() else ''}")
     print(f"{name} realtime, {seconds:g} s at h = {h * 1e3:g} ms, {res.steps} steps, status {res.status}; "
           f"{sched}, load average {os.getloadavg()[0]:.1f}")
-    print(f"{'process':>14} {'p50/h':>7} {'p99/h':>7} {'max/h':>7} {'miss/min':>9}  p99 ratio  misses target")
+    print(f"{'process':>14} {'p50/h':>7} {'p99/h':>7} {'max/h':>7} {'miss/min':>9}  p99 ratio  misses target"
+          "  (work a step p50/p99)")
     for label, fig in (("bare before", before), ("bare after", after)):
         print(f"{label:>14} {fig[0]:>7.3f} {fig[1]:>7.3f} {fig[2]:>7.3f} {fig[3]:>9.1f}")
     miss_limit = max(1.5 * ref[3], ref[3] + 10)
     i = res.info
-    for node in sorted({k.rpartition(".")[0] for k in i if k.endswith(".deadline_misses")}):
+    for node in nodes:
         paced = max(int(i.get(f"{node}.paced_steps", res.steps)), 1)
         fig = (float(i[f"{node}.lateness_p50_s"]) / h, float(i[f"{node}.lateness_p99_s"]) / h,
                float(i[f"{node}.lateness_max_s"]) / h, int(i[f"{node}.deadline_misses"]) * 60.0 / (paced * h))
         ratio = fig[1] / ref[1] if ref[1] > 0 else float("inf")
         print(f"{node:>14} {fig[0]:>7.3f} {fig[1]:>7.3f} {fig[2]:>7.3f} {fig[3]:>9.1f}  {ratio:9.2f}  "
               f"<= {miss_limit:.1f}/min {'met' if fig[3] <= miss_limit else 'NOT met'}; "
-              f"p99 <= 1.5 x bare {'met' if ratio <= 1.5 else 'NOT met'}")
+              f"p99 <= 1.5 x bare {'met' if ratio <= 1.5 else 'NOT met'}"
+              + (f"  ({work[node][0] * 1e6:.0f}/{work[node][1] * 1e6:.0f} us)" if node in work else ""))
 
 
 if __name__ == "__main__":
