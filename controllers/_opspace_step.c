@@ -61,6 +61,7 @@ static double dot3(const double *u, const double *v) { return u[0] * v[0] + u[1]
 
 /* The inverse of the m x m (m = 1, 2, 3) matrix a (row stride s) by its adjugate, into out (m x m). */
 static void inv_small(long m, const double *a, long s, double *out) {
+    if (m < 1) return; /* no null axes: nothing to invert */
     if (m == 1) {
         out[0] = 1.0 / a[0];
     } else if (m == 2) {
