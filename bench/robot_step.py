@@ -22,15 +22,20 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 from fmpy import read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from cosim.build import build_fmu
-from cosim.models import load_model
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # this tree's cosim and fmus/ (a worktree's, for a paired before/after)
+
+from cosim.build import build_fmu  # noqa: E402
+from cosim.models import load_model  # noqa: E402
 
 def _instance(built, substeps: int, nj: int):
     md = read_model_description(str(built.unzipdir))
