@@ -486,7 +486,6 @@ class CartesianAdmittance(Controller):
 #: controllers/_admittance_step.c's limits: joints, and joints whose parent is the universe
 _NMAX, _RMAX = 6, 4
 _STEP_SOURCE = Path(__file__).with_name("_admittance_step.c")
-_step_lib: list = []
 
 
 class _View(ctypes.Structure):
@@ -524,19 +523,11 @@ class _StepContext(ctypes.Structure):
 
 
 def _step_library() -> ctypes.CDLL:
-    """controllers/_admittance_step.c compiled into the cache on first use (`cosim.native.compiled_library`)."""
-    if not _step_lib:
-        from cosim.native import compiled_library
+    """controllers/_admittance_step.c compiled into the cache on first use (`cosim.native.checked_library`)."""
+    from cosim.native import checked_library
 
-        lib = compiled_library("admittance-step", _STEP_SOURCE)
-        lib.adm_ctx_size.restype = ctypes.c_long
-        if lib.adm_ctx_size() != ctypes.sizeof(_StepContext):
-            raise RuntimeError(f"{_STEP_SOURCE.name}'s adm_ctx is {lib.adm_ctx_size()} bytes, "
-                               f"_StepContext {ctypes.sizeof(_StepContext)}: the two layouts differ")
-        ctx = ctypes.POINTER(_StepContext)
-        for name, args, res in (("adm_begin", [ctx, ctypes.c_long], ctypes.c_long), ("adm_newton", [ctx], None),
-                                ("adm_inner", [ctx], None), ("adm_outer", [ctx], ctypes.c_long)):
-            fn = getattr(lib, name)
-            fn.argtypes, fn.restype = args, res
-        _step_lib.append(lib)
-    return _step_lib[0]
+    ctx = ctypes.POINTER(_StepContext)
+    return checked_library("admittance-step", _STEP_SOURCE,
+                           (("adm_begin", (ctx, ctypes.c_long), ctypes.c_long), ("adm_newton", (ctx,), None),
+                            ("adm_inner", (ctx,), None), ("adm_outer", (ctx,), ctypes.c_long)),
+                           layout=("adm_ctx_size", _StepContext))

@@ -574,20 +574,17 @@ class StiffnessRLS:
 
 _RICCATI_SOURCE = Path(__file__).with_name("_aob_riccati.c")
 _RICCATI_MMAX = 16  # its MMAX: states of one axis (2 + d + 1)
-_riccati_fn: list = []
 
 
 def _riccati_step_c():
     """controllers/_aob_riccati.c's aob_riccati_step (`riccati_step` for one axis, in place), compiled
-    into the cache on first use (`cosim.native.compiled_library`)."""
-    if not _riccati_fn:
-        from cosim.native import compiled_library
+    into the cache on first use (`cosim.native.checked_library`)."""
+    from cosim.native import checked_library
 
-        fn = compiled_library("aob-riccati", _RICCATI_SOURCE).aob_riccati_step
-        p = ctypes.c_void_p
-        fn.argtypes, fn.restype = [ctypes.c_long, p, p, p, p, ctypes.c_double, p], ctypes.c_long
-        _riccati_fn.append(fn)
-    return _riccati_fn[0]
+    p = ctypes.c_void_p
+    return checked_library("aob-riccati", _RICCATI_SOURCE,
+                           (("aob_riccati_step", (ctypes.c_long, p, p, p, p, ctypes.c_double, p), ctypes.c_long),)
+                           ).aob_riccati_step
 
 
 def _axis_floats(value: Any, n: int) -> list[float]:
@@ -771,6 +768,7 @@ class AOB(Controller):
             ptr = lambda a, i: a.ctypes.data + i * a.strides[0]  # noqa: E731
             self._riccati_args = [(m, ptr(self.P, i), ptr(self.Phi_n, i), self.C_a.ctypes.data, ptr(self.Q, i),
                                    float(R[i]), ptr(self._K_run, i)) for i in range(n)]
+            self._riccati_c = _riccati_step_c()
         self._Ks_design_f, self._Ks_now_f = Ks.tolist(), Ks.tolist()
         self._build_maps()
 
@@ -835,7 +833,7 @@ class AOB(Controller):
             K[:] = base
         settled = True
         if self._riccati_args is not None:
-            step, args = _riccati_step_c(), self._riccati_args
+            step, args = self._riccati_c, self._riccati_args
             for i in run:  # one axis at a time, in place on its rows of P and K
                 if step(*args[i]) != 1:
                     settled = False

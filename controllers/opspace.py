@@ -455,7 +455,6 @@ def _joint_unit(model: pin.Model) -> str:
 
 _NMAX, _KMAX = 8, 6  # controllers/_opspace_step.c's NMAX (joints) and KMAX (rows of A)
 _STEP_SOURCE = Path(__file__).with_name("_opspace_step.c")
-_step_lib: list = []
 
 
 class _TrocarContext(ctypes.Structure):
@@ -476,20 +475,12 @@ class _TrocarContext(ctypes.Structure):
 
 
 def _trocar_library() -> ctypes.CDLL:
-    """controllers/_opspace_step.c compiled into the cache on first use (`cosim.native.compiled_library`)."""
-    if not _step_lib:
-        from cosim.native import compiled_library
+    """controllers/_opspace_step.c compiled into the cache on first use (`cosim.native.checked_library`)."""
+    from cosim.native import checked_library
 
-        lib = compiled_library("opspace-step", _STEP_SOURCE)
-        lib.ops_ctx_size.restype = ctypes.c_long
-        if lib.ops_ctx_size() != ctypes.sizeof(_TrocarContext):
-            raise RuntimeError(f"{_STEP_SOURCE.name}'s ops_ctx is {lib.ops_ctx_size()} bytes, "
-                               f"_TrocarContext {ctypes.sizeof(_TrocarContext)}: the two layouts differ")
-        for name in ("ops_begin", "ops_end"):
-            fn = getattr(lib, name)
-            fn.argtypes, fn.restype = [ctypes.POINTER(_TrocarContext)], None
-        _step_lib.append(lib)
-    return _step_lib[0]
+    ctx = ctypes.POINTER(_TrocarContext)
+    return checked_library("opspace-step", _STEP_SOURCE, (("ops_begin", (ctx,), None), ("ops_end", (ctx,), None)),
+                           layout=("ops_ctx_size", _TrocarContext))
 
 
 class OpSpace(Controller):

@@ -1,12 +1,13 @@
 """The project's own C helpers, compiled on first use into the cache and loaded with ctypes.
 
-Index: `compiled_library` (loaded with ctypes), `compiled_extension` (a CPython extension module, for
+Index: `compiled_library` (loaded with ctypes), `checked_library` (its signatures set, a struct checked), `compiled_extension` (a CPython extension module, for
 calls made every step), `fast_module` (the step loop's own).
 """
 
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import os
 import shutil
@@ -81,6 +82,30 @@ def compiled_extension(name: str, source: Path, *, flags: tuple[str, ...] = (), 
     module = importlib.util.module_from_spec(importlib.util.spec_from_file_location(name, str(path), loader=loader))
     loader.exec_module(module)
     return module
+
+
+@functools.cache
+def checked_library(name: str, source: Path, signatures: tuple, *, layout: tuple | None = None) -> ctypes.CDLL:
+    """`compiled_library` with each function's ctypes signature set and, with `layout`, its context
+    struct's size checked against the ctypes mirror (a controller's C step: a mismatch is a bug here,
+    so RuntimeError); loaded once per process.
+
+    Parameters
+    ----------
+    signatures : tuple of (function name, tuple of argtypes, restype)
+    layout : (name of a ``long f(void)`` returning ``sizeof`` the C struct, ctypes.Structure subclass)
+    """
+    lib = compiled_library(name, source)
+    if layout is not None:
+        size_of, struct = layout
+        getattr(lib, size_of).restype = ctypes.c_long
+        if getattr(lib, size_of)() != ctypes.sizeof(struct):
+            raise RuntimeError(f"{source.name}'s context is {getattr(lib, size_of)()} bytes, {struct.__name__} "
+                               f"{ctypes.sizeof(struct)}: the two layouts differ")
+    for function, argtypes, restype in signatures:
+        fn = getattr(lib, function)
+        fn.argtypes, fn.restype = list(argtypes), restype
+    return lib
 
 
 _FAST_SOURCE = Path(__file__).with_name("_fast.c")
