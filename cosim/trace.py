@@ -244,11 +244,19 @@ def _crc_library():
         return None
 
 
+#: up to this many buffers, `_crc32s` calls zlib.crc32 and `TraceWriter._compress` zstd on each
+_FEW_BUFFERS = 4
+
+
 def _crc32s(buffers: Sequence[bytearray]) -> list[int]:
-    """zlib.crc32 of each buffer, in one foreign call (which releases the GIL once, not once a buffer)."""
+    """zlib.crc32 of each buffer, in one foreign call (which releases the GIL once, not once a buffer).
+
+    A few buffers go to zlib.crc32 itself: the foreign call's set-up (ctypes views, address
+    arrays) costs 60 us, ten times zlib's CRC of a 16 KiB chunk.
+    """
     import ctypes
 
-    found = _crc_library()
+    found = _crc_library() if len(buffers) > _FEW_BUFFERS else None
     if found is None:
         return [zlib.crc32(b) for b in buffers]
     lib, crc32 = found
@@ -638,7 +646,13 @@ class TraceWriter:
         self._file.flush()
 
     def _compress(self, buffers: list[bytearray]) -> list:
-        """zstd frames of the buffers: one call for all (zstandard's C backend), else one each."""
+        """zstd frames of the buffers: one call for all (zstandard's C backend), else one each.
+
+        A few buffers are compressed one by one: multi_compress_to_buffer's own set-up took
+        100 us of the 145 us it spent on one 8 KiB chunk.
+        """
+        if len(buffers) <= _FEW_BUFFERS:
+            return [self._zstd.compress(b) for b in buffers]
         try:
             return list(self._zstd.multi_compress_to_buffer(buffers))
         except (AttributeError, NotImplementedError):      # zstandard's cffi backend
@@ -757,9 +771,12 @@ class TraceWriter:
 
 
 #: A deferred recorder closes chunks at 16 KiB, starting a flush only with this much
-#: slack left (16 KiB take about 0.3 ms to compress and index), and writes rows at once
+#: slack left (16 KiB take about 0.2 ms to compress and index), and writes rows at once
 #: rather than let more than this many steps wait (an overloaded realtime run: memory
-#: stays bounded).
+#: stays bounded). Seed 001's stations at h = 0.7 ms never have that slack, so their parts
+#: close chunks only when the backlog is full or the run ends (docs/BENCHMARKS.md,
+#: "realtime_jitter with seed001": flushing in a shorter slack or in the writer's thread
+#: both cost the slave its deadlines).
 _DEFERRED_CHUNK_BYTES = 1 << 14
 _FLUSH_BUDGET_NS = 400_000
 _MAX_BACKLOG = 4096
