@@ -5,9 +5,12 @@
 Runs each scenario in scenarios/ inline (``run.mode=inline``) for min(its stop time, 2 s)
 of simulated time, each run in a fresh process (so start-up is measured as a user meets
 it, FMUs cached), ``--runs`` times with the scenario's recording and as many with
-``--no-record``, and prints per scenario the median real-time factor of both, the median
-start-up (command to step 0) and the loop's phase shares (`cosim run --profile`) of the
-median recorded run. Targets are printed beside the figures; the machine is noisy, so the
+``--no-record``, and prints per scenario the median real-time factor of both; then once
+each under `cosim.profile` (as `cosim run --profile`), for the start-up (command to step 0,
+the larger of the two) and the loop's phase shares of the recorded run. The real-time
+factors are the plain runs': a profiled loop runs on timed wrappers, about half a
+microsecond a call (until 2026-12-23 the factors were the profiled runs', which cost
+teleop_1dof a third of its speed). Targets are printed beside the figures; the machine is noisy, so the
 figures are medians and nothing here is a pass/fail test.
 
 ``--frames``: instead, for each scenario with a robot plant, the cost of Foxglove's frames
@@ -35,14 +38,18 @@ DEFAULT_TARGET = (5, None)
 STARTUP_TARGET_S = 1.5
 
 
-def _child(scenario: str, stop: str, record: bool, extra: list[str]) -> None:
-    """One run in this process: print its figures as one JSON line."""
+def _child(scenario: str, stop: str, record: bool, extra: list[str], *, profiled: bool) -> None:
+    """One run in this process: print its figures as one JSON line. `profiled`: under `cosim.profile`
+    (start-up phases and the loop's shares; the loop then runs on timed wrappers, which cost
+    about half a microsecond a call: its real-time factor is not the plain run's)."""
     sys.path.insert(0, str(ROOT))
     from cosim.profile import Profile, activate, phase, process_age_s
 
-    prof = Profile()
-    prof.add_startup("python start-up and imports", process_age_s())
-    activate(prof)
+    prof = None
+    if profiled:
+        prof = Profile()
+        prof.add_startup("python start-up and imports", process_age_s())
+        activate(prof)
     from cosim.runner import run
     from cosim.scenario import load_scenario
 
@@ -56,7 +63,8 @@ def _child(scenario: str, stop: str, record: bool, extra: list[str]) -> None:
     except Diverged as exc:     # a scenario that diverges by design (seed003_sac_paper): timed up to there
         res = exc.result
     print(json.dumps({"rtf": res.real_time_factor, "sim": res.sim_time, "wall": res.wall_time, "steps": res.steps,
-                      "status": res.status, "startup": sum(prof.startup.values()), "profile": prof.as_dict()}))
+                      "status": res.status, "startup": sum(prof.startup.values()) if prof else None,
+                      "profile": prof.as_dict() if prof else None}))
 
 
 def _stop_time(path: Path, max_time: float) -> str:
@@ -69,8 +77,9 @@ def _stop_time(path: Path, max_time: float) -> str:
     return repr(n * sc.run.h_ns / 1e9)
 
 
-def _one(path: Path, stop: str, record: bool, extra: tuple[str, ...] = ()) -> dict:
+def _one(path: Path, stop: str, record: bool, extra: tuple[str, ...] = (), *, profiled: bool = True) -> dict:
     cmd = [sys.executable, __file__, "--child", str(path), stop] + ([] if record else ["--no-record"])
+    cmd += [] if profiled else ["--plain"]
     cmd += [f"--set={o}" for o in extra]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     if proc.returncode != 0:
@@ -85,11 +94,12 @@ def main() -> int:
     ap.add_argument("--max-time", type=float, default=2.0)
     ap.add_argument("--child", nargs=2, metavar=("SCENARIO", "STOP"), help=argparse.SUPPRESS)
     ap.add_argument("--no-record", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--plain", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--set", action="append", default=[], help=argparse.SUPPRESS)
     ap.add_argument("--frames", action="store_true", help="the cost of Foxglove's frames and scene instead")
     args = ap.parse_args()
     if args.child:
-        _child(args.child[0], args.child[1], not args.no_record, args.set)
+        _child(args.child[0], args.child[1], not args.no_record, args.set, profiled=not args.plain)
         return 0
     paths = [Path(s) for s in args.scenarios] or sorted((ROOT / "scenarios").glob("*.yaml"))
     if args.frames:
@@ -98,13 +108,14 @@ def main() -> int:
           f"{'start s':>7s}  loop shares (recorded run)")
     for path in paths:
         stop = _stop_time(path, args.max_time)
-        rec = [_one(path, stop, True) for _ in range(args.runs)]
-        norec = [_one(path, stop, False) for _ in range(args.runs)]
+        rec = [_one(path, stop, True, profiled=False) for _ in range(args.runs)]
+        norec = [_one(path, stop, False, profiled=False) for _ in range(args.runs)]
+        profiled = [_one(path, stop, True), _one(path, stop, False)]     # start-up and shares
         rtf_rec = statistics.median(r["rtf"] for r in rec)
         rtf_norec = statistics.median(r["rtf"] for r in norec)
-        startup = statistics.median(r["startup"] for r in rec + norec)
+        startup = max(r["startup"] for r in profiled)
         median_run = sorted(rec, key=lambda r: r["rtf"])[len(rec) // 2]
-        loop, wall = median_run["profile"]["loop"], median_run["profile"]["loop_wall"] or 1.0
+        loop, wall = profiled[0]["profile"]["loop"], profiled[0]["profile"]["loop_wall"] or 1.0
         shares = ", ".join(f"{name} {100 * s / wall:.0f}%" for name, s in sorted(loop.items(), key=lambda kv: -kv[1])
                            if s / wall >= 0.02)
         t_rec, t_norec = TARGETS.get(path.stem, DEFAULT_TARGET)
