@@ -886,6 +886,14 @@ class AOB(Controller):
         Ks_new = self.Ks_now.copy()
         for i, target in moved:
             Ks_new[i] = target
+        self._rescale_design(Ks_new)
+        self._Ks_now_f = Ks_new.tolist()
+        self._K_settled = False  # the recursion goes on with the new Phi_n
+        self._build_maps()
+
+    def _rescale_design(self, Ks_new: np.ndarray) -> None:
+        """The design for the stiffnesses `Ks_new`: eq. (61) and (64)-(65) of seed 000 (the gain
+        `adapt_feedback_gain`, Gamma_1 and Gamma_0 scaled by Ks_new / Ks)."""
         self.L = adapt_feedback_gain(self.L, Ks=self.Ks_now, Ks_new=Ks_new, n_core=self.n_core)
         nc = self.n_core
         # Gamma_1 and Gamma_0 (columns nc, nc+1 of the core rows) scale with Ks (eq. 61)
@@ -894,9 +902,6 @@ class AOB(Controller):
         self.Phi_n[:, :nc, nc:nc + 2] *= scale[:, None, None]
         self.Gamma_n[:, :nc] *= scale[:, None]
         self.Ks_now = Ks_new
-        self._Ks_now_f = Ks_new.tolist()
-        self._K_settled = False  # the recursion goes on with the new Phi_n
-        self._build_maps()
 
     def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
         """Eq. (28)-(40) of seed 000 for every axis at once (see the class Notes).

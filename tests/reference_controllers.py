@@ -22,7 +22,7 @@ import numpy as np
 import pinocchio as pin
 
 from controllers.admittance import CartesianAdmittance, admittance_zoh, base_wrench, corrected_stiffness_matrix
-from controllers.aob import AOB, adapt_feedback_gain, riccati_step
+from controllers.aob import AOB, riccati_step
 from controllers.decentralized import Decentralized, payload_inertia, payload_sensitivity, triangular_profile
 from controllers.feedback_linearization import linearizing_force
 from controllers.human import HumanArm
@@ -130,13 +130,7 @@ class RefAOB(AOB):
         moved = np.abs(target - self.Ks_now) > self.adapt_tol * self.Ks_now
         if not np.any(moved):
             return
-        Ks_new = np.where(moved, target, self.Ks_now)
-        self.L = adapt_feedback_gain(self.L, Ks=self.Ks_now, Ks_new=Ks_new, n_core=self.n_core)
-        nc = self.n_core
-        scale = Ks_new / self.Ks_now
-        self.Phi_n[:, :nc, nc:nc + 2] *= scale[:, None, None]
-        self.Gamma_n[:, :nc] *= scale[:, None]
-        self.Ks_now = Ks_new
+        self._rescale_design(np.where(moved, target, self.Ks_now))
 
     def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
         n = self.n
