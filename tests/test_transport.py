@@ -190,11 +190,15 @@ def test_sample_queue_receives_without_a_callback_and_wakes_a_blocked_wait(pair)
     threading.Timer(0.2, samples.wake).start()
     t0 = time.monotonic()
     assert samples.wait() == [] and 0.15 < time.monotonic() - t0 < 2.0
-    # with spin_s it first polls (on the CPU, yielding), then blocks until the wake
+    # with spin_s it first polls (yielding the CPU between polls), then blocks until the wake;
+    # the polls are counted, not the CPU they took (two CPU hogs beside it leave it little)
+    polls, poll = [], samples.poll
+    samples.poll = lambda: polls.append(1) or poll()
     threading.Timer(0.4, samples.wake).start()
-    cpu0, t0 = time.process_time(), time.monotonic()
+    t0 = time.monotonic()
     assert samples.wait(spin_s=0.2) == []
-    assert 0.35 < time.monotonic() - t0 < 2.0 and time.process_time() - cpu0 > 0.02
+    assert 0.35 < time.monotonic() - t0 < 2.0 and len(polls) > 1
+    samples.poll = poll
     threading.Timer(0.05, lambda: pub.put(T.encode_sample("run1", k=5, t_ns=5, seq=5,
                                                           value=np.ones(1)))).start()
     assert [m.k for m in samples.wait(spin_s=2.0)] == [5]     # found by a poll, well before 2 s
