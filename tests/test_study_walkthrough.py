@@ -246,9 +246,12 @@ def test_interrupted_run_keeps_its_message_and_trace_info_prints_the_status_reco
     # at t = ..." and dropped its steps and t_end_ns). SIGTERM (timeout, systemd, Slurm, docker)
     # and SIGHUP left no trace at all: they stop it as Ctrl-C does, exit 128 + the signal.
     trace = tmp_path / "long.mcap"
+    # the child starts with the signal's default action: under `nohup pytest` it would inherit
+    # an ignored SIGHUP, which cosim keeps ignored by design (stops.install)
     proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", "run", str(ADMITTANCE), "--no-progress",
                              "--set", "run.stop_time=2000", "--out", str(trace)], env=cosim_env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(sig, signal.SIG_DFL))
     deadline = time.monotonic() + 60
     while not trace.exists() and time.monotonic() < deadline:
         time.sleep(0.1)
