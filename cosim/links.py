@@ -855,7 +855,9 @@ class LinkBank:
         col = {f: i for i, f in enumerate(self.FIELDS)}
         self._col = col
         self.table = np.zeros((n, len(self.FIELDS)), dtype=np.int64)
-        self._keep = []             # every array whose address the table holds
+        # the arrays whose addresses the table holds (with the links' own and Y): sender slots,
+        # and per link its ring rows' step, sequence number and send time
+        self._srcs, self._books = [], []
         for i, (link, src, out, period) in enumerate(zip(self.links, sources, outs, periods)):
             if not self.eligible(link):
                 raise ValueError(f"link {i}: not a constant delay of one step or more")
@@ -864,7 +866,8 @@ class LinkBank:
                 raise ValueError(f"link {i}: {src.size} sender slots and a receiver buffer of {out.shape} "
                                  f"for a width {link.width}, row {link._ring.shape[1]}")
             book = np.full((3, link._cap), -1, dtype=np.int64)      # ring step, seq, send time
-            self._keep += [src, book]
+            self._srcs.append(src)
+            self._books.append(book)
             row = self.table[i]
             row[[col["ring"], col["first"], col["out"], col["src"]]] = [
                 link._ring.ctypes.data, link._first.ctypes.data, out.ctypes.data, src.ctypes.data]
@@ -873,7 +876,6 @@ class LinkBank:
             row[[col["row"], col["width"], col["cap"], col["delay"], col["period"], col["record"], col["h_ns"]]] = [
                 link._ring.shape[1], link.width, link._cap, link._constant_steps, int(period), int(link.record),
                 link.h_ns]
-        self._books = self._keep[1::2]
         self._push_fn, self._release_fn = fast.links_push, fast.links_release
         self._table_at, self._n, self._Y_at = self.table.ctypes.data, n, Y.ctypes.data
         self._Y = Y

@@ -338,6 +338,7 @@ class StepPlan:
     profile: Profile | None
     foxglove: Callable | None = None     # writes Foxglove's frames and scene when the loop ends (cosim.foxglove)
     bank: LinkBank | None = None         # the constant-delay links, from step 1 on (`start_bank`)
+    banked: frozenset = frozenset()      # their link indices
     bank_push: Callable | None = None    # bank.push, or its timed wrapper
     bank_release: Callable | None = None
     plant_push_links: list = field(default_factory=list)      # the link index of each of `plant_pushes`
@@ -346,11 +347,8 @@ class StepPlan:
     def start_bank(self) -> tuple[Callable, Callable]:
         """From this step on the bank's links are pushed and released in C: drop them from the Python
         tables and hand their state to the bank (`cosim.links.LinkBank`); its release and push calls."""
-        banked = {id(link) for link in self.bank.links}
-        links = self._links
-
         def keep(entries, link_ids):
-            return [e for e, li in zip(entries, link_ids) if id(links[li]) not in banked]
+            return [e for e, li in zip(entries, link_ids) if li not in self.banked]
 
         for row in self.controllers:
             row.releases, row.pushes = keep(row.releases, row.in_links), keep(row.pushes, row.out_links)
@@ -369,7 +367,7 @@ class StepPlan:
         if not chosen:
             return
         lw = wiring.links
-        self._links = links
+        self.banked = frozenset(chosen)
         self.bank = LinkBank([links[li] for li in chosen], [lw[li].src_idx for li in chosen],
                              [Y[lw[li].out_start:lw[li].out_stop] for li in chosen],
                              [senders[li] for li in chosen], Y)
