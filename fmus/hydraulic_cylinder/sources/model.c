@@ -59,6 +59,9 @@ int model_init(ModelInstance *m) {
         m->r[VR_v] = m->r[VR_v0];
     }
     m->r[VR_p] = m->r[VR_p0];
+    /* model_step reads the inputs (x_load, v_load in mode 1) and its own states, never
+     * the outputs model_outputs makes from them: fmi2DoStep need not make them first. */
+    m->outputs_before_step = 0;
     return 0;
 }
 
@@ -89,7 +92,9 @@ int model_step(ModelInstance *m, double h) {
     int n = model_substeps(m, h, lam / 0.1, m->i[VR_substeps]);
     if (!n) return 1;
     double dt = h / n;
-    double s[3] = {m->r[VR_x], m->r[VR_v], m->r[VR_p]}, k1[3], k2[3], k3[3], k4[3], t[3];
+    /* mode 1: x and v are the joint's (the inputs model_outputs copies into x, v) */
+    double s[3] = {m->r[coupled ? VR_x_load : VR_x], m->r[coupled ? VR_v_load : VR_v], m->r[VR_p]};
+    double k1[3], k2[3], k3[3], k4[3], t[3];
     for (int j = 0; j < n; j++) {
         deriv(m, s, k1, coupled);
         for (int i = 0; i < 3; i++) t[i] = s[i] + 0.5 * dt * k1[i];
