@@ -114,7 +114,8 @@ _fast = None
 
 def fast_module():
     """cosim/_fast.c (`compiled_extension`): the step loop's per-step C calls, the plant step and
-    divergence check of cosim/_stepper.c and the constant-delay links of cosim/_links.c.
+    divergence check of cosim/_stepper.c, the constant-delay links of cosim/_links.c and each
+    controller's call (inputs gathered, step called, outputs stored into Y).
 
     ``fast_module().__file__`` is loaded with ctypes too, by cosim/stepper.py and
     cosim/links.py, to set their structs up.

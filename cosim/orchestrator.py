@@ -41,6 +41,7 @@ from .controller import exception_text, user_frame
 from .errors import ControllerError, CosimError, Diverged, FMUError
 from .fmu import FMUInstance
 from .links import LinkBank, make_links
+from .native import fast_module
 from .profile import Profile, phase
 from .profile import active as profile_active
 from .scenario import Scenario
@@ -297,14 +298,12 @@ class _ControllerRow:
 
     cw: ControllerWiring
     ctrl: object
-    step: Callable                       # ctrl.step, or its timed wrapper
-    inputs: dict                         # the dict handed to step(): vector inputs are views of `buf`
-    idx: np.ndarray | None               # Y slots of every input, concatenated in port order (None:
-                                         # only size-1 inputs, read straight from Y)
-    buf: np.ndarray                      # Y[idx], gathered in one call per step
-    scalars: list                        # (name, position in buf, or Y slot if idx is None), set per step
+    period: int                          # cw.period
+    call: object                         # cosim/_fast.c's controller_call set-up: gathers the inputs
+                                         # into the dict handed to step() (vector inputs are views of a
+                                         # buffer), calls step (ctrl.step or its timed wrapper), stores
+                                         # the outputs into Y
     outs: list                           # (port, Y start, size)
-    out_views: list                      # (port, Y slot, None) for size 1, (port, None, Y view) for vectors
     releases: list                       # (link release, Y view): links into the controller
     pushes: list                         # (link push, sample view or buffer, Y indices or None): links out of it
     in_links: list                       # the link index of each of `releases`
@@ -410,25 +409,28 @@ class StepPlan:
         # with nothing recorded between the check and the step, the C step call does the check
         check_in_step = writer is None
         step_plants, check, step_ref = stepper.fast_path(check_first=check_in_step)
+        fast = fast_module()
         rows = []
         for cw, ctrl in zip([cw for cw in wiring.controllers if cw.name in part.controllers], state.controllers):
             idx = np.concatenate([np.asarray(i, dtype=np.intp) for _, i, _ in cw.inputs] or
                                  [np.zeros(0, dtype=np.intp)])
             buf = np.empty(len(idx))
-            inputs, scalars, at = {}, [], 0
+            inputs, scalar_names, scalar_at, at = {}, [], [], 0
             only_scalars = all(scalar for *_, scalar in cw.inputs)
             for name, i, scalar in cw.inputs:      # a vector input is a view of buf: set once, here
                 inputs[name] = 0.0 if scalar else buf[at:at + len(i)]
                 if scalar:   # read from Y itself when there is nothing to gather, else from buf
-                    scalars.append((name, int(i[0]) if only_scalars else at))
+                    scalar_names.append(name)
+                    scalar_at.append(int(i[0]) if only_scalars else at)
                 at += len(i)
-            if only_scalars:
-                idx = None
+            step = ctrl.step if profile is None else profile.timed(f"controller {cw.name}", ctrl.step)
+            outs = list(cw.outputs)
+            call = fast.controller_call_new(step, inputs, Y, None if only_scalars else idx, buf, tuple(scalar_names),
+                                            tuple(scalar_at), tuple(n for n, _, _ in outs),
+                                            tuple(int(start) for _, start, _ in outs),
+                                            tuple(int(size) for _, _, size in outs))
             rows.append(_ControllerRow(
-                cw, ctrl, ctrl.step if profile is None else profile.timed(f"controller {cw.name}", ctrl.step),
-                inputs, idx, buf, scalars, list(cw.outputs),
-                [(name, start, None) if size == 1 else (name, None, Y[start:start + size])
-                 for name, start, size in cw.outputs],
+                cw, ctrl, cw.period, call, outs,
                 [(release(li), y_view(link_w[li])) for li in cw.in_links],
                 [(push(li), *source(link_w[li])) for li in cw.out_links],
                 list(cw.in_links), list(cw.out_links)))
@@ -491,6 +493,7 @@ def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, plan: StepPlan, *, 
     next_param = param_events[0][0] if param_events else -1
     bad = -1  # the Y slot that failed the divergence check
     gather = Y.take          # the ndarray method itself: np.take adds two Python calls
+    call_controller = fast_module().controller_call
     t_wall0 = time.perf_counter()
     next_progress = t_wall0 + 0.25
     status, message, k = "complete", "", 0
@@ -520,30 +523,14 @@ def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, plan: StepPlan, *, 
             for row in plan.controllers:
                 for release, out_view in row.releases:
                     release(k, out_view)
-                if k % row.cw.period:
+                if k % row.period:
                     continue
-                inputs, buf = row.inputs, row.buf
-                if row.idx is None:
-                    for name, slot in row.scalars:
-                        inputs[name] = Y[slot]
-                else:
-                    gather(row.idx, out=buf)
-                    for name, at in row.scalars:
-                        inputs[name] = buf[at]
-                try:
-                    result = row.step(t, inputs)
+                try:   # gather, step, store (cosim/_fast.c); the first result comes back to be checked
+                    result = call_controller(row.call, t, k < row.period)
                 except Exception as exc:
                     raise _step_raised(sc, row.cw.name, row.ctrl, t, exc) from exc
-                if k < row.cw.period:   # the first call: the outputs must be exactly the declared ports
-                    _check_outputs(sc, row.cw.name, row.outs, result, t)
-                try:
-                    for name, slot, view in row.out_views:
-                        if view is None:
-                            Y[slot] = result[name]
-                        else:
-                            view[...] = result[name]
-                except Exception:
-                    _store_checked(sc, row, result, Y, t)   # a 1-element array for a size-1 port, or an error
+                if result is not row.call:   # the first call's result, or outputs C could not store
+                    _store_checked(sc, row, result, Y, t)
                 for push, sample, idx in row.pushes:
                     if idx is not None:
                         gather(idx, out=sample)

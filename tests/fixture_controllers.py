@@ -179,6 +179,34 @@ class OneElementArray(Controller):
         return {"y": self._np.array([self.k * t])}
 
 
+class OutputForms(Controller):
+    """y = k and v = (k, k + 1, k + 2) at step k, each step in another of the forms a port accepts.
+
+    The forms, in turn: a float, an int, np.float64 and a 1-element array for `y`; a float64
+    array, a strided view of one, a list, a tuple, a float32 array and an int array for `v`.
+    From `bad_from` seconds on (default never) `v` is missing from the result.
+    """
+
+    parameters = (Param("bad_from", 1e300),)
+
+    def reset(self, params, *, dt):
+        import numpy as np
+
+        self.np, self.dt, self.bad_from = np, dt, float(params["bad_from"])
+        self.outputs = (Port("y", 1, ""), Port("v", 3, ""))
+        self.grid = np.zeros((3, 2))
+
+    def step(self, t, inputs):
+        np = self.np
+        k = round(t / self.dt)
+        y = [float(k), int(k), np.float64(k), np.array([float(k)])][k % 4]
+        values = [k, k + 1.0, k + 2.0]
+        self.grid[:, 1] = values
+        v = [np.array(values), self.grid[:, 1], list(values), tuple(values), np.array(values, dtype=np.float32),
+             np.array(values, dtype=np.int64)][k % 6]
+        return {"y": y} if t >= self.bad_from else {"y": y, "v": v}
+
+
 class Renamed(Controller):
     """y = k u on ports named by the parameters (any text an FMU variable may be named)."""
 

@@ -122,6 +122,29 @@ controllers:
                                                                                  rel=1e-15, abs=0)
 
 
+def test_every_accepted_output_form_is_stored_every_step_and_a_later_bad_result_is_named(tmp_path):
+    # the loop stores outputs in C (cosim/_fast.c's controller_call) and hands what it cannot store
+    # (a float32 or int array, a missing port) to Python's checked store: each form, at every step,
+    # must reach the trace as the number it is, and an output missing after the first call is
+    # still an error naming it
+    text = """
+run: {stop_time: 0.03, step: 0.001}
+plants:
+  - {name: mass, fmu: mass1d}
+controllers:
+  - {name: forms, type: fixture_controllers:OutputForms}
+"""
+    out = tmp_path / "f.mcap"
+    assert run(parse_scenario(text), out=str(out)).status == "complete"
+    got = [m for _, _, m in read_trace(out, topics=["/controllers/forms"])]
+    assert len(got) == 31
+    assert [m["y"] for m in got] == [float(k) for k in range(31)]
+    assert [m["v"] for m in got] == [[k, k + 1.0, k + 2.0] for k in range(31)]
+    with pytest.raises(ControllerError, match=r"controller 'forms': step\(\) returned no output 'v' .* at t = 0.017 s"):
+        run(parse_scenario(text.replace("OutputForms}", "OutputForms, parameters: {bad_from: 0.017}}")),
+            out=str(tmp_path / "bad.mcap"))
+
+
 @pytest.fixture(scope="module")
 def integrator3(tmp_path_factory):
     from fmi3_integrator import build_integrator3
