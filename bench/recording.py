@@ -1,4 +1,4 @@
-"""Benchmark: µs per recorded message of `cosim.trace.StepRecorder` against the previous recording path.
+"""Benchmark: µs per recorded message of `cosim.trace.StepRecorder` against a straightforward JSON recording path.
 
 Records the same rows through both, in this run, for the channel layouts of two
 of the project's scenarios: ``teleop_1dof`` (8 channels, 48 values a step) and
@@ -8,10 +8,10 @@ inline for ``--steps`` steps (Foxglove frames off) and its trace read back, so
 the values hold the zeros, the tiny values (printed with an exponent) and the
 digit counts a run records.
 
-The previous path (`reference_recorder`, kept here as the yardstick) formats
-each channel's JSON with its %-template over Python floats and hands each
-message to mcap's `Writer.add_message`, closing zstd chunks at 32 KiB of
-message data, as cosim did before its batched writer. Both are timed from
+The yardstick (`reference_recorder`, cosim's path before its batched writer,
+kept here) formats each channel's JSON with a %-template over Python floats
+and hands each message to mcap's `Writer.add_message`, closing zstd chunks at
+32 KiB of message data. cosim's own path writes CDR messages (docs/traces.md). Both are timed from
 their first message to the closed file (opening it and registering the
 channels are left out). For cosim also: the wall time spent in its calls
 (`record`, `finish`: what the step loop pays, the writer's thread compressing
@@ -40,11 +40,14 @@ SCENARIOS = {"teleop_1dof": "scenarios/teleop_1dof.yaml", "seed001": "scenarios/
 
 
 def recorded_rows(scenario: str, steps: int, tmp: str):
-    """([(topic, fields, sizes, kinds)], rows (steps, values)) of the scenario's recorded channels, from a run."""
-    from mcap.reader import make_reader
+    """([(topic, fields, sizes, kinds)], rows (steps, values)) of the scenario's recorded channels, from a run.
 
+    Read with cosim's reader (any checkout's: JSON or CDR traces); each field's kind is its
+    first value's type (a float, an int, a bool).
+    """
     from cosim.runner import run
     from cosim.scenario import load_scenario
+    from cosim.trace import read_trace, trace_info
 
     sc = load_scenario(ROOT / scenario)
     stop = repr(min(steps - 1, sc.run.n_steps) * sc.run.h_ns / 1e9)
@@ -52,34 +55,41 @@ def recorded_rows(scenario: str, steps: int, tmp: str):
                                                    "record.frames.rate=0"])
     path = f"{tmp}/{Path(scenario).stem}.mcap"
     run(sc, out=path, record=True)
-    layout, values = [], {}
-    with open(path, "rb") as f:
-        reader = make_reader(f)
-        summary = reader.get_summary()
-        for _, c in sorted(summary.channels.items()):
-            if c.topic.split("/")[1] not in ("plants", "controllers", "links"):
-                continue
-            props = json.loads(summary.schemas[c.schema_id].data)["properties"]
-            if any(p.get("type") == "string" for p in props.values()):
-                continue                     # a String or Binary output: TextRecorder's, not StepRecorder's
-            sizes = [p.get("maxItems", 1) for p in props.values()]
-            kinds = [p["items"]["type"] if p["type"] == "array" else p["type"] for p in props.values()]
-            layout.append((c.topic, list(props), sizes, kinds))
-            values[c.topic] = []
-        for _, c, m in reader.iter_messages(topics=list(values)):
-            row = []
-            for v in json.loads(m.data).values():
-                row += v if isinstance(v, list) else [v]
-            values[c.topic].append(row)
+    info = trace_info(path)
+    topics = [t for t, ch in info.channels.items() if t.split("/")[1] in ("plants", "controllers", "links")]
+    values: dict[str, list] = {}
+    first: dict[str, dict] = {}
+    for topic, _, msg in read_trace(path, topics=topics):
+        if any(isinstance(v, str) for v in msg.values()):
+            continue                     # a String or Binary output: TextRecorder's, not StepRecorder's
+        first.setdefault(topic, msg)
+        row = []
+        for v in msg.values():
+            row += v if isinstance(v, list) else [v]
+        values.setdefault(topic, []).append(row)
+    kind = {bool: "boolean", int: "integer", float: "number"}
+    layout = [(topic, list(msg), [len(v) if isinstance(v, list) else 1 for v in msg.values()],
+               [kind[type(v[0] if isinstance(v, list) else v)] for v in msg.values()])
+              for topic, msg in sorted(first.items(), key=lambda item: topics.index(item[0]))]
     return layout, np.hstack([np.array(values[topic], dtype=float) for topic, _, _, _ in layout])
 
 
+def json_template(fields, sizes, kinds) -> str:
+    """A %-template of a channel's JSON message (``{"x":%r,"n":%d}``), as cosim formatted messages before CDR."""
+    marks = {"number": "%r", "integer": "%d", "boolean": "%s"}
+    parts = []
+    for name, size, kind in zip(fields, sizes, kinds):
+        key = json.dumps(name).replace("%", "%%")
+        parts.append(f"{key}:{marks[kind]}" if size == 1 else f"{key}:[" + ",".join([marks[kind]] * size) + "]")
+    return "{" + ",".join(parts) + "}"
+
+
 def reference_recorder(path: str, layout, rows: np.ndarray) -> dict:
-    """The previous recording path: %-template over floats, `Writer.add_message`, a flush every 32 KiB."""
+    """The yardstick: %-template over floats, `Writer.add_message`, a flush every 32 KiB."""
     from mcap.well_known import MessageEncoding, SchemaEncoding
     from mcap.writer import CompressionType, Writer
 
-    from cosim.trace import json_schema, message_template
+    from cosim.trace import json_schema
 
     with open(path, "wb") as f:
         writer = Writer(f, compression=CompressionType.ZSTD, chunk_size=2 ** 62)
@@ -89,7 +99,7 @@ def reference_recorder(path: str, layout, rows: np.ndarray) -> dict:
             sid = writer.register_schema(topic, SchemaEncoding.JSONSchema,
                                          json_schema(topic, fields, sizes, [""] * len(fields), kinds))
             cid = writer.register_channel(topic, MessageEncoding.JSON, sid)
-            channels.append((cid, message_template(fields, sizes, kinds), a, a + sum(sizes)))
+            channels.append((cid, json_template(fields, sizes, kinds), a, a + sum(sizes)))
             a += sum(sizes)
         pending = 0
         t0 = time.perf_counter()
@@ -119,8 +129,8 @@ def cosim_recorder(path: str, layout, rows: np.ndarray) -> dict:
     with writer:
         channels, a = [], 0
         for topic, fields, sizes, kinds in layout:
-            cid, template = writer.add_channel(topic, fields, sizes, [""] * len(fields), kinds=kinds)
-            channels.append((cid, template, np.arange(a, a + sum(sizes))))
+            cid, layout_ = writer.add_channel(topic, fields, sizes, [""] * len(fields), kinds=kinds)
+            channels.append((cid, layout_, np.arange(a, a + sum(sizes))))     # a checkout's template or CDR layout
             a += sum(sizes)
         recorder = StepRecorder(writer, channels)
         Y = np.empty(rows.shape[1])

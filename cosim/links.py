@@ -569,11 +569,11 @@ def write_transport_channel(writer, name: str, latencies, *, h_ns: int, sent_off
     sent_offset_ns, received_offset_ns : int
         As `transport_messages` takes them.
     """
-    cid, template = writer.add_channel(f"/transport/{name}", TRANSPORT_FIELDS, [1] * len(TRANSPORT_FIELDS),
-                                       ["", "ns", "ns", "ns"])
+    cid, layout = writer.add_channel(f"/transport/{name}", TRANSPORT_FIELDS, [1] * len(TRANSPORT_FIELDS),
+                                     ["", "ns", "ns", "ns"], kinds=["integer"] * len(TRANSPORT_FIELDS))
     for log_ns, publish_ns, values in transport_messages(latencies, h_ns=h_ns, sent_offset_ns=sent_offset_ns,
                                                          received_offset_ns=received_offset_ns):
-        writer.write(cid, log_ns, (template % values).encode(), publish_ns)
+        writer.write(cid, log_ns, layout.pack(values), publish_ns)
 
 
 # --------------------------------------------------------------------------- run state

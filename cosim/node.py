@@ -588,12 +588,12 @@ class Pacer:
 
 def _write_realtime_channels(writer: TraceWriter, node: str, pacer: Pacer, net: Network, steps: int,
                              h_ns: int) -> None:
-    cid, template = writer.add_channel(f"/realtime/{node}", ["lateness", "miss", "work"], [1, 1, 1],
-                                       ["s", "", "s"])
+    cid, layout = writer.add_channel(f"/realtime/{node}", ["lateness", "miss", "work"], [1, 1, 1],
+                                     ["s", "", "s"])
     h = h_ns * 1e-9
     for k in range(steps + 1):
         lat = float(pacer.lateness[k])
-        writer.write(cid, k * h_ns, (template % (lat, 1.0 if lat >= h else 0.0, float(pacer.work[k]))).encode(), 0)
+        writer.write(cid, k * h_ns, layout.pack((lat, 1.0 if lat >= h else 0.0, float(pacer.work[k]))), 0)
     for inc in net.incoming:
         # both wall times on the orchestrator's clock: each host's offset measured at READY removed
         write_transport_channel(writer, inc.name, inc.latencies, h_ns=h_ns,

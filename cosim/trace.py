@@ -1,30 +1,30 @@
 """MCAP traces: writing while the run goes, reading back, summaries, CSV export.
 
-Index: `TraceWriter`, `StepRecorder`, `float_texts`, `read_trace`, `trace_info`, `export_csv`,
-`TraceInfo`, `STATUS_TOPIC`, `REALTIME_STATUS_KEYS`.
+Index: `TraceWriter`, `StepRecorder`, `MessageLayout`, `read_trace`, `message_decoder`,
+`trace_info`, `export_csv`, `TraceInfo`, `STATUS_TOPIC`, `REALTIME_STATUS_KEYS`.
 
-One JSON channel per plant (``/plants/<name>``), controller
-(``/controllers/<name>``) and delayed link (``/links/<src>/<port>/<dst>/<port>``), each with
-a JSON Schema listing its fields and their units, so Foxglove plots a trace
-without set-up. Log time is simulation time in ns, publish time the wall
-clock. A metadata record ``cosim`` holds the scenario text, seed and package
-versions; ``cosim.status`` (written when the writer closes) holds how the run
-ended (a status of `cosim.errors.STATUSES`, with a message). A run killed before it
-closes leaves no status record; readers report it as ``unfinished``.
+One channel per plant (``/plants/<name>``), controller (``/controllers/<name>``) and
+delayed link (``/links/<src>/<port>/<dst>/<port>``). A channel of numbers, integers and
+booleans (all of these) is a ros2msg schema with CDR messages (`MessageLayout`: the
+4-byte CDR header, then float64, int64 and bool values, CDR-aligned), which Foxglove
+decodes and plots without set-up; each field's cosim name, kind and unit are in the
+channel's metadata and in the schema's comments. A plant's String and Binary outputs
+(`TextRecorder`) and Foxglove's frames and scene are JSON channels with a JSON Schema.
+Traces written before CDR have JSON channels only; every reader takes both
+(`message_decoder`). Log time is simulation time in ns, publish time the wall clock. A
+metadata record ``cosim`` holds the scenario text, seed and package versions;
+``cosim.status`` (written when the writer closes) holds how the run ended (a status of
+`cosim.errors.STATUSES`, with a message). A run killed before it closes leaves no status
+record; readers report it as ``unfinished``.
 
-Messages are the text a per-channel template (``'{"x":%r,"v":%r}'``) makes of
-Python floats: valid JSON for finite values, which the orchestrator checks
-before it records. A field of an FMU's integer or boolean variable is a JSON
-integer or boolean (``%d``, ``%s`` in the template; ``"type": "integer"`` or
-``"boolean"`` in the schema); traces written before have numbers only, and
-every reader takes both. `StepRecorder` builds the Message records of many steps
-at a time in C (cosim/_trace_format.c: orjson's shortest digits, in repr's
-notation) and adds them to the open chunk as one block; `TraceWriter` builds the
-chunks, their message indexes and the summary itself, as mcap's writer would.
-Chunks are zstd-compressed (by the writer's thread, beside the step loop) and
-closed at 32 KiB or every couple of seconds, so a run that crashes leaves a
-readable prefix. A realtime run writes its trace in each step's slack
-(`StepRecorder` deferred), not in the step.
+`StepRecorder` builds the Message records of many steps at a time (`_CdrRecords`: a
+few numpy copies a block of steps into a buffer whose every other byte is fixed before
+step 0) and adds them to the open chunk as one block; `TraceWriter` builds the chunks,
+their message indexes (cosim/_trace_format.c) and the summary itself, as mcap's writer
+would. Chunks are zstd-compressed (by the writer's thread, beside the step loop) and
+closed at 32 KiB or every couple of seconds, so a run that crashes leaves a readable
+prefix. A realtime run writes its trace in each step's slack (`StepRecorder` deferred),
+not in the step.
 """
 
 from __future__ import annotations
@@ -48,7 +48,6 @@ from pathlib import Path
 from typing import Callable, Iterator, Sequence
 
 import numpy as np
-import orjson
 import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
@@ -128,9 +127,12 @@ def _package_versions() -> dict[str, str]:
     return out
 
 
-#: The JSON types of a channel's fields: a float, an FMU's integer (Int8..UInt64, Integer,
-#: Enumeration) or boolean; the placeholder each takes in a `message_template`.
-KINDS = {"number": "%r", "integer": "%d", "boolean": "%s"}
+#: The kinds of a channel's fields: a float, an FMU's integer (Int8..UInt64, Integer,
+#: Enumeration) or boolean, and each one's ros2msg type in a CDR channel (`MessageLayout`).
+ROS2_TYPES = {"number": "float64", "integer": "int64", "boolean": "bool"}
+_JSON_TYPES = {"number": "number", "integer": "integer", "boolean": "boolean"}
+#: The channel metadata key of a CDR channel's fields: a JSON list of [name, size, kind, unit, ros2 name].
+FIELDS_KEY = "cosim.fields"
 
 
 def json_schema(title: str, fields: Sequence[str], sizes: Sequence[int], units: Sequence[str],
@@ -138,7 +140,9 @@ def json_schema(title: str, fields: Sequence[str], sizes: Sequence[int], units: 
     """The JSON Schema of a channel: each field a number, integer or boolean (`kinds`, default numbers).
 
     The kinds ``string`` (an FMU's String output) and ``binary`` (a Binary output, as
-    lowercase hex text: ``contentEncoding: base16``) are scalar text fields.
+    lowercase hex text: ``contentEncoding: base16``) are scalar text fields. Cosim writes
+    JSON channels only for those (`TextRecorder`); traces written before CDR (docs/traces.md)
+    have every channel so, and `read_trace` reads them.
     """
     props = {}
     for name, size, unit, kind in zip(fields, sizes, units, kinds or ["number"] * len(fields)):
@@ -148,27 +152,134 @@ def json_schema(title: str, fields: Sequence[str], sizes: Sequence[int], units: 
             if kind == "binary":
                 props[name]["contentEncoding"] = "base16"
         elif size == 1:
-            props[name] = {"type": kind, "description": desc}
+            props[name] = {"type": _JSON_TYPES[kind], "description": desc}
         else:
-            props[name] = {"type": "array", "items": {"type": kind}, "minItems": size, "maxItems": size,
-                           "description": desc}
+            props[name] = {"type": "array", "items": {"type": _JSON_TYPES[kind]}, "minItems": size,
+                           "maxItems": size, "description": desc}
     return json.dumps({"title": title, "type": "object", "properties": props,
                        "required": list(fields)}).encode()
 
 
-def message_template(fields: Sequence[str], sizes: Sequence[int], kinds: Sequence[str] = ()) -> str:
-    """A %-template that formats a flat tuple of values as the channel's JSON.
+_ROS2_NAME = re.compile(r"(?!.*__)(?!.*_$)[a-z][a-z0-9_]*")
+#: a CDR message's first 4 bytes: the encapsulation kind CDR_LE (0x0001, big-endian) and 2 option bytes
+CDR_LE_HEADER = b"\x00\x01\x00\x00"
+_ALIGN = {"number": 8, "integer": 8, "boolean": 1}
+_STRUCT_CODE = {"number": "d", "integer": "q", "boolean": "?"}
 
-    A number takes ``%r`` (a float), an integer ``%d`` (an int, or a float with an
-    integer value), a boolean ``%s`` (the text ``true`` or ``false``); `StepRecorder`
-    reads the kinds back from the placeholders.
+
+def _ros2_names(fields: Sequence[str]) -> list[str]:
+    """A ROS 2 field name for each of `fields`, all distinct: lowercase letters, digits and single
+    underscores inside (the rosidl rule, which mcap-ros2-support's parser enforces).
+
+    A name is lowered, any other character becomes ``_``, runs of ``_`` one, a trailing one
+    dropped, a leading digit or ``_`` prefixed with ``f``; a name another field took gets
+    ``_2``, ``_3``... Valid names keep theirs and are served first (``F, f`` give ``f_2, f``).
     """
-    parts = []
-    for name, size, kind in zip(fields, sizes, kinds or ["number"] * len(fields)):
-        key = json.dumps(name).replace("%", "%%")
-        mark = KINDS[kind]
-        parts.append(f"{key}:{mark}" if size == 1 else f"{key}:[" + ",".join([mark] * size) + "]")
-    return "{" + ",".join(parts) + "}"
+    out: list[str | None] = [f if _ROS2_NAME.fullmatch(f) else None for f in fields]
+    taken = {n for n in out if n}
+    for i, f in enumerate(fields):
+        if out[i] is not None:
+            continue
+        base = re.sub("_+", "_", re.sub("[^a-z0-9_]", "_", f.lower())).strip("_") or "field"
+        if not base[0].isalpha():
+            base = "f" + base if base[0].isdigit() else "f"
+        name, k = base, 1
+        while name in taken:
+            k += 1
+            name = f"{base}_{k}"
+        taken.add(name)
+        out[i] = name
+    return out
+
+
+def _schema_name(topic: str) -> str:
+    """A ros2msg type name of a channel: ``cosim/msg/`` and its topic in CamelCase (/plants/mass: PlantsMass)."""
+    words = [w for w in re.split("[^A-Za-z0-9]+", topic) if w]
+    return "cosim/msg/" + ("".join(w[0].upper() + w[1:] for w in words) or "Channel")
+
+
+class MessageLayout:
+    """The CDR message of a channel of numbers, integers and booleans, and its ros2msg schema.
+
+    A message is `CDR_LE_HEADER` then each field's values in order, little-endian: a
+    number a float64, an integer an int64, a boolean one byte (0 or 1); a float64 or
+    int64 starts at a multiple of 8 bytes from the end of the header (zero bytes pad
+    it), as CDR aligns them. A vector field of size n is n values (``float64[3] p``), no
+    length. So every message of a channel has the same size. The schema lists the fields
+    under their ROS 2 names (`_ros2_names`), each with a comment giving its cosim name
+    and unit; the channel's metadata (`metadata`, key `FIELDS_KEY`) holds the same, which
+    the readers take.
+
+    Parameters
+    ----------
+    fields, sizes, units, kinds
+        As `TraceWriter.add_channel` takes them (kinds: number, integer, boolean).
+    """
+
+    def __init__(self, fields: Sequence[str], sizes: Sequence[int], units: Sequence[str],
+                 kinds: Sequence[str] = ()) -> None:
+        self.fields, self.sizes, self.units = tuple(fields), tuple(int(s) for s in sizes), tuple(units)
+        self.kinds = tuple(kinds) or ("number",) * len(self.fields)
+        if not len(self.fields) == len(self.sizes) == len(self.units) == len(self.kinds):
+            raise ValueError(f"{len(self.fields)} fields, {len(self.sizes)} sizes, {len(self.units)} units, "
+                             f"{len(self.kinds)} kinds")
+        self.ros2_names = tuple(_ros2_names(self.fields))
+        #: each value's kind and its offset in the message (header included), in order
+        self.value_kinds: list[str] = []
+        self.value_offsets: list[int] = []
+        code, pos = ["<"], 0
+        for size, kind in zip(self.sizes, self.kinds):
+            pad = -pos % _ALIGN[kind]
+            code.append("x" * pad)
+            pos += pad
+            for _ in range(size):
+                self.value_kinds.append(kind)
+                self.value_offsets.append(len(CDR_LE_HEADER) + pos)
+                pos += _ALIGN[kind]
+            code.append(_STRUCT_CODE[kind] * size)
+        self._struct = struct.Struct("".join(code))
+        #: the bytes of every message (header included)
+        self.size = len(CDR_LE_HEADER) + self._struct.size
+        self._ints = [i for i, k in enumerate(self.value_kinds) if k == "integer"]
+        self._bools = [i for i, k in enumerate(self.value_kinds) if k == "boolean"]
+        self._cuts = np.cumsum([0, *self.sizes]).tolist()
+
+    @classmethod
+    def from_metadata(cls, metadata: dict[str, str]) -> "MessageLayout":
+        """The layout a CDR channel's metadata (`metadata`) describes."""
+        rows = json.loads(metadata[FIELDS_KEY])
+        return cls([r[0] for r in rows], [r[1] for r in rows], [r[3] for r in rows], [r[2] for r in rows])
+
+    def metadata(self) -> dict[str, str]:
+        """The channel metadata that describes the layout to cosim's readers."""
+        return {FIELDS_KEY: json.dumps([[f, s, k, u, r] for f, s, k, u, r in
+                                        zip(self.fields, self.sizes, self.kinds, self.units, self.ros2_names)])}
+
+    def schema_text(self, topic: str) -> bytes:
+        """The ros2msg schema (``float64[3] p  # p, unit: m``), one line a field."""
+        lines = [f"# cosim channel {topic}: each field's cosim name and SI unit in its comment"]
+        for name, ros2, size, unit, kind in zip(self.fields, self.ros2_names, self.sizes, self.units, self.kinds):
+            typ = ROS2_TYPES[kind] + ("" if size == 1 else f"[{size}]")
+            lines.append(f"{typ} {ros2}  # {name}, " + (f"unit: {unit}" if unit else "dimensionless"))
+        return ("\n".join(lines) + "\n").encode()
+
+    def pack(self, values: Sequence[float]) -> bytes:
+        """The message of one step's values (flat, fields in order): integers truncated, booleans v != 0."""
+        vals = list(values)
+        for i in self._ints:
+            vals[i] = int(vals[i])
+        for i in self._bools:
+            vals[i] = bool(vals[i])
+        return CDR_LE_HEADER + self._struct.pack(*vals)
+
+    def decode(self, data: bytes) -> dict:
+        """The fields of a message: {name: value, or list of values for a vector}."""
+        if len(data) != self.size or data[:2] != CDR_LE_HEADER[:2]:
+            raise ValueError(f"a CDR message of {len(data)} bytes, header {bytes(data[:4]).hex()}: "
+                             f"this channel's are {self.size} bytes, header {CDR_LE_HEADER.hex()}")
+        flat, cuts = self._struct.unpack_from(data, len(CDR_LE_HEADER)), self._cuts
+        return {name: flat[cuts[i]] if size == 1 else list(flat[cuts[i]:cuts[i + 1]])
+                for i, (name, size) in enumerate(zip(self.fields, self.sizes))}
 
 
 # MCAP records cosim builds itself (the MCAP spec, "Records"): a Message is opcode 0x05, its
@@ -180,48 +291,20 @@ _COMPRESSION = "zstd"
 # a Chunk record's head: opcode 0x06, its length, message start and end time, uncompressed
 # size and CRC, the compression's name, the compressed size (then the compressed records)
 _pack_chunk_head = struct.Struct(f"<BQQQQII{len(_COMPRESSION)}sQ").pack
-# level 1: as small as level 3 on cosim's chunks (JSON numbers: 4.9x teleop_1dof, 3.5x
-# seed001), in 45 to 70 % of its time
+# level 1: as small as level 3 on cosim's chunks, in 45 to 70 % of its time (measured on JSON
+# numbers; on CDR docs/BENCHMARKS.md gives the sizes)
 _ZSTD_LEVEL = 1
-
-
-def _template_pieces(template: str) -> list[bytes]:
-    """The text of a `message_template` around its placeholders (one more piece than placeholders)."""
-    pieces, text = [], ""
-    for part in re.split("(%%|%[rds])", template):
-        if part == "%%":
-            text += "%"
-        elif re.fullmatch("%[rds]", part):
-            pieces.append(text.encode())
-            text = ""
-        else:
-            text += part
-    return pieces + [text.encode()]
-
-
-def _template_kinds(template: str) -> list[str]:
-    """The kind of each placeholder of a `message_template`, in order."""
-    marks = {m: k for k, m in KINDS.items()}
-    return [marks[m] for part in template.split("%%") for m in re.findall("%[rds]", part)]
-
-
-_NUMPY = orjson.OPT_SERIALIZE_NUMPY
-_KIND_CODES = {"number": 0, "integer": 1, "boolean": 2}     # cosim/_trace_format.c's KIND_*
 _C_FORMAT = Path(__file__).with_name("_trace_format.c")
 
 
 @functools.cache
 def _format_library():
     """cosim/_trace_format.c, compiled into the cache on first use (`cosim.native.compiled_library`)."""
-    from ctypes import c_char_p, c_long, c_void_p
+    from ctypes import c_long, c_void_p
 
     from .native import compiled_library
 
     lib = compiled_library("trace-format", _C_FORMAT)
-    lib.cosim_format_records.argtypes = [c_void_p, c_long, c_long, c_char_p, c_long, c_void_p, c_long, c_void_p,
-                                         c_void_p, c_void_p, c_long, c_char_p, c_void_p, c_void_p, c_void_p,
-                                         c_void_p, c_long, c_void_p]
-    lib.cosim_format_records.restype = c_long
     lib.cosim_crc32_many.argtypes = [c_void_p, c_void_p, c_void_p, c_long, c_void_p]
     lib.cosim_crc32_many.restype = None
     lib.cosim_message_indexes.argtypes = [c_void_p, c_long, c_void_p, c_void_p, c_void_p, c_void_p]
@@ -268,114 +351,92 @@ def _crc32s(buffers: Sequence[bytearray]) -> list[int]:
     return crcs.tolist()
 
 
-def _value_tokens(flat: np.ndarray) -> bytes:
-    """``[t,t,...]``: the shortest round-trip text of each value of a C-contiguous float64 array.
-
-    orjson's (about 40 ns a value, where repr takes 100 to 1000): the same digits as
-    repr (both write the closest of the shortest texts that read back as the
-    same double), in its own notation, which cosim/_trace_format.c writes as repr
-    does. If the installed orjson's texts do not become repr's for a probe of
-    values (`_orjson_agrees`), repr's own.
-    """
-    if _orjson_agrees():
-        return orjson.dumps(flat, option=_NUMPY)
-    return b"[" + b",".join([b"%r" % v for v in flat.tolist()]) + b"]"
-
-
-class _RecordFormat:
-    """The Message records of `channels` for blocks of rows of a ring of values, built by cosim/_trace_format.c.
+class _CdrRecords:
+    """The Message records of `channels` for blocks of rows of a ring of values: CDR messages
+    (`MessageLayout`) built with numpy, a block of rows at a time, no value formatted alone.
 
     Parameters
     ----------
-    channels : list of (channel id, message template, number of values)
-        Each value's text goes where its template has a placeholder, in order, the
-        integer and boolean ones (``%d``, ``%s``) as JSON integers and booleans.
+    channels : list of (channel id, MessageLayout, number of values)
     values : float64 array, shape (R, n values), C-contiguous
-        The rows (steps); with `log_times` and `publish_times` (int64, shape (R,)),
-        kept and read where `records` says.
+        The rows (steps), each the channels' values in order; with `log_times` and
+        `publish_times` (int64, shape (R,)), kept and read where `records` says.
     rows : int
-        The most rows `records` formats at once.
+        The most rows `records` builds at once.
+
+    Notes
+    -----
+    Every message of a channel has the same size, so a row of records (one step: every
+    channel's record) does too, and every byte of the block buffer has its place fixed
+    before step 0: the records' heads (opcode, length, channel id, sequence 0) and the CDR
+    headers are written once, here; a block then copies each channel's two times and each
+    run of same-kind values (one copy of all rows for each: numpy views with the row's
+    stride into the buffer), casting integers (truncating, as astype does) and booleans
+    (v != 0) on the way.
     """
 
-    def __init__(self, channels: Sequence[tuple[int, str, int]], values: np.ndarray, log_times: np.ndarray,
-                 publish_times: np.ndarray, *, rows: int) -> None:
-        pieces, kinds = [], []
-        for _, template, n in channels:
-            cut = _template_pieces(template)
-            if len(cut) != n + 1:
-                raise ValueError(f"template {template!r} has {len(cut) - 1} placeholders for {n} values")
-            pieces += cut
-            kinds += _template_kinds(template)
-        n_values, n_channels = len(kinds), len(channels)
+    def __init__(self, channels: Sequence[tuple[int, MessageLayout, int]], values: np.ndarray,
+                 log_times: np.ndarray, publish_times: np.ndarray, *, rows: int) -> None:
+        n_values = sum(n for _, _, n in channels)
+        for _, layout, n in channels:
+            if len(layout.value_kinds) != n:
+                raise ValueError(f"a layout of {len(layout.value_kinds)} values for {n} values")
         if (values.dtype != np.float64 or values.shape[1:] != (n_values,) or not values.flags.c_contiguous
                 or log_times.dtype != np.int64 or publish_times.dtype != np.int64
                 or not len(values) == len(log_times) == len(publish_times)):
             raise ValueError(f"a ring of {values.shape} {values.dtype} for {n_values} values a row")
-        self.n_values, self.n_channels, self.rows = n_values, n_channels, rows
+        self.n_values, self.n_channels, self.rows = n_values, len(channels), rows
         self._values, self._t, self._wall = values, log_times, publish_times
-        kind_codes = np.array([_KIND_CODES[k] for k in kinds], dtype=np.int8)
-        self._ints = np.flatnonzero(kind_codes == _KIND_CODES["integer"])
-        self._int_rows = np.zeros((rows, len(self._ints)), dtype=np.int64)
-        self._glue = b"".join(pieces)
-        # at most 26 bytes a value (repr's longest float is 24, an int64 20), and each record's head
-        self._out = np.empty(rows * (26 * n_values + len(self._glue) + _HEAD_BYTES * n_channels), dtype=np.uint8)
-        self.lengths = np.empty((rows, n_channels), dtype=np.int64)
-        self._keep = (kind_codes, np.array([n for _, _, n in channels], dtype=np.int64),
-                      np.array([cid for cid, _, _ in channels], dtype=np.int64),
-                      np.cumsum([0] + [len(p) for p in pieces]).astype(np.int64))
-        # the arrays' addresses, looked up once (each lookup costs microseconds)
-        self._kinds_at, self._per_channel_at, self._ids_at, self._glue_at = (a.ctypes.data for a in self._keep)
-        self._values_at, self._t_at, self._wall_at = values.ctypes.data, log_times.ctypes.data, publish_times.ctypes.data
-        self._int_rows_at, self._out_at, self._lengths_at = (self._int_rows.ctypes.data, self._out.ctypes.data,
-                                                             self.lengths.ctypes.data)
+        row_bytes = sum(_HEAD_BYTES + layout.size for _, layout, _ in channels)
+        self.row_bytes = row_bytes
+        self._out = np.zeros(rows * row_bytes, dtype=np.uint8)
+        self.lengths = np.tile(np.array([layout.size for _, layout, _ in channels], dtype=np.int64), (rows, 1))
 
-    def records(self, a: int, b: int, tokens: bytes | None = None) -> memoryview:
-        """The records of rows a..b (at most `rows`); `lengths` then holds each message's data size.
+        def view(offset: int, dtype: str, width: int | None = None) -> np.ndarray:
+            itemsize = np.dtype(dtype).itemsize
+            shape, strides = ((rows,), (row_bytes,)) if width is None else ((rows, width), (row_bytes, itemsize))
+            return np.ndarray(shape, dtype=dtype, buffer=self._out, offset=offset, strides=strides)
 
-        `tokens` is the values' texts (`_value_tokens` of the rows if not given).
-        """
+        self._times: list[tuple[np.ndarray, np.ndarray]] = []
+        #: (values' first column, columns, view, kind) of each run of same-kind values adjacent in the message
+        self._runs: list[tuple[int, int, np.ndarray, str]] = []
+        at, col = 0, 0
+        for cid, layout, n in channels:
+            head = _pack_message_head(Opcode.MESSAGE, 22 + layout.size, cid, 0, 0, 0) + CDR_LE_HEADER
+            for r in range(rows):
+                self._out[r * row_bytes + at:r * row_bytes + at + len(head)] = np.frombuffer(head, dtype=np.uint8)
+            self._times.append((view(at + 15, "<i8"), view(at + 23, "<i8")))   # after opcode, length, id, sequence
+            data = at + _HEAD_BYTES
+            i = 0
+            while i < n:
+                kind, j = layout.value_kinds[i], i + 1
+                step = _ALIGN[kind]
+                while (j < n and layout.value_kinds[j] == kind
+                       and layout.value_offsets[j] == layout.value_offsets[j - 1] + step):
+                    j += 1
+                dtype = {"number": "<f8", "integer": "<i8", "boolean": "u1"}[kind]
+                self._runs.append((col + i, j - i, view(data + layout.value_offsets[i], dtype, j - i), kind))
+                i = j
+            at += _HEAD_BYTES + layout.size
+            col += n
+
+    def records(self, a: int, b: int) -> memoryview:
+        """The records of rows a..b of the ring (at most `rows`); `lengths` holds each message's data size."""
         m = b - a
         if not 0 < m <= self.rows or b > len(self._values):
             raise ValueError(f"rows {a}..{b}: {self.rows} at most, of {len(self._values)}")
-        if tokens is None:
-            tokens = _value_tokens(self._values[a:b].reshape(-1))
-        if len(self._ints):
-            self._int_rows[:m] = self._values[a:b, self._ints]      # as astype(int64): C's cast, truncating
-        n = _format_library().cosim_format_records(
-            self._values_at + 8 * self.n_values * a, m, self.n_values, tokens, len(tokens), self._int_rows_at,
-            len(self._ints), self._kinds_at, self._per_channel_at, self._ids_at, self.n_channels, self._glue,
-            self._glue_at, self._t_at + 8 * a, self._wall_at + 8 * a, self._out_at, len(self._out),
-            self._lengths_at)
-        if n < 0:
-            raise RuntimeError(f"cosim/_trace_format.c failed ({n}) on rows {a}..{b}")
-        return memoryview(self._out)[:n]
-
-
-def _one_row_format(values: np.ndarray) -> _RecordFormat:
-    """A `_RecordFormat` of one channel of the values, comma-separated, as one row."""
-    row = np.ascontiguousarray(values, dtype=np.float64).reshape(1, -1)
-    return _RecordFormat([(1, ",".join(["%r"] * row.size), row.size)], row, np.zeros(1, dtype=np.int64),
-                         np.zeros(1, dtype=np.int64), rows=1)
-
-
-def float_texts(values: np.ndarray) -> list[bytes]:
-    """``repr(float(v)).encode()`` of every value of a float64 array, in order, as a recorded message has them."""
-    if np.size(values) == 0:
-        return []
-    return bytes(_one_row_format(values).records(0, 1)[_HEAD_BYTES:]).split(b",")
-
-
-@functools.cache
-def _orjson_agrees() -> bool:
-    """True if orjson's texts, as cosim/_trace_format.c writes them, are repr's for values of every decade, sign
-    and digit count."""
-    k = np.arange(-324, 309, dtype=np.float64)
-    with np.errstate(over="ignore"):
-        probe = np.concatenate([10.0 ** k, 2.5 * 10.0 ** k, [0.0, -0.0, 1 / 3, 1.2345678901234567e-5]])
-    probe = probe[np.isfinite(probe)]
-    probe = np.concatenate([probe, -probe, np.nextafter(probe, 0)])
-    texts = _one_row_format(probe).records(0, 1, tokens=orjson.dumps(probe, option=_NUMPY))[_HEAD_BYTES:]
-    return bytes(texts) == b",".join([b"%r" % v for v in probe.tolist()])
+        t, wall = self._t[a:b], self._wall[a:b]
+        for log_view, wall_view in self._times:
+            log_view[:m] = t
+            wall_view[:m] = wall
+        values = self._values[a:b]
+        for first, width, out, kind in self._runs:
+            src = values[:, first:first + width]
+            if kind == "boolean":
+                np.not_equal(src, 0.0, out=out[:m], casting="unsafe")
+            else:
+                np.copyto(out[:m], src, casting="unsafe")
+        return memoryview(self._out)[:m * self.row_bytes]
 
 
 def _record(*records) -> bytes:
@@ -460,24 +521,35 @@ class TraceWriter:
         self._pending = 0                # message data bytes in the open chunk
 
     def add_channel(self, topic: str, fields: Sequence[str], sizes: Sequence[int], units: Sequence[str], *,
-                    kinds: Sequence[str] = ()):
-        """Register a channel (its fields numbers unless `kinds` says integer, boolean, string or
-        binary); return (channel id, message template; "" for a text channel, which has none)."""
-        cid = self._register(topic, topic.strip("/").replace("/", "."),
-                             json_schema(topic, fields, sizes, units, kinds))
-        text = {"string", "binary"} & set(kinds)
-        return cid, "" if text else message_template(fields, sizes, kinds)
+                    kinds: Sequence[str] = ()) -> tuple[int, "MessageLayout | None"]:
+        """Register a channel (its fields numbers unless `kinds` says integer, boolean, string or binary).
+
+        Returns (channel id, its `MessageLayout`): a channel of numbers, integers and booleans
+        is a ros2msg schema with CDR messages, which `StepRecorder` builds and `write` takes
+        as ``layout.pack(values)``. A channel with a string or binary field is JSON (its JSON
+        Schema, `json_schema`): the layout is None, `TextRecorder` writes its messages.
+        """
+        if {"string", "binary"} & set(kinds):
+            return self._register(topic, topic.strip("/").replace("/", "."),
+                                  json_schema(topic, fields, sizes, units, kinds)), None
+        layout = MessageLayout(fields, sizes, units, kinds)
+        cid = self._register(topic, _schema_name(topic), layout.schema_text(topic), encoding="cdr",
+                             metadata=layout.metadata())
+        return cid, layout
 
     def add_json_channel(self, topic: str, schema_name: str, schema: dict) -> int:
         """Register a channel of JSON messages written with `write` (Foxglove's, `cosim.foxglove`); return its id."""
         return self._register(topic, schema_name, json.dumps(schema).encode())
 
-    def _register(self, topic: str, schema_name: str, schema: bytes) -> int:
-        """Register a JSON channel with its JSON Schema; return the channel id."""
-        s = Schema(id=self.id_base + len(self._schemas) + 1, data=schema, encoding=SchemaEncoding.JSONSchema,
+    def _register(self, topic: str, schema_name: str, schema: bytes, *, encoding: str = "json",
+                  metadata: dict[str, str] | None = None) -> int:
+        """Register a channel with its schema (JSON: a JSON Schema; cdr: ros2msg text); return its id."""
+        schema_encoding, message_encoding = ((SchemaEncoding.JSONSchema, MessageEncoding.JSON) if encoding == "json"
+                                             else (SchemaEncoding.ROS2, MessageEncoding.CDR))
+        s = Schema(id=self.id_base + len(self._schemas) + 1, data=schema, encoding=schema_encoding,
                    name=schema_name)
-        c = Channel(id=self.id_base + len(self._channels) + 1, topic=topic, message_encoding=MessageEncoding.JSON,
-                    metadata={}, schema_id=s.id)
+        c = Channel(id=self.id_base + len(self._channels) + 1, topic=topic, message_encoding=message_encoding,
+                    metadata=metadata or {}, schema_id=s.id)
         self._schemas.append(s)
         self._channels.append(c)
         self._records += _record(s, c)    # in the open chunk, before the channel's first message
@@ -793,7 +865,7 @@ class StepRecorder:
     ----------
     writer : TraceWriter
         The trace.
-    channels : list of (channel id, template, Y indices)
+    channels : list of (channel id, MessageLayout, Y indices)
         What `TraceWriter.add_channel` returned for each recorded channel, with the
         signal-vector slots its fields hold.
     deferred : bool
@@ -808,12 +880,10 @@ class StepRecorder:
 
     Notes
     -----
-    The messages are the bytes ``template % tuple(values)`` gives, built for many
-    steps at once (`_RecordFormat`): orjson's text of all values of a block of
-    steps in one call, then cosim/_trace_format.c puts each value's text (in
-    repr's notation) into its channel's template and heads each message with its
-    record's header. A Ctrl-C while a block is written waits for it (a few ms):
-    every step recorded before it is written once and whole.
+    The messages are the bytes ``layout.pack(values)`` gives (`MessageLayout`: CDR),
+    built for many steps at once (`_CdrRecords`: a few numpy copies a block, each
+    record's head included). A Ctrl-C while a block is written waits for it (a few
+    ms): every step recorded before it is written once and whole.
     """
 
     def __init__(self, writer: TraceWriter, channels: list, *, deferred: bool = False) -> None:
@@ -829,15 +899,15 @@ class StepRecorder:
         self._slots = list(self._values)                       # one view per row, made once
         self._t = np.zeros(self._cap, dtype=np.int64)
         self._wall = np.zeros(self._cap, dtype=np.int64)
-        self._format_rows = _RecordFormat([(cid, template, len(i)) for (cid, template, _), i in zip(channels, idx)],
-                                          self._values, self._t, self._wall, rows=_BATCH)
+        self._format_rows = _CdrRecords([(cid, layout, len(i)) for (cid, layout, _), i in zip(channels, idx)],
+                                        self._values, self._t, self._wall, rows=_BATCH)
         self._first = 0          # the oldest waiting row's slot
         self._waiting = 0
         self._ns_per_row = 100_000.0     # drain's estimate, updated as it writes
         #: callables given every block of rows as it is written: (log times, wall times, rows),
         #: the rows' columns as `columns` says (Foxglove's frames take their joint positions)
         self.taps: list = []
-        _orjson_agrees()                 # its probe (and the C part's build, if not cached) before step 0
+        _format_library()                # the C part's build (message indexes), if not cached, before step 0
 
     def columns(self, slots) -> np.ndarray:
         """Where the Y `slots` are in a recorded row (KeyError if one is not recorded)."""
@@ -937,6 +1007,10 @@ class ChannelInfo:
     last_ns: int | None = None
     fields: list[str] = field(default_factory=list)
     units: dict[str, str] = field(default_factory=dict)   # field -> unit ("" dimensionless)
+    #: field -> kind: number, integer, boolean (string, binary: a text channel's)
+    kinds: dict[str, str] = field(default_factory=dict)
+    #: the messages' encoding: "cdr" (numbers, integers, booleans) or "json"
+    encoding: str = "json"
     #: a Foxglove schema name (``foxglove.FrameTransform``...): not a channel of signals, no `fields`
     foxglove: str = ""
 
@@ -987,26 +1061,79 @@ def _finished(f) -> bool:
     return ok
 
 
+def message_decoder(schema, channel) -> Callable[[bytes], dict]:
+    """The function that decodes a channel's messages into {field: value or list}: CDR by its
+    `MessageLayout` (from the channel's metadata, else its ros2msg schema), JSON by json.loads.
+
+    `schema` and `channel` are the mcap library's records (`schema` may be None). A channel
+    in neither encoding raises a `CosimError` naming it.
+    """
+    if channel.message_encoding == MessageEncoding.JSON:
+        return json.loads
+    if channel.message_encoding == MessageEncoding.CDR:
+        layout = (MessageLayout.from_metadata(channel.metadata) if FIELDS_KEY in channel.metadata
+                  else layout_of_schema(schema.data if schema is not None else b""))
+        return layout.decode
+    raise CosimError(f"channel {channel.topic} has message encoding {channel.message_encoding!r}",
+                     where=channel.topic, fix="give a trace written by cosim (JSON or CDR channels)")
+
+
+_SCHEMA_LINE = re.compile(r"\s*(float64|int64|bool)(?:\[(\d+)\])?\s+(\w+)\s*(?:#\s*(.*))?")
+
+
+def layout_of_schema(text: bytes) -> MessageLayout:
+    """The `MessageLayout` a ros2msg schema of `MessageLayout.schema_text` describes (field names
+    from each line's comment, else the ROS 2 name)."""
+    kinds = {v: k for k, v in ROS2_TYPES.items()}
+    fields, sizes, units, kind_list = [], [], [], []
+    for line in text.decode(errors="replace").splitlines():
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        m = _SCHEMA_LINE.fullmatch(line)
+        if m is None:
+            raise CosimError(f"a ros2msg schema line cosim does not read: {line!r}",
+                             fix="give a trace written by cosim (fields float64, int64 or bool)")
+        typ, size, name, comment = m.groups()
+        cosim_name, _, unit = (comment or "").partition(", ")
+        fields.append(cosim_name.strip() or name)
+        sizes.append(int(size or 1))
+        units.append(unit.removeprefix("unit: ").replace("dimensionless", "").strip())
+        kind_list.append(kinds[typ])
+    return MessageLayout(fields, sizes, units, kind_list)
+
+
 def read_trace(path: str | os.PathLike, *, topics: Sequence[str] | None = None,
                start_ns: int | None = None, end_ns: int | None = None) -> Iterator[tuple[str, int, dict]]:
-    """Yield (topic, log time ns, decoded JSON) over the half-open range [start_ns, end_ns).
+    """Yield (topic, log time ns, decoded message) over the half-open range [start_ns, end_ns).
 
-    A finished trace is read through its index in log-time order. A trace
-    whose writer never finished (a killed run) is read record by record, in
+    A message is decoded by its channel's encoding (`message_decoder`): CDR (cosim's
+    numeric channels) or JSON (text and Foxglove channels, and every channel of a trace
+    written before CDR). A finished trace is read through its index in log-time order.
+    A trace whose writer never finished (a killed run) is read record by record, in
     file order, up to its last complete record.
     """
     from mcap.reader import make_reader
     from mcap.records import Channel as McapChannel
     from mcap.records import Message
+    from mcap.records import Schema as McapSchema
 
     wanted = set(topics) if topics is not None else None
+    decoders: dict[int, Callable[[bytes], dict]] = {}
     with _open(path) as f:
         if _finished(f):
-            for _, channel, message in make_reader(f).iter_messages(topics=topics, starting_at=start_ns,
-                                                                     ending_before=end_ns):
-                yield channel.topic, message.log_time, json.loads(message.data)
+            for schema, channel, message in make_reader(f).iter_messages(topics=topics, starting_at=start_ns,
+                                                                          ending_before=end_ns):
+                decode = decoders.get(channel.id)
+                if decode is None:
+                    decode = decoders[channel.id] = message_decoder(schema, channel)
+                try:
+                    decoded = decode(message.data)
+                except ValueError as exc:         # json's errors are ValueErrors too
+                    raise _undecodable(path, channel, message.log_time, exc) from None
+                yield channel.topic, message.log_time, decoded
             return
-        names: dict[int, str] = {}
+        channels: dict[int, McapChannel] = {}
+        schemas: dict[int, McapSchema] = {}
         records = StreamReader(f).records
         while True:
             try:
@@ -1015,43 +1142,75 @@ def read_trace(path: str | os.PathLike, *, topics: Sequence[str] | None = None,
                 return
             except Exception:  # the file ends mid-record
                 return
-            if isinstance(record, McapChannel):
-                names[record.id] = record.topic
+            if isinstance(record, McapSchema):
+                schemas[record.id] = record
+            elif isinstance(record, McapChannel):
+                channels[record.id] = record
             elif isinstance(record, Message):
-                topic = names[record.channel_id]
+                channel = channels[record.channel_id]
                 t = record.log_time
-                if ((wanted is None or topic in wanted) and (start_ns is None or t >= start_ns)
+                if ((wanted is None or channel.topic in wanted) and (start_ns is None or t >= start_ns)
                         and (end_ns is None or t < end_ns)):
-                    yield topic, t, json.loads(record.data)
+                    decode = decoders.get(channel.id)
+                    if decode is None:
+                        decode = decoders[channel.id] = message_decoder(schemas.get(channel.schema_id), channel)
+                    try:
+                        decoded = decode(record.data)
+                    except ValueError as exc:
+                        raise _undecodable(path, channel, t, exc) from None
+                    yield channel.topic, t, decoded
+
+
+def _undecodable(path, channel, t_ns: int, exc: Exception) -> CosimError:
+    return CosimError(f"{path}: the message of {channel.topic} at t = {t_ns * 1e-9:.9g} s is not a "
+                      f"{channel.message_encoding} message of its schema ({exc})", where=str(path),
+                      fix="give a trace written by cosim; a damaged file can be cut to its last whole chunk")
+
+
+def _json_fields(schema: bytes) -> tuple[list[str], dict[str, str], dict[str, str]]:
+    """Fields, units and kinds of a JSON channel's schema (`json_schema`)."""
+    try:
+        props = json.loads(schema or b"{}").get("properties", {})
+    except ValueError:
+        props = {}
+    units = {name: str(prop.get("description", "")).removeprefix("unit: ").replace("dimensionless", "")
+             for name, prop in props.items()}
+    kinds = {}
+    for name, prop in props.items():
+        kind = (prop.get("items", {}) if prop.get("type") == "array" else prop).get("type", "number")
+        kinds[name] = ("binary" if prop.get("contentEncoding") == "base16" else kind) if kind == "string" else kind
+    return list(props), units, kinds
 
 
 def trace_info(path: str | os.PathLike) -> TraceInfo:
-    """Channels, counts, time span, metadata and status of a trace."""
+    """Channels (fields, units and kinds, of CDR and JSON channels alike), counts, time span,
+    metadata and status of a trace."""
     from mcap.records import Channel as McapChannel
     from mcap.records import Message, Metadata, Schema
 
     channels: dict[int, ChannelInfo] = {}
     meta: dict[str, dict[str, str]] = {}
-    schemas: dict[int, bytes] = {}
-    names: dict[int, str] = {}            # schema id -> schema name
+    schemas: dict[int, Schema] = {}
     to_end = True
     with _open(path) as f:
         try:
             for record in StreamReader(f).records:  # every record, chunk contents included
                 if isinstance(record, Schema):
-                    schemas[record.id] = record.data
-                    names[record.id] = record.name
+                    schemas[record.id] = record
                 elif isinstance(record, McapChannel):
                     ch = ChannelInfo(record.topic)
-                    try:
-                        props = json.loads(schemas.get(record.schema_id, b"{}")).get("properties", {})
-                    except ValueError:
-                        props = {}
-                    if names.get(record.schema_id, "").startswith("foxglove."):
-                        ch.foxglove, props = names[record.schema_id], {}
-                    ch.fields = list(props)
-                    ch.units = {name: str(prop.get("description", "")).removeprefix("unit: ")
-                                .replace("dimensionless", "") for name, prop in props.items()}
+                    schema = schemas.get(record.schema_id)
+                    if schema is not None and schema.name.startswith("foxglove."):
+                        ch.foxglove = schema.name
+                    elif record.message_encoding == MessageEncoding.CDR:
+                        layout = (MessageLayout.from_metadata(record.metadata) if FIELDS_KEY in record.metadata
+                                  else layout_of_schema(schema.data if schema is not None else b""))
+                        ch.fields = list(layout.fields)
+                        ch.units = dict(zip(layout.fields, layout.units))
+                        ch.kinds = dict(zip(layout.fields, layout.kinds))
+                        ch.encoding = "cdr"
+                    else:
+                        ch.fields, ch.units, ch.kinds = _json_fields(schema.data if schema is not None else b"")
                     channels.setdefault(record.id, ch)
                 elif isinstance(record, Message):
                     ch = channels[record.channel_id]

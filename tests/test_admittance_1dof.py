@@ -12,7 +12,7 @@ from conftest import ROOT
 from cosim.errors import Diverged
 from cosim.runner import run
 from cosim.scenario import load_scenario
-from cosim.trace import read_trace
+from cosim.trace import message_decoder, read_trace
 
 SCENARIO = ROOT / "scenarios" / "admittance_1dof.yaml"
 F, KD, P, X0 = 1.0, 100.0, 5000.0, 0.0
@@ -69,6 +69,6 @@ def test_unstable_run_exits_3_and_leaves_a_valid_trace(tmp_path, cosim_env):
     with open(out, "rb") as f:
         reader = make_reader(f)
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
-        xs = [m for _, _, m in reader.iter_messages(topics=["/plants/mass"])]
+        xs = [message_decoder(s, c)(m.data) for s, c, m in reader.iter_messages(topics=["/plants/mass"])]
     assert meta["cosim.status"]["status"] == "diverged"
-    assert xs and all(np.isfinite(float(__import__("json").loads(m.data)["x"])) for m in xs)
+    assert xs and all(np.isfinite(float(m["x"])) for m in xs)

@@ -17,20 +17,21 @@ from cosim.errors import PeerError
 from cosim.run_secret import SECRET_ENV, new_secret
 from cosim.runner import run
 from cosim.scenario import load_scenario
-from cosim.trace import read_trace, trace_info
+from cosim.trace import message_decoder, read_trace, trace_info
 
 TELEOP = ROOT / "scenarios" / "teleop_1dof.yaml"
 ADMITTANCE = ROOT / "scenarios" / "admittance_1dof.yaml"
 
 
 def payloads(path):
-    """topic -> [(log time, raw JSON bytes)], read with the mcap library."""
+    """topic -> [(log time, raw message bytes, the message decoded)], read with the mcap library."""
     from mcap.reader import make_reader
 
     out = {}
     with open(path, "rb") as f:
-        for _, channel, message in make_reader(f).iter_messages():
-            out.setdefault(channel.topic, []).append((message.log_time, message.data))
+        for schema, channel, message in make_reader(f).iter_messages():
+            out.setdefault(channel.topic, []).append((message.log_time, message.data,
+                                                      message_decoder(schema, channel)(message.data)))
     return out
 
 
@@ -94,8 +95,8 @@ connections:
 """)
     a, b, res = inline_and_lockstep(tmp_path, path, [])
     assert res.status == "complete"
-    first = [m for t, m in a["/plants/mass"] if t == 0][0]
-    assert b'"F":2.0' in first                                        # the first value, at t = 0
+    first = [m for t, _, m in a["/plants/mass"] if t == 0][0]
+    assert first["F"] == 2.0                                       # the first value, at t = 0
     assert a == b
 
 
@@ -117,8 +118,8 @@ connections:
 """)
     a, b, res = inline_and_lockstep(tmp_path, path, [])
     assert res.status == "complete"
-    force = [m for t, m in a["/controllers/a"]]
-    assert b'"y":0.0' in force[0] and b'"y":1.0' in force[1]     # inline: b's first value reaches a at step 1
+    force = [m for _, _, m in a["/controllers/a"]]
+    assert force[0]["y"] == 0.0 and force[1]["y"] == 1.0    # inline: b's first value reaches a at step 1
     assert a == b
 
 

@@ -42,10 +42,10 @@ def messages(path) -> list[tuple[str, int, bytes]]:
 def write_part(path: Path, process: str, id_base: int, steps: int) -> list[tuple[str, int, bytes]]:
     """A part as a process of a run writes it: its own channel ids, chunks closed as it goes."""
     w = TraceWriter(path, metadata={"h_ns": "1000000", "process": process}, id_base=id_base)
-    cid, template = w.add_channel(f"/plants/{process}", ["x", "v"], [1, 1], ["m", "m/s"])
+    cid, layout = w.add_channel(f"/plants/{process}", ["x", "v"], [1, 1], ["m", "m/s"])
     written = []
     for k in range(steps):
-        data = (template % (k * 1e-3, -k / 7)).encode()
+        data = layout.pack((k * 1e-3, -k / 7))
         w.write(cid, k * 1_000_000, data, 0)
         written.append((f"/plants/{process}", k * 1_000_000, data))
     w.set_status("complete", steps=str(steps))

@@ -24,6 +24,7 @@ from cosim.cli import main
 from cosim.models import MODELS
 from cosim.runner import run
 from cosim.scenario import load_scenario
+from cosim.trace import message_decoder
 
 jsonschema = pytest.importorskip("jsonschema", reason="the foxglove extra: pip install -e '.[foxglove]'")
 json_format = pytest.importorskip("google.protobuf.json_format")
@@ -45,7 +46,7 @@ TOL_FMU = 1e-10
 def _messages(path: Path) -> list[tuple[str, str, int, dict, bytes]]:
     """(topic, schema name, log time, message, schema data) of every message, in log-time order."""
     with open(path, "rb") as f:
-        return [(c.topic, s.name, m.log_time, json.loads(m.data), s.data)
+        return [(c.topic, s.name, m.log_time, message_decoder(s, c)(m.data), s.data)   # JSON frames, CDR signals
                 for s, c, m in make_reader(f).iter_messages(log_time_order=True)]
 
 

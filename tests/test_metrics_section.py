@@ -159,12 +159,12 @@ def test_signals_of_processes_that_recorded_different_steps_are_judged_on_their_
     sc = parse_scenario(text, file=str(tmp_path / "s.yaml"))
     out = tmp_path / "t.mcap"
     with TraceWriter(out, metadata={}) as w:
-        mass, _ = w.add_channel("/plants/mass", ["x", "v"], [1, 1], ["m", "m/s"])
-        arm, _ = w.add_channel("/controllers/arm", ["F", "x_i"], [1, 1], ["N", "m"])
+        mass, mass_layout = w.add_channel("/plants/mass", ["x", "v"], [1, 1], ["m", "m/s"])
+        arm, arm_layout = w.add_channel("/controllers/arm", ["F", "x_i"], [1, 1], ["N", "m"])
         for k in range(10):                      # mass: steps 0..9; arm: steps 0..5
-            w.write(mass, k * 1000, b'{"x": %r, "v": 1.0}' % (0.1 * k), k * 1000)
+            w.write(mass, k * 1000, mass_layout.pack((0.1 * k, 1.0)), k * 1000)
             if k <= 5:
-                w.write(arm, k * 1000, b'{"F": 2.0, "x_i": 0.0}', k * 1000)
+                w.write(arm, k * 1000, arm_layout.pack((2.0, 0.0)), k * 1000)
     verdict = evaluate_metrics(sc, out)
     x = 0.1 * np.arange(6)                       # the common times: steps 0..5
     assert verdict.values["err rms"] == pytest.approx(np.sqrt(np.mean(x ** 2)), rel=1e-12)

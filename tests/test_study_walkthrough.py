@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap_ros2.decoder import DecoderFactory
 
 from conftest import ROOT
 from cosim.cli import main
@@ -305,19 +306,24 @@ def test_the_mcap_layout_is_what_docs_traces_md_says(tmp_path, capsys):
         summary = reader.get_summary()
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
         f.seek(0)
-        messages = [(ch.topic, msg.log_time, msg.publish_time, json.loads(msg.data))
-                    for _, ch, msg in make_reader(f).iter_messages()]
+        # decoded by mcap-ros2-support from each channel's ros2msg schema (a decoder independent of cosim's)
+        messages = [(ch.topic, msg.log_time, msg.publish_time, {k: getattr(decoded, k) for k in decoded.__slots__})
+                    for _, ch, msg, decoded in make_reader(f, decoder_factories=[DecoderFactory()])
+                    .iter_decoded_messages()]
     topics = {ch.topic for ch in summary.channels.values()}
     assert topics == {"/plants/mass", "/controllers/adm", "/links/mass/F_b/adm/F_b"}
+    schemas = {}
     for ch in summary.channels.values():
         schema = summary.schemas[ch.schema_id]
-        assert ch.message_encoding == MessageEncoding.JSON and schema.encoding == SchemaEncoding.JSONSchema
-        body = json.loads(schema.data)
-        assert body["title"] == ch.topic
-        assert all(p["description"].startswith("unit: ") or p["description"] == "dimensionless"
-                   for p in body["properties"].values())
-    mass = json.loads(next(s.data for s in summary.schemas.values() if json.loads(s.data)["title"] == "/plants/mass"))
-    assert mass["properties"]["x"] == {"type": "number", "description": "unit: m"}
+        assert ch.message_encoding == MessageEncoding.CDR and schema.encoding == SchemaEncoding.ROS2
+        lines = schema.data.decode().splitlines()
+        assert lines[0].startswith(f"# cosim channel {ch.topic}:")
+        assert all(line.endswith(", dimensionless") or ", unit: " in line for line in lines[1:])
+        schemas[ch.topic] = lines[1:]
+        assert [f[0] for f in json.loads(ch.metadata["cosim.fields"])] == [ln.split("# ")[1].split(",")[0]
+                                                                           for ln in lines[1:]]
+    assert "float64 x  # x, unit: m" in schemas["/plants/mass"]
+    mass = {"properties": {ln.split()[1]: ln for ln in schemas["/plants/mass"]}}
     assert {"scenario", "scenario_file", "seed", "h_ns", "stop_ns", "algorithm", "mode", "versions",
             "started"} <= set(meta["cosim"])
     assert meta["cosim"]["scenario"] == QUICKSTART.read_text()

@@ -1,10 +1,11 @@
 """cosim's batched MCAP writer writes what mcap's own Writer writes, message for message.
 
-The reference is the previous recording path, kept here: each channel's JSON from its
-%-template over Python floats (`repr`), handed to mcap's `Writer.add_message`, a chunk
-closed at 32 KiB of message data. Both files are read back with the mcap library. The
-messages `StepRecorder` builds in C (cosim/_trace_format.c) are also compared, value kind by
-value kind, with a straightforward Python formatter of each message (`reference_message`).
+The reference is the straightforward recording path, kept here: each channel's CDR message
+packed value by value with struct (`reference_message`: the 4-byte CDR_LE header, float64,
+int64 and bool values each aligned to its size from the header's end), handed to mcap's
+`Writer.add_message`, a chunk closed at 32 KiB of message data. Both files are read back
+with the mcap library, and the messages are decoded by mcap-ros2-support's CDR decoder
+(independent of cosim's) from the schema alone.
 """
 
 from __future__ import annotations
@@ -16,10 +17,9 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
 from cosim import trace
-from cosim.trace import (StepRecorder, TraceWriter, float_texts, json_schema, message_template, read_trace,
-                         trace_info)
+from cosim.trace import MessageLayout, StepRecorder, TraceWriter, read_trace, trace_info
 
-#: (topic, fields, sizes): scalars, vectors, a channel of one value, a key JSON must escape
+#: (topic, fields, sizes): scalars, vectors, a channel of one value, names ROS 2 does not allow
 LAYOUT = [
     ("/plants/robot", ["q", "qd", "p", "R"], [6, 6, 3, 9]),
     ("/plants/mass", ["x", "v", "a", "F_b", "F", "F_ext"], [1] * 6),
@@ -40,23 +40,41 @@ def rows(steps: int, *, seed: int = 0) -> np.ndarray:
     return out
 
 
+def reference_message(sizes, kinds, values) -> bytes:
+    """A channel's CDR message as a straightforward packer writes it, value by value: the CDR_LE
+    header, then a float64 (struct "<d"), an int64 (int(v), "<q") or a bool (v != 0, one byte),
+    each float64 and int64 preceded by zero bytes up to a multiple of 8 from the header's end."""
+    import struct
+
+    out, at = bytearray(b"\x00\x01\x00\x00"), 0
+    for size, kind in zip(sizes, kinds):
+        for v in values[at:at + size]:
+            if kind == "boolean":
+                out += b"\x01" if v != 0 else b"\x00"
+                continue
+            out += b"\x00" * (-(len(out) - 4) % 8)
+            out += struct.pack("<d", v) if kind == "number" else struct.pack("<q", int(v))
+        at += size
+    return bytes(out)
+
+
 def write_reference(path, data: np.ndarray) -> None:
-    """The previous path: template % floats, Writer.add_message, a flush at 32 KiB."""
+    """The straightforward path: each message packed alone, Writer.add_message, a flush at 32 KiB."""
     with open(path, "wb") as f:
         writer = Writer(f, compression=CompressionType.ZSTD, chunk_size=2 ** 62)
         writer.start()
         channels, a = [], 0
         for topic, fields, sizes in LAYOUT:
-            sid = writer.register_schema(topic.strip("/").replace("/", "."), SchemaEncoding.JSONSchema,
-                                         json_schema(topic, fields, sizes, ["m"] * len(fields)))
-            channels.append((writer.register_channel(topic, MessageEncoding.JSON, sid),
-                             message_template(fields, sizes), a, a + sum(sizes)))
+            layout = MessageLayout(fields, sizes, ["m"] * len(fields))     # its schema text and metadata
+            sid = writer.register_schema(trace._schema_name(topic), SchemaEncoding.ROS2, layout.schema_text(topic))
+            channels.append((writer.register_channel(topic, MessageEncoding.CDR, sid, metadata=layout.metadata()),
+                             sizes, a, a + sum(sizes)))
             a += sum(sizes)
         pending = 0
         for k, row in enumerate(data):
             values = row.tolist()
-            for cid, template, a, b in channels:
-                message = (template % tuple(values[a:b])).encode()
+            for cid, sizes, a, b in channels:
+                message = reference_message(sizes, ["number"] * len(sizes), values[a:b])
                 writer.add_message(cid, k * 700_000, message, 10 ** 18 + 17 * k)
                 pending += len(message)
                 if pending >= 1 << 15:
@@ -69,8 +87,8 @@ def write_cosim(path, data: np.ndarray, *, deferred: bool = False) -> None:
     with TraceWriter(path, metadata={"scenario": "test"}) as writer:
         channels, a = [], 0
         for topic, fields, sizes in LAYOUT:
-            cid, template = writer.add_channel(topic, fields, sizes, ["m"] * len(fields))
-            channels.append((cid, template, N_VALUES - 1 - np.arange(a, a + sum(sizes))))   # Y holds them reversed
+            cid, layout = writer.add_channel(topic, fields, sizes, ["m"] * len(fields))
+            channels.append((cid, layout, N_VALUES - 1 - np.arange(a, a + sum(sizes))))   # Y holds them reversed
             a += sum(sizes)
         recorder = StepRecorder(writer, channels, deferred=deferred)
         Y = np.empty(N_VALUES)
@@ -97,19 +115,6 @@ def traces(tmp_path_factory):
     write_reference(tmp / "reference.mcap", data)
     write_cosim(tmp / "cosim.mcap", data)
     return tmp / "reference.mcap", tmp / "cosim.mcap"
-
-
-def test_float_texts_are_the_text_repr_gives():
-    rng = np.random.default_rng(7)
-    with np.errstate(over="ignore"):
-        values = np.concatenate([
-            rng.integers(0, 2 ** 64, 200_000, dtype=np.uint64).view(np.float64),    # every exponent
-            rng.normal(size=200_000) * 10.0 ** rng.uniform(-8, 18, 200_000),        # around both switches
-            10.0 ** np.arange(-323, 309), -(10.0 ** np.arange(-323, 309)),
-            np.nextafter([1e-5, 1e-4, 1e16], 0), np.nextafter([1e-5, 1e-4, 1e16], np.inf),
-            [0.0, -0.0, 5e-324, 1.7976931348623157e308, 0.1, 1 / 3, 2.0 ** 53, 3000.0, np.inf, -np.inf, np.nan]])
-    assert float_texts(values) == [repr(v).encode() for v in values.tolist()]
-    assert trace._orjson_agrees()       # so that was the fast path (else float_texts falls back to repr)
 
 
 def test_the_messages_are_those_of_the_previous_path(traces):
@@ -211,8 +216,8 @@ def test_a_ctrl_c_anywhere_in_the_recording_leaves_a_consistent_trace(tmp_path, 
     with TraceWriter(path, metadata={}) as writer:
         channels, a = [], 0
         for topic, fields, sizes in LAYOUT:
-            cid, template = writer.add_channel(topic, fields, sizes, [""] * len(fields))
-            channels.append((cid, template, np.arange(a, a + sum(sizes))))
+            cid, layout = writer.add_channel(topic, fields, sizes, [""] * len(fields))
+            channels.append((cid, layout, np.arange(a, a + sum(sizes))))
             a += sum(sizes)
         recorder = StepRecorder(writer, channels)
         try:
@@ -249,21 +254,6 @@ def test_a_ctrl_c_anywhere_in_the_recording_leaves_a_consistent_trace(tmp_path, 
     assert n == len(messages)
 
 
-def reference_message(fields, sizes, kinds, values) -> bytes:
-    """A channel's message as a straightforward Python formatter writes it: json.dumps of each key,
-    repr of each float, str(int(v)) of an integer, true/false of a boolean (v != 0)."""
-    import json
-
-    text = {"number": lambda v: repr(v), "integer": lambda v: str(int(v)),
-            "boolean": lambda v: "true" if v != 0 else "false"}
-    parts, at = [], 0
-    for name, size, kind in zip(fields, sizes, kinds):
-        items = [text[kind](v) for v in values[at:at + size]]
-        at += size
-        parts.append(json.dumps(name) + ":" + (items[0] if size == 1 else "[" + ",".join(items) + "]"))
-    return ("{" + ",".join(parts) + "}").encode()
-
-
 def special_rows(steps: int, n: int, *, seed: int) -> np.ndarray:
     """Random float64 bit patterns (every exponent, subnormals, nan), with inf, -0.0, 1e300 and both
     notation switches (1e-4, 1e-5, 1e16) scattered in."""
@@ -278,10 +268,9 @@ def special_rows(steps: int, n: int, *, seed: int) -> np.ndarray:
     return out
 
 
-@pytest.mark.parametrize("tokens", ["orjson", "repr"])
-def test_the_c_formatter_writes_each_message_as_the_straightforward_formatter_does(tmp_path, monkeypatch, tokens):
-    if tokens == "repr":       # the texts an orjson that fails the probe would leave to repr
-        monkeypatch.setattr(trace, "_orjson_agrees", lambda: False)
+def test_each_block_built_message_is_the_straightforward_packers_and_decodes_to_its_values(tmp_path):
+    from mcap_ros2.decoder import DecoderFactory
+
     layout = [("/plants/robot", ["q", "n", "flag", 'odd "%r" \\ key', "e"], [6, 1, 2, 1, 3],
                ["number", "integer", "boolean", "number", "number"]),
               ("/plants/counts", ["i"], [3], ["integer"]),
@@ -306,10 +295,29 @@ def test_the_c_formatter_writes_each_message_as_the_straightforward_formatter_do
     for k, row in enumerate(data.tolist()):
         a = 0
         for topic, fields, sizes, kinds in layout:
-            expected.append((topic, k * 1000, 7 * k, reference_message(fields, sizes, kinds, row[a:a + sum(sizes)])))
+            expected.append((topic, k * 1000, 7 * k, reference_message(sizes, kinds, row[a:a + sum(sizes)])))
             a += sum(sizes)
     assert len(got) == len(expected) == 3000 * len(layout)
     assert got == expected
+    # mcap-ros2-support's decoder, from the schema text alone, gives back every value recorded:
+    # float64s bit for bit (nan included), integers exactly, booleans as v != 0
+    with open(path, "rb") as f:
+        decoded = [(c.topic, d) for _, c, _, d in make_reader(f, decoder_factories=[DecoderFactory()])
+                   .iter_decoded_messages(log_time_order=True)]
+    for (topic, fields, sizes, kinds), a in zip(layout, starts):
+        names = MessageLayout(fields, sizes, [""] * len(fields), kinds).ros2_names
+        msgs = [d for tp, d in decoded if tp == topic]
+        assert len(msgs) == len(data)
+        at = a
+        for name, size, kind in zip(names, sizes, kinds):
+            got_values = np.array([np.atleast_1d(getattr(d, name)) for d in msgs], dtype=np.float64)
+            want = data[:, at:at + size]
+            if kind == "boolean":
+                want = (want != 0).astype(np.float64)
+            if kind == "integer":
+                want = np.trunc(want)
+            assert got_values.view(np.uint64).tolist() == np.ascontiguousarray(want).view(np.uint64).tolist()
+            at += size
 
 
 def _kind_columns(sizes, kinds, first, kind):
@@ -354,8 +362,8 @@ def test_the_writers_thread_writes_what_the_caller_would(tmp_path, monkeypatch):
 
 def test_an_error_in_the_writers_thread_reaches_the_caller(tmp_path):
     writer = TraceWriter(tmp_path / "t.mcap", metadata={})
-    cid, template = writer.add_channel("/plants/a", ["x"], [1], ["m"])
-    recorder = StepRecorder(writer, [(cid, template, np.array([0]))])
+    cid, layout = writer.add_channel("/plants/a", ["x"], [1], ["m"])
+    recorder = StepRecorder(writer, [(cid, layout, np.array([0]))])
     writer._file.close()                 # the file goes away under the writer (a disk that failed)
     with pytest.raises(ValueError, match="closed file"):
         for k in range(20_000):          # chunks close and go to the thread; its error comes back

@@ -9,7 +9,6 @@ Addresses exist only inside the namespaces (10.77.0.0/24).
 from __future__ import annotations
 
 import itertools
-import json
 import os
 import queue
 import re
@@ -27,7 +26,7 @@ from conftest import ROOT
 from cosim.run_secret import SECRET_ENV, new_secret
 from cosim.runner import run
 from cosim.scenario import load_scenario
-from cosim.trace import trace_info
+from cosim.trace import message_decoder, trace_info
 from cosim.trace_merge import merge_parts, part_end_ns, parts_dir
 from test_distributed import node_pids, payloads, wait_for
 
@@ -349,7 +348,7 @@ def test_realtime_across_two_hosts_completes_with_clock_offsets_and_latencies(tm
     assert info.channels["/plants/slave"].count == 1001
     # the slave's received x_m crossed the veth: its latencies are there, positive and below 50 ms
     with open(out, "rb") as f:
-        lat = [json.loads(m.data)["latency_ns"] * 1e-9 for _, ch, m in make_reader(f).iter_messages()
+        lat = [message_decoder(s, ch)(m.data)["latency_ns"] * 1e-9 for s, ch, m in make_reader(f).iter_messages()
                if ch.topic == "/transport/master/x/coupling_s/x_m"]
     assert len(lat) > 500 and 0 < sorted(lat)[len(lat) // 2] < 0.05
 
@@ -456,7 +455,7 @@ def test_a_netem_delay_on_the_veth_shows_in_the_latencies_and_compensate_absorbs
     out = tmp_path / "netem.mcap"
     run_with_the_slave_on_host_b(h, env, out, sets)
     with open(out, "rb") as f:
-        msgs = [(ch.topic, json.loads(m.data)) for _, ch, m in make_reader(f).iter_messages()]
+        msgs = [(ch.topic, message_decoder(s, ch)(m.data)) for s, ch, m in make_reader(f).iter_messages()]
     lat = sorted(d["latency_ns"] * 1e-9 for t, d in msgs if t == "/transport/coupling_s/f/coupling_m/f_s")
     assert len(lat) > 500 and 0.005 <= lat[len(lat) // 2] < 0.010, lat[len(lat) // 2]
     delays = sorted(d["delay_ns"] * 1e-9 for t, d in msgs if t == "/links/coupling_s/f/coupling_m/f_s")
