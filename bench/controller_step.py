@@ -4,7 +4,7 @@
 
 Builds each case's controller (controllers.opspace.OpSpace, controllers.aob.AOB) and its
 reference (tests/reference_controllers.py) with the parameters of the scenarios' controllers
-(seed001_teleop_trocar's ops and aob, seed001_paper_rig's ops with the null robot's AOB,
+(seed001_teleop_trocar's ops, tm, ts and aob, seed001_paper_rig's ops with the null robot's AOB,
 seed000's puma ops, seed000_puma_adaptation's aob with its stiffness adaptation), feeds both the same precomputed inputs (a smooth path through a random
 state; for the aob in its first steps, the Kalman recursion running, and after it settled), and
 prints us per step, the best of --repeat timed blocks of --steps steps, and the ratio
@@ -26,7 +26,8 @@ sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
 
 from controllers.aob import AOB  # noqa: E402
 from controllers.opspace import OpSpace  # noqa: E402
-from reference_controllers import RefAOB, RefOpSpace  # noqa: E402
+from controllers.teleop import TeleopMaster, TeleopSlave  # noqa: E402
+from reference_controllers import RefAOB, RefOpSpace, RefTeleopMaster, RefTeleopSlave  # noqa: E402
 
 TROCAR = {"model": "d2m2", "command": "f_star", "gravity": False, "trocar": [0.438791281, 0.0, 0.1],
           "instrument_base": [0.0, 0.0, 0.4]}
@@ -45,6 +46,13 @@ AOB_CASES = {
     "aob seed000 adaptation (3 axes)": ({"axes": 3, "Ks": 100.0, "K2": 80.0, "tau": 0.075, "Td": 0.006,
                                          "Q11": 1e-9, "Qii": 1e-12, "Qp": 1e-3, "R": 85.0,
                                          "f_d": [1.0, 0.0, 0.0], "adapt": True}, 2e-3),
+}
+
+
+# seed001_teleop_trocar's tm and ts (Kv = 1000 N/m, beta_p = 0.7, beta_f = 0.5, 3 axes)
+TELEOP = {
+    "tm seed001 (3 axes)": (TeleopMaster, RefTeleopMaster, {"n": 3, "Kv": 1000.0, "beta_p": 0.7, "beta_f": 0.5}),
+    "ts seed001 (3 axes)": (TeleopSlave, RefTeleopSlave, {"n": 3, "Kv": 1000.0, "beta_p": 0.7}),
 }
 
 
@@ -98,6 +106,15 @@ def main() -> int:
             ctrl = cls()
             ctrl.reset(params, dt=7e-4)
             times.append(_best(ctrl, _opspace_inputs(ctrl.model, params, args.steps), args.repeat))
+        print(f"{name:46s} {times[0]:8.1f} {times[1]:8.1f} {times[1] / times[0]:8.2f}")
+    for name, (cls, ref_cls, params) in TELEOP.items():
+        times = []
+        for c in (cls, ref_cls):
+            ctrl = c()
+            ctrl.reset(params, dt=7e-4)
+            rng = np.random.default_rng(2)
+            inputs = [{p.name: rng.normal(size=3) for p in ctrl.inputs} for _ in range(args.steps)]
+            times.append(_best(ctrl, inputs, args.repeat))
         print(f"{name:46s} {times[0]:8.1f} {times[1]:8.1f} {times[1] / times[0]:8.2f}")
     for name, (params, dt) in AOB_CASES.items():
         for settled in (False, True):

@@ -60,12 +60,11 @@ def coupling_force(x_m: Any, x_s: Any, *, Kv: float, beta_p: float) -> np.ndarra
     return Kv * (beta_p * np.asarray(x_m, dtype=float) - np.asarray(x_s, dtype=float))
 
 
-def _coupling_force_into(out: np.ndarray, x_m: Any, x_s: Any, Kv: float, beta_p: float) -> np.ndarray:
-    """`coupling_force` written into `out`, the same operations in the same order."""
-    np.multiply(x_m, beta_p, out=out)
-    out -= x_s
-    out *= Kv
-    return out
+def _floats(value: Any) -> list:
+    """A port's array as plain floats (a 1-D float64 ndarray, the ports' type, without a conversion)."""
+    if type(value) is np.ndarray and value.dtype == np.float64 and value.ndim == 1:
+        return value.tolist()
+    return np.asarray(value, dtype=float).reshape(-1).tolist()
 
 
 def _port_value(value: np.ndarray, n: int) -> np.ndarray | float:
@@ -131,16 +130,19 @@ class TeleopMaster(Controller):
         self._out = {"F": self._F}
 
     def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
-        """F = -beta_f f: floats for one axis, in place otherwise (the output array is reused)."""
+        """F = -beta_f f, in plain floats (`coupling_force`'s operations in its order, so the same bits:
+        a few ufunc calls on 3 elements cost more than the arithmetic); the output array is reused."""
+        Kv, beta_p, gain = self.Kv, self.beta_p, -self.beta_f
         if self.n == 1:
-            f = inputs["f_s"] if self.reflect else self.Kv * (self.beta_p * inputs["x_m"] - inputs["x_s"])
-            return {"F": float(-self.beta_f * f)}
+            f = inputs["f_s"] if self.reflect else Kv * (beta_p * inputs["x_m"] - inputs["x_s"])
+            return {"F": float(gain * f)}
         F = self._F
         if self.reflect:
-            np.multiply(inputs["f_s"], -self.beta_f, out=F)
+            for i, f in enumerate(_floats(inputs["f_s"])):
+                F[i] = f * gain
         else:
-            _coupling_force_into(F, inputs["x_m"], inputs["x_s"], self.Kv, self.beta_p)
-            F *= -self.beta_f
+            for i, (x_m, x_s) in enumerate(zip(_floats(inputs["x_m"]), _floats(inputs["x_s"]))):
+                F[i] = Kv * (beta_p * x_m - x_s) * gain
         return self._out
 
 
@@ -177,13 +179,14 @@ class TeleopSlave(Controller):
         self._out = {"F": self._F, "f": self._f, "x_ref": self._x_ref}
 
     def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
-        """F = f - B_s v_s: floats for one axis, in place otherwise (the output arrays are reused)."""
+        """F = f - B_s v_s in plain floats (the reference's operations in its order); the output arrays are reused."""
+        Kv, beta_p, B_s = self.Kv, self.beta_p, self.B_s
         if self.n == 1:
-            f = self.Kv * (self.beta_p * inputs["x_m"] - inputs["x_s"])
-            return {"F": float(f - self.B_s * inputs["v_s"]), "f": float(f), "x_ref": float(self.beta_p * inputs["x_m"])}
-        f, F = self._f, self._F
-        _coupling_force_into(f, inputs["x_m"], inputs["x_s"], self.Kv, self.beta_p)
-        np.multiply(inputs["x_m"], self.beta_p, out=self._x_ref)
-        np.multiply(inputs["v_s"], self.B_s, out=F)
-        np.subtract(f, F, out=F)
+            f = Kv * (beta_p * inputs["x_m"] - inputs["x_s"])
+            return {"F": float(f - B_s * inputs["v_s"]), "f": float(f), "x_ref": float(beta_p * inputs["x_m"])}
+        f_out, F, x_ref = self._f, self._F, self._x_ref
+        x_ms, x_ss, v_ss = _floats(inputs["x_m"]), _floats(inputs["x_s"]), _floats(inputs["v_s"])
+        for i, (x_m, x_s, v_s) in enumerate(zip(x_ms, x_ss, v_ss)):
+            f = Kv * (beta_p * x_m - x_s)
+            f_out[i], F[i], x_ref[i] = f, f - B_s * v_s, beta_p * x_m
         return self._out
