@@ -16,8 +16,8 @@ A trace of a scenario with a robot plant carries, beside its JSON channels:
   plane, a ``beam`` plant as the box of its undeflected beam; again at a tunable
   geometry event.
 
-The messages are JSON, as cosim's other channels, with a JSON Schema of what cosim
-writes titled with Foxglove's schema name (the 3D panel recognises the name). Their
+The messages are JSON (cosim's numeric channels are CDR: `cosim.trace.MessageLayout`),
+with a JSON Schema of what cosim writes titled with Foxglove's schema name (the 3D panel recognises the name). Their
 fields are Foxglove's: the tests parse every message into the published
 ``foxglove-schemas-protobuf`` classes. The frames are taken from the recorder's blocks of
 rows as they are written (`cosim.trace.StepRecorder.taps`: no work in the step) and
