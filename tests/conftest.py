@@ -23,11 +23,27 @@ sys.path.insert(0, str(TESTS))
 _prebuild: subprocess.Popen | None = None
 
 
+def _compile_sources() -> None:
+    """Byte-compile the project's modules once (cosim, controllers, the tests' own), if missing.
+
+    Where PYTHONDONTWRITEBYTECODE is set (this project's machines set it), Python never
+    writes the .pyc files of an editable install, so every `cosim` subprocess the suite
+    starts compiled the package again: about 0.5 s a process. Reading .pyc files is not
+    affected by the variable, so compiling them here once serves every process after.
+    """
+    import compileall
+
+    for folder in ("cosim", "controllers", "tests"):
+        compileall.compile_dir(ROOT / folder, maxlevels=0, quiet=2)
+
+
 def pytest_sessionstart(session):
     """Over a folder of tests (the suite, as CI runs it), build the FMUs the tests will need on the
     core the tests leave free (tests/fmu_prebuild.py): on a cold cache they are built while the first
-    tests run, not one by one when each is first needed. A session of named test files builds its own."""
+    tests run, not one by one when each is first needed. A session of named test files builds its own.
+    Every session byte-compiles the project's modules first (`_compile_sources`)."""
     global _prebuild
+    _compile_sources()
     config = session.config
     if not any((config.invocation_params.dir / arg.split("::")[0]).is_dir() for arg in config.args):
         return
