@@ -1071,11 +1071,19 @@ def message_decoder(schema, channel) -> Callable[[bytes], dict]:
     if channel.message_encoding == MessageEncoding.JSON:
         return json.loads
     if channel.message_encoding == MessageEncoding.CDR:
-        layout = (MessageLayout.from_metadata(channel.metadata) if FIELDS_KEY in channel.metadata
-                  else layout_of_schema(schema.data if schema is not None else b""))
-        return layout.decode
+        return _cdr_layout(schema, channel).decode
     raise CosimError(f"channel {channel.topic} has message encoding {channel.message_encoding!r}",
                      where=channel.topic, fix="give a trace written by cosim (JSON or CDR channels)")
+
+
+def _cdr_layout(schema, channel) -> MessageLayout:
+    """A CDR channel's `MessageLayout`: from its metadata (`FIELDS_KEY`), else its ros2msg schema."""
+    try:
+        return (MessageLayout.from_metadata(channel.metadata) if FIELDS_KEY in channel.metadata
+                else layout_of_schema(schema.data if schema is not None else b""))
+    except (ValueError, KeyError, IndexError, TypeError) as exc:     # json's errors are ValueErrors
+        raise CosimError(f"channel {channel.topic}: its {FIELDS_KEY} metadata does not describe a cosim "
+                         f"CDR layout ({exc})", where=channel.topic, fix="give a trace written by cosim") from None
 
 
 _SCHEMA_LINE = re.compile(r"\s*(float64|int64|bool)(?:\[(\d+)\])?\s+(\w+)\s*(?:#\s*(.*))?")
@@ -1203,8 +1211,7 @@ def trace_info(path: str | os.PathLike) -> TraceInfo:
                     if schema is not None and schema.name.startswith("foxglove."):
                         ch.foxglove = schema.name
                     elif record.message_encoding == MessageEncoding.CDR:
-                        layout = (MessageLayout.from_metadata(record.metadata) if FIELDS_KEY in record.metadata
-                                  else layout_of_schema(schema.data if schema is not None else b""))
+                        layout = _cdr_layout(schema, record)
                         ch.fields = list(layout.fields)
                         ch.units = dict(zip(layout.fields, layout.units))
                         ch.kinds = dict(zip(layout.fields, layout.kinds))
@@ -1220,6 +1227,8 @@ def trace_info(path: str | os.PathLike) -> TraceInfo:
                     ch.last_ns = t if ch.last_ns is None else max(ch.last_ns, t)
                 elif isinstance(record, Metadata):
                     meta[record.name] = dict(record.metadata)
+        except CosimError:            # a channel cosim cannot describe: said, not taken for the file's end
+            raise
         except Exception:
             to_end = False
     status = meta.get(STATUS_TOPIC, {}).get("status", "unfinished")

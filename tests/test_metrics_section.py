@@ -46,10 +46,19 @@ def _free_response(t):
     return X0 * np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / np.sqrt(1 - zeta ** 2) * np.sin(wd * t))
 
 
-def test_step_tracking_peak_and_steady_state_metrics_match_the_closed_forms(write_scenario, tmp_path):
-    sc = load_scenario(write_scenario(SPRING))
-    trace = str(tmp_path / "spring.mcap")
+@pytest.fixture(scope="module")
+def spring_run(tmp_path_factory):
+    """SPRING's scenario and its trace, run once for the tests that judge the same free response."""
+    folder = tmp_path_factory.mktemp("spring")
+    (folder / "s.yaml").write_text(SPRING.lstrip())
+    sc = load_scenario(folder / "s.yaml")
+    trace = str(folder / "spring.mcap")
     run(sc, out=trace)
+    return sc, trace
+
+
+def test_step_tracking_peak_and_steady_state_metrics_match_the_closed_forms(spring_run):
+    sc, trace = spring_run
     v = evaluate_metrics(sc, trace).values
     zeta = D / (2 * np.sqrt(K * M))
     # overshoot of a second-order step: exp(-pi zeta / sqrt(1 - zeta^2)) = 16.3 % (here past 0, of the 0.1 m step)
@@ -65,12 +74,10 @@ def test_step_tracking_peak_and_steady_state_metrics_match_the_closed_forms(writ
     assert abs(v["rest error"]) < 1e-4 * X0          # it has come to rest at 0 after 2 s (e^-10 of x0)
 
 
-def test_the_passivity_observer_sums_the_energy_into_the_port(write_scenario, tmp_path):
+def test_the_passivity_observer_sums_the_energy_into_the_port(spring_run):
     # the arm's force is the only force on the mass: the energy through the port (arm.F, mass.v)
     # is the mass's kinetic energy, E_obs(n) = 1/2 M v(n)^2 - 1/2 M v(0)^2 (Hannaford and Ryu 2002)
-    sc = load_scenario(write_scenario(SPRING))
-    trace = str(tmp_path / "spring.mcap")
-    run(sc, out=trace)
+    sc, trace = spring_run
     t, f = read_series(trace, "/controllers/arm", "F")
     _, vel = read_series(trace, "/plants/mass", "v")
     e = passivity_observer(t, f, vel)

@@ -184,3 +184,15 @@ def test_a_damaged_message_is_named_with_exit_2(tmp_path, capsys):
     assert main(["trace", "export", str(path), "--csv", str(tmp_path / "csv")]) == 2
     err = capsys.readouterr().err
     assert "/plants/mass" in err and "t = 0.001 s" in err and "Traceback" not in err, err
+
+
+def test_a_channel_whose_layout_metadata_is_damaged_is_named_with_exit_2(tmp_path, capsys):
+    path = tmp_path / "bad.mcap"
+    with TraceWriter(path, metadata={}) as writer:
+        cid = writer._register("/plants/mass", "cosim/msg/PlantsMass", b"float64 x\n", encoding="cdr",
+                               metadata={"cosim.fields": "[[\"x\", 1"})        # cut short
+        writer.write(cid, 0, b"\x00\x01\x00\x00" + bytes(8), 0)
+        writer.set_status("complete")
+    assert main(["trace", "export", str(path), "--csv", str(tmp_path / "csv")]) == 2
+    err = capsys.readouterr().err
+    assert "/plants/mass" in err and "cosim.fields" in err and "Traceback" not in err, err
