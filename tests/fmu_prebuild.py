@@ -2,8 +2,9 @@
 
 Started by conftest.py at the start of a session over a folder of tests (the whole suite, as
 CI runs it): every project FMU with no build options, the robot FMUs of the tests' own URDFs
-(TEST_URDFS), every project FMU a scenario in scenarios/ builds with its options, and the C parts of the package (C_PARTS: the step loop's,
-the trace writer's, the controllers' steps) into the session's FMU cache ($COSIM_CACHE). A test that needs an FMU first waits on its
+(TEST_URDFS), every project FMU a scenario in scenarios/ builds with its options, and the C
+parts of the package (C_PARTS: the step loop's, the trace writer's, the controllers' steps),
+into the session's FMU cache ($COSIM_CACHE). A test that needs an FMU first waits on its
 cache entry's lock (`cosim.build.locked_cache_entry`) or builds it itself, so nothing is
 built twice and nothing here can change a result: on a cold cache the builds use the cores
 the test process leaves free (one worker each). A failure here is not reported: the test
