@@ -20,8 +20,10 @@ revolute joint through a lever arm r appears with displacement A_p r (m3/rad).
 
 from __future__ import annotations
 
+import ctypes
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -285,6 +287,64 @@ class GainSchedule:
         return (1.0 - w) * self.gains[k] + w * self.gains[k + 1]
 
 
+_NMAX, _GMAX = 8, 16  # controllers/_decentralized_step.c's NMAX (joints) and GMAX (payload grid)
+_STEP_SOURCE = Path(__file__).with_name("_decentralized_step.c")
+
+
+class _StepContext(ctypes.Structure):
+    """controllers/_decentralized_step.c's `dec_ctx`, field for field (its size checked at load)."""
+
+    _D, _L = ctypes.c_double, ctypes.c_long
+    _fields_ = [
+        ("dgesv", ctypes.c_void_p), ("n", _L), ("prismatic", _L * _NMAX), ("axis", _D * (3 * _NMAX)), ("place_R", _D * (9 * _NMAX)),
+        ("place_p", _D * (3 * _NMAX)), ("mass", _D * _NMAX), ("com", _D * (3 * _NMAX)), ("Ic", _D * (9 * _NMAX)),
+        ("tool_R", _D * 9), ("tool_p", _D * 3), ("gravity", _D * 3), ("payload_com", _D * 3),
+        ("A", _D * 3), ("d", _D * 3), ("T", _D), ("dt", _D),
+        ("c", _D * _NMAX), ("disp", _D * _NMAX), ("M", _D * _NMAX), ("B", _D * _NMAX), ("K_ce", _D * _NMAX),
+        ("K_q", _D * _NMAX), ("u_max", _D * _NMAX),
+        ("adaptive", _L), ("ngrid", _L), ("grid", _D * _GMAX), ("gains", _D * (_GMAX * _NMAX * 3)),
+        ("fixed_gains", _D * (_NMAX * 3)), ("est_gain", _D), ("est_eps", _D), ("lo", _D), ("hi", _D),
+        ("theta", _D), ("q_ik", _D * _NMAX), ("have_ahead", _L), ("t_ahead", _D), ("theta_ahead", _D),
+        ("q_ahead", _D * _NMAX), ("v_ahead", _D * _NMAX), ("a_ahead", _D * _NMAX), ("p_ahead", _D * _NMAX),
+        ("q", _D * _NMAX), ("dq", _D * _NMAX), ("p", _D * _NMAX), ("P", _D * _NMAX),
+        ("u", _D * _NMAX), ("q_nom", _D * _NMAX), ("target", _D * 3),
+    ]
+
+
+def _step_library() -> ctypes.CDLL:
+    """controllers/_decentralized_step.c compiled into the cache on first use (`cosim.native.checked_library`)."""
+    from cosim.native import checked_library
+
+    ctx = ctypes.POINTER(_StepContext)
+    return checked_library("decentralized-step", _STEP_SOURCE, (("dec_step", (ctx, ctypes.c_double), ctypes.c_int),),
+                           layout=("dec_ctx_size", _StepContext))
+
+
+def _numpy_dgesv() -> int | None:
+    """The address of the LAPACK dgesv that numpy.linalg.solve calls (numpy's own OpenBLAS, ILP64), or None.
+
+    Found through numpy.linalg._umath_linalg's own dependencies (dlsym searches them), so the C
+    step solves its 3 x 3 systems with the routine, and so the bits, of the reference's
+    numpy.linalg.solve; None (another numpy build) leaves the C step its own elimination.
+    """
+    from numpy.linalg import _umath_linalg
+
+    for name in ("scipy_dgesv_64_", "dgesv_64_"):
+        try:
+            return ctypes.cast(getattr(ctypes.CDLL(_umath_linalg.__file__), name), ctypes.c_void_p).value
+        except (AttributeError, OSError):
+            continue
+    return None
+
+
+#: pinocchio joint types the C step handles: name -> (prismatic, axis or None for the joint's own .axis)
+_JOINT_AXES = {
+    "JointModelRX": (0, (1.0, 0.0, 0.0)), "JointModelRY": (0, (0.0, 1.0, 0.0)), "JointModelRZ": (0, (0.0, 0.0, 1.0)),
+    "JointModelPX": (1, (1.0, 0.0, 0.0)), "JointModelPY": (1, (0.0, 1.0, 0.0)), "JointModelPZ": (1, (0.0, 0.0, 1.0)),
+    "JointModelRevoluteUnaligned": (0, None), "JointModelPrismaticUnaligned": (1, None),
+}
+
+
 class Decentralized(Controller):
     """Decentralized LQ control with payload estimation and gain scheduling, seed 004 Fig. 1.
 
@@ -334,11 +394,9 @@ class Decentralized(Controller):
         p = self.merged_params(params)
         self.model = load_robot_model(p["model"])
         n = self.n = self.model.nv
+        self._joint_kinds = self._chain_joints(self.model)
         self.data = self.model.createData()
         self.actuators = self._actuators(p["actuators"], n)
-        self._c = [4.0 * act.beta / act.V_t for act in self.actuators]  # eq. (1)'s 4 beta / V_t
-        self._load = [(act.M, act.B, act.disp) for act in self.actuators]  # nominal_pressure's numbers
-        self._u_terms = [(c, act.disp, act.K_ce, act.K_q, act.u_max) for act, c in zip(self.actuators, self._c)]
         if not self.model.existFrame(str(p["frame"])):
             raise ValueError(f"frame {p['frame']!r} not in the model")
         self.fid = self.model.getFrameId(str(p["frame"]))
@@ -351,9 +409,6 @@ class Decentralized(Controller):
         self._inertia_0 = self.base_inertia + payload_inertia(0.0, self.payload_com)
         self._inertia_last = (None, None)  # (mass, inertia) of the last set_payload with a mass
         self._unit_payload = payload_inertia(1.0, self.payload_com).toDynamicParameters()
-        self._ahead = None  # the step's look-ahead (see step)
-        self._gains_at = None  # (theta, the gains there, as lists) of the last step
-        self._nominal_at = None  # ((s, s', s''), warm start, result) of the last nominal()
         self.A, self.B = np.asarray(p["A"], dtype=float), np.asarray(p["B"], dtype=float)
         self._line = self.B - self.A
         self._zero_n = np.zeros(n)  # read only (pinocchio's zero acceleration)
@@ -378,6 +433,67 @@ class Decentralized(Controller):
         q_u, dq_u, tau_u = ("rad", "rad/s", "N.m") if revolute else ("", "", "")
         self.inputs = (Port("q", n, q_u), Port("dq", n, dq_u), Port("p", n, "Pa"), Port("P", n, tau_u))
         self.outputs = (Port("u", n, "A"), Port("q_nom", n, q_u), Port("theta", 1, "kg"))
+        self._reset_step()
+
+    def _reset_step(self) -> None:
+        """The C step's context (controllers/_decentralized_step.c, `_step_library`) and its numpy views."""
+        model, n = self.model, self.n
+        if self.schedule.payloads.size > _GMAX:
+            raise ValueError(f"Decentralized: {self.schedule.payloads.size} payloads; the step handles up to {_GMAX}")
+        c = self._ctx = _StepContext()
+        c.dgesv, c.n = _numpy_dgesv(), n
+        last = model.njoints - 1
+        for j, (prismatic, axis) in enumerate(self._joint_kinds, start=1):
+            i = j - 1
+            c.prismatic[i], c.axis[3 * i:3 * i + 3] = prismatic, axis
+            place = model.jointPlacements[j]
+            c.place_R[9 * i:9 * i + 9] = place.rotation.ravel().tolist()
+            c.place_p[3 * i:3 * i + 3] = place.translation.tolist()
+            inertia = self.base_inertia if j == last else model.inertias[j]
+            c.mass[i] = inertia.mass
+            c.com[3 * i:3 * i + 3] = inertia.lever.tolist()
+            c.Ic[9 * i:9 * i + 9] = inertia.inertia.ravel().tolist()
+        tool = model.frames[self.fid].placement
+        c.tool_R[:], c.tool_p[:] = tool.rotation.ravel().tolist(), tool.translation.tolist()
+        c.gravity[:] = model.gravity.linear.tolist()
+        c.payload_com[:] = self.payload_com.tolist()
+        c.A[:], c.d[:], c.T, c.dt = self.A.tolist(), self._line.tolist(), self.T, self.dt
+        for i, act in enumerate(self.actuators):
+            c.c[i] = 4.0 * act.beta / act.V_t  # eq. (1)'s 4 beta / V_t
+            c.disp[i], c.M[i], c.B[i], c.K_ce[i], c.K_q[i], c.u_max[i] = (act.disp, act.M, act.B, act.K_ce, act.K_q,
+                                                                          act.u_max)
+        c.adaptive, c.ngrid = int(self.adaptive), self.schedule.payloads.size
+        c.grid[:c.ngrid] = self.schedule.payloads.tolist()
+        gains = np.zeros((_GMAX, _NMAX, 3))
+        gains[:c.ngrid, :n] = self.schedule.gains
+        c.gains[:] = gains.ravel().tolist()
+        if self.fixed_gains is not None:
+            c.fixed_gains[:3 * n] = np.asarray(self.fixed_gains, dtype=float).ravel().tolist()
+        c.est_gain, c.est_eps, (c.lo, c.hi) = self.est_gain, self.est_eps, self.bounds
+        c.theta = self.theta
+        c.q_ik[:n] = self.q_A.tolist()
+        view = lambda name: np.ctypeslib.as_array(getattr(c, name))[:n]  # noqa: E731
+        self._in = tuple(view(name) for name in ("q", "dq", "p", "P"))
+        self._u, self._q_nom = view("u"), view("q_nom")
+        self._lib, self._ref = _step_library(), ctypes.byref(c)
+
+    @staticmethod
+    def _chain_joints(model: pin.Model) -> list[tuple[int, list[float]]]:
+        """(1 if prismatic else 0, axis in the joint's frame) of every joint; ValueError unless a serial
+        chain of at most 8 revolute and prismatic joints (what the C step computes)."""
+        if model.nv > _NMAX:
+            raise ValueError(f"Decentralized: the model has {model.nv} joints; the controller handles up to {_NMAX}")
+        kinds = []
+        for j in range(1, model.njoints):
+            joint = model.joints[j]
+            kind = _JOINT_AXES.get(joint.shortname())
+            if kind is None or model.parents[j] != j - 1:
+                raise ValueError(f"Decentralized: joint {model.names[j]!r} is a {joint.shortname()} (child of joint "
+                                 f"{model.parents[j]}); the controller handles a serial chain of revolute and "
+                                 "prismatic joints")
+            axis = kind[1] if kind[1] is not None else np.asarray(joint.axis, dtype=float).tolist()
+            kinds.append((kind[0], list(axis)))
+        return kinds
 
     @staticmethod
     def _actuators(spec: Any, n: int) -> tuple[Actuator, ...]:
@@ -462,20 +578,8 @@ class Decentralized(Controller):
         return q, None
 
     def nominal(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Nominal joint position, velocity and acceleration at time t (s).
-
-        A function of the profile (s, s', s'') at t and of the warm start
-        self._q_ik: when both are the last call's (bit for bit: in the hold
-        after the motion, once Newton has nothing left to do), the last
-        result, the same arrays (read only).
-        """
-        profile = triangular_profile(t, self.T)
-        s, sd, sdd = profile
-        last = self._nominal_at
-        warm = self._q_ik.tobytes()
-        if last is not None and last[0] == profile and last[1] == warm:
-            self._q_ik = last[2][0]
-            return last[2]
+        """Nominal joint position, velocity and acceleration at time t (s), Newton warm-started from self._q_ik."""
+        s, sd, sdd = triangular_profile(t, self.T)
         d = self._line
         q, J = self._solve_ik_jacobian(self.A + s * d, self._q_ik)
         self._q_ik = q
@@ -487,77 +591,25 @@ class Decentralized(Controller):
         jdot_v = pin.getFrameClassicalAcceleration(self.model, self.data, self.fid, pin.LOCAL_WORLD_ALIGNED).linear
         a = np.zeros(self.n)
         a[:3] = solve(J, sdd * d - jdot_v)
-        self._nominal_at = (profile, warm, (q, v, a))
         return q, v, a
 
-    def nominal_pressure(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
-        """Load pressures p0 that make eq. (1) follow (q, v, a) under the model's load, Pa."""
-        P0, v, a = pin.rnea(self.model, self.data, q, v, a).tolist(), v.tolist(), a.tolist()
-        return np.array([(M * a[i] + B * v[i] + P0[i]) / disp for i, (M, B, disp) in enumerate(self._load)])
-
     # -- control -------------------------------------------------------------------
-    def _gains(self, theta: float) -> list[list[float]]:
-        """The local gains at estimate theta, n lists of 3; interpolated again only when theta moved."""
-        cached = self._gains_at
-        if cached is None or cached[0] != theta:
-            gains = self.schedule(theta) if self.adaptive else self.fixed_gains
-            self._gains_at = cached = (theta, np.asarray(gains, dtype=float).tolist())
-        return cached[1]
-
     def step(self, t: float, inputs: Mapping[str, Any]) -> dict[str, Any]:
-        """Eq. (15) with N(u), and eq. (18)-(19), of seed 004.
+        """Eq. (15) with N(u), and eq. (18)-(19), of seed 004: controllers/_decentralized_step.c's `dec_step`.
 
-        The straightforward step's arithmetic, bit for bit, with what the last
-        step already computed taken from it: the nominal state at t (the last
-        step's at t + dt when the two times are the same float) and its
-        pressures (when the payload estimate has not moved either); the
-        model's payload-free inertia is made once, the payload's while the
-        estimate holds, and so are the scheduled gains. D_i dx_i stays numpy's
-        dot (BLAS ddot) in the reference: here it is summed in floats, left to
-        right, which is what ddot's Haswell and Sandybridge kernels give for 3
-        terms (Core2's and Prescott's round differently: within the
-        same-results envelope, which those kernels set). In the hold after
-        the motion the nominal state does not move (`nominal`), and its
-        pressures are the last step's too.
+        The straightforward step (tests/reference_controllers.py's RefDecentralized)
+        in C, with the mechanism's kinematics and Newton-Euler dynamics its own
+        instead of pinocchio's calls: the nominal state at t and t + dt (the
+        last step's look-ahead at t when t is the same float), their pressures
+        under the payload estimate, the scheduled gains, u, and the estimator
+        with the payload sensitivity. It agrees with the reference to rounding
+        (a few ulp per step: tests/test_controller_fast_paths.py).
         """
         n = self.n
-        q, dq, p, P = (np.asarray(inputs[k], dtype=float).reshape(n) for k in ("q", "dq", "p", "P"))
-        ahead = self._ahead  # (t + dt, nominal there, theta, pressures there) of the last step
-        if ahead is not None and ahead[0] == t:
-            q0, v0, a0 = ahead[1]
-            self._q_ik = q0
-        else:
-            q0, v0, a0 = self.nominal(t)
-        t1 = t + self.dt
-        q1, v1, a1 = nominal1 = self.nominal(t1)
-        self._q_ik = q0
-        # nominal programmed control u0 (eq. 15's u0_i) under the estimated payload
-        theta = self.theta
-        self.set_payload(theta)
-        if ahead is not None and ahead[0] == t and ahead[2] == theta:
-            p0 = ahead[3]
-        else:
-            p0 = self.nominal_pressure(q0, v0, a0)
-        if ahead is not None and ahead[1] is nominal1 and ahead[2] == theta:
-            p0_next = ahead[3]  # nominal() returned the last result: the same pressures
-        else:
-            p0_next = self.nominal_pressure(q1, v1, a1)
-        self._ahead = (t1, nominal1, theta, p0_next)
-        self.set_payload(0.0)
-        gains = self._gains(theta)
-        dt, qs, dqs, ps = self.dt, q.tolist(), dq.tolist(), p.tolist()
-        q0s, v0s, p0s, p1s = q0.tolist(), v0.tolist(), p0.tolist(), p0_next.tolist()
-        u = [0.0] * n
-        for i, (c, disp, K_ce, K_q, u_max) in enumerate(self._u_terms):
-            p0_dot = (p1s[i] - p0s[i]) / dt
-            u0 = (p0_dot / c + disp * v0s[i] + K_ce * p0s[i]) / K_q
-            g = gains[i]
-            Ddx = g[0] * (qs[i] - q0s[i]) + g[1] * (dqs[i] - v0s[i]) + g[2] * (ps[i] - p0s[i])
-            u[i] = min(max(u0 - Ddx, -u_max), u_max)  # eq. (15) with N(u)
-        u = np.array(u)
-        if self.adaptive:  # eq. (18)-(19): model without payload, real state, nominal acceleration
-            S = payload_sensitivity(self.model, self.data, q, dq, a0, self.payload_com, unit=self._unit_payload)
-            dP = P - pin.rnea(self.model, self.data0, q, dq, a0)
-            self.theta = estimator_update(theta, dP, S, gain=self.est_gain, eps=self.est_eps,
-                                          bounds=self.bounds)
-        return {"u": u, "q_nom": q0, "theta": self.theta}
+        for view, name in zip(self._in, ("q", "dq", "p", "P")):
+            view[:] = np.reshape(inputs[name], n)
+        if self._lib.dec_step(self._ref, t):
+            target = [round(x, 6) for x in self._ctx.target]
+            raise ValueError(f"the tool cannot reach {target} m with joints 1-3 (Newton did not converge)")
+        self.theta = self._ctx.theta
+        return {"u": self._u.copy(), "q_nom": self._q_nom.copy(), "theta": self.theta}

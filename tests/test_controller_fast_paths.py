@@ -6,10 +6,12 @@ compares every output after every step.
 
 Tolerance. The steps checked by `assert_agree` do the reference's floating-point operations
 in the same order, so they must agree bit for bit (any difference is a bug). The
-operational-space step with a null robot and the AOB step do not: opspace shares one M^-1
-between the task and the null robot and inverts the 3 x 3 task inertia by its adjugate in plain floats, the AOB runs
-its prediction and command as two matrix products over all axes; both round differently
-from numpy's solve/inv and the reference's einsums. They are held to `REL_STEP` =
+operational-space step with a null robot, the AOB step and the decentralized step do not:
+opspace shares one M^-1 between the task and the null robot and inverts the 3 x 3 task inertia
+by its adjugate in plain floats, the AOB runs its prediction and command as two matrix
+products over all axes, the decentralized step (C) does its own kinematics and Newton-Euler
+recursion in world coordinates instead of pinocchio's; all round differently from numpy's
+solve/inv, the reference's einsums and pinocchio's spatial algebra. They are held to `REL_STEP` =
 1e-12 of each output's largest |value| over the run, at every step (`assert_close`). Why
 that is the right bar: one reordered double operation errs by 1.1e-16 relative, and a step
 is a few hundred of them through matrices of condition number up to ~1e3 on these random
@@ -36,7 +38,7 @@ from reference_controllers import (RefAOB, RefDecentralized, RefHumanArm, RefOpS
                                    RefTeleopSlave)
 
 REL = 1e-12       # bit-for-bit steps: also within the issue's 1e-12 (a clearer message first)
-REL_STEP = 1e-12  # reordered steps (opspace, aob): per step, of the output's largest |value| (docstring)
+REL_STEP = 1e-12  # reordered steps (opspace, aob, decentralized): per step, of the output's largest |value| (docstring)
 
 
 def run_both(fast, ref, inputs_at, steps, dt):
@@ -109,12 +111,36 @@ OPSPACE_CASES = {
                  "f_star", False),
     "null_aob_one_axis": ({"model": "d2m2", "trocar": [0.4, 0.05, 0.1], "null_axes": [1], "null_control": "aob",
                            "null_inertia": "projected", "inertia_scale": [1.1, 0.9, 1.2, 0.85, 1.15]}, "target", True),
+    # a tool frame that the C trocar step must place itself: rotated and offset in its joint, and
+    # carried by joint 4 of 6 (joints 5 and 6 do not move it: zero columns in its Jacobian)
+    "rotated_tool": ({"model": "probe_on_joint_4", "tool": "probe", "trocar": [0.3, -0.1, 0.5],
+                      "instrument_base": [0.05, -0.02, 0.3], "joint_damping": 0.2}, "target", False),
 }
+
+
+def _probe_model() -> pin.Model:
+    """puma560 with a frame "probe" on joint 4, rotated (0.3, -0.5, 0.8 rad) and 0.1 m off its origin."""
+    from cosim.models import load_model
+
+    model = load_model("puma560")
+    placement = pin.SE3(pin.rpy.rpyToMatrix(0.3, -0.5, 0.8), np.array([0.1, -0.05, 0.08]))
+    model.addFrame(pin.Frame("probe", 4, 0, placement, pin.FrameType.OP_FRAME))
+    return model
+
+
+def test_the_trocar_step_refuses_copies_of_pinocchio_data():
+    # the C step reads pinocchio's Data in place: an array that is a copy (owns its memory) is refused
+    from controllers.opspace import _pinocchio_address
+
+    with pytest.raises(ValueError, match="returns copies of its Data arrays"):
+        _pinocchio_address(lambda: np.zeros(3))
 
 
 @pytest.mark.parametrize("case", sorted(OPSPACE_CASES))
 def test_opspace_fast_step_matches_the_reference(case):
     params, command, use_f_hat = OPSPACE_CASES[case]
+    if params["model"] == "probe_on_joint_4":
+        params = {**params, "model": _probe_model()}
     fast, ref = pair(OpSpace, RefOpSpace, params, 1e-3)
     model = fast.model
     rng = np.random.default_rng(10)
@@ -243,12 +269,18 @@ def test_human_arm_fast_step_matches_the_reference(case):
 # ------------------------------------------------------------------ decentralized (seed 004)
 
 
-@pytest.mark.parametrize("adaptive", [True, False])
-def test_decentralized_fast_step_matches_the_reference(adaptive):
+@pytest.mark.parametrize("adaptive, payload_com", [(True, (0.0, 0.0, 0.0)), (False, (0.0, 0.0, 0.0)),
+                                                  (True, (0.03, -0.02, 0.05))])
+def test_decentralized_fast_step_matches_the_reference(adaptive, payload_com):
     # seed004's controller: h = 0.1 ms, period 10; times k h as the orchestrator makes them (the
-    # look-ahead of the fast step is used when t_k + dt is the same float as t_k+1, not always)
+    # look-ahead of the fast step is used when t_k + dt is the same float as t_k+1, not always).
+    # The C step's kinematics and dynamics are its own (not pinocchio's): held to REL_STEP per
+    # step (module docstring; measured: u within 9e-14 of its largest |value|, theta 3e-15, q_nom
+    # bit for bit: Newton and the Jacobian are pinocchio's operations, the solves numpy's dgesv). A
+    # payload off the tool point puts the sensitivity's and the pressures' payload term off the
+    # last joint's axes.
     h, period = 1e-4, 10
-    params = {"adaptive": adaptive, "payload_design": 0.0 if adaptive else 10.0}
+    params = {"adaptive": adaptive, "payload_design": 0.0 if adaptive else 10.0, "payload_com": payload_com}
     fast, ref = pair(Decentralized, RefDecentralized, params, period * h)
     n = fast.n
     rng = np.random.default_rng(15)
@@ -273,6 +305,29 @@ def test_decentralized_fast_step_matches_the_reference(adaptive):
             fa, fb = got.setdefault(name, ([], []))
             fa.append(np.array(a[name], dtype=float))
             fb.append(np.array(b[name], dtype=float))
-    assert_agree(got)
+    assert_close(got)
+    u = np.array(got["u"][1])
+    assert np.any(np.abs(u) < 0.0099)  # not every command saturated: the arithmetic is compared
     if adaptive:
         assert len(set(np.array(got["theta"][1]).tolist())) > 10  # the estimate moved: the look-ahead was re-keyed
+
+
+def test_decentralized_step_far_from_the_nominal_state_matches_the_reference():
+    # random joint states anywhere in +-1 rad (+-0.3 m for the prismatic joint), rates of +-2,
+    # a random payload estimate in [0, 11] kg (the grid is 0-10; a negative one would bring the
+    # last body's mass, 0.26 kg, near 0, where pinocchio's inertia sum divides by it): the kinematics, the
+    # Newton-Euler torques and the sensitivity away from the nominal line
+    fast, ref = pair(Decentralized, RefDecentralized, {"payload_com": (0.01, 0.02, -0.03)}, 1e-3)
+    n = fast.n
+    rng = np.random.default_rng(21)
+    scale = np.array([1.0, 1.0, 0.3, 1.0, 1.0, 1.0])
+
+    def inputs_at(k):
+        fast.theta = ref.theta = fast._ctx.theta = float(rng.uniform(0.0, 11.0))  # the step's estimate
+        return {"q": fast.q_A + scale * rng.uniform(-1, 1, n), "dq": 2.0 * rng.uniform(-1, 1, n),
+                "p": 1e6 * rng.normal(size=n), "P": 200.0 * rng.normal(size=n)}
+
+    got = run_both(fast, ref, inputs_at, 200, 4e-3)  # t = k 4 ms: never the look-ahead's t + 1 ms
+    assert_close(got)
+    assert np.mean(np.abs(np.array(got["u"][1])) < 0.0099) > 0.04  # some commands not saturated (measured: 8 %)
+    assert len(set(np.array(got["theta"][1]).tolist())) > 10  # the estimator moved the estimate (often to a bound)

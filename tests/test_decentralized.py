@@ -189,3 +189,48 @@ def test_fixed_gains_for_the_wrong_payload_track_worse(runs):
     worst_adaptive = np.abs(runs["adaptive_10"][:, 1:7]).max()
     worst_fixed = np.abs(runs["fixed0_10"][:, 1:7]).max()
     assert worst_fixed > 5.0 * worst_adaptive
+
+
+def test_a_joint_the_c_step_cannot_compute_is_refused_by_name():
+    # a spherical wrist is not a revolute or prismatic joint: reset says which joint, before the design
+    model = load_model("hydraulic6")
+    bad = pin.Model()
+    parent = 0
+    for j in range(1, model.njoints):
+        joint = pin.JointModelSpherical() if j == 5 else model.joints[j]
+        parent = bad.addJoint(parent, joint, model.jointPlacements[j], model.names[j])
+        bad.appendBodyToJoint(parent, model.inertias[j], pin.SE3.Identity())
+    with pytest.raises(ValueError, match=r"joint 'joint5'.*JointModelSpherical.*revolute and prismatic"):
+        Decentralized().reset({"model": bad}, dt=DT)
+
+
+def test_an_unreachable_nominal_point_stops_the_step_with_the_point():
+    c = Decentralized()
+    c.reset({}, dt=DT)
+    # the line now runs 1e300 m (the design's line was reachable; the telescopic arm reaches any
+    # point of moderate size): at t + dt the nominal point is 3e294 m out
+    c._ctx.d[:] = [1e300, 0.0, 0.0]
+    ins = {"q": c.q_A, "dq": np.zeros(6), "p": np.zeros(6), "P": np.zeros(6)}
+    with pytest.raises(ValueError, match=r"cannot reach \[3\.12\d*e\+294, 1\.14, 1\.342\] m with joints 1-3"):
+        c.step(0.0, ins)
+
+
+def test_the_c_step_without_numpys_dgesv_agrees_to_rounding():
+    # another numpy build (no ILP64 dgesv to call): the C step's own elimination, to rounding
+    from reference_controllers import RefDecentralized
+
+    fast, ref = Decentralized(), RefDecentralized()
+    fast.reset({}, dt=DT)
+    ref.reset({}, dt=DT)
+    fast._ctx.dgesv = None
+    rng = np.random.default_rng(3)
+    us, refs = [], []
+    for k in range(300):
+        ins = {"q": fast.q_A + 1e-3 * rng.normal(size=6), "dq": 1e-2 * rng.normal(size=6),
+               "p": 1e5 * rng.normal(size=6), "P": 50.0 * rng.normal(size=6)}
+        a, b = fast.step(k * DT, {m: v.copy() for m, v in ins.items()}), ref.step(k * DT, ins)
+        us.append(np.r_[a["u"], a["q_nom"], a["theta"]])
+        refs.append(np.r_[b["u"], b["q_nom"], b["theta"]])
+    us, refs = np.array(us), np.array(refs)
+    scale = np.max(np.abs(refs), axis=0).clip(1e-300)
+    assert np.max(np.abs(us - refs) / scale) < 1e-12  # a few ulp a step (tests/test_controller_fast_paths.py)
