@@ -2,19 +2,27 @@
  * compiled by cosim.native.compiled_library and called through ctypes.
  *
  * Pinocchio does every kinematic and dynamic evaluation (M^-1, the non-linear effects and
- * gravity, the frame's placement, Jacobian, velocity and classical acceleration); OpSpace
- * copies their results into this file's context and `ops_begin` / `ops_end` do the small
- * dense algebra of the step (OpSpace.step's docstring): the trocar point P_null and d_tr
+ * gravity, the joints' placements, velocities and classical accelerations at qdd = 0, the
+ * joint Jacobians); this file reads their results where pinocchio keeps them (the context
+ * holds the addresses of data.Minv, data.nle, data.g, data.J, data.oMi[j], data.v[j] and
+ * data.a[j] of the tool's joint j, set once in OpSpace.reset), nothing is copied. It then
+ * forms the tool frame's quantities as pinocchio's getFrameJacobian, getFrameVelocity and
+ * getFrameClassicalAcceleration do in LOCAL_WORLD_ALIGNED (pinocchio/algorithm/frames.hxx,
+ * jacobian.hxx: oMf = oMi placement, J_f = J with its linear rows minus t_f x the angular
+ * ones, v_f = R_i (v + w x t_p), a_f = R_i (a + alpha x t_p) + w_f x v_f), the same
+ * operations in the same order, and does the small dense algebra of the step
+ * (OpSpace.step's docstring): the trocar point P_null and d_tr
  * (eq. 41-43), A = [J; J_n] with J_n = J_v - [r]x J_w for the null robot's point o + r
  * (footnote 7), G = A M^-1 [A^T, v, g, tau_0], Lambda = (J M^-1 J^T)^-1 (eq. 5), the task
  * force of eq. (12) with (6) and (8), the null robot's force (eq. 47, 48, its Lambda_n or
  * the projected (J_n M^-1 N^T J_n^T)^-1) and the torque A^T coef + tau_0 (eq. 49).
  * ops_begin stops where the null robot's command f*_null is needed (a position AOB per
- * null axis, seed 001 Fig. 5, steps in Python between the two calls; the PD is computed
- * here); ops_end finishes the step. The result agrees with the straightforward step
- * (tests/reference_controllers.py RefOpSpace) to rounding, tests/test_controller_fast_paths.py.
+ * null axis, seed 001 Fig. 5, steps in Python between the two calls); ops_end finishes the
+ * step; ops_step is both, for the null robot's PD (computed here). The result agrees with
+ * the straightforward step (tests/reference_controllers.py RefOpSpace) to rounding,
+ * tests/test_controller_fast_paths.py.
  *
- * Matrices are row-major.
+ * The context's own matrices are row-major; pinocchio's (Eigen's) are column-major but data.Minv.
  */
 #include <math.h>
 
@@ -29,12 +37,21 @@ typedef struct {
     long gravity, null_pd, projected, compensate;
     double joint_damping, K1_null, K2_null;
     double trocar[3];
+    double t_p[3];            /* the tool frame's placement in its joint: translation */
+    double R_p[9];            /* and rotation, row-major */
+    double base[3];           /* the instrument's base point in the tool frame (instrument_base) */
+    long support[NMAX];       /* 1 for the columns of the joints that move the tool's joint */
+    /* pinocchio's results, where pinocchio keeps them (column-major) */
+    const double *Minv;       /* data.Minv, n x n, row-major (pinocchio's RowMatrixXs): its upper triangle is read */
+    const double *v;          /* non-linear effects without gravity at (q, qd): data.nle of the g = 0 model */
+    const double *g;          /* data.g, gravity torques (read with gravity only) */
+    const double *J;          /* data.J, 6 x n joint Jacobians, WORLD */
+    const double *oMi;        /* data.oMi[j]: rotation (3 x 3), then translation */
+    const double *vj, *aj;    /* data.v[j], data.a[j]: linear, angular, in joint j's frame */
     /* the step's inputs (copied in by OpSpace.step) */
-    double Minv[NMAX * NMAX]; /* M^-1, both triangles */
-    double v[NMAX];           /* non-linear effects without gravity at (q, qd) */
-    double g[NMAX];           /* gravity torques (read with gravity only) */
     double qd[NMAX];
-    double J6[6 * NMAX];      /* the frame's Jacobian, LOCAL_WORLD_ALIGNED, 6 x n */
+    /* the tool frame's quantities (ops_begin), LOCAL_WORLD_ALIGNED */
+    double J6[6 * NMAX];      /* the frame's Jacobian, 6 x n, row-major */
     double acc[6];            /* the frame's classical acceleration at qdd = 0: linear, angular */
     double w[3];              /* the frame's angular velocity */
     double X[3];              /* the frame's origin (the task point) */
@@ -78,7 +95,57 @@ static void inv_small(long m, const double *a, long s, double *out) {
     }
 }
 
+static void cross3(const double *a, const double *b, double *out) {
+    out[0] = a[1] * b[2] - a[2] * b[1], out[1] = a[2] * b[0] - a[0] * b[2], out[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+/* out = R x, R column-major 3 x 3 (Eigen's) */
+static void rot3(const double *R, const double *x, double *out) {
+    for (int i = 0; i < 3; i++) out[i] = R[i] * x[0] + R[3 + i] * x[1] + R[6 + i] * x[2];
+}
+
+/* The tool frame's placement, Jacobian, angular velocity and classical acceleration (LOCAL_WORLD_ALIGNED)
+   from pinocchio's joint quantities, as pinocchio computes them (the file's comment). */
+static void frame_kinematics(ops_ctx *c) {
+    const long n = c->n;
+    const double *Ri = c->oMi, *ti = c->oMi + 9, *vj = c->vj, *aj = c->aj;
+    double Rt[3], Rf[9], t[3];
+    /* oMf = oMi * placement: R_f = R_i R_p (row-major here), t_f = t_i + R_i t_p */
+    rot3(Ri, c->t_p, Rt);
+    for (int i = 0; i < 3; i++) {
+        c->X[i] = ti[i] + Rt[i];
+        for (int j = 0; j < 3; j++)
+            Rf[3 * i + j] = Ri[i] * c->R_p[j] + Ri[3 + i] * c->R_p[3 + j] + Ri[6 + i] * c->R_p[6 + j];
+    }
+    /* p_init = oMf.act(base) = R_f base + t_f */
+    for (int i = 0; i < 3; i++)
+        c->p_init[i] = (Rf[3 * i] * c->base[0] + Rf[3 * i + 1] * c->base[1] + Rf[3 * i + 2] * c->base[2]) + c->X[i];
+    /* J_f: the supporting joints' columns of data.J, linear rows minus t_f x the angular ones */
+    for (long j = 0; j < n; j++) {
+        const double *col = c->J + 6 * j;
+        double tw[3];
+        cross3(c->X, col + 3, tw);
+        for (int i = 0; i < 3; i++) {
+            c->J6[i * n + j] = c->support[j] ? col[i] - tw[i] : 0.0;
+            c->J6[(3 + i) * n + j] = c->support[j] ? col[3 + i] : 0.0;
+        }
+    }
+    /* v_f = R_i (v + w x t_p), w_f = R_i w; a_f = R_i (a + alpha x t_p), alpha_f = R_i alpha; a_f += w_f x v_f */
+    double s[3], vf[3], af[3], wv[3];
+    cross3(vj + 3, c->t_p, s);
+    for (int i = 0; i < 3; i++) s[i] = vj[i] + s[i];
+    rot3(Ri, s, vf);
+    rot3(Ri, vj + 3, c->w);
+    cross3(aj + 3, c->t_p, s);
+    for (int i = 0; i < 3; i++) s[i] = aj[i] + s[i];
+    rot3(Ri, s, af);
+    rot3(Ri, aj + 3, c->acc + 3);
+    cross3(c->w, vf, wv);
+    for (int i = 0; i < 3; i++) c->acc[i] = af[i] + wv[i];
+}
+
 void ops_begin(ops_ctx *c) {
+    frame_kinematics(c);
     const long n = c->n, k = c->k, nn = c->nn;
     const double *X = c->X, *J6 = c->J6;
     /* P_null (eq. 41-42) and d_tr (eq. 43) */
@@ -111,7 +178,8 @@ void ops_begin(ops_ctx *c) {
     double Y[NMAX * BCOLS];
     const long nb = k + 3;
     for (long i = 0; i < n; i++) {
-        const double *mi = c->Minv + i * n;
+        double mi[NMAX]; /* row i of M^-1 from its upper triangle (computeMinverse's) */
+        for (long j = 0; j < n; j++) mi[j] = i <= j ? c->Minv[i * n + j] : c->Minv[j * n + i];
         for (long col = 0; col < nb; col++) {
             double s = 0.0;
             for (long j = 0; j < n; j++) {
@@ -190,4 +258,9 @@ void ops_end(ops_ctx *c) {
         for (long i = 0; i < k; i++) s += c->A[i * n + j] * coef[i];
         c->tau[j] = s + c->tau0[j];
     }
+}
+
+void ops_step(ops_ctx *c) {
+    ops_begin(c);
+    ops_end(c);
 }

@@ -466,7 +466,10 @@ class _TrocarContext(ctypes.Structure):
         ("gravity", ctypes.c_long), ("null_pd", ctypes.c_long), ("projected", ctypes.c_long),
         ("compensate", ctypes.c_long),
         ("joint_damping", _D), ("K1_null", _D), ("K2_null", _D), ("trocar", _D * 3),
-        ("Minv", _D * (_NMAX * _NMAX)), ("v", _D * _NMAX), ("g", _D * _NMAX), ("qd", _D * _NMAX),
+        ("t_p", _D * 3), ("R_p", _D * 9), ("base", _D * 3), ("support", ctypes.c_long * _NMAX),
+        ("Minv", ctypes.c_void_p), ("v", ctypes.c_void_p), ("g", ctypes.c_void_p), ("J", ctypes.c_void_p),
+        ("oMi", ctypes.c_void_p), ("vj", ctypes.c_void_p), ("aj", ctypes.c_void_p),
+        ("qd", _D * _NMAX),
         ("J6", _D * (6 * _NMAX)), ("acc", _D * 6), ("w", _D * 3), ("X", _D * 3), ("p_init", _D * 3),
         ("f_t", _D * 3), ("f_hat", _D * 3), ("f_null", _D * 3),
         ("tau", _D * _NMAX), ("xd_all", _D * _KMAX), ("p_null", _D * 3), ("e", _D * 3), ("d_tr", _D),
@@ -479,8 +482,20 @@ def _trocar_library() -> ctypes.CDLL:
     from cosim.native import checked_library
 
     ctx = ctypes.POINTER(_TrocarContext)
-    return checked_library("opspace-step", _STEP_SOURCE, (("ops_begin", (ctx,), None), ("ops_end", (ctx,), None)),
+    return checked_library("opspace-step", _STEP_SOURCE,
+                           (("ops_begin", (ctx,), None), ("ops_end", (ctx,), None), ("ops_step", (ctx,), None)),
                            layout=("ops_ctx_size", _TrocarContext))
+
+
+def _pinocchio_address(get, order: str = "F") -> int:
+    """The address of the array `get()` returns from a pinocchio Data, checked to be a view of Data's own
+    memory (the same address on every call, not a copy) in the memory order `order` (Eigen's column-major
+    "F"; data.Minv is row-major, "C"), which the trocar step reads in place."""
+    a, b = get(), get()
+    if a.flags["OWNDATA"] or a.ctypes.data != b.ctypes.data or not a.flags[f"{order}_CONTIGUOUS"]:
+        raise ValueError(f"OpSpace: this pinocchio ({pin.__version__}) returns copies of its Data arrays; "
+                         "the trocar step reads them in place (pin 3 and 4 return views)")
+    return a.ctypes.data
 
 
 class OpSpace(Controller):
@@ -648,16 +663,39 @@ class OpSpace(Controller):
         c.projected, c.compensate = int(self.null_inertia == "projected"), int(self.compensate_induced)
         c.joint_damping, c.K1_null, c.K2_null = self.joint_damping, self.K1_null, self.K2_null
         c.trocar[:] = self.trocar.tolist()
+        # pinocchio's results, read in place by the C step: M^-1, nle of the g = 0 model, g, the joint
+        # Jacobians, and the placement, velocity and acceleration of the tool's joint
+        data, j = self.data, self.model.frames[self.frame_id].parentJoint
+        c.Minv = _pinocchio_address(lambda: data.Minv, "C")
+        c.v = _pinocchio_address(lambda: self._data_g0.nle)
+        c.g = _pinocchio_address(lambda: data.g)
+        c.J = _pinocchio_address(lambda: data.J)
+        c.oMi = _pinocchio_address(lambda: data.oMi[j].rotation)
+        if _pinocchio_address(lambda: data.oMi[j].translation) != c.oMi + 9 * 8:
+            raise ValueError("OpSpace: pinocchio's SE3 is not a rotation followed by its translation")
+        c.vj = _pinocchio_address(lambda: data.v[j].vector)
+        c.aj = _pinocchio_address(lambda: data.a[j].vector)
+        placement = self.model.frames[self.frame_id].placement
+        c.t_p[:] = placement.translation.tolist()
+        c.R_p[:] = placement.rotation.reshape(-1).tolist()  # row-major
+        c.base[:] = self.instrument_base.tolist()
+        supports = set(self.model.supports[j])
+        for i, joint in enumerate(self.model.joints[1:], start=1):
+            if joint.nv != 1:
+                raise ValueError(f"OpSpace: joint {self.model.names[i]} has {joint.nv} velocities; the trocar step "
+                                 "takes one-velocity joints")
+            c.support[joint.idx_v] = int(i in supports)
         view = lambda name, *shape: np.ctypeslib.as_array(getattr(c, name))[:math.prod(shape)].reshape(shape)  # noqa: E731
         self._c = {name: view(name, *shape) for name, shape in (
-            ("Minv", (n, n)), ("v", (n,)), ("g", (n,)), ("qd", (n,)), ("J6", (6, n)), ("acc", (6,)), ("w", (3,)),
-            ("X", (3,)), ("p_init", (3,)), ("f_t", (3,)), ("f_hat", (3,)), ("f_null", (nn,)), ("tau", (n,)),
+            ("qd", (n,)), ("X", (3,)), ("f_t", (3,)), ("f_hat", (3,)), ("f_null", (nn,)), ("tau", (n,)),
             ("xd_all", (3 + nn,)), ("p_null", (3,)), ("e", (nn,)))}
         # outputs are the context's own memory (overwritten by the next step)
         self._tau, self._p_null, self._xd = self._c["tau"], self._c["p_null"], self._c["xd_all"][:3]
         self._out = {"x": self._c["X"], "xd": self._xd, "tau": self._tau, "P_null": self._p_null}
         ref = ctypes.byref(c)
-        self._begin, self._end = (lambda: self._lib.ops_begin(ref)), (lambda: self._lib.ops_end(ref))
+        lib = self._lib
+        self._begin, self._end, self._whole = (lambda: lib.ops_begin(ref)), (lambda: lib.ops_end(ref)), (
+            lambda: lib.ops_step(ref))
 
     def _new_null_aob(self, dt: float) -> Controller:
         """The null robot's position AOB (seed 001 Fig. 5), reset with ``_null_aob_params``."""
@@ -692,35 +730,32 @@ class OpSpace(Controller):
             q, qd = q.reshape(-1), qd.reshape(-1)
         if self.trocar is None:
             return self._task_step(t, inputs, q, qd)
-        model, data, fid, c = self.model, self.data, self.frame_id, self._c
-        # joint space (eq. 2): M^-1 (pinocchio's Python binding returns it symmetric, both
-        # triangles), v from the model without gravity, g
-        np.copyto(c["Minv"], pin.computeMinverse(model, data, q))
-        np.copyto(c["v"], pin.nonLinearEffects(self._model_g0, self._data_g0, q, qd))
+        model, data, c = self.model, self.data, self._c
+        # joint space (eq. 2): M^-1, v from the model without gravity, g; then the kinematics at
+        # (q, qd, qdd = 0) and the joint Jacobians from them. The C step reads the results in
+        # pinocchio's Data (`_reset_trocar_step`)
+        pin.computeMinverse(model, data, q)
+        pin.nonLinearEffects(self._model_g0, self._data_g0, q, qd)
         if self.gravity:
-            np.copyto(c["g"], pin.computeGeneralizedGravity(model, data, q))
-        np.copyto(c["qd"], qd)
-        # kinematics at (q, qd, qdd = 0)
+            pin.computeGeneralizedGravity(model, data, q)
         pin.forwardKinematics(model, data, q, qd, self._zero_n)
-        pin.computeJointJacobians(model, data, q)
-        oMf = pin.updateFramePlacement(model, data, fid)
-        np.copyto(c["J6"], pin.getFrameJacobian(model, data, fid, _LWA))
-        np.copyto(c["acc"], pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector)
-        np.copyto(c["w"], pin.getFrameVelocity(model, data, fid, _LWA).angular)
-        np.copyto(c["X"], oMf.translation)
-        np.copyto(c["p_init"], oMf.act(self.instrument_base))
+        pin.computeJointJacobians(model, data)  # from data.oMi of forwardKinematics
+        c["qd"][:] = qd
         if self.use_f_hat:
-            np.copyto(c["f_hat"], inputs["f_hat"])
-        self._begin()
-        if self._null_aob is not None:  # Fig. 5: a position AOB per null axis, measuring P_null - trocar
-            e = c["e"]
-            a_cmd = self._null_aob.step(t, {"x": e.copy() if len(e) > 1 else float(e[0])})["a"]
-            c["f_null"][:] = a_cmd
-        if self.command == "f_star":
-            np.copyto(c["f_t"], inputs["f_star"])
+            c["f_hat"][:] = inputs["f_hat"]
+        if self.command == "f_star" and self._null_aob is None:
+            c["f_t"][:] = inputs["f_star"]
+            self._whole()
         else:
-            c["f_t"][:] = self._task_command(t, inputs, c["X"].tolist(), self._xd.tolist())
-        self._end()
+            self._begin()
+            if self._null_aob is not None:  # Fig. 5: a position AOB per null axis, measuring P_null - trocar
+                e = c["e"]  # read before the aob returns (it copies its input)
+                c["f_null"][:] = self._null_aob.step(t, {"x": e if len(e) > 1 else float(e[0])})["a"]
+            if self.command == "f_star":
+                c["f_t"][:] = inputs["f_star"]
+            else:
+                c["f_t"][:] = self._task_command(t, inputs, c["X"].tolist(), self._xd.tolist())
+            self._end()
         out = self._out
         out["d_tr"] = self._ctx.d_tr
         return out
