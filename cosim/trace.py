@@ -130,7 +130,6 @@ def _package_versions() -> dict[str, str]:
 #: The kinds of a channel's fields: a float, an FMU's integer (Int8..UInt64, Integer,
 #: Enumeration) or boolean, and each one's ros2msg type in a CDR channel (`MessageLayout`).
 ROS2_TYPES = {"number": "float64", "integer": "int64", "boolean": "bool"}
-_JSON_TYPES = {"number": "number", "integer": "integer", "boolean": "boolean"}
 #: The channel metadata key of a CDR channel's fields: a JSON list of [name, size, kind, unit, ros2 name].
 FIELDS_KEY = "cosim.fields"
 
@@ -152,10 +151,10 @@ def json_schema(title: str, fields: Sequence[str], sizes: Sequence[int], units: 
             if kind == "binary":
                 props[name]["contentEncoding"] = "base16"
         elif size == 1:
-            props[name] = {"type": _JSON_TYPES[kind], "description": desc}
+            props[name] = {"type": kind, "description": desc}
         else:
-            props[name] = {"type": "array", "items": {"type": _JSON_TYPES[kind]}, "minItems": size,
-                           "maxItems": size, "description": desc}
+            props[name] = {"type": "array", "items": {"type": kind}, "minItems": size, "maxItems": size,
+                           "description": desc}
     return json.dumps({"title": title, "type": "object", "properties": props,
                        "required": list(fields)}).encode()
 
@@ -401,10 +400,10 @@ class _CdrRecords:
         #: (values' first column, columns, view, kind) of each run of same-kind values adjacent in the message
         self._runs: list[tuple[int, int, np.ndarray, str]] = []
         at, col = 0, 0
+        row = bytearray(row_bytes)              # one step's records, the times and values left zero
         for cid, layout, n in channels:
             head = _pack_message_head(Opcode.MESSAGE, 22 + layout.size, cid, 0, 0, 0) + CDR_LE_HEADER
-            for r in range(rows):
-                self._out[r * row_bytes + at:r * row_bytes + at + len(head)] = np.frombuffer(head, dtype=np.uint8)
+            row[at:at + len(head)] = head
             self._times.append((view(at + 15, "<i8"), view(at + 23, "<i8")))   # after opcode, length, id, sequence
             data = at + _HEAD_BYTES
             i = 0
@@ -419,6 +418,7 @@ class _CdrRecords:
                 i = j
             at += _HEAD_BYTES + layout.size
             col += n
+        self._out[:] = np.tile(np.frombuffer(bytes(row), dtype=np.uint8), rows)
 
     def records(self, a: int, b: int) -> memoryview:
         """The records of rows a..b of the ring (at most `rows`); `lengths` holds each message's data size."""
