@@ -576,15 +576,28 @@ _RICCATI_SOURCE = Path(__file__).with_name("_aob_riccati.c")
 _RICCATI_MMAX = 16  # its MMAX: states of one axis (2 + d + 1)
 
 
-def _riccati_step_c():
-    """controllers/_aob_riccati.c's aob_riccati_step (`riccati_step` for one axis, in place), compiled
-    into the cache on first use (`cosim.native.checked_library`)."""
+class _StepContext(ctypes.Structure):
+    """controllers/_aob_riccati.c's `aob_ctx`, field for field (its size checked at load)."""
+
+    _fields_ = [("n", ctypes.c_long), ("m", ctypes.c_long), ("Wp", ctypes.c_void_p), ("Wo", ctypes.c_void_p),
+                ("Z", ctypes.c_void_p), ("y", ctypes.c_void_p), ("pred", ctypes.c_void_p), ("O", ctypes.c_void_p)]
+
+
+def _aob_library() -> ctypes.CDLL:
+    """controllers/_aob_riccati.c compiled into the cache on first use (`cosim.native.checked_library`):
+    aob_step (the step of every axis) and aob_riccati_step (`riccati_step` for one axis, in place)."""
     from cosim.native import checked_library
 
     p = ctypes.c_void_p
     return checked_library("aob-riccati", _RICCATI_SOURCE,
-                           (("aob_riccati_step", (ctypes.c_long, p, p, p, p, ctypes.c_double, p), ctypes.c_long),)
-                           ).aob_riccati_step
+                           (("aob_riccati_step", (ctypes.c_long, p, p, p, p, ctypes.c_double, p), ctypes.c_long),
+                            ("aob_step", (ctypes.POINTER(_StepContext), p), None)),
+                           layout=("aob_ctx_size", _StepContext))
+
+
+def _riccati_step_c():
+    """controllers/_aob_riccati.c's aob_riccati_step (`riccati_step` for one axis, in place)."""
+    return _aob_library().aob_riccati_step
 
 
 def _axis_floats(value: Any, n: int) -> list[float]:
@@ -744,23 +757,29 @@ class AOB(Controller):
         self.u_prev = self._Z[nm:nm + n]
         self._Z[nm + n:nm + 2 * n] = self.f_d
         self._fd, self._v = self._Z[nm + n:nm + 2 * n], self._Z[nm + 2 * n:]
-        self._xu = self._Z[:nm + n]
         self._pred_flat = np.zeros(nm)
-        self._pred2 = self._pred_flat.reshape(n, m)
-        self._pred0 = self._pred2[:, 0]
-        self._e = np.zeros(n)
-        self._e_col = self._e[:, None]
         self._O = np.zeros(3 * n)  # [u, a, F]
         self._step_k = 0
         self._K_table, self._P_after = np.zeros((0, n, m)), None
         if self.online:
-            self._K_table, P_last, settled = kalman_gain_table(self.Phi_n, self.C_a, self.Q, self.R,
-                                                               max_steps=KALMAN_TABLE_STEPS)
+            table, P_last, settled = kalman_gain_table(self.Phi_n, self.C_a, self.Q, self.R,
+                                                       max_steps=KALMAN_TABLE_STEPS)
+            self._K_table = np.ascontiguousarray(table, dtype=float)
             self._P_after = None if settled else P_last
         # axes whose recursion runs in the step (their Phi_n was adapted; all axes once an unsettled
         # table has run out): their rows of P are theirs, the other axes' K_k come from the table
         self._run: list[int] = []
         self._K_run = np.zeros((n, m))
+        # the C step reads K_k at an address: the table's entry k, _K_run's or the steady K's
+        self.K = np.ascontiguousarray(self.K, dtype=float)
+        self._K_addr, self._K_run_addr = self.K.ctypes.data, self._K_run.ctypes.data
+        self._table_addr, self._table_stride = self._K_table.ctypes.data, n * m * self._K_table.itemsize
+        self._lib = _aob_library()
+        self._y_in = np.zeros(n)
+        c = self._step_ctx = _StepContext()
+        c.n, c.m = n, m
+        c.Z, c.y, c.pred, c.O = (a.ctypes.data for a in (self._Z, self._y_in, self._pred_flat, self._O))
+        self._step_ref = ctypes.byref(c)
         self._riccati_args = None
         if self.online and self.adapt and m <= _RICCATI_MMAX:  # aob_riccati_step's arguments per axis (in place)
             self.P, self.Phi_n, self.Q = (np.ascontiguousarray(a) for a in (self.P, self.Phi_n, self.Q))
@@ -795,6 +814,7 @@ class AOB(Controller):
             if self.mode == "force":
                 Wo[2 * n + i, i * m] += 1.0
         self._Wp, self._Wo = Wp, Wo
+        self._step_ctx.Wp, self._step_ctx.Wo = Wp.ctypes.data, Wo.ctypes.data
         O = self._O
         self._o = {"a": O[n:2 * n], "u": O[:n], "F": O[2 * n:], self._hat: self.x_hat[:, 0],
                    "p_hat": self.x_hat[:, -1]}
@@ -815,18 +835,18 @@ class AOB(Controller):
         self._step_k = k + 1
         table, run = self._K_table, self._run
         if k < len(table):
-            base = table[k]
+            base, base_addr = table[k], self._table_addr + k * self._table_stride
         elif self._P_after is not None and len(run) < self.n:  # the table ran out unsettled: all axes go on
             idle = [i for i in range(self.n) if i not in run]
             self.P[idle] = self._P_after[idle]
             run[:] = range(self.n)
             base = None
         else:
-            base = table[-1]
+            base, base_addr = table[-1], self._table_addr + (len(table) - 1) * self._table_stride
         if not run:
             if k + 1 >= len(table) and self._P_after is None:
                 self._K_settled = True
-            self.K = base
+            self.K, self._K_addr = base, base_addr
             return base
         K = self._K_run
         if base is not None:
@@ -845,7 +865,7 @@ class AOB(Controller):
                     settled = False
                 P[i] = P_i
         self._K_settled = settled and (base is None or (self._P_after is None and k + 1 >= len(table)))
-        self.K = K
+        self.K, self._K_addr = K, self._K_run_addr
         return K
 
     def _recursion_state(self, i: int) -> np.ndarray:
@@ -908,11 +928,12 @@ class AOB(Controller):
 
         Two matrix products over all axes (`_build_maps`) around the correction:
         pred = Wp [x_hat; u_prev], x_hat = pred + K_k (y - C pred) (eq. 32),
-        [u, a, F] = Wo [x_hat; u_prev; f_d; v]. K_k comes from the recursion
+        [u, a, F] = Wo [x_hat; u_prev; f_d; v], in C (controllers/_aob_riccati.c's aob_step,
+        on this controller's arrays in place). K_k comes from the recursion
         tabulated in reset (`kalman_gain_table`; with ``adapt`` an adapted axis runs it
         each step on its own rows of P, as an adaptation changes its Phi_n, `_gain`). The result equals
         the straightforward step (tests/reference_controllers.py) up to rounding:
-        the products sum in another order. Vector outputs are this controller's
+        the products sum in another order (index order, not BLAS's). Vector outputs are this controller's
         own arrays, overwritten by the next step.
         """
         n = self.n
@@ -923,15 +944,10 @@ class AOB(Controller):
             self._fd[:] = inputs[self._ref]
         if self.use_v:
             self._v[:] = inputs["v"]
-        K = self._gain()
-        x_hat = self.x_hat
-        np.matmul(self._Wp, self._xu, out=self._pred_flat)  # eq. (28/31)
-        np.subtract(y, self._pred0, out=self._e)
-        np.multiply(K, self._e_col, out=x_hat)  # eq. (32)
-        x_hat += self._pred2
-        O = self._O
-        np.matmul(self._Wo, self._Z, out=O)  # eq. (30), (40)
-        self.u_prev[:] = O[:n]
+        self._y_in[:] = y
+        self._gain()
+        self._lib.aob_step(self._step_ref, self._K_addr)  # eq. (28/31), (32), (30), (40)
+        O, x_hat = self._O, self.x_hat
         if n == 1:
             u, a, F = O.tolist()
             out = {"a": a, "u": u, "F": F, self._hat: float(x_hat[0, 0]), "p_hat": float(x_hat[0, -1])}
