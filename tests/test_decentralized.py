@@ -222,6 +222,8 @@ def test_the_c_step_without_numpys_dgesv_agrees_to_rounding():
     fast, ref = Decentralized(), RefDecentralized()
     fast.reset({}, dt=DT)
     ref.reset({}, dt=DT)
+    # with the numpy this project installs (its scipy-openblas, ILP64) the dgesv is found
+    assert fast._ctx.dgesv, "numpy.linalg.solve's dgesv not found: the C step would not match the reference's bits"
     fast._ctx.dgesv = None
     rng = np.random.default_rng(3)
     us, refs = [], []
