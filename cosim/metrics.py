@@ -1,6 +1,6 @@
 """Metrics over traces: series, RMS error, overshoot, settling time, trocar distance.
 
-Index: `read_series`, `signal_channel`, `rms_error`, `steady_state`, `overshoot`,
+Index: `read_series`, `read_fields`, `signal_channel`, `rms_error`, `steady_state`, `overshoot`,
 `settling_time`, `tracking_error`, `passivity_observer`, `envelope_growth`, `trocar_distances`,
 `summarize`, `compare_traces`, `link_report`, `Verdict`, `evaluate_metrics`, `judge_run`,
 `judge_trace`.
@@ -15,7 +15,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
+from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -28,15 +28,27 @@ def read_series(path: str | Path, topic: str, field: str, *, start_ns: int | Non
     --------
     >>> t, x = read_series("traces/quickstart.mcap", "/plants/mass", "x")  # doctest: +SKIP
     """
+    return read_fields(path, {topic: [field]}, start_ns=start_ns, end_ns=end_ns)[(topic, field)]
+
+
+def read_fields(path: str | Path, fields: Mapping[str, Iterable[str]], *, start_ns: int | None = None,
+                end_ns: int | None = None) -> dict[tuple[str, str], tuple[np.ndarray, np.ndarray]]:
+    """`read_series` of several fields of several topics (``{topic: fields}``) in one pass over the
+    trace: ``{(topic, field): (times, values)}``. Reading a trace parses every record of every chunk
+    whatever the topics asked for (a chunk holds every channel's messages of its steps), so one pass
+    for all of them costs about what one field's does."""
     from .trace import read_trace
 
-    t, v = [], []
-    for _, t_ns, msg in read_trace(path, topics=[topic], start_ns=start_ns, end_ns=end_ns):
-        if field not in msg:
-            raise KeyError(f"{topic} has no field {field!r}; fields: {', '.join(msg)}")
-        t.append(t_ns * 1e-9)
-        v.append(msg[field])
-    return np.array(t), np.array(v, dtype=float)
+    wanted = {topic: list(dict.fromkeys(names)) for topic, names in fields.items()}
+    times: dict[str, list[float]] = {topic: [] for topic in wanted}
+    values: dict[tuple[str, str], list] = {(topic, f): [] for topic, names in wanted.items() for f in names}
+    for topic, t_ns, msg in read_trace(path, topics=list(wanted), start_ns=start_ns, end_ns=end_ns):
+        for f in wanted[topic]:
+            if f not in msg:
+                raise KeyError(f"{topic} has no field {f!r}; fields: {', '.join(msg)}")
+            values[(topic, f)].append(msg[f])
+        times[topic].append(t_ns * 1e-9)
+    return {(topic, f): (np.array(times[topic]), np.array(v, dtype=float)) for (topic, f), v in values.items()}
 
 
 def signal_channel(info, signal: str) -> tuple[str, str]:
@@ -473,7 +485,12 @@ def evaluate_metrics(scenario, path: str | Path, *, info=None) -> Verdict:
 
     info = info or trace_info(path)
     verdict = Verdict()
-    read: dict = {}           # each (topic, field) read once, however many metrics use it
+    needed: dict[str, list[str]] = {}     # every metric's (topic, field), read in one pass
+    for m in scenario.metrics:
+        for _, ep in m.signals:
+            topic, field_ = signal_channel(info, f"{ep.instance}.{ep.port}")
+            needed.setdefault(topic, []).append(field_)
+    read: dict = read_fields(path, needed) if needed else {}
     for m in scenario.metrics:
         series = _on_common_times({role: _metric_series(path, info, ep, read) for role, ep in m.signals})
         t, y, unit = series["force" if m.kind == "passivity" else "signal"]

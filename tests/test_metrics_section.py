@@ -178,3 +178,23 @@ def test_signals_of_processes_that_recorded_different_steps_are_judged_on_their_
     assert verdict.values["err max"] == pytest.approx(0.5, rel=1e-12)
     # Hannaford and Ryu's E_obs = dt sum_{k <= n} F v over the six common samples, dt = 1 us
     assert verdict.values["port energy"] == pytest.approx(6 * 2.0 * 1.0 * 1e-6, rel=1e-9)
+
+
+def test_read_fields_in_one_pass_equals_each_field_read_on_its_own(tmp_path):
+    # evaluate_metrics reads every metric's fields in one pass (read_fields); the straightforward
+    # reading, one read_trace of one topic for each field, must give the same arrays exactly
+    from cosim.metrics import read_fields
+    from cosim.trace import read_trace
+
+    trace = tmp_path / "t.mcap"
+    run(load_scenario("scenarios/teleop_1dof.yaml", overrides=["run.stop_time=0.3"]), out=str(trace))
+    wanted = {"/plants/master": ["x", "v", "x"], "/plants/slave": ["x"], "/controllers/coupling_s": ["f"]}
+    got = read_fields(trace, wanted, start_ns=5_000_000, end_ns=250_000_000)
+    assert set(got) == {(topic, f) for topic, fields in wanted.items() for f in fields}
+    for (topic, f), (t, y) in got.items():
+        msgs = list(read_trace(trace, topics=[topic], start_ns=5_000_000, end_ns=250_000_000))
+        assert len(msgs) == 245
+        assert np.array_equal(t, np.array([t_ns * 1e-9 for _, t_ns, _ in msgs]))
+        assert np.array_equal(y, np.array([m[f] for _, _, m in msgs], dtype=float)) and y.dtype == float
+    with pytest.raises(KeyError, match="no field 'nope'"):
+        read_fields(trace, {"/plants/slave": ["x", "nope"]})
