@@ -76,7 +76,7 @@ def requests() -> Iterator[tuple[str, dict[str, str]]]:
 # order a session first needs them: the step loop's and the trace writer's, then the controllers'
 C_PARTS = [("cosim.stepper", "load_stepper"), ("cosim.trace", "_format_library"),
            ("controllers.admittance", "_step_library"), ("controllers.aob", "_aob_library"),
-           ("controllers.opspace", "_trocar_library")]
+           ("controllers.decentralized", "_step_library"), ("controllers.opspace", "_trocar_library")]
 
 
 def _c_parts() -> None:
