@@ -338,7 +338,10 @@ def test_the_framework_imports_no_controllers_module():
 
     found = []
     for path in sorted((ROOT / "cosim").glob("*.py")):
-        tree = ast.parse(path.read_text(), str(path))
+        text = path.read_text()
+        if "controllers" not in text:        # no import of it can be there: not parsed (0.8 s for all)
+            continue
+        tree = ast.parse(text, str(path))
         top_level = set(map(id, tree.body))
         for node in ast.walk(tree):
             names = ([a.name for a in node.names] if isinstance(node, ast.Import)
