@@ -34,21 +34,13 @@ def read_series(path: str | Path, topic: str, field: str, *, start_ns: int | Non
 def read_fields(path: str | Path, fields: Mapping[str, Iterable[str]], *, start_ns: int | None = None,
                 end_ns: int | None = None) -> dict[tuple[str, str], tuple[np.ndarray, np.ndarray]]:
     """`read_series` of several fields of several topics (``{topic: fields}``) in one pass over the
-    trace: ``{(topic, field): (times, values)}``. Reading a trace parses every record of every chunk
-    whatever the topics asked for (a chunk holds every channel's messages of its steps), so one pass
-    for all of them costs about what one field's does."""
-    from .trace import read_trace
+    trace: ``{(topic, field): (times, values)}`` (`cosim.trace.read_columns`: a finished trace's CDR
+    channels a chunk at a time, no per-message Python)."""
+    from .trace import read_columns
 
-    wanted = {topic: list(dict.fromkeys(names)) for topic, names in fields.items()}
-    times: dict[str, list[float]] = {topic: [] for topic in wanted}
-    values: dict[tuple[str, str], list] = {(topic, f): [] for topic, names in wanted.items() for f in names}
-    for topic, t_ns, msg in read_trace(path, topics=list(wanted), start_ns=start_ns, end_ns=end_ns):
-        for f in wanted[topic]:
-            if f not in msg:
-                raise KeyError(f"{topic} has no field {f!r}; fields: {', '.join(msg)}")
-            values[(topic, f)].append(msg[f])
-        times[topic].append(t_ns * 1e-9)
-    return {(topic, f): (np.array(times[topic]), np.array(v, dtype=float)) for (topic, f), v in values.items()}
+    columns = read_columns(path, {topic: list(names) for topic, names in fields.items()}, start_ns=start_ns,
+                           end_ns=end_ns)
+    return {(topic, f): (t_ns * 1e-9, values[f]) for topic, (t_ns, values) in columns.items() for f in values}
 
 
 def signal_channel(info, signal: str) -> tuple[str, str]:
@@ -316,15 +308,22 @@ def compare_traces(path_a: str | Path, path_b: str | Path,
     else:
         pairs = [(tp, f) for tp, ch in sorted(info_a.channels.items()) if tp in info_b.channels
                  for f in ch.fields if f in info_b.channels[tp].fields]
-    topics = sorted({tp for tp, _ in pairs})
+    numeric = {tp for tp, _ in pairs if info_a.channels[tp].encoding == info_b.channels[tp].encoding == "cdr"}
+    differences = _numeric_differences(path_a, path_b, [(tp, f) for tp, f in pairs if tp in numeric])
+    topics = sorted({tp for tp, _ in pairs} - numeric)
     series: list[dict[str, dict[int, dict]]] = []
     for path in (path_a, path_b):
         by_topic: dict[str, dict[int, dict]] = {tp: {} for tp in topics}
-        for topic, t_ns, msg in read_trace(path, topics=topics):
+        for topic, t_ns, msg in read_trace(path, topics=topics) if topics else ():
             by_topic[topic][t_ns] = msg
         series.append(by_topic)
     rows = []
     for topic, field in pairs:
+        if topic in numeric:
+            samples, worst, t_worst, scale = differences[(topic, field)]
+            rows.append({"topic": topic, "field": field, "samples": samples, "max_abs": worst, "t": t_worst,
+                         "scale": scale, "unit": info_a.channels[topic].units.get(field, "")})
+            continue
         a, b = series[0][topic], series[1][topic]
         times = sorted(set(a) & set(b))
         worst, t_worst, scale = 0.0, None, 0.0
@@ -342,6 +341,43 @@ def compare_traces(path_a: str | Path, path_b: str | Path,
                      "scale": scale, "unit": info_a.channels[topic].units.get(field, "")})
     return rows
 
+
+def _numeric_differences(path_a, path_b, pairs: list[tuple[str, str]]) -> dict:
+    """`compare_traces`' (samples, max_abs, t, scale) of numeric fields, from `cosim.trace.read_columns`
+    arrays: the same figures its message-by-message loop gives (a time recorded twice counts by
+    its last message; a NaN difference is the largest, at the last time it occurs; otherwise the
+    first time of the largest difference; the scale ignores a time whose values hold a NaN)."""
+    from .trace import read_columns
+
+    wanted: dict[str, list[str]] = {}
+    for tp, f in pairs:
+        wanted.setdefault(tp, []).append(f)
+    if not wanted:
+        return {}
+    cols = [read_columns(path, wanted) for path in (path_a, path_b)]
+    out = {}
+    for tp, names in wanted.items():
+        (ta, va), (tb, vb) = cols[0][tp], cols[1][tp]
+        last_a = len(ta) - 1 - np.unique(ta[::-1], return_index=True)[1]   # each time's last message
+        last_b = len(tb) - 1 - np.unique(tb[::-1], return_index=True)[1]
+        times, ia, ib = np.intersect1d(ta[last_a], tb[last_b], assume_unique=True, return_indices=True)
+        ia, ib = last_a[ia], last_b[ib]
+        for f in names:
+            a = va[f][ia].reshape(len(times), -1)
+            b = vb[f][ib].reshape(len(times), -1)
+            d = np.abs(a - b).max(axis=1, initial=0.0)
+            nan = np.flatnonzero(np.isnan(d))
+            if nan.size:
+                worst, t_worst = float("nan"), float(times[nan[-1]] * 1e-9)
+            elif d.size and d.max() > 0.0:
+                k = int(np.argmax(d))
+                worst, t_worst = float(d[k]), float(times[k] * 1e-9)
+            else:
+                worst, t_worst = 0.0, None
+            scales = np.concatenate([np.abs(a).max(axis=1, initial=0.0), np.abs(b).max(axis=1, initial=0.0)])
+            scale = float(scales[~np.isnan(scales)].max(initial=0.0))
+            out[(tp, f)] = (len(times), worst, t_worst, scale)
+    return out
 
 
 def link_report(path: str | Path, *, info=None) -> list[dict[str, object]]:
@@ -367,25 +403,31 @@ def link_report(path: str | Path, *, info=None) -> list[dict[str, object]]:
         ``messages`` and ``latency_p50_ns``, ``latency_p99_ns``, ``latency_max_ns``.
         Steps a ``record.every`` > 1 skips are not seen.
     """
-    from .trace import read_trace, trace_info
+    from .trace import read_columns, trace_info
 
     info = info or trace_info(path)
     links = [tp for tp, ch in sorted(info.channels.items())
              if tp.startswith("/links/") and "delay_ns" in ch.fields]
     transports = sorted(tp for tp in info.channels if tp.startswith("/transport/"))
-    rows: dict[str, dict] = {tp: {"sent": [], "delay": [], "last": None, "burst": 0.0} for tp in links}
-    latency: dict[str, list[float]] = {tp: [] for tp in transports}
-    for topic, _, msg in read_trace(path, topics=links + transports):
-        if topic in latency:       # latency_ns (integers); traces before it: latency in s
-            latency[topic].append(msg["latency_ns"] if "latency_ns" in msg else msg["latency"] * 1e9)
-            continue
-        r = rows[topic]
-        sent = msg["sent_step"]
-        if sent >= 0 and (not r["sent"] or r["sent"][-1] != sent):
-            r["sent"].append(sent)
-            r["delay"].append(msg["delay_ns"])
-        r["last"] = msg
-        r["burst"] = max(r["burst"], msg.get("dropped", 0.0))
+    wanted = {tp: [f for f in ("sent_step", "delay_ns", "dropped", "n_sent", "n_dropped") if f in info.channels[tp].fields]
+              for tp in links}
+    wanted.update({tp: ["latency_ns" if "latency_ns" in info.channels[tp].fields else "latency"] for tp in transports})
+    columns = read_columns(path, wanted)
+    rows: dict[str, dict] = {}
+    latency: dict[str, np.ndarray] = {}
+    for topic in transports:   # latency_ns (integers); traces before it: latency in s
+        _, values = columns[topic]
+        latency[topic] = values["latency_ns"] if "latency_ns" in values else values["latency"] * 1e9
+    for topic in links:
+        _, values = columns[topic]
+        sent, delay = values["sent_step"], values["delay_ns"]
+        arrived = sent >= 0       # a sample shows at every step until the next: the distinct ones by sent_step
+        sent, delay = sent[arrived], delay[arrived]
+        new = np.ones(len(sent), dtype=bool)
+        new[1:] = sent[1:] != sent[:-1]
+        last = {f: float(values[f][-1]) for f in ("n_sent", "n_dropped") if f in values and len(values[f])}
+        rows[topic] = {"delay": delay[new], "last": last or None,
+                       "burst": float(np.max(values["dropped"], initial=0.0)) if "dropped" in values else 0.0}
     out: list[dict[str, object]] = []
     for topic in links:
         r = rows[topic]

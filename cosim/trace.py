@@ -1,6 +1,6 @@
 """MCAP traces: writing while the run goes, reading back, summaries, CSV export.
 
-Index: `TraceWriter`, `StepRecorder`, `MessageLayout`, `read_trace`, `message_decoder`,
+Index: `TraceWriter`, `StepRecorder`, `read_columns`, `MessageLayout`, `read_trace`, `message_decoder`,
 `trace_info`, `export_csv`, `TraceInfo`, `STATUS_TOPIC`, `REALTIME_STATUS_KEYS`.
 
 One channel per plant (``/plants/<name>``), controller (``/controllers/<name>``) and
@@ -1129,8 +1129,18 @@ def read_trace(path: str | os.PathLike, *, topics: Sequence[str] | None = None,
     decoders: dict[int, Callable[[bytes], dict]] = {}
     with _open(path) as f:
         if _finished(f):
-            for schema, channel, message in make_reader(f).iter_messages(topics=topics, starting_at=start_ns,
-                                                                          ending_before=end_ns):
+            messages = make_reader(f).iter_messages(topics=topics, starting_at=start_ns, ending_before=end_ns)
+            while True:
+                try:
+                    schema, channel, message = next(messages)
+                except StopIteration:
+                    return
+                except CosimError:
+                    raise
+                except Exception as exc:    # a chunk that does not decompress, a record cut short
+                    raise CosimError(f"the trace is damaged: {type(exc).__name__}: {exc}", where=str(path),
+                                     fix="the file changed after its run wrote it (cosim never edits a finished "
+                                         "trace): run the scenario again") from None
                 decode = decoders.get(channel.id)
                 if decode is None:
                     decode = decoders[channel.id] = message_decoder(schema, channel)
@@ -1190,35 +1200,47 @@ def _json_fields(schema: bytes) -> tuple[list[str], dict[str, str], dict[str, st
     return list(props), units, kinds
 
 
+def _channel_info(record, schema) -> ChannelInfo:
+    """A `ChannelInfo` (no counts yet) of an mcap Channel record and its Schema record (or None)."""
+    ch = ChannelInfo(record.topic)
+    if schema is not None and schema.name.startswith("foxglove."):
+        ch.foxglove = schema.name
+    elif record.message_encoding == MessageEncoding.CDR:
+        layout = _cdr_layout(schema, record)
+        ch.fields = list(layout.fields)
+        ch.units = dict(zip(layout.fields, layout.units))
+        ch.kinds = dict(zip(layout.fields, layout.kinds))
+        ch.encoding = "cdr"
+    else:
+        ch.fields, ch.units, ch.kinds = _json_fields(schema.data if schema is not None else b"")
+    return ch
+
+
 def trace_info(path: str | os.PathLike) -> TraceInfo:
     """Channels (fields, units and kinds, of CDR and JSON channels alike), counts, time span,
-    metadata and status of a trace."""
+    metadata and status of a trace.
+
+    A finished trace is described from its summary and message indexes (`_IndexedTrace`),
+    without decompressing a chunk; one whose writer never finished is read record by
+    record up to its last complete one.
+    """
     from mcap.records import Channel as McapChannel
     from mcap.records import Message, Metadata, Schema
 
-    channels: dict[int, ChannelInfo] = {}
-    meta: dict[str, dict[str, str]] = {}
-    schemas: dict[int, Schema] = {}
-    to_end = True
     with _open(path) as f:
+        indexed = _IndexedTrace.of(f) if _finished(f) else None
+        if indexed is not None:
+            return indexed.info(str(path))
+        channels: dict[int, ChannelInfo] = {}
+        meta: dict[str, dict[str, str]] = {}
+        schemas: dict[int, Schema] = {}
+        to_end = True
         try:
             for record in StreamReader(f).records:  # every record, chunk contents included
                 if isinstance(record, Schema):
                     schemas[record.id] = record
                 elif isinstance(record, McapChannel):
-                    ch = ChannelInfo(record.topic)
-                    schema = schemas.get(record.schema_id)
-                    if schema is not None and schema.name.startswith("foxglove."):
-                        ch.foxglove = schema.name
-                    elif record.message_encoding == MessageEncoding.CDR:
-                        layout = _cdr_layout(schema, record)
-                        ch.fields = list(layout.fields)
-                        ch.units = dict(zip(layout.fields, layout.units))
-                        ch.kinds = dict(zip(layout.fields, layout.kinds))
-                        ch.encoding = "cdr"
-                    else:
-                        ch.fields, ch.units, ch.kinds = _json_fields(schema.data if schema is not None else b"")
-                    channels.setdefault(record.id, ch)
+                    channels.setdefault(record.id, _channel_info(record, schemas.get(record.schema_id)))
                 elif isinstance(record, Message):
                     ch = channels[record.channel_id]
                     ch.count += 1
@@ -1233,6 +1255,224 @@ def trace_info(path: str | os.PathLike) -> TraceInfo:
             to_end = False
     status = meta.get(STATUS_TOPIC, {}).get("status", "unfinished")
     return TraceInfo(str(path), {c.topic: c for c in channels.values()}, meta, status, to_end)
+
+
+_MESSAGE_INDEX_HEAD = 15        # a Message Index record: opcode, length u64, channel id u16, records' length u32
+_unpack_chunk_head = struct.Struct("<BQQQQI").unpack_from     # opcode, length, start, end, uncompressed size, CRC
+
+
+class _IndexedTrace:
+    """A finished trace read through its summary and message indexes (the MCAP spec's
+    Summary section, Chunk Index and Message Index records), by `trace_info` and `read_columns`.
+
+    `of` gives None for a file whose summary the mcap library cannot read, or whose
+    message indexes do not agree with its chunk indexes: the callers then read it record
+    by record. Every offset and length taken from the file is checked against the file
+    before it is used.
+    """
+
+    def __init__(self, f, summary) -> None:
+        self.f, self.summary = f, summary
+        f.seek(0, os.SEEK_END)
+        self.size = f.tell()
+        self.chunks = sorted(summary.chunk_indexes, key=lambda ci: ci.chunk_start_offset)
+        #: per chunk, {channel id: (log times, offsets in the chunk's records)} (uint64 arrays)
+        self.indexes: list[dict[int, tuple[np.ndarray, np.ndarray]]] = [self._message_indexes(ci)
+                                                                          for ci in self.chunks]
+
+    @classmethod
+    def of(cls, f) -> "_IndexedTrace | None":
+        from mcap.reader import SeekingReader
+
+        try:
+            summary = SeekingReader(f).get_summary()
+            return None if summary is None else cls(f, summary)
+        except CosimError:
+            raise
+        except Exception:        # no summary, or one that does not describe the file
+            return None
+
+    def _message_indexes(self, ci) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        if not ci.message_index_offsets:
+            return {}
+        start = min(ci.message_index_offsets.values())
+        if start < 0 or start + ci.message_index_length > self.size:
+            raise ValueError("message indexes outside the file")
+        self.f.seek(start)
+        buf = self.f.read(ci.message_index_length)
+        out = {}
+        for cid, at in ci.message_index_offsets.items():
+            rel = at - start
+            if rel < 0 or rel + _MESSAGE_INDEX_HEAD > len(buf) or buf[rel] != Opcode.MESSAGE_INDEX:
+                raise ValueError("a message index is not where its chunk index says")
+            _, _, rec_cid, n_bytes = struct.unpack_from("<BQHI", buf, rel)
+            if rec_cid != cid or n_bytes % 16 or rel + _MESSAGE_INDEX_HEAD + n_bytes > len(buf):
+                raise ValueError("a message index of another channel, or cut short")
+            pairs = np.frombuffer(buf, dtype="<u8", count=n_bytes // 8, offset=rel + _MESSAGE_INDEX_HEAD)
+            out[cid] = (pairs[0::2], pairs[1::2])
+        return out
+
+    def info(self, path: str) -> TraceInfo:
+        """What `trace_info` reports, from the summary and the message indexes."""
+        from mcap.reader import SeekingReader
+
+        summary = self.summary
+        channels = {cid: _channel_info(ch, summary.schemas.get(ch.schema_id)) for cid, ch in summary.channels.items()}
+        for per_channel in self.indexes:
+            for cid, (times, _) in per_channel.items():
+                ch = channels.get(cid)
+                if ch is None or not len(times):
+                    continue
+                first, last = int(times.min()), int(times.max())
+                ch.count += len(times)
+                ch.first_ns = first if ch.first_ns is None else min(ch.first_ns, first)
+                ch.last_ns = last if ch.last_ns is None else max(ch.last_ns, last)
+        self.f.seek(0)
+        meta = {m.name: dict(m.metadata) for m in SeekingReader(self.f).iter_metadata()}
+        status = meta.get(STATUS_TOPIC, {}).get("status", "unfinished")
+        by_topic: dict[str, ChannelInfo] = {}
+        for ch in channels.values():
+            by_topic.setdefault(ch.topic, ch)
+        return TraceInfo(path, by_topic, meta, status, True)
+
+    def records(self, ci) -> np.ndarray:
+        """The uncompressed records of a chunk (uint8), its CRC checked when it has one."""
+        start, length = ci.chunk_start_offset, ci.chunk_length
+        if start < 0 or length < 40 or start + length > self.size:
+            raise ValueError("a chunk outside the file")
+        self.f.seek(start)
+        rec = self.f.read(length)
+        opcode, _, _, _, raw_size, crc = _unpack_chunk_head(rec, 0)
+        (name_len,) = struct.unpack_from("<I", rec, 37)
+        name = rec[41:41 + name_len].decode()
+        (data_len,) = struct.unpack_from("<Q", rec, 41 + name_len)
+        data = rec[49 + name_len:49 + name_len + data_len]
+        if opcode != Opcode.CHUNK or len(data) != data_len:
+            raise ValueError("not a chunk record")
+        if name == "zstd":
+            raw = zstandard.ZstdDecompressor().decompress(data, max_output_size=raw_size)
+        elif name == "lz4":
+            import lz4.frame
+
+            raw = lz4.frame.decompress(data)
+        elif name == "":
+            raw = data
+        else:
+            raise ValueError(f"compression {name!r}")
+        if len(raw) != raw_size or (crc and zlib.crc32(raw) != crc):
+            raise ValueError("a chunk whose size or CRC is not its record's")
+        return np.frombuffer(raw, dtype=np.uint8)
+
+
+def _layout_dtype(layout: MessageLayout) -> np.dtype:
+    """A numpy structured dtype of a CDR message's payload (after the 4-byte header): one field
+    a cosim field, a vector as a subarray."""
+    formats = {"number": "<f8", "integer": "<i8", "boolean": "u1"}
+    names, fmts, offsets, at = [], [], [], 0
+    for name, size, kind in zip(layout.fields, layout.sizes, layout.kinds):
+        names.append(name)
+        fmts.append(formats[kind] if size == 1 else (formats[kind], (size,)))
+        offsets.append(layout.value_offsets[at] - len(CDR_LE_HEADER))
+        at += size
+    return np.dtype({"names": names, "formats": fmts, "offsets": offsets,
+                     "itemsize": layout.size - len(CDR_LE_HEADER)})
+
+
+def read_columns(path: str | os.PathLike, fields: dict[str, Sequence[str]], *, start_ns: int | None = None,
+                 end_ns: int | None = None) -> dict[str, tuple[np.ndarray, dict[str, np.ndarray]]]:
+    """Fields of topics as arrays: ``{topic: (log times ns (int64, N), {field: float64 (N,) or (N, n)})}``
+    over [start_ns, end_ns), in log-time order.
+
+    A finished trace's CDR channels are read a chunk at a time through the message indexes
+    (a channel's messages all have one size: one numpy gather per chunk and channel, no
+    per-message Python); a JSON channel, or a trace whose writer never finished, through
+    `read_trace`, giving the same arrays. A topic the trace lacks gives empty arrays; a
+    field its channel lacks raises KeyError naming the fields it has.
+    """
+    wanted = {topic: list(dict.fromkeys(names)) for topic, names in fields.items()}
+    out: dict[str, tuple[np.ndarray, dict[str, np.ndarray]]] = {}
+    slow = set(wanted)
+    with _open(path) as f:
+        indexed = _IndexedTrace.of(f) if _finished(f) else None
+        if indexed is not None:
+            try:
+                out = _indexed_columns(indexed, wanted, start_ns, end_ns)
+            except (KeyError, CosimError):      # a field the channel lacks; a channel cosim cannot read
+                raise
+            except Exception:     # the file does not hold what its indexes say (or a chunk does not
+                out = {}          # decompress): read it record by record, which says what is wrong
+            slow = set(wanted) - set(out)
+    if slow:
+        out.update(_message_columns(path, {tp: wanted[tp] for tp in slow}, start_ns, end_ns))
+    return {topic: out[topic] for topic in wanted}
+
+
+def _indexed_columns(indexed: _IndexedTrace, wanted: dict[str, list[str]], start_ns, end_ns) -> dict:
+    """`read_columns` of the CDR channels of `wanted` in a finished trace (the others are left out)."""
+    summary = indexed.summary
+    by_topic = {}
+    for cid, ch in summary.channels.items():
+        if ch.topic in wanted and ch.message_encoding == MessageEncoding.CDR and ch.topic not in by_topic:
+            layout = _cdr_layout(summary.schemas.get(ch.schema_id), ch)
+            missing = [name for name in wanted[ch.topic] if name not in layout.fields]
+            if missing:
+                raise KeyError(f"{ch.topic} has no field {missing[0]!r}; fields: {', '.join(layout.fields)}")
+            by_topic[ch.topic] = (cid, layout, _layout_dtype(layout))
+    if len({cid for cid, _, _ in by_topic.values()}) != len(by_topic) or any(
+            ch.topic in by_topic and by_topic[ch.topic][0] != cid for cid, ch in summary.channels.items()):
+        return {}          # one topic on several channels: read_trace's order decides
+    lo, hi = (start_ns if start_ns is not None else 0), (end_ns if end_ns is not None else 1 << 64)
+    parts: dict[str, list] = {topic: [] for topic in by_topic}
+    cids = {cid: topic for topic, (cid, _, _) in by_topic.items()}
+    for ci, per_channel in zip(indexed.chunks, indexed.indexes):
+        present = [cid for cid in per_channel if cid in cids]
+        if not present or ci.message_end_time < lo or ci.message_start_time >= hi:
+            continue
+        records = indexed.records(ci)
+        for cid in present:
+            topic = cids[cid]
+            _, layout, dtype = by_topic[topic]
+            times, offsets = per_channel[cid]
+            keep = (times >= lo) & (times < hi)
+            times, offsets = times[keep], offsets[keep]
+            if not len(times):
+                continue
+            width = _HEAD_BYTES + layout.size
+            if int(offsets.max()) + width > len(records):
+                raise ValueError("a message beyond its chunk")
+            rows = records[offsets.astype(np.intp)[:, None] + np.arange(width)]
+            heads_ok = ((rows[:, 0] == Opcode.MESSAGE).all()
+                        and (rows[:, 1:9].copy().view("<u8")[:, 0] == 22 + layout.size).all()
+                        and (rows[:, 9:11].copy().view("<u2")[:, 0] == cid).all()
+                        and (rows[:, 15:23].copy().view("<u8")[:, 0] == times).all()
+                        and (rows[:, _HEAD_BYTES:_HEAD_BYTES + 2] == np.frombuffer(CDR_LE_HEADER[:2], np.uint8)).all())
+            if not heads_ok:
+                raise ValueError("a message index that points at no message of its channel")
+            payload = np.ascontiguousarray(rows[:, _HEAD_BYTES + len(CDR_LE_HEADER):]).view(dtype)[:, 0]
+            parts[topic].append((times.astype(np.int64), payload))
+    out = {}
+    for topic, chunks in parts.items():
+        names = wanted[topic]
+        if not chunks:          # as `_message_columns` gives them
+            out[topic] = (np.zeros(0, dtype=np.int64), {n: np.zeros(0) for n in names})
+            continue
+        times = np.concatenate([t for t, _ in chunks])
+        payload = np.concatenate([p for _, p in chunks])
+        order = np.argsort(times, kind="stable")
+        out[topic] = (times[order], {n: payload[n][order].astype(np.float64) for n in names})
+    return out
+def _message_columns(path, wanted: dict[str, list[str]], start_ns, end_ns) -> dict:
+    """`read_columns` message by message (`read_trace`): JSON channels, unfinished traces."""
+    times: dict[str, list[int]] = {topic: [] for topic in wanted}
+    values: dict[str, dict[str, list]] = {topic: {n: [] for n in names} for topic, names in wanted.items()}
+    for topic, t_ns, msg in read_trace(path, topics=list(wanted), start_ns=start_ns, end_ns=end_ns):
+        for name, column in values[topic].items():
+            if name not in msg:
+                raise KeyError(f"{topic} has no field {name!r}; fields: {', '.join(msg)}")
+            column.append(msg[name])
+        times[topic].append(t_ns)
+    return {topic: (np.array(times[topic], dtype=np.int64),
+                    {n: np.array(v, dtype=float) for n, v in values[topic].items()}) for topic in wanted}
 
 
 def export_csv(path: str | os.PathLike, out_dir: str | os.PathLike) -> list[Path]:

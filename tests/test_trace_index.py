@@ -1,0 +1,83 @@
+"""A finished trace read through its summary and message indexes (`trace_info`, `read_columns`) gives
+what reading it record by record gives, and a file whose chunks do not hold what its indexes say is
+read record by record."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import cosim.trace as T
+from cosim.errors import CosimError
+from cosim.metrics import link_report, read_fields
+from cosim.runner import run
+from cosim.scenario import parse_scenario
+
+SCENARIO = """
+run: {stop_time: 0.6, step: 0.001}
+plants:
+  - {name: mass, fmu: mass1d}
+controllers:
+  - {name: count, type: fixture_controllers:StepCounter, period: 3}
+  - {name: gain, type: fixture_controllers:Gain, parameters: {k: -2.0, unit: N}}
+connections:
+  - {from: count.y, to: gain.u, link: {delay: 0.005, jitter: 0.002, loss: 0.2}}
+  - {from: gain.y, to: mass.F, delay: 0.002}
+"""
+
+
+@pytest.fixture(scope="module")
+def trace(tmp_path_factory):
+    path = tmp_path_factory.mktemp("index") / "t.mcap"
+    assert run(parse_scenario(SCENARIO), out=str(path)).status == "complete"
+    return path
+
+
+def record_by_record(monkeypatch):
+    monkeypatch.setattr(T._IndexedTrace, "of", classmethod(lambda cls, f: None))
+
+
+def numeric_fields(info):
+    return {tp: ch.fields for tp, ch in info.channels.items() if ch.encoding == "cdr"}
+
+
+def test_the_indexed_reading_gives_what_the_records_give(trace, monkeypatch):
+    fast = T.trace_info(trace)
+    wanted = numeric_fields(fast)
+    assert len(wanted) >= 5      # plant, two controllers, two links
+    fields = read_fields(trace, wanted)
+    window = read_fields(trace, wanted, start_ns=101_000_000, end_ns=303_000_000)
+    links = link_report(trace)
+    record_by_record(monkeypatch)
+    slow = T.trace_info(trace)
+    assert fast == slow
+    assert slow.channels["/plants/mass"].count == 601
+    for got, want in ((fields, read_fields(trace, wanted)),
+                      (window, read_fields(trace, wanted, start_ns=101_000_000, end_ns=303_000_000))):
+        assert got.keys() == want.keys()
+        for key, (t, v) in want.items():
+            assert np.array_equal(got[key][0], t) and np.array_equal(got[key][1], v), key
+    assert len(window[("/plants/mass", "x")][0]) == 202
+    assert links == link_report(trace) and any(row.get("loss_share", 0) > 0 for row in links)
+
+
+def test_a_field_the_channel_lacks_is_named(trace):
+    with pytest.raises(KeyError, match=r"/plants/mass has no field 'nope'; fields: .*x"):
+        read_fields(trace, {"/plants/mass": ["nope"]})
+
+
+def test_a_chunk_that_does_not_decompress_is_read_record_by_record_and_named(trace, tmp_path, monkeypatch):
+    # one byte of the first chunk's compressed records changed: the indexes still point into it, the
+    # indexed reading gives up on the file, and reading it record by record names the damage
+    data = bytearray(trace.read_bytes())
+    with open(trace, "rb") as f:
+        first = T._IndexedTrace.of(f).chunks[0]
+    data[first.chunk_start_offset + first.chunk_length - 20] ^= 0xFF
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    calls = []
+    message_columns = T._message_columns
+    monkeypatch.setattr(T, "_message_columns", lambda *a: calls.append(a) or message_columns(*a))
+    with pytest.raises(CosimError, match=r"the trace is damaged: ZstdError"):
+        read_fields(bad, {"/plants/mass": ["x"]})
+    assert calls, "the damaged chunk was not handed to the record-by-record reading"
