@@ -343,7 +343,8 @@ def _cmd_trace_info(args) -> int:
 
     info = trace_info(args.file)
     print(f"{'trace:':15s}{info.path}")
-    print(f"{'status:':15s}{info.status}" + ("" if info.readable_to_end else " (file ends mid-record)"))
+    print(f"{'status:':15s}{info.status}" + ("" if info.readable_to_end else " (part of the file cannot be read: it ends mid-record, "
+                                                                 "or a chunk is damaged)"))
     st = info.metadata.get("cosim.status", {})
     if st.get("message"):
         print(f"{'message:':15s}{st['message']}")

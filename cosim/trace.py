@@ -1221,8 +1221,9 @@ def trace_info(path: str | os.PathLike) -> TraceInfo:
     metadata and status of a trace.
 
     A finished trace is described from its summary and message indexes (`_IndexedTrace`),
-    without decompressing a chunk; one whose writer never finished is read record by
-    record up to its last complete one.
+    without parsing a record; it is `readable_to_end` if every chunk decompresses to its
+    size and CRC. One whose writer never finished is read record by record up to its last
+    complete record.
     """
     from mcap.records import Channel as McapChannel
     from mcap.records import Message, Metadata, Schema
@@ -1312,6 +1313,16 @@ class _IndexedTrace:
             out[cid] = (pairs[0::2], pairs[1::2])
         return out
 
+    def intact(self) -> bool:
+        """True if every chunk decompresses to its record's size and CRC (zstd and zlib in C: about
+        10 ms for 10 MB of records): `info`'s `readable_to_end`."""
+        try:
+            for ci in self.chunks:
+                self.records(ci)
+        except Exception:
+            return False
+        return True
+
     def info(self, path: str) -> TraceInfo:
         """What `trace_info` reports, from the summary and the message indexes."""
         from mcap.reader import SeekingReader
@@ -1333,7 +1344,7 @@ class _IndexedTrace:
         by_topic: dict[str, ChannelInfo] = {}
         for ch in channels.values():
             by_topic.setdefault(ch.topic, ch)
-        return TraceInfo(path, by_topic, meta, status, True)
+        return TraceInfo(path, by_topic, meta, status, self.intact())
 
     def records(self, ci) -> np.ndarray:
         """The uncompressed records of a chunk (uint8), its CRC checked when it has one."""

@@ -81,3 +81,7 @@ def test_a_chunk_that_does_not_decompress_is_read_record_by_record_and_named(tra
     with pytest.raises(CosimError, match=r"the trace is damaged: ZstdError"):
         read_fields(bad, {"/plants/mass": ["x"]})
     assert calls, "the damaged chunk was not handed to the record-by-record reading"
+    # trace_info still describes it from its indexes, and says it cannot be read to its end
+    info = T.trace_info(bad)
+    assert info.status == "complete" and not info.readable_to_end and info.channels["/plants/mass"].count == 601
+    assert T.trace_info(trace).readable_to_end
