@@ -30,6 +30,7 @@ not in the step.
 from __future__ import annotations
 
 import bisect
+import collections
 import contextlib
 import csv
 import functools
@@ -1421,17 +1422,16 @@ def read_columns(path: str | os.PathLike, fields: dict[str, Sequence[str]], *, s
 def _indexed_columns(indexed: _IndexedTrace, wanted: dict[str, list[str]], start_ns, end_ns) -> dict:
     """`read_columns` of the CDR channels of `wanted` in a finished trace (the others are left out)."""
     summary = indexed.summary
+    channels_of = collections.Counter(ch.topic for ch in summary.channels.values())
     by_topic = {}
     for cid, ch in summary.channels.items():
-        if ch.topic in wanted and ch.message_encoding == MessageEncoding.CDR and ch.topic not in by_topic:
+        # a topic on several channels is left to read_trace, whose order decides between them
+        if ch.topic in wanted and ch.message_encoding == MessageEncoding.CDR and channels_of[ch.topic] == 1:
             layout = _cdr_layout(summary.schemas.get(ch.schema_id), ch)
             missing = [name for name in wanted[ch.topic] if name not in layout.fields]
             if missing:
                 raise KeyError(f"{ch.topic} has no field {missing[0]!r}; fields: {', '.join(layout.fields)}")
             by_topic[ch.topic] = (cid, layout, _layout_dtype(layout))
-    if len({cid for cid, _, _ in by_topic.values()}) != len(by_topic) or any(
-            ch.topic in by_topic and by_topic[ch.topic][0] != cid for cid, ch in summary.channels.items()):
-        return {}          # one topic on several channels: read_trace's order decides
     lo, hi = (start_ns if start_ns is not None else 0), (end_ns if end_ns is not None else 1 << 64)
     parts: dict[str, list] = {topic: [] for topic in by_topic}
     cids = {cid: topic for topic, (cid, _, _) in by_topic.items()}
