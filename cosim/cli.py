@@ -533,8 +533,10 @@ def _print_parts(status: str, out, parts) -> None:
     print(f"trace:  {out} ({status})")
     for part in parts:
         cut = f", {part.cut_bytes} bytes past its last whole chunk left out" if part.cut_bytes else ""
+        state = ("damaged (a chunk fails its check: the part ends before it)" if part.damaged
+                 else "finished " + part.status if part.finished else "unfinished (its process was killed)")
         print(f"  {part.process + ':':14s} {part.messages} messages to t = {(part.end_ns or 0) / 1e9:.6g} s, "
-              f"{'finished ' + part.status if part.finished else 'unfinished (its process was killed)'}{cut}")
+              f"{state}{cut}")
 
 
 def _cmd_trace_merge(args) -> int:

@@ -23,6 +23,7 @@ are rebuilt, and the file's cut tail is left out.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
@@ -73,6 +74,7 @@ class PartSummary:
     end_ns: int | None = None   # log time of its last message
     messages: int = 0
     cut_bytes: int = 0          # bytes past its last whole chunk (a killed process's file)
+    damaged: bool = False       # finished, but a chunk failed its check: the part ends before it
 
 
 def list_parts(folder: str | os.PathLike) -> dict[str, Path]:
@@ -115,17 +117,36 @@ def _records(f, start: int, *, read_body=lambda op: True) -> Iterator[tuple[int,
         at = end
 
 
+class _Damaged(Exception):
+    """A record of a part that does not parse as the record its opcode names."""
+
+
 def _parse(record_type, record: bytes):
-    return record_type.read(ReadDataStream(io.BytesIO(record[_HEAD.size:])))
+    try:
+        return record_type.read(ReadDataStream(io.BytesIO(record[_HEAD.size:])))
+    except Exception as exc:     # any bytes: a field cut short, a string that is not UTF-8, ...
+        raise _Damaged(f"a {record_type.__name__} record that does not parse ({type(exc).__name__})") from None
+
+
+@contextlib.contextmanager
+def _reading(path: Path, at: list[int]):
+    """Turn a damaged record of part `path` (at byte ``at[0]``) into one CosimError naming both."""
+    try:
+        yield
+    except _Damaged as exc:
+        raise CosimError(f"{path} is damaged: {exc} at byte {at[0]}", where=str(path),
+                         fix="the part was changed after its process wrote it: get it again from that "
+                             "process's host, or move it out of the parts folder to merge the others") from None
 
 
 def _cosim_metadata(path: Path) -> dict[str, str]:
     """A trace's ``cosim`` metadata record (written right after its header), {} if it has none."""
+    at = [0]
     try:
-        with open(path, "rb") as f:
+        with open(path, "rb") as f, _reading(path, at):
             if not _mcap_start(f, path):
                 return {}
-            for op, _, record in _records(f, len(_MAGIC)):
+            for op, at[0], record in _records(f, len(_MAGIC)):
                 if op == Opcode.METADATA:
                     meta = _parse(Metadata, record)
                     if meta.name == "cosim":
@@ -149,7 +170,10 @@ def _mcap_start(f, path: Path) -> bool:
 
 
 def _summary_channels(f) -> tuple[list[Schema], list[Channel]] | None:
-    """The schemas and channels of a finished trace's summary section (None if it has none)."""
+    """The schemas and channels of a finished trace's summary section (None if it has none).
+
+    Raises `_Damaged` if one of its records does not parse.
+    """
     f.seek(-(len(_MAGIC) + 29), os.SEEK_END)
     footer = f.read(29)
     if footer[0] != Opcode.FOOTER:
@@ -181,20 +205,34 @@ class _ChunkHead:
 
 
 def _chunk_head(record: bytes) -> _ChunkHead:
-    start, end, size, crc, n = struct.unpack_from("<QQQIi", record, _HEAD.size)
-    at = _HEAD.size + 32 + n
-    return _ChunkHead(start, end, size, crc, record[at - n:at].decode(), at + 8,
-                      struct.unpack_from("<Q", record, at)[0])
+    try:
+        start, end, size, crc, n = struct.unpack_from("<QQQIi", record, _HEAD.size)
+        at = _HEAD.size + 32 + n
+        head = _ChunkHead(start, end, size, crc, record[at - n:at].decode(), at + 8,
+                          struct.unpack_from("<Q", record, at)[0])
+    except (struct.error, UnicodeDecodeError):
+        raise _Damaged("a Chunk record whose head does not parse") from None
+    if n < 0 or head.data_at + head.data_size > len(record):
+        raise _Damaged("a Chunk record whose data would end past the record")
+    return head
 
 
 def _rebuilt_indexes(records: bytes, found: dict) -> list[tuple[int, bytes]]:
-    """The Message Index records of a chunk's uncompressed records; its schemas and channels go to `found`."""
+    """The Message Index records of a chunk's uncompressed records; its schemas and channels go to `found`.
+
+    Raises `_Damaged` for records that do not parse (a CRC proves no more than that the
+    chunk is the one its writer wrote).
+    """
     entries: dict[int, list[tuple[int, int]]] = {}
     at, n = 0, len(records)
     while at + _HEAD.size <= n:
         op, length = _HEAD.unpack_from(records, at)
         body = at + _HEAD.size
+        if body + length > n:
+            raise _Damaged("a chunk whose last record ends past the chunk")
         if op == Opcode.MESSAGE:
+            if length < _MESSAGE_FIELDS.size:
+                raise _Damaged("a Message record shorter than its fields")
             cid, _, t = _MESSAGE_FIELDS.unpack_from(records, body)
             entries.setdefault(cid, []).append((t, at))
         elif op in (Opcode.SCHEMA, Opcode.CHANNEL):
@@ -208,15 +246,49 @@ def _rebuilt_indexes(records: bytes, found: dict) -> list[tuple[int, bytes]]:
     return out
 
 
+def _checked_chunk(record: bytes, decompress, found: dict) -> tuple[tuple | None, list]:
+    """((record, head), rebuilt message indexes) of a chunk whose data decompress to their size and CRC and
+    parse; (None, []) for one that does not (its schemas and channels go to `found`)."""
+    try:
+        c = _chunk_head(record)
+        data = record[c.data_at:c.data_at + c.data_size]
+        try:        # a frame that claims another size than its chunk is not decompressed (nor allocated)
+            if c.compression == "zstd":
+                data = decompress(data, max_output_size=c.uncompressed_size) \
+                    if zstandard.frame_content_size(data) in (c.uncompressed_size, -1) else b""
+        except zstandard.ZstdError:
+            data = b""
+        if len(data) != c.uncompressed_size or zlib.crc32(data) != c.uncompressed_crc:
+            return None, []
+        seen: dict = {}
+        indexes = _rebuilt_indexes(data, seen)
+    except _Damaged:
+        return None, []
+    for key, value in seen.items():
+        found.setdefault(key, value)
+    return (record, c), indexes
+
+
 def _copy_part(writer: TraceWriter, process: str, path: Path, ids: dict) -> PartSummary:
-    """Copy one part's chunks into `writer`; register its schemas and channels; what it held."""
+    """Copy one part's chunks into `writer`; register its schemas and channels; what it held.
+
+    A finished part's chunks are copied with the message indexes its writer wrote. An
+    unfinished one's (or one whose summary does not parse) are each decompressed and
+    checked against their CRC, and indexed from their records; the first that fails
+    ends the part there, as a cut would. Any other record that does not parse (a
+    Metadata record, a finished part's chunk head) is a CosimError naming the part.
+    """
     part = PartSummary(process, path, finished=False, status="unfinished")
-    with open(path, "rb") as f:
+    at = [0]
+    with open(path, "rb") as f, _reading(path, at):
         if not _mcap_start(f, path):
             return part         # its process died before it wrote its header: nothing recorded
         f.seek(-len(_MAGIC), os.SEEK_END)
         part.finished = f.tell() > len(_MAGIC) and f.read(len(_MAGIC)) == _MAGIC
-        listed = _summary_channels(f) if part.finished else None
+        try:
+            listed = _summary_channels(f) if part.finished else None
+        except _Damaged:
+            listed = None       # read it as an unfinished part is read: every chunk checked
         found: dict = {}
         decompress = zstandard.ZstdDecompressor().decompress
         chunk, indexes, end = None, [], len(_MAGIC)
@@ -231,32 +303,28 @@ def _copy_part(writer: TraceWriter, process: str, path: Path, ids: dict) -> Part
                 if indexes:
                     part.end_ns = max(part.end_ns or 0, c.message_end_time)
 
-        for op, at, record in _records(f, len(_MAGIC)):
+        for op, at[0], record in _records(f, len(_MAGIC)):
             if op == Opcode.CHUNK:
                 copy()
-                c = _chunk_head(record)
-                chunk, indexes = (record, c), []
-                if listed is None:      # unfinished: check the chunk, index it from its records
-                    data = record[c.data_at:c.data_at + c.data_size]
-                    try:
-                        data = decompress(data, max_output_size=c.uncompressed_size) \
-                            if c.compression == "zstd" else data
-                    except zstandard.ZstdError:
-                        data = b""
-                    if len(data) != c.uncompressed_size or zlib.crc32(data) != c.uncompressed_crc:
-                        chunk = None
+                if listed is not None:
+                    chunk, indexes = (record, _chunk_head(record)), []
+                else:                   # check the chunk, index it from its records
+                    chunk, indexes = _checked_chunk(record, decompress, found)
+                    if chunk is None:
+                        part.damaged = part.finished
                         break
-                    indexes = _rebuilt_indexes(data, found)
             elif op == Opcode.MESSAGE_INDEX and listed is not None:
+                if len(record) < _HEAD.size + 2:
+                    raise _Damaged("a Message Index record shorter than its channel id")
                 indexes.append((struct.unpack_from("<H", record, _HEAD.size)[0], record))
             elif op == Opcode.METADATA:
                 meta = _parse(Metadata, record)
                 if meta.name == STATUS_TOPIC:
                     part.info = dict(meta.metadata)
-            end = at + (len(record) if record is not None else 0)
+            end = at[0] + (len(record) if record is not None else 0)
         copy()
         f.seek(0, os.SEEK_END)
-        part.cut_bytes = 0 if part.finished else max(f.tell() - end, 0)
+        part.cut_bytes = max(f.tell() - end, 0) if part.damaged or not part.finished else 0
     if listed is not None:
         schemas, channels = listed
     else:
@@ -271,7 +339,8 @@ def _copy_part(writer: TraceWriter, process: str, path: Path, ids: dict) -> Part
         ids[ch.id] = process
         if ch.schema_id in by_id:
             writer.adopt(by_id[ch.schema_id], ch)
-    part.status = part.info.get("status", "unfinished") if part.finished else "unfinished"
+    part.status = "damaged" if part.damaged else part.info.get("status", "unfinished") if part.finished \
+        else "unfinished"
     return part
 
 
@@ -323,7 +392,12 @@ def parts_status(parts: list[PartSummary], metadata: dict[str, str], *,
     (`recovered` False); else the gravest of the parts' (diverged, interrupted,
     incomplete), ``incomplete`` at least. ``steps``: the steps every part recorded.
     """
-    h_ns = int(metadata.get("h_ns", 0) or 0)
+    try:
+        h_ns = int(metadata.get("h_ns", 0) or 0)
+    except ValueError:
+        raise CosimError(f"the parts' cosim metadata give h_ns = {metadata.get('h_ns')!r}, not a whole number "
+                         f"of nanoseconds", fix="the part holding the cosim record (the orchestrator's) was "
+                         "changed after it was written: get it again, or merge the others") from None
     statuses = {p.status for p in parts}
     status = next((s for s in ("diverged", "interrupted") if s in statuses), "incomplete")
     if statuses == {"complete"} and not recovered:
@@ -331,8 +405,8 @@ def parts_status(parts: list[PartSummary], metadata: dict[str, str], *,
     ends = [p.end_ns for p in parts if p.end_ns is not None]
     lines = []
     for p in parts:
-        what = (p.info.get("message") or p.status) if p.finished else \
-            "unfinished (its process was killed or lost)"
+        what = ("damaged: its chunks from the first that fails its check on are left out" if p.damaged
+                else (p.info.get("message") or p.status) if p.finished else "unfinished (its process was killed or lost)")
         lines.append(f"{p.process}: {what}, recorded to t = {(p.end_ns or 0) / 1e9:.6g} s")
     head = "recovered from the parts a run left" if recovered else "merged from parts"
     info = {"message": f"{head}: " + "; ".join(lines)}
@@ -366,7 +440,9 @@ def part_end_ns(path: str | os.PathLike) -> int | None:
             for op, at, _ in _records(f, len(_MAGIC), read_body=lambda op: False):
                 if op == Opcode.CHUNK:
                     f.seek(at + _HEAD.size + 8)
-                    end = max(end or 0, struct.unpack("<Q", f.read(8))[0])
+                    field = f.read(8)
+                    if len(field) == 8:
+                        end = max(end or 0, struct.unpack("<Q", field)[0])
     except OSError:
         return None
     return end

@@ -161,6 +161,99 @@ def test_trace_merge_and_recover_say_what_is_wrong_and_exit_2(tmp_path, capsys):
     assert (tmp_path / "q").is_dir()            # merge keeps the parts; recover removes them
 
 
+def _merge_cli(folder: Path, out: Path, capsys) -> tuple[int, str]:
+    rc = main(["trace", "merge", str(folder), "-o", str(out)])
+    captured = capsys.readouterr()
+    return rc, captured.out + captured.err
+
+
+def test_a_part_whose_summary_does_not_parse_is_read_chunk_by_chunk_checked(tmp_path, capsys):
+    # a part comes from another process, maybe another host: its bytes are checked, not trusted.
+    # The summary's Channel record gets a topic that is not UTF-8: the chunks, each checked against
+    # its CRC, still give every message, so nothing is lost
+    written = write_part(tmp_path / "src.mcap", "slave", 1000, 3000)
+    data = bytearray((tmp_path / "src.mcap").read_bytes())
+    at = data.rindex(b"/plants/slave")            # the summary's copy of the Channel record
+    data[at] = 0xff
+    (tmp_path / "p").mkdir()
+    (tmp_path / "p" / "slave.mcap").write_bytes(bytes(data))
+    rc, text = _merge_cli(tmp_path / "p", tmp_path / "m.mcap", capsys)
+    assert rc == 0 and "Traceback" not in text, text
+    assert messages(tmp_path / "m.mcap") == written
+    assert trace_info(tmp_path / "m.mcap").readable_to_end
+
+
+def test_a_finished_part_with_a_bad_chunk_is_kept_up_to_it_and_never_complete(tmp_path, capsys):
+    # summary damaged and a chunk's compressed bytes changed: the part is read chunk by chunk and
+    # ends before the chunk that fails its check; the merged trace says so and is not complete
+    from mcap.reader import make_reader
+
+    written = write_part(tmp_path / "src.mcap", "slave", 1000, 3000)
+    with open(tmp_path / "src.mcap", "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    assert len(chunks) >= 2
+    last = chunks[-1]
+    data = bytearray((tmp_path / "src.mcap").read_bytes())
+    data[data.rindex(b"/plants/slave")] = 0xff
+    data[last.chunk_start_offset + last.chunk_length - 10] ^= 0x55     # the last chunk's compressed data
+    (tmp_path / "p").mkdir()
+    (tmp_path / "p" / "slave.mcap").write_bytes(bytes(data))
+    rc, text = _merge_cli(tmp_path / "p", tmp_path / "m.mcap", capsys)
+    assert rc == 0 and "damaged (a chunk fails its check" in text, text
+    got = messages(tmp_path / "m.mcap")
+    assert 0 < len(got) < len(written) and got == written[:len(got)]      # a prefix, every message whole
+    info = trace_info(tmp_path / "m.mcap")
+    assert info.status == "incomplete" and "damaged" in info.metadata["cosim.status"]["message"]
+
+
+@pytest.mark.parametrize("find, replace, fragment", [
+    (b"cosim.status", None, "a Metadata record that does not parse"),      # the status record's name
+    (b"1000000", b"1000(00", "h_ns = '1000(00', not a whole number"),     # the cosim record's step
+])
+def test_a_part_record_that_does_not_parse_is_one_message_and_no_trace(tmp_path, capsys, find, replace,
+                                                                        fragment):
+    write_part(tmp_path / "src.mcap", "orchestrator", 0, 500)
+    data = bytearray((tmp_path / "src.mcap").read_bytes())
+    at = data.index(find)
+    if replace is None:
+        data[at] = 0xff                           # not UTF-8
+    else:
+        data[at:at + len(find)] = replace
+    (tmp_path / "p").mkdir()
+    (tmp_path / "p" / "orchestrator.mcap").write_bytes(bytes(data))
+    rc, text = _merge_cli(tmp_path / "p", tmp_path / "m.mcap", capsys)
+    assert rc == 2 and fragment in text and "Traceback" not in text, text
+    assert not (tmp_path / "m.mcap").exists() and not list(tmp_path.glob("*.tmp"))
+    assert (tmp_path / "p" / "orchestrator.mcap").read_bytes() == data    # the part is left as it was
+
+
+def test_a_part_of_any_changed_bytes_merges_or_is_refused_in_one_message(tmp_path, capsys):
+    import random
+
+    write_part(tmp_path / "src.mcap", "slave", 1000, 3000)
+    data = (tmp_path / "src.mcap").read_bytes()
+    rng = random.Random(7)
+    outcomes = set()
+    for trial in range(60):
+        d = bytearray(data[:rng.randrange(len(data))] if trial % 3 == 2 else data)
+        for _ in range(rng.randint(1, 4)):
+            i = rng.randrange(max(9, len(d) - 3000) if trial % 3 == 0 else 0, len(d))   # the summary, or anywhere
+            d[i] = rng.randrange(256)
+        folder = tmp_path / f"p{trial}"
+        folder.mkdir()
+        (folder / "slave.mcap").write_bytes(bytes(d))
+        out = tmp_path / f"m{trial}.mcap"
+        rc, text = _merge_cli(folder, out, capsys)
+        assert rc in (0, 2) and "Traceback" not in text, (trial, text)
+        outcomes.add(rc)
+        if rc == 0:
+            rc, text = main(["trace", "info", str(out)]), capsys.readouterr()
+            assert rc in (0, 2) and "Traceback" not in text.err, (trial, text)
+        else:
+            assert not out.exists()
+    assert outcomes == {0, 2}       # both kinds occurred: the corpus reaches the refusing paths too
+
+
 def test_a_part_written_on_another_host_is_fetched_in_slices_and_removed_there(tmp_path, cosim_env):
     # host B is simulated by a --part-dir the orchestrator does not see as its own folder:
     # the part goes over Zenoh, 1 MiB a reply, and host B's copy is removed once sent
