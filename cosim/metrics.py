@@ -363,6 +363,9 @@ def _numeric_differences(path_a, path_b, pairs: list[tuple[str, str]]) -> dict:
         times, ia, ib = np.intersect1d(ta[last_a], tb[last_b], assume_unique=True, return_indices=True)
         ia, ib = last_a[ia], last_b[ib]
         for f in names:
+            if not len(times):            # no time in common: nothing compared (as the message loop says)
+                out[(tp, f)] = (0, 0.0, None, 0.0)
+                continue
             a = va[f][ia].reshape(len(times), -1)
             b = vb[f][ib].reshape(len(times), -1)
             d = np.abs(a - b).max(axis=1, initial=0.0)

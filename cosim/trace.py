@@ -51,6 +51,7 @@ from typing import Callable, Iterator, Sequence
 import numpy as np
 import zstandard
 from mcap.data_stream import RecordBuilder
+from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.records import (Channel, DataEnd, Header, Metadata, MetadataIndex, Schema, Statistics,
                           SummaryOffset)
@@ -1036,17 +1037,31 @@ class TraceInfo:
 
 
 
+#: what to do about a trace that does not read as cosim wrote it
+DAMAGED_FIX = "the file changed after its run wrote it (cosim never edits a finished trace): run the scenario again"
+
+
+@contextlib.contextmanager
 def _open(path: str | os.PathLike):
+    """The trace file at `path`, open for reading (``with _open(path) as f``).
+
+    A record the mcap library or cosim's own readers cannot parse (a string that is not
+    UTF-8, a field cut short, a chunk that does not decompress) leaves the block as one
+    CosimError naming the file: a trace is any bytes until read.
+    """
     p = Path(path)
     if not p.is_file():
         raise CosimError(f"trace {p} does not exist", where=str(p), fix="give the path of an .mcap file")
-    f = open(p, "rb")
-    if f.read(len(_MAGIC)) != _MAGIC:
-        f.close()
-        raise CosimError(f"{p} is not an MCAP file (it does not start with the MCAP magic)", where=str(p),
-                         fix="give a trace written by cosim run (.mcap)")
-    f.seek(0)
-    return f
+    with open(p, "rb") as f:
+        if f.read(len(_MAGIC)) != _MAGIC:
+            raise CosimError(f"{p} is not an MCAP file (it does not start with the MCAP magic)", where=str(p),
+                             fix="give a trace written by cosim run (.mcap)")
+        f.seek(0)
+        try:
+            yield f
+        except (McapError, UnicodeDecodeError, struct.error, zstandard.ZstdError) as exc:
+            raise CosimError(f"the trace is damaged: a record does not parse ({type(exc).__name__}: {exc})",
+                             where=str(p), fix=DAMAGED_FIX) from None
 
 
 def _finished(f) -> bool:
@@ -1140,8 +1155,7 @@ def read_trace(path: str | os.PathLike, *, topics: Sequence[str] | None = None,
                     raise
                 except Exception as exc:    # a chunk that does not decompress, a record cut short
                     raise CosimError(f"the trace is damaged: {type(exc).__name__}: {exc}", where=str(path),
-                                     fix="the file changed after its run wrote it (cosim never edits a finished "
-                                         "trace): run the scenario again") from None
+                                     fix=DAMAGED_FIX) from None
                 decode = decoders.get(channel.id)
                 if decode is None:
                     decode = decoders[channel.id] = message_decoder(schema, channel)
@@ -1149,7 +1163,7 @@ def read_trace(path: str | os.PathLike, *, topics: Sequence[str] | None = None,
                     decoded = decode(message.data)
                 except ValueError as exc:         # json's errors are ValueErrors too
                     raise _undecodable(path, channel, message.log_time, exc) from None
-                yield channel.topic, message.log_time, decoded
+                yield channel.topic, _log_time(path, channel.topic, message.log_time), decoded
             return
         channels: dict[int, McapChannel] = {}
         schemas: dict[int, McapSchema] = {}
@@ -1166,8 +1180,11 @@ def read_trace(path: str | os.PathLike, *, topics: Sequence[str] | None = None,
             elif isinstance(record, McapChannel):
                 channels[record.id] = record
             elif isinstance(record, Message):
-                channel = channels[record.channel_id]
-                t = record.log_time
+                channel = channels.get(record.channel_id)
+                if channel is None:
+                    raise CosimError(f"the trace is damaged: a message of channel {record.channel_id}, which no "
+                                     f"Channel record before it defines", where=str(path), fix=DAMAGED_FIX)
+                t = _log_time(path, channel.topic, record.log_time)
                 if ((wanted is None or channel.topic in wanted) and (start_ns is None or t >= start_ns)
                         and (end_ns is None or t < end_ns)):
                     decode = decoders.get(channel.id)
@@ -1178,6 +1195,14 @@ def read_trace(path: str | os.PathLike, *, topics: Sequence[str] | None = None,
                     except ValueError as exc:
                         raise _undecodable(path, channel, t, exc) from None
                     yield channel.topic, t, decoded
+
+
+def _log_time(path, topic: str, t_ns: int) -> int:
+    """A message's log time, checked to be one a run can write (below 2^63 ns: int64, about 292 years)."""
+    if t_ns >= 1 << 63:
+        raise CosimError(f"the trace is damaged: a message of {topic} has log time {t_ns} ns, past any run's",
+                         where=str(path), fix=DAMAGED_FIX)
+    return t_ns
 
 
 def _undecodable(path, channel, t_ns: int, exc: Exception) -> CosimError:

@@ -85,3 +85,57 @@ def test_a_chunk_that_does_not_decompress_is_read_record_by_record_and_named(tra
     info = T.trace_info(bad)
     assert info.status == "complete" and not info.readable_to_end and info.channels["/plants/mass"].count == 601
     assert T.trace_info(trace).readable_to_end
+
+
+def test_a_metadata_record_that_is_not_utf8_is_one_message(trace, tmp_path, capsys):
+    from cosim.cli import main
+
+    data = bytearray(trace.read_bytes())
+    data[data.index(b"cosim.status") + 2] = 0xFF      # the status record's name, in the data section
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(CosimError, match=r"the trace is damaged: a record does not parse \(UnicodeDecodeError"):
+        T.trace_info(bad)
+    assert main(["trace", "info", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "bad.mcap" in err and "the trace is damaged" in err and "Traceback" not in err
+
+
+def test_a_trace_of_any_changed_bytes_is_read_or_refused_in_one_message(trace, tmp_path, capsys):
+    # a trace is any bytes until read: the readers behind trace info, export and diff either read it
+    # or say in one message that it is damaged (exit 2), never a traceback
+    import random
+
+    from cosim.cli import main
+
+    data = trace.read_bytes()
+    rng = random.Random(11)
+    codes = set()
+    for trial in range(40):
+        d = bytearray(data[:rng.randrange(len(data))] if trial % 4 == 3 else data)
+        for _ in range(rng.randint(1, 5)):
+            i = rng.randrange(max(8, len(d) - 4000) if trial % 4 == 0 else 8, len(d))   # the summary, or anywhere
+            d[i] = rng.randrange(256)
+        bad = tmp_path / f"t{trial}.mcap"
+        bad.write_bytes(bytes(d))
+        for args in (["trace", "info", str(bad)], ["trace", "export", str(bad), "--csv", str(tmp_path / "csv")],
+                     ["trace", "diff", str(bad), str(trace)]):
+            code = main(args)
+            err = capsys.readouterr().err
+            assert code in (0, 1, 2) and "Traceback" not in err, (trial, args[1], err)
+            codes.add(code)
+    assert 2 in codes       # the corpus reaches the refusals, not only bytes nobody reads
+
+
+def test_two_traces_with_no_time_in_common_compare_nothing_rather_than_fail(tmp_path):
+    from cosim.metrics import compare_traces
+
+    for name, offset in (("a.mcap", 0), ("b.mcap", 500_000)):
+        w = T.TraceWriter(tmp_path / name, metadata={"h_ns": "1000000"})
+        cid, layout = w.add_channel("/plants/p", ["x"], [1], ["m"])
+        for k in range(5):
+            w.write(cid, k * 1_000_000 + offset, layout.pack((float(k),)), 0)
+        w.set_status("complete")
+        w.close()
+    (row,) = compare_traces(tmp_path / "a.mcap", tmp_path / "b.mcap")
+    assert (row["samples"], row["max_abs"], row["t"]) == (0, 0.0, None)
