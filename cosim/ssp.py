@@ -137,14 +137,30 @@ def _extract(path: Path) -> Path:
     return root
 
 
-def _units(root) -> dict[str, tuple[tuple[int, ...], float, float]]:
-    """The SSD's Units: name -> (base-unit exponents, factor, offset)."""
+def _number(probs: list, where: str, text, what: str, convert=float):
+    """`text` (an attribute's value) as a number, or None with a problem at `where` saying so."""
+    try:
+        return convert(text)
+    except (TypeError, ValueError):
+        _problem(probs, where, f"{what} is {text!r}, not {'an integer' if convert is int else 'a number'}",
+                 "give a number (an xs:double; an integer for a base unit's exponent)")
+        return None
+
+
+def _units(root, probs: list, at) -> dict[str, tuple[tuple[int, ...], float, float]]:
+    """The SSD's Units: name -> (base-unit exponents, factor, offset); a value that is not a number is
+    a problem at its Unit's line."""
     out = {}
     for u in root.findall("ssd:Units/ssc:Unit", _NS):
         b = u.find("ssc:BaseUnit", _NS)
         attrs = b.attrib if b is not None else {}
-        exps = tuple(int(attrs.get(k, 0)) for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad"))
-        out[u.get("name")] = (exps, float(attrs.get("factor", 1.0)), float(attrs.get("offset", 0.0)))
+        what = f"unit {u.get('name')!r}: BaseUnit"
+        exps = tuple(_number(probs, at(u), attrs.get(k, 0), f"{what} {k}", int)
+                     for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad"))
+        factor = _number(probs, at(u), attrs.get("factor", 1.0), f"{what} factor")
+        offset = _number(probs, at(u), attrs.get("offset", 0.0), f"{what} offset")
+        if None not in exps and factor is not None and offset is not None:
+            out[u.get("name")] = (exps, factor, offset)
     return out
 
 
@@ -191,7 +207,7 @@ def read_ssp(path: str | os.PathLike) -> SspSystem:
         return f"{path}: SystemStructure.ssd:{el.sourceline}"
 
     probs: list[CosimError] = []
-    units = _units(root)
+    units = _units(root, probs, at)
     system = ssd.system
     for el in system_el.findall("ssd:Elements/ssd:System", _NS):
         _problem(probs, at(el), f"nested system {el.get('name')!r}: cosim reads one level of components",
@@ -282,7 +298,11 @@ def read_ssp(path: str | os.PathLike) -> SspSystem:
         (src, su), (dst, du) = ends
         # read from the element: fmpy 0.3's reader looks for ssd:LinearTransformation, the schema's is ssc:
         lt = el.find("ssc:LinearTransformation", _NS)
-        factor, offset = (float(lt.get("factor", 1.0)), float(lt.get("offset", 0.0))) if lt is not None else (1.0, 0.0)
+        factor, offset = ((_number(probs, w, lt.get("factor", 1.0), "LinearTransformation factor"),
+                           _number(probs, w, lt.get("offset", 0.0), "LinearTransformation offset"))
+                          if lt is not None else (1.0, 0.0))
+        if factor is None or offset is None:
+            continue
         if el.find("ssc:BooleanMappingTransformation", _NS) is not None or \
                 el.find("ssc:IntegerMappingTransformation", _NS) is not None or \
                 el.find("ssc:EnumerationMappingTransformation", _NS) is not None:
@@ -307,10 +327,10 @@ def read_ssp(path: str | os.PathLike) -> SspSystem:
     start = stop = step = None
     w_exp = at(exp) if exp is not None else where0
     if exp is not None:
-        start = float(exp.get("startTime")) if exp.get("startTime") is not None else None
-        stop = float(exp.get("stopTime")) if exp.get("stopTime") is not None else None
+        start = _number(probs, w_exp, exp.get("startTime"), "startTime") if exp.get("startTime") is not None else None
+        stop = _number(probs, w_exp, exp.get("stopTime"), "stopTime") if exp.get("stopTime") is not None else None
         for alg in exp.iter(f"{{{_OSP}}}FixedStepAlgorithm"):
-            step = float(alg.get("baseStepSize"))
+            step = _number(probs, at(alg), alg.get("baseStepSize"), "osp:FixedStepAlgorithm baseStepSize")
     if start not in (None, 0.0):
         _problem(probs, w_exp, f"the default experiment starts at {start:g} s; cosim runs from t = 0",
                  "set startTime=\"0\"")
@@ -357,11 +377,18 @@ def _bind(probs, where: str, info, comp: str, binding, params: dict, units: dict
                 name = name[len(prefix):]
             elif only_prefixed:
                 continue
-            value = _parse_value(p.value, p.type)
+            value = _number(probs, where, p.value, f"parameter {p.name!r} of component {comp!r}: its {p.type} value",
+                            lambda text: _parse_value(text, p.type))
+            if value is None and p.type in ("Real", "Integer", "Enumeration"):
+                continue
             if name in mapping:
                 name, t = mapping[name]
                 if t is not None and p.type == "Real":
-                    value = float(t.factor) * value + float(t.offset)
+                    factor = _number(probs, where, t.factor, f"parameter {p.name!r}: its mapping's factor")
+                    offset = _number(probs, where, t.offset, f"parameter {p.name!r}: its mapping's offset")
+                    if factor is None or offset is None:
+                        continue
+                    value = factor * value + offset
             var = info.variable(name)
             if var is None:
                 _problem(probs, where, f"parameter {p.name!r} of component {comp!r}: the FMU has no variable "

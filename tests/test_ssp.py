@@ -162,6 +162,29 @@ def test_ssp_errors_name_the_ssd_line(fmu2, tmp_path):
     assert "SystemStructure.ssd:9" in text and "no component 'x'" in text
 
 
+@pytest.mark.parametrize("old, new, fragment", [
+    ('<ssv:Real value="0"/>', '<ssv:Real value="abc"/>', "parameter 'u_Real' of component 'a': its Real value is 'abc'"),
+    ('<ssv:Integer value="0"/>', '<ssv:Integer value="1,5"/>', "its Integer value is '1,5'"),
+    ('baseStepSize="0.1"', 'baseStepSize="0,1"', "baseStepSize is '0,1', not a number"),
+])
+def test_an_ssp_value_that_is_not_a_number_is_named_at_its_line(fmu2, tmp_path, old, new, fragment):
+    # values the SSP schemas leave as text (SSV values read by fmpy, the OSP annotation) are checked
+    # here: one message at the SSD line, not a ValueError
+    ssp = plain_system(fmu2, tmp_path / "plain.ssp")
+    with zipfile.ZipFile(ssp) as zf:
+        files = {n: zf.read(n) for n in zf.namelist()}
+    text = files["SystemStructure.ssd"].decode()
+    assert old in text
+    files["SystemStructure.ssd"] = text.replace(old, new, 1).encode()
+    bad = tmp_path / "bad.ssp"
+    with zipfile.ZipFile(bad, "w") as zf:
+        for name, data in files.items():
+            zf.writestr(name, data)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(bad)
+    assert fragment in info.value.message() and "SystemStructure.ssd:" in info.value.message()
+
+
 def test_an_ssp_without_a_step_is_a_clear_error_unless_set(fmu2, tmp_path):
     ssp = tmp_path / "nostep.ssp"
     plain = plain_system(fmu2, tmp_path / "plain.ssp")
