@@ -434,6 +434,39 @@ def _build_cached(name: str, options: Mapping[str, str] | None, folder: _CMakeFo
     return BuiltFMU(name=name, key=key, fmu_path=fmu_path, unzipdir=unzipdir)
 
 
+#: An archive (FMU, SSP) that would extract to more than this, or to more files, is refused
+#: before anything is written (a "zip bomb" inflates a few kB to terabytes).
+MAX_ARCHIVE_BYTES = 4 << 30
+MAX_ARCHIVE_FILES = 100_000
+
+
+def extract_archive(data: bytes, target: Path, *, what: str, fix: str) -> None:
+    """Unzip `data` (the bytes of `what`, an FMU or SSP) into the new folder `target`; FMUError if the bytes
+    are not a zip whose members all extract whole, inside `target`, within `MAX_ARCHIVE_BYTES`."""
+    import zlib
+
+    def refuse(why: str) -> FMUError:
+        return FMUError(f"{what} cannot be extracted: {why}", fix=fix)
+
+    try:
+        zf = zipfile.ZipFile(io.BytesIO(data))
+        members = zf.infolist()
+        if len(members) > MAX_ARCHIVE_FILES:
+            raise refuse(f"it holds {len(members)} files (at most {MAX_ARCHIVE_FILES})")
+        claimed = sum(m.file_size for m in members)
+        if claimed > MAX_ARCHIVE_BYTES:
+            raise refuse(f"it would extract to {claimed / 2**30:.3g} GiB (at most {MAX_ARCHIVE_BYTES / 2**30:.3g})")
+        for m in members:
+            name = Path(m.filename)
+            if name.is_absolute() or ".." in name.parts:
+                raise refuse(f"its member {m.filename!r} would land outside the folder")
+        zf.extractall(target)       # zipfile inflates a member to its claimed size at most (then checks its CRC)
+    except (zipfile.BadZipFile, zlib.error, EOFError, NotImplementedError, RuntimeError, ValueError) as exc:
+        raise refuse(f"it is not a zip archive whose members read whole ({type(exc).__name__}: {exc})") from None
+    except OSError as exc:
+        raise refuse(f"writing it to {target} failed: {exc.strerror or exc}") from None
+
+
 def extract_fmu(path: str | os.PathLike) -> Path:
     """Extract a third-party .fmu into the cache (keyed by its content hash)."""
     path = Path(path)
@@ -444,9 +477,9 @@ def extract_fmu(path: str | os.PathLike) -> Path:
         if not target.is_dir():
             tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".{path.stem}-"))
             try:
-                zipfile.ZipFile(io.BytesIO(data)).extractall(tmp)
-            except zipfile.BadZipFile:
+                extract_archive(data, tmp, what=str(path), fix="give the path of an .fmu file (a zip archive)")
+            except FMUError:
                 shutil.rmtree(tmp, ignore_errors=True)
-                raise FMUError(f"{path} is not an FMU (not a zip archive)", fix="give the path of an .fmu file")
+                raise
             os.replace(tmp, target)
     return target

@@ -123,13 +123,20 @@ def _problem(probs: list, where: str, what: str, fix: str = "") -> None:
 
 def _extract(path: Path) -> Path:
     """The SSP unzipped into a folder of its own, reused while the file is unchanged."""
+    from .build import extract_archive
+    from .errors import FMUError
+
     digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
     root = Path(os.environ.get("COSIM_CACHE") or Path(tempfile.gettempdir()) / "cosim-cache") / "ssp" / digest
     if not (root / "SystemStructure.ssd").is_file():
         root.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(dir=root.parent))
-        with zipfile.ZipFile(path) as zf:
-            zf.extractall(tmp)
+        try:
+            extract_archive(path.read_bytes(), tmp, what=str(path), fix="give an .ssp file: a zip holding "
+                                                                     "SystemStructure.ssd")
+        except FMUError as exc:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise ScenarioError([CosimError(exc.what, where=str(path), fix=exc.fix)]) from None
         try:
             os.replace(tmp, root)
         except OSError:          # another process extracted it meanwhile

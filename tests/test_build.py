@@ -149,3 +149,45 @@ def test_compile_error_is_reported(private_cache):
     with pytest.raises(build.FMUError) as info:
         build.build_fmu("mass1d")
     assert "building mass1d failed" in info.value.what and "model.c" in info.value.what
+
+
+def _zip(members) -> bytes:
+    import io
+
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zf:
+        for name, data in members:
+            zf.writestr(name, data)
+    return out.getvalue()
+
+
+def _claiming(data: bytes, size: int) -> bytes:
+    """`data` with every central-directory entry claiming `size` bytes uncompressed (a zip bomb's headers)."""
+    import struct
+
+    out, at = bytearray(data), 0
+    while (at := out.find(b"PK\x01\x02", at)) >= 0:
+        struct.pack_into("<I", out, at + 24, size)
+        at += 4
+    return bytes(out)
+
+
+def _flipped(data: bytes) -> bytes:
+    out = bytearray(data)
+    out[out.find(b"PK\x03\x04") + 40] ^= 0xFF        # inside the first member's deflated data
+    return bytes(out)
+
+
+@pytest.mark.parametrize("make, fragment", [
+    (lambda: _zip([("../outside.txt", b"x")]), "its member '../outside.txt' would land outside the folder"),
+    (lambda: _claiming(_zip([(f"m{i}", b"") for i in range(3)]), 0xFFFFFFF0), "would extract to 12 GiB (at most 4)"),
+    (lambda: _flipped(_zip([("modelDescription.xml", b"<x/>" * 5000)])), "members read whole"),
+    (lambda: b"PK\x03\x04 not really a zip", "it is not a zip archive"),
+])
+def test_an_fmu_archive_that_cannot_extract_safely_is_refused_before_the_run(tmp_path, capsys, make, fragment):
+    (tmp_path / "bad.fmu").write_bytes(make())
+    (tmp_path / "s.yaml").write_text("run: {stop_time: 0.01, step: 0.001}\nplants:\n  - {name: p, fmu: bad.fmu}\n")
+    assert main(["run", str(tmp_path / "s.yaml"), "--out", str(tmp_path / "t.mcap")]) == 2
+    err = capsys.readouterr().err
+    assert fragment in err and "bad.fmu" in err and "Traceback" not in err, err
+    assert not (tmp_path / "outside.txt").exists() and not (tmp_path / "t.mcap").exists()
