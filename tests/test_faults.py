@@ -228,20 +228,14 @@ def test_a_part_record_that_does_not_parse_is_one_message_and_no_trace(tmp_path,
 
 
 def test_a_part_of_any_changed_bytes_merges_or_is_refused_in_one_message(tmp_path, capsys):
-    import random
+    from byte_mutations import mutations
 
     write_part(tmp_path / "src.mcap", "slave", 1000, 3000)
-    data = (tmp_path / "src.mcap").read_bytes()
-    rng = random.Random(7)
     outcomes = set()
-    for trial in range(60):
-        d = bytearray(data[:rng.randrange(len(data))] if trial % 3 == 2 else data)
-        for _ in range(rng.randint(1, 4)):
-            i = rng.randrange(max(9, len(d) - 3000) if trial % 3 == 0 else 0, len(d))   # the summary, or anywhere
-            d[i] = rng.randrange(256)
+    for trial, d in enumerate(mutations((tmp_path / "src.mcap").read_bytes(), 60, seed=7)):
         folder = tmp_path / f"p{trial}"
         folder.mkdir()
-        (folder / "slave.mcap").write_bytes(bytes(d))
+        (folder / "slave.mcap").write_bytes(d)
         out = tmp_path / f"m{trial}.mcap"
         rc, text = _merge_cli(folder, out, capsys)
         assert rc in (0, 2) and "Traceback" not in text, (trial, text)

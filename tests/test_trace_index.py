@@ -104,20 +104,14 @@ def test_a_metadata_record_that_is_not_utf8_is_one_message(trace, tmp_path, caps
 def test_a_trace_of_any_changed_bytes_is_read_or_refused_in_one_message(trace, tmp_path, capsys):
     # a trace is any bytes until read: the readers behind trace info, export and diff either read it
     # or say in one message that it is damaged (exit 2), never a traceback
-    import random
+    from byte_mutations import mutations
 
     from cosim.cli import main
 
-    data = trace.read_bytes()
-    rng = random.Random(11)
     codes = set()
-    for trial in range(40):
-        d = bytearray(data[:rng.randrange(len(data))] if trial % 4 == 3 else data)
-        for _ in range(rng.randint(1, 5)):
-            i = rng.randrange(max(8, len(d) - 4000) if trial % 4 == 0 else 8, len(d))   # the summary, or anywhere
-            d[i] = rng.randrange(256)
+    for trial, d in enumerate(mutations(trace.read_bytes(), 40, seed=11)):
         bad = tmp_path / f"t{trial}.mcap"
-        bad.write_bytes(bytes(d))
+        bad.write_bytes(d)
         for args in (["trace", "info", str(bad)], ["trace", "export", str(bad), "--csv", str(tmp_path / "csv")],
                      ["trace", "diff", str(bad), str(trace)]):
             code = main(args)
