@@ -410,8 +410,9 @@ def link_report(path: str | Path, *, info=None) -> list[dict[str, object]]:
 
     info = info or trace_info(path)
     links = [tp for tp, ch in sorted(info.channels.items())
-             if tp.startswith("/links/") and "delay_ns" in ch.fields]
-    transports = sorted(tp for tp in info.channels if tp.startswith("/transport/"))
+             if tp.startswith("/links/") and {"sent_step", "delay_ns"} <= set(ch.fields)]
+    transports = sorted(tp for tp, ch in info.channels.items()
+                        if tp.startswith("/transport/") and {"latency_ns", "latency"} & set(ch.fields))
     wanted = {tp: [f for f in ("sent_step", "delay_ns", "dropped", "n_sent", "n_dropped") if f in info.channels[tp].fields]
               for tp in links}
     wanted.update({tp: ["latency_ns" if "latency_ns" in info.channels[tp].fields else "latency"] for tp in transports})
@@ -438,7 +439,7 @@ def link_report(path: str | Path, *, info=None) -> list[dict[str, object]]:
         row: dict[str, object] = {"topic": topic, "delivered": int(d.size)}
         for name, q in (("min", 0), ("p50", 50), ("p99", 99), ("max", 100)):
             row[f"delay_{name}_ns"] = float(np.percentile(d, q)) if d.size else None
-        if "n_sent" in info.channels[topic].fields:
+        if {"n_sent", "n_dropped"} <= set(info.channels[topic].fields):      # a lossy link's record
             last = r["last"] or {"n_sent": 0, "n_dropped": 0}
             row["loss_share"] = last["n_dropped"] / last["n_sent"] if last["n_sent"] else 0.0
             row["longest_burst"] = int(r["burst"])

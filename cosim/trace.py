@@ -1059,9 +1059,10 @@ def _open(path: str | os.PathLike):
         f.seek(0)
         try:
             yield f
-        except (McapError, UnicodeDecodeError, struct.error, zstandard.ZstdError) as exc:
-            raise CosimError(f"the trace is damaged: a record does not parse ({type(exc).__name__}: {exc})",
-                             where=str(p), fix=DAMAGED_FIX) from None
+        except (McapError, UnicodeDecodeError, struct.error, zstandard.ZstdError, OSError) as exc:
+            # OSError: an index that points before the file's start (a seek to a negative offset)
+            raise CosimError(f"the trace is damaged: a record does not parse or points outside the file "
+                             f"({type(exc).__name__}: {exc})", where=str(p), fix=DAMAGED_FIX) from None
 
 
 def _finished(f) -> bool:

@@ -406,7 +406,8 @@ def parts_status(parts: list[PartSummary], metadata: dict[str, str], *,
     lines = []
     for p in parts:
         what = ("damaged: its chunks from the first that fails its check on are left out" if p.damaged
-                else (p.info.get("message") or p.status) if p.finished else "unfinished (its process was killed or lost)")
+                else (p.info.get("message") or p.status) if p.finished
+                else "unfinished (its process was killed or lost)")
         lines.append(f"{p.process}: {what}, recorded to t = {(p.end_ns or 0) / 1e9:.6g} s")
     head = "recovered from the parts a run left" if recovered else "merged from parts"
     info = {"message": f"{head}: " + "; ".join(lines)}

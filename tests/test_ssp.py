@@ -163,7 +163,8 @@ def test_ssp_errors_name_the_ssd_line(fmu2, tmp_path):
 
 
 @pytest.mark.parametrize("old, new, fragment", [
-    ('<ssv:Real value="0"/>', '<ssv:Real value="abc"/>', "parameter 'u_Real' of component 'a': its Real value is 'abc'"),
+    ('<ssv:Real value="0"/>', '<ssv:Real value="abc"/>',
+     "parameter 'u_Real' of component 'a': its Real value is 'abc'"),
     ('<ssv:Integer value="0"/>', '<ssv:Integer value="1,5"/>', "its Integer value is '1,5'"),
     ('baseStepSize="0.1"', 'baseStepSize="0,1"', "baseStepSize is '0,1', not a number"),
 ])

@@ -94,7 +94,7 @@ def test_a_metadata_record_that_is_not_utf8_is_one_message(trace, tmp_path, caps
     data[data.index(b"cosim.status") + 2] = 0xFF      # the status record's name, in the data section
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(data))
-    with pytest.raises(CosimError, match=r"the trace is damaged: a record does not parse \(UnicodeDecodeError"):
+    with pytest.raises(CosimError, match=r"the trace is damaged: a record does not parse .*\(UnicodeDecodeError"):
         T.trace_info(bad)
     assert main(["trace", "info", str(bad)]) == 2
     err = capsys.readouterr().err
