@@ -767,10 +767,13 @@ def _spans_decades(values) -> bool:
 
 
 def _norm(values):
-    """A logarithmic colour scale for values that `_spans_decades`, else None (linear)."""
+    """A logarithmic colour scale for values that `_spans_decades`, else None (linear); linear too
+    past 200 decades (matplotlib 3.x's colour-bar tick labels overflow at about 300, a 1e300 metric)."""
     from matplotlib.colors import LogNorm
 
-    return LogNorm() if _spans_decades(values) else None
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    return LogNorm() if _spans_decades(v) and float(v.max()) <= 1e200 * float(v.min()) else None
 
 
 def plot_map(summary: Summary | str | Path, x: str, y: str, z: str, *, out: str | Path,

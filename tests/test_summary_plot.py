@@ -142,6 +142,20 @@ def test_bad_columns_and_files_exit_2_naming_what_there_is(sweep_dir, tmp_path, 
         plot_summary(summary, M_COL, [], out=tmp_path / "n.png")
 
 
+def test_a_heat_map_of_values_three_hundred_decades_apart_is_drawn(sweep_dir, tmp_path, capsys):
+    # a summary is any numbers: one run's metric 1e300 beside 1e-3 (a colour bar matplotlib cannot
+    # label on a log scale) is drawn on a linear one, not a traceback
+    rows = _rows(sweep_dir)
+    rows[0]["mass.x rms"] = "1e300"
+    with open(tmp_path / "summary.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    code = main(["plot", str(tmp_path / "summary.csv"), "--map", f"{M_COL},{MD_COL}", "--z", "mass.x rms",
+                 "--png", str(tmp_path / "map.png")])
+    assert code == 0 and (tmp_path / "map.png").read_bytes()[:4] == b"\x89PNG", capsys.readouterr().err
+
+
 def _teleop_delay_limit() -> float:
     """docs/figures/teleop_delay_limit.py's limit (python-control's margins; the docs' --mark)."""
     import importlib.util
