@@ -85,6 +85,40 @@ def locked_cache_entry(kind: str, stem: str) -> Iterator[Path]:
         yield root
 
 
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def seal_cache_entry(seal: Path, files: Iterable[Path]) -> None:
+    """Write `seal`: each of `files`' path (relative to the seal's folder), size and SHA-256.
+
+    A cache entry is made in a temporary name and moved into place, so it is never half
+    written by cosim; but a disk that fills, a file changed by hand or a copied cache can
+    leave a binary cut short, and loading a cut shared library kills the process (SIGBUS).
+    So every entry is sealed when made and checked (`cache_entry_intact`) each time it is
+    used; one that fails is made again.
+    """
+    lines = []
+    for f in sorted(files):
+        lines.append(f"{f.stat().st_size} {_digest(f)} {f.relative_to(seal.parent).as_posix()}")
+    tmp = seal.with_name(seal.name + ".tmp")
+    tmp.write_text("\n".join(lines) + "\n")
+    os.replace(tmp, seal)
+
+
+def cache_entry_intact(seal: Path) -> bool:
+    """True if every file `seal` lists exists with its size and SHA-256 (False: no seal, or any differs)."""
+    try:
+        for line in seal.read_text().splitlines():
+            size, digest, name = line.split(" ", 2)
+            f = seal.parent / name
+            if f.stat().st_size != int(size) or _digest(f) != digest:
+                return False
+    except (OSError, ValueError):
+        return False
+    return True
+
+
 def project_fmus() -> list[str]:
     """Names of the project's source FMUs, sorted."""
     return sorted(
@@ -417,7 +451,8 @@ def _build_cached(name: str, options: Mapping[str, str] | None, folder: _CMakeFo
     with locked_cache_entry("fmus", f"{name}-{key}") as root:
         fmu_path = root / f"{name}-{key}.fmu"
         unzipdir = root / f"{name}-{key}"
-        if not (fmu_path.is_file() and unzipdir.is_dir()):
+        seal = root / f"{name}-{key}.sealed"
+        if not cache_entry_intact(seal):
             with tempfile.TemporaryDirectory(dir=root, prefix=f".{name}-") as tmp:
                 staging = Path(tmp) / name
                 _assemble(name, staging, resources)
@@ -428,9 +463,11 @@ def _build_cached(name: str, options: Mapping[str, str] | None, folder: _CMakeFo
                 else:
                     _compile(staging, folder)
                 _zip(staging, Path(tmp) / "out.fmu")
+                seal.unlink(missing_ok=True)
                 shutil.rmtree(unzipdir, ignore_errors=True)
                 os.replace(staging, unzipdir)
                 os.replace(Path(tmp) / "out.fmu", fmu_path)
+                seal_cache_entry(seal, [fmu_path, *(f for f in unzipdir.rglob("*") if f.is_file())])
     return BuiltFMU(name=name, key=key, fmu_path=fmu_path, unzipdir=unzipdir)
 
 
@@ -474,12 +511,16 @@ def extract_fmu(path: str | os.PathLike) -> Path:
     key = hashlib.sha256(data).hexdigest()[:16]
     with locked_cache_entry("extracted", f"{path.stem}-{key}") as root:
         target = root / f"{path.stem}-{key}"
-        if not target.is_dir():
+        seal = root / f"{path.stem}-{key}.sealed"
+        if not cache_entry_intact(seal):
             tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".{path.stem}-"))
             try:
                 extract_archive(data, tmp, what=str(path), fix="give the path of an .fmu file (a zip archive)")
             except FMUError:
                 shutil.rmtree(tmp, ignore_errors=True)
                 raise
+            seal.unlink(missing_ok=True)
+            shutil.rmtree(target, ignore_errors=True)
             os.replace(tmp, target)
+            seal_cache_entry(seal, [f for f in target.rglob("*") if f.is_file()])
     return target

@@ -33,7 +33,7 @@ def _compiled(name: str, source: Path, *, flags: tuple[str, ...], headers: tuple
     entry is made under a file lock (`cosim.build.locked_cache_entry`): two processes
     never compile it twice.
     """
-    from .build import locked_cache_entry
+    from .build import cache_entry_intact, locked_cache_entry, seal_cache_entry
 
     cc = c_compiler()
     h = hashlib.sha256(source.read_bytes() + cc.encode() + "\0".join(flags).encode())
@@ -42,7 +42,8 @@ def _compiled(name: str, source: Path, *, flags: tuple[str, ...], headers: tuple
     key = h.hexdigest()[:16]
     with locked_cache_entry(name, f"{name}-{key}") as root:
         lib_path = root / f"{name}-{key}.so"
-        if not lib_path.is_file():
+        seal = root / f"{name}-{key}.sealed"
+        if not cache_entry_intact(seal):
             fd, tmp = tempfile.mkstemp(dir=root, suffix=".so")
             os.close(fd)
             proc = subprocess.run([cc, "-O2", "-shared", "-fPIC", *flags, "-o", tmp, str(source), "-lm"],
@@ -51,7 +52,9 @@ def _compiled(name: str, source: Path, *, flags: tuple[str, ...], headers: tuple
                 os.unlink(tmp)
                 raise CosimError(f"compiling {source.name} failed:\n{proc.stderr[-2000:]}", where=str(source),
                                  fix="install a C compiler (gcc), as for building FMUs")
+            seal.unlink(missing_ok=True)
             os.replace(tmp, lib_path)
+            seal_cache_entry(seal, [lib_path])
     return lib_path
 
 

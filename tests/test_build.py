@@ -47,6 +47,42 @@ def test_cache_hit_does_not_rebuild_and_a_change_does(private_cache):
     assert build.build_fmu("mass1d").key not in (first.key, changed.key)
 
 
+@pytest.mark.parametrize("damage", ["cut", "changed", "unsealed"])
+def test_a_cached_binary_cut_short_or_changed_is_built_again_not_loaded(private_cache, damage):
+    # loading a shared library cut short kills the process (SIGBUS): each cache entry is sealed with
+    # its files' sizes and SHA-256 and checked at every use; one that fails is made again
+    first = build.build_fmu("mass1d")
+    (so,) = first.unzipdir.glob("binaries/*/*.so")
+    whole = so.read_bytes()
+    if damage == "cut":
+        so.write_bytes(whole[:1000])
+    elif damage == "changed":
+        so.write_bytes(whole[:-1] + bytes([whole[-1] ^ 1]))
+    else:
+        (first.fmu_path.parent / f"mass1d-{first.key}.sealed").unlink()
+    again = build.build_fmu("mass1d")
+    assert again.key == first.key and so.stat().st_size == len(whole)
+    assert build.cache_entry_intact(again.fmu_path.parent / f"mass1d-{again.key}.sealed")
+    proc = subprocess.run([sys.executable, "-c", "import sys, fmpy; fmpy.simulate_fmu(sys.argv[1], stop_time=0.01)",
+                           str(again.unzipdir)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+
+
+def test_a_cached_c_helper_cut_short_is_compiled_again(tmp_path, monkeypatch):
+    from cosim import native
+
+    monkeypatch.setenv("COSIM_CACHE", str(tmp_path / "cache"))
+    source = tmp_path / "twice.c"
+    source.write_text("double twice(double x) { return 2.0 * x; }\n")
+    path = native._compiled("twice", source, flags=(), headers=())
+    whole = path.read_bytes()
+    path.write_bytes(whole[:500])
+    assert native._compiled("twice", source, flags=(), headers=()) == path and path.stat().st_size == len(whole)
+    code = ("import ctypes, sys; f = ctypes.CDLL(sys.argv[1]).twice; f.restype = ctypes.c_double; "
+            "f.argtypes = [ctypes.c_double]; assert f(1.5) == 3.0")
+    assert subprocess.run([sys.executable, "-c", code, str(path)]).returncode == 0
+
+
 def test_two_processes_building_at_once_both_succeed(private_cache, tmp_path):
     code = ("import cosim.build as b, sys; from pathlib import Path; "
             f"b.FMUS_DIR = Path({str(private_cache)!r}); b.COMMON_DIR = b.FMUS_DIR / 'common'; "
