@@ -10,6 +10,10 @@ writer finishes it, a distributed run stops its nodes and merges their parts) ke
 the other two as well; `stopped_by` says which signal it was, for the messages, and
 `exit_code` gives the shell's convention, 128 + the signal's number (130, 143, 129).
 
+The first stop signal this process receives is the one `stopped_by` names and
+`exit_code` returns: a second one (a SIGTERM after a Ctrl-C) does not change it, and a
+node's signal the orchestrator hears of (`note`) counts only if it received none itself.
+
 A SIGINT or SIGTERM the parent set to be ignored is handled anyway (a script's
 ``cosim run ... &`` ignores SIGINT, and its ``kill -INT`` means stop); a SIGHUP the parent
 ignores stays ignored (``nohup cosim run ...`` asks to survive the terminal).
@@ -25,12 +29,15 @@ from typing import Iterator
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 _stopped_by = [signal.SIGINT]
+_received = [False]     # this process received a stop signal: the first it received is the one that counts
 _holding = [0]          # open `held` blocks
 _pending = [False]      # a stop signal arrived during one
 
 
 def _raise(signum, frame) -> None:
-    _stopped_by[0] = signum
+    if not _received[0]:        # a second signal (a SIGTERM after the Ctrl-C, say) does not change why it stopped
+        _stopped_by[0] = signum
+        _received[0] = True
     if _holding[0]:
         _pending[0] = True
         return
@@ -78,8 +85,9 @@ def stopped_by() -> str:
 
 
 def note(signum) -> None:
-    """Take `signum` as the signal that stopped the run, one another process of it received (a node's)."""
-    if signum in [int(s) for s in STOP_SIGNALS]:
+    """Take `signum` as the signal that stopped the run, one another process of it received (a node's),
+    unless this process received one itself: its own comes first."""
+    if not _received[0] and signum in [int(s) for s in STOP_SIGNALS]:
         _stopped_by[0] = signal.Signals(signum)
 
 

@@ -395,6 +395,30 @@ def test_kill_9_of_a_node_names_it_with_the_time_and_merges_its_part(tmp_path, c
     assert not parts_dir(out).exists() and list(private_tmp(out).iterdir()) == []
 
 
+def test_the_first_stop_signal_a_process_receives_is_the_one_it_exits_with():
+    # the orchestrator stopped by Ctrl-C exits 130 whatever follows: a node's SIGTERM it hears of (a node
+    # that `_stop` had to terminate), or a second signal of its own; a node's counts when it got none
+    code = """
+import os, signal
+from cosim import stops
+stops.install()
+stops.note(signal.SIGHUP)
+first = stops.stop_signal()
+try:
+    signal.raise_signal(signal.SIGINT)
+except KeyboardInterrupt:
+    pass
+stops.note(signal.SIGTERM)
+try:
+    signal.raise_signal(signal.SIGTERM)
+except KeyboardInterrupt:
+    pass
+print(int(first), stops.stop_signal(), stops.exit_code())
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert out.stdout.split() == [str(int(signal.SIGHUP)), str(int(signal.SIGINT)), "130"], out.stderr
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("mode", ["lockstep", "realtime"])
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
