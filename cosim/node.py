@@ -1283,22 +1283,22 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
         stop_sent = False
         with net.cond:
             while not all(n in done for n in others):
-                now = time.monotonic()
-                exited = [n for n, p in procs.items() if p.poll() is not None and n not in done]
-                if net.fault is not None and not stop_sent:
-                    control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.STOP, ORCHESTRATOR,
-                                                              text=net.fault)))
-                    stop_sent = True
-                    grace_until = now + _STOP_GRACE_S
-                if exited and net.fault is None and grace_until is None:
-                    grace_until = now + 1.0  # its last messages may still be on their way
-                waiting_for = [n for n in others if n not in done and n in watcher.alive and n not in exited]
-                if grace_until is not None and (now > grace_until or not waiting_for):
-                    if net.fault is None:
-                        net.set_fault(f"node {exited[0]!r} exited (status {procs[exited[0]].returncode}) "
-                                      f"without reporting:\n{_tail(procs[exited[0]])}")
-                    break
-                try:
+                try:    # a stop signal lands anywhere in this loop, mostly in the wait, never in between
+                    now = time.monotonic()
+                    exited = [n for n, p in procs.items() if p.poll() is not None and n not in done]
+                    if net.fault is not None and not stop_sent:
+                        control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.STOP, ORCHESTRATOR,
+                                                                  text=net.fault)))
+                        stop_sent = True
+                        grace_until = now + _STOP_GRACE_S
+                    if exited and net.fault is None and grace_until is None:
+                        grace_until = now + 1.0  # its last messages may still be on their way
+                    waiting_for = [n for n in others if n not in done and n in watcher.alive and n not in exited]
+                    if grace_until is not None and (now > grace_until or not waiting_for):
+                        if net.fault is None:
+                            net.set_fault(f"node {exited[0]!r} exited (status {procs[exited[0]].returncode}) "
+                                          f"without reporting:\n{_tail(procs[exited[0]])}")
+                        break
                     net.cond.wait(0.05)
                 except KeyboardInterrupt:   # stop the nodes, keep their parts of the trace
                     if net.fault is not None and stop_sent:

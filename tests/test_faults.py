@@ -395,6 +395,42 @@ def test_kill_9_of_a_node_names_it_with_the_time_and_merges_its_part(tmp_path, c
     assert not parts_dir(out).exists() and list(private_tmp(out).iterdir()) == []
 
 
+def test_a_stop_signal_between_the_orchestrators_waits_still_stops_the_nodes_and_merges(tmp_path, monkeypatch):
+    # a signal lands in the orchestrator's wait loop mostly in its 50 ms waits, but now and then in the
+    # few lines between them: there too it must send STOP and merge the parts. Injected: the loop's
+    # check of its node processes (Popen.poll, in the main thread) raises the KeyboardInterrupt once,
+    # when both stations have recorded past 0.2 s
+    import threading
+
+    from cosim.errors import Interrupted
+    from cosim.runner import run
+    from cosim.scenario import load_scenario
+
+    out = tmp_path / "s.mcap"
+    real_poll, fired = subprocess.Popen.poll, []
+
+    def poll(self):
+        if not fired and threading.current_thread() is threading.main_thread():
+            ends = [part_end_ns(parts_dir(out) / f"{p}.mcap") for p in ("master", "slave")]
+            if all(e is not None and e >= 200_000_000 for e in ends):
+                fired.append(time.monotonic())
+                raise KeyboardInterrupt
+        return real_poll(self)
+
+    monkeypatch.setattr(subprocess.Popen, "poll", poll)
+    try:
+        with pytest.raises(Interrupted, match="interrupted"):
+            run(load_scenario(TELEOP, overrides=["run.mode=lockstep", "run.stop_time=600"]), out=str(out))
+    except KeyboardInterrupt:       # not pytest's own: that would end the session
+        pytest.fail("the interrupt left the orchestrator's wait loop: no STOP, no merge")
+    assert fired, "the injected interrupt never fired"
+    assert time.monotonic() - fired[0] < 30.0          # STOP went out: no node ran on to its timeout
+    info = trace_info(out)
+    assert info.status == "interrupted" and info.readable_to_end and not parts_dir(out).exists()
+    for topic in ("/plants/master", "/plants/slave"):
+        assert info.channels[topic].count > 200, topic
+
+
 def test_the_first_stop_signal_a_process_receives_is_the_one_it_exits_with():
     # the orchestrator stopped by Ctrl-C exits 130 whatever follows: a node's SIGTERM it hears of (a node
     # that `_stop` had to terminate), or a second signal of its own; a node's counts when it got none
