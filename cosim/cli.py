@@ -691,10 +691,34 @@ def _cmd_analyze_aob_margins(args) -> int:
     return 0
 
 
+def _run_id(text: str) -> str:
+    """``--run``: a run id that can be part of a Zenoh key (`cosim.transport.check_name`)."""
+    from .transport import check_name
+
+    try:
+        return check_name(text, what="run id")
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _endpoint(text: str) -> str:
+    """``--listen`` / ``--connect``: an endpoint Zenoh's own parser takes."""
+    import json
+
+    import zenoh
+
+    try:
+        zenoh.Config().insert_json5("connect/endpoints", json.dumps([text]))
+    except Exception:           # zenoh.ZError, with the Rust source location in its text
+        raise argparse.ArgumentTypeError(f"{text!r} is not a Zenoh endpoint: give PROTOCOL/ADDRESS:PORT, "
+                                         "e.g. tcp/10.0.0.2:7447") from None
+    return text
+
+
 def _network_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", type=_endpoint,
                    help="Zenoh endpoint of a peer or router, e.g. tcp/10.0.0.2:7447 (repeatable)")
-    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", type=_endpoint,
                    help="Zenoh endpoint to listen on (default tcp/127.0.0.1:0, a free loopback port)")
     p.add_argument("--secret-file", metavar="FILE",
                    help="the run's secret (cosim secret new FILE; mode 0600): every process of a run started by "
@@ -767,13 +791,13 @@ def _parser() -> argparse.ArgumentParser:
     _network_options(p)
     p.add_argument("--remote", action="append", default=[], metavar="STATION",
                    help="lockstep/realtime: do not start this station; it is started by hand with cosim node")
-    p.add_argument("--run", help="run id (default: the scenario name and a random suffix)")
+    p.add_argument("--run", type=_run_id, help="run id (default: the scenario name and a random suffix)")
     p.set_defaults(execute=_cmd_run)
 
     p = sub.add_parser("node", help="run one station or separate controller of a distributed run")
     p.add_argument("scenario")
     p.add_argument("--station", required=True, help="the station (or separate controller) to run")
-    p.add_argument("--run", required=True, help="the run id the orchestrator printed")
+    p.add_argument("--run", required=True, type=_run_id, help="the run id the orchestrator printed")
     p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE",
                    help="the same overrides as the orchestrator's")
     p.add_argument("--no-record", action="store_true", help=argparse.SUPPRESS)

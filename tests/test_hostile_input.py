@@ -446,6 +446,22 @@ def test_a_file_error_is_found_fast_small_and_before_anything_is_loaded(tmp_path
     assert probe["mb"] < 100, probe
 
 
+@pytest.mark.parametrize("args, fragment", [
+    (["--run", ""], "argument --run: run id: '' cannot be part of a Zenoh key"),
+    (["--run", "a/b*"], "argument --run: run id: 'a/b*' cannot be part of a Zenoh key"),
+    (["--run", "r1", "--listen", "garbage"], "argument --listen: 'garbage' is not a Zenoh endpoint"),
+    (["--run", "r1", "--connect", "tcp/"], "argument --connect: 'tcp/' is not a Zenoh endpoint"),
+])
+@pytest.mark.parametrize("command", ["run", "node"])
+def test_a_run_id_or_endpoint_zenoh_cannot_take_is_one_message(tmp_path, capsys, command, args, fragment):
+    scenario = _write(tmp_path, GOOD)
+    argv = [command, str(scenario), *(["--station", "slave"] if command == "node" else []), *args]
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2 and fragment in err and "Traceback" not in err, err
+
+
 def test_a_name_valid_inline_is_valid_in_every_mode():
     """Names are ASCII identifiers, which every Zenoh key chunk and MCAP topic accepts; a run id is key-safe."""
     from cosim.node import new_run_id
