@@ -1303,6 +1303,7 @@ class _IndexedTrace:
         self.f, self.summary = f, summary
         f.seek(0, os.SEEK_END)
         self.size = f.tell()
+        self._decompress = zstandard.ZstdDecompressor().decompress
         self.chunks = sorted(summary.chunk_indexes, key=lambda ci: ci.chunk_start_offset)
         #: per chunk, {channel id: (log times, offsets in the chunk's records)} (uint64 arrays)
         self.indexes: list[dict[int, tuple[np.ndarray, np.ndarray]]] = [self._message_indexes(ci)
@@ -1374,32 +1375,53 @@ class _IndexedTrace:
         return TraceInfo(path, by_topic, meta, status, self.intact())
 
     def records(self, ci) -> np.ndarray:
-        """The uncompressed records of a chunk (uint8), its CRC checked when it has one."""
+        """The uncompressed records of a chunk (uint8), checked by `chunk_records`."""
         start, length = ci.chunk_start_offset, ci.chunk_length
         if start < 0 or length < 40 or start + length > self.size:
             raise ValueError("a chunk outside the file")
         self.f.seek(start)
-        rec = self.f.read(length)
-        opcode, _, _, _, raw_size, crc = _unpack_chunk_head(rec, 0)
-        (name_len,) = struct.unpack_from("<I", rec, 37)
-        name = rec[41:41 + name_len].decode()
-        (data_len,) = struct.unpack_from("<Q", rec, 41 + name_len)
-        data = rec[49 + name_len:49 + name_len + data_len]
-        if opcode != Opcode.CHUNK or len(data) != data_len:
-            raise ValueError("not a chunk record")
+        return np.frombuffer(chunk_records(self.f.read(length), self._decompress), dtype=np.uint8)
+
+
+def chunk_records(record: bytes, decompress=None) -> bytes:
+    """The uncompressed records of one MCAP Chunk record (opcode and length included), checked.
+
+    Raises ValueError unless the record is a whole Chunk whose data decompress (zstd, lz4 or
+    none) to the uncompressed size its head gives and, where it has one (not 0, the MCAP
+    spec's "no CRC"), its CRC. A zstd or lz4 frame that claims another size than its chunk is not
+    decompressed, so a file's bytes never decide an allocation. `decompress`: a
+    ``ZstdDecompressor().decompress`` to reuse (one is made otherwise).
+    """
+    try:
+        opcode, _, _, _, raw_size, crc = _unpack_chunk_head(record, 0)
+        (name_len,) = struct.unpack_from("<I", record, 37)
+        name = record[41:41 + name_len].decode()
+        (data_len,) = struct.unpack_from("<Q", record, 41 + name_len)
+    except (struct.error, UnicodeDecodeError):
+        raise ValueError("a Chunk record whose head does not parse") from None
+    data = record[49 + name_len:49 + name_len + data_len]
+    if opcode != Opcode.CHUNK or len(data) != data_len:
+        raise ValueError("not a whole Chunk record")
+    try:
         if name == "zstd":
-            raw = zstandard.ZstdDecompressor().decompress(data, max_output_size=raw_size)
+            if zstandard.frame_content_size(data) not in (raw_size, -1):
+                raise ValueError("a zstd frame that claims another size than its chunk")
+            raw = (decompress or zstandard.ZstdDecompressor().decompress)(data, max_output_size=raw_size)
         elif name == "lz4":
             import lz4.frame
 
+            if lz4.frame.get_frame_info(data)["content_size"] not in (raw_size, 0):
+                raise ValueError("an lz4 frame that claims another size than its chunk")
             raw = lz4.frame.decompress(data)
         elif name == "":
             raw = data
         else:
             raise ValueError(f"compression {name!r}")
-        if len(raw) != raw_size or (crc and zlib.crc32(raw) != crc):
-            raise ValueError("a chunk whose size or CRC is not its record's")
-        return np.frombuffer(raw, dtype=np.uint8)
+    except (zstandard.ZstdError, RuntimeError, KeyError):      # lz4.frame raises RuntimeError for bad frames
+        raise ValueError(f"a chunk whose {name} data do not decompress") from None
+    if len(raw) != raw_size or (crc and zlib.crc32(raw) != crc):
+        raise ValueError("a chunk whose size or CRC is not its record's")
+    return raw
 
 
 def _layout_dtype(layout: MessageLayout) -> np.dtype:

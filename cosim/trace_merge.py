@@ -29,7 +29,6 @@ import json
 import os
 import shutil
 import struct
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
@@ -40,7 +39,7 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Footer, Metadata, Schema
 
 from .errors import CosimError
-from .trace import _MAGIC, STATUS_TOPIC, TraceWriter
+from .trace import _MAGIC, STATUS_TOPIC, TraceWriter, chunk_records
 
 #: Ids each process's schemas and channels take (MCAP ids are 16-bit: 65 processes at most).
 ID_SPAN = 1000
@@ -247,22 +246,14 @@ def _rebuilt_indexes(records: bytes, found: dict) -> list[tuple[int, bytes]]:
 
 
 def _checked_chunk(record: bytes, decompress, found: dict) -> tuple[tuple | None, list]:
-    """((record, head), rebuilt message indexes) of a chunk whose data decompress to their size and CRC and
-    parse; (None, []) for one that does not (its schemas and channels go to `found`)."""
+    """((record, head), rebuilt message indexes) of a chunk whose data decompress to their size and CRC
+    (`cosim.trace.chunk_records`) and parse; (None, []) for one that does not (its schemas and
+    channels go to `found`)."""
+    seen: dict = {}
     try:
         c = _chunk_head(record)
-        data = record[c.data_at:c.data_at + c.data_size]
-        try:        # a frame that claims another size than its chunk is not decompressed (nor allocated)
-            if c.compression == "zstd":
-                data = decompress(data, max_output_size=c.uncompressed_size) \
-                    if zstandard.frame_content_size(data) in (c.uncompressed_size, -1) else b""
-        except zstandard.ZstdError:
-            data = b""
-        if len(data) != c.uncompressed_size or zlib.crc32(data) != c.uncompressed_crc:
-            return None, []
-        seen: dict = {}
-        indexes = _rebuilt_indexes(data, seen)
-    except _Damaged:
+        indexes = _rebuilt_indexes(chunk_records(record, decompress), seen)
+    except (_Damaged, ValueError):
         return None, []
     for key, value in seen.items():
         found.setdefault(key, value)

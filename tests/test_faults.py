@@ -183,6 +183,26 @@ def test_a_part_whose_summary_does_not_parse_is_read_chunk_by_chunk_checked(tmp_
     assert trace_info(tmp_path / "m.mcap").readable_to_end
 
 
+def test_a_part_chunk_without_a_crc_is_taken_as_the_mcap_spec_says(tmp_path, capsys):
+    # a Chunk's uncompressed_crc of 0 means "no CRC" (MCAP spec): a part read chunk by chunk (its
+    # summary damaged) with every chunk's CRC zeroed still gives every message; before the merge
+    # shared the readers' chunk check (`cosim.trace.chunk_records`) it called such a part damaged
+    from mcap.reader import make_reader
+
+    written = write_part(tmp_path / "src.mcap", "slave", 1000, 3000)
+    with open(tmp_path / "src.mcap", "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    data = bytearray((tmp_path / "src.mcap").read_bytes())
+    for ci in chunks:       # opcode, record length, start, end and uncompressed size come first
+        data[ci.chunk_start_offset + 33:ci.chunk_start_offset + 37] = bytes(4)
+    data[data.rindex(b"/plants/slave")] = 0xff
+    (tmp_path / "p").mkdir()
+    (tmp_path / "p" / "slave.mcap").write_bytes(bytes(data))
+    rc, text = _merge_cli(tmp_path / "p", tmp_path / "m.mcap", capsys)
+    assert rc == 0 and "damaged" not in text, text
+    assert messages(tmp_path / "m.mcap") == written
+
+
 def test_a_finished_part_with_a_bad_chunk_is_kept_up_to_it_and_never_complete(tmp_path, capsys):
     # summary damaged and a chunk's compressed bytes changed: the part is read chunk by chunk and
     # ends before the chunk that fails its check; the merged trace says so and is not complete

@@ -87,6 +87,36 @@ def test_a_chunk_that_does_not_decompress_is_read_record_by_record_and_named(tra
     assert T.trace_info(trace).readable_to_end
 
 
+def test_a_zstd_frame_that_claims_another_size_than_its_chunk_is_not_decompressed(trace, tmp_path, capsys):
+    # a file's bytes never decide an allocation: a chunk whose zstd frame claims 1 TiB is refused by its
+    # size (zstandard would try to allocate it: MemoryError), and the readers say the trace is damaged
+    import struct
+
+    from cosim.cli import main
+
+    data = bytearray(trace.read_bytes())
+    with open(trace, "rb") as f:
+        first = T._IndexedTrace.of(f).chunks[0]
+    at = first.chunk_start_offset
+    record = bytes(data[at:at + first.chunk_length])
+    (name_len,) = struct.unpack_from("<I", record, 37)
+    (size,) = struct.unpack_from("<Q", record, 41 + name_len)
+    payload = size - 16     # magic, a header with an 8-byte content size, one raw block's 3-byte header
+    frame = (bytes.fromhex("28b52ffd") + bytes([0xE0]) + struct.pack("<Q", 1 << 40)
+             + struct.pack("<I", 1 | payload << 3)[:3] + bytes(payload))
+    data_at = at + 49 + name_len
+    data[data_at:data_at + size] = frame
+    with pytest.raises(ValueError, match="a zstd frame that claims another size than its chunk"):
+        T.chunk_records(bytes(data[at:at + first.chunk_length]))
+    assert T.chunk_records(record)[:1] != b""           # the record as written passes
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    assert not T.trace_info(bad).readable_to_end
+    assert main(["trace", "export", str(bad), "--csv", str(tmp_path / "csv")]) == 2
+    err = capsys.readouterr().err
+    assert "the trace is damaged" in err and "Traceback" not in err
+
+
 def test_a_metadata_record_that_is_not_utf8_is_one_message(trace, tmp_path, capsys):
     from cosim.cli import main
 
