@@ -1260,21 +1260,23 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
                                                   ready[node], on_refused=net.refused)
                     fetchers[node].start()
         t0 = time.time_ns() + _START_MARGIN_NS if scenario.run.mode == "realtime" else 0
-        control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.START, ORCHESTRATOR,
-                                                  text=json.dumps({"t0_ns": t0, "clock_offsets_ns": offsets}))))
         t_wall0 = time.perf_counter()  # the run's wall time counts from START; set-up is reported apart
         setup_s = t_wall0 - t_setup
-
-        mine = part_of(scenario, node_of, ORCHESTRATOR)
         own: PartResult | None = None
-        if mine.plants or mine.controllers:
-            own = _run_part(scenario, system, wiring, mine, net, t0_wall_ns=t0 or time.time_ns(),
-                            trace_file=part_path(folder, ORCHESTRATOR) if record else None,
-                            id_base=_id_base(node_of, ORCHESTRATOR), progress=progress)
-            if own.error is not None:
-                net.set_fault(_located(own.error), type(own.error), fix=own.error.fix)
-                control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.STOP, ORCHESTRATOR,
-                                                          text=own.error.message())))
+        try:    # from START on, a stop signal is a fault: the wait below sends STOP and the parts are merged
+            control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.START, ORCHESTRATOR,
+                                                      text=json.dumps({"t0_ns": t0, "clock_offsets_ns": offsets}))))
+            mine = part_of(scenario, node_of, ORCHESTRATOR)
+            if mine.plants or mine.controllers:
+                own = _run_part(scenario, system, wiring, mine, net, t0_wall_ns=t0 or time.time_ns(),
+                                trace_file=part_path(folder, ORCHESTRATOR) if record else None,
+                                id_base=_id_base(node_of, ORCHESTRATOR), progress=progress)
+                if own.error is not None:
+                    net.set_fault(_located(own.error), type(own.error), fix=own.error.fix)
+                    control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.STOP, ORCHESTRATOR,
+                                                              text=own.error.message())))
+        except KeyboardInterrupt:
+            net.set_fault(f"interrupted by {stops.stopped_by()}", Interrupted)
         # wait for every node's result (and its part of the trace). After a fault (an error, a
         # lost node, a stop signal) STOP goes out at once, and the nodes still alive get
         # _STOP_GRACE_S to stop and report, so their parts up to where they stopped are merged

@@ -451,6 +451,37 @@ def test_a_stop_signal_between_the_orchestrators_waits_still_stops_the_nodes_and
         assert info.channels[topic].count > 200, topic
 
 
+def test_a_stop_signal_just_after_start_still_stops_the_nodes_and_merges(tmp_path, monkeypatch):
+    # the few lines between the orchestrator's START and its wait loop: a signal there is a fault like
+    # one in the wait (STOP, parts merged), not a KeyboardInterrupt out of the run that leaves the nodes
+    # to _stop's SIGTERM and the parts unmerged. Injected where the orchestrator takes its own part,
+    # right after START
+    import cosim.node as node
+    from cosim.errors import Interrupted
+    from cosim.runner import run
+    from cosim.scenario import load_scenario
+
+    out = tmp_path / "s.mcap"
+    real_part_of, fired = node.part_of, []
+
+    def part_of(scenario, node_of, name):
+        if name == node.ORCHESTRATOR and not fired:
+            fired.append(time.monotonic())
+            raise KeyboardInterrupt
+        return real_part_of(scenario, node_of, name)
+
+    monkeypatch.setattr(node, "part_of", part_of)
+    try:
+        with pytest.raises(Interrupted, match="interrupted"):
+            run(load_scenario(TELEOP, overrides=["run.mode=lockstep", "run.stop_time=600"]), out=str(out))
+    except KeyboardInterrupt:       # not pytest's own: that would end the session
+        pytest.fail("the interrupt after START left the run: no STOP, no merge")
+    assert fired, "the injected interrupt never fired"
+    assert time.monotonic() - fired[0] < 30.0          # STOP went out: no node ran on to its timeout
+    info = trace_info(out)
+    assert info.status == "interrupted" and info.readable_to_end and not parts_dir(out).exists()
+
+
 def test_the_first_stop_signal_a_process_receives_is_the_one_it_exits_with():
     # the orchestrator stopped by Ctrl-C exits 130 whatever follows: a node's SIGTERM it hears of (a node
     # that `_stop` had to terminate), or a second signal of its own; a node's counts when it got none
