@@ -163,7 +163,7 @@ def test_a_link_accepts_its_senders_samples_in_order_and_nothing_after_the_last_
         guard(period=5).decode(sample(0) + sample(3, seq=1), run="r")
 
 
-def test_a_realtime_subscriber_hands_a_refused_payload_to_on_refused_and_nothing_to_the_link():
+def test_a_callback_subscriber_hands_a_refused_payload_to_on_refused_and_nothing_to_the_link():
     with T.open_session() as a, T.open_session(connect=T.listening_endpoints(a)) as b:
         key = T.sample_key("r", "master", "x")
         got, bad = [], []
