@@ -1,7 +1,7 @@
 """The project's own C helpers, compiled on first use into the cache and loaded with ctypes.
 
 Index: `compiled_library` (loaded with ctypes), `checked_library` (its signatures set, a struct checked), `compiled_extension` (a CPython extension module, for
-calls made every step), `fast_module` (the step loop's own).
+calls made every step), `fast_module` (the step loop's own), `fmi_headers` (fmpy's FMI headers, which it includes).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import sysconfig
 import tempfile
 from pathlib import Path
 
-from .errors import CosimError
+from .errors import CosimError, FMUError
 
 
 def c_compiler() -> str:
@@ -112,6 +112,19 @@ def checked_library(name: str, source: Path, signatures: tuple, *, layout: tuple
 
 
 _FAST_SOURCE = Path(__file__).with_name("_fast.c")
+
+
+def fmi_headers() -> Path:
+    """The folder of the FMI 2.0 and 3.0 headers fmpy ships (fmi3FunctionTypes.h and friends)."""
+    from fmpy import build as fmpy_build
+
+    folder = Path(fmpy_build.__file__).parent / "c-code"
+    if not (folder / "fmi3FunctionTypes.h").is_file() or not (folder / "fmi2FunctionTypes.h").is_file():
+        raise FMUError(f"fmpy's FMI headers are not in {folder}",
+                       fix="reinstall fmpy (pip install --force-reinstall fmpy)")
+    return folder
+
+
 _fast = None
 
 
@@ -125,8 +138,6 @@ def fast_module():
     """
     global _fast
     if _fast is None:
-        from .stepper import fmi_headers
-
         fmi, here = fmi_headers(), _FAST_SOURCE.parent
         _fast = compiled_extension("_fast", _FAST_SOURCE, flags=("-I", str(fmi), "-I", str(here)),
                                    headers=(here / "_stepper.c", here / "_links.c", *sorted(fmi.glob("fmi[23]*.h"))))

@@ -18,7 +18,6 @@ from __future__ import annotations
 import ctypes
 from dataclasses import dataclass
 from ctypes import POINTER, c_double, c_int, c_long, c_size_t, c_uint, c_void_p
-from pathlib import Path
 from typing import Sequence
 
 import numpy as np
@@ -76,17 +75,6 @@ def check_layout(lib, *, layout: Sequence[tuple[str, type]] = _LAYOUT) -> None:
         raise FMUError("the step loop's C structs and their ctypes mirrors differ: " + "; ".join(wrong),
                        where="cosim/stepper.py",
                        fix="make the _fields_ in cosim/stepper.py list the fields of the structs in cosim/_stepper.c")
-
-
-def fmi_headers() -> Path:
-    """The folder of the FMI 2.0 and 3.0 headers fmpy ships (fmi3FunctionTypes.h and friends)."""
-    from fmpy import build as fmpy_build
-
-    folder = Path(fmpy_build.__file__).parent / "c-code"
-    if not (folder / "fmi3FunctionTypes.h").is_file() or not (folder / "fmi2FunctionTypes.h").is_file():
-        raise FMUError(f"fmpy's FMI headers are not in {folder}",
-                       fix="reinstall fmpy (pip install --force-reinstall fmpy)")
-    return folder
 
 
 def load_stepper():
