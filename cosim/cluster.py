@@ -217,18 +217,16 @@ def check_workers(client, *, scenario_path: str | None = None, out_dir: str | No
     return facts
 
 
-def run_and_send(args) -> tuple[object, bytes | None]:
-    """On a worker: `cosim.sweep._run_one` into a temporary folder; its row and the trace's bytes.
+def run_and_send(run_one, args) -> tuple[object, bytes | None]:
+    """On a worker: `run_one` (`cosim.sweep._run_one`) into a temporary folder; its row and the trace's bytes.
 
     For workers that do not share the client's output folder (``--cluster-send-traces``):
     the client writes the bytes where the local sweep would have written the trace.
     """
-    from .sweep import _run_one
-
     scenario_path, overrides, values, trace, signals = args
     with tempfile.TemporaryDirectory(prefix="cosim-sweep-") as tmp:
         local = os.path.join(tmp, os.path.basename(trace))
-        row = _run_one((scenario_path, overrides, values, local, signals))
+        row = run_one((scenario_path, overrides, values, local, signals))
         data = Path(local).read_bytes() if os.path.exists(local) else None
     return row, data
 
@@ -240,6 +238,9 @@ class ClusterPool:
     ----------
     client : distributed.Client
         A connected, checked client (`connect`).
+    run_one : callable
+        What runs one point on a worker, given its arguments, returning its row
+        (`cosim.sweep._run_one`; importable there, so Dask sends it by name).
     send_traces : bool
         Each worker runs into a temporary folder of its own and sends the trace back
         (`run_and_send`); otherwise workers write the trace at the path they are given.
@@ -250,25 +251,25 @@ class ClusterPool:
 
     cancel_note = "cancelled on the cluster (a run already started on a worker finishes there)"
 
-    def __init__(self, client, *, send_traces: bool = False, no_worker_timeout_s: float | None = None):
-        self.client = client
+    def __init__(self, client, run_one, *, send_traces: bool = False, no_worker_timeout_s: float | None = None):
+        self.client, self.run_one = client, run_one
         self.send_traces = send_traces
         self.no_worker_timeout_s = NO_WORKER_TIMEOUT_S if no_worker_timeout_s is None else no_worker_timeout_s
         self._token = uuid.uuid4().hex[:8]
         self._lost: dict[object, str] = {}      # future -> why it was given up
 
     def submit(self, i: int, args):
-        """Start run `i` (`cosim.sweep._run_one`'s arguments); a future of its result.
+        """Start run `i` (`run_one`'s arguments); a future of its result.
 
         The worker is given the scenario's and the trace's absolute paths: its working
         folder is not the client's.
         """
-        from .sweep import _run_one
-
         scenario_path, overrides, values, trace, signals = args
         remote = (os.path.abspath(scenario_path), overrides, values, os.path.abspath(trace), signals)
-        fn = run_and_send if self.send_traces else _run_one
-        return self.client.submit(fn, remote, key=f"cosim-run{i:03d}-{self._token}", pure=False, retries=0)
+        key = f"cosim-run{i:03d}-{self._token}"
+        if self.send_traces:
+            return self.client.submit(run_and_send, self.run_one, remote, key=key, pure=False, retries=0)
+        return self.client.submit(self.run_one, remote, key=key, pure=False, retries=0)
 
     def _workers(self) -> int:
         """Workers the scheduler has now (0 if the scheduler does not answer)."""
@@ -310,16 +311,16 @@ class ClusterPool:
                 done, pending = pending, set()
             yield from done
 
+    def lost(self, future) -> str | None:
+        """Why the run of `future` was given up (cancelled on the cluster, no worker left), or None."""
+        return self._lost.get(future)
+
     def row(self, future, args):
-        """The finished run's `cosim.sweep.SweepRow`, its trace written (sent back) or renamed to the local path.
+        """The finished run's row (`run_one`'s), its trace written (sent back) or renamed to the local path.
 
-        Raises what the task raised (the sweep makes it an ``error`` row).
+        Raises what the task raised (the sweep makes it an ``error`` row); not for a run `lost`.
         """
-        from .sweep import SweepRow
-
         trace = args[3]
-        if future in self._lost:
-            return SweepRow(args[2], "error", 0.0, trace, self._lost[future])
         result = future.result()
         future.release()
         if self.send_traces:

@@ -416,7 +416,7 @@ def sweep(scenario_path: str, *, vary: Sequence[tuple[tuple[str, ...], list[obje
 
             check_workers(cluster, scenario_path=os.path.abspath(scenario_path),
                           out_dir=None if send_traces else os.path.abspath(out_dir))
-            pool = ClusterPool(cluster, send_traces=send_traces)
+            pool = ClusterPool(cluster, _run_one, send_traces=send_traces)
         return _run_points(pool, jobs_args, todo, rows, done, progress, where=scenario_path, out_dir=out_dir)
     finally:
         if client is not None:
@@ -493,11 +493,14 @@ def _run_points(pool, jobs_args: list[tuple], todo: list[int], rows: list, done:
 
 
 def _finished_row(pool, future, args) -> SweepRow:
-    """The row of a finished run; a run whose process failed or died is an ``error`` row with why."""
+    """The row of a finished run; a run whose process failed or died, or that its pool gave up
+    (`cosim.cluster.ClusterPool.lost`), is an ``error`` row with why."""
+    _, _, values, trace, _ = args
+    if (why := pool.lost(future)) is not None:
+        return SweepRow(values, "error", 0.0, trace, why)
     try:
         return pool.row(future, args)
     except Exception as exc:       # the worker process died (BrokenProcessPool, KilledWorker), or a bug
-        _, _, values, trace, _ = args
         return SweepRow(values, "error", 0.0, trace, f"the run's worker failed: {type(exc).__name__}: {exc}")
 
 
@@ -519,6 +522,10 @@ class _LocalPool:
     def completed(self, futures):
         """The futures as they finish."""
         return as_completed(futures)
+
+    def lost(self, future) -> None:
+        """No local run is given up: its process's failure is the future's exception."""
+        return None
 
     def row(self, future, args) -> SweepRow:
         """The finished run's row (raises what its process raised)."""
