@@ -205,7 +205,7 @@ def _cmd_node(args) -> int:
 
 def _cmd_export(args) -> int:
     from .scenario import load_scenario
-    from .ssp import export_ssp
+    from .ssp_export import export_ssp
 
     scenario = load_scenario(args.scenario, overrides=args.set)
     left = export_ssp(scenario, args.ssp)

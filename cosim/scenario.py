@@ -38,6 +38,7 @@ from typing import Any, Iterable, Mapping
 import yaml
 
 from .errors import CosimError, ScenarioError, suggest
+from .names import INSTANCE_NAME
 
 #: A scenario file is at most this many bytes (the shipped ones are a few KiB).
 MAX_FILE_BYTES = 1 << 20
@@ -1027,7 +1028,6 @@ SCHEMA: tuple[Key, ...] = (
 )
 
 _BY_PATH = {k.path: k for k in SCHEMA}
-_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 _STATION = re.compile(r"[A-Za-z_][A-Za-z0-9_-]*")
 
 
@@ -1123,7 +1123,7 @@ def _problem(key: Key, v: Any) -> tuple[str, str] | None:
                 "\\x.. escape in a double-quoted string makes one)"
         return None
     if t == "name":
-        if not isinstance(v, str) or not _NAME.fullmatch(v):
+        if not isinstance(v, str) or not INSTANCE_NAME.fullmatch(v):
             return (f"{v!r} is not a name: ASCII letters, digits and _, not starting with a digit",
                     "names become trace topics and network keys, so they are identifiers: e.g. mass, robot_2")
         return None
@@ -1646,13 +1646,13 @@ def _memory_budget(doc: _Doc, probs: _Problems, connections: list[ConnectionSpec
 def load_scenario(path: str | os.PathLike, *, overrides: Iterable[str] = ()) -> Scenario:
     """Read and parse a scenario file; ScenarioError if missing, unreadable, too large, not UTF-8 or invalid.
 
-    An ``.ssp`` file is read as the scenario of its system (`cosim.ssp.load_ssp`).
+    An ``.ssp`` file is read as the scenario of its system (`cosim.ssp.ssp_scenario_source`).
     """
     path = str(path)
     if path.endswith(".ssp"):
-        from .ssp import load_ssp
+        from .ssp import ssp_scenario_source
 
-        return load_ssp(path, overrides=overrides)
+        return parse_scenario(ssp_scenario_source(path, overrides=overrides), file=path, overrides=overrides)
     try:
         if Path(path).is_dir():
             raise ScenarioError([CosimError(f"{path} is a directory, not a scenario file", where=path,

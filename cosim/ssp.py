@@ -1,9 +1,9 @@
-"""SSP (System Structure and Parameterization 1.0) in and out, over fmpy's SSP reader.
+"""SSP (System Structure and Parameterization 1.0) in, over fmpy's SSP reader (out: `cosim.ssp_export`).
 
-Index: `load_ssp`, `ssp_scenario_text`, `expand_ssp_plants`, `read_ssp`, `SspSystem`, `export_ssp`,
+Index: `ssp_scenario_source`, `ssp_scenario_text`, `expand_ssp_plants`, `read_ssp`, `SspSystem`,
 `SspTransform`.
 
-In: `load_ssp("system.ssp")` validates the SSD against the SSP schemas and reads it
+`ssp_scenario_source("system.ssp")` (what `cosim.scenario.load_scenario` reads an .ssp with) validates the SSD against the SSP schemas and reads it
 with `fmpy.ssp.ssd.read_ssd` (parameter sets and mappings included), checks what
 cosim needs at the SSD element's line (components that are co-simulation FMUs,
 connectors that are variables of the right causality, units and transformations),
@@ -19,17 +19,6 @@ DefaultExperiment gives it (the Open Simulation Platform's
 ``--set run.step=...``; with neither, it is an error that says so. In a
 scenario, ``plants: - ssp: system.ssp`` puts the SSP's system among the
 scenario's own plants (`expand_ssp_plants`), under the scenario's ``run:``.
-
-Out: `export_ssp(scenario, "out.ssp")` writes the scenario's plants (their FMU
-files under ``resources/``; a connector for every output and for every input a
-connection feeds, since SSP tools set every input connector they see), their
-parameters (an inline parameter set per component) and the zero-delay
-connections between plants, with the step as that
-same annotation; what SSP cannot say (controllers, links, events, the
-connections that touch a controller) is listed in a ``org.cosim.left-out``
-annotation. The file validates against the schemas, runs in libcosim
-(`libcosimpy.CosimExecution.from_ssp_file`) and, for FMI 2.0 plants, in
-`fmpy.ssp.simulation.simulate_ssp`.
 """
 
 from __future__ import annotations
@@ -47,21 +36,17 @@ import numpy as np
 
 from .controller import Controller, Param, Port
 from .errors import CosimError, ScenarioError, suggest
+from .names import INSTANCE_NAME
 
-_NS = {
+NS = {
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
 }
-_OSP = "http://opensimulationplatform.com/SSP/OSPAnnotations"
-_FMU_TYPE = "application/x-fmu-sharedlibrary"
+OSP_NS = "http://opensimulationplatform.com/SSP/OSPAnnotations"
+FMU_TYPE = "application/x-fmu-sharedlibrary"
 _TRANSFORM = "ssp"       # the SspTransform controller's instance name
-#: base-unit exponents of the SI units the project's FMUs use, for an exported SSD's Units
-_SI_BASE = {"m": {"m": 1}, "s": {"s": 1}, "kg": {"kg": 1}, "rad": {"rad": 1}, "m/s": {"m": 1, "s": -1},
-            "m/s2": {"m": 1, "s": -2}, "rad/s": {"rad": 1, "s": -1}, "rad/s2": {"rad": 1, "s": -2},
-            "N": {"kg": 1, "m": 1, "s": -2}, "N.m": {"kg": 1, "m": 2, "s": -2}, "Pa": {"kg": 1, "m": -1, "s": -2},
-            "N/m": {"kg": 1, "s": -2}, "N.s/m": {"kg": 1, "s": -1}, "m3/s": {"m": 3, "s": -1},
-            "kg.m2": {"kg": 1, "m": 2}, "A": {"A": 1}, "V": {"kg": 1, "m": 2, "s": -3, "A": -1}}
+
 
 
 class SspTransform(Controller):
@@ -158,8 +143,8 @@ def _units(root, probs: list, at) -> dict[str, tuple[tuple[int, ...], float, flo
     """The SSD's Units: name -> (base-unit exponents, factor, offset); a value that is not a number is
     a problem at its Unit's line."""
     out = {}
-    for u in root.findall("ssd:Units/ssc:Unit", _NS):
-        b = u.find("ssc:BaseUnit", _NS)
+    for u in root.findall("ssd:Units/ssc:Unit", NS):
+        b = u.find("ssc:BaseUnit", NS)
         attrs = b.attrib if b is not None else {}
         what = f"unit {u.get('name')!r}: BaseUnit"
         exps = tuple(_number(probs, at(u), attrs.get(k, 0), f"{what} {k}", int)
@@ -208,7 +193,7 @@ def read_ssp(path: str | os.PathLike) -> SspSystem:
                                         fix="fix the elements the schema names (line, column)")])
     root_dir = _extract(path)
     root = etree.parse(str(root_dir / "SystemStructure.ssd")).getroot()
-    system_el = root.find("ssd:System", _NS)
+    system_el = root.find("ssd:System", NS)
 
     def at(el) -> str:
         return f"{path}: SystemStructure.ssd:{el.sourceline}"
@@ -216,25 +201,23 @@ def read_ssp(path: str | os.PathLike) -> SspSystem:
     probs: list[CosimError] = []
     units = _units(root, probs, at)
     system = ssd.system
-    for el in system_el.findall("ssd:Elements/ssd:System", _NS):
+    for el in system_el.findall("ssd:Elements/ssd:System", NS):
         _problem(probs, at(el), f"nested system {el.get('name')!r}: cosim reads one level of components",
                  "flatten the system: its components into the top-level system")
-    for el in system_el.findall("ssd:Elements/ssd:SignalDictionaryReference", _NS):
+    for el in system_el.findall("ssd:Elements/ssd:SignalDictionaryReference", NS):
         _problem(probs, at(el), "signal dictionaries are not supported", "connect the components directly")
 
     # components: co-simulation FMUs, their variables and parameters
     comps, infos, comp_where, cunits = [], {}, {}, {}
-    from .scenario import _NAME  # the instance-name rule of scenarios
-
     for comp, el in zip([e for e in system.elements if type(e).__name__ == "Component"],
-                        system_el.findall("ssd:Elements/ssd:Component", _NS)):
+                        system_el.findall("ssd:Elements/ssd:Component", NS)):
         w = at(el)
         comp_where[comp.name] = w
-        if not _NAME.fullmatch(comp.name or ""):
+        if not INSTANCE_NAME.fullmatch(comp.name or ""):
             _problem(probs, w, f"component name {comp.name!r} is not a cosim instance name",
                      "use letters, digits and _ (not starting with a digit)")
             continue
-        if (comp.type or _FMU_TYPE) != _FMU_TYPE:
+        if (comp.type or FMU_TYPE) != FMU_TYPE:
             _problem(probs, w, f"component {comp.name!r} is of type {comp.type}, not an FMU",
                      "cosim runs FMU components (application/x-fmu-sharedlibrary) only")
             continue
@@ -253,12 +236,12 @@ def read_ssp(path: str | os.PathLike) -> SspSystem:
         infos[comp.name] = info
         params: dict[str, Any] = {}
         cunits[comp.name] = {c.get("name"): _connector_unit(system_el, comp.name, c.get("name"))
-                             for c in el.findall("ssd:Connectors/ssd:Connector", _NS)}
+                             for c in el.findall("ssd:Connectors/ssd:Connector", NS)}
         for binding, bel in zip(comp.parameterBindings, el.findall("ssd:ParameterBindings/ssd:ParameterBinding",
-                                                                   _NS)):
+                                                                   NS)):
             _bind(probs, at(bel), info, comp.name, binding, params, units, prefix=binding.prefix or "",
                   connector_units=cunits[comp.name])
-        for conn, cel in zip(comp.connectors, el.findall("ssd:Connectors/ssd:Connector", _NS)):
+        for conn, cel in zip(comp.connectors, el.findall("ssd:Connectors/ssd:Connector", NS)):
             var = info.variable(conn.name)
             if var is None:
                 names = [v.name for v in info.variables]
@@ -270,14 +253,14 @@ def read_ssp(path: str | os.PathLike) -> SspSystem:
         comps.append([comp.name, str(fmu), params, w])
     # system-level parameter bindings name "component.variable"
     for binding, bel in zip(system.parameterBindings, system_el.findall("ssd:ParameterBindings/ssd:ParameterBinding",
-                                                                        _NS)):
+                                                                        NS)):
         for comp in comps:
             _bind(probs, at(bel), infos[comp[0]], comp[0], binding, comp[2], units,
                   prefix=(binding.prefix or "") + comp[0] + ".", connector_units=cunits[comp[0]], only_prefixed=True)
 
     # connections
     conns = []
-    for c, el in zip(system.connections, system_el.findall("ssd:Connections/ssd:Connection", _NS)):
+    for c, el in zip(system.connections, system_el.findall("ssd:Connections/ssd:Connection", NS)):
         w = at(el)
         if c.startElement is None or c.endElement is None:
             _problem(probs, w, "a connection to the system's own connector: cosim has no system inputs or outputs",
@@ -304,15 +287,15 @@ def read_ssp(path: str | os.PathLike) -> SspSystem:
             continue
         (src, su), (dst, du) = ends
         # read from the element: fmpy 0.3's reader looks for ssd:LinearTransformation, the schema's is ssc:
-        lt = el.find("ssc:LinearTransformation", _NS)
+        lt = el.find("ssc:LinearTransformation", NS)
         factor, offset = ((_number(probs, w, lt.get("factor", 1.0), "LinearTransformation factor"),
                            _number(probs, w, lt.get("offset", 0.0), "LinearTransformation offset"))
                           if lt is not None else (1.0, 0.0))
         if factor is None or offset is None:
             continue
-        if el.find("ssc:BooleanMappingTransformation", _NS) is not None or \
-                el.find("ssc:IntegerMappingTransformation", _NS) is not None or \
-                el.find("ssc:EnumerationMappingTransformation", _NS) is not None:
+        if el.find("ssc:BooleanMappingTransformation", NS) is not None or \
+                el.find("ssc:IntegerMappingTransformation", NS) is not None or \
+                el.find("ssc:EnumerationMappingTransformation", NS) is not None:
             _problem(probs, w, "mapping transformations are not supported", "map the values inside the FMU")
             continue
         if su != du and su and du and el.get("suppressUnitConversion") != "true":
@@ -330,13 +313,13 @@ def read_ssp(path: str | os.PathLike) -> SspSystem:
                                    factor, offset, (src.unit, dst.unit), w))
 
     # the default experiment and the step
-    exp = root.find("ssd:DefaultExperiment", _NS)
+    exp = root.find("ssd:DefaultExperiment", NS)
     start = stop = step = None
     w_exp = at(exp) if exp is not None else where0
     if exp is not None:
         start = _number(probs, w_exp, exp.get("startTime"), "startTime") if exp.get("startTime") is not None else None
         stop = _number(probs, w_exp, exp.get("stopTime"), "stopTime") if exp.get("stopTime") is not None else None
-        for alg in exp.iter(f"{{{_OSP}}}FixedStepAlgorithm"):
+        for alg in exp.iter(f"{{{OSP_NS}}}FixedStepAlgorithm"):
             step = _number(probs, at(alg), alg.get("baseStepSize"), "osp:FixedStepAlgorithm baseStepSize")
     if start not in (None, 0.0):
         _problem(probs, w_exp, f"the default experiment starts at {start:g} s; cosim runs from t = 0",
@@ -350,8 +333,8 @@ def read_ssp(path: str | os.PathLike) -> SspSystem:
 
 def _connector_unit(system_el, elem: str, name: str) -> str:
     el = system_el.find(f"ssd:Elements/ssd:Component[@name='{elem}']/ssd:Connectors/ssd:Connector[@name='{name}']",
-                        _NS)
-    real = el.find("ssc:Real", _NS) if el is not None else None
+                        NS)
+    real = el.find("ssc:Real", NS) if el is not None else None
     return (real.get("unit") or "") if real is not None else ""
 
 
@@ -502,10 +485,9 @@ def expand_ssp_plants(data: Any, lines: dict, *, file: str, base_dir: str) -> li
     return problems
 
 
-def load_ssp(path: str | os.PathLike, *, overrides: Iterable[str] = ()):
-    """The Scenario of an SSP file (`read_ssp`, `ssp_scenario_text`), `--set` overrides applied."""
-    from .scenario import parse_scenario
-
+def ssp_scenario_source(path: str | os.PathLike, *, overrides: Iterable[str] = ()) -> str:
+    """The scenario text of an SSP file (`read_ssp`, `ssp_scenario_text`), checked for what the
+    `--set` overrides (their paths) must give: `cosim.scenario.load_scenario` parses it with them."""
     system = read_ssp(path)
     overrides = tuple(overrides)
     given = {o.split("=", 1)[0].strip() for o in overrides}
@@ -513,7 +495,7 @@ def load_ssp(path: str | os.PathLike, *, overrides: Iterable[str] = ()):
     if system.step is None and "run.step" not in given:
         missing.append(("step", "SSP has no step size, and this SSP's DefaultExperiment has no annotation "
                         "giving one", "give --set run.step=0.001 (s), or annotate the DefaultExperiment with "
-                        f'<ssc:Annotation type="com.opensimulationplatform"><osp:Algorithm xmlns:osp="{_OSP}">'
+                        f'<ssc:Annotation type="com.opensimulationplatform"><osp:Algorithm xmlns:osp="{OSP_NS}">'
                         '<osp:FixedStepAlgorithm baseStepSize="0.001"/></osp:Algorithm></ssc:Annotation>'))
     if system.stop_time is None and "run.stop_time" not in given:
         missing.append(("stop", "the SSP's DefaultExperiment has no stopTime",
@@ -524,142 +506,4 @@ def load_ssp(path: str | os.PathLike, *, overrides: Iterable[str] = ()):
             (c.factor, c.offset) != (1.0, 0.0) for c in system.connections):
         raise ScenarioError([CosimError(f"a component is named {_TRANSFORM!r}, the name of cosim's transformation "
                                         "controller", where=system.path, fix="rename the component")])
-    return parse_scenario(ssp_scenario_text(system), file=str(path), overrides=overrides)
-
-
-# ---------------------------------------------------------------------------
-# out
-
-
-def _fmu_file(scenario, plant) -> Path:
-    """The .fmu file of a plant: its path, or the project FMU built from fmus/."""
-    from . import build
-
-    path = Path(scenario.file).resolve().parent / plant.fmu
-    if plant.fmu.endswith(".fmu") or path.is_file():
-        return path
-    return Path(build.build_fmu(plant.fmu, options=dict(plant.build) if plant.build else None).fmu_path)
-
-
-def _ssv_value(value: Any, var) -> tuple[str, dict[str, str]]:
-    """The ssv element name and attributes of a parameter value for variable `var`."""
-    t = var.type
-    if t in ("Real", "Float64", "Float32"):
-        return "Real", {"value": repr(float(value)), **({"unit": var.unit} if var.unit else {})}
-    if t == "Boolean":
-        return "Boolean", {"value": "true" if value else "false"}
-    if t == "String":
-        return "String", {"value": str(value)}
-    if t == "Enumeration":
-        return "Enumeration", {"value": str(int(value))}
-    return "Integer", {"value": str(int(value))}
-
-
-def export_ssp(scenario, out: str | os.PathLike, *, system=None) -> list[str]:
-    """Write the scenario's plant system as an SSP; return what SSP could not hold (also in its annotation).
-
-    Parameters
-    ----------
-    scenario : Scenario
-        A validated scenario.
-    out : path
-        The .ssp file to write.
-    system : cosim.wiring.System, optional
-        Its resolved FMUs and controllers (`cosim.wiring.resolve_system`).
-    """
-    from lxml import etree
-
-    from fmpy.ssp.ssd import validate_tree
-
-    from .wiring import resolve_system
-
-    system = system or resolve_system(scenario)
-    plants = {p.name: p for p in scenario.plants}
-    left: list[str] = []
-    for c in scenario.controllers:
-        left.append(f"controller {c.name} ({c.type}): a Python controller, not an FMU")
-    for ev in scenario.events:
-        left.append(f"event at step {ev.step}: {ev.target} = {ev.value:g}")
-    conns = []
-    for c in scenario.connections:
-        if c.src.instance in plants and c.dst.instance in plants and c.link is None:
-            conns.append(c)
-        elif c.src.instance in plants and c.dst.instance in plants:
-            left.append(f"connection {c.src} -> {c.dst}: its link (delay, jitter, loss) is not SSP's")
-        else:
-            left.append(f"connection {c.src} -> {c.dst}: it touches a controller")
-
-    q = {k: (lambda tag, k=k: f"{{{_NS[k]}}}{tag}") for k in _NS}
-    nsmap = {"ssc": _NS["ssc"], "ssd": _NS["ssd"], "ssv": _NS["ssv"], "osp": _OSP}
-    root = etree.Element(q["ssd"]("SystemStructureDescription"), nsmap=nsmap, version="1.0",
-                         name=Path(out).stem, generationTool="cosim")
-    sys_el = etree.SubElement(root, q["ssd"]("System"), name=Path(scenario.file).stem or "system")
-    elements = etree.SubElement(sys_el, q["ssd"]("Elements"))
-    files = {}
-    for p in scenario.plants:
-        info = system.plants[p.name]
-        src = _fmu_file(scenario, p)
-        files[p.name] = src
-        comp = etree.SubElement(elements, q["ssd"]("Component"), name=p.name, type=_FMU_TYPE,
-                                source=f"resources/{p.name}.fmu")
-        connectors = etree.SubElement(comp, q["ssd"]("Connectors"))
-        fed = {c.dst.port for c in conns if c.dst.instance == p.name}
-        for v in info.variables:   # every output, and the inputs a connection feeds (an SSP tool sets the others)
-            if v.type not in ("Real", "Float64", "Integer", "Boolean", "Enumeration") or not (
-                    v.causality == "output" or (v.causality == "input" and v.name.split("[", 1)[0] in fed)):
-                continue
-            el = etree.SubElement(connectors, q["ssd"]("Connector"), name=v.name, kind=v.causality)
-            kind = {"Float64": "Real", "Enumeration": "Integer"}.get(v.type, v.type)
-            etree.SubElement(el, q["ssc"](kind), **({"unit": v.unit} if kind == "Real" and v.unit else {}))
-        start_values = {}
-        for name, value in p.parameters:
-            group = info.port(name)
-            if isinstance(value, tuple) and len(group) > 1:
-                start_values.update({v.name: x for v, x in zip(group, value)})
-            else:
-                start_values[name] = value
-        if start_values:
-            pbs = etree.SubElement(comp, q["ssd"]("ParameterBindings"))
-            pb = etree.SubElement(pbs, q["ssd"]("ParameterBinding"))
-            pv = etree.SubElement(pb, q["ssd"]("ParameterValues"))
-            ps = etree.SubElement(pv, q["ssv"]("ParameterSet"), version="1.0", name=f"{p.name}_parameters")
-            params = etree.SubElement(ps, q["ssv"]("Parameters"))
-            for name, value in start_values.items():
-                var = info.variable(name)
-                tag, attrs = _ssv_value(value, var)
-                pe = etree.SubElement(params, q["ssv"]("Parameter"), name=name)
-                etree.SubElement(pe, q["ssv"](tag), **attrs)
-    if conns:
-        ce = etree.SubElement(sys_el, q["ssd"]("Connections"))
-        for c in conns:
-            etree.SubElement(ce, q["ssd"]("Connection"), startElement=c.src.instance, startConnector=c.src.port
-                             + (f"[{c.src.element}]" if c.src.element else ""), endElement=c.dst.instance,
-                             endConnector=c.dst.port + (f"[{c.dst.element}]" if c.dst.element else ""))
-    units = sorted({v.unit for p in scenario.plants for v in system.plants[p.name].variables if v.unit})
-    if units:
-        ue = etree.SubElement(root, q["ssd"]("Units"))
-        for u in units:
-            etree.SubElement(etree.SubElement(ue, q["ssc"]("Unit"), name=u), q["ssc"]("BaseUnit"),
-                             **{k: str(e) for k, e in _SI_BASE.get(u, {}).items()})
-    exp = etree.SubElement(root, q["ssd"]("DefaultExperiment"), startTime="0",
-                           stopTime=repr(scenario.run.stop_ns * 1e-9))
-    anns = etree.SubElement(exp, q["ssd"]("Annotations"))
-    ann = etree.SubElement(anns, q["ssc"]("Annotation"), type="com.opensimulationplatform")
-    etree.SubElement(etree.SubElement(ann, f"{{{_OSP}}}Algorithm"), f"{{{_OSP}}}FixedStepAlgorithm",
-                     baseStepSize=repr(scenario.run.h_ns * 1e-9))
-    if left:
-        sys_anns = etree.SubElement(root, q["ssd"]("Annotations"))
-        a = etree.SubElement(sys_anns, q["ssc"]("Annotation"), type="org.cosim.left-out")
-        lo = etree.SubElement(a, "{https://cosim.invalid/ssp}LeftOut")
-        for text in left:
-            etree.SubElement(lo, "{https://cosim.invalid/ssp}Item").text = text
-    validate_tree(root, "SystemStructureDescription.xsd")
-    data = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
-    out = Path(out)
-    tmp = out.with_name(out.name + ".tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
-        zf.writestr("SystemStructure.ssd", data)
-        for name, src in files.items():
-            zf.write(src, f"resources/{name}.fmu")
-    os.replace(tmp, out)
-    return left
+    return ssp_scenario_text(system)

@@ -252,7 +252,7 @@ def test_export_validates_and_round_trips_through_cosim(fmu2, tmp_path):
 
 
 def test_export_says_what_it_left_out(fmu2, tmp_path):
-    from cosim.ssp import export_ssp
+    from cosim.ssp_export import export_ssp
 
     path = plants_only_scenario(fmu2, tmp_path)
     path.write_text(path.read_text() + """  - {from: m.x, to: hold.x}
@@ -280,7 +280,7 @@ def test_exported_ssp_runs_in_libcosim_and_fmpy_ssp_as_in_cosim(fmu2, tmp_path):
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
 
-    from cosim.ssp import export_ssp
+    from cosim.ssp_export import export_ssp
 
     scenario = load_scenario(plants_only_scenario(fmu2, tmp_path))
     out = tmp_path / "plants.ssp"
@@ -316,7 +316,7 @@ def test_exported_ssp_runs_in_libcosim_and_fmpy_ssp_as_in_cosim(fmu2, tmp_path):
 
 
 def _fmu(scenario, name):
-    from cosim.ssp import _fmu_file
+    from cosim.ssp_export import _fmu_file
 
     return str(_fmu_file(scenario, next(p for p in scenario.plants if p.name == name)))
 
