@@ -1495,8 +1495,9 @@ def _vanished(node: str, net: Network, part: Path | None, fetcher: "_PartFetcher
     if fetcher is not None:
         fetcher.halt()
     end = part_end_ns(part) if part is not None and part.is_file() else None
-    at = net.k * net.t_ns_of_k if net.k >= 0 else end
-    when = f" at t = {at / 1e9:.6g} s" if at is not None else ""
+    # this process's own step is when the node was lost; one that steps nothing knows only how far the
+    # node's part of the trace got, which `kept` says (before, that was given as the time it was lost)
+    when = f" at t = {net.k * net.t_ns_of_k / 1e9:.6g} s" if net.k >= 0 else ""
     kept = f"; its part of the trace up to t = {end / 1e9:.6g} s is kept" if end is not None else ""
     if fetcher is not None and end is not None:
         kept += (f" (fetched from host {fetcher.where.get('host', '?')!r} as the run went; the node's own copy "

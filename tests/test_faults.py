@@ -388,12 +388,14 @@ def test_kill_9_of_the_orchestrator_leaves_readable_parts_that_recover_assembles
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("kind, station, scenario, extra", [
-    ("station", "slave", TELEOP, ()),
-    ("separate controller", "adm", ADMITTANCE, SEPARATE),
+@pytest.mark.parametrize("kind, station, scenario, extra, when", [
+    # the orchestrator steps nothing of the teleop's two stations: the slave's part says how far it got;
+    # it steps the admittance's plants itself: its own step is when the controller's node was lost
+    ("station", "slave", TELEOP, (), r"\("),
+    ("separate controller", "adm", ADMITTANCE, SEPARATE, r"at t = [0-9.]+ s \("),
 ])
 def test_kill_9_of_a_node_names_it_with_the_time_and_merges_its_part(tmp_path, cosim_env, kind, station,
-                                                                      scenario, extra):
+                                                                      scenario, extra, when):
     out = tmp_path / "n.mcap"
     run_id = f"kill-node-{os.getpid()}-{station}"
     proc = start_run(out, run_id, cosim_env, scenario=scenario, extra=extra)
@@ -403,7 +405,7 @@ def test_kill_9_of_a_node_names_it_with_the_time_and_merges_its_part(tmp_path, c
     stderr = proc.communicate(timeout=60)[1]
     elapsed = time.time() - t_kill
     assert proc.returncode == 2, stderr
-    assert re.search(rf"node '{station}' vanished at t = [0-9.]+ s .*its part of the trace up to t = [0-9.]+ s "
+    assert re.search(rf"node '{station}' vanished {when}.*its part of the trace up to t = [0-9.]+ s "
                      "is kept", stderr), stderr
     assert "Traceback" not in stderr and ".parts" not in stderr     # no message names a removed path
     assert elapsed < 15.0          # detected within 2 s; then the others' grace and the merge

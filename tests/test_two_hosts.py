@@ -303,12 +303,12 @@ def test_kill_9_of_the_node_on_the_other_host_keeps_its_part_as_far_as_it_was_fe
         orch.kill()
     err = orch.stderr
     assert code == 2, err
-    m = re.search(r"node 'slave' vanished at t = ([0-9.]+) s \(.*\); its part of the trace up to t = ([0-9.]+) s is "
+    m = re.search(r"node 'slave' vanished \(.*\); its part of the trace up to t = ([0-9.]+) s is "
                   r"kept \(fetched from host '[^']+' as the run went; the node's own copy there, (\S+), may hold its "
                   r"last seconds\)", err)
     assert m, err
-    assert float(m.group(2)) >= t_closed / 1e9 * (1 - 1e-6)      # the message's 6 significant digits
-    assert m.group(3).rstrip(",") == str(own.resolve())
+    assert float(m.group(1)) >= t_closed / 1e9 * (1 - 1e-6)      # the message's 6 significant digits
+    assert m.group(2).rstrip(",") == str(own.resolve())
     assert "Traceback" not in err and stopped_s < 15.0, (stopped_s, err)
     if death == "network cut":      # the node sees the orchestrator go, and stops by itself
         assert node.finish(seconds=30) == 2, node.stderr
