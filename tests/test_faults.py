@@ -417,16 +417,31 @@ def test_kill_9_of_a_node_names_it_with_the_time_and_merges_its_part(tmp_path, c
     assert not parts_dir(out).exists() and list(private_tmp(out).iterdir()) == []
 
 
+def _interrupted_lockstep_teleop(out: Path, fired: list, where: str):
+    """Run the teleop in lockstep into `out` with an interrupt injected (`fired` gets its time when it
+    fires); check that STOP went out and every part was merged into an `interrupted` trace; its info."""
+    from cosim.errors import Interrupted
+    from cosim.runner import run
+    from cosim.scenario import load_scenario
+
+    try:
+        with pytest.raises(Interrupted, match="interrupted"):
+            run(load_scenario(TELEOP, overrides=["run.mode=lockstep", "run.stop_time=600"]), out=str(out))
+    except KeyboardInterrupt:       # not pytest's own: that would end the session
+        pytest.fail(f"the interrupt {where} left the run: no STOP, no merge")
+    assert fired, "the injected interrupt never fired"
+    assert time.monotonic() - fired[0] < 30.0          # STOP went out: no node ran on to its timeout
+    info = trace_info(out)
+    assert info.status == "interrupted" and info.readable_to_end and not parts_dir(out).exists()
+    return info
+
+
 def test_a_stop_signal_between_the_orchestrators_waits_still_stops_the_nodes_and_merges(tmp_path, monkeypatch):
     # a signal lands in the orchestrator's wait loop mostly in its 50 ms waits, but now and then in the
     # few lines between them: there too it must send STOP and merge the parts. Injected: the loop's
     # check of its node processes (Popen.poll, in the main thread) raises the KeyboardInterrupt once,
     # when both stations have recorded past 0.2 s
     import threading
-
-    from cosim.errors import Interrupted
-    from cosim.runner import run
-    from cosim.scenario import load_scenario
 
     out = tmp_path / "s.mcap"
     real_poll, fired = subprocess.Popen.poll, []
@@ -440,15 +455,7 @@ def test_a_stop_signal_between_the_orchestrators_waits_still_stops_the_nodes_and
         return real_poll(self)
 
     monkeypatch.setattr(subprocess.Popen, "poll", poll)
-    try:
-        with pytest.raises(Interrupted, match="interrupted"):
-            run(load_scenario(TELEOP, overrides=["run.mode=lockstep", "run.stop_time=600"]), out=str(out))
-    except KeyboardInterrupt:       # not pytest's own: that would end the session
-        pytest.fail("the interrupt left the orchestrator's wait loop: no STOP, no merge")
-    assert fired, "the injected interrupt never fired"
-    assert time.monotonic() - fired[0] < 30.0          # STOP went out: no node ran on to its timeout
-    info = trace_info(out)
-    assert info.status == "interrupted" and info.readable_to_end and not parts_dir(out).exists()
+    info = _interrupted_lockstep_teleop(out, fired, "in the orchestrator's wait loop")
     for topic in ("/plants/master", "/plants/slave"):
         assert info.channels[topic].count > 200, topic
 
@@ -459,11 +466,7 @@ def test_a_stop_signal_just_after_start_still_stops_the_nodes_and_merges(tmp_pat
     # to _stop's SIGTERM and the parts unmerged. Injected where the orchestrator takes its own part,
     # right after START
     import cosim.node as node
-    from cosim.errors import Interrupted
-    from cosim.runner import run
-    from cosim.scenario import load_scenario
 
-    out = tmp_path / "s.mcap"
     real_part_of, fired = node.part_of, []
 
     def part_of(scenario, node_of, name):
@@ -473,15 +476,7 @@ def test_a_stop_signal_just_after_start_still_stops_the_nodes_and_merges(tmp_pat
         return real_part_of(scenario, node_of, name)
 
     monkeypatch.setattr(node, "part_of", part_of)
-    try:
-        with pytest.raises(Interrupted, match="interrupted"):
-            run(load_scenario(TELEOP, overrides=["run.mode=lockstep", "run.stop_time=600"]), out=str(out))
-    except KeyboardInterrupt:       # not pytest's own: that would end the session
-        pytest.fail("the interrupt after START left the run: no STOP, no merge")
-    assert fired, "the injected interrupt never fired"
-    assert time.monotonic() - fired[0] < 30.0          # STOP went out: no node ran on to its timeout
-    info = trace_info(out)
-    assert info.status == "interrupted" and info.readable_to_end and not parts_dir(out).exists()
+    _interrupted_lockstep_teleop(tmp_path / "s.mcap", fired, "after START")
 
 
 def test_the_first_stop_signal_a_process_receives_is_the_one_it_exits_with():
