@@ -16,9 +16,11 @@ exactly, arrays with dtype, shape and bytes) and the versions of the libraries t
 compute designs (python-control, numpy, scipy): a changed argument, a new version of
 the function (bump `version` when its code changes the numbers) or a library update
 gives a new key, so a stale design is never used. Entries are ``.npz`` files of the
-result's arrays, written to a temporary name and moved into place (``os.replace``),
-so a reader never sees half a file; an entry that cannot be read or does not decode
-is recomputed and written again, and a cache that cannot be written only means the
+result's arrays and a SHA-256 over the key and every array's name, dtype, shape and
+bytes, written to a temporary name and moved into place (``os.replace``), so a reader
+never sees half a file; an entry that cannot be read, does not decode or whose arrays
+are not those its digest was made of (a changed byte the zip's CRCs let through: a
+member's name, the central directory) is recomputed and written again, and a cache that cannot be written only means the
 design is computed every time. The cached result equals the computed one exactly
 (float64 stored as is).
 """
@@ -32,7 +34,6 @@ import importlib.metadata
 import json
 import os
 import tempfile
-import zipfile
 from pathlib import Path
 from typing import Any, Callable, TypeVar
 
@@ -41,7 +42,7 @@ import numpy as np
 from .build import cache_dir
 
 #: Bump when the entry format changes, to invalidate every cached design.
-DESIGN_FORMAT = "1"
+DESIGN_FORMAT = "2"
 
 #: Libraries whose versions enter every key.
 _LIBRARIES = ("control", "numpy", "scipy")
@@ -106,16 +107,29 @@ def design_key(name: str, version: str, args: tuple, kwargs: dict) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def _encode(result: Any) -> dict[str, np.ndarray]:
-    """A design's result as named arrays: an array, a tuple of arrays or a dataclass of arrays and numbers."""
+def _encode(result: Any, key: str) -> dict[str, np.ndarray]:
+    """A design's result as named arrays (an array, a tuple of arrays or a dataclass of arrays and
+    numbers), with their `_digest` under the name ``digest``."""
     if isinstance(result, np.ndarray):
-        return {"kind": np.array("array"), "0": result}
-    if isinstance(result, tuple):
-        return {"kind": np.array("tuple"), **{str(i): np.asarray(v) for i, v in enumerate(result)}}
-    if dataclasses.is_dataclass(result):
-        return {"kind": np.array("dataclass"),
-                **{f.name: np.asarray(getattr(result, f.name)) for f in dataclasses.fields(result)}}
-    raise TypeError(f"design_cache: cannot store a result of type {type(result).__name__}")
+        entries = {"kind": np.array("array"), "0": result}
+    elif isinstance(result, tuple):
+        entries = {"kind": np.array("tuple"), **{str(i): np.asarray(v) for i, v in enumerate(result)}}
+    elif dataclasses.is_dataclass(result):
+        entries = {"kind": np.array("dataclass"),
+                   **{f.name: np.asarray(getattr(result, f.name)) for f in dataclasses.fields(result)}}
+    else:
+        raise TypeError(f"design_cache: cannot store a result of type {type(result).__name__}")
+    return {**entries, "digest": np.array(_digest(entries, key))}
+
+
+def _digest(entries: dict[str, np.ndarray], key: str) -> str:
+    """SHA-256 over the entry's key and every array's name, dtype, shape and bytes, in name order."""
+    h = hashlib.sha256(key.encode())
+    for name in sorted(entries):
+        arr = np.ascontiguousarray(entries[name])
+        h.update(json.dumps([name, arr.dtype.str, list(arr.shape)]).encode())
+        h.update(arr.tobytes())
+    return h.hexdigest()
 
 
 def _value(arr: np.ndarray) -> Any:
@@ -134,22 +148,29 @@ def _decode(entries: dict[str, np.ndarray], returns: type | None) -> Any:
     raise ValueError(f"entry of kind {kind!r}")
 
 
-def _read(path: Path, returns: type | None) -> Any:
-    """The entry at `path`, or None if it is missing, unreadable or does not decode."""
+def _read(path: Path, returns: type | None, key: str) -> Any:
+    """The entry at `path`, or None if it is missing, unreadable, not of `key` (its digest) or does not decode.
+
+    Any failure to read is a miss (a cache's bytes are any bytes): zipfile and numpy raise
+    more kinds than the usual OSError and ValueError (NotImplementedError for a changed
+    version field, RuntimeError for a changed flag that says "encrypted").
+    """
     try:
         with np.load(path, allow_pickle=False) as npz:
-            return _decode({k: npz[k] for k in npz.files}, returns)
-    except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile):
+            entries = {k: npz[k] for k in npz.files}
+        digest = str(entries.pop("digest"))
+        return _decode(entries, returns) if digest == _digest(entries, key) else None
+    except Exception:
         return None
 
 
-def _write(path: Path, result: Any) -> None:
+def _write(path: Path, result: Any, key: str) -> None:
     """Write the entry atomically: a temporary file in the same folder, then os.replace."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=".npz")
     try:
         with os.fdopen(fd, "wb") as f:
-            np.savez(f, **_encode(result))
+            np.savez(f, **_encode(result, key))
         os.replace(tmp, path)
     except BaseException:
         os.unlink(tmp)
@@ -187,11 +208,11 @@ def cached_design(name: str, *, version: str, returns: type | None = None) -> Ca
         def cached(*args: Any, **kwargs: Any) -> Any:
             key = design_key(name, version, args, kwargs)
             path = cache_dir() / "designs" / f"{name}-{key[:32]}.npz"
-            result = _read(path, returns) if path.is_file() else None
+            result = _read(path, returns, key) if path.is_file() else None
             if result is None:
                 result = fn(*args, **kwargs)
                 try:
-                    _write(path, result)
+                    _write(path, result, key)
                 except OSError:  # a cache that cannot be written (read-only, not a folder): compute each time
                     pass
             return result

@@ -88,6 +88,43 @@ def test_an_entry_that_does_not_decode_is_recomputed(cache):
     assert calls == [0.5, 0.5]
 
 
+def test_an_entry_of_any_changed_bytes_gives_the_computed_design_or_is_recomputed(cache):
+    # a cache's bytes are any bytes: whatever changed in an entry, a call returns exactly what the
+    # function computes, never raises. The zip's CRCs catch most changes; a changed member name or
+    # central directory can leave a zip that reads, with another result (an empty tuple), and some
+    # changes made zipfile raise NotImplementedError or RuntimeError ("encrypted"): the entry's
+    # digest and the catch-all read turn those into a miss
+    from byte_mutations import mutations
+
+    gain, calls = counted()
+    want = gain(0.25, b=np.ones(2))
+    (path,) = entries(cache)
+    original = path.read_bytes()
+    for trial, data in enumerate(mutations(original, 400, seed=5, tail=600)):
+        path.write_bytes(data)
+        got = gain(0.25, b=np.ones(2))
+        assert len(got) == 2 and got[1] == want[1], trial
+        assert got[0].dtype == want[0].dtype and np.array_equal(got[0], want[0]), trial
+    assert len(calls) > 1          # some changes were caught and recomputed...
+    assert len(calls) < 400        # ...and others (a timestamp, padding) left an entry that reads right
+
+
+def test_an_entry_of_another_key_is_not_taken(cache):
+    # the digest covers the key: an entry copied over another's name (or a hash prefix that collides)
+    # is recomputed, not returned as the other arguments' design
+    gain, calls = counted()
+    gain(0.25, b=np.ones(2))
+    gain(0.5, b=np.ones(2))
+
+    def entry(a):
+        return cache / f"tests.gain-{design_key('tests.gain', '1', (a,), {'b': np.ones(2)})[:32]}.npz"
+
+    entry(0.5).write_bytes(entry(0.25).read_bytes())
+    again = gain(0.5, b=np.ones(2))
+    assert calls == [0.25, 0.5, 0.5]
+    np.testing.assert_array_equal(again[0], np.array([0.5, 1.0 / 3.0]))
+
+
 def test_a_cache_that_cannot_be_written_computes_every_time(tmp_path, monkeypatch):
     not_a_folder = tmp_path / "file"
     not_a_folder.write_text("")
