@@ -320,4 +320,65 @@ def check_tls_dir(folder: str | os.PathLike) -> Path:
     if mode & (stat.S_IRWXG | stat.S_IRWXO):
         raise CosimError(f"the private key is readable by others (mode {stat.S_IMODE(mode):04o})",
                          where=str(folder / "key.pem"), fix=f"chmod 600 {folder / 'key.pem'}")
+    _check_tls_files(folder)
     return folder
+
+
+#: a PEM file of a run's certificates is a few hundred bytes; more than this is not one
+_TLS_FILE_MAX_BYTES = 1 << 20
+
+
+def _check_tls_files(folder: Path) -> None:
+    """Raise a CosimError naming the file unless ``ca.pem`` and ``cert.pem`` are PEM certificates,
+    ``key.pem`` an unencrypted PEM private key of ``cert.pem``, ``cert.pem`` issued by ``ca.pem``
+    and both valid now (before, Zenoh refused such a folder with its own text and a Rust source
+    path, and the fix named the endpoints). Without the ``cryptography`` package (the ``tls``
+    extra) only Zenoh checks them."""
+    try:
+        from cryptography import x509
+        from cryptography.hazmat.primitives import serialization
+    except ImportError:
+        return
+    again = ("make the run's certificates again with `cosim certs make DIR --host <address>` and copy DIR "
+             "to every host (all hosts of a run use the same folder)")
+    data = {}
+    for name in TLS_FILES:
+        path = folder / name
+        try:
+            with open(path, "rb") as f:
+                data[name] = f.read(_TLS_FILE_MAX_BYTES + 1)
+        except OSError as exc:
+            raise CosimError(f"cannot read {name}: {exc.strerror}", where=str(path), fix=again) from None
+        if len(data[name]) > _TLS_FILE_MAX_BYTES:
+            raise CosimError(f"{name} is over {_TLS_FILE_MAX_BYTES >> 20} MiB: not a run's PEM file",
+                             where=str(path), fix=again)
+
+    def load(name, what, parse):
+        try:
+            return parse(data[name])
+        except (ValueError, TypeError, UnsupportedAlgorithm):     # cryptography's reason is about its parser
+            raise CosimError(f"{name} is not {what}", where=str(folder / name), fix=again) from None
+
+    from cryptography.exceptions import InvalidSignature, UnsupportedAlgorithm
+
+    ca = load("ca.pem", "a PEM certificate", x509.load_pem_x509_certificate)
+    cert = load("cert.pem", "a PEM certificate", x509.load_pem_x509_certificate)
+    key = load("key.pem", "an unencrypted PEM private key",
+               lambda b: serialization.load_pem_private_key(b, password=None))
+    public = serialization.Encoding.PEM, serialization.PublicFormat.SubjectPublicKeyInfo
+    if key.public_key().public_bytes(*public) != cert.public_key().public_bytes(*public):
+        raise CosimError("key.pem is not the key of cert.pem (one of them is another run's)", where=str(folder),
+                         fix=again)
+    try:
+        cert.verify_directly_issued_by(ca)
+    except (ValueError, TypeError, InvalidSignature, UnsupportedAlgorithm):
+        raise CosimError("cert.pem was not issued by ca.pem (one of them is another run's)", where=str(folder),
+                         fix=again) from None
+    now = datetime.datetime.now(datetime.timezone.utc)
+    for name, c in (("ca.pem", ca), ("cert.pem", cert)):
+        if now > c.not_valid_after_utc:
+            raise CosimError(f"{name} expired on {c.not_valid_after_utc:%Y-%m-%d %H:%M} UTC", where=str(folder / name),
+                             fix=again)
+        if now < c.not_valid_before_utc:
+            raise CosimError(f"{name} is valid only from {c.not_valid_before_utc:%Y-%m-%d %H:%M} UTC (is this "
+                             "host's clock right?)", where=str(folder / name), fix=again)

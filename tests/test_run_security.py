@@ -27,7 +27,7 @@ from conftest import ROOT
 from cosim import transport as T
 from cosim.errors import CosimError, PeerError
 from cosim.node import _link_port, assign_nodes
-from cosim.run_secret import (SECRET_ENV, TLS_ENV, make_certificates, new_secret, read_secret_file,
+from cosim.run_secret import (SECRET_ENV, TLS_ENV, check_tls_dir, make_certificates, new_secret, read_secret_file,
                               session_credentials, write_secret_file)
 from cosim.runner import run
 from cosim.scenario import load_scenario
@@ -367,6 +367,42 @@ def test_mutual_tls_refuses_a_peer_of_another_authority_or_without_certificates(
         with T.open_session(connect=endpoints, secret=secret, tls_dir=run_certs) as b:
             # its own listener is TLS too (the default, with certificates)
             assert T.listening_endpoints(b)[0].startswith("tls/127.0.0.1:")
+
+
+@pytest.mark.parametrize("change, file, message", [
+    ("empty", "ca.pem", "ca.pem is not a PEM certificate"),
+    ("bytes", "cert.pem", "cert.pem is not a PEM certificate"),
+    ("bytes", "key.pem", "key.pem is not an unencrypted PEM private key"),
+    ("other run's", "key.pem", "key.pem is not the key of cert.pem"),
+    ("other run's", "cert.pem", "key.pem is not the key of cert.pem"),
+    ("other run's", "ca.pem", "cert.pem was not issued by ca.pem"),
+])
+def test_a_certificate_folder_that_does_not_hold_a_runs_certificates_is_named_with_the_fix(
+        tmp_path, capsys, change, file, message):
+    # before, Zenoh refused such a folder with its own text (a Rust source path in it) and the fix
+    # named the endpoints; now the folder is checked first, the file named, the fix how to make it again
+    from cosim.cli import main
+
+    certs = make_certificates(tmp_path / "run")[0].parent
+    other = make_certificates(tmp_path / "other")[0].parent
+    path = certs / file
+    if change == "empty":
+        path.write_bytes(b"")
+    elif change == "bytes":
+        data = bytearray(path.read_bytes())
+        data[len(data) // 2] ^= 0x41          # inside the base64 body
+        path.write_bytes(bytes(data))
+    else:
+        path.write_bytes((other / file).read_bytes())
+    with pytest.raises(CosimError, match=message) as info:
+        check_tls_dir(certs)
+    # a file that does not load is named; a pair that does not belong together, the folder
+    assert "cosim certs make" in info.value.fix and info.value.where == str(path if change != "other run's" else certs)
+    code = main(["run", str(TELEOP), "--set", "run.mode=lockstep", "--set", "run.stop_time=0.05", "--no-record",
+                 "--no-progress", "--tls", str(certs), "--listen", "tls/127.0.0.1:0"])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and "cosim certs make" in err, err
+    assert "Traceback" not in err and ".rs:" not in err
 
 
 @pytest.mark.parametrize("kw, message", [({"days": -5}, "a validity of 1 to 3650 days"),
