@@ -32,7 +32,6 @@ import hashlib
 import importlib
 import io
 import os
-import queue
 import shutil
 import subprocess
 import tempfile
@@ -42,7 +41,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable, Iterator, Mapping
 
-from .errors import FMUError, suggest
+from .errors import CacheError, FMUError, suggest
 
 #: Bump when the way FMUs are assembled or keyed changes, to invalidate old caches.
 BUILD_FORMAT = "5"
@@ -58,17 +57,40 @@ RESOURCE_GENERATORS: dict[str, str] = {
 }
 
 _ROOT = Path(__file__).resolve().parent.parent
-FMUS_DIR = Path(os.environ.get("COSIM_FMUS_DIR", _ROOT / "fmus"))
+FMUS_DIR = _ROOT / "fmus"
 COMMON_DIR = FMUS_DIR / "common"
 
 
 def cache_dir() -> Path:
-    """The FMU cache: $COSIM_CACHE, else $XDG_CACHE_HOME/cosim, else ~/.cache/cosim."""
+    """The FMU cache, an absolute path: $COSIM_CACHE, else $XDG_CACHE_HOME/cosim, else ~/.cache/cosim.
+
+    A relative $COSIM_CACHE is taken from the current folder (CMake, which builds the FMUs
+    in it, needs absolute paths).
+    """
     base = os.environ.get("COSIM_CACHE")
     if base:
-        return Path(base)
+        return Path(base).expanduser().absolute()
     xdg = os.environ.get("XDG_CACHE_HOME")
-    return (Path(xdg) if xdg else Path.home() / ".cache") / "cosim"
+    return ((Path(xdg) if xdg else Path.home() / ".cache") / "cosim").absolute()
+
+
+def _cache_folder(kind: str) -> Path:
+    """`cache_dir() / kind`, made if missing; a CacheError naming the variable that chose the cache if it cannot be."""
+    root = cache_dir() / kind
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        probe = root / f".probe-{os.getpid()}"
+        probe.touch()
+        probe.unlink()
+        os.fsencode(root).decode("utf-8")     # lxml and CMake take paths as text
+    except (OSError, UnicodeError) as exc:
+        chosen = ("$COSIM_CACHE" if os.environ.get("COSIM_CACHE") else
+                  "$XDG_CACHE_HOME" if os.environ.get("XDG_CACHE_HOME") else "the home folder")
+        why = exc.strerror if isinstance(exc, OSError) and exc.strerror else "its path is not UTF-8"
+        raise CacheError(f"cosim's cache cannot be kept in {cache_dir()} ({chosen}): {why}", where=str(root),
+                       fix="set COSIM_CACHE to a folder you can write (e.g. export COSIM_CACHE=/tmp/cosim-cache), "
+                           "or unset it for ~/.cache/cosim") from None
+    return root
 
 
 @contextlib.contextmanager
@@ -78,8 +100,7 @@ def locked_cache_entry(kind: str, stem: str) -> Iterator[Path]:
     The caller checks whether the entry exists, makes it in a temporary name in the
     folder if not, and moves it into place (``os.replace``) before the lock is released.
     """
-    root = cache_dir() / kind
-    root.mkdir(parents=True, exist_ok=True)
+    root = _cache_folder(kind)
     with open(root / f"{stem}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         yield root
@@ -412,8 +433,7 @@ def build_fmus(requests: Iterable[tuple[str, Mapping[str, str] | None]], *, jobs
     lock = threading.Lock()
     results: dict[int, BuiltFMU] = {}
     failures: list[tuple[int, BaseException]] = []
-    root = cache_dir() / "fmus"
-    root.mkdir(parents=True, exist_ok=True)
+    root = _cache_folder("fmus")
 
     def work() -> None:
         with tempfile.TemporaryDirectory(dir=root, prefix=".cmake-") as tmp:

@@ -1,6 +1,6 @@
 """The project's error types.
 
-Index: `CosimError`, `ScenarioError`, `FMUError`, `ControllerError`, `Diverged`, `PeerError`,
+Index: `CosimError`, `ScenarioError`, `FMUError`, `CacheError`, `ControllerError`, `Diverged`, `PeerError`,
 `Interrupted`, `suggest` (the "did you mean" fix of a misspelt name), `RunStatus`, `STATUSES`,
 `status_info`, `worst_status`, `REALTIME_STATUS_KEYS`.
 
@@ -100,6 +100,10 @@ class ScenarioError(CosimError):
 
 class FMUError(CosimError):
     """An FMU call failed, or an FMU file is unusable."""
+
+
+class CacheError(FMUError):
+    """cosim's cache folder (FMUs, C helpers, designs) cannot be made or written: one problem for the whole run."""
 
 
 class ControllerError(CosimError):

@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from .controller import Controller, Port, exception_text, resolve_controller, user_frame
-from .errors import CosimError, ScenarioError, suggest
+from .errors import CacheError, CosimError, ScenarioError, suggest
 from .fmu import FLOAT64_TYPES, FMUInfo, Variable, kind_of, locate, parse_start, value_problem
 from .links import LinkSpec, link_seed, record_fields
 from .profile import phase
@@ -72,6 +72,8 @@ def resolve_system(scenario: Scenario) -> System:
         for pi, p in enumerate(scenario.plants):
             try:
                 plants[p.name] = locate(p.fmu, base_dir=scenario.base_dir, options=dict(p.build))
+            except CacheError:      # not this plant's: one message for the run
+                raise
             except CosimError as exc:
                 problems.append(CosimError(exc.what, where=scenario.where("plants", pi, "fmu"), fix=exc.fix))
     controllers: dict[str, Controller] = {}

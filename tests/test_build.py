@@ -83,6 +83,34 @@ def test_a_cached_c_helper_cut_short_is_compiled_again(tmp_path, monkeypatch):
     assert subprocess.run([sys.executable, "-c", code, str(path)]).returncode == 0
 
 
+def test_a_relative_cache_path_is_taken_from_the_current_folder(private_cache, tmp_path, monkeypatch):
+    # COSIM_CACHE=relative/cache failed in CMake ("building mass1d failed"): the cache is made absolute
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("COSIM_CACHE", "relative/cache")
+    assert build.cache_dir() == tmp_path / "relative" / "cache"
+    built = build.build_fmu("mass1d")
+    assert built.fmu_path.is_file() and built.fmu_path.is_relative_to(tmp_path / "relative" / "cache")
+
+
+@pytest.mark.parametrize("where", ["a file", "below a file", "not UTF-8"])
+def test_a_cache_that_cannot_be_kept_is_one_message_naming_the_variable(tmp_path, where):
+    # a file, a path below a file or one that is not UTF-8 in $COSIM_CACHE were tracebacks (mkdir,
+    # lxml); now one message for the run (not one per plant), exit 2
+    import os
+
+    file = tmp_path / "file"
+    file.write_text("x")
+    cache = {"a file": os.fsencode(file), "below a file": os.fsencode(file / "cache"),
+             "not UTF-8": os.fsencode(tmp_path) + b"/\xff"}[where]
+    r = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(build._ROOT / "scenarios" / "teleop_1dof.yaml"),
+                        "--no-record", "--no-progress"], env={**os.environb, b"COSIM_CACHE": cache},
+                       capture_output=True, timeout=120)
+    err = r.stderr.decode(errors="replace")
+    assert r.returncode == 2 and "Traceback" not in err, err
+    assert err.count("error:") == 1 and "cosim's cache cannot be kept" in err and "($COSIM_CACHE)" in err, err
+    assert "fix: set COSIM_CACHE to a folder you can write" in err
+
+
 def test_two_processes_building_at_once_both_succeed(private_cache, tmp_path):
     code = ("import cosim.build as b, sys; from pathlib import Path; "
             f"b.FMUS_DIR = Path({str(private_cache)!r}); b.COMMON_DIR = b.FMUS_DIR / 'common'; "
