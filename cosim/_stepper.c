@@ -17,6 +17,7 @@
 #include <stddef.h>
 #include "fmi2FunctionTypes.h"
 #include "fmi3FunctionTypes.h"
+#include "_crash.c"
 
 _Static_assert(sizeof(fmi2ValueReference) == sizeof(fmi3ValueReference),
                "one value reference array serves FMI 2.0 and 3.0");
@@ -228,9 +229,10 @@ static int do_step(Plant *p, double t, double h) {
  * lets the step finish, every plant stepped and every output read: phase 4 and
  * the first requesting plant are returned after it. With Discard it stops at
  * once (phase 4, *status 2): that plant's step did not happen. */
-int cosim_step_plants(Plant *plants, const long *order, size_t n, double *Y, int gauss_seidel, int *phase,
-                      int *status, double t, double h) {
+static int step_plants(Plant *plants, const long *order, size_t n, double *Y, int gauss_seidel, int *phase,
+                       int *status, double t, double h) {
     *status = 0;
+    crash_t = t;
     long term = -1;
     if (!gauss_seidel) {
         for (size_t i = 0; i < n; i++) {
@@ -242,9 +244,12 @@ int cosim_step_plants(Plant *plants, const long *order, size_t n, double *Y, int
     for (size_t i = 0; i < n; i++) {
         Plant *p = &plants[gauss_seidel ? order[i] : (long)i];
         int s;
+        crash_plant = p - plants;       /* a crash in this plant's FMU is named (_crash.c) */
+        crash_call = CRASH_SET;
         s = gauss_seidel ? set_inputs(p, Y) : set_buffer(p);
         if (s > 1) { *phase = 1; *status = s; return (int)(p - plants); }
         if (s == 1) *status = 1;
+        crash_call = CRASH_STEP;
         s = do_step(p, t, h);
         if (p->terminate && s == 2) { *phase = 4; *status = s; return (int)(p - plants); }
         if (s > 1) { *phase = 2; *status = s; return (int)(p - plants); }
@@ -252,6 +257,7 @@ int cosim_step_plants(Plant *plants, const long *order, size_t n, double *Y, int
         if (s == 1) *status = 1;
         if (p->terminate && term < 0) term = p - plants;
         if (gauss_seidel) {
+            crash_call = CRASH_GET;
             s = get_outputs(p, Y);
             if (s == -6) { *phase = 6; *status = 0; return (int)(p - plants); }
             if (s > 1) { *phase = 3; *status = s; return (int)(p - plants); }
@@ -259,6 +265,8 @@ int cosim_step_plants(Plant *plants, const long *order, size_t n, double *Y, int
     }
     if (!gauss_seidel) {
         for (size_t i = 0; i < n; i++) {
+            crash_plant = (sig_atomic_t)i;
+            crash_call = CRASH_GET;
             int s = get_outputs(&plants[i], Y);
             if (s == -6) { *phase = 6; *status = 0; return (int)i; }
             if (s > 1) { *phase = 3; *status = s; return (int)i; }
@@ -267,6 +275,13 @@ int cosim_step_plants(Plant *plants, const long *order, size_t n, double *Y, int
     }
     if (term >= 0) { *phase = 4; return (int)term; }
     return -1;
+}
+
+int cosim_step_plants(Plant *plants, const long *order, size_t n, double *Y, int gauss_seidel, int *phase,
+                      int *status, double t, double h) {
+    int r = step_plants(plants, order, n, Y, gauss_seidel, phase, status, t, h);
+    crash_plant = -1;               /* out of the FMUs' calls: a crash elsewhere is not a plant's */
+    return r;
 }
 
 /* Index of the first NaN or inf in Y[0..n), or -1. */

@@ -140,5 +140,5 @@ def fast_module():
     if _fast is None:
         fmi, here = fmi_headers(), _FAST_SOURCE.parent
         _fast = compiled_extension("_fast", _FAST_SOURCE, flags=("-I", str(fmi), "-I", str(here)),
-                                   headers=(here / "_stepper.c", here / "_links.c", *sorted(fmi.glob("fmi[23]*.h"))))
+                                   headers=(here / "_stepper.c", here / "_crash.c", here / "_links.c", *sorted(fmi.glob("fmi[23]*.h"))))
     return _fast

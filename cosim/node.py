@@ -1183,8 +1183,11 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
                                       fix=done[msg.node].get("fix", ""))
                 net.cond.notify_all()
 
+        lost_nodes: list[str] = []      # in the order their tokens went
+
         def on_lost(node: str) -> None:
             if node in others and node not in done:
+                lost_nodes.append(node)
                 net.set_fault(_vanished(node, net, part_path(folder, node) if record else None, fetchers.get(node)))
 
         # kept referenced until the run ends: Zenoh undeclares a collected subscriber or token
@@ -1309,6 +1312,9 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
         if net.fault is not None and not stop_sent:
             control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.STOP, ORCHESTRATOR,
                                                       text=net.fault)))
+        if lost_nodes and lost_nodes[0] in procs and net.fault is not None and net.fault.startswith(
+                f"node {lost_nodes[0]!r} vanished"):
+            net.fault += _how_it_ended(procs[lost_nodes[0]])
         wall = time.perf_counter() - t_wall0
         info_fetched: dict[str, dict[str, str]] = {}     # node -> how its part came from another host
         missing = []     # nodes that finished but whose part of the trace never arrived whole
@@ -1677,6 +1683,25 @@ class _PartFetcher:
         during = self.got if self.during_run is None else self.during_run
         return {"part_fetched_bytes": str(self.got), "part_fetched_during_run_bytes": str(during),
                 "part_fetch_replies": str(self.replies)}
+
+
+def _how_it_ended(proc: subprocess.Popen) -> str:
+    """For a node process of this host whose token went: the signal it ended by and its last stderr
+    lines (a crash report of cosim/_crash.c names the plant, the FMU call and the time), or ""."""
+    try:
+        code = proc.wait(timeout=2.0)
+    except subprocess.TimeoutExpired:
+        return ""
+    if code >= 0:
+        return ""
+    try:
+        name = signal.Signals(-code).name
+    except ValueError:
+        name = f"signal {-code}"
+    lines = _tail(proc).splitlines()
+    errors = [i for i, line in enumerate(lines) if line.startswith("error: ")]
+    said = "\n".join(lines[errors[-1]:])[len("error: "):] if errors else ""     # its last error, with its fix
+    return f"; the process ended by {name}" + (f": {said}" if said else "")
 
 
 def _tail(proc: subprocess.Popen) -> str:

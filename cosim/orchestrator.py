@@ -405,7 +405,8 @@ class StepPlan:
         order = [local_index[wiring.plants[i].name] for i in wiring.plant_order if wiring.plants[i].name in part.plants]
         stepper = PlantStepper(state.plants, [pw.in_idx for pw in local_pw], Y, order=order,
                                gauss_seidel=sc.run.algorithm == "gauss-seidel",
-                               limits=(wiring.limit_idx, wiring.limit_lo, wiring.limit_hi))
+                               limits=(wiring.limit_idx, wiring.limit_lo, wiring.limit_hi),
+                               trace=str(writer.path) if writer is not None and pace is None else None)
         # with nothing recorded between the check and the step, the C step call does the check
         check_in_step = writer is None
         step_plants, check, step_ref = stepper.fast_path(check_first=check_in_step)

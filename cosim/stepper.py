@@ -16,6 +16,7 @@ when a record comes between the check and the step.
 from __future__ import annotations
 
 import ctypes
+import os
 from dataclasses import dataclass
 from ctypes import POINTER, c_double, c_int, c_long, c_size_t, c_uint, c_void_p
 from typing import Sequence
@@ -91,6 +92,8 @@ def load_stepper():
     lib.cosim_step.restype = c_long
     lib.cosim_check.argtypes = [POINTER(_Step)]
     lib.cosim_check.restype = c_long
+    lib.cosim_crash_context.argtypes = [POINTER(ctypes.c_char_p), c_size_t, ctypes.c_char_p]
+    lib.cosim_crash_context.restype = c_int
     _lib = lib
     return lib
 
@@ -110,11 +113,15 @@ class PlantStepper:
         Gauss-Seidel order (indices into `instances`).
     gauss_seidel : bool
         Gauss-Seidel if true, else Jacobi.
+    trace : str, optional
+        The trace a crash report points at (cosim/_crash.c: a fatal signal in a plant's FMU
+        call names the plant, the call and the time before the process ends); none for a
+        part of a distributed run, whose orchestrator merges what was kept.
     """
 
     def __init__(self, instances: Sequence, in_idx: Sequence[np.ndarray], Y: np.ndarray, *,
                  order: Sequence[int], gauss_seidel: bool, limits: tuple[np.ndarray, np.ndarray, np.ndarray]
-                 | None = None) -> None:
+                 | None = None, trace: str | None = None) -> None:
         lib = load_stepper()
         self._step = lib.cosim_step_plants
         self.instances = list(instances)
@@ -169,6 +176,8 @@ class PlantStepper:
         fast = fast_module()
         self._cosim_step = fast.step
         self._cosim_check = fast.check
+        names = [inst.name.encode() for inst in self.instances]
+        lib.cosim_crash_context((ctypes.c_char_p * max(1, n))(*names), n, os.fsencode(trace) if trace else None)
 
     def fast_path(self, *, check_first: bool) -> tuple:
         """(step function, divergence check, their argument) for the hot loop.

@@ -417,6 +417,68 @@ def test_kill_9_of_a_node_names_it_with_the_time_and_merges_its_part(tmp_path, c
     assert not parts_dir(out).exists() and list(private_tmp(out).iterdir()) == []
 
 
+@pytest.fixture
+def crashy_fmu(tmp_path, monkeypatch):
+    """mass1d with a bug on purpose: a NULL write in doStep from t = 3 s (a third-party FMU's crash)."""
+    import shutil
+
+    import cosim.build as build
+
+    src = tmp_path / "fmus"
+    shutil.copytree(build.FMUS_DIR / "mass1d", src / "mass1d")
+    shutil.copytree(build.COMMON_DIR, src / "common")
+    monkeypatch.setattr(build, "FMUS_DIR", src)
+    monkeypatch.setattr(build, "COMMON_DIR", src / "common")
+    model = src / "mass1d" / "sources" / "model.c"
+    model.write_text(model.read_text().replace(
+        "int model_step(ModelInstance *m, double h) {",
+        "int model_step(ModelInstance *m, double h) {\n"
+        "    if (m->time >= 3.0) { volatile int *bad = 0; *bad = 1; }   /* a bug, on purpose */", 1))
+    fmu = tmp_path / "crashy.fmu"
+    shutil.copy(build.build_fmu("mass1d").fmu_path, fmu)
+    return fmu
+
+
+CRASH_REPORT = ("plant 'crashy' crashed (SIGSEGV) in its FMU, doStep, in the step from t = 3 s: the process "
+                "ends here")
+
+
+def test_a_plant_fmu_that_crashes_is_named_with_its_call_and_time_and_the_trace_kept(tmp_path, cosim_env,
+                                                                                      crashy_fmu):
+    # a third-party FMU may crash: the process cannot go on, but the user is told which plant, in which
+    # call and when (cosim/_crash.c), and where what was recorded is; the trace reads up to its last
+    # closed chunk and says unfinished, not complete
+    from cosim.trace import read_trace
+
+    scenario = tmp_path / "c.yaml"
+    scenario.write_text("run: {stop_time: 60.0, step: 0.001}\nplants:\n  - {name: crashy, fmu: crashy.fmu}\n")
+    out = tmp_path / "c.mcap"
+    r = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(scenario), "--out", str(out), "--no-progress"],
+                       env=cosim_env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == -signal.SIGSEGV, r.stderr      # it ends by its signal, as it would have
+    assert (f"error: {CRASH_REPORT}; its trace up to the last closed chunk is kept: cosim trace info {out}"
+            in r.stderr), r.stderr
+    assert "fix: the FMU has a bug" in r.stderr
+    assert trace_info(out).status == "unfinished"
+    times = [t for _, t, _ in read_trace(out, topics=["/plants/crashy"])]
+    assert 100 < len(times) <= 3001 and times == [k * 1_000_000 for k in range(len(times))]    # a prefix
+
+
+def test_a_plant_fmu_that_crashes_in_a_node_is_named_by_the_orchestrator(tmp_path, cosim_env, crashy_fmu):
+    # the same crash in a station's process: the orchestrator sees its token go, and the message (and the
+    # trace's status record) adds how the process ended and its crash report
+    scenario = tmp_path / "c.yaml"
+    scenario.write_text("run: {stop_time: 60.0, step: 0.001}\nplants:\n  - {name: crashy, fmu: crashy.fmu}\n"
+                        "  - {name: other, fmu: mass1d}\nstations: {a: [crashy], b: [other]}\n")
+    out = tmp_path / "c.mcap"
+    r = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(scenario), "--out", str(out), "--no-progress",
+                        "--set", "run.mode=lockstep"], env=cosim_env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert "node 'a' vanished" in r.stderr and f"the process ended by SIGSEGV: {CRASH_REPORT}" in r.stderr, r.stderr
+    info = trace_info(out)
+    assert info.status == "incomplete" and CRASH_REPORT in info.metadata["cosim.status"]["message"]
+
+
 def _interrupted_lockstep_teleop(out: Path, fired: list, where: str):
     """Run the teleop in lockstep into `out` with an interrupt injected (`fired` gets its time when it
     fires); check that STOP went out and every part was merged into an `interrupted` trace; its info."""
