@@ -20,7 +20,6 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from controllers.teleop import _port_value
 from cosim.controller import Controller, Param, Port
 
 

@@ -26,12 +26,15 @@ A(x), p(x, x') and the F_int term of eq. (6) from the robot's own model.
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping
 
 import numpy as np
 
 from cosim.controller import Controller, Param, Port
 from cosim.design_cache import cached_design
+
+if TYPE_CHECKING:       # annotations only: the design functions import python-control themselves
+    import control
 
 
 @cached_design("controllers.hybrid.position_loop", version="1")

@@ -318,27 +318,27 @@ def compare_traces(path_a: str | Path, path_b: str | Path,
             by_topic[topic][t_ns] = msg
         series.append(by_topic)
     rows = []
-    for topic, field in pairs:
+    for topic, name in pairs:
         if topic in numeric:
-            samples, worst, t_worst, scale = differences[(topic, field)]
-            rows.append({"topic": topic, "field": field, "samples": samples, "max_abs": worst, "t": t_worst,
-                         "scale": scale, "unit": info_a.channels[topic].units.get(field, "")})
+            samples, worst, t_worst, scale = differences[(topic, name)]
+            rows.append({"topic": topic, "field": name, "samples": samples, "max_abs": worst, "t": t_worst,
+                         "scale": scale, "unit": info_a.channels[topic].units.get(name, "")})
             continue
         a, b = series[0][topic], series[1][topic]
         times = sorted(set(a) & set(b))
         worst, t_worst, scale = 0.0, None, 0.0
         for t_ns in times:
-            if isinstance(a[t_ns][field], str) or isinstance(b[t_ns][field], str):   # String/Binary: equal or not
-                if a[t_ns][field] != b[t_ns][field] and worst != float("inf"):
+            if isinstance(a[t_ns][name], str) or isinstance(b[t_ns][name], str):   # String/Binary: equal or not
+                if a[t_ns][name] != b[t_ns][name] and worst != float("inf"):
                     worst, t_worst = float("inf"), t_ns * 1e-9
                 continue
-            va, vb = np.asarray(a[t_ns][field], float), np.asarray(b[t_ns][field], float)
+            va, vb = np.asarray(a[t_ns][name], float), np.asarray(b[t_ns][name], float)
             d = float(np.max(np.abs(va - vb), initial=0.0))
             if d > worst or (d != d):          # NaN counts as the largest difference
                 worst, t_worst = d, t_ns * 1e-9
             scale = max(scale, float(np.max(np.abs(va), initial=0.0)), float(np.max(np.abs(vb), initial=0.0)))
-        rows.append({"topic": topic, "field": field, "samples": len(times), "max_abs": worst, "t": t_worst,
-                     "scale": scale, "unit": info_a.channels[topic].units.get(field, "")})
+        rows.append({"topic": topic, "field": name, "samples": len(times), "max_abs": worst, "t": t_worst,
+                     "scale": scale, "unit": info_a.channels[topic].units.get(name, "")})
     return rows
 
 

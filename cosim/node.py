@@ -835,7 +835,7 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
                     _remove_empty(made)
             else:
                 fetched = handed.sent > 0 or not folder.name.endswith(".parts")    # not in its folder
-                say(f"the orchestrator never took this node's part of the trace "
+                say("the orchestrator never took this node's part of the trace "
                     + ("(it vanished)" if orchestrator_lost.is_set() else
                        f"(within {scenario.run.startup_timeout_s:g} s)")
                     + (f": it stays in {mine} (the orchestrator holds it as far as it fetched it, "

@@ -38,7 +38,7 @@ import numpy as np
 
 from . import stops
 from .controller import exception_text, user_frame
-from .errors import ControllerError, CosimError, Diverged, FMUError
+from .errors import ControllerError, Diverged, FMUError
 from .fmu import FMUInstance
 from .links import LinkBank, make_links
 from .native import fast_module

@@ -196,7 +196,6 @@ def _source(fmi: int, variables: list[dict]) -> str:
     starts = "\n    ".join(filter(None, map(_start_c, variables)))
     update = _update_c(fmi, variables)
     code = {t: i for i, t in enumerate(type_names)}
-    p = f"fmi{fmi}"
     if fmi == 3:
         head = _COMMON + f'''#include "fmi3Functions.h"
 enum {{ NVR = {n} }};

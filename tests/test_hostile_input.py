@@ -400,7 +400,7 @@ def test_an_output_path_that_cannot_be_written_stops_before_the_run(tmp_path, ca
         t0 = time.perf_counter()
         assert main(["run", path, "--out", out, "--no-progress"]) == 2
         err = capsys.readouterr().err
-        assert f"error: --out: " in err and fragment in err and "Traceback" not in err, err
+        assert "error: --out: " in err and fragment in err and "Traceback" not in err, err
         assert time.perf_counter() - t0 < 5.0
         # record.path in the file is checked by cosim check too, at its line (but not this machine's permissions)
         if fragment == "is not writable":
