@@ -24,7 +24,12 @@ The ``robot`` FMU gets its model at build time: `robot_resources` (called by
 from __future__ import annotations
 
 import hashlib
+import logging
 import math
+import os
+import sys
+import tempfile
+import threading
 import uuid
 from xml.sax.saxutils import quoteattr
 from pathlib import Path
@@ -310,13 +315,82 @@ def load_model(name_or_urdf: str) -> pin.Model:
         path = Path(name_or_urdf)
         if not path.is_file():
             raise ValueError(f"URDF file {name_or_urdf!r} not found")
-        return pin.buildModelFromUrdf(str(path))
+        return _parse_urdf(path)
     try:
         return MODELS[name_or_urdf]()
     except KeyError:
         raise ValueError(
             f"unknown robot model {name_or_urdf!r}: use one of {', '.join(MODELS)} or a path ending in .urdf"
         ) from None
+
+
+_URDF_LOCK = threading.Lock()      # the parse borrows the process's stderr (fd 2)
+log = logging.getLogger(__name__)
+
+
+def _parse_urdf(path: Path) -> pin.Model:
+    """`pin.buildModelFromUrdf`, with what its parser (urdfdom) prints taken for what it is.
+
+    urdfdom reports a value it cannot read (``iyy="-inf"``, ``xyz="1 x 0"``) on stderr and
+    goes on: pinocchio then returns a model with, for instance, that link's rotational
+    inertia all zeros, and a run simulated another robot than the file's. So stderr is
+    taken during the parse: an ``Error:`` line of urdfdom's makes the file refused (a
+    ValueError with its first errors); its warnings are logged; anything else is written
+    back to stderr.
+    """
+    with _URDF_LOCK, tempfile.TemporaryFile() as captured:
+        sys.stderr.flush()
+        saved = os.dup(2)
+        failure: Exception | None = None
+        try:
+            os.dup2(captured.fileno(), 2)
+            try:
+                model = pin.buildModelFromUrdf(str(path))
+            except (ValueError, RuntimeError) as exc:
+                failure = exc
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        captured.seek(0)
+        text = captured.read(1 << 20).decode(errors="replace")
+    errors, other = [], []
+    for line in text.splitlines():
+        head = line.strip()
+        if head.startswith("Error:"):
+            errors.append(head[len("Error:"):].strip())
+        elif head.startswith("Warning:"):
+            log.warning("URDF %s: %s", path, head[len("Warning:"):].strip())
+        elif head and not head.startswith("at line "):       # urdfdom's second line: its own source file
+            other.append(line)
+    if other:
+        sys.stderr.write("\n".join(other) + "\n")
+    if errors or failure is not None:
+        raise ValueError(f"URDF file {str(path)!r} does not parse: " + "; ".join(errors[:3] or [str(failure)]))
+    _check_physical(model, path)
+    return model
+
+
+def _check_physical(model: pin.Model, path: Path) -> None:
+    """ValueError naming the link unless every body's mass, centre of mass and rotational inertia are
+    finite, the mass not negative and the inertia positive semi-definite, and every joint's placement
+    and axis finite: what a URDF's numbers can make that no robot has (a mass of -1, an inertia of 1e300
+    beside a negative one)."""
+    for j in range(1, model.njoints):
+        body, name = model.inertias[j], model.names[j]
+        inertia = np.asarray(body.inertia)
+        if not (math.isfinite(body.mass) and body.mass >= 0.0):
+            raise ValueError(f"URDF file {str(path)!r}: the body of joint {name!r} has a mass of {body.mass:g} kg "
+                             "(the links' masses moved by it, summed): a mass is finite and not negative")
+        if not (np.all(np.isfinite(body.lever)) and np.all(np.isfinite(inertia))):
+            raise ValueError(f"URDF file {str(path)!r}: the body of joint {name!r} has a centre of mass "
+                             f"{np.asarray(body.lever).tolist()} and inertia {inertia.tolist()}: not finite")
+        scale = float(np.max(np.abs(inertia), initial=0.0))
+        if np.min(np.linalg.eigvalsh(0.5 * (inertia + inertia.T)), initial=0.0) < -1e-9 * max(scale, 1e-300):
+            raise ValueError(f"URDF file {str(path)!r}: the rotational inertia of the body of joint {name!r} is not "
+                             f"positive semi-definite ({inertia.tolist()})")
+        placement = model.jointPlacements[j]
+        if not (np.all(np.isfinite(placement.translation)) and np.all(np.isfinite(placement.rotation))):
+            raise ValueError(f"URDF file {str(path)!r}: the origin of joint {name!r} is not finite")
 
 
 def tool_frame_id(model: pin.Model, tool: str | None = None) -> int:

@@ -115,6 +115,38 @@ def test_robot_resources_rejects_branching_and_continuous_joints(tmp_path):
         models.robot_resources({"urdf": str(cont)})
 
 
+_LINK = ('<link name="{0}"><inertial><mass value="{1}"/><inertia ixx="{2}" ixy="0" ixz="0" iyy="1" iyz="0" '
+         'izz="1"/></inertial></link>')
+_JOINT = ('<joint name="{0}" type="revolute"><parent link="{1}"/><child link="{2}"/><origin xyz="{3} 0 0"/>'
+          '<axis xyz="0 0 1"/><limit effort="1" velocity="1" lower="-1" upper="1"/></joint>')
+
+
+def _two_links(mass="1", ixx="1", x="0.5"):
+    return ('<robot name="two">' + _LINK.format("b", "1", "1") + _LINK.format("l1", "1", "1")
+            + _LINK.format("l2", mass, ixx) + _JOINT.format("j1", "b", "l1", "0") + _JOINT.format("j2", "l1", "l2", x)
+            + "</robot>")
+
+
+@pytest.mark.parametrize("change, match", [
+    # urdfdom reads what it can, says the rest on stderr, and pinocchio gave a model with that link's
+    # rotational inertia zero: the file is refused, with urdfdom's words
+    ({"ixx": "-inf"}, r"does not parse: Inertial: inertia element ixx is not a valid double"),
+    ({"x": "1 x"}, r"does not parse: .*Unable to parse component \[x\] to a double"),
+    ({"mass": "-1"}, r"the body of joint 'j2' has a mass of -1 kg"),
+    ({"ixx": "-5"}, r"the rotational inertia of the body of joint 'j2' is not positive semi-definite"),
+])
+def test_a_urdf_whose_numbers_make_no_robot_is_refused_not_half_read(tmp_path, capfd, change, match):
+    good, bad = tmp_path / "good.urdf", tmp_path / "bad.urdf"
+    good.write_text(_two_links())
+    bad.write_text(_two_links(**change))
+    model = models.load_model(str(good))
+    assert model.nq == 2 and np.allclose(model.inertias[2].inertia, np.eye(3))
+    with pytest.raises(ValueError, match=match):
+        models.load_model(str(bad))
+    err = capfd.readouterr().err
+    assert "urdfdom" not in err and "Error:" not in err, err    # said in the message, not on the terminal
+
+
 def test_folder_files_are_the_generated_puma560():
     """fmus/robot/ keeps the puma560 files so the FMU builds without options; they
     must be what the generator writes (regenerate with robot_resources otherwise)."""
