@@ -118,9 +118,7 @@ class TeleopMaster(Controller):
         p = self.merged_params(params)
         self.n = _check_common("TeleopMaster", p)
         self.Kv, self.beta_p, self.beta_f = float(p["Kv"]), float(p["beta_p"]), float(p["beta_f"])
-        if not isinstance(p["reflect"], bool):
-            raise ValueError(f"parameter reflect: {p['reflect']!r}; expected true or false")
-        self.reflect = p["reflect"]
+        self.reflect = bool(p["reflect"])      # true or false: Controller.merged_params checks it
         if self.reflect:
             self.inputs = (Port("f_s", self.n, "N"),)
         else:

@@ -21,6 +21,7 @@ Port sizes may depend on parameters, so `inputs` and `outputs` are read after
 from __future__ import annotations
 
 import importlib
+import math
 import os
 import traceback
 from pathlib import Path
@@ -95,10 +96,21 @@ class Controller:
         if unknown:
             raise KeyError(f"unknown parameter(s) {', '.join(unknown)}; {suggest(unknown[0], sorted(names))}")
         for p in cls.parameters:
-            numeric = _is_number(p.default) or (p.default is None and p.unit not in ("", "-"))
-            if p.name in given and numeric and not _numbers(given[p.name]):
-                raise ValueError(f"parameter {p.name}: {given[p.name]!r} is not a number"
+            if p.name not in given:
+                continue
+            value = given[p.name]
+            if isinstance(p.default, bool):
+                if not (isinstance(value, bool) or _numpy_bool(value)):
+                    raise ValueError(f"parameter {p.name}: {value!r}; expected true or false")
+                continue
+            numeric = _numbers(p.default) if p.default is not None else p.unit not in ("", "-")
+            empty = isinstance(value, (list, tuple)) and not value
+            if numeric and (not _numbers(value) or (_is_number(p.default) and empty)):
+                raise ValueError(f"parameter {p.name}: {value!r} is not a number"
+                                 + ("" if _is_number(p.default) else " or a list of numbers")
                                  + (f" (in {p.unit})" if p.unit else ""))
+            if numeric and not _finite(value):
+                raise ValueError(f"parameter {p.name}: {value!r} is not finite (nan and inf are no parameter's value)")
         merged = {p.name: p.default for p in cls.parameters}
         merged.update(given)
         missing = sorted(k for k, v in merged.items() if v is None)
@@ -109,6 +121,19 @@ class Controller:
 
 def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _numpy_bool(value: Any) -> bool:
+    """A numpy boolean scalar (a parameter given from Python), told apart without importing numpy."""
+    dtype = getattr(value, "dtype", None)
+    return dtype is not None and dtype.kind == "b" and getattr(value, "ndim", 1) == 0
+
+
+def _finite(value: Any) -> bool:
+    """Every number of a number or (nested) sequence of numbers is finite."""
+    if isinstance(value, (list, tuple)):
+        return all(_finite(v) for v in value)
+    return math.isfinite(value)
 
 
 def _numbers(value: Any) -> bool:

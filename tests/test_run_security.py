@@ -390,7 +390,7 @@ def test_a_certificate_folder_that_does_not_hold_a_runs_certificates_is_named_wi
         path.write_bytes(b"")
     elif change == "bytes":
         data = bytearray(path.read_bytes())
-        data[len(data) // 2] ^= 0x41          # inside the base64 body
+        data[len(data) // 2] = ord("*")       # not base64: whatever the random file held there
         path.write_bytes(bytes(data))
     else:
         path.write_bytes((other / file).read_bytes())

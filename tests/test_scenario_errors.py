@@ -7,6 +7,7 @@ import sys
 
 import pytest
 
+from conftest import ROOT
 from cosim.cli import main
 
 GOOD = """\
@@ -102,6 +103,27 @@ def test_validation_error(write_scenario, capsys, text, line, expected):
     for fragment in expected:
         assert fragment in err, f"{fragment!r} not in {err!r}"
     assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("scenario, setting, fragment", [
+    # a fuzz of the shipped controllers' parameters: these ran (exit 0) with the value taken for what it
+    # was not: a flag given 'x' or [] is truthy, a mass of -inf, a gain of inf, an empty list for a number
+    ("seed003_sac.yaml", "controllers.ops.parameters.gravity=x", "parameter gravity: 'x'; expected true or false"),
+    ("seed003_sac.yaml", "controllers.ops.parameters.use_f_hat=[]", "parameter use_f_hat: []; expected true or false"),
+    ("seed003_conventional.yaml", "controllers.hyb.parameters.m2=-.inf", "parameter m2: -inf is not finite"),
+    ("seed004_adaptive_0kg.yaml", "controllers.dec.parameters.estimator_gain=.inf",
+     "parameter estimator_gain: inf is not finite"),
+    ("seed004_adaptive_0kg.yaml", "controllers.dec.parameters.adaptive=-.inf", "parameter adaptive: -inf; expected"),
+    ("seed001_paper_rig.yaml", "controllers.ops.parameters.inertia_scale=[]", "parameter inertia_scale: [] is not a "
+                                                                              "number"),
+    ("seed001_teleop_trocar.yaml", "controllers.ops.parameters.trocar=[0.1, .nan, 0.0]",
+     "parameter trocar: [0.1, nan, 0.0] is not finite"),
+])
+def test_a_shipped_controllers_parameter_of_the_wrong_kind_is_refused_at_its_line(capsys, scenario, setting,
+                                                                                   fragment):
+    assert main(["check", str(ROOT / "scenarios" / scenario), "--set", setting]) == 2
+    err = capsys.readouterr().err
+    assert fragment in err and "Traceback" not in err, err
 
 
 def test_all_problems_reported_at_once(write_scenario, capsys):
