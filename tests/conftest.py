@@ -75,6 +75,22 @@ def write_scenario(tmp_path):
     return write
 
 
+@pytest.fixture
+def private_mass1d(tmp_path, monkeypatch):
+    """A private copy of the mass1d FMU's sources and the shared glue, which cosim.build builds from
+    for this test: edits touch nothing shared. Returns the copy's fmus/ folder."""
+    import shutil
+
+    import cosim.build as build
+
+    src = tmp_path / "fmus"
+    shutil.copytree(build.FMUS_DIR / "mass1d", src / "mass1d")
+    shutil.copytree(build.COMMON_DIR, src / "common")
+    monkeypatch.setattr(build, "FMUS_DIR", src)
+    monkeypatch.setattr(build, "COMMON_DIR", src / "common")
+    return src
+
+
 def urdf_file(text: str, name: str) -> str:
     """Write a URDF to a path fixed by its content and return the path (the same file for every
     test and session that asks for this text; the robot FMU built from it is cached by content)."""

@@ -14,15 +14,10 @@ from cosim.cli import main
 
 
 @pytest.fixture
-def private_cache(tmp_path, monkeypatch):
-    """An empty cache and a private copy of the FMU sources, so edits touch nothing shared."""
-    src = tmp_path / "fmus"
-    shutil.copytree(build.FMUS_DIR / "mass1d", src / "mass1d")
-    shutil.copytree(build.COMMON_DIR, src / "common")
-    monkeypatch.setattr(build, "FMUS_DIR", src)
-    monkeypatch.setattr(build, "COMMON_DIR", src / "common")
+def private_cache(private_mass1d, tmp_path, monkeypatch):
+    """An empty cache and a private copy of the FMU sources (`private_mass1d`), so edits touch nothing shared."""
     monkeypatch.setenv("COSIM_CACHE", str(tmp_path / "cache"))
-    return src
+    return private_mass1d
 
 
 def test_built_fmu_passes_fmpy_validation():

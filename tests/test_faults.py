@@ -418,18 +418,13 @@ def test_kill_9_of_a_node_names_it_with_the_time_and_merges_its_part(tmp_path, c
 
 
 @pytest.fixture
-def crashy_fmu(tmp_path, monkeypatch):
+def crashy_fmu(tmp_path, private_mass1d):
     """mass1d with a bug on purpose: a NULL write in doStep from t = 3 s (a third-party FMU's crash)."""
     import shutil
 
     import cosim.build as build
 
-    src = tmp_path / "fmus"
-    shutil.copytree(build.FMUS_DIR / "mass1d", src / "mass1d")
-    shutil.copytree(build.COMMON_DIR, src / "common")
-    monkeypatch.setattr(build, "FMUS_DIR", src)
-    monkeypatch.setattr(build, "COMMON_DIR", src / "common")
-    model = src / "mass1d" / "sources" / "model.c"
+    model = private_mass1d / "mass1d" / "sources" / "model.c"
     model.write_text(model.read_text().replace(
         "int model_step(ModelInstance *m, double h) {",
         "int model_step(ModelInstance *m, double h) {\n"
