@@ -191,7 +191,8 @@ RUN_AND_REPORT = textwrap.dedent("""
 """)
 
 
-@pytest.mark.parametrize("scenario", ["aob_margins.yaml", "seed003_sac.yaml"])
+@pytest.mark.parametrize("scenario", ["aob_margins.yaml",
+                                      pytest.param("seed003_sac.yaml", marks=pytest.mark.slow)])  # 4 s each
 def test_a_run_whose_designs_are_cached_does_not_import_python_control(tmp_path, scenario):
     # a fresh design cache next to the built FMUs (linked, so that nothing is rebuilt)
     root = tmp_path / "cache"

@@ -334,6 +334,7 @@ connections:
 """)
 
 
+@pytest.mark.slow    # about 9 s: it waits out the peers' timeout
 def test_a_stuck_node_is_named_after_the_timeout(tmp_path, write_scenario, nodes_import_tests):
     path = stalling_scenario(write_scenario, stop_time=5.0, timeout=1.0)
     t0 = time.time()
@@ -373,6 +374,7 @@ connections:
     assert 0 <= int(status["steps"]) <= 500
 
 
+@pytest.mark.slow    # about 8 s: a stuck peer first, then the Ctrl-C
 def test_ctrl_c_while_waiting_for_a_stuck_peer_stops_at_once(tmp_path, write_scenario, cosim_env):
     # run.timeout is long: only the watchdog's periodic wake lets the blocked wait see the SIGINT
     marker = tmp_path / "stalled"
@@ -462,6 +464,7 @@ def test_a_peer_that_never_appears_fails_clearly(tmp_path, monkeypatch):
     assert time.time() - t0 < 30
 
 
+@pytest.mark.slow    # about 6 s: two distributed runs side by side
 def test_two_runs_at_once_do_not_mix(tmp_path, cosim_env):
     outs = [tmp_path / "a.mcap", tmp_path / "b.mcap"]
     delays = ["0.005", "0.02"]

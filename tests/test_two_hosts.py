@@ -353,6 +353,7 @@ def test_realtime_across_two_hosts_completes_with_clock_offsets_and_latencies(tm
     assert len(lat) > 500 and 0 < sorted(lat)[len(lat) // 2] < 0.05
 
 
+@pytest.mark.slow    # about 10 s: it waits out the nodes' startup timeout
 def test_nodes_that_cannot_reach_each_other_say_so_naming_their_addresses(tmp_path, hosts, env):
     # master on host A and slave on host B, both started by hand and both told to listen on their
     # own loopback: each reaches the orchestrator, neither the other (Zenoh peers do not route).
