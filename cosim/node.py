@@ -1177,18 +1177,22 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
                             stops.note(done[msg.node].get("signal"))
                         lost = done[msg.node].get("vanished")
                         if lost in others and lost not in done:     # a peer's death, seen first by this node
-                            net.set_fault(_vanished(lost, net, part_path(folder, lost) if record else None,
-                                                    fetchers.get(lost)) + f" (seen first by {msg.node!r})")
+                            lost_node(lost, f" (seen first by {msg.node!r})")
                         net.set_fault(f"node {msg.node!r}: {done[msg.node].get('message', 'failed')}", exc,
                                       fix=done[msg.node].get("fix", ""))
                 net.cond.notify_all()
 
-        lost_nodes: list[str] = []      # in the order their tokens went
+        def lost_node(node: str, seen: str = "") -> None:
+            """The fault of a node whose token went; `net.lost_peer` says whose, if it is the run's fault."""
+            why = _vanished(node, net, part_path(folder, node) if record else None, fetchers.get(node)) + seen
+            with net.cond:
+                if net.fault is None:
+                    net.lost_peer = node
+                net.set_fault(why)
 
         def on_lost(node: str) -> None:
             if node in others and node not in done:
-                lost_nodes.append(node)
-                net.set_fault(_vanished(node, net, part_path(folder, node) if record else None, fetchers.get(node)))
+                lost_node(node)
 
         # kept referenced until the run ends: Zenoh undeclares a collected subscriber or token
         subs = [T.subscribe_control(session, run_id, on_control=on_control, senders={ORCHESTRATOR, *node_of.values()},
@@ -1312,9 +1316,8 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
         if net.fault is not None and not stop_sent:
             control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.STOP, ORCHESTRATOR,
                                                       text=net.fault)))
-        if lost_nodes and lost_nodes[0] in procs and net.fault is not None and net.fault.startswith(
-                f"node {lost_nodes[0]!r} vanished"):
-            net.fault += _how_it_ended(procs[lost_nodes[0]])
+        if net.lost_peer in procs:     # a node of this host that vanished: how its process ended
+            net.fault += _how_it_ended(procs[net.lost_peer])
         wall = time.perf_counter() - t_wall0
         info_fetched: dict[str, dict[str, str]] = {}     # node -> how its part came from another host
         missing = []     # nodes that finished but whose part of the trace never arrived whole
