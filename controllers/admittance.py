@@ -153,12 +153,12 @@ class Admittance(Controller):
     """
 
     parameters = (
-        Param("M", None, "kg", "mass the controller assumes for the robot (eq. 8)"),
-        Param("Md", None, "kg", "desired inertia"),
-        Param("Dd", None, "N.s/m", "desired damping"),
-        Param("Kd", None, "N/m", "desired stiffness"),
-        Param("P", None, "N/m", "PD position gain"),
-        Param("D", None, "N.s/m", "PD velocity gain"),
+        Param("M", None, "kg", "mass the controller assumes for the robot (eq. 8)", at_least=0),
+        Param("Md", None, "kg", "desired inertia", above=0),
+        Param("Dd", None, "N.s/m", "desired damping", at_least=0),
+        Param("Kd", None, "N/m", "desired stiffness", at_least=0),
+        Param("P", None, "N/m", "PD position gain", at_least=0),
+        Param("D", None, "N.s/m", "PD velocity gain", at_least=0),
         Param("x0", 0.0, "m", "virtual equilibrium position"),
         Param("corrected", False, "", "use the corrected law (18) instead of (13)"),
     )
@@ -295,15 +295,15 @@ class CartesianAdmittance(Controller):
         Param("frame", "tool", "", "end-effector frame (cosim.models' tool frame)"),
         Param("task", "planar_xz", "", "'planar_xz': (x, z, phi about y); 'planar_xy': (x, y, phi about z); "
               "'position': (x, y, z)"),
-        Param("Md", (5.0, 5.0, 5.0), "kg | kg.m2", "desired inertia, diagonal (Table III of seed 002)"),
-        Param("Dd", (31.3, 31.3, 9.9), "N.s/m | N.m.s/rad", "desired damping, diagonal (Table III)"),
-        Param("Kd", (100.0, 100.0, 10.0), "N/m | N.m/rad", "desired stiffness, diagonal (Table III)"),
-        Param("P", (5.0e3, 5.0e3, 1.0e3), "N.m/rad", "joint PD stiffness, diagonal (Table II set L)"),
-        Param("zeta", 0.7, "", "damping factor of the double-diagonalisation design of D"),
+        Param("Md", (5.0, 5.0, 5.0), "kg | kg.m2", "desired inertia, diagonal (Table III of seed 002)", above=0),
+        Param("Dd", (31.3, 31.3, 9.9), "N.s/m | N.m.s/rad", "desired damping, diagonal (Table III)", at_least=0),
+        Param("Kd", (100.0, 100.0, 10.0), "N/m | N.m/rad", "desired stiffness, diagonal (Table III)", at_least=0),
+        Param("P", (5.0e3, 5.0e3, 1.0e3), "N.m/rad", "joint PD stiffness, diagonal (Table II set L)", above=0),
+        Param("zeta", 0.7, "", "damping factor of the double-diagonalisation design of D", above=0),
         Param("x0", (), "m | rad", "virtual equilibrium (empty: the task pose at the first step)"),
         Param("corrected", False, "", "use law (28) instead of (24)"),
         Param("g_b_at", "q", "", "evaluate the gravity base wrench g_b at 'q' (measured) or 'q_d' (eq. 24)"),
-        Param("ik_iterations", 2, "", "Newton steps per period for q_d = f^-1(x_d)"),
+        Param("ik_iterations", 2, "", "Newton steps per period for q_d = f^-1(x_d)", integer=True, at_least=1),
     )
 
     def reset(self, params: Mapping[str, Any], *, dt: float) -> None:

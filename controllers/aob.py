@@ -653,32 +653,30 @@ class AOB(Controller):
     """
 
     parameters = (
-        Param("axes", 1, "", "number of Cartesian axes n"),
+        Param("axes", 1, "", "number of Cartesian axes n", integer=True, at_least=1),
         Param("mode", "force", "", "force (seed 000 plant Ks/(s(s+K2))) or position (seed 001 1/s^2)"),
-        Param("Ks", 100.0, "N/m", "design (nominal, free-space) stiffness Ks,n; scalar or per axis"),
-        Param("K2", None, "1/s", "velocity feedback of the unit-mass axis; scalar or per axis"),
-        Param("tau", None, "s", "closed-loop time constant; scalar or per axis"),
-        Param("Td", None, "s", "deadtime between command and measurement, beyond the zero-order hold"),
-        Param("Q11", None, "", "Q entry of the first state (force N^2 or position m^2)"),
-        Param("Qii", None, "", "Q entries of the other x_r states"),
-        Param("Qp", None, "", "Q entry of the active state p"),
-        Param("R", None, "", "measurement noise variance (N^2 or m^2)"),
+        Param("Ks", 100.0, "N/m", "design (nominal, free-space) stiffness Ks,n; scalar or per axis", above=0),
+        Param("K2", None, "1/s", "velocity feedback of the unit-mass axis; scalar or per axis", at_least=0),
+        Param("tau", None, "s", "closed-loop time constant; scalar or per axis", above=0),
+        Param("Td", None, "s", "deadtime between command and measurement, beyond the zero-order hold", above=0),
+        Param("Q11", None, "", "Q entry of the first state (force N^2 or position m^2)", at_least=0),
+        Param("Qii", None, "", "Q entries of the other x_r states", at_least=0),
+        Param("Qp", None, "", "Q entry of the active state p", at_least=0),
+        Param("R", None, "", "measurement noise variance (N^2 or m^2)", above=0),
         Param("kalman", "online", "", "online (eq. 34-36 every step, P0 = Q) or steady"),
         Param("f_d", 0.0, "N", "desired force (position mode: set-point, m); scalar or per axis"),
         Param("f_d_input", False, "", "take the desired force from the input port f_d (x_d)"),
         Param("adapt", False, "", "on-line stiffness estimation and adaptation (needs input x)"),
-        Param("forgetting", 0.995, "", "RLS forgetting factor"),
-        Param("f_contact", 0.5, "N", "force above which an axis counts as in contact"),
-        Param("Ks_max", 1e5, "N/m", "upper clip of the stiffness estimate"),
-        Param("adapt_tol", 0.05, "", "relative stiffness change that triggers an eq. 65 update"),
-        Param("mass", 1.0, "kg", "axis inertia for the output F (the Lambda of a one-mass axis)"),
+        Param("forgetting", 0.995, "", "RLS forgetting factor", above=0, at_most=1),
+        Param("f_contact", 0.5, "N", "force above which an axis counts as in contact", at_least=0),
+        Param("Ks_max", 1e5, "N/m", "upper clip of the stiffness estimate", above=0),
+        Param("adapt_tol", 0.05, "", "relative stiffness change that triggers an eq. 65 update", at_least=0),
+        Param("mass", 1.0, "kg", "axis inertia for the output F (the Lambda of a one-mass axis)", above=0),
     )
 
     def reset(self, params: Mapping[str, Any], *, dt: float) -> None:
         p = self.merged_params(params)
         n = int(p["axes"])
-        if n < 1:
-            raise ValueError(f"axes must be >= 1, found {p['axes']}")
         mode = p["mode"]
         if mode not in ("force", "position"):
             raise ValueError(f"mode must be 'force' or 'position', found {mode!r}")

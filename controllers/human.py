@@ -188,36 +188,30 @@ class HumanArm(Controller):
     """
 
     parameters = (
-        Param("K_h", 200.0, "N/m", "arm stiffness"),
-        Param("D_h", 8.0, "N.s/m", "arm damping"),
-        Param("n", 1, "", "number of axes"),
+        Param("K_h", 200.0, "N/m", "arm stiffness", at_least=0),
+        Param("D_h", 8.0, "N.s/m", "arm damping", at_least=0),
+        Param("n", 1, "", "number of axes", integer=True, at_least=1),
         Param("center", 0.0, "m", "centre of the sine intent (scalar or n values)"),
         Param("amplitude", 0.0, "m", "amplitude of the sine intent (scalar or n values)"),
-        Param("frequency", 0.0, "Hz", "frequency of the sine intent (scalar or n values)"),
+        Param("frequency", 0.0, "Hz", "frequency of the sine intent (scalar or n values)", at_least=0),
         Param("phase", 0.0, "rad", "phase of the sine intent (scalar or n values)"),
         Param("waypoints", (), "s, m", "rows [t, x_1 .. x_n]; if given, replaces the sine"),
         Param("multisine_rms", 0.0, "m", "RMS position of the band-limited intent (scalar or n values); "
-                                        "> 0 replaces the sine and the waypoints"),
-        Param("band", (0.2, 1.0), "Hz", "frequency band of the band-limited intent [f_lo, f_hi]"),
-        Param("components", 6, "", "sines per axis of the band-limited intent"),
-        Param("seed", 1, "", "seed of the band-limited intent's frequencies and phases"),
-        Param("fade_in", 1.0, "s", "raised-cosine fade-in of the band-limited intent"),
+                                        "> 0 replaces the sine and the waypoints", at_least=0),
+        Param("band", (0.2, 1.0), "Hz", "frequency band of the band-limited intent [f_lo, f_hi]", above=0),
+        Param("components", 6, "", "sines per axis of the band-limited intent", integer=True, at_least=1, at_most=1000),
+        Param("seed", 1, "", "seed of the band-limited intent's frequencies and phases", integer=True, at_least=0),
+        Param("fade_in", 1.0, "s", "raised-cosine fade-in of the band-limited intent", at_least=0),
     )
 
     def reset(self, params: Mapping[str, Any], *, dt: float) -> None:
         p = self.merged_params(params)
         n = int(p["n"])
-        if n < 1:
-            raise ValueError(f"HumanArm: n = {p['n']} axes; expected an integer >= 1")
         self.n, self.K_h, self.D_h = n, float(p["K_h"]), float(p["D_h"])
         rms = _axes("multisine_rms", p["multisine_rms"], n)
         self._multisine = None
         if np.any(rms > 0.0):
-            if np.any(rms < 0.0) or not np.all(np.isfinite(rms)):
-                raise ValueError(f"HumanArm: multisine_rms {rms.tolist()} m; expected finite values >= 0")
             fade_in = float(p["fade_in"])
-            if not (fade_in >= 0.0 and math.isfinite(fade_in)):
-                raise ValueError(f"HumanArm: fade_in = {fade_in} s; expected a finite value >= 0")
             omega, phase, amplitude = multisine_design(n=n, rms=rms, band=tuple(p["band"]),
                                                        components=int(p["components"]), seed=int(p["seed"]))
             ms = dict(center=_axes("center", p["center"], n), omega=omega, phase=phase, amplitude=amplitude,

@@ -249,9 +249,10 @@ class _Hybrid(Controller):
     """Shared part of seed 003's hybrid controllers: ports, eq. (6) and the LQR position loop."""
 
     common = (
-        Param("mass", 5.0, "kg", "end-effector mass assumed by the decoupling (A(x) = mass I)"),
-        Param("m1", 1.0, "kg", "desired inertia along the beam (the paper sets 1)"),
-        Param("m2", 0.5, "kg.m2", "desired rotational inertia about the beam root (not in the paper; see docs)"),
+        Param("mass", 5.0, "kg", "end-effector mass assumed by the decoupling (A(x) = mass I)", above=0),
+        Param("m1", 1.0, "kg", "desired inertia along the beam (the paper sets 1)", above=0),
+        Param("m2", 0.5, "kg.m2", "desired rotational inertia about the beam root (not in the paper; see docs)",
+              above=0),
         Param("x_c_d", 0.2, "m", "desired contact position along the beam"),
         Param("f_d", 20.0, "N", "desired normal contact force"),
         Param("origin", (0.0, 0.0, 0.0), "m", "beam root (the rotation centre of eq. 1-3), world frame"),
@@ -351,22 +352,23 @@ class SACHybrid(_Hybrid):
     """
 
     parameters = _Hybrid.common + (
-        Param("Gamma", (150.0, 50.0, 100.0, 10.0), "", "adaptation weights, diagonal (seed 003)"),
+        Param("Gamma", (150.0, 50.0, 100.0, 10.0), "", "adaptation weights, diagonal (seed 003)", above=0),
         Param("k0", (0.0, 0.0, 0.0, 0.0), "", "initial adaptive gains (k_e, k_x1, k_x2, k_u)"),
-        Param("sigma", 0.0, "1/s", "leakage of the gain law, k' = -Gamma e omega - sigma k (0: eq. 25; not in the paper)"),
-        Param("D_p", 0.0, "", "parallel feed-forward gain: e = y_a - y_m + D_p (u2 - u2_lowpass) (0: the paper's e_y)"),
-        Param("tau_p", 0.0, "s", "time constant of the PFC's low-pass (its DC part is removed); 0: a static PFC"),
+        Param("sigma", 0.0, "1/s", "leakage of the gain law, k' = -Gamma e omega - sigma k (0: eq. 25; not in the paper)",
+              at_least=0),
+        Param("D_p", 0.0, "", "parallel feed-forward gain: e = y_a - y_m + D_p (u2 - u2_lowpass) (0: the paper's e_y)",
+              at_least=0),
+        Param("tau_p", 0.0, "s", "time constant of the PFC's low-pass (its DC part is removed); 0: a static PFC",
+              at_least=0),
     )
 
     def _reset_force_loop(self, p: Mapping[str, Any]) -> None:
         Gamma = np.asarray(p["Gamma"], dtype=float)
-        if Gamma.shape != (4,) or np.any(Gamma <= 0.0):
-            raise ValueError(f"Gamma needs 4 positive diagonal values, found {p['Gamma']!r}")
+        if Gamma.shape != (4,):
+            raise ValueError(f"Gamma needs 4 diagonal values, found {p['Gamma']!r}")
         self.Gamma = np.diag(Gamma)
         self.k = np.asarray(p["k0"], dtype=float).reshape(4).copy()
         self.sigma, self.D_p, self.tau_p = float(p["sigma"]), float(p["D_p"]), float(p["tau_p"])
-        if self.sigma < 0.0 or self.D_p < 0.0 or self.tau_p < 0.0:
-            raise ValueError(f"sigma, D_p and tau_p must be >= 0, found {self.sigma}, {self.D_p}, {self.tau_p}")
         if self.k[0] * self.D_p >= 1.0:
             raise ValueError(f"k0[0] D_p = {self.k[0] * self.D_p} must be < 1 (k_e is meant to be <= 0)")
         self.v_p = 0.0  # low-passed u2 of the PFC
@@ -412,8 +414,8 @@ class ConventionalHybrid(_Hybrid):
     """
 
     parameters = _Hybrid.common + (
-        Param("kp", 1.0, "", "proportional force gain"),
-        Param("ki", 5.0, "1/s", "integral force gain"),
+        Param("kp", 1.0, "", "proportional force gain", at_least=0),
+        Param("ki", 5.0, "1/s", "integral force gain", at_least=0),
     )
 
     def _reset_force_loop(self, p: Mapping[str, Any]) -> None:

@@ -555,27 +555,28 @@ class OpSpace(Controller):
         Param("tool", "", "", "end-effector frame ('' = the model's tool frame)"),
         Param("command", "target", "", "'target' (x_target, optional circle), 'x_des' or 'f_star' inputs"),
         Param("x_target", (), "m", "task target (3); empty: hold the first measured position"),
-        Param("circle_radius", 0.0, "m", "radius of a circle in the x-y plane starting at x_target"),
+        Param("circle_radius", 0.0, "m", "radius of a circle in the x-y plane starting at x_target", at_least=0),
         Param("circle_frequency", 0.0, "Hz", "revolutions per second on the circle"),
-        Param("tau_task", 0.05, "s", "task time constant: K1 = 1/tau^2, K2 = 2/tau (seed 000 eq. 11)"),
+        Param("tau_task", 0.05, "s", "task time constant: K1 = 1/tau^2, K2 = 2/tau (seed 000 eq. 11)", above=0),
         Param("gravity", True, "", "compensate the model's gravity (seed 001's D2M2 does it mechanically)"),
         Param("use_f_hat", False, "", "add the contact force estimate f_hat (input port) to the command"),
         Param("trocar", (), "m", "trocar point (3); empty: no null-space robot"),
         Param("instrument_base", (0.0, 0.0, 0.4), "m", "P_init, the instrument start, in the tool frame"),
-        Param("null_axes", (0, 1), "", "base-frame rows the null robot controls (seed 001: x, y)"),
-        Param("tau_null", 0.0035, "s", "null-space time constant (seed 001 Table I: 0.0035)"),
+        Param("null_axes", (0, 1), "", "base-frame rows the null robot controls (seed 001: x, y)",
+              integer=True, at_least=0, at_most=2),
+        Param("tau_null", 0.0035, "s", "null-space time constant (seed 001 Table I: 0.0035)", above=0),
         Param("compensate_induced", True, "", "remove the induced force F_i,null of eq. 48"),
-        Param("joint_damping", 0.0, "N.m.s/rad", "joint damping added to the null-space torque"),
+        Param("joint_damping", 0.0, "N.m.s/rad", "joint damping added to the null-space torque", at_least=0),
         Param("null_control", "pd", "", "null robot command: 'pd' (critically damped, tau_null) or 'aob' (Fig. 5)"),
-        Param("null_Td", 0.0035, "s", "null AOB: deadtime of its design (seed 001 eq. 1: 5h)"),
-        Param("null_Q11", 0.7, "", "null AOB: Q entry of the position state (Table I)"),
-        Param("null_Qii", 1e-12, "", "null AOB: Q entries of the other states (Table I)"),
-        Param("null_Qp", 3500.0, "", "null AOB: Q entry of the active state (Table I Q_8,8)"),
-        Param("null_R", 100.0, "", "null AOB: measurement noise (Table I R_k)"),
+        Param("null_Td", 0.0035, "s", "null AOB: deadtime of its design (seed 001 eq. 1: 5h)", above=0),
+        Param("null_Q11", 0.7, "", "null AOB: Q entry of the position state (Table I)", at_least=0),
+        Param("null_Qii", 1e-12, "", "null AOB: Q entries of the other states (Table I)", at_least=0),
+        Param("null_Qp", 3500.0, "", "null AOB: Q entry of the active state (Table I Q_8,8)", at_least=0),
+        Param("null_R", 100.0, "", "null AOB: measurement noise (Table I R_k)", above=0),
         Param("null_inertia", "virtual", "", "Lambda_null of eq. 47: 'virtual' (the null robot's own) or "
                                              "'projected' ((J_null M^-1 N^T J_null^T)^-1, docs/seed001_rig.md)"),
         Param("inertia_scale", 1.0, "", "factor on every body's mass and inertia in the controller's model "
-                                        "(scalar or one per joint); 1: the model as loaded"),
+                                        "(scalar or one per joint); 1: the model as loaded", above=0),
     )
 
     def reset(self, params: Mapping[str, Any], *, dt: float) -> None:
@@ -839,14 +840,12 @@ class WristForceSensor(Controller):
     """
 
     parameters = (
-        Param("resolution", 0.0, "N", "force resolution of each sensor channel (0: not quantised)"),
+        Param("resolution", 0.0, "N", "force resolution of each sensor channel (0: not quantised)", at_least=0),
     )
 
     def reset(self, params: Mapping[str, Any], *, dt: float) -> None:
         p = self.merged_params(params)
         self.resolution = float(p["resolution"])
-        if not (self.resolution >= 0.0 and math.isfinite(self.resolution)):
-            raise ValueError(f"WristForceSensor: resolution = {p['resolution']} N; expected a finite value >= 0")
         self.inputs = (Port("F_wrist", 3, "N", "tool side's force on the last link, tool frame"),
                        Port("R", 9, "", "tool frame rotation in the base frame, row-major"))
         self.outputs = (Port("f", 3, "N", "force into the environment, base frame"),)

@@ -74,19 +74,12 @@ def _port_value(value: np.ndarray, n: int) -> np.ndarray | float:
 
 
 _COMMON = (
-    Param("Kv", 1000.0, "N/m", "virtual coupling stiffness (seed 001 Sec. V: 1000 N/m)"),
-    Param("beta_p", 0.7, "", "position scaling master -> slave (seed 001 Sec. V: 0.7)"),
-    Param("n", 1, "", "number of axes (every port has this size)"),
+    Param("Kv", 1000.0, "N/m", "virtual coupling stiffness (seed 001 Sec. V: 1000 N/m)", at_least=0),
+    Param("beta_p", 0.7, "", "position scaling master -> slave (seed 001 Sec. V: 0.7)", above=0),
+    Param("n", 1, "", "number of axes (every port has this size)", integer=True, at_least=1),
 )
 
 
-def _check_common(cls_name: str, p: Mapping[str, Any]) -> int:
-    n = int(p["n"])
-    if n < 1:
-        raise ValueError(f"{cls_name}: n = {p['n']} axes; expected an integer >= 1")
-    if float(p["Kv"]) < 0.0:
-        raise ValueError(f"{cls_name}: Kv = {p['Kv']} N/m; expected a coupling stiffness >= 0")
-    return n
 
 
 class TeleopMaster(Controller):
@@ -109,14 +102,14 @@ class TeleopMaster(Controller):
     """
 
     parameters = _COMMON + (
-        Param("beta_f", 0.5, "", "force scaling slave -> master (seed 001 Sec. V: 0.5)"),
+        Param("beta_f", 0.5, "", "force scaling slave -> master (seed 001 Sec. V: 0.5)", at_least=0),
         Param("reflect", False, "", "feel the slave's coupling force f_s as received, instead of "
                                     "computing it from x_m and the received x_s"),
     )
 
     def reset(self, params: Mapping[str, Any], *, dt: float) -> None:
         p = self.merged_params(params)
-        self.n = _check_common("TeleopMaster", p)
+        self.n = int(p["n"])
         self.Kv, self.beta_p, self.beta_f = float(p["Kv"]), float(p["beta_p"]), float(p["beta_f"])
         self.reflect = bool(p["reflect"])      # true or false: Controller.merged_params checks it
         if self.reflect:
@@ -164,12 +157,12 @@ class TeleopSlave(Controller):
     """
 
     parameters = _COMMON + (
-        Param("B_s", 60.0, "N.s/m", "slave damping (local velocity feedback)"),
+        Param("B_s", 60.0, "N.s/m", "slave damping (local velocity feedback)", at_least=0),
     )
 
     def reset(self, params: Mapping[str, Any], *, dt: float) -> None:
         p = self.merged_params(params)
-        self.n = _check_common("TeleopSlave", p)
+        self.n = int(p["n"])
         self.Kv, self.beta_p, self.B_s = float(p["Kv"]), float(p["beta_p"]), float(p["B_s"])
         self.inputs = (Port("x_m", self.n, "m"), Port("x_s", self.n, "m"), Port("v_s", self.n, "m/s"))
         self.outputs = (Port("F", self.n, "N"), Port("f", self.n, "N"), Port("x_ref", self.n, "m"))

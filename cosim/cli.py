@@ -332,7 +332,8 @@ def _cmd_controllers(args) -> int:
     print("parameters:")
     for p in cls.parameters:
         default = "required" if p.default is None else f"default {p.default!r}"
-        print(f"  {p.name:22s} {default:34s} [{p.unit or '-'}]  {p.description}")
+        limits = f" (range: {p.range_text()})" if p.range_text() else ""
+        print(f"  {p.name:22s} {default:34s} [{p.unit or '-'}]  {p.description}{limits}")
     return 0
 
 

@@ -61,12 +61,49 @@ class Port:
 
 @dataclass(frozen=True)
 class Param:
-    """A controller parameter: name, default (None: required), SI unit, meaning."""
+    """A controller parameter: name, default (None: required), SI unit, meaning, and its range.
+
+    The range holds for the value and for every element of a list: `above` (strictly
+    greater), `at_least`, `at_most`, and `integer` (a whole number, such as a count of
+    axes). `Controller.merged_params` refuses a value outside it, naming the parameter,
+    before `reset` runs. Declare only what makes the law undefined or the value
+    meaningless (a mass <= 0, a time constant <= 0, a fractional count); a negative gain
+    that is merely unstable is a study, not an error.
+    """
 
     name: str
     default: Any = None
     unit: str = ""
     description: str = ""
+    above: float | None = None
+    at_least: float | None = None
+    at_most: float | None = None
+    integer: bool = False
+
+    def range_text(self) -> str:
+        """The range in words, '' if there is none: ``> 0``, ``in (0, 1]``, ``an integer >= 1``."""
+        low = (f"({self.above:g}" if self.above is not None
+               else f"[{self.at_least:g}" if self.at_least is not None else None)
+        if low is not None and self.at_most is not None:
+            text = f"in {low}, {self.at_most:g}]"
+        elif low is not None:
+            text = (f"> {self.above:g}" if self.above is not None else f">= {self.at_least:g}")
+        elif self.at_most is not None:
+            text = f"<= {self.at_most:g}"
+        else:
+            text = ""
+        if self.integer:
+            return f"an integer {text}".rstrip()
+        return text
+
+    def out_of_range(self, value: Any) -> Any:
+        """The first number of `value` (a number or nested list of numbers) outside the range, or None."""
+        for x in _flat(value):
+            if ((self.integer and x != int(x)) or (self.above is not None and not x > self.above)
+                    or (self.at_least is not None and not x >= self.at_least)
+                    or (self.at_most is not None and not x <= self.at_most)):
+                return x
+        return None
 
 
 class Controller:
@@ -103,7 +140,7 @@ class Controller:
                 if not (isinstance(value, bool) or _numpy_bool(value)):
                     raise ValueError(f"parameter {p.name}: {value!r}; expected true or false")
                 continue
-            numeric = _numbers(p.default) if p.default is not None else p.unit not in ("", "-")
+            numeric = (_numbers(p.default) if p.default is not None else p.unit not in ("", "-")) or bool(p.range_text())
             empty = isinstance(value, (list, tuple)) and not value
             if numeric and (not _numbers(value) or (_is_number(p.default) and empty)):
                 raise ValueError(f"parameter {p.name}: {value!r} is not a number"
@@ -111,6 +148,14 @@ class Controller:
                                  + (f" (in {p.unit})" if p.unit else ""))
             if numeric and not _finite(value):
                 raise ValueError(f"parameter {p.name}: {value!r} is not finite (nan and inf are no parameter's value)")
+            if numeric and p.range_text():
+                bad = p.out_of_range(value)
+                if bad is not None:
+                    what = f"{value!r}" if bad is value else f"{value!r} has {bad!r}, which"
+                    unit = f" (in {p.unit})" if p.unit else ""
+                    exc = ValueError(f"parameter {p.name}: {what} is out of range: it must be {p.range_text()}{unit}")
+                    exc.fix = f"set {p.name} to {'' if p.integer else 'a value '}{p.range_text()}{unit}"
+                    raise exc
         merged = {p.name: p.default for p in cls.parameters}
         merged.update(given)
         missing = sorted(k for k, v in merged.items() if v is None)
@@ -134,6 +179,15 @@ def _finite(value: Any) -> bool:
     if isinstance(value, (list, tuple)):
         return all(_finite(v) for v in value)
     return math.isfinite(value)
+
+
+def _flat(value: Any):
+    """The numbers of a number or (nested) sequence of numbers, in order."""
+    if isinstance(value, (list, tuple)):
+        for v in value:
+            yield from _flat(v)
+    else:
+        yield value
 
 
 def _numbers(value: Any) -> bool:

@@ -96,7 +96,7 @@ def resolve_system(scenario: Scenario) -> System:
                 named = re.match(r"(?:unknown parameter\(s\)|parameter) (\w+)", msg)
                 path = ("controllers", ci, "parameters") + ((named.group(1),) if named else ())
                 problems.append(CosimError(f"controller {c.name!r} ({c.type}): {msg}",
-                                           where=scenario.where(*path), fix=listing))
+                                           where=scenario.where(*path), fix=getattr(exc, "fix", listing)))
                 continue
             try:
                 ctrl = cls()

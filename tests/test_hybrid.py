@@ -157,8 +157,10 @@ def test_conventional_hybrid_overshoots_more_than_sac(runs):
 
 
 def test_rejects_a_bad_gamma():
-    with pytest.raises(ValueError, match="Gamma needs 4 positive"):
+    with pytest.raises(ValueError, match="Gamma needs 4 diagonal values"):
         SACHybrid().reset({"Gamma": (1.0, 2.0)}, dt=H)
+    with pytest.raises(ValueError, match=r"parameter Gamma: .* has 0.0, which is out of range: it must be > 0"):
+        SACHybrid().reset({"Gamma": (1.0, 2.0, 0.0, 1.0)}, dt=H)
 
 
 def test_the_beam_plane_can_lie_anywhere():

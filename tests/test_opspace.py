@@ -246,7 +246,7 @@ def test_ports_follow_the_parameters():
         ({"command": "force"}, "command 'force'"),
         ({"trocar": [0.1, 0.2]}, "trocar has 2 values; expected 3"),
         ({"null_axes": [0, 3]}, "null_axes"),
-        ({"tau_null": 0.0}, "tau = 0.0 s"),
+        ({"tau_null": 0.0}, r"parameter tau_null: 0.0 is out of range: it must be > 0 \(in s\)"),
         ({"model": "nope"}, "unknown robot model"),
     ],
 )

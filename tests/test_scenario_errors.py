@@ -126,6 +126,32 @@ def test_a_shipped_controllers_parameter_of_the_wrong_kind_is_refused_at_its_lin
     assert fragment in err and "Traceback" not in err, err
 
 
+@pytest.mark.parametrize("scenario, setting, fragment", [
+    # a fuzz of the shipped controllers' parameters: each of these ran to exit 0 with a value that has no
+    # physical meaning (a mass or inertia <= 0, a negative stiffness, a fractional count of axes)
+    ("admittance_1dof.yaml", "controllers.adm.parameters.M=-1", "parameter M: -1 is out of range: it must be >= 0 "
+                                                                "(in kg)"),
+    ("admittance_1dof.yaml", "controllers.adm.parameters.Md=0", "parameter Md: 0 is out of range: it must be > 0"),
+    ("seed003_conventional.yaml", "controllers.hyb.parameters.m1=-1", "parameter m1: -1 is out of range: it must be "
+                                                                      "> 0 (in kg)"),
+    ("teleop_1dof.yaml", "controllers.hand.parameters.K_h=-200", "parameter K_h: -200 is out of range: it must be "
+                                                                 ">= 0 (in N/m)"),
+    ("teleop_1dof.yaml", "controllers.coupling_s.parameters.n=1.5", "parameter n: 1.5 is out of range: it must be "
+                                                                    "an integer >= 1"),
+    ("seed000_free_space.yaml", "controllers.aob.parameters.R=0", "parameter R: 0 is out of range: it must be > 0"),
+    ("seed004_adaptive_0kg.yaml", "controllers.dec.parameters.payloads=[0, -5, 10]",
+     "parameter payloads: [0, -5, 10] has -5, which is out of range: it must be >= 0 (in kg)"),
+])
+def test_a_shipped_controllers_parameter_out_of_its_range_is_refused_at_its_line(capsys, scenario, setting,
+                                                                                 fragment):
+    path = ROOT / "scenarios" / scenario
+    assert main(["check", str(path), "--set", setting]) == 2
+    err = capsys.readouterr().err
+    name = setting.split("=")[0].rsplit(".", 1)[1]
+    assert fragment in err and "Traceback" not in err, err
+    assert f".parameters.{name}" in err, err     # the field is named, not only the controller
+
+
 def test_all_problems_reported_at_once(write_scenario, capsys):
     text = GOOD.replace("run: {", "runn: {").replace("name: gain", "name: mass")
     code, err, path = check(write_scenario, capsys, text)
