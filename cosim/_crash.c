@@ -13,6 +13,9 @@
  *
  * cosim_crash_context() (called by cosim/stepper.py for each run's plants)
  * copies the plant names and the trace path and installs the handler once.
+ * cosim_crash_mark() (cosim/native.py's crash_marked, around cosim/fmu.py's
+ * calls through fmpy) names a plant's other FMU calls the same way:
+ * instantiation, initialisation, start values, terminate and free.
  */
 #include <signal.h>
 #include <stdlib.h>
@@ -61,19 +64,29 @@ static size_t crash_put_time(char *b, size_t at, double t) {
     return at;
 }
 
+/* A plant's FMU call outside the step loop (instantiation, initialisation, a start value,
+ * terminate), marked by cosim_crash_mark: copies, so that the handler reads no Python memory. */
+static char crash_marked_plant[256], crash_marked_call[128];
+static volatile sig_atomic_t crash_marked;
+
+static size_t crash_head(char *b, const char *plant, int which) {
+    size_t at = crash_put(b, 0, "\nerror: plant '");
+    at = crash_put(b, at, plant);
+    at = crash_put(b, at, "' crashed (");
+    at = crash_put(b, at, crash_signal_names[which]);
+    return crash_put(b, at, ") in its FMU, ");
+}
+
 static void crash_handler(int sig) {
     int which = -1;
     for (int k = 0; k < (int)(sizeof crash_signals / sizeof crash_signals[0]); k++)
         if (crash_signals[k] == sig) which = k;
     long plant = crash_plant;
+    char b[CRASH_LINE];
+    size_t at = 0;
     if (plant >= 0 && (size_t)plant < crash_n && which >= 0) {
         static const char *const calls[] = {"", "setting its inputs", "doStep", "getting its outputs"};
-        char b[CRASH_LINE];
-        size_t at = crash_put(b, 0, "\nerror: plant '");
-        at = crash_put(b, at, crash_names[plant]);
-        at = crash_put(b, at, "' crashed (");
-        at = crash_put(b, at, crash_signal_names[which]);
-        at = crash_put(b, at, ") in its FMU, ");
+        at = crash_head(b, crash_names[plant], which);
         at = crash_put(b, at, calls[crash_call >= CRASH_SET && crash_call <= CRASH_GET ? crash_call : 0]);
         at = crash_put(b, at, ", in the step from t = ");
         at = crash_put_time(b, at, crash_t);
@@ -82,12 +95,19 @@ static void crash_handler(int sig) {
             at = crash_put(b, at, "; its trace up to the last closed chunk is kept: cosim trace info ");
             at = crash_put(b, at, crash_trace);
         }
+    } else if (crash_marked && which >= 0) {
+        at = crash_head(b, crash_marked_plant, which);
+        at = crash_put(b, at, crash_marked_call);
+        at = crash_put(b, at, ": the process ends here");
+    }
+    if (at) {
         at = crash_put(b, at, "\n  fix: the FMU has a bug, or cannot take these inputs or parameters: run it alone "
                               "(fmpy simulate), and report it to whoever made it\n");
         ssize_t ignored = write(2, b, at);
         (void)ignored;
     }
     crash_plant = -1;
+    crash_marked = 0;
     sigaction(sig, &crash_previous[sig < 32 ? sig : 0], NULL);   /* faulthandler's, or the default */
     raise(sig);
 }
@@ -107,6 +127,23 @@ static void crash_install(void) {
     sigemptyset(&sa.sa_mask);
     for (size_t k = 0; k < sizeof crash_signals / sizeof crash_signals[0]; k++)
         sigaction(crash_signals[k], &sa, &crash_previous[crash_signals[k]]);
+}
+
+static void crash_copy(char *to, size_t size, const char *from) {
+    size_t k = 0;
+    while (from && from[k] && k < size - 1) { to[k] = from[k]; k++; }
+    to[k] = '\0';
+}
+
+/* Mark a call of plant's FMU outside the step loop ("instantiating it", "in terminate"): a fatal
+ * signal until the next mark names them. plant NULL: unmark. */
+void cosim_crash_mark(const char *plant, const char *call) {
+    crash_marked = 0;
+    if (!plant) return;
+    crash_copy(crash_marked_plant, sizeof crash_marked_plant, plant);
+    crash_copy(crash_marked_call, sizeof crash_marked_call, call);
+    crash_install();
+    crash_marked = 1;
 }
 
 /* The names of this run's plants (in the stepper's order) and its trace ("" or NULL: none). Returns 0, or -1

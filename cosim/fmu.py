@@ -28,6 +28,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from .errors import FMUError
+from .native import crash_marked
 
 log = logging.getLogger("cosim.fmu")
 
@@ -354,11 +355,13 @@ class FMUInstance:
             if self._fmi3:
                 from fmpy.fmi3 import FMU3Slave
 
-                slave = FMU3Slave(**kwargs)
+                with crash_marked(self.name, "loading its binary"):
+                    slave = FMU3Slave(**kwargs)
             else:
                 from fmpy.fmi2 import FMU2Slave
 
-                slave = FMU2Slave(**kwargs)
+                with crash_marked(self.name, "loading its binary"):
+                    slave = FMU2Slave(**kwargs)
         except Exception as exc:
             raise FMUError(f"cannot load the FMU's binary: {exc}", where=f"plant {self.name!r}",
                            fix="rebuild the FMU for this platform")
@@ -370,13 +373,17 @@ class FMUInstance:
                     self._on_log(status, (category or b"").decode(errors="replace"),
                                  (message or b"").decode(errors="replace"))
 
-                slave.instantiate(logMessage=log3, loggingOn=False)
-                slave.enterInitializationMode(startTime=start_time, stopTime=stop_time)
+                with crash_marked(self.name, "instantiate"):
+                    slave.instantiate(logMessage=log3, loggingOn=False)
+                with crash_marked(self.name, "enterInitializationMode"):
+                    slave.enterInitializationMode(startTime=start_time, stopTime=stop_time)
             else:
                 _LOG_TARGETS[self.name] = weakref.ref(self)
-                slave.instantiate(callbacks=_fmi2_callbacks(), loggingOn=False)
-                slave.setupExperiment(startTime=start_time, stopTime=stop_time)
-                slave.enterInitializationMode()
+                with crash_marked(self.name, "instantiate"):
+                    slave.instantiate(callbacks=_fmi2_callbacks(), loggingOn=False)
+                with crash_marked(self.name, "setupExperiment or enterInitializationMode"):
+                    slave.setupExperiment(startTime=start_time, stopTime=stop_time)
+                    slave.enterInitializationMode()
         except FMUError:
             raise
         except Exception as exc:
@@ -386,7 +393,8 @@ class FMUInstance:
         for name, value in start_values.items():
             self.set_value(name, value)
         try:
-            slave.exitInitializationMode()
+            with crash_marked(self.name, "exitInitializationMode"):
+                slave.exitInitializationMode()
         except Exception as exc:
             self.failed = True
             raise FMUError(f"exitInitializationMode failed: {exc}\n    " + "\n    ".join(self.log_lines),
@@ -414,7 +422,8 @@ class FMUInstance:
         else:
             raise FMUError(f"cannot set {name!r} of type {var.type}", where=f"plant {self.name!r}")
         try:
-            getattr(s, f"set{t}")([var.vr], [v])
+            with crash_marked(self.name, f"setting {name}"):
+                getattr(s, f"set{t}")([var.vr], [v])
         except Exception as exc:    # fmpy's FMICallException: the FMU refused the value
             self.failed = True
             raise FMUError(f"the FMU refused {name} = {value!r} at t = {self.t:.9g} s ({exc})\n    "
@@ -429,7 +438,8 @@ class FMUInstance:
         t = self._call_type(var)
         if t is None:
             raise FMUError(f"cannot get {name!r} of type {var.type}", where=f"plant {self.name!r}")
-        return getattr(self._slave, f"get{t}")([var.vr])[0]
+        with crash_marked(self.name, f"getting {name}"):
+            return getattr(self._slave, f"get{t}")([var.vr])[0]
 
     def _call_type(self, var: Variable) -> str | None:
         """The type in the name of fmpy's get/set call for `var` (getReal, getInt64, ...)."""
@@ -611,10 +621,12 @@ class FMUInstance:
             return
         if not self.failed:     # terminate is not allowed in the error state (FMI 2.0 section 4.2.4)
             try:
-                s.terminate()
+                with crash_marked(self.name, "terminate"):
+                    s.terminate()
             except Exception:
                 pass
         try:
-            s.freeInstance()
+            with crash_marked(self.name, "freeInstance"):
+                s.freeInstance()
         except Exception:
             pass

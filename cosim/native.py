@@ -1,11 +1,13 @@
 """The project's own C helpers, compiled on first use into the cache and loaded with ctypes.
 
 Index: `compiled_library` (loaded with ctypes), `checked_library` (its signatures set, a struct checked), `compiled_extension` (a CPython extension module, for
-calls made every step), `fast_module` (the step loop's own), `fmi_headers` (fmpy's FMI headers, which it includes).
+calls made every step), `fast_module` (the step loop's own), `crash_marked` (a plant's FMU call outside the step
+loop, named if it crashes), `fmi_headers` (fmpy's FMI headers, which it includes).
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import functools
 import hashlib
@@ -142,3 +144,23 @@ def fast_module():
         _fast = compiled_extension("_fast", _FAST_SOURCE, flags=("-I", str(fmi), "-I", str(here)),
                                    headers=(here / "_stepper.c", here / "_crash.c", here / "_links.c", *sorted(fmi.glob("fmi[23]*.h"))))
     return _fast
+
+
+_crash_mark = None
+
+
+@contextlib.contextmanager
+def crash_marked(plant: str, call: str):
+    """Within the block, a fatal signal (SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT) is reported as
+    `plant`'s crash in its FMU, in `call` ("instantiate", "terminate"), before the process ends by it
+    (cosim/_crash.c's cosim_crash_mark: the step loop marks its own calls in C)."""
+    global _crash_mark
+    if _crash_mark is None:
+        mark = ctypes.CDLL(fast_module().__file__).cosim_crash_mark
+        mark.argtypes, mark.restype = [ctypes.c_char_p, ctypes.c_char_p], None
+        _crash_mark = mark
+    _crash_mark(plant.encode(errors="replace"), call.encode(errors="replace"))
+    try:
+        yield
+    finally:
+        _crash_mark(None, None)

@@ -417,21 +417,28 @@ def test_kill_9_of_a_node_names_it_with_the_time_and_merges_its_part(tmp_path, c
     assert not parts_dir(out).exists() and list(private_tmp(out).iterdir()) == []
 
 
-@pytest.fixture
-def crashy_fmu(tmp_path, private_mass1d):
-    """mass1d with a bug on purpose: a NULL write in doStep from t = 3 s (a third-party FMU's crash)."""
+def _mass1d_with_a_bug(tmp_path, private_mass1d, function: str, condition: str = "1") -> Path:
+    """mass1d with a bug on purpose, a NULL write at the start of `function` (the line that opens it)
+    when `condition` holds: a third-party FMU's crash."""
     import shutil
 
     import cosim.build as build
 
     model = private_mass1d / "mass1d" / "sources" / "model.c"
-    model.write_text(model.read_text().replace(
-        "int model_step(ModelInstance *m, double h) {",
-        "int model_step(ModelInstance *m, double h) {\n"
-        "    if (m->time >= 3.0) { volatile int *bad = 0; *bad = 1; }   /* a bug, on purpose */", 1))
+    text = model.read_text()
+    assert function in text
+    model.write_text(text.replace(function, function + f"\n    if ({condition}) {{ volatile int *bad = 0; *bad = 1; }}",
+                                  1))
     fmu = tmp_path / "crashy.fmu"
     shutil.copy(build.build_fmu("mass1d").fmu_path, fmu)
     return fmu
+
+
+@pytest.fixture
+def crashy_fmu(tmp_path, private_mass1d):
+    """mass1d that crashes in doStep from t = 3 s."""
+    return _mass1d_with_a_bug(tmp_path, private_mass1d, "int model_step(ModelInstance *m, double h) {",
+                              "m->time >= 3.0")
 
 
 CRASH_REPORT = ("plant 'crashy' crashed (SIGSEGV) in its FMU, doStep, in the step from t = 3 s: the process "
@@ -472,6 +479,29 @@ def test_a_plant_fmu_that_crashes_in_a_node_is_named_by_the_orchestrator(tmp_pat
     assert "node 'a' vanished" in r.stderr and f"the process ended by SIGSEGV: {CRASH_REPORT}" in r.stderr, r.stderr
     info = trace_info(out)
     assert info.status == "incomplete" and CRASH_REPORT in info.metadata["cosim.status"]["message"]
+
+
+@pytest.mark.parametrize("function, call, status", [
+    ("int model_init(ModelInstance *m) {", "exitInitializationMode", None),  # the common FMI layer's model_init
+    ("void model_free(ModelInstance *m) {", "freeInstance", "complete"),      # after the trace was finished
+])
+def test_a_plant_fmu_that_crashes_outside_the_step_loop_is_named_with_its_call(tmp_path, cosim_env,
+                                                                             private_mass1d, function, call, status):
+    # the calls made through fmpy (instantiation, initialisation, start values, terminate, free) are
+    # named as the step loop's are: which plant, which call; the process still ends by its signal
+    _mass1d_with_a_bug(tmp_path, private_mass1d, function)
+    scenario = tmp_path / "c.yaml"
+    scenario.write_text("run: {stop_time: 0.05, step: 0.001}\nplants:\n  - {name: crashy, fmu: crashy.fmu}\n")
+    out = tmp_path / "c.mcap"
+    r = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(scenario), "--out", str(out), "--no-progress"],
+                       env=cosim_env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == -signal.SIGSEGV, r.stderr
+    assert f"error: plant 'crashy' crashed (SIGSEGV) in its FMU, {call}: the process ends here\n" in r.stderr, r.stderr
+    assert "fix: the FMU has a bug" in r.stderr
+    if status is None:        # before step 0: no trace, or none that looks complete
+        assert not out.exists() or trace_info(out).status != "complete"
+    else:
+        assert trace_info(out).status == status
 
 
 def _interrupted_lockstep_teleop(out: Path, fired: list, where: str):
