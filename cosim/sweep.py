@@ -373,8 +373,9 @@ def sweep(scenario_path: str, *, vary: Sequence[tuple[tuple[str, ...], list[obje
         On a cluster: each worker sends its trace back to be written in `out_dir` (for workers
         that do not share the folder); otherwise the workers write into `out_dir` (absolute) itself.
 
-    Every point's scenario is loaded (and so checked) before any run starts, so
-    a value the scenario rejects fails at once. A run that diverges, or that fails
+    Every point's scenario is loaded (and so checked), and its controllers' parameters
+    checked (`cosim.wiring.check_controller_parameters`), before any run starts, so a
+    value the scenario or a controller rejects fails at once. A run that diverges, or that fails
     (an FMU refusing a parameter value), is a row with status ``diverged`` or
     ``error`` and its message; the other runs go on. Traces are
     ``<out_dir>/run<i>_<field>-<value>....mcap``.
@@ -427,7 +428,7 @@ def _points(scenario_path: str, vary, overrides: Sequence[str], signals: Sequenc
             samples: int | None, sample_seed: int, sampling: str) -> tuple[list[tuple], list]:
     """The sweep's points as `_run_one` arguments, and their loaded (so checked) scenarios."""
     from .scenario import load_scenario
-    from .wiring import build_wiring, resolve_system
+    from .wiring import build_wiring, check_controller_parameters, resolve_system
 
     ranges = [",".join(paths) for paths, values in vary if isinstance(values, Range)]
     if samples is not None:
@@ -446,6 +447,7 @@ def _points(scenario_path: str, vary, overrides: Sequence[str], signals: Sequenc
             sets += [f"{p}={_yaml_text(v)}" for p in paths]
         try:
             sc = load_scenario(scenario_path, overrides=sets)
+            check_controller_parameters(sc)
         except CosimError as exc:
             if len(grid) == 1:
                 raise

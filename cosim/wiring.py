@@ -87,16 +87,10 @@ def resolve_system(scenario: Scenario) -> System:
                                                        "see docs/controllers.md for the registered types")))
                 cause = cause or exc.__cause__
                 continue
-            listing = f"parameters of {c.type}: " + ", ".join(f"{q.name} [{q.unit or '-'}]"
-                                                               for q in cls.parameters)
-            try:
-                params = cls.merged_params(c.params())
-            except (KeyError, ValueError) as exc:
-                msg = exc.args[0] if exc.args else str(exc)
-                named = re.match(r"(?:unknown parameter\(s\)|parameter) (\w+)", msg)
-                path = ("controllers", ci, "parameters") + ((named.group(1),) if named else ())
-                problems.append(CosimError(f"controller {c.name!r} ({c.type}): {msg}",
-                                           where=scenario.where(*path), fix=getattr(exc, "fix", listing)))
+            listing = _parameter_listing(cls, c.type)
+            params, problem = _merged_parameters(scenario, ci, cls)
+            if problem:
+                problems.append(problem)
                 continue
             try:
                 ctrl = cls()
@@ -123,6 +117,41 @@ def resolve_system(scenario: Scenario) -> System:
     if problems:
         raise ScenarioError(problems) from cause
     return System(plants, controllers)
+
+
+def _parameter_listing(cls: type[Controller], type_name: str) -> str:
+    return f"parameters of {type_name}: " + ", ".join(f"{q.name} [{q.unit or '-'}]" for q in cls.parameters)
+
+
+def _merged_parameters(scenario: Scenario, ci: int, cls: type[Controller]) -> tuple[dict | None, CosimError | None]:
+    """Controller `ci`'s parameters merged with its class's defaults, or the problem (unknown, missing,
+    of the wrong kind, out of range) at the parameter's line."""
+    c = scenario.controllers[ci]
+    try:
+        return cls.merged_params(c.params()), None
+    except (KeyError, ValueError) as exc:
+        msg = exc.args[0] if exc.args else str(exc)
+        named = re.match(r"(?:unknown parameter\(s\)|parameter) (\w+)", msg)
+        path = ("controllers", ci, "parameters") + ((named.group(1),) if named else ())
+        return None, CosimError(f"controller {c.name!r} ({c.type}): {msg}", where=scenario.where(*path),
+                                fix=getattr(exc, "fix", _parameter_listing(cls, c.type)))
+
+
+def check_controller_parameters(scenario: Scenario) -> None:
+    """Check every controller's parameters against its class (`Controller.merged_params`) without
+    calling `reset`: what `resolve_system` checks first, cheap enough for each point of a sweep.
+    ScenarioError with every problem; a type that cannot be resolved is left to `resolve_system`."""
+    problems = []
+    for ci, c in enumerate(scenario.controllers):
+        try:
+            cls = resolve_controller(c.type)
+        except ValueError:
+            continue
+        problem = _merged_parameters(scenario, ci, cls)[1]
+        if problem:
+            problems.append(problem)
+    if problems:
+        raise ScenarioError(problems)
 
 
 def _reset_fix(cls: type[Controller], given: dict[str, Any], listing: str, exc: Exception) -> str:

@@ -113,6 +113,17 @@ def test_a_grid_point_the_scenario_rejects_fails_before_any_run(tmp_path, capsys
     assert "Traceback" not in err and not list(out.glob("*.mcap"))
 
 
+def test_a_grid_point_a_controller_rejects_fails_before_any_run(tmp_path, capsys):
+    # Found: a controller parameter out of its range in the second grid point was checked only when
+    # that run started: the first run ran, the second became an error row
+    out = tmp_path / "grid"
+    assert main(["sweep", str(ADMITTANCE), "--vary", "controllers.adm.parameters.Md=5.0,-5.0", "--signal", "mass.x",
+                 "--out-dir", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "grid point 1 (controllers.adm.parameters.Md=-5)" in err and "parameter Md: -5.0 is out of range" in err
+    assert "Traceback" not in err and not list(out.glob("*.mcap"))
+
+
 def test_ctrl_c_stops_a_sweep_at_once_and_keeps_what_ran(tmp_path, cosim_env):
     # Found: Ctrl-C stopped the running runs, but the pool then started the queued ones and ran
     # them to the end (a 4-run sweep of 300 s runs went on for half a minute), and no table or
