@@ -303,7 +303,8 @@ class CartesianAdmittance(Controller):
         Param("x0", (), "m | rad", "virtual equilibrium (empty: the task pose at the first step)"),
         Param("corrected", False, "", "use law (28) instead of (24)"),
         Param("g_b_at", "q", "", "evaluate the gravity base wrench g_b at 'q' (measured) or 'q_d' (eq. 24)"),
-        Param("ik_iterations", 2, "", "Newton steps per period for q_d = f^-1(x_d)", integer=True, at_least=1),
+        Param("ik_iterations", 2, "", "Newton steps per period for q_d = f^-1(x_d)", integer=True, at_least=1,
+              at_most=100),
     )
 
     def reset(self, params: Mapping[str, Any], *, dt: float) -> None:

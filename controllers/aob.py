@@ -653,7 +653,7 @@ class AOB(Controller):
     """
 
     parameters = (
-        Param("axes", 1, "", "number of Cartesian axes n", integer=True, at_least=1),
+        Param("axes", 1, "", "number of Cartesian axes n", integer=True, at_least=1, at_most=100),
         Param("mode", "force", "", "force (seed 000 plant Ks/(s(s+K2))) or position (seed 001 1/s^2)"),
         Param("Ks", 100.0, "N/m", "design (nominal, free-space) stiffness Ks,n; scalar or per axis", above=0),
         Param("K2", None, "1/s", "velocity feedback of the unit-mass axis; scalar or per axis", at_least=0),

@@ -190,7 +190,7 @@ class HumanArm(Controller):
     parameters = (
         Param("K_h", 200.0, "N/m", "arm stiffness", at_least=0),
         Param("D_h", 8.0, "N.s/m", "arm damping", at_least=0),
-        Param("n", 1, "", "number of axes", integer=True, at_least=1),
+        Param("n", 1, "", "number of axes", integer=True, at_least=1, at_most=100),
         Param("center", 0.0, "m", "centre of the sine intent (scalar or n values)"),
         Param("amplitude", 0.0, "m", "amplitude of the sine intent (scalar or n values)"),
         Param("frequency", 0.0, "Hz", "frequency of the sine intent (scalar or n values)", at_least=0),
@@ -199,7 +199,8 @@ class HumanArm(Controller):
         Param("multisine_rms", 0.0, "m", "RMS position of the band-limited intent (scalar or n values); "
                                         "> 0 replaces the sine and the waypoints", at_least=0),
         Param("band", (0.2, 1.0), "Hz", "frequency band of the band-limited intent [f_lo, f_hi]", above=0),
-        Param("components", 6, "", "sines per axis of the band-limited intent", integer=True, at_least=1, at_most=1000),
+        Param("components", 6, "", "sines per axis of the band-limited intent", integer=True, at_least=1,
+              at_most=1000),
         Param("seed", 1, "", "seed of the band-limited intent's frequencies and phases", integer=True, at_least=0),
         Param("fade_in", 1.0, "s", "raised-cosine fade-in of the band-limited intent", at_least=0),
     )

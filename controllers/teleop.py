@@ -76,7 +76,7 @@ def _port_value(value: np.ndarray, n: int) -> np.ndarray | float:
 _COMMON = (
     Param("Kv", 1000.0, "N/m", "virtual coupling stiffness (seed 001 Sec. V: 1000 N/m)", at_least=0),
     Param("beta_p", 0.7, "", "position scaling master -> slave (seed 001 Sec. V: 0.7)", above=0),
-    Param("n", 1, "", "number of axes (every port has this size)", integer=True, at_least=1),
+    Param("n", 1, "", "number of axes (every port has this size)", integer=True, at_least=1, at_most=100),
 )
 
 

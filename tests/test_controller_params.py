@@ -65,4 +65,4 @@ def test_cosim_controllers_lists_each_range(capsys):
     assert main(["controllers", "teleop_slave"]) == 0
     out = capsys.readouterr().out
     line = next(row for row in out.splitlines() if row.strip().startswith("n "))
-    assert "(range: an integer >= 1)" in line
+    assert "(range: an integer in [1, 100])" in line

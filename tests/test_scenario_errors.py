@@ -137,8 +137,11 @@ def test_a_shipped_controllers_parameter_of_the_wrong_kind_is_refused_at_its_lin
     ("teleop_1dof.yaml", "controllers.hand.parameters.K_h=-200", "parameter K_h: -200 is out of range: it must be "
                                                                  ">= 0 (in N/m)"),
     ("teleop_1dof.yaml", "controllers.coupling_s.parameters.n=1.5", "parameter n: 1.5 is out of range: it must be "
-                                                                    "an integer >= 1"),
+                                                                    "an integer in [1, 100]"),
     ("seed000_free_space.yaml", "controllers.aob.parameters.R=0", "parameter R: 0 is out of range: it must be > 0"),
+    # a whole number, but one the run would loop over for ever (Newton steps per period): it hung
+    ("seed002_planar3_fig6.yaml", "controllers.adm.parameters.ik_iterations=1e300",
+     "parameter ik_iterations: 1e+300 is out of range: it must be an integer in [1, 100]"),
     ("seed004_adaptive_0kg.yaml", "controllers.dec.parameters.payloads=[0, -5, 10]",
      "parameter payloads: [0, -5, 10] has -5, which is out of range: it must be >= 0 (in kg)"),
 ])

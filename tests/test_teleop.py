@@ -58,9 +58,9 @@ def test_reflecting_master_feels_the_received_slave_force():
 
 
 def test_bad_parameters_are_named():
-    with pytest.raises(ValueError, match="parameter n: 0 is out of range: it must be an integer >= 1"):
+    with pytest.raises(ValueError, match=r"parameter n: 0 is out of range: it must be an integer in \[1, 100\]"):
         TeleopMaster().reset({"n": 0}, dt=1e-3)
-    with pytest.raises(ValueError, match="parameter n: 1.5 is out of range: it must be an integer >= 1"):
+    with pytest.raises(ValueError, match=r"parameter n: 1.5 is out of range: it must be an integer in \[1, 100\]"):
         TeleopSlave().reset({"n": 1.5}, dt=1e-3)       # int(1.5) would have run one axis
     with pytest.raises(ValueError, match=r"parameter Kv: -1.0 is out of range: it must be >= 0 \(in N/m\)"):
         TeleopSlave().reset({"Kv": -1.0}, dt=1e-3)
