@@ -32,6 +32,7 @@ field fails, 2 on bad input.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import signal
 import subprocess
@@ -155,6 +156,29 @@ def _print(stem: str, rows: list[dict], show_all: bool) -> None:
               + ("ok" if r["ok"] else "FAIL"))
 
 
+def base_commit(base: str, tool: str) -> str | None:
+    """The commit `base` names in this repository, or None (said on stderr)."""
+    rev = subprocess.run(["git", "rev-parse", "--verify", f"{base}^{{commit}}"], cwd=ROOT,
+                         capture_output=True, text=True)
+    if rev.returncode != 0:
+        print(f"{tool}: --base {base}: not a commit of {ROOT}", file=sys.stderr)
+        return None
+    return rev.stdout.strip()
+
+
+@contextlib.contextmanager
+def reference_tree(commit: str):
+    """A `git worktree` of `commit` in a temporary folder (its path), removed afterwards, also on SIGTERM."""
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
+    with tempfile.TemporaryDirectory(prefix="cosim-base-") as tmp:
+        tree = Path(tmp) / "base"
+        subprocess.run(["git", "worktree", "add", "--detach", "--quiet", str(tree), commit], cwd=ROOT, check=True)
+        try:
+            yield tree
+        finally:
+            subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT, check=False)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scenarios", nargs="+", type=Path)
@@ -179,40 +203,30 @@ def main(argv: list[str] | None = None) -> int:
         print(f"same_results: --jobs {args.jobs}: expected >= 1", file=sys.stderr)
         return 2
     sys.path.insert(0, str(ROOT))
-    rev = subprocess.run(["git", "rev-parse", "--verify", f"{args.base}^{{commit}}"], cwd=ROOT,
-                         capture_output=True, text=True)
-    if rev.returncode != 0:
-        print(f"same_results: --base {args.base}: not a commit of {ROOT}", file=sys.stderr)
+    commit = base_commit(args.base, "same_results")
+    if commit is None:
         return 2
-    commit = rev.stdout.strip()
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # so that the worktree is removed
     failed = False
-    with tempfile.TemporaryDirectory(prefix="same-results-") as tmp:
-        base_tree = Path(tmp) / "base"
-        subprocess.run(["git", "worktree", "add", "--detach", "--quiet", str(base_tree), commit], cwd=ROOT,
-                       check=True)
-        work = args.keep or Path(tmp)
+    with reference_tree(commit) as base_tree:
+        work = args.keep or base_tree.parent
         work.mkdir(parents=True, exist_ok=True)
-        try:
-            print(f"reference: {args.base} ({commit[:10]}) in a worktree; candidate: {args.candidate.resolve()}")
-            for s in args.scenarios:
-                overrides = []
-                if args.max_time is not None:
-                    from cosim.scenario import load_scenario
+        print(f"reference: {args.base} ({commit[:10]}) in a worktree; candidate: {args.candidate.resolve()}")
+        for s in args.scenarios:
+            overrides = []
+            if args.max_time is not None:
+                from cosim.scenario import load_scenario
 
-                    sc = load_scenario(s)
-                    n = min(sc.run.n_steps, int(args.max_time * 1e9 // sc.run.h_ns))
-                    overrides = [f"run.stop_time={n * sc.run.h_ns / 1e9!r}"]
-                try:
-                    rows = check(s.resolve(), base_tree, args.candidate.resolve(), work, args.jobs, overrides)
-                except RuntimeError as exc:
-                    print(f"{s.stem}: {exc}")
-                    failed = True
-                    continue
-                _print(s.stem, rows, args.all)
-                failed |= not all(r["ok"] for r in rows)
-        finally:
-            subprocess.run(["git", "worktree", "remove", "--force", str(base_tree)], cwd=ROOT, check=False)
+                sc = load_scenario(s)
+                n = min(sc.run.n_steps, int(args.max_time * 1e9 // sc.run.h_ns))
+                overrides = [f"run.stop_time={n * sc.run.h_ns / 1e9!r}"]
+            try:
+                rows = check(s.resolve(), base_tree, args.candidate.resolve(), work, args.jobs, overrides)
+            except RuntimeError as exc:
+                print(f"{s.stem}: {exc}")
+                failed = True
+                continue
+            _print(s.stem, rows, args.all)
+            failed |= not all(r["ok"] for r in rows)
     print("verdict: " + ("FAIL: some field differs beyond its envelope" if failed else "same results"))
     return 1 if failed else 0
 

@@ -38,6 +38,25 @@ static PyObject *fast_step(PyObject *self, PyObject *const *args, Py_ssize_t nar
     return PyLong_FromLong(cosim_step(s, t, h));
 }
 
+/* stretch(step struct address, k, n, h) -> -1, or (cosim_step's result, step) of the first step
+ * of k .. k + n - 1 that did not go well (cosim_step_stretch) */
+static PyObject *fast_stretch(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (take_args(args, nargs, 4, "stretch"))
+        return NULL;
+    Step *s = (Step *)PyLong_AsVoidPtr(args[0]);
+    long k = PyLong_AsLong(args[1]);
+    long n = PyLong_AsLong(args[2]);
+    double h = PyFloat_AsDouble(args[3]);
+    if (PyErr_Occurred())
+        return NULL;
+    long at = k;
+    long r = cosim_step_stretch(s, k, n, h, &at);
+    if (r == -1)
+        return PyLong_FromLong(-1);
+    return Py_BuildValue("(ll)", r, at);
+}
+
 /* check(step struct address) -> cosim_check's result */
 static PyObject *fast_check(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
@@ -311,6 +330,7 @@ static PyObject *fast_controller_call(PyObject *self, PyObject *const *args, Py_
 static PyMethodDef fast_methods[] = {
     {"step", (PyCFunction)(void (*)(void))fast_step, METH_FASTCALL, "cosim_step(step, t, h)"},
     {"check", (PyCFunction)(void (*)(void))fast_check, METH_FASTCALL, "cosim_check(step)"},
+    {"stretch", (PyCFunction)(void (*)(void))fast_stretch, METH_FASTCALL, "cosim_step_stretch(step, k, n, h)"},
     {"links_push", (PyCFunction)(void (*)(void))fast_links_push, METH_FASTCALL, "cosim_links_push(table, n, Y, k)"},
     {"links_release", (PyCFunction)(void (*)(void))fast_links_release, METH_FASTCALL,
      "cosim_links_release(table, n, k)"},

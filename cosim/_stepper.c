@@ -335,3 +335,23 @@ long cosim_step(Step *s, double t, double h) {
     if (r < 0 && s->status == 1) return (long)s->n;  /* all stepped, some warned */
     return r;
 }
+
+/* Steps k .. k + n - 1 of a stretch in which the step loop has nothing else to do
+ * (no controller, record, event or link is due: cosim/orchestrator.py decides):
+ * each checks Y and then steps every plant from t = k h, exactly the calls
+ * the loop would have made one by one. Returns -1 if all n went well, else the
+ * result of the first step that did not (as cosim_step's), that step in *at. */
+long cosim_step_stretch(Step *s, long k, long n, double h, long *at) {
+    int check_first = s->check_first;
+    long r = -1;
+    s->check_first = 1;
+    for (long j = k; j < k + n; j++) {
+        r = cosim_step(s, (double)j * h, h);
+        if (r != -1) {
+            *at = j;
+            break;
+        }
+    }
+    s->check_first = check_first;
+    return r;
+}

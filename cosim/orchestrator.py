@@ -338,6 +338,8 @@ class StepPlan:
     foxglove: Callable | None = None     # writes Foxglove's frames and scene when the loop ends (cosim.foxglove)
     bank: LinkBank | None = None         # the constant-delay links, from step 1 on (`start_bank`)
     banked: frozenset = frozenset()      # their link indices
+    stretch: Callable | None = None      # PlantStepper.stretch where steps with nothing but the plants exist
+    work_periods: tuple = ()             # a step that is a multiple of one of these has work (controllers, record)
     bank_push: Callable | None = None    # bank.push, or its timed wrapper
     bank_release: Callable | None = None
     plant_push_links: list = field(default_factory=list)      # the link index of each of `plant_pushes`
@@ -476,7 +478,28 @@ class StepPlan:
             recorder=recorder, record=record, record_texts=record_texts, pace=pace, profile=profile,
             foxglove=foxglove)
         plan._bank_links(links, wiring, Y, profile)
+        plan._find_stretches(wiring, record is not None, profile)
         return plan
+
+    def _find_stretches(self, wiring: Wiring, recording: bool, profile: Profile | None) -> None:
+        """Whether the loop may hand stretches of steps at which only the plants step to C
+        (`PlantStepper.stretch`): an inline run (no pace) whose links, if any, all act at
+        controller steps; then every step but a multiple of a controller's period or the
+        recording's, an event's and the last is one."""
+        if (self.pace is not None or self.bank is not None or self.plant_pushes or self.plant_releases
+                or any(row.releases for row in self.controllers)):
+            return
+        periods = {row.period for row in self.controllers} | ({wiring.record_every} if recording else set())
+        if 1 in periods:        # every step has work
+            return
+        self.work_periods = tuple(sorted(periods))
+        self.stretch = (self.stepper.stretch if profile is None
+                        else profile.timed("plants", self.stepper.stretch))
+
+
+#: the most steps one stretch call makes (cosim_step_stretch): a Ctrl-C and the progress line
+#: wait for at most this many plant steps
+_STRETCH_MAX = 64
 
 
 def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, plan: StepPlan, *, progress) -> RunResult:
@@ -501,8 +524,11 @@ def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, plan: StepPlan, *, 
     last = n_steps           # the last step recorded (earlier if a plant requests termination)
     bank_from = 1 if plan.bank is not None else -1      # step 0 releases and pushes each link in Python
     bank_release = bank_push = None
+    stretch, work_periods = plan.stretch, plan.work_periods
+    k = -1
     try:
-        for k in range(n_steps + 1):
+        while k < n_steps:
+            k += 1
             t = k * h
             if pace is not None:
                 pace(k)
@@ -562,6 +588,26 @@ def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, plan: StepPlan, *, 
                 plan.plants_by_name[plant].set_value(var, value)
                 next_param = param_events[0][0] if param_events else -1
             failed = step_plants(step_ref, t, h)
+            if stretch is not None and failed == -1:
+                # 6. the steps up to the next that has work, in one C call (the same calls, in order)
+                w = min(last, k + 1 + _STRETCH_MAX)
+                for p in work_periods:
+                    if (k // p + 1) * p < w:
+                        w = (k // p + 1) * p
+                if 0 <= next_const < w:
+                    w = next_const
+                if 0 <= next_param < w:
+                    w = next_param
+                if w > k + 1:
+                    done = stretch(step_ref, k + 1, w - k - 1, h)
+                    if done == -1:
+                        k = w - 1
+                    else:
+                        failed, k = done
+                        t = k * h
+                    if progress is not None and (now_w := time.perf_counter()) >= next_progress:
+                        progress(k, n_steps)
+                        next_progress = now_w + 0.25
             if failed != -1:
                 if failed <= -2:
                     bad = -2 - failed

@@ -176,6 +176,7 @@ class PlantStepper:
         fast = fast_module()
         self._cosim_step = fast.step
         self._cosim_check = fast.check
+        self.stretch = fast.stretch
         names = [inst.name.encode() for inst in self.instances]
         lib.cosim_crash_context((ctypes.c_char_p * max(1, n))(*names), n, os.fsencode(trace) if trace else None)
 
@@ -187,6 +188,10 @@ class PlantStepper:
         the step call checks Y (NaN, inf, limits) before stepping; use it when
         nothing is recorded between the check and the step. ``check(arg)``:
         -1 if Y is fine, else the index of the first bad signal.
+
+        ``self.stretch(arg, k, n, h)`` makes the n steps from step k one C call (each: check,
+        then step, from t = j h): -1, or (the step call's result, the step) of the first
+        that did not go well. For steps at which the loop has nothing else to do.
         """
         self._step_struct.check_first = int(check_first)
         return self._cosim_step, self._cosim_check, self._step_ref

@@ -93,6 +93,90 @@ connections:
     assert with_bank == python
 
 
+def _with_and_without_stretches(tmp_path, monkeypatch, sc, name):
+    """Run `sc` as the loop runs it (stretches of plant-only steps in one C call) and with the
+    stretches turned off (every step in Python): both results and traces, and the steps the
+    stretches made."""
+    from cosim import orchestrator
+    from cosim.errors import Diverged
+
+    made = []
+    find = orchestrator.StepPlan._find_stretches
+
+    def counting(plan, *args):
+        find(plan, *args)
+        if plan.stretch is not None:
+            inner = plan.stretch
+
+            def stretch(ref, k, n, h):
+                made.append(n)
+                return inner(ref, k, n, h)
+
+            plan.stretch = stretch
+
+    def one(out):
+        try:
+            return run(sc, out=str(out))
+        except Diverged as exc:
+            return exc.result
+
+    monkeypatch.setattr(orchestrator.StepPlan, "_find_stretches", counting)
+    a = one(tmp_path / f"{name}_stretch.mcap")
+    monkeypatch.setattr(orchestrator.StepPlan, "_find_stretches", lambda plan, *args: None)
+    b = one(tmp_path / f"{name}_python.mcap")
+    return (a, list(read_trace(tmp_path / f"{name}_stretch.mcap")), b,
+            list(read_trace(tmp_path / f"{name}_python.mcap")), sum(made))
+
+
+MULTI_RATE = """
+run: {{stop_time: 0.6, step: 0.001{limits}}}
+plants:
+  - {{name: mass, fmu: mass1d, parameters: {{M: 2.0}}}}
+controllers:
+  - name: adm
+    type: admittance
+    period: 10
+    parameters: {{M: 2.0, Md: 5.0, Dd: 31.3, Kd: 100.0, P: 5000.0, D: 150.0}}
+connections:
+  - {{from: mass.x, to: adm.x}}
+  - {{from: mass.v, to: adm.v}}
+  - {{from: mass.F_b, to: adm.F_b}}
+  - {{from: adm.F, to: mass.F}}
+events:
+  - {{at: 0.103, set: {{mass.F_ext: 1.0}}}}
+  - {{at: 0.251, set: {{mass.M: 2.5}}}}
+record: {{every: 4}}
+"""
+
+
+@pytest.mark.parametrize("limits, status", [("", "complete"), (", limits: {mass.x: 0.003}", "diverged")])
+def test_stretches_of_plant_only_steps_give_the_step_by_step_trace(tmp_path, monkeypatch, limits, status):
+    # A controller every 10 steps and a record every 4: the steps between (and not at an input
+    # event, step 103, or a parameter event, step 251) are made by one C call each
+    # (cosim_step_stretch). The run and its trace are the step-by-step loop's, bit for bit, also
+    # when a limit is crossed inside a stretch (the same step, the same message)
+    sc = parse_scenario(MULTI_RATE.format(limits=limits))
+    a, trace_a, b, trace_b, made = _with_and_without_stretches(tmp_path, monkeypatch, sc, "adm")
+    assert (a.status, a.steps, a.message) == (b.status, b.steps, b.message)
+    assert a.status == status and (status == "complete" or a.steps % 4 not in (0, 3))   # inside a stretch
+    assert len(trace_a) == len(trace_b) > 100 and trace_a == trace_b
+    assert made > a.steps // 2        # the stretches made most of the steps
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_a_terminate_request_inside_a_stretch_ends_the_run_as_step_by_step(tmp_path, monkeypatch, fmi):
+    # an FMU asks to end the run at t = 0.3 s, between two records (every 5 steps of 0.1 s)
+    from fmu_types import build_typed
+
+    fmu = build_typed(tmp_path, fmi=fmi)
+    sc = parse_scenario(f"run: {{stop_time: 1.0, step: 0.1}}\nplants:\n  - {{name: st, fmu: {fmu}, parameters: "
+                        f"{{stop_at: 0.3}}}}\nrecord: {{every: 5}}\n", file=str(tmp_path / "s.yaml"))
+    a, trace_a, b, trace_b, made = _with_and_without_stretches(tmp_path, monkeypatch, sc, f"st{fmi}")
+    assert (a.status, a.steps, a.message) == (b.status, b.steps, b.message)
+    assert a.status == "complete" and "requested termination" in a.message and made > 0
+    assert trace_a == trace_b
+
+
 def test_controller_period_holds_outputs_between_calls(tmp_path):
     text = """
 run: {stop_time: 0.01, step: 0.001}
