@@ -1383,6 +1383,34 @@ class _IndexedTrace:
         return np.frombuffer(chunk_records(self.f.read(length), self._decompress), dtype=np.uint8)
 
 
+@dataclass(frozen=True)
+class ChunkHead:
+    """The fields of a Chunk record before its data (MCAP spec, "Chunk"), and where its data is."""
+
+    message_start_time: int
+    message_end_time: int
+    uncompressed_size: int
+    uncompressed_crc: int
+    compression: str
+    data_at: int
+    data_size: int
+
+
+def chunk_head(record: bytes) -> ChunkHead:
+    """The head of one MCAP Chunk record (opcode and length included); ValueError unless it parses
+    and the data it announces lie inside the record."""
+    try:
+        opcode, _, start, end, raw_size, crc = _unpack_chunk_head(record, 0)
+        (name_len,) = struct.unpack_from("<I", record, 37)
+        name = record[41:41 + name_len].decode()
+        (data_len,) = struct.unpack_from("<Q", record, 41 + name_len)
+    except (struct.error, UnicodeDecodeError):
+        raise ValueError("a Chunk record whose head does not parse") from None
+    if opcode != Opcode.CHUNK or 49 + name_len + data_len > len(record):
+        raise ValueError("not a whole Chunk record")
+    return ChunkHead(start, end, raw_size, crc, name, 49 + name_len, data_len)
+
+
 def chunk_records(record: bytes, decompress=None) -> bytes:
     """The uncompressed records of one MCAP Chunk record (opcode and length included), checked.
 
@@ -1392,16 +1420,9 @@ def chunk_records(record: bytes, decompress=None) -> bytes:
     decompressed, so a file's bytes never decide an allocation. `decompress`: a
     ``ZstdDecompressor().decompress`` to reuse (one is made otherwise).
     """
-    try:
-        opcode, _, _, _, raw_size, crc = _unpack_chunk_head(record, 0)
-        (name_len,) = struct.unpack_from("<I", record, 37)
-        name = record[41:41 + name_len].decode()
-        (data_len,) = struct.unpack_from("<Q", record, 41 + name_len)
-    except (struct.error, UnicodeDecodeError):
-        raise ValueError("a Chunk record whose head does not parse") from None
-    data = record[49 + name_len:49 + name_len + data_len]
-    if opcode != Opcode.CHUNK or len(data) != data_len:
-        raise ValueError("not a whole Chunk record")
+    head = chunk_head(record)
+    name, raw_size, crc = head.compression, head.uncompressed_size, head.uncompressed_crc
+    data = record[head.data_at:head.data_at + head.data_size]
     try:
         if name == "zstd":
             if zstandard.frame_content_size(data) not in (raw_size, -1):

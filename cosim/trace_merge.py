@@ -39,7 +39,7 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Footer, Metadata, Schema
 
 from .errors import CosimError
-from .trace import _MAGIC, STATUS_TOPIC, TraceWriter, chunk_records
+from .trace import _MAGIC, STATUS_TOPIC, ChunkHead, TraceWriter, chunk_head, chunk_records
 
 #: Ids each process's schemas and channels take (MCAP ids are 16-bit: 65 processes at most).
 ID_SPAN = 1000
@@ -190,30 +190,12 @@ def _summary_channels(f) -> tuple[list[Schema], list[Channel]] | None:
     return schemas, channels
 
 
-@dataclass
-class _ChunkHead:
-    """The fields of a Chunk record before its data (MCAP spec, "Chunk"), and where its data is."""
-
-    message_start_time: int
-    message_end_time: int
-    uncompressed_size: int
-    uncompressed_crc: int
-    compression: str
-    data_at: int
-    data_size: int
-
-
-def _chunk_head(record: bytes) -> _ChunkHead:
+def _chunk_head(record: bytes) -> ChunkHead:
+    """`cosim.trace.chunk_head`, its ValueError a `_Damaged`."""
     try:
-        start, end, size, crc, n = struct.unpack_from("<QQQIi", record, _HEAD.size)
-        at = _HEAD.size + 32 + n
-        head = _ChunkHead(start, end, size, crc, record[at - n:at].decode(), at + 8,
-                          struct.unpack_from("<Q", record, at)[0])
-    except (struct.error, UnicodeDecodeError):
-        raise _Damaged("a Chunk record whose head does not parse") from None
-    if n < 0 or head.data_at + head.data_size > len(record):
-        raise _Damaged("a Chunk record whose data would end past the record")
-    return head
+        return chunk_head(record)
+    except ValueError as exc:
+        raise _Damaged(str(exc)) from None
 
 
 def _rebuilt_indexes(records: bytes, found: dict) -> list[tuple[int, bytes]]:
