@@ -502,6 +502,19 @@ class StepPlan:
 _STRETCH_MAX = 64
 
 
+def _next_work_step(k: int, last: int, periods: tuple, next_const: int, next_param: int) -> int:
+    """The first step after k at which the loop has more to do than check Y and step the plants
+    (a multiple of a controller's or the recording's period, an event's step, the last), or
+    k + 1 + `_STRETCH_MAX`. Events: their next step, -1 if none."""
+    w = min(last, k + 1 + _STRETCH_MAX)
+    for p in periods:
+        w = min(w, (k // p + 1) * p)
+    for event in (next_const, next_param):
+        if 0 <= event < w:
+            w = event
+    return w
+
+
 def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, plan: StepPlan, *, progress) -> RunResult:
     """docs/architecture.md, "One step", over the tables of `plan`."""
     recorder = plan.recorder
@@ -589,15 +602,8 @@ def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, plan: StepPlan, *, 
                 next_param = param_events[0][0] if param_events else -1
             failed = step_plants(step_ref, t, h)
             if stretch is not None and failed == -1:
-                # 6. the steps up to the next that has work, in one C call (the same calls, in order)
-                w = min(last, k + 1 + _STRETCH_MAX)
-                for p in work_periods:
-                    if (k // p + 1) * p < w:
-                        w = (k // p + 1) * p
-                if 0 <= next_const < w:
-                    w = next_const
-                if 0 <= next_param < w:
-                    w = next_param
+                # the steps after k that have only 4's check and 5, up to the next with work: one C call
+                w = _next_work_step(k, last, work_periods, next_const, next_param)
                 if w > k + 1:
                     done = stretch(step_ref, k + 1, w - k - 1, h)
                     if done == -1:
