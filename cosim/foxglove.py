@@ -168,12 +168,37 @@ def _time(t_ns: int) -> dict:
     return {"sec": int(t_ns // 1_000_000_000), "nsec": int(t_ns % 1_000_000_000)}
 
 
-def _quaternion(rotation: np.ndarray) -> dict:
-    import pinocchio as pin
+def quaternions(rotations: np.ndarray) -> np.ndarray:
+    """Unit quaternions (x, y, z, w) of rotation matrices (..., 3, 3), one array call for all.
 
-    q = pin.Quaternion(np.asarray(rotation))
-    q.normalize()
-    return {"x": q.x, "y": q.y, "z": q.z, "w": q.w}
+    Shepperd's method, as Eigen's ``Quaternion(Matrix3)`` (pinocchio's): from the largest of
+    the trace and the three diagonal entries, so no square root is of a small difference
+    (Shepperd, "Quaternion from rotation matrix", J. Guidance and Control 1(3), 1978)."""
+    R = np.asarray(rotations, dtype=float)
+    shape = R.shape[:-2]
+    R = R.reshape(-1, 3, 3)
+    d = np.stack([R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2], R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]], axis=1)
+    pick = np.argmax(d, axis=1)
+    q = np.empty((len(R), 4))
+    w = pick == 0        # w largest: s = 4 w
+    s = 2.0 * np.sqrt(np.maximum(1.0 + d[w, 0], 0.0))
+    q[w] = np.stack([(R[w, 2, 1] - R[w, 1, 2]) / s, (R[w, 0, 2] - R[w, 2, 0]) / s,
+                     (R[w, 1, 0] - R[w, 0, 1]) / s, 0.25 * s], axis=1)
+    for i in range(3):   # e_i's component largest: s = 4 q_i
+        j, k = (i + 1) % 3, (i + 2) % 3
+        m = pick == i + 1
+        s = 2.0 * np.sqrt(np.maximum(1.0 + R[m, i, i] - R[m, j, j] - R[m, k, k], 0.0))
+        q[m, i] = 0.25 * s
+        q[m, j] = (R[m, j, i] + R[m, i, j]) / s
+        q[m, k] = (R[m, k, i] + R[m, i, k]) / s
+        q[m, 3] = (R[m, k, j] - R[m, j, k]) / s
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    return q.reshape(*shape, 4)
+
+
+def _quaternion(rotation: np.ndarray) -> dict:
+    x, y, z, w = quaternions(rotation).tolist()
+    return {"x": x, "y": y, "z": z, "w": w}
 
 
 def _vector(v) -> dict:
@@ -222,15 +247,21 @@ class FrameRecorder:
 
         times, walls, qs = (np.concatenate(x) for x in (self._times, self._walls, self._q))
         data = self.model.createData()
-        out = []
-        for t, wall, q in zip(times.tolist(), walls.tolist(), qs):
+        n, f = len(times), len(self.frames)
+        position, rotation = np.empty((n, f, 3)), np.empty((n, f, 3, 3))
+        for i, q in enumerate(qs):
             pin.framesForwardKinematics(self.model, data, q)
-            stamp = _time(t)
-            for fid, name in self.frames:
+            for j, (fid, _) in enumerate(self.frames):
                 pose = data.oMf[fid]
+                position[i, j], rotation[i, j] = pose.translation, pose.rotation
+        children = [f"{self.plant}/{name}" for _, name in self.frames]
+        out = []
+        for t, wall, ps, qs_ in zip(times.tolist(), walls.tolist(), position.tolist(), quaternions(rotation).tolist()):
+            stamp = _time(t)
+            for child, (x, y, z), (qx, qy, qz, qw) in zip(children, ps, qs_):
                 out.append((t, wall, orjson.dumps({
-                    "timestamp": stamp, "parent_frame_id": WORLD, "child_frame_id": f"{self.plant}/{name}",
-                    "translation": _vector(pose.translation), "rotation": _quaternion(pose.rotation)})))
+                    "timestamp": stamp, "parent_frame_id": WORLD, "child_frame_id": child,
+                    "translation": {"x": x, "y": y, "z": z}, "rotation": {"x": qx, "y": qy, "z": qz, "w": qw}})))
         return out
 
 

@@ -142,6 +142,25 @@ def _nearest_recorded(rate: float, stop_s: float, record_s: float) -> list[int]:
     return [round(k * record_s * 1e9) for k in sorted(times)]
 
 
+def test_quaternions_of_many_rotations_are_pinocchios_rotations():
+    # cosim.foxglove.quaternions converts every frame's rotation in one array call; each branch of
+    # Shepperd's method is taken (small angles: the trace; angles near pi about each axis: that
+    # axis's diagonal entry), and each quaternion gives back its matrix through pinocchio's own
+    # conversion (a quaternion's sign is free: q and -q are one rotation)
+    from cosim.foxglove import quaternions
+
+    rng = np.random.default_rng(3)
+    axes = rng.normal(size=(400, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    angles = np.concatenate([rng.uniform(0.0, 0.5, 100), rng.uniform(0.5, 3.0, 100), np.pi - rng.uniform(0, 1e-3, 200)])
+    rotations = np.array([pin.exp3(a * w) for a, w in zip(angles, axes)] + [np.diag(d) for d in
+                         ([1.0, -1.0, -1.0], [-1.0, 1.0, -1.0], [-1.0, -1.0, 1.0], [1.0, 1.0, 1.0])])
+    q = quaternions(rotations.reshape(2, -1, 3, 3)).reshape(-1, 4)
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, rtol=0, atol=1e-15)
+    for (x, y, z, w), R in zip(q, rotations):
+        np.testing.assert_allclose(pin.Quaternion(w, x, y, z).toRotationMatrix(), R, rtol=0, atol=1e-14)
+
+
 def test_frames_come_at_the_default_60_hz(puma):
     times = sorted({t for topic, _, t, _, _ in _messages(puma) if topic == "/frames/robot"})
     assert times == _nearest_recorded(60.0, PUMA_STOP, 0.002)   # 0, 16, 34, 50 ms, ...: 13 in 0.2 s
