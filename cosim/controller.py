@@ -1,7 +1,7 @@
 """The Controller interface: named, sized, united ports and parameters.
 
 Index: `Port`, `Param`, `Controller`, `WRENCH_UNITS`, `registered`, `resolve_controller`,
-`ControllerTypeError`, `user_frame`, `exception_text`.
+`ControllerTypeError`, `ParameterRangeError`, `user_frame`, `exception_text`.
 
 A controller declares its ports and parameters, gets ``reset(params, dt=...)``
 once before step 0 and ``step(t, inputs) -> outputs`` every period, and keeps
@@ -106,6 +106,14 @@ class Param:
         return None
 
 
+class ParameterRangeError(ValueError):
+    """A parameter's value outside its declared range: ``args[0]`` says which, `fix` what to give."""
+
+    def __init__(self, what: str, fix: str) -> None:
+        super().__init__(what)
+        self.fix = fix
+
+
 class Controller:
     """Base class of every control law.
 
@@ -153,9 +161,9 @@ class Controller:
                 if bad is not None:
                     what = f"{value!r}" if bad is value else f"{value!r} has {bad!r}, which"
                     unit = f" (in {p.unit})" if p.unit else ""
-                    exc = ValueError(f"parameter {p.name}: {what} is out of range: it must be {p.range_text()}{unit}")
-                    exc.fix = f"set {p.name} to {'' if p.integer else 'a value '}{p.range_text()}{unit}"
-                    raise exc
+                    raise ParameterRangeError(
+                        f"parameter {p.name}: {what} is out of range: it must be {p.range_text()}{unit}",
+                        f"set {p.name} to {'' if p.integer else 'a value '}{p.range_text()}{unit}")
         merged = {p.name: p.default for p in cls.parameters}
         merged.update(given)
         missing = sorted(k for k, v in merged.items() if v is None)
@@ -176,9 +184,7 @@ def _numpy_bool(value: Any) -> bool:
 
 def _finite(value: Any) -> bool:
     """Every number of a number or (nested) sequence of numbers is finite."""
-    if isinstance(value, (list, tuple)):
-        return all(_finite(v) for v in value)
-    return math.isfinite(value)
+    return all(math.isfinite(x) for x in _flat(value))
 
 
 def _flat(value: Any):
@@ -192,9 +198,7 @@ def _flat(value: Any):
 
 def _numbers(value: Any) -> bool:
     """A number, or a (nested) sequence of numbers: what a numeric parameter may be given as."""
-    if isinstance(value, (list, tuple)):
-        return all(_numbers(v) for v in value)
-    return _is_number(value)
+    return all(_is_number(x) for x in _flat(value))
 
 
 #: Short names usable as `type:` in a scenario.
