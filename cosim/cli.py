@@ -45,7 +45,7 @@ import time
 from pathlib import Path
 
 from . import __version__, stops
-from .errors import CosimError
+from .errors import CosimError, os_problem
 
 # One BLAS thread per process unless the user says otherwise: cosim's matrices are at most
 # about 6 x 6, and OpenBLAS's threads only contend with the run's own processes for the
@@ -1003,6 +1003,12 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:   # `cosim ... | head`: the reader is gone, so is the rest of the output
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except OSError as exc:    # a path the user gave that the system refuses (a name too long, no permission)
+        if args.debug:
+            raise
+        problem = os_problem(exc)
+        print(f"error: {problem.message()}", file=sys.stderr)
+        return problem.exit_code
 
 
 if __name__ == "__main__":

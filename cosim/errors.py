@@ -1,7 +1,8 @@
 """The project's error types.
 
 Index: `CosimError`, `ScenarioError`, `FMUError`, `CacheError`, `ControllerError`, `Diverged`, `PeerError`,
-`Interrupted`, `suggest` (the "did you mean" fix of a misspelt name), `RunStatus`, `STATUSES`,
+`Interrupted`, `suggest` (the "did you mean" fix of a misspelt name), `os_problem` (an OSError of a path the
+user gave, as a CosimError), `RunStatus`, `STATUSES`,
 `status_info`, `worst_status`, `REALTIME_STATUS_KEYS`.
 
 Every error a user can cause is a `CosimError` carrying ``where`` (file:line and
@@ -13,6 +14,7 @@ Only `cosim.cli` prints them and maps them to exit codes (`STATUSES`: 2 user err
 from __future__ import annotations
 
 import difflib
+import errno
 from dataclasses import dataclass
 from typing import Iterable
 
@@ -144,3 +146,27 @@ def suggest(name: object, valid: Iterable[str]) -> str:
     same_case = [v for v in valid if v.lower() == name.lower()]
     close = same_case or difflib.get_close_matches(name, valid, n=1)
     return (f"did you mean {close[0]!r}? " if close else "") + f"valid: {', '.join(valid) or 'none'}"
+
+
+#: the fix of an OSError, by its errno (`os_problem`)
+_OS_FIXES = {
+    errno.ENAMETOOLONG: "give a shorter path: a file or folder name has at most 255 bytes, a path 4096",
+    errno.EACCES: "check the permissions of the file and of its folders",
+    errno.EPERM: "check the permissions of the file and of its folders",
+    errno.ENOSPC: "free space on that disk, or write somewhere else",
+    errno.EROFS: "write somewhere else: that file system is read-only",
+    errno.ENOENT: "check the path",
+    errno.ENOTDIR: "check the path: a part of it that should be a folder is a file",
+    errno.EISDIR: "give a file, not a folder",
+    errno.ELOOP: "check the path: it has a loop of symbolic links",
+}
+
+
+def os_problem(exc: OSError, *, where: str = "", what: str = "") -> CosimError:
+    """An OSError of a file the user named, as one message: the path (cut if very long), what the
+    system said, and the fix for that errno."""
+    name = exc.filename if exc.filename is not None else ""
+    name = str(name) if len(str(name)) <= 80 else f"{str(name)[:60]}... ({len(str(name))} characters)"
+    said = exc.strerror or type(exc).__name__
+    return CosimError(f"{what + ' ' if what else ''}{name}: {said}" if name else f"{what or 'a file'}: {said}",
+                      where=where, fix=_OS_FIXES.get(exc.errno, "check the path and that the file system is there"))

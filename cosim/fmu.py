@@ -27,7 +27,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .errors import FMUError
+from .errors import FMUError, os_problem
 from .native import crash_marked
 
 log = logging.getLogger("cosim.fmu")
@@ -240,8 +240,12 @@ def locate(fmu: str, *, base_dir: str | os.PathLike = ".", options: Mapping[str,
     from . import build
 
     path = Path(base_dir) / fmu
-    if fmu.endswith(".fmu") or path.is_file():
-        if not path.is_file():
+    try:
+        is_file = path.is_file()
+    except OSError as exc:          # a name too long, a folder that cannot be read
+        raise os_problem(exc, what="cannot read the FMU") from None
+    if fmu.endswith(".fmu") or is_file:
+        if not is_file:
             raise FMUError(f"FMU file {path} does not exist", fix="check the path (relative to the scenario file)")
         return read_info(build.extract_fmu(path), source=str(path))
     built = build.build_fmu(fmu, options=options)

@@ -37,7 +37,7 @@ from typing import Any, Iterable, Mapping
 
 import yaml
 
-from .errors import CosimError, ScenarioError, suggest
+from .errors import CosimError, ScenarioError, os_problem, suggest
 from .names import INSTANCE_NAME
 
 #: A scenario file is at most this many bytes (the shipped ones are a few KiB).
@@ -601,7 +601,14 @@ def check_output_path(path: str, *, where: str, writable: bool = True) -> None:
     With ``writable=False`` only what the path itself gets wrong (a directory, a
     file where a folder should be), not this machine's permissions (`cosim check`).
     """
-    p = Path(path)
+    try:
+        _check_output_path(Path(path), where=where, writable=writable)
+    except OSError as exc:
+        raise os_problem(exc, where=where, what="cannot write the trace") from None
+
+
+def _check_output_path(p: Path, *, where: str, writable: bool) -> None:
+    path = str(p)
     if p.is_dir():
         raise CosimError(f"the trace path {path} is a directory", where=where,
                          fix=f"give a file name, e.g. {p / 'run.mcap'}")
@@ -896,6 +903,12 @@ class Key:
         return text + (f" {self.unit}" if self.unit and self.type != "integer" else "")
 
 
+def _shown(v: Any) -> str:
+    """`v` as a message shows it: a value of hundreds of digits or characters cut to its start and length."""
+    text = repr(v)
+    return text if len(text) <= 40 else f"{text[:24]}... ({len(text)} characters)"
+
+
 def _num(x: float) -> str:
     """1, 0.001, 1e+06, 2147483647: a bound as a reader writes it."""
     return str(int(x)) if float(x).is_integer() and abs(x) < 1e7 or isinstance(x, int) else f"{x:g}"
@@ -1100,16 +1113,20 @@ def _problem(key: Key, v: Any) -> tuple[str, str] | None:
         whole = t == "integer"
         kind = "a whole number" + (f" of {key.unit}" if whole and key.unit else "") if whole else "a number"
         if isinstance(v, bool) or not isinstance(v, int if whole else (int, float)):
-            return f"must be {kind}, got {v!r}", f"give {kind}" + (f": {rng}" if rng else "")
-        if not math.isfinite(v):
-            return f"must be a finite number, got {v!r}", f"give {kind}: {rng}"
+            return f"must be {kind}, got {_shown(v)}", f"give {kind}" + (f": {rng}" if rng else "")
+        try:
+            finite = math.isfinite(v)
+        except OverflowError:       # an integer beyond a float's range: above every integer key's high bound
+            finite = whole
+        if not finite:
+            return f"must be a finite number, got {_shown(v)}", f"give {kind}: {rng}"
         unit = f" {key.unit}" if key.unit and not whole else ""
         if key.low is not None and (v <= key.low if key.low_open else v < key.low):
             what = ("must be positive" if key.low_open and key.low == 0 else
                     f"must be {'more than' if key.low_open else 'at least'} {_num(key.low)}{unit}")
-            return f"{what}, got {v!r}", f"give {kind}: {rng}"
+            return f"{what}, got {_shown(v)}", f"give {kind}: {rng}"
         if key.high is not None and v > key.high:
-            return f"must be at most {_num(key.high)}{unit}, got {v!r}", f"give {kind}: {rng}"
+            return f"must be at most {_num(key.high)}{unit}, got {_shown(v)}", f"give {kind}: {rng}"
         return None
     if t == "choice":
         if not isinstance(v, str) or v not in key.choices:
@@ -1117,7 +1134,7 @@ def _problem(key: Key, v: Any) -> tuple[str, str] | None:
         return None
     if t == "text":
         if isinstance(v, (dict, list)) or (key.default is REQUIRED and not str(v)):
-            return f"must be text, got {v!r}", key.doc
+            return f"must be text, got {_shown(v)}", key.doc
         if isinstance(v, str) and (bad := _NON_PRINTABLE.search(v)):
             return f"{_short(v)} holds the control character U+{ord(bad.group()):04X}", "remove it (a \\0 or " \
                 "\\x.. escape in a double-quoted string makes one)"
@@ -1129,11 +1146,11 @@ def _problem(key: Key, v: Any) -> tuple[str, str] | None:
         return None
     if t in ("mapping", "section"):
         if not isinstance(v, dict):
-            return f"must be a mapping, got {v!r}", key.doc
+            return f"must be a mapping, got {_shown(v)}", key.doc
         return None
     if t in ("items", "names"):
         if not isinstance(v, list):
-            return f"must be a list, got {v!r}", key.doc
+            return f"must be a list, got {_shown(v)}", key.doc
         return None
     return None     # endpoint, endpoints, link: read by their own functions
 

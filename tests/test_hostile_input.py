@@ -252,6 +252,19 @@ CASES = [
     ("set_plants_scalar", GOOD, ["plants=5"], "--set", ["plants must be a list"]),
     ("set_path_nul_escape", GOOD, ['record.path="a\\0b"'], "--set", ["holds the control character U+0000"]),
     ("fmu_nul_escape", edit("fmu: mass1d", 'fmu: "mass\\x001d"'), [], 4, ["U+0000"]),
+    # found by a --set fuzz: a YAML integer of hundreds of digits overflowed a float (OverflowError), a
+    # path of 300 characters made the system's stat fail (OSError: File name too long)
+    ("set_int_400_digits_time", GOOD, ["run.stop_time=" + "9" * 400], "--set",
+     ["must be a finite number, got 999999999999999999999999... (400 characters)"]),
+    ("set_int_30_digits_time", GOOD, ["run.stop_time=" + "9" * 30], "--set", ["must be at most 1000000 s"]),
+    ("set_int_400_digits_seed", GOOD, ["run.seed=" + "9" * 400], "--set",
+     ["must be at most 9223372036854775807, got 999999999999999999999999... (400 characters)"]),
+    ("set_int_400_digits_period", GOOD, ["controllers[0].period=" + "9" * 400], "--set",
+     ["must be at most 2147483647, got 999999999999999999999999... (400 characters)"]),
+    ("set_fmu_name_too_long", GOOD, ["plants[0].fmu=" + "a" * 300], "--set",
+     ["plants[0].fmu: cannot read the FMU", "File name too long", "a file or folder name has at most 255 bytes"]),
+    ("set_trace_name_too_long", GOOD, ["record.path=" + "a" * 300 + ".mcap"], "--set",
+     ["record.path: cannot write the trace", "(305 characters): File name too long"]),
     ("set_alias_bomb", GOOD, ["description={" + laughs()[len(GOOD):].strip().replace("\n", ", ") + "}"], "--set",
      ["more than 20 000 keys and values"]),
 ]
@@ -285,6 +298,24 @@ def test_a_malformed_input_is_one_message_with_its_place(tmp_path, capsys, conte
         assert fragment in err, f"{fragment!r} not in {err!r}"
     assert "fix:" in err
     assert elapsed < 5.0, f"{elapsed:.2f} s"
+
+
+@pytest.mark.parametrize("command", [
+    ["trace", "info", "{long}.mcap"], ["trace", "diff", "{long}.mcap", "{long}.mcap"], ["trace", "recover", "{long}.mcap"],
+    ["trace", "export", "{long}.mcap", "--csv", "{tmp}"], ["fmu", "info", "{long}.fmu"], ["plot", "{long}.csv", "--x", "a",
+    "--y", "b"], ["run", "{good}", "--out", "{long}.mcap"],
+])
+def test_a_path_the_system_refuses_is_one_message_in_every_command(tmp_path, capsys, command):
+    # found: a name longer than 255 bytes raised OSError (File name too long) out of pathlib's stat
+    # in every command that takes a file: a traceback, exit 1. Now one message naming the path (cut),
+    # what the system said and the fix, exit 2
+    good = tmp_path / "s.yaml"
+    good.write_text(GOOD)
+    args = [a.format(long=str(tmp_path / ("a" * 300)), tmp=str(tmp_path), good=str(good)) for a in command]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "File name too long" in err and "characters)" in err, err
+    assert "fix: give a shorter path: a file or folder name has at most 255 bytes" in err
 
 
 def test_the_corpus_is_large():

@@ -66,6 +66,14 @@ def test_every_numeric_key_refuses_what_is_outside_its_range(key):
         parse_scenario(BASE, overrides=_set(key.path, str(inside)))
 
 
+def test_every_integer_key_has_a_high_bound_a_c_long_holds():
+    # an integer field's value becomes a C long (a period, a count, a seed): the high bound is what
+    # refuses one of hundreds of digits, so every integer key has one, within int64
+    for key in SCHEMA:
+        if key.type == "integer":
+            assert key.high is not None and key.high <= 2 ** 63 - 1, key.path
+
+
 @pytest.mark.parametrize("key", [k for k in SCHEMA if k.type == "choice"], ids=lambda k: k.path)
 def test_every_choice_key_offers_its_choices(key):
     path = key.path.replace("controllers[]", "controllers.c").replace("metrics[]", "metrics[0]").replace(
