@@ -26,6 +26,7 @@ from __future__ import annotations
 import csv
 import itertools
 import multiprocessing
+import math
 import os
 import re
 import signal
@@ -103,6 +104,9 @@ class Range:
     high: float
 
 
+#: the most runs one sweep makes: a grid's points (the product of its --vary lists) or --samples
+MAX_RUNS = 100_000
+
 _RANGE = re.compile(r"^\s*([-+.\deE]+)\s*:\s*([-+.\deE]+)\s*(?::\s*([-+.\deE]+)\s*)?$")
 
 
@@ -112,8 +116,8 @@ def _range_values(text: str, low: float, high: float, step: float) -> list[float
         raise CosimError(f"--vary {text!r}: a range is START:STOP:STEP with STEP > 0 and STOP >= START",
                          fix="for example --vary 'connections[0].delay=0:0.05:0.005'")
     n = int((high - low) / step * (1 + 1e-12) + 1e-9)
-    if n > 100_000:
-        raise CosimError(f"--vary {text!r}: {n + 1} values", fix="give a larger STEP (at most 100000 runs)")
+    if n >= MAX_RUNS:
+        raise CosimError(f"--vary {text!r}: {n + 1} values", fix=f"give a larger STEP (at most {MAX_RUNS} runs)")
     return [float(f"{low + i * step:.12g}") for i in range(n + 1)]
 
 
@@ -134,8 +138,10 @@ def parse_vary(text: str) -> tuple[tuple[str, ...], list[object] | Range]:
     if m := _RANGE.match(values):
         try:
             low, high, step = (float(g) if g is not None else None for g in m.groups())
+            if not all(math.isfinite(x) for x in (low, high, step) if x is not None):
+                raise ValueError
         except ValueError:
-            raise CosimError(f"--vary {text!r}: {values!r} is not a range of numbers",
+            raise CosimError(f"--vary {text!r}: {values!r} is not a range of finite numbers",
                              fix="START:STOP:STEP, e.g. 0:0.05:0.005, or LOW:HIGH with --samples") from None
         if step is None:
             if not high > low:
@@ -431,6 +437,11 @@ def _points(scenario_path: str, vary, overrides: Sequence[str], signals: Sequenc
     from .wiring import build_wiring, check_controller_parameters, resolve_system
 
     ranges = [",".join(paths) for paths, values in vary if isinstance(values, Range)]
+    size = samples if samples is not None else math.prod(len(values) for _, values in vary if isinstance(values, list))
+    if size > MAX_RUNS:
+        raise CosimError(f"{'--samples ' + str(samples) if samples is not None else 'the grid of the --vary lists'}: "
+                         f"{size} runs, more than one sweep makes ({MAX_RUNS})",
+                         fix="give fewer samples or values, or split the study into several sweeps")
     if samples is not None:
         grid = sample_points(vary, n=samples, seed=sample_seed, method=sampling)
     elif ranges:

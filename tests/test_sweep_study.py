@@ -36,6 +36,23 @@ def test_ranges_lists_and_bounds():
         sweep(TELEOP, vary=[parse_vary("run.seed=0:5")], overrides=SHORT)
 
 
+@pytest.mark.parametrize("args, fragment", [
+    # found by a CLI fuzz: a bound of 1e999 is inf (OverflowError in the count of values); --samples of 30
+    # digits went to scipy's Latin hypercube, which tried to allocate it
+    (["--vary", "connections[0].delay=0:1e999:1"], "'0:1e999:1' is not a range of finite numbers"),
+    (["--vary", "connections[0].delay=0:1", "--samples", "9" * 30], f"{'9' * 30} runs, more than one sweep makes "
+                                                                     "(100000)"),
+    (["--vary", "connections[0].delay=0:0.5:0.001", "--vary", "connections[1].delay=0:0.5:0.001"],
+     "the grid of the --vary lists: 251001 runs, more than one sweep makes (100000)"),
+])
+def test_a_sweep_too_large_or_not_finite_is_refused_before_anything_runs(tmp_path, capsys, args, fragment):
+    out = tmp_path / "sweep"
+    assert main(["sweep", TELEOP, *args, "--out-dir", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert fragment in err and "Traceback" not in err and "fix:" in err, err
+    assert not out.exists()
+
+
 def test_a_latin_hypercube_sample_is_seeded_and_has_one_point_per_stratum():
     vary = [parse_vary("a=0:1"), parse_vary("b=10:20"), parse_vary("c=x,y")]
     points = sample_points(vary, n=8, seed=5)
