@@ -168,5 +168,5 @@ def os_problem(exc: OSError, *, where: str = "", what: str = "") -> CosimError:
     name = exc.filename if exc.filename is not None else ""
     name = str(name) if len(str(name)) <= 80 else f"{str(name)[:60]}... ({len(str(name))} characters)"
     said = exc.strerror or type(exc).__name__
-    return CosimError(f"{what + ' ' if what else ''}{name}: {said}" if name else f"{what or 'a file'}: {said}",
+    return CosimError(f"{what + ' ' if what else ''}{name}: {said}" if name else f"{what or 'the system said'}: {said}",
                       where=where, fix=_OS_FIXES.get(exc.errno, "check the path and that the file system is there"))
