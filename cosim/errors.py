@@ -169,4 +169,5 @@ def os_problem(exc: OSError, *, where: str = "", what: str = "") -> CosimError:
     name = str(name) if len(str(name)) <= 80 else f"{str(name)[:60]}... ({len(str(name))} characters)"
     said = exc.strerror or type(exc).__name__
     return CosimError(f"{what + ' ' if what else ''}{name}: {said}" if name else f"{what or 'the system said'}: {said}",
-                      where=where, fix=_OS_FIXES.get(exc.errno, "check the path and that the file system is there"))
+                      where=where, fix=_OS_FIXES.get(exc.errno, "check the path and that the file system is there" if name
+                                                     else "cosim --debug ... shows where it came from"))
