@@ -1,8 +1,8 @@
 """The project's error types.
 
 Index: `CosimError`, `ScenarioError`, `FMUError`, `CacheError`, `ControllerError`, `Diverged`, `PeerError`,
-`Interrupted`, `suggest` (the "did you mean" fix of a misspelt name), `os_problem` (an OSError of a path the
-user gave, as a CosimError), `RunStatus`, `STATUSES`,
+`Interrupted`, `suggest` (the "did you mean" fix of a misspelt name), `cut` (a long value as a message shows
+it), `os_problem` (an OSError of a path the user gave, as a CosimError), `RunStatus`, `STATUSES`,
 `status_info`, `worst_status`, `REALTIME_STATUS_KEYS`.
 
 Every error a user can cause is a `CosimError` carrying ``where`` (file:line and
@@ -148,6 +148,14 @@ def suggest(name: object, valid: Iterable[str]) -> str:
     return (f"did you mean {close[0]!r}? " if close else "") + f"valid: {', '.join(valid) or 'none'}"
 
 
+def cut(text: str, limit: int, *, keep: int | None = None) -> str:
+    """`text` as a message shows it: whole up to `limit` characters; longer, its start and "..."
+    (with `keep`: its first `keep` characters and its length, "999999... (400 characters)")."""
+    if len(text) <= limit:
+        return text
+    return f"{text[:keep]}... ({len(text)} characters)" if keep is not None else text[:limit - 3] + "..."
+
+
 #: the fix of an OSError, by its errno (`os_problem`)
 _OS_FIXES = {
     errno.ENAMETOOLONG: "give a shorter path: a file or folder name has at most 255 bytes, a path 4096",
@@ -165,9 +173,10 @@ _OS_FIXES = {
 def os_problem(exc: OSError, *, where: str = "", what: str = "") -> CosimError:
     """An OSError of a file the user named, as one message: the path (cut if very long), what the
     system said, and the fix for that errno."""
-    name = exc.filename if exc.filename is not None else ""
-    name = str(name) if len(str(name)) <= 80 else f"{str(name)[:60]}... ({len(str(name))} characters)"
     said = exc.strerror or type(exc).__name__
-    return CosimError(f"{what + ' ' if what else ''}{name}: {said}" if name else f"{what or 'the system said'}: {said}",
-                      where=where, fix=_OS_FIXES.get(exc.errno, "check the path and that the file system is there" if name
-                                                     else "cosim --debug ... shows where it came from"))
+    if exc.filename is None:
+        return CosimError(f"{what or 'the system said'}: {said}", where=where,
+                          fix=_OS_FIXES.get(exc.errno, "cosim --debug ... shows where it came from"))
+    name = cut(str(exc.filename), 80, keep=60)
+    return CosimError(f"{what + ' ' if what else ''}{name}: {said}", where=where,
+                      fix=_OS_FIXES.get(exc.errno, "check the path and that the file system is there"))

@@ -355,17 +355,13 @@ class FMUInstance:
             modelIdentifier=info.model_identifier,
             instanceName=self.name,
         )
+        if self._fmi3:
+            from fmpy.fmi3 import FMU3Slave as Slave
+        else:
+            from fmpy.fmi2 import FMU2Slave as Slave
         try:
-            if self._fmi3:
-                from fmpy.fmi3 import FMU3Slave
-
-                with crash_marked(self.name, "loading its binary"):
-                    slave = FMU3Slave(**kwargs)
-            else:
-                from fmpy.fmi2 import FMU2Slave
-
-                with crash_marked(self.name, "loading its binary"):
-                    slave = FMU2Slave(**kwargs)
+            with crash_marked(self.name, "loading its binary"):
+                slave = Slave(**kwargs)
         except Exception as exc:
             raise FMUError(f"cannot load the FMU's binary: {exc}", where=f"plant {self.name!r}",
                            fix="rebuild the FMU for this platform")

@@ -38,7 +38,7 @@ import numpy as np
 
 from . import stops
 from .controller import exception_text, user_frame
-from .errors import ControllerError, Diverged, FMUError
+from .errors import ControllerError, Diverged, FMUError, cut
 from .fmu import FMUInstance
 from .links import LinkBank, make_links
 from .native import fast_module
@@ -213,7 +213,7 @@ def _store_checked(sc: Scenario, row: "_ControllerRow", result, Y: np.ndarray, t
 def _check_outputs(sc: Scenario, name: str, outs: list[tuple[str, int, int]], result, t: float) -> None:
     """Raise ControllerError if `result` is not {port: value} for exactly the declared output ports."""
     if not isinstance(result, Mapping):
-        raise _bad_output(sc, name, t, f"step() returned {_short(result)}, not a dict"
+        raise _bad_output(sc, name, t, f"step() returned {cut(repr(result), 60)}, not a dict"
                           + (" (no return statement?)" if result is None else ""))
     declared = [n for n, _, _ in outs]
     missing = [n for n in declared if n not in result]
@@ -226,7 +226,7 @@ def _check_outputs(sc: Scenario, name: str, outs: list[tuple[str, int, int]], re
     for port, _, size in outs:
         value = result[port]
         if isinstance(value, (str, bytes, bool)) or value is None:
-            raise _bad_output(sc, name, t, f"output {port!r} is {_short(value)}, not a number")
+            raise _bad_output(sc, name, t, f"output {port!r} is {cut(repr(value), 60)}, not a number")
         shape = np.shape(value)
         if size == 1 and shape not in ((), (1,)):
             raise _bad_output(sc, name, t, f"output {port!r} has shape {shape}; the port has size 1 (a float)")
@@ -236,12 +236,7 @@ def _check_outputs(sc: Scenario, name: str, outs: list[tuple[str, int, int]], re
         try:
             np.asarray(value, dtype=float)
         except (TypeError, ValueError):
-            raise _bad_output(sc, name, t, f"output {port!r} is {_short(value)}, not a number") from None
-
-
-def _short(value) -> str:
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
+            raise _bad_output(sc, name, t, f"output {port!r} is {cut(repr(value), 60)}, not a number") from None
 
 
 def run_inline(

@@ -37,7 +37,7 @@ from typing import Any, Iterable, Mapping
 
 import yaml
 
-from .errors import CosimError, ScenarioError, os_problem, suggest
+from .errors import CosimError, ScenarioError, cut, os_problem, suggest
 from .names import INSTANCE_NAME
 
 #: A scenario file is at most this many bytes (the shipped ones are a few KiB).
@@ -580,7 +580,8 @@ def apply_overrides(doc: _Doc, overrides: Iterable[str]) -> list[CosimError]:
             elif not isinstance(node, dict):
                 held = format_path(real_path)
                 problems.append(CosimError(f"--set {path_text}: {held} is not a mapping", where="--set",
-                                           fix=f"{held} holds {_short(node)}: set it as a whole (--set {held}=...)"))
+                                           fix=f"{held} holds {cut(repr(node), 60)}: set it as a whole "
+                                               f"(--set {held}=...)"))
                 ok = False
                 break
             real_path.append(seg)
@@ -903,12 +904,6 @@ class Key:
         return text + (f" {self.unit}" if self.unit and self.type != "integer" else "")
 
 
-def _shown(v: Any) -> str:
-    """`v` as a message shows it: a value of hundreds of digits or characters cut to its start and length."""
-    text = repr(v)
-    return text if len(text) <= 40 else f"{text[:24]}... ({len(text)} characters)"
-
-
 def _num(x: float) -> str:
     """1, 0.001, 1e+06, 2147483647: a bound as a reader writes it."""
     return str(int(x)) if float(x).is_integer() and abs(x) < 1e7 or isinstance(x, int) else f"{x:g}"
@@ -1109,24 +1104,27 @@ def _value(doc: _Doc, probs: _Problems, data: dict, key: Key, path: Path_) -> An
 def _problem(key: Key, v: Any) -> tuple[str, str] | None:
     """(what, fix) if `v` does not fit `key`'s type, range or choices."""
     t, rng = key.type, key.range_text()
+    def shown() -> str:             # a value of hundreds of digits: its start and length
+        return cut(repr(v), 40, keep=24)
+
     if t in ("seconds", "number", "integer"):
         whole = t == "integer"
         kind = "a whole number" + (f" of {key.unit}" if whole and key.unit else "") if whole else "a number"
         if isinstance(v, bool) or not isinstance(v, int if whole else (int, float)):
-            return f"must be {kind}, got {_shown(v)}", f"give {kind}" + (f": {rng}" if rng else "")
+            return f"must be {kind}, got {shown()}", f"give {kind}" + (f": {rng}" if rng else "")
         try:
             finite = math.isfinite(v)
         except OverflowError:       # an integer beyond a float's range: above every integer key's high bound
             finite = whole
         if not finite:
-            return f"must be a finite number, got {_shown(v)}", f"give {kind}: {rng}"
+            return f"must be a finite number, got {shown()}", f"give {kind}: {rng}"
         unit = f" {key.unit}" if key.unit and not whole else ""
         if key.low is not None and (v <= key.low if key.low_open else v < key.low):
             what = ("must be positive" if key.low_open and key.low == 0 else
                     f"must be {'more than' if key.low_open else 'at least'} {_num(key.low)}{unit}")
-            return f"{what}, got {_shown(v)}", f"give {kind}: {rng}"
+            return f"{what}, got {shown()}", f"give {kind}: {rng}"
         if key.high is not None and v > key.high:
-            return f"must be at most {_num(key.high)}{unit}, got {_shown(v)}", f"give {kind}: {rng}"
+            return f"must be at most {_num(key.high)}{unit}, got {shown()}", f"give {kind}: {rng}"
         return None
     if t == "choice":
         if not isinstance(v, str) or v not in key.choices:
@@ -1134,9 +1132,9 @@ def _problem(key: Key, v: Any) -> tuple[str, str] | None:
         return None
     if t == "text":
         if isinstance(v, (dict, list)) or (key.default is REQUIRED and not str(v)):
-            return f"must be text, got {_shown(v)}", key.doc
+            return f"must be text, got {shown()}", key.doc
         if isinstance(v, str) and (bad := _NON_PRINTABLE.search(v)):
-            return f"{_short(v)} holds the control character U+{ord(bad.group()):04X}", "remove it (a \\0 or " \
+            return f"{cut(repr(v), 60)} holds the control character U+{ord(bad.group()):04X}", "remove it (a \\0 or " \
                 "\\x.. escape in a double-quoted string makes one)"
         return None
     if t == "name":
@@ -1146,11 +1144,11 @@ def _problem(key: Key, v: Any) -> tuple[str, str] | None:
         return None
     if t in ("mapping", "section"):
         if not isinstance(v, dict):
-            return f"must be a mapping, got {_shown(v)}", key.doc
+            return f"must be a mapping, got {shown()}", key.doc
         return None
     if t in ("items", "names"):
         if not isinstance(v, list):
-            return f"must be a list, got {_shown(v)}", key.doc
+            return f"must be a list, got {shown()}", key.doc
         return None
     return None     # endpoint, endpoints, link: read by their own functions
 
@@ -1183,7 +1181,7 @@ def _items(doc: _Doc, probs: _Problems, data: dict, prefix: str) -> list[tuple[i
     if items is None:
         return []
     if not isinstance(items, list):
-        probs.add(doc, (prefix,), f"{prefix} must be a list, got {_short(items)}",
+        probs.add(doc, (prefix,), f"{prefix} must be a list, got {cut(repr(items), 60)}",
                   fix=f"give a list of mappings: {key.doc}")
         return []
     out = []
@@ -1193,11 +1191,6 @@ def _items(doc: _Doc, probs: _Problems, data: dict, prefix: str) -> list[tuple[i
         else:
             _check_keys(doc, probs, item, prefix + "[]", (prefix, i))
     return out
-
-
-def _short(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def link_buffer_bytes(link: Any, h_ns: int, *, width: int = 1) -> int:
@@ -1403,7 +1396,7 @@ def _replay_problem(link: Any, base_dir: str) -> tuple[str, str] | None:
     """(what, fix) if a link's replay file is not a regular file of at most MAX_REPLAY_BYTES (before reading it)."""
     replay = link.get("replay") if isinstance(link, dict) else None
     if not isinstance(replay, str) or _NON_PRINTABLE.search(replay):
-        return None if not isinstance(replay, str) else (f"{_short(replay)} holds a control character",
+        return None if not isinstance(replay, str) else (f"{cut(repr(replay), 60)} holds a control character",
                                                           "give the CSV's path")
     path = Path(base_dir) / replay
     try:
@@ -1446,7 +1439,8 @@ def _events(doc: _Doc, probs: _Problems, data: dict, h_ns: int, stop_ns: int) ->
                 if ep:
                     events.append(EventSpec(at_ns // h_ns, ep, value, doc.where(path)))
             elif isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                probs.add(doc, path, f"must be a finite number, got {_short(value)}", fix="give a number in SI units")
+                probs.add(doc, path, f"must be a finite number, got {cut(repr(value), 60)}",
+                          fix="give a number in SI units")
             elif ep:
                 events.append(EventSpec(at_ns // h_ns, ep, float(value), doc.where(path)))
     return events
@@ -1463,7 +1457,7 @@ def _limits(doc: _Doc, probs: _Problems, raw: Any) -> list[tuple[Endpoint, float
               and all(isinstance(b, number) and not isinstance(b, bool) for b in bound) and bound[0] < bound[1]):
             lo, hi = float(bound[0]), float(bound[1])
         else:
-            probs.add(doc, ("run", "limits", target), f"limit {_short(bound)} is neither a positive bound nor "
+            probs.add(doc, ("run", "limits", target), f"limit {cut(repr(bound), 60)} is neither a positive bound nor "
                       "[low, high]", fix="for example mass.x: 1.0 or mass.x: [-0.1, 0.5]")
             continue
         if ep:
@@ -1538,7 +1532,7 @@ def _report(doc: _Doc, probs: _Problems, data: dict, metrics: list[MetricSpec]) 
     for part in ("claims", "figures"):
         items = raw.get(part) or []
         if not isinstance(items, list):
-            probs.add(doc, ("report", part), f"report.{part} must be a list, got {_short(items)}",
+            probs.add(doc, ("report", part), f"report.{part} must be a list, got {cut(repr(items), 60)}",
                       fix=_BY_PATH[f"report.{part}"].doc)
             items = []
         parts[part] = [(i, _section(doc, probs, item, f"report.{part}[]", ("report", part, i)), item)
@@ -1585,7 +1579,8 @@ def _report(doc: _Doc, probs: _Problems, data: dict, metrics: list[MetricSpec]) 
             if set(e) != {"from", "value"} or not isinstance(e.get("from"), str) or isinstance(v, bool) or \
                     not isinstance(v, (int, float)) or not math.isfinite(v):
                 probs.add(doc, path + ("expected",), f"expected must be {{from: text, value: a finite number}}, "
-                                                     f"got {_short(e)}", fix=_BY_PATH["report.claims[].expected"].doc)
+                                                     f"got {cut(repr(e), 60)}",
+                          fix=_BY_PATH["report.claims[].expected"].doc)
             else:
                 expected = (e["from"], float(v))
         if metric and kinds & {"rel", "abs"} and expected is None and c["paper"] is None:
@@ -1600,7 +1595,7 @@ def _report(doc: _Doc, probs: _Problems, data: dict, metrics: list[MetricSpec]) 
         bad = [s for s in f["signals"] + (f["with"] or []) if not isinstance(s, str) or not s]
         if bad or not f["signals"]:
             probs.add(doc, ("report", "figures", i), f"figure signals and with must be non-empty lists of names, "
-                      f"got {_short(bad or f['signals'])}", fix=_BY_PATH["report.figures[].signals"].doc)
+                      f"got {cut(repr(bad or f['signals']), 60)}", fix=_BY_PATH["report.figures[].signals"].doc)
             continue
         figures.append(FigureSpec(tuple(f["signals"]), f["caption"], tuple(f["with"] or ()), f["from"], f["to"],
                                   doc.where(("report", "figures", i))))
@@ -1624,7 +1619,7 @@ def _stations(doc: _Doc, probs: _Problems, data: dict, names: list[str]) -> list
             continue
         for j, m in enumerate(members):
             if not isinstance(m, str) or m not in names:
-                probs.add(doc, ("stations", st, j), f"station {st!r} names unknown instance {_short(m)}",
+                probs.add(doc, ("stations", st, j), f"station {st!r} names unknown instance {cut(repr(m), 60)}",
                           fix=suggest(m, names))
             elif m in placed:
                 probs.add(doc, ("stations", st, j), f"{m!r} is in stations {placed[m]!r} and {st!r}",

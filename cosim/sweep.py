@@ -437,10 +437,13 @@ def _points(scenario_path: str, vary, overrides: Sequence[str], signals: Sequenc
     from .wiring import build_wiring, check_controller_parameters, resolve_system
 
     ranges = [",".join(paths) for paths, values in vary if isinstance(values, Range)]
-    size = samples if samples is not None else math.prod(len(values) for _, values in vary if isinstance(values, list))
+    if samples is not None:
+        size, what = samples, f"--samples {samples}"
+    else:
+        size = math.prod(len(values) for _, values in vary if isinstance(values, list))
+        what = "the grid of the --vary lists"
     if size > MAX_RUNS:
-        raise CosimError(f"{'--samples ' + str(samples) if samples is not None else 'the grid of the --vary lists'}: "
-                         f"{size} runs, more than one sweep makes ({MAX_RUNS})",
+        raise CosimError(f"{what}: {size} runs, more than one sweep makes ({MAX_RUNS})",
                          fix="give fewer samples or values, or split the study into several sweeps")
     if samples is not None:
         grid = sample_points(vary, n=samples, seed=sample_seed, method=sampling)

@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from .controller import Controller, Port, exception_text, resolve_controller, user_frame
-from .errors import CacheError, CosimError, ScenarioError, suggest
+from .errors import CacheError, CosimError, ScenarioError, cut, suggest
 from .fmu import FLOAT64_TYPES, FMUInfo, Variable, kind_of, locate, parse_start, value_problem
 from .links import LinkSpec, link_seed, record_fields
 from .profile import phase
@@ -178,11 +178,6 @@ def _closest(name: str, valid: list[str]) -> str:
     return close[0] if close else ""
 
 
-def _short(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 80 else text[:77] + "..."
-
-
 def _unused_ports(scenario: Scenario, name: str, ctrl: Controller) -> str:
     """Connections into (or out of) a controller that declares no inputs (outputs): reset() forgot them."""
     for attr, ends in (("inputs", [str(cn.dst) for cn in scenario.connections if cn.dst.instance == name]
@@ -199,7 +194,7 @@ def _port_problem(ctrl: Controller) -> str:
         ports = getattr(ctrl, attr, None)
         if not isinstance(ports, (tuple, list)) or not all(isinstance(q, Port) for q in ports):
             comma = " (a one-element tuple needs a trailing comma: (Port(...),))" if isinstance(ports, Port) else ""
-            return f"self.{attr} is {_short(ports)} after reset(), not a tuple of cosim.controller.Port{comma}"
+            return f"self.{attr} is {cut(repr(ports), 80)} after reset(), not a tuple of cosim.controller.Port{comma}"
         names = [q.name for q in ports]
         dup = next((n for n in names if names.count(n) > 1), None)
         if dup is not None:
@@ -1025,7 +1020,8 @@ def check_start_values(scenario: Scenario, system: System, wiring: Wiring) -> No
         culprits = [(name, why) for name, values in by_parameter.items()
                     if (why := _refusal(info, p.name, values, scenario.run.stop_ns * 1e-9))]
         for name, why in culprits or [(None, refused)]:
-            what = f"{name} = {_short(_thaw_value(given[name]))}" if name in given else "these parameters together"
+            what = (f"{name} = {cut(repr(_thaw_value(given[name])), 80)}" if name in given
+                    else "these parameters together")
             problems.append(CosimError(f"plant {p.name!r} ({p.fmu}) refuses {what}: {why}",
                                        where=scenario.where("plants", pi, "parameters", *([name] if name else [])),
                                        fix=f"give a value the FMU accepts (cosim fmu info {p.fmu} lists its "
