@@ -102,25 +102,20 @@ def test_vary_reads_exponents_as_the_scenario_loader_does(tmp_path):
     assert float(rows[1]["mass.x final"]) - float(rows[0]["mass.x final"]) == pytest.approx(1e-3, abs=1e-9)
 
 
-def test_a_grid_point_the_scenario_rejects_fails_before_any_run(tmp_path, capsys):
+@pytest.mark.parametrize("vary, fragments", [
     # Found: a value off the step grid in the second grid point raised a ScenarioError in a
     # worker that did not unpickle: a BrokenProcessPool traceback.
-    out = tmp_path / "grid"
-    assert main(["sweep", str(ADMITTANCE), "--vary", "run.stop_time=1.0,0.0005", "--signal", "mass.x",
-                 "--out-dir", str(out)]) == 2
-    err = capsys.readouterr().err
-    assert "grid point 1 (run.stop_time=0.0005)" in err and "not a whole number of steps" in err
-    assert "Traceback" not in err and not list(out.glob("*.mcap"))
-
-
-def test_a_grid_point_a_controller_rejects_fails_before_any_run(tmp_path, capsys):
+    ("run.stop_time=1.0,0.0005", ["grid point 1 (run.stop_time=0.0005)", "not a whole number of steps"]),
     # Found: a controller parameter out of its range in the second grid point was checked only when
     # that run started: the first run ran, the second became an error row
+    ("controllers.adm.parameters.Md=5.0,-5.0", ["grid point 1 (controllers.adm.parameters.Md=-5)",
+                                                "parameter Md: -5.0 is out of range"]),
+])
+def test_a_grid_point_the_scenario_or_a_controller_rejects_fails_before_any_run(tmp_path, capsys, vary, fragments):
     out = tmp_path / "grid"
-    assert main(["sweep", str(ADMITTANCE), "--vary", "controllers.adm.parameters.Md=5.0,-5.0", "--signal", "mass.x",
-                 "--out-dir", str(out)]) == 2
+    assert main(["sweep", str(ADMITTANCE), "--vary", vary, "--signal", "mass.x", "--out-dir", str(out)]) == 2
     err = capsys.readouterr().err
-    assert "grid point 1 (controllers.adm.parameters.Md=-5)" in err and "parameter Md: -5.0 is out of range" in err
+    assert all(f in err for f in fragments), err
     assert "Traceback" not in err and not list(out.glob("*.mcap"))
 
 
