@@ -32,6 +32,7 @@ import numpy as np
 
 from cosim.controller import Controller, Param, Port
 from cosim.design_cache import cached_design
+from controllers import riccati
 
 
 def force_axis_model(Ks: float, K2: float) -> tuple[np.ndarray, np.ndarray]:
@@ -238,7 +239,7 @@ def augment(
 
 
 def steady_kalman_gain(
-    Phi_n: np.ndarray, C_a: np.ndarray, Q: np.ndarray, R: float
+    Phi_n: np.ndarray, C_a: np.ndarray, Q: np.ndarray, R: float, *, named: Mapping[str, object] | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """Steady-state AOB filter gain K (eq. 34) and a-priori covariance P1.
 
@@ -252,6 +253,8 @@ def steady_kalman_gain(
         System noise matrix Q_k (eq. 38).
     R : float
         Measurement noise R_k.
+    named : mapping, optional
+        The parameters the model came from, named in a DesignError (default: Q's diagonal and R).
 
     Returns
     -------
@@ -267,14 +270,16 @@ def steady_kalman_gain(
     ``L = Phi_n P1 C^T (C P1 C^T + R)^-1`` of the one-step estimator
     x_e[n+1] = A x_e[n] + L (y[n] - C x_e[n]) and the a-priori P1; the AOB
     update x_k = x_pred + K (y_k - C x_pred) needs the filter gain, computed
-    here from P1 (so L = Phi_n K, which the tests check).
+    here from P1 (so L = Phi_n K, which the tests check). The solution is
+    checked in its Riccati equation (`controllers.riccati.dlqe`).
     """
-    import control  # lazy: a run whose designs are cached never imports python-control (1-2 s)
-
     m = Phi_n.shape[0]
     C = np.asarray(C_a, dtype=float).reshape(1, m)
-    _, P1, _ = control.dlqe(Phi_n, np.eye(m), C, Q, np.array([[float(R)]]))
-    P1 = np.asarray(P1)
+    if named is None:
+        named = {"Q diagonal": np.diag(Q).tolist(), "R": float(R)}
+    P1 = riccati.dlqe(Phi_n, C, Q, np.array([[float(R)]]), what="the steady Kalman gain (eq. 34-36)", named=named,
+                      fix="the weights Q11, Qii, Qp and R, or a deadtime Td that is a vanishing fraction of the "
+                          "period, span too many decades for double precision: bring them nearer each other")
     K = (P1 @ C.T).ravel() / ((C @ P1 @ C.T).item() + float(R))
     return K, P1
 
@@ -439,7 +444,7 @@ def aob_noise_matrix(*, Q11: float, Qii: float, Qp: float, n: int) -> np.ndarray
     return np.diag(q)
 
 
-@cached_design("controllers.aob.design_axis", version="1", returns=AxisDesign)
+@cached_design("controllers.aob.design_axis", version="2", returns=AxisDesign)
 def design_axis(
     *, Ks: float, K2: float, tau: float, h: float, Td: float, Q11: float, Qii: float, Qp: float, R: float
 ) -> AxisDesign:
@@ -481,7 +486,8 @@ def design_axis(
     L_r = state_feedback_gain(Phi_r, Gamma_r, reference_poles(tau=tau, h=h, n_dead=d))
     Phi_n, Gamma_n, C_a = augment(Phi_r, Gamma_r, C_r)
     Q = aob_noise_matrix(Q11=Q11, Qii=Qii, Qp=Qp, n=Phi_n.shape[0])
-    K, P1 = steady_kalman_gain(Phi_n, C_a, Q, R)
+    K, P1 = steady_kalman_gain(Phi_n, C_a, Q, R, named={"Td": f"{Td:g} s", "h": f"{h:g} s", "Q11": Q11,
+                                                            "Qii": Qii, "Qp": Qp, "R": R})
     return AxisDesign(Phi_r, Gamma_r, C_r, L_r, Phi_n, Gamma_n, C_a, Q, float(R), K, P1, 2, d)
 
 

@@ -29,6 +29,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import pinocchio as pin
 
+from controllers import riccati
 from controllers._linalg import solve
 from controllers.admittance import load_robot_model
 from cosim.controller import Controller, Param, Port
@@ -110,7 +111,7 @@ def free_subsystem(act: Actuator, H_ii: float, h_i: float) -> tuple[np.ndarray, 
     return C @ (A + h_i * np.outer(f, _T_POS)), C @ b, C @ f
 
 
-@cached_design("controllers.decentralized.local_gains", version="1")
+@cached_design("controllers.decentralized.local_gains", version="2")
 def local_gains(A_hat: np.ndarray, b_hat: np.ndarray, Q: np.ndarray, r: float, Pi: float,
                 *, dt: float | None = None) -> np.ndarray:
     """Local LQ gains with prescribed degree of stability Pi.
@@ -145,8 +146,9 @@ def local_gains(A_hat: np.ndarray, b_hat: np.ndarray, Q: np.ndarray, r: float, P
     sampled loop. The continuous design puts the pressure pole at -5e3 to
     -1.3e4 1/s, which a 1 ms loop cannot realise; hence the discrete one.
     States are scaled to unit-order entries for the Riccati solve (pressures
-    are 1e6-1e7 Pa) and the gains scaled back. Cached on disk by its
-    arguments (`cosim.design_cache`).
+    are 1e6-1e7 Pa) and the gains scaled back; the solution is checked in its
+    equation (`controllers.riccati`). Cached on disk by its arguments
+    (`cosim.design_cache`).
     """
     import control  # lazy: a run whose designs are cached never imports python-control (1-2 s)
 
@@ -154,12 +156,19 @@ def local_gains(A_hat: np.ndarray, b_hat: np.ndarray, Q: np.ndarray, r: float, P
     Az = solve(S, A_hat @ S)
     bz = solve(S, b_hat.reshape(3, 1))
     Qz = S.T @ Q @ S
+    named = {"Q": np.diag(Q).tolist(), "r": float(r), "Pi": float(Pi)}
+    what = "the local LQ gain with prescribed degree of stability (eq. 13-14)"
+    fix = ("bring Q, r and Pi nearer each other and the paper's (Pi = 5 1/s): weights that span too many "
+           "decades, or a Pi dt so large that exp(-Pi dt) is 0, have no solution in double precision")
     if dt is None:
-        K, _, _ = control.lqr(Az + Pi * np.eye(3), bz, Qz, np.array([[r]]))
+        K, _ = riccati.lqr(Az + Pi * np.eye(3), bz, Qz, np.array([[r]]), what=what, named=named, fix=fix)
     else:
         sysd = control.c2d(control.ss(Az, bz, np.eye(3), np.zeros((3, 1))), dt, method="zoh")
         rho = np.exp(-Pi * dt)
-        K, _, _ = control.dlqr(np.asarray(sysd.A) / rho, np.asarray(sysd.B) / rho, Qz * dt, np.array([[r * dt]]))
+        with np.errstate(all="ignore"):     # rho = 0 (Pi dt > 745): the model is not finite, which dlqr refuses
+            A_rho, B_rho = np.asarray(sysd.A) / rho, np.asarray(sysd.B) / rho
+        K, _ = riccati.dlqr(A_rho, B_rho, Qz * dt, np.array([[r * dt]]), what=what,
+                            named={**named, "dt": float(dt)}, fix=fix)
     return (np.asarray(K) @ np.linalg.inv(S)).ravel()
 
 

@@ -32,12 +32,13 @@ import numpy as np
 
 from cosim.controller import Controller, Param, Port
 from cosim.design_cache import cached_design
+from controllers import riccati
 
 if TYPE_CHECKING:       # annotations only: the design functions import python-control themselves
     import control
 
 
-@cached_design("controllers.hybrid.position_loop", version="1")
+@cached_design("controllers.hybrid.position_loop", version="2")
 def position_loop(*, m1: float = 1.0, Q: np.ndarray | None = None, R: float = 1.0
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """LQR state feedback of the position loop m1 x_c'' = u1.
@@ -62,15 +63,16 @@ def position_loop(*, m1: float = 1.0, Q: np.ndarray | None = None, R: float = 1.
 
     Notes
     -----
-    Implements eq. (9)-(14) of seed 003 through `control.lqr`. Cached on
-    disk by its arguments (`cosim.design_cache`).
+    Implements eq. (9)-(14) of seed 003 through `control.lqr`, the solution
+    checked in its equation (`controllers.riccati.lqr`). Cached on disk by
+    its arguments (`cosim.design_cache`).
     """
-    import control  # lazy: a run whose designs are cached never imports python-control (1-2 s)
-
     A = np.array([[0.0, 1.0], [0.0, 0.0]])
     b = np.array([[0.0], [1.0 / m1]])
     Q = np.eye(2) if Q is None else np.asarray(Q, dtype=float)
-    K, P, _ = control.lqr(A, b, Q, np.array([[R]]))
+    K, P = riccati.lqr(A, b, Q, np.array([[R]]), what="the position loop's LQR gain (eq. 13)",
+                       named={"m1": float(m1), "Q": Q.tolist(), "R": float(R)},
+                       fix="m1, Q and R span too many decades for double precision: bring them nearer each other")
     return np.asarray(K).ravel(), np.asarray(P), A, b.ravel()
 
 

@@ -1,7 +1,8 @@
 """The Controller interface: named, sized, united ports and parameters.
 
 Index: `Port`, `Param`, `Controller`, `WRENCH_UNITS`, `registered`, `resolve_controller`,
-`ControllerTypeError`, `ParameterRangeError`, `user_frame`, `exception_text`.
+`ControllerTypeError`, `ParameterError`, `ParameterRangeError`, `DesignError`, `user_frame`,
+`exception_text`.
 
 A controller declares its ports and parameters, gets ``reset(params, dt=...)``
 once before step 0 and ``step(t, inputs) -> outputs`` every period, and keeps
@@ -106,12 +107,22 @@ class Param:
         return None
 
 
-class ParameterRangeError(ValueError):
-    """A parameter's value outside its declared range: ``args[0]`` says which, `fix` what to give."""
+class ParameterError(ValueError):
+    """A controller's parameters refused with their own fix: ``args[0]`` says what is wrong, `fix`
+    what to give. The scenario's check prints that fix, not its guesses."""
 
     def __init__(self, what: str, fix: str) -> None:
         super().__init__(what)
         self.fix = fix
+
+
+class ParameterRangeError(ParameterError):
+    """A parameter's value outside its declared range."""
+
+
+class DesignError(ParameterError):
+    """A design in `reset` (a Riccati equation, a pole placement) with no usable solution for the
+    parameters given (controllers/riccati.py)."""
 
 
 class Controller:

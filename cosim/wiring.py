@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from .controller import Controller, Port, exception_text, resolve_controller, user_frame
+from .controller import Controller, ParameterError, Port, exception_text, resolve_controller, user_frame
 from .errors import CacheError, CosimError, ScenarioError, cut, suggest
 from .fmu import FLOAT64_TYPES, FMUInfo, Variable, kind_of, locate, parse_start, value_problem
 from .links import LinkSpec, link_seed, record_fields
@@ -155,7 +155,10 @@ def check_controller_parameters(scenario: Scenario) -> None:
 
 
 def _reset_fix(cls: type[Controller], given: dict[str, Any], listing: str, exc: Exception) -> str:
-    """The fix line of a failed reset: a wrong signature, or a list given where the default is one number."""
+    """The fix line of a failed reset: the controller's own (a `ParameterError`'s), a wrong signature,
+    or a list given where the default is one number."""
+    if isinstance(exc, ParameterError):
+        return exc.fix
     if isinstance(exc, TypeError) and not user_frame(exc):   # the call itself failed: the signature
         return "define it as def reset(self, params, *, dt): (dt is keyword-only)"
     # a parameter the controller's own message names is its message's business: many take one

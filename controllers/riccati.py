@@ -1,0 +1,124 @@
+"""The controllers' Riccati designs: solved by python-control, then checked before use.
+
+Index: `lqr`, `dlqr`, `dlqe`, `care_residual`, `dare_residual`, `RESIDUAL_TOL`.
+
+python-control solves these through scipy's ``solve_continuous_are`` and
+``solve_discrete_are``, which can return a matrix that does not solve its
+equation, with no error, when the weights or the model span many decades. Two
+cases found by fuzzing seed 000's AOB design (Ks 100 N/m, K2 80 1/s, tau 75 ms,
+h 2 ms, Qii 1e-12, Qp 1e-3, R 85):
+- Q11 = 1e10 gave a steady filter gain whose second entry was 0.56, where the
+  Riccati recursion iterated to its fixed point gives 0.0025;
+- Td = 1e-150 s gave an entry of -0.00087 where it converges to +0.0034.
+Only scipy's balancing printed a numpy warning ("invalid value encountered in
+cast"). Each function here solves with python-control and puts the solution back
+into its equation. A relative residual above `RESIDUAL_TOL`, a solution that is
+not finite, or the solver's own failure is one `cosim.controller.DesignError`. It
+names the design and the parameters it was given, so a scenario's check refuses
+them at their line. The solver's floating-point warnings are not printed: the
+residual decides.
+
+The residual is relative to the largest entry of the equation's terms. A
+backward-stable solve leaves about 1e-15 of it; the solutions above left 1e-3 and
+0.73.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+from cosim.controller import DesignError
+
+#: the largest relative residual a solution may leave in its Riccati equation
+RESIDUAL_TOL = 1e-8
+
+
+def care_residual(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, S: np.ndarray) -> float:
+    """Relative residual of A^T S + S A - S B R^-1 B^T S + Q = 0 (the continuous LQR equation)."""
+    AS = A.T @ S
+    SBRBS = S @ B @ np.linalg.solve(R, B.T @ S)
+    return _relative(AS + AS.T - SBRBS + Q, AS, SBRBS, Q)
+
+
+def dare_residual(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, S: np.ndarray) -> float:
+    """Relative residual of A^T S A - S - A^T S B (R + B^T S B)^-1 B^T S A + Q = 0 (the discrete LQR
+    equation; the steady Kalman filter's is this one for (A^T, C^T))."""
+    ASA = A.T @ S @ A
+    ASB = A.T @ S @ B
+    gain = ASB @ np.linalg.solve(R + B.T @ S @ B, ASB.T)
+    return _relative(ASA - S - gain + Q, ASA, S, gain, Q)
+
+
+def _relative(residual: np.ndarray, *terms: np.ndarray) -> float:
+    scale = max(float(np.max(np.abs(t))) for t in terms)
+    size = float(np.max(np.abs(residual)))
+    if not (math.isfinite(size) and math.isfinite(scale)):
+        return math.inf
+    return size / scale if scale > 0 else size
+
+
+def lqr(A, B, Q, R, *, what: str, named: Mapping[str, object], fix: str) -> tuple[np.ndarray, np.ndarray]:
+    """(K, S) of `control.lqr(A, B, Q, R)`, checked (`care_residual`); DesignError names `what` and `named`."""
+    A, B, Q, R = _matrices(A, B, Q, R, what=what, named=named, fix=fix)
+    K, S = _solved("lqr", A, B, Q, R, what=what, named=named, fix=fix)
+    _check(care_residual(A, B, Q, R, S), what=what, named=named, fix=fix)
+    return K, S
+
+
+def dlqr(A, B, Q, R, *, what: str, named: Mapping[str, object], fix: str) -> tuple[np.ndarray, np.ndarray]:
+    """(K, S) of `control.dlqr(A, B, Q, R)`, checked (`dare_residual`); DesignError names `what` and `named`."""
+    A, B, Q, R = _matrices(A, B, Q, R, what=what, named=named, fix=fix)
+    K, S = _solved("dlqr", A, B, Q, R, what=what, named=named, fix=fix)
+    _check(dare_residual(A, B, Q, R, S), what=what, named=named, fix=fix)
+    return K, S
+
+
+def dlqe(A, C, Q, R, *, what: str, named: Mapping[str, object], fix: str) -> np.ndarray:
+    """The a-priori covariance P of `control.dlqe(A, I, C, Q, R)` (process noise on every state),
+    checked as the discrete equation of (A^T, C^T); DesignError names `what` and `named`."""
+    A, C, Q, R = _matrices(A, C, Q, R, what=what, named=named, fix=fix)
+    P = _solved("dlqe", A, np.eye(A.shape[0]), C, Q, R, what=what, named=named, fix=fix)
+    _check(dare_residual(A.T, C.T, Q, R, P), what=what, named=named, fix=fix)
+    return P
+
+
+def _matrices(*arrays, what: str, named: Mapping[str, object], fix: str) -> list[np.ndarray]:
+    """The arrays as 2-D float matrices; a DesignError if any entry is not finite (the model overflowed)."""
+    out = [np.atleast_2d(np.asarray(a, dtype=float)) for a in arrays]
+    if not all(np.all(np.isfinite(a)) for a in out):
+        raise DesignError(f"{what} has a model that is not finite for {_listed(named)}", fix)
+    return out
+
+
+def _solved(name: str, *args: np.ndarray, what: str, named: Mapping[str, object], fix: str):
+    """python-control's `name` on `args`: (K, S) of lqr/dlqr, P of dlqe; its failure as a DesignError."""
+    import control  # lazy: a run whose designs are cached never imports python-control (1-2 s)
+
+    try:
+        with np.errstate(all="ignore"):     # the residual, not a warning from inside the solver, decides
+            first, second, _ = getattr(control, name)(*args)
+    except (ValueError, ArithmeticError) as exc:      # LinAlgError is a ValueError
+        raise DesignError(f"{what} has no solution for {_listed(named)}: the solver said {exc}", fix) from exc
+    if name == "dlqe":
+        return _finite(np.asarray(second), what=what, named=named, fix=fix)
+    return (_finite(np.asarray(first), what=what, named=named, fix=fix),
+            _finite(np.asarray(second), what=what, named=named, fix=fix))
+
+
+def _finite(x: np.ndarray, *, what: str, named: Mapping[str, object], fix: str) -> np.ndarray:
+    if not np.all(np.isfinite(x)):
+        raise DesignError(f"{what} has no finite solution for {_listed(named)}", fix)
+    return x
+
+
+def _check(residual: float, *, what: str, named: Mapping[str, object], fix: str) -> None:
+    if not residual <= RESIDUAL_TOL:
+        raise DesignError(f"{what} was not solved for {_listed(named)}: the solver's answer leaves a relative "
+                          f"residual of {residual:.2g} in its Riccati equation (at most {RESIDUAL_TOL:g})", fix)
+
+
+def _listed(named: Mapping[str, object]) -> str:
+    return ", ".join(f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}" for k, v in named.items())
