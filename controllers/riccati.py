@@ -15,8 +15,8 @@ cast"). Each function here solves with python-control and puts the solution back
 into its equation. A relative residual above `RESIDUAL_TOL`, a solution that is
 not finite, or the solver's own failure is one `cosim.controller.DesignError`. It
 names the design and the parameters it was given, so a scenario's check refuses
-them at their line. The solver's floating-point warnings are not printed: the
-residual decides.
+them at their line. The solver's warnings (numpy's floating-point ones, scipy's
+LinAlgWarning) are not printed: the residual decides.
 
 The residual is relative to the largest entry of the equation's terms. A
 backward-stable solve leaves about 1e-15 of it; the solutions above left 1e-3 and
@@ -26,6 +26,7 @@ backward-stable solve leaves about 1e-15 of it; the solutions above left 1e-3 an
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Mapping
 
 import numpy as np
@@ -97,8 +98,9 @@ def _solved(name: str, *args: np.ndarray, what: str, named: Mapping[str, object]
     """python-control's `name` on `args`: (K, S) of lqr/dlqr, P of dlqe; its failure as a DesignError."""
     import control  # lazy: a run whose designs are cached never imports python-control (1-2 s)
 
-    try:
-        with np.errstate(all="ignore"):     # the residual, not a warning from inside the solver, decides
+    try:   # the residual decides, not a warning from inside the solver (numpy's, scipy's LinAlgWarning)
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
             first, second, _ = getattr(control, name)(*args)
     except (ValueError, ArithmeticError) as exc:      # LinAlgError is a ValueError
         raise DesignError(f"{what} has no solution for {_listed(named)}: the solver said {exc}", fix) from exc

@@ -8,6 +8,7 @@ printed only a numpy warning from inside scipy.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -105,11 +106,15 @@ def test_a_solver_failure_is_one_design_error():
     # f_d is a list there, which the check's guesses used to offer as the cause
     ("scenarios/seed000_puma_approach.yaml", "controllers.aob.parameters.Q11=1e150", "Q11 = 1e+150"),
     ("scenarios/seed003_sac.yaml", "controllers.hyb.parameters.m1=1e-100", "m1 = 1e-100"),
+    ("scenarios/seed003_conventional.yaml", "controllers.hyb.parameters.m1=1e300", "m1 = 1e+300"),  # LinAlgWarning
     ("scenarios/seed004_adaptive_0kg.yaml", "controllers.dec.parameters.Pi=1e20", "Pi = 1e+20"),   # exp(-Pi dt) = 0
 ])
 def test_a_scenario_whose_design_fails_is_refused_at_its_controller_without_a_warning(
         scenario, setting, name, capsys):
-    assert main(["check", scenario, "--set", setting]) == 2
+    with warnings.catch_warnings(record=True) as caught:    # pytest would keep them from stderr
+        warnings.simplefilter("always")
+        assert main(["check", scenario, "--set", setting]) == 2
+    assert [str(w.message) for w in caught] == []
     err = capsys.readouterr().err
     assert name in err and "DesignError" in err
     assert "fix: " in err and "nearer" in err
