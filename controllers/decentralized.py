@@ -158,8 +158,9 @@ def local_gains(A_hat: np.ndarray, b_hat: np.ndarray, Q: np.ndarray, r: float, P
     Qz = S.T @ Q @ S
     named = {"Q": np.diag(Q).tolist(), "r": float(r), "Pi": float(Pi)}
     what = "the local LQ gain with prescribed degree of stability (eq. 13-14)"
-    fix = ("bring Q, r and Pi nearer each other and the paper's (Pi = 5 1/s): weights that span too many "
-           "decades, or a Pi dt so large that exp(-Pi dt) is 0, have no solution in double precision")
+    fix = ("bring Q, r, Pi and the model's numbers (actuators, payloads) nearer the paper's (Table 2): weights "
+           "that span too many decades, a Pi dt so large that exp(-Pi dt) is 0, or extreme masses or actuator "
+           "numbers have no solution in double precision")
     if dt is None:
         K, _ = riccati.lqr(Az + Pi * np.eye(3), bz, Qz, np.array([[r]]), what=what, named=named, fix=fix)
     else:
