@@ -306,6 +306,7 @@ typedef struct {
     const double *lim_lo;
     const double *lim_hi;
     size_t n_lim;
+    long stretched;      /* the last step a stretch made, kept for an interrupt that loses its result */
 } Step;
 
 size_t cosim_sizeof_step(void) { return sizeof(Step); }
@@ -340,7 +341,9 @@ long cosim_step(Step *s, double t, double h) {
  * (no controller, record, event or link is due: cosim/orchestrator.py decides):
  * each checks Y and then steps every plant from t = k h, exactly the calls
  * the loop would have made one by one. Returns -1 if all n went well, else the
- * result of the first step that did not (as cosim_step's), that step in *at. */
+ * result of the first step that did not (as cosim_step's), that step in *at.
+ * s->stretched is the last step made: a Ctrl-C during the call raises in the
+ * loop as the call returns, before its result is kept, and the loop reads it there. */
 long cosim_step_stretch(Step *s, long k, long n, double h, long *at) {
     int check_first = s->check_first;
     long r = -1;
@@ -351,6 +354,7 @@ long cosim_step_stretch(Step *s, long k, long n, double h, long *at) {
             *at = j;
             break;
         }
+        s->stretched = j;
     }
     s->check_first = check_first;
     return r;

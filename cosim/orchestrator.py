@@ -620,6 +620,8 @@ def _run_loop(sc: Scenario, wiring: Wiring, state: RunState, plan: StepPlan, *, 
                         break
                     last = k + 1            # record the outputs of the finished step, then stop
     except KeyboardInterrupt:
+        if stretch is not None:     # a Ctrl-C during a stretch raises as it returns, before k is set
+            k = max(k, plan.stepper.stretched())
         status, message = "interrupted", f"interrupted by {stops.stopped_by()} at t = {k * h:.9g} s"
     finally:
         state.k = k     # the steps done, also when a step raised (a distributed part reports them)

@@ -48,7 +48,7 @@ class _Step(ctypes.Structure):
     _fields_ = [("plants", POINTER(_Plant)), ("order", POINTER(c_long)), ("n", c_size_t),
                 ("Y", POINTER(c_double)), ("nY", c_size_t), ("gauss_seidel", c_int), ("check_first", c_int),
                 ("phase", c_int), ("status", c_int), ("lim_idx", POINTER(c_long)), ("lim_lo", POINTER(c_double)),
-                ("lim_hi", POINTER(c_double)), ("n_lim", c_size_t)]
+                ("lim_hi", POINTER(c_double)), ("n_lim", c_size_t), ("stretched", c_long)]
 
 
 #: Each ctypes struct with the C function returning the size of its twin in _stepper.c.
@@ -194,7 +194,13 @@ class PlantStepper:
         that did not go well. For steps at which the loop has nothing else to do.
         """
         self._step_struct.check_first = int(check_first)
+        self._step_struct.stretched = -1
         return self._cosim_step, self._cosim_check, self._step_ref
+
+    def stretched(self) -> int:
+        """The last step a `stretch` call made (-1 if none has): what a stretch whose result an
+        interrupt took had done."""
+        return self._step_struct.stretched
 
     def step(self, t: float, h: float) -> "Termination | None":
         """Step every plant from `t` over `h` s; FMUError (from the failing instance) on failure."""

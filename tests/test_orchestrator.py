@@ -177,6 +177,40 @@ def test_a_terminate_request_inside_a_stretch_ends_the_run_as_step_by_step(tmp_p
     assert trace_a == trace_b
 
 
+def test_a_ctrl_c_during_a_stretch_reports_the_steps_the_stretch_made(tmp_path, monkeypatch):
+    # SIGINT arriving while cosim_step_stretch runs in C raises in the loop as the call returns,
+    # before the loop keeps its result: the run's t and steps must still be those of the plants
+    # (the stretch's last step), not the step before the stretch
+    from cosim import orchestrator
+
+    find = orchestrator.StepPlan._find_stretches
+    made = []
+
+    def interrupting(plan, *args):
+        find(plan, *args)
+        inner = plan.stretch
+
+        def stretch(ref, k, n, h):
+            result = inner(ref, k, n, h)
+            if k > 300 and not made:
+                made.append(k + n - 1)
+                signal.raise_signal(signal.SIGINT)   # the handler runs here, as after the C call
+            return result
+
+        plan.stretch = stretch
+
+    monkeypatch.setattr(orchestrator.StepPlan, "_find_stretches", interrupting)
+    out = tmp_path / "i.mcap"
+    with pytest.raises(KeyboardInterrupt):
+        run(parse_scenario(MULTI_RATE.format(limits="")), out=str(out))
+    last = made[0]
+    assert (last + 1) % 4 == 0 or (last + 1) % 10 == 0     # a stretch ends before a record or controller step
+    info = trace_info(out)
+    assert info.status == "interrupted"
+    status = info.metadata["cosim.status"]
+    assert status["steps"] == str(last) and f"at t = {last * 0.001:.9g} s" in status["message"], status
+
+
 def test_controller_period_holds_outputs_between_calls(tmp_path):
     text = """
 run: {stop_time: 0.01, step: 0.001}
