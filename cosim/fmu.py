@@ -65,9 +65,11 @@ INTEGER_RANGES = {
 def value_problem(var: "Variable", value: Any, *, fmi3: bool) -> str | None:
     """What is wrong with `value` as `var`'s start or event value, before any FMU sees it; None if nothing.
 
-    A Boolean takes true/false (or 0/1); a float type a finite number; an integer type
-    a whole number within its C type and its declared min/max (a value beyond would be
-    wrapped by the FMI call, not refused: 3e9 as an fmi2Integer arrives as -1294967296).
+    A Boolean takes true/false (or 0/1); a float type a finite number within its
+    declared min/max (FMI keeps a variable's value within them, and an FMU that does not
+    check would simulate on); an integer type a whole number within its C type and its
+    declared min/max (a value beyond would be wrapped by the FMI call, not refused: 3e9 as
+    an fmi2Integer arrives as -1294967296).
     """
     kind = kind_of(var.type)
     if kind is None:
@@ -79,7 +81,7 @@ def value_problem(var: "Variable", value: Any, *, fmi3: bool) -> str | None:
     if not isinstance(value, (int, float)) or value != value or value in (float("inf"), float("-inf")):
         return f"{value!r} is not a finite number"
     if kind == "number":
-        return None
+        return _outside_declared(var, float(value))
     if value != int(value):
         return f"{value!r} is not a whole number"
     type_ = var.type if var.type != "Enumeration" else ("Int64" if fmi3 else "Integer")
@@ -93,6 +95,19 @@ def value_problem(var: "Variable", value: Any, *, fmi3: bool) -> str | None:
             low, high = (max(low, declared), high) if bound == 0 else (low, min(high, declared))
     if not low <= int(value) <= high:
         return f"{value:g} is outside {var.name}'s range [{low}, {high}] ({var.type})"
+    return None
+
+
+def _outside_declared(var: "Variable", value: float) -> str | None:
+    """A float value beyond its variable's declared min or max (FMI: a value stays within them), or None."""
+    for text, beyond, word in ((var.min, lambda lim: value < lim, "below"), (var.max, lambda lim: value > lim, "above")):
+        try:
+            limit = float(text) if text is not None else None
+        except ValueError:
+            limit = None
+        if limit is not None and beyond(limit):
+            unit = f" {var.unit}" if var.unit else ""
+            return f"{value:g}{unit} is {word} {var.name}'s declared {'min' if word == 'below' else 'max'} {limit:g}{unit}"
     return None
 
 

@@ -475,12 +475,18 @@ def _start_values(b: "_Builder", info: FMUInfo, p, where_of, pi: int) -> dict[st
                       f"give one number{' in ' + var.unit if var.unit else ''}, e.g. {vname}: "
                       f"{var.start if var.start is not None else 1.0}")
             elif (problem := value_problem(var, x, fmi3=info.fmi_version.startswith("3"))) is not None:
-                b.err(where, f"{p.name}.{vname}: {problem}",
-                      f"give {vname} a value of type {var.type}{' in ' + var.unit if var.unit else ''}, e.g. {vname}: "
+                b.err(where, f"{p.name}.{vname}: {problem}", _value_fix(var, vname) + f", e.g. {vname}: "
                       f"{var.start if var.start is not None else 1}")
             else:
                 out[vname] = x
     return out
+
+
+def _value_fix(var: Variable, vname: str) -> str:
+    """'give NAME a value of type T[ within its declared range][ in UNIT]': the fix for a refused value."""
+    bounds = "" if var.min is None and var.max is None else \
+        f" within [{var.min if var.min is not None else '-inf'}, {var.max if var.max is not None else 'inf'}]"
+    return f"give {vname} a value of type {var.type}{bounds}{' in ' + var.unit if var.unit else ''}"
 
 
 def _controller_event(b: "_Builder", ev, ctrl: Controller, input_slot: dict[str, int],
@@ -873,7 +879,7 @@ def _build_wiring(scenario: Scenario, system: System, node_of: dict[str, str] | 
         elif var is not None and vname in tunable:
             problem = value_problem(var, ev.value, fmi3=info.fmi_version.startswith("3"))
             if problem is not None:
-                b.err(ev.where, f"{ev.target}: {problem}", f"give {vname} a value of type {var.type}")
+                b.err(ev.where, f"{ev.target}: {problem}", _value_fix(var, vname))
                 continue
             param_events.append((ev.step, ev.target.instance, vname, ev.value))
         else:

@@ -54,8 +54,12 @@ def test_fmi3_error_status_names_instance_time_and_log(fmu3, tmp_path):
     assert "exceeds y_max = 0.2505" in text  # the FMU's own log line
 
 
-def test_fmi2_error_status_from_project_fmu(tmp_path):
-    # mass1d refuses a non-positive mass set by an event on its tunable parameter M
+def test_fmi2_error_status_from_project_fmu(tmp_path, monkeypatch):
+    # mass1d refuses a non-positive mass set by an event on its tunable parameter M (cosim's own
+    # check of M's declared min is taken away: this is the FMU's refusal, mid-run)
+    import cosim.fmu
+
+    monkeypatch.setattr(cosim.fmu, "_outside_declared", lambda var, value: None)
     text = """
 run: {stop_time: 1.0, step: 0.001}
 plants:

@@ -401,7 +401,12 @@ connections:
     assert "memory budget of 1 GiB" in err and "Traceback" not in err
 
 
-def test_a_parameter_the_fmu_refuses_is_reported_at_its_line(tmp_path, capsys):
+def test_a_parameter_the_fmu_refuses_is_reported_at_its_line(tmp_path, capsys, monkeypatch):
+    # the FMU's own refusal, as from an FMU that checks a range it does not declare: mass1d
+    # declares M >= 1e-9 kg, which cosim checks first, so that check is taken away here
+    import cosim.fmu
+
+    monkeypatch.setattr(cosim.fmu, "_outside_declared", lambda var, value: None)
     path = _write(tmp_path, edit("{M: 2.0}", "{M: -2.0}"))
     assert main(["check", path]) == 2
     err = capsys.readouterr().err

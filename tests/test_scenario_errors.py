@@ -155,6 +155,35 @@ def test_a_shipped_controllers_parameter_out_of_its_range_is_refused_at_its_line
     assert f".parameters.{name}" in err, err     # the field is named, not only the controller
 
 
+@pytest.mark.parametrize("low, high, value, problem", [
+    ("1e-9", None, -1.0, "-1 kg is below M's declared min 1e-09 kg"),
+    ("0", "10", 10.5, "10.5 kg is above M's declared max 10 kg"),
+    ("0", "10", 10.0, None),                      # the bounds themselves are in range
+    (None, None, -1e300, None),                   # no declared range: any finite number
+    ("not a number", None, -5.0, None),           # an unreadable bound is no bound
+])
+def test_a_float_value_is_held_to_its_variables_declared_range(low, high, value, problem):
+    from cosim.fmu import Variable, value_problem
+
+    var = Variable(name="M", vr=0, type="Real", causality="parameter", variability="tunable", initial=None,
+                   unit="kg", start="2", description="", min=low, max=high)
+    assert value_problem(var, value, fmi3=False) == problem
+
+
+@pytest.mark.parametrize("where, line, fix", [
+    ("plants", 5, "give M a value of type Real within [1e-9, inf] in kg, e.g. M: 2"),
+    ("events", 11, "give M a value of type Real within [1e-9, inf] in kg"),
+])
+def test_a_plant_value_below_its_declared_min_is_refused_at_its_line(write_scenario, capsys, where, line, fix):
+    # mass1d declares M >= 1e-9 kg: a start value or an event's value below it is refused before any
+    # FMU sees it (an FMU need not check its range, and one that does not would simulate on)
+    text = (GOOD.replace("{M: 2.0}", "{M: -1.0}") if where == "plants"
+            else GOOD.replace("events:\n", "events:\n  - {at: 0.02, set: {mass.M: -3.0}}\n"))
+    code, err, path = check(write_scenario, capsys, text)
+    assert code == 2 and f"{path}:{line}:" in err, err
+    assert "is below M's declared min 1e-09 kg" in err and f"fix: {fix}" in err, err
+
+
 def test_all_problems_reported_at_once(write_scenario, capsys):
     text = GOOD.replace("run: {", "runn: {").replace("name: gain", "name: mass")
     code, err, path = check(write_scenario, capsys, text)

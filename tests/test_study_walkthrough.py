@@ -47,7 +47,7 @@ def test_sweep_writes_a_summary_csv_and_goes_on_past_diverged_and_failed_runs(tm
                "--out-dir", str(out), "--jobs", "2"])
     captured = capsys.readouterr()
     assert rc == 2 and "Traceback" not in captured.err
-    assert "2 of 4 runs failed" in captured.err and "M must be positive" in captured.out
+    assert "2 of 4 runs failed" in captured.err and "below M's declared min 1e-09 kg" in captured.out
     rows = _summary(out)
     assert [(r["plants.mass.parameters.M"], r["controllers.adm.parameters.Md"], r["status"]) for r in rows] == [
         ("2.0", "1.0", "diverged"), ("2.0", "5.0", "complete"), ("-1.0", "1.0", "error"), ("-1.0", "5.0", "error")]
