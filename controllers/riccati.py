@@ -65,7 +65,7 @@ def lqr(A, B, Q, R, *, what: str, named: Mapping[str, object], fix: str) -> tupl
     """(K, S) of `control.lqr(A, B, Q, R)`, checked (`care_residual`); DesignError names `what` and `named`."""
     A, B, Q, R = _matrices(A, B, Q, R, what=what, named=named, fix=fix)
     K, S = _solved("lqr", A, B, Q, R, what=what, named=named, fix=fix)
-    _check(care_residual(A, B, Q, R, S), what=what, named=named, fix=fix)
+    _check(care_residual, A, B, Q, R, S, what=what, named=named, fix=fix)
     return K, S
 
 
@@ -73,7 +73,7 @@ def dlqr(A, B, Q, R, *, what: str, named: Mapping[str, object], fix: str) -> tup
     """(K, S) of `control.dlqr(A, B, Q, R)`, checked (`dare_residual`); DesignError names `what` and `named`."""
     A, B, Q, R = _matrices(A, B, Q, R, what=what, named=named, fix=fix)
     K, S = _solved("dlqr", A, B, Q, R, what=what, named=named, fix=fix)
-    _check(dare_residual(A, B, Q, R, S), what=what, named=named, fix=fix)
+    _check(dare_residual, A, B, Q, R, S, what=what, named=named, fix=fix)
     return K, S
 
 
@@ -82,7 +82,7 @@ def dlqe(A, C, Q, R, *, what: str, named: Mapping[str, object], fix: str) -> np.
     checked as the discrete equation of (A^T, C^T); DesignError names `what` and `named`."""
     A, C, Q, R = _matrices(A, C, Q, R, what=what, named=named, fix=fix)
     P = _solved("dlqe", A, np.eye(A.shape[0]), C, Q, R, what=what, named=named, fix=fix)
-    _check(dare_residual(A.T, C.T, Q, R, P), what=what, named=named, fix=fix)
+    _check(dare_residual, A.T, C.T, Q, R, P, what=what, named=named, fix=fix)
     return P
 
 
@@ -116,7 +116,14 @@ def _finite(x: np.ndarray, *, what: str, named: Mapping[str, object], fix: str) 
     return x
 
 
-def _check(residual: float, *, what: str, named: Mapping[str, object], fix: str) -> None:
+def _check(residual_of, *args: np.ndarray, what: str, named: Mapping[str, object], fix: str) -> None:
+    """A DesignError unless `residual_of(*args)` is at most RESIDUAL_TOL (an overflow or a singular
+    matrix in it counts as an infinite residual, without a warning)."""
+    with np.errstate(all="ignore"):
+        try:
+            residual = residual_of(*args)
+        except np.linalg.LinAlgError:
+            residual = math.inf
     if not residual <= RESIDUAL_TOL:
         raise DesignError(f"{what} was not solved for {_listed(named)}: the solver's answer leaves a relative "
                           f"residual of {residual:.2g} in its Riccati equation (at most {RESIDUAL_TOL:g})", fix)

@@ -119,3 +119,14 @@ def test_a_scenario_whose_design_fails_is_refused_at_its_controller_without_a_wa
     assert name in err and "DesignError" in err
     assert "fix: " in err and "nearer" in err
     assert "Warning" not in err and "is given" not in err and "Traceback" not in err
+
+
+def test_a_residual_that_overflows_or_meets_a_singular_matrix_is_a_design_error_without_a_warning():
+    B, Q = np.eye(2)[:, :1], np.eye(2)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for A, R, S in ((np.eye(2), [[0.0]], np.zeros((2, 2))),           # R + B^T S B singular
+                        (1e10 * np.eye(2), [[1.0]], np.full((2, 2), 1e300))):   # A^T S A overflows
+            with pytest.raises(DesignError, match="residual of inf"):
+                riccati._check(riccati.dare_residual, A, B, Q, np.array(R), S, what="t", named={}, fix="-")
+    assert [str(w.message) for w in caught] == []
