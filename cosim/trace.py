@@ -858,6 +858,11 @@ _MAX_BACKLOG = 4096
 #: this many between two looks at the clock
 _BATCH = 256
 _DRAIN_BATCH = 64
+#: a deferred recorder's drain writes rows once this many bytes of them wait: seed 001's
+#: master (rows of about 320 bytes) four at a time; its slave (1.4 KB) one at a time, as
+#: before. 4 KiB, three rows of the slave's a call, made the slave miss 2-5 x more deadlines
+#: (a block started near the end of the slack ran past it; docs/BENCHMARKS.md)
+_DRAIN_MIN_BYTES = 1024
 
 
 class StepRecorder:
@@ -955,9 +960,18 @@ class StepRecorder:
                                   chunk_bytes=chunk_bytes)
 
     def drain(self, until_ns: int) -> None:
-        """Write waiting steps, and close a due chunk, until `time.monotonic_ns()` reaches `until_ns`."""
+        """Write waiting steps, and close a due chunk, until `time.monotonic_ns()` reaches `until_ns`.
+
+        Rows are written once `_DRAIN_MIN_BYTES` of them wait: a block's fixed cost (about a
+        tenth of a millisecond of Python) is then paid for several small rows, not for each
+        (one row a call cost seed 001's master 137 us of each 0.7 ms step). Rows are written
+        whether or not a due chunk can be closed (see `_DEFERRED_CHUNK_BYTES` for a station
+        whose slack never holds a flush): gating them on the flush kept seed 001's slave
+        from writing until its backlog was full, which then wrote 64 rows in a step.
+        """
         clock = time.monotonic_ns
-        while self._waiting:
+        row_bytes = self._format_rows.row_bytes
+        while self._waiting and self._waiting * row_bytes >= _DRAIN_MIN_BYTES:
             now = clock()
             if now >= until_ns:
                 break

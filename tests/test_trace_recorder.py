@@ -54,7 +54,10 @@ def test_drain_stops_at_its_deadline_and_finish_writes_the_rest(tmp_path):
         recorder.drain(time.monotonic_ns())          # no slack: nothing written
         assert writer.n_messages == 0
         recorder.drain(time.monotonic_ns() + 10_000_000_000)
-        assert writer.n_messages == 500
+        # all but a remainder smaller than a block (cosim.trace._DRAIN_MIN_BYTES), which waits for more
+        from cosim.trace import _DRAIN_MIN_BYTES
+
+        assert 0 <= 500 - writer.n_messages < -(-_DRAIN_MIN_BYTES // recorder._format_rows.row_bytes)
         recorder.record(500, Y, 0)
         recorder.finish()
         assert writer.n_messages == 501
@@ -76,3 +79,31 @@ def test_a_deferred_recorder_never_drained_keeps_a_bounded_backlog_and_loses_not
     assert sorted(direct, key=lambda m: (m[0], m[1])) == \
         sorted(read_trace(tmp_path / "deferred.mcap"), key=lambda m: (m[0], m[1]))
     assert len(direct) == 3 * 12_000
+
+
+def test_drain_writes_blocks_of_steps_and_goes_on_when_no_flush_fits(tmp_path, monkeypatch):
+    # a realtime step's slack comes every step, one new row at a time: writing one row a call cost
+    # seed 001's master 137 us of each 700 us step (a block's fixed cost, for one row), so drain
+    # writes once _DRAIN_MIN_BYTES of rows wait. A station whose slack never holds a flush (seed
+    # 001's slave) must still have its rows written: a version that wrote only after closing a
+    # due chunk let the slave's backlog fill, and then record wrote 64 rows inside a step
+    import cosim.trace as trace
+
+    monkeypatch.setattr(trace, "_FLUSH_BUDGET_NS", 10 ** 15)     # no slack ever holds a flush
+    with TraceWriter(tmp_path / "t.mcap", metadata={}) as writer:
+        cid, template = writer.add_channel("/plants/a", [f"x{i}" for i in range(40)], [1] * 40, ["m"] * 40)
+        recorder = StepRecorder(writer, [(cid, template, np.arange(40))], deferred=True)
+        block = -(-trace._DRAIN_MIN_BYTES // recorder._format_rows.row_bytes)
+        assert 1 < block < trace._DRAIN_BATCH
+        Y = np.zeros(40)
+        written = []
+        for k in range(3000):
+            recorder.record(k, Y, 0)
+            before = writer.n_messages
+            recorder.drain(time.monotonic_ns() + 10_000_000_000)
+            written.append(writer.n_messages - before)
+        assert written[:block - 1] == [0] * (block - 1) and written[block - 1] == block
+        assert writer.pending_bytes > 4 * trace._DEFERRED_CHUNK_BYTES     # no chunk was closed ...
+        assert 3000 - writer.n_messages < block                           # ... and every block was written
+        recorder.finish()
+        assert writer.n_messages == 3000
