@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Mapping
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -63,70 +64,80 @@ def _relative(residual: np.ndarray, *terms: np.ndarray) -> float:
 
 def lqr(A, B, Q, R, *, what: str, named: Mapping[str, object], fix: str) -> tuple[np.ndarray, np.ndarray]:
     """(K, S) of `control.lqr(A, B, Q, R)`, checked (`care_residual`); DesignError names `what` and `named`."""
-    A, B, Q, R = _matrices(A, B, Q, R, what=what, named=named, fix=fix)
-    K, S = _solved("lqr", A, B, Q, R, what=what, named=named, fix=fix)
-    _check(care_residual, A, B, Q, R, S, what=what, named=named, fix=fix)
-    return K, S
+    return _gain("lqr", care_residual, A, B, Q, R, design=_Design(what, named, fix))
 
 
 def dlqr(A, B, Q, R, *, what: str, named: Mapping[str, object], fix: str) -> tuple[np.ndarray, np.ndarray]:
     """(K, S) of `control.dlqr(A, B, Q, R)`, checked (`dare_residual`); DesignError names `what` and `named`."""
-    A, B, Q, R = _matrices(A, B, Q, R, what=what, named=named, fix=fix)
-    K, S = _solved("dlqr", A, B, Q, R, what=what, named=named, fix=fix)
-    _check(dare_residual, A, B, Q, R, S, what=what, named=named, fix=fix)
-    return K, S
+    return _gain("dlqr", dare_residual, A, B, Q, R, design=_Design(what, named, fix))
 
 
 def dlqe(A, C, Q, R, *, what: str, named: Mapping[str, object], fix: str) -> np.ndarray:
     """The a-priori covariance P of `control.dlqe(A, I, C, Q, R)` (process noise on every state),
     checked as the discrete equation of (A^T, C^T); DesignError names `what` and `named`."""
-    A, C, Q, R = _matrices(A, C, Q, R, what=what, named=named, fix=fix)
-    P = _solved("dlqe", A, np.eye(A.shape[0]), C, Q, R, what=what, named=named, fix=fix)
-    _check(dare_residual, A.T, C.T, Q, R, P, what=what, named=named, fix=fix)
+    design = _Design(what, named, fix)
+    A, C, Q, R = design.matrices(A, C, Q, R)
+    P = design.finite(design.solved("dlqe", A, np.eye(A.shape[0]), C, Q, R)[1])
+    design.check(dare_residual, A.T, C.T, Q, R, P)
     return P
 
 
-def _matrices(*arrays, what: str, named: Mapping[str, object], fix: str) -> list[np.ndarray]:
-    """The arrays as 2-D float matrices; a DesignError if any entry is not finite (the model overflowed)."""
-    out = [np.atleast_2d(np.asarray(a, dtype=float)) for a in arrays]
-    if not all(np.all(np.isfinite(a)) for a in out):
-        raise DesignError(f"{what} has a model that is not finite for {_listed(named)}", fix)
-    return out
+def _gain(name: str, residual_of, A, B, Q, R, *, design: "_Design") -> tuple[np.ndarray, np.ndarray]:
+    """(K, S) of python-control's `name` (lqr or dlqr), each finite, S checked by `residual_of`."""
+    A, B, Q, R = design.matrices(A, B, Q, R)
+    K, S, _ = design.solved(name, A, B, Q, R)
+    K, S = design.finite(K), design.finite(S)
+    design.check(residual_of, A, B, Q, R, S)
+    return K, S
 
 
-def _solved(name: str, *args: np.ndarray, what: str, named: Mapping[str, object], fix: str):
-    """python-control's `name` on `args`: (K, S) of lqr/dlqr, P of dlqe; its failure as a DesignError."""
-    import control  # lazy: a run whose designs are cached never imports python-control (1-2 s)
+@dataclass(frozen=True)
+class _Design:
+    """One design's name, parameters and fix, and the checks whose failure is its DesignError."""
 
-    try:   # the residual decides, not a warning from inside the solver (numpy's, scipy's LinAlgWarning)
-        with np.errstate(all="ignore"), warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            first, second, _ = getattr(control, name)(*args)
-    except (ValueError, ArithmeticError) as exc:      # LinAlgError is a ValueError
-        raise DesignError(f"{what} has no solution for {_listed(named)}: the solver said {exc}", fix) from exc
-    if name == "dlqe":
-        return _finite(np.asarray(second), what=what, named=named, fix=fix)
-    return (_finite(np.asarray(first), what=what, named=named, fix=fix),
-            _finite(np.asarray(second), what=what, named=named, fix=fix))
+    what: str
+    named: Mapping[str, object]
+    fix: str
 
+    def error(self, how: str, detail: str = "") -> DesignError:
+        """'<what> <how> for <the parameters><detail>', with the design's fix."""
+        return DesignError(f"{self.what} {how} for {_listed(self.named)}{detail}", self.fix)
 
-def _finite(x: np.ndarray, *, what: str, named: Mapping[str, object], fix: str) -> np.ndarray:
-    if not np.all(np.isfinite(x)):
-        raise DesignError(f"{what} has no finite solution for {_listed(named)}", fix)
-    return x
+    def matrices(self, *arrays) -> list[np.ndarray]:
+        """The arrays as 2-D float matrices; a DesignError if any entry is not finite (the model overflowed)."""
+        out = [np.atleast_2d(np.asarray(a, dtype=float)) for a in arrays]
+        if not all(np.all(np.isfinite(a)) for a in out):
+            raise self.error("has a model that is not finite")
+        return out
 
+    def solved(self, name: str, *args: np.ndarray) -> tuple:
+        """python-control's `name` on `args` (its three results); its failure as a DesignError."""
+        import control  # lazy: a run whose designs are cached never imports python-control (1-2 s)
 
-def _check(residual_of, *args: np.ndarray, what: str, named: Mapping[str, object], fix: str) -> None:
-    """A DesignError unless `residual_of(*args)` is at most RESIDUAL_TOL (an overflow or a singular
-    matrix in it counts as an infinite residual, without a warning)."""
-    with np.errstate(all="ignore"):
-        try:
-            residual = residual_of(*args)
-        except np.linalg.LinAlgError:
-            residual = math.inf
-    if not residual <= RESIDUAL_TOL:
-        raise DesignError(f"{what} was not solved for {_listed(named)}: the solver's answer leaves a relative "
-                          f"residual of {residual:.2g} in its Riccati equation (at most {RESIDUAL_TOL:g})", fix)
+        try:   # the residual decides, not a warning from inside the solver (numpy's, scipy's LinAlgWarning)
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                return getattr(control, name)(*args)
+        except (ValueError, ArithmeticError) as exc:      # LinAlgError is a ValueError
+            raise self.error("has no solution", f": the solver said {exc}") from exc
+
+    def finite(self, x) -> np.ndarray:
+        x = np.asarray(x)
+        if not np.all(np.isfinite(x)):
+            raise self.error("has no finite solution")
+        return x
+
+    def check(self, residual_of, *args: np.ndarray) -> None:
+        """A DesignError unless `residual_of(*args)` is at most RESIDUAL_TOL (an overflow or a singular
+        matrix in it counts as an infinite residual, without a warning)."""
+        with np.errstate(all="ignore"):
+            try:
+                residual = residual_of(*args)
+            except np.linalg.LinAlgError:
+                residual = math.inf
+        if not residual <= RESIDUAL_TOL:
+            raise self.error("was not solved", f": the solver's answer leaves a relative residual of {residual:.2g} "
+                                               f"in its Riccati equation (at most {RESIDUAL_TOL:g})")
 
 
 def _listed(named: Mapping[str, object]) -> str:

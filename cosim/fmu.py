@@ -100,15 +100,21 @@ def value_problem(var: "Variable", value: Any, *, fmi3: bool) -> str | None:
 
 def _outside_declared(var: "Variable", value: float) -> str | None:
     """A float value beyond its variable's declared min or max (FMI: a value stays within them), or None."""
-    for text, beyond, word in ((var.min, lambda lim: value < lim, "below"), (var.max, lambda lim: value > lim, "above")):
-        try:
-            limit = float(text) if text is not None else None
-        except ValueError:
-            limit = None
-        if limit is not None and beyond(limit):
-            unit = f" {var.unit}" if var.unit else ""
-            return f"{value:g}{unit} is {word} {var.name}'s declared {'min' if word == 'below' else 'max'} {limit:g}{unit}"
+    unit = f" {var.unit}" if var.unit else ""
+    low, high = _declared(var.min), _declared(var.max)
+    if low is not None and value < low:
+        return f"{value:g}{unit} is below {var.name}'s declared min {low:g}{unit}"
+    if high is not None and value > high:
+        return f"{value:g}{unit} is above {var.name}'s declared max {high:g}{unit}"
     return None
+
+
+def _declared(text: str | None) -> float | None:
+    """A declared float bound; None if there is none or it does not read as a number."""
+    try:
+        return float(text) if text is not None else None
+    except ValueError:
+        return None
 
 
 def kind_of(type_: str) -> str | None:

@@ -911,6 +911,8 @@ class StepRecorder:
         self._first = 0          # the oldest waiting row's slot
         self._waiting = 0
         self._ns_per_row = 100_000.0     # drain's estimate, updated as it writes
+        row_bytes = self._format_rows.row_bytes
+        self._drain_rows = -(-_DRAIN_MIN_BYTES // row_bytes) if row_bytes else 1    # rows of _DRAIN_MIN_BYTES
         #: callables given every block of rows as it is written: (log times, wall times, rows),
         #: the rows' columns as `columns` says (Foxglove's frames take their joint positions)
         self.taps: list = []
@@ -970,8 +972,7 @@ class StepRecorder:
         from writing until its backlog was full, which then wrote 64 rows in a step.
         """
         clock = time.monotonic_ns
-        row_bytes = self._format_rows.row_bytes
-        while self._waiting and self._waiting * row_bytes >= _DRAIN_MIN_BYTES:
+        while self._waiting >= self._drain_rows:
             now = clock()
             if now >= until_ns:
                 break

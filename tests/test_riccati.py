@@ -128,5 +128,5 @@ def test_a_residual_that_overflows_or_meets_a_singular_matrix_is_a_design_error_
         for A, R, S in ((np.eye(2), [[0.0]], np.zeros((2, 2))),           # R + B^T S B singular
                         (1e10 * np.eye(2), [[1.0]], np.full((2, 2), 1e300))):   # A^T S A overflows
             with pytest.raises(DesignError, match="residual of inf"):
-                riccati._check(riccati.dare_residual, A, B, Q, np.array(R), S, what="t", named={}, fix="-")
+                riccati._Design("t", {}, "-").check(riccati.dare_residual, A, B, Q, np.array(R), S)
     assert [str(w.message) for w in caught] == []
