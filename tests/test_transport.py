@@ -205,6 +205,9 @@ def test_sample_queue_receives_without_a_callback_and_wakes_a_blocked_wait(pair)
     # wake() is session-local: the publishing session's own queue on the key sees nothing
     other = T.SampleQueue(a, key, run="run1", capacity=16)
     samples.wake()
+    # b's own queue is closed first, so the publisher's match can only be a's queue (with it open,
+    # the match was b's local subscriber and the put could beat a's subscription to b)
+    samples.close()
     from_b = T.declare_sample_publisher(b, key)          # then a sample from b: a's queue sees only it
     assert T.wait_for_subscriber(from_b, timeout_s=2.0)
     from_b.put(T.encode_sample("run1", k=6, t_ns=6, seq=6, value=np.ones(1)))
@@ -212,7 +215,6 @@ def test_sample_queue_receives_without_a_callback_and_wakes_a_blocked_wait(pair)
     while not seen and time.monotonic() < deadline:
         seen = other.poll()
     assert [m.k for m in seen] == [6]
-    samples.close()
     other.close()
 
 
