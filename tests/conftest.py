@@ -38,11 +38,15 @@ def _compile_sources() -> None:
 
 
 def pytest_sessionstart(session):
-    """Over a folder of tests (the suite, as CI runs it), build the FMUs the tests will need on the
-    core the tests leave free (tests/fmu_prebuild.py): on a cold cache they are built while the first
-    tests run, not one by one when each is first needed. A session of named test files builds its own.
-    Every session byte-compiles the project's modules first (`_compile_sources`)."""
+    """Over a folder of tests (the suite, as CI runs it), build the FMUs the tests will need in a
+    process of their own (tests/fmu_prebuild.py): on a cold cache they are built while the first
+    tests run, not one by one when each is first needed (a test that needs one first waits on the
+    cache's lock). A session of named test files builds its own. Every session byte-compiles the
+    project's modules first (`_compile_sources`). With pytest-xdist's workers (`-n auto`, the
+    default) the controlling process does both, once."""
     global _prebuild
+    if os.environ.get("PYTEST_XDIST_WORKER"):       # a worker of `-n N`: its controller did both
+        return
     _compile_sources()
     config = session.config
     if not any((config.invocation_params.dir / arg.split("::")[0]).is_dir() for arg in config.args):
@@ -101,7 +105,11 @@ def urdf_file(text: str, name: str) -> str:
     folder.mkdir(exist_ok=True)
     path = folder / name
     if not path.is_file() or path.read_text() != text:
-        path.write_text(text)
+        # to a temporary name, then moved into place: a test of another pytest worker (xdist)
+        # may be reading the file while this one writes it
+        tmp = folder / f".{name}.{os.getpid()}.tmp"
+        tmp.write_text(text)
+        os.replace(tmp, path)
     return str(path)
 
 

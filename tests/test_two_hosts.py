@@ -17,6 +17,7 @@ import subprocess
 import sys
 import threading
 import time
+import uuid
 from pathlib import Path
 
 import pytest
@@ -42,7 +43,9 @@ class Hosts:
     """Namespaces ``hosts[i]`` with addresses ``10.77.0.<i+1>``, joined by veths (and a bridge for 3+)."""
 
     def __init__(self, n: int) -> None:
-        tag = f"{os.getpid() % 100000}{next(_COUNTER)}"
+        # random, not the pid: pytest's workers (xdist) make namespaces at once, and the veths'
+        # temporary names in the root namespace are cut from these (15 characters at most)
+        tag = uuid.uuid4().hex[:6]
         self.names = [f"cosim{tag}{chr(97 + i)}" for i in range(n)]
         self.addresses = [f"10.77.0.{i + 1}" for i in range(n)]
         self.devices: list[str] = []
