@@ -33,6 +33,7 @@ import graphlib
 import inspect
 import numbers
 import re
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -94,7 +95,7 @@ def resolve_system(scenario: Scenario) -> System:
                 continue
             try:
                 ctrl = cls()
-                ctrl.reset(params, dt=c.period * scenario.h)
+                _reset(ctrl, params, dt=c.period * scenario.h)
             except Exception as exc:   # the user's reset(): name it, its line, and the parameters that may be why
                 cause = cause or exc
                 try:
@@ -152,6 +153,22 @@ def check_controller_parameters(scenario: Scenario) -> None:
             problems.append(problem)
     if problems:
         raise ScenarioError(problems)
+
+
+def _reset(ctrl: Controller, params: dict[str, Any], *, dt: float) -> None:
+    """`ctrl.reset(params, dt=dt)`, with the warnings it raised shown only if it accepted them.
+
+    Huge parameters overflow numpy's and scipy's arithmetic on the way to a refusal (a norm
+    of a 1e165 vector, a matrix exponential), and each overflow warned on stderr before the
+    one message that names the field ("RuntimeWarning: overflow encountered in dot"). A reset
+    that raises has said what is wrong: its warnings are dropped. One that returns gets them
+    back as they were, for the user's own warnings filters to judge.
+    """
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        ctrl.reset(params, dt=dt)
+    for w in caught:
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
 
 
 def _reset_fix(cls: type[Controller], given: dict[str, Any], listing: str, exc: Exception) -> str:

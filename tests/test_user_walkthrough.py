@@ -216,6 +216,26 @@ def test_an_error_in_the_users_module_shows_their_file_and_line(user, capsys, ol
     assert "controllers[0].type" in err and "Traceback" not in err
 
 
+def test_a_reset_that_overflows_on_its_way_to_refusing_prints_only_its_refusal(user, cosim_env):
+    # numpy warns "overflow encountered in dot" on the norm of a 1e165 vector; the reset then
+    # refuses: its message is the one the user sees, not the warning before it too
+    path = user.write(edit("self.v_f = 0.0", "import numpy as np\n"
+                           "        if np.linalg.norm(np.full(3, self.Kp)) > 1e9:\n"
+                           "            raise ValueError(f'Kp {self.Kp} is too large')\n"
+                           "        self.v_f = 0.0"))
+    proc = cosim(["check", str(path), "--set", "controllers[0].parameters.Kp=1e165"], user.env(cosim_env))
+    assert proc.returncode == 2, proc.stderr
+    assert "reset() raised" in proc.stderr and "ValueError: Kp 1e+165 is too large" in proc.stderr
+    assert "Warning" not in proc.stderr and proc.stderr.startswith("error: "), proc.stderr
+
+
+def test_a_reset_that_warns_and_accepts_keeps_its_warning(user, capsys):
+    path = user.write(edit("self.v_f = 0.0", "self.v_f = 0.0\n"
+                           "        import warnings; warnings.warn('tau_v is below dt', RuntimeWarning)"))
+    with pytest.warns(RuntimeWarning, match="tau_v is below dt"):
+        assert main(["check", str(path)]) == 0, capsys.readouterr().err
+
+
 def test_reset_that_forgets_self_inputs_is_one_message(user, capsys):
     path = user.write(edit("self.inputs = (", "self.inputz = ("))
     assert main(["check", str(path)]) == 2
