@@ -108,7 +108,9 @@ def multisine_design(
     freq = np.sort(np.exp(rng.uniform(math.log(f_lo), math.log(f_hi), size=(n, components))), axis=1)
     phase = rng.uniform(0.0, 2.0 * math.pi, size=(n, components))
     omega = 2.0 * math.pi * freq
-    shape = 1.0 / omega
+    # 1/omega relative to the lowest frequency's: in (0, 1], so the sum of squares neither
+    # overflows nor underflows whatever the band (1/omega squared overflowed for a band of 1e-300 Hz)
+    shape = omega[:, :1] / omega
     amplitude = shape * (np.asarray(rms, dtype=float) / np.sqrt(0.5 * np.sum(shape**2, axis=1)))[:, None]
     return omega, phase, amplitude
 

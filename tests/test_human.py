@@ -47,3 +47,22 @@ def test_bad_waypoints_are_named():
         HumanArm().reset({"n": 2, "waypoints": [[0.0, 0.0]]}, dt=1e-3)
     with pytest.raises(ValueError, match="amplitude has 3 values"):
         HumanArm().reset({"n": 2, "amplitude": [1.0, 2.0, 3.0]}, dt=1e-3)
+
+
+@pytest.mark.parametrize("band", [(1e-300, 1e-300), (1e-300, 1e300), (1e300, 1e300), (0.2, 1.0)])
+def test_the_multisine_design_keeps_its_rms_for_any_band_without_a_warning(band):
+    """Amplitudes fall as 1/omega and give sqrt(sum a^2 / 2) = rms per axis (the design's
+    definition), for a band of 1e-300 Hz too, where 1/omega squared overflowed to inf and the
+    amplitudes became 0 with numpy's overflow warning."""
+    import warnings
+
+    from controllers.human import multisine_design
+
+    rms = np.array([0.01, 0.02, 0.005])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        omega, _, amplitude = multisine_design(n=3, rms=rms, band=band, components=7, seed=4)
+    np.testing.assert_allclose(np.sqrt(0.5 * np.sum(amplitude**2, axis=1)), rms, rtol=1e-12)
+    if band[1] / band[0] < 1e100:    # (over 600 decades the highest sines' amplitudes underflow to 0)
+        ratio = amplitude * omega    # a constant per axis: a ~ 1/omega
+        np.testing.assert_allclose(ratio, ratio[:, :1] * np.ones((1, 7)), rtol=1e-12)
