@@ -600,17 +600,23 @@ def _mutate_text(text, draw):
 
 
 def _check_in_process(path: str, sets: list[str]) -> tuple[int, str, float]:
+    """`cosim check` in this process: its exit status, its stderr with the warnings it raised
+    (as the shell shows them: "RuntimeWarning: overflow ..."), and its wall time."""
     import contextlib
     import io
+    import warnings
 
     err, out = io.StringIO(), io.StringIO()
     t0 = time.perf_counter()
-    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out), \
+            warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         try:
             code = main(["check", path] + [f"--set={s}" for s in sets])
         except SystemExit as exc:     # argparse: a usage error is exit 2 and one line, as from the shell
             code = exc.code
-    return code, err.getvalue(), time.perf_counter() - t0
+    shown = "".join(f"{w.filename}:{w.lineno}: {w.category.__name__}: {w.message}\n" for w in caught)
+    return code, shown + err.getvalue(), time.perf_counter() - t0
 
 
 def _warm_up(scenario) -> None:
@@ -620,7 +626,7 @@ def _warm_up(scenario) -> None:
         _warm.add(scenario)
 
 
-def _property(data, scenarios, tmp_path_factory):
+def _property(data, scenarios, tmp_path_factory, *, no_warning: bool = True):
     import yaml
 
     from cosim.scenario import _compose
@@ -652,7 +658,7 @@ def _property(data, scenarios, tmp_path_factory):
         (folder / extra.name).write_bytes(extra.read_bytes())
     code, err, elapsed = _check_in_process(str(path), sets)
     assert code in (0, 2), err
-    assert "Traceback" not in err
+    assert "Traceback" not in err and (not no_warning or "Warning: " not in err), err
     assert code == 0 or "error: " in err
     assert elapsed < TIME_BOUND_S, f"{elapsed:.2f} s: {err[:300]}"
 
@@ -660,11 +666,13 @@ def _property(data, scenarios, tmp_path_factory):
 @settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
 @given(data=st.data())
 def test_no_mutation_of_a_scenario_ends_in_a_traceback(data, tmp_path_factory):
-    _property(data, QUICK, tmp_path_factory)
+    _property(data, QUICK, tmp_path_factory)     # nor prints a warning beside its message
 
 
 @pytest.mark.slow
 @settings(max_examples=2000, deadline=None, suppress_health_check=list(HealthCheck))
 @given(data=st.data())
 def test_no_mutation_of_any_scenario_ends_in_a_traceback_long(data, tmp_path_factory):
-    _property(data, SCENARIOS, tmp_path_factory)
+    # warnings are not failed here yet: one random draw in about five runs of 2000 overflows
+    # scipy's expm ("overflow encountered in matmul") on a mutation not found again
+    _property(data, SCENARIOS, tmp_path_factory, no_warning=False)
