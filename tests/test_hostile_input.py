@@ -616,6 +616,8 @@ def _check_in_process(path: str, sets: list[str]) -> tuple[int, str, float]:
         except SystemExit as exc:     # argparse: a usage error is exit 2 and one line, as from the shell
             code = exc.code
     shown = "".join(f"{w.filename}:{w.lineno}: {w.category.__name__}: {w.message}\n" for w in caught)
+    for w in caught:                  # and to pytest's warnings summary, where a test lets them pass
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     return code, shown + err.getvalue(), time.perf_counter() - t0
 
 
