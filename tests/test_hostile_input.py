@@ -675,6 +675,7 @@ def test_no_mutation_of_a_scenario_ends_in_a_traceback(data, tmp_path_factory):
 @settings(max_examples=2000, deadline=None, suppress_health_check=list(HealthCheck))
 @given(data=st.data())
 def test_no_mutation_of_any_scenario_ends_in_a_traceback_long(data, tmp_path_factory):
-    # warnings are not failed here yet: one random draw in about five runs of 2000 overflows
-    # scipy's expm ("overflow encountered in matmul") on a mutation not found again
+    # warnings are not failed here yet: before cosim.wiring._reset dropped a refusing reset's
+    # warnings, one run of 2000 random draws in about five printed scipy's expm overflow
+    # ("overflow encountered in matmul"); since, eight seeds (16 000 draws) printed none
     _property(data, SCENARIOS, tmp_path_factory, no_warning=False)
