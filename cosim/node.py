@@ -725,6 +725,7 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
     made: list[Path] = []       # the folders this node created for its part
     started = threading.Event()
     start_msg: list = []
+    stop_heard: list[str] = []      # the orchestrator's STOP texts (why the run stopped)
     orchestrator_lost = threading.Event()
     try:
         endpoints = T.listening_endpoints(session)
@@ -740,6 +741,7 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
                 start_msg.append(msg)
                 started.set()
             elif msg.kind in (T.ControlKind.STOP, T.ControlKind.ERROR):
+                stop_heard.append(msg.text)
                 net.set_fault(f"stopped by the orchestrator: {msg.text}")
                 started.set()
 
@@ -791,8 +793,8 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
                                        zid=str(session.zid()), **({"part": where} if where else {})),
                             run_id=run_id, startup_timeout_s=scenario.run.startup_timeout_s)
         if not start_msg:      # stopped (or the orchestrator vanished) before the start
-            raise net.fault_exc(net.fault or "stopped before the start", where=f"node {node!r}",
-                                fix=net.fault_fix or "see the orchestrator's message")
+            raise net.fault_exc(_why_stopped_before_start(net, stop_heard, orchestrator_lost),
+                                where=f"node {node!r}", fix=net.fault_fix or "see the orchestrator's message")
         start = _json_dict(start_msg[0].text)
         net.clock_offsets_ns = start.get("clock_offsets_ns", {})
         # the common start instant is on the orchestrator's clock; this host's is offset from it
@@ -855,6 +857,29 @@ def run_node(scenario: Scenario, *, node: str, run_id: str, connect: Sequence[st
 
 #: A part of the trace goes to an orchestrator on another host in replies of this many bytes at most.
 _PART_SLICE = 1 << 20
+
+
+#: How long a node that saw a peer vanish before START waits for the orchestrator's STOP, s
+_STOP_REASON_WAIT_S = 1.0
+
+
+def _why_stopped_before_start(net: Network, stop_heard: list[str], orchestrator_lost: threading.Event) -> str:
+    """What stopped a node before START: the orchestrator's STOP text when there is one.
+
+    A peer node seen to vanish first was most likely stopped by the orchestrator (it stops its
+    own nodes when a remote one loaded another scenario, say), and the STOP that says why
+    comes by another path than the peer's liveliness token: it may arrive after it. So the node
+    waits for it up to `_STOP_REASON_WAIT_S` (the orchestrator waits up to 2 s for its nodes
+    to go), or until the orchestrator vanishes too, and then prefers the orchestrator's reason.
+    """
+    if not stop_heard and net.lost_peer not in (None, ORCHESTRATOR):
+        until = time.monotonic() + _STOP_REASON_WAIT_S
+        while not stop_heard and not orchestrator_lost.is_set() and time.monotonic() < until:
+            with net.cond:
+                net.cond.wait(0.02)
+    if stop_heard:
+        return f"stopped by the orchestrator: {stop_heard[0]}"
+    return net.fault or "stopped before the start"
 
 
 class _PartServer:

@@ -7,6 +7,7 @@ import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -493,6 +494,32 @@ def test_profile_of_a_lockstep_run_has_every_node_and_its_transport(tmp_path):
         assert {"transport send", "transport wait", "plants", "recording"} <= set(p["loop"]), (node, p["loop"])
         assert p["steps"] == 200 and "transport: READY until START" in p["startup"]
         assert format_profile(node, p)[0].startswith(f"profile {node}: start-up")
+
+
+def test_a_node_that_sees_a_peer_vanish_before_start_reports_the_orchestrators_stop_that_follows():
+    """The orchestrator stops its own nodes when a remote one loaded another scenario; the remote
+    node may see their liveliness tokens go before the STOP saying why arrives (another path):
+    it waits for that STOP (up to 1 s) and reports it, not "node 'master' vanished"."""
+    from cosim.node import ORCHESTRATOR, _why_stopped_before_start
+
+    class Net:      # the three fields of cosim.node.Network the choice reads
+        def __init__(self, lost_peer):
+            self.cond, self.lost_peer = threading.Condition(), lost_peer
+            self.fault = f"node {lost_peer!r} vanished (its liveliness token is gone)"
+
+    heard, lost = [], threading.Event()
+    threading.Timer(0.2, heard.append, args=("node 'slave' loaded another scenario",)).start()
+    t0 = time.monotonic()
+    assert _why_stopped_before_start(Net("master"), heard, lost) == \
+        "stopped by the orchestrator: node 'slave' loaded another scenario"
+    assert 0.15 < time.monotonic() - t0 < 1.0
+    # no STOP comes: the vanishing is the reason, after the wait; the orchestrator itself lost: at once
+    assert _why_stopped_before_start(Net("master"), [], lost) == "node 'master' vanished (its liveliness token is gone)"
+    t0 = time.monotonic()
+    assert "vanished" in _why_stopped_before_start(Net(ORCHESTRATOR), [], lost)
+    lost.set()
+    assert "vanished" in _why_stopped_before_start(Net("master"), [], lost)
+    assert time.monotonic() - t0 < 0.5
 
 
 def test_a_node_with_other_overrides_stops_the_run_before_it_starts_naming_the_fields(tmp_path, cosim_env):
