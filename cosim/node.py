@@ -872,11 +872,9 @@ def _why_stopped_before_start(net: Network, stop_heard: list[str], orchestrator_
     waits for it up to `_STOP_REASON_WAIT_S` (the orchestrator waits up to 2 s for its nodes
     to go), or until the orchestrator vanishes too, and then prefers the orchestrator's reason.
     """
-    if not stop_heard and net.lost_peer not in (None, ORCHESTRATOR):
-        until = time.monotonic() + _STOP_REASON_WAIT_S
-        while not stop_heard and not orchestrator_lost.is_set() and time.monotonic() < until:
-            with net.cond:
-                net.cond.wait(0.02)
+    if net.lost_peer not in (None, ORCHESTRATOR):    # `set_fault` notifies after either
+        with net.cond:
+            net.cond.wait_for(lambda: stop_heard or orchestrator_lost.is_set(), timeout=_STOP_REASON_WAIT_S)
     if stop_heard:
         return f"stopped by the orchestrator: {stop_heard[0]}"
     return net.fault or "stopped before the start"

@@ -507,10 +507,15 @@ def test_a_node_that_sees_a_peer_vanish_before_start_reports_the_orchestrators_s
             self.cond, self.lost_peer = threading.Condition(), lost_peer
             self.fault = f"node {lost_peer!r} vanished (its liveliness token is gone)"
 
-    heard, lost = [], threading.Event()
-    threading.Timer(0.2, heard.append, args=("node 'slave' loaded another scenario",)).start()
+    def stop_arrives(net, heard):      # as run_node's on_control: the text, then set_fault's notify
+        heard.append("node 'slave' loaded another scenario")
+        with net.cond:
+            net.cond.notify_all()
+
+    heard, lost, net = [], threading.Event(), Net("master")
+    threading.Timer(0.2, stop_arrives, args=(net, heard)).start()
     t0 = time.monotonic()
-    assert _why_stopped_before_start(Net("master"), heard, lost) == \
+    assert _why_stopped_before_start(net, heard, lost) == \
         "stopped by the orchestrator: node 'slave' loaded another scenario"
     assert 0.15 < time.monotonic() - t0 < 1.0
     # no STOP comes: the vanishing is the reason, after the wait; the orchestrator itself lost: at once

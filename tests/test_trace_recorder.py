@@ -55,9 +55,7 @@ def test_drain_stops_at_its_deadline_and_finish_writes_the_rest(tmp_path):
         assert writer.n_messages == 0
         recorder.drain(time.monotonic_ns() + 10_000_000_000)
         # all but a remainder smaller than a block (cosim.trace._DRAIN_MIN_BYTES), which waits for more
-        from cosim.trace import _DRAIN_MIN_BYTES
-
-        assert 0 <= 500 - writer.n_messages < -(-_DRAIN_MIN_BYTES // recorder._format_rows.row_bytes)
+        assert 0 <= 500 - writer.n_messages < recorder._drain_rows
         recorder.record(500, Y, 0)
         recorder.finish()
         assert writer.n_messages == 501
@@ -93,7 +91,9 @@ def test_drain_writes_blocks_of_steps_and_goes_on_when_no_flush_fits(tmp_path, m
     with TraceWriter(tmp_path / "t.mcap", metadata={}) as writer:
         cid, template = writer.add_channel("/plants/a", [f"x{i}" for i in range(40)], [1] * 40, ["m"] * 40)
         recorder = StepRecorder(writer, [(cid, template, np.arange(40))], deferred=True)
-        block = -(-trace._DRAIN_MIN_BYTES // recorder._format_rows.row_bytes)
+        block = recorder._drain_rows
+        assert (block - 1) * recorder._format_rows.row_bytes < trace._DRAIN_MIN_BYTES \
+            <= block * recorder._format_rows.row_bytes           # the fewest rows of that many bytes
         assert 1 < block < trace._DRAIN_BATCH
         Y = np.zeros(40)
         written = []
