@@ -379,11 +379,12 @@ def sweep(scenario_path: str, *, vary: Sequence[tuple[tuple[str, ...], list[obje
         On a cluster: each worker sends its trace back to be written in `out_dir` (for workers
         that do not share the folder); otherwise the workers write into `out_dir` (absolute) itself.
 
-    Every point's scenario is loaded (and so checked), and its controllers' parameters
-    checked (`cosim.wiring.check_controller_parameters`), before any run starts, so a
-    value the scenario or a controller rejects fails at once. A run that diverges, or that fails
-    (an FMU refusing a parameter value), is a row with status ``diverged`` or
-    ``error`` and its message; the other runs go on. Traces are
+    Every point's scenario is loaded (and so checked), and its controllers' and plants'
+    parameters checked (`cosim.wiring.check_controller_parameters`,
+    `cosim.wiring.check_plant_parameters`: each FMU is located once), before any run starts,
+    so a value the scenario, a controller or an FMU's declared range rejects fails at once. A run that diverges, or that fails
+    in its worker (a controller's `reset` refusing its parameters, an FMU refusing a value
+    mid-run), is a row with status ``diverged`` or ``error`` and its message; the other runs go on. Traces are
     ``<out_dir>/run<i>_<field>-<value>....mcap``.
 
     Raises
@@ -434,7 +435,8 @@ def _points(scenario_path: str, vary, overrides: Sequence[str], signals: Sequenc
             samples: int | None, sample_seed: int, sampling: str) -> tuple[list[tuple], list]:
     """The sweep's points as `_run_one` arguments, and their loaded (so checked) scenarios."""
     from .scenario import load_scenario
-    from .wiring import build_wiring, check_controller_parameters, resolve_system
+    from .fmu import locate
+    from .wiring import build_wiring, check_controller_parameters, check_plant_parameters, resolve_system
 
     ranges = [",".join(paths) for paths, values in vary if isinstance(values, Range)]
     if samples is not None:
@@ -453,6 +455,7 @@ def _points(scenario_path: str, vary, overrides: Sequence[str], signals: Sequenc
     else:
         grid = list(itertools.product(*[values for _, values in vary]))
     jobs_args, scenarios = [], []
+    located: dict[tuple, object] = {}     # (fmu, folder, build options) -> FMUInfo: each FMU located once
     for i, combo in enumerate(grid):
         sets = list(overrides)
         values = {}
@@ -462,6 +465,13 @@ def _points(scenario_path: str, vary, overrides: Sequence[str], signals: Sequenc
         try:
             sc = load_scenario(scenario_path, overrides=sets)
             check_controller_parameters(sc)
+            plants = {}
+            for p in sc.plants:
+                key = (p.fmu, sc.base_dir, tuple(sorted(dict(p.build).items())))
+                if key not in located:
+                    located[key] = locate(p.fmu, base_dir=sc.base_dir, options=dict(p.build))
+                plants[p.name] = located[key]
+            check_plant_parameters(sc, plants)
         except CosimError as exc:
             if len(grid) == 1:
                 raise

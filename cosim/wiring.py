@@ -155,6 +155,19 @@ def check_controller_parameters(scenario: Scenario) -> None:
         raise ScenarioError(problems)
 
 
+def check_plant_parameters(scenario: Scenario, plants: dict[str, FMUInfo]) -> None:
+    """Check every plant's parameters against its FMU's variables (`cosim.fmu.value_problem`:
+    the name, the type, the declared min/max) without instantiating anything: what
+    `build_wiring` checks of them, cheap enough for each point of a sweep. `plants` maps a
+    plant's name to its located FMU (`cosim.fmu.locate`); ScenarioError with every problem."""
+    b = _Builder(scenario, System(plants=plants, controllers={}))
+    for pi, p in enumerate(scenario.plants):
+        if p.name in plants:
+            _start_values(b, plants[p.name], p, scenario.where, pi)
+    if b.problems:
+        raise ScenarioError(b.problems)
+
+
 def _reset(ctrl: Controller, params: dict[str, Any], *, dt: float) -> None:
     """`ctrl.reset(params, dt=dt)`, with the warnings it raised shown only if it accepted them.
 

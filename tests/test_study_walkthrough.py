@@ -39,18 +39,19 @@ def _summary(folder) -> list[dict[str, str]]:
 # ----------------------------------------------------------------------------- sweeps
 
 def test_sweep_writes_a_summary_csv_and_goes_on_past_diverged_and_failed_runs(tmp_path, capsys):
-    # Found: no machine-readable summary; a run an FMU refuses (M = -1) killed the whole
-    # sweep; a diverged run had no metrics though its trace up to the stop is there.
+    # Found: no machine-readable summary; a run that failed (then: an FMU refusing M = -1, now
+    # refused before any run: the next test) killed the whole sweep; a diverged run had no
+    # metrics though its trace up to the stop is there. A run that fails in its worker (here the
+    # admittance's reset: Md = M leaves no admittance inertia, eq. 13) is an error row.
     out = tmp_path / "sw"
-    rc = main(["sweep", str(ADMITTANCE), "--vary", "plants.mass.parameters.M=2.0,-1.0",
-               "--vary", "controllers.adm.parameters.Md=1.0,5.0", "--signal", "mass.x",
+    rc = main(["sweep", str(ADMITTANCE), "--vary", "controllers.adm.parameters.Md=1.0,5.0,2.0", "--signal", "mass.x",
                "--out-dir", str(out), "--jobs", "2"])
     captured = capsys.readouterr()
     assert rc == 2 and "Traceback" not in captured.err
-    assert "2 of 4 runs failed" in captured.err and "below M's declared min 1e-09 kg" in captured.out
+    assert "1 of 3 runs failed" in captured.err and "Md must differ from M" in captured.out
     rows = _summary(out)
-    assert [(r["plants.mass.parameters.M"], r["controllers.adm.parameters.Md"], r["status"]) for r in rows] == [
-        ("2.0", "1.0", "diverged"), ("2.0", "5.0", "complete"), ("-1.0", "1.0", "error"), ("-1.0", "5.0", "error")]
+    assert [(r["controllers.adm.parameters.Md"], r["status"]) for r in rows] == [
+        ("1.0", "diverged"), ("5.0", "complete"), ("2.0", "error")]
     diverged, complete = rows[0], rows[1]
     assert 0 < float(diverged["t_end"]) < 5.0 and "mass.x" in diverged["message"]
     # summarised up to the step it stopped at: mass.x left its 10 m limit there
@@ -61,10 +62,10 @@ def test_sweep_writes_a_summary_csv_and_goes_on_past_diverged_and_failed_runs(tm
     assert complete["mass.x unit"] == "m" and complete["message"] == ""
     assert float(complete["mass.x min"]) <= float(complete["mass.x final"]) <= float(complete["mass.x max"])
     # one trace per run that started, named so one can tell them apart, listed in the CSV and the table
-    assert diverged["trace"] == "run000_M-2_Md-1.mcap" and complete["trace"] == "run001_M-2_Md-5.mcap"
+    assert diverged["trace"] == "run000_Md-1.mcap" and complete["trace"] == "run001_Md-5.mcap"
     assert trace_info(out / complete["trace"]).status == "complete"
     assert trace_info(out / diverged["trace"]).status == "diverged"
-    assert "run001_M-2_Md-5.mcap" in captured.out and f"wrote {out / 'summary.csv'}" in captured.out
+    assert "run001_Md-5.mcap" in captured.out and f"wrote {out / 'summary.csv'}" in captured.out
 
 
 def test_vary_values_may_be_mappings_with_commas(tmp_path, capsys):
@@ -110,8 +111,12 @@ def test_vary_reads_exponents_as_the_scenario_loader_does(tmp_path):
     # that run started: the first run ran, the second became an error row
     ("controllers.adm.parameters.Md=5.0,-5.0", ["grid point 1 (controllers.adm.parameters.Md=-5)",
                                                 "parameter Md: -5.0 is out of range"]),
+    # Found: a plant parameter beyond its FMU's declared range was checked before the runs only in
+    # the first grid point (without naming it); in the second it became an error row
+    ("plants.mass.parameters.M=2.0,-1.0", ["grid point 1 (plants.mass.parameters.M=-1)",
+                                           "mass.M: -1 kg is below M's declared min 1e-09 kg"]),
 ])
-def test_a_grid_point_the_scenario_or_a_controller_rejects_fails_before_any_run(tmp_path, capsys, vary, fragments):
+def test_a_grid_point_the_scenario_a_controller_or_an_fmu_rejects_fails_before_any_run(tmp_path, capsys, vary, fragments):
     out = tmp_path / "grid"
     assert main(["sweep", str(ADMITTANCE), "--vary", vary, "--signal", "mass.x", "--out-dir", str(out)]) == 2
     err = capsys.readouterr().err
