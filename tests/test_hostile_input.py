@@ -628,7 +628,7 @@ def _warm_up(scenario) -> None:
         _warm.add(scenario)
 
 
-def _property(data, scenarios, tmp_path_factory, *, no_warning: bool = True):
+def _property(data, scenarios, tmp_path_factory):
     import yaml
 
     from cosim.scenario import _compose
@@ -660,7 +660,7 @@ def _property(data, scenarios, tmp_path_factory, *, no_warning: bool = True):
         (folder / extra.name).write_bytes(extra.read_bytes())
     code, err, elapsed = _check_in_process(str(path), sets)
     assert code in (0, 2), err
-    assert "Traceback" not in err and (not no_warning or "Warning: " not in err), err
+    assert "Traceback" not in err and "Warning: " not in err, err
     assert code == 0 or "error: " in err
     assert elapsed < TIME_BOUND_S, f"{elapsed:.2f} s: {err[:300]}"
 
@@ -675,7 +675,7 @@ def test_no_mutation_of_a_scenario_ends_in_a_traceback(data, tmp_path_factory):
 @settings(max_examples=2000, deadline=None, suppress_health_check=list(HealthCheck))
 @given(data=st.data())
 def test_no_mutation_of_any_scenario_ends_in_a_traceback_long(data, tmp_path_factory):
-    # warnings are not failed here yet: before cosim.wiring._reset dropped a refusing reset's
-    # warnings, one run of 2000 random draws in about five printed scipy's expm overflow
-    # ("overflow encountered in matmul"); since, eight seeds (16 000 draws) printed none
-    _property(data, SCENARIOS, tmp_path_factory, no_warning=False)
+    # nor prints a warning beside its message: before cosim.wiring._reset dropped a refusing
+    # reset's warnings, one run of 2000 random draws in about five printed scipy's expm overflow
+    # ("overflow encountered in matmul"); since, sixteen seeds (32 000 draws) printed none
+    _property(data, SCENARIOS, tmp_path_factory)

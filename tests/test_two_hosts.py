@@ -165,7 +165,6 @@ def hosts(request):
 def env(tmp_path):
     e = dict(os.environ)
     e["PYTHONPATH"] = os.pathsep.join([str(ROOT / "tests"), str(ROOT), e.get("PYTHONPATH", "")])
-    e.setdefault("COSIM_CACHE", str(Path(os.environ.get("TMPDIR", "/tmp")) / "cosim-cache"))
     e.setdefault(SECRET_ENV, new_secret())    # the run's secret, as exported on both hosts
     return e
 
