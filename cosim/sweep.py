@@ -382,9 +382,10 @@ def sweep(scenario_path: str, *, vary: Sequence[tuple[tuple[str, ...], list[obje
     Every point's scenario is loaded (and so checked), and its controllers' and plants'
     parameters checked (`cosim.wiring.check_controller_parameters`,
     `cosim.wiring.check_plant_parameters`: each FMU is located once), before any run starts,
-    so a value the scenario, a controller or an FMU's declared range rejects fails at once. A run that diverges, or that fails
-    in its worker (a controller's `reset` refusing its parameters, an FMU refusing a value
-    mid-run), is a row with status ``diverged`` or ``error`` and its message; the other runs go on. Traces are
+    so a value the scenario, a controller or an FMU's declared range rejects fails at once.
+    A run that diverges, or that fails in its worker (a controller's `reset` refusing its
+    parameters, an FMU refusing a value mid-run), is a row with status ``diverged`` or
+    ``error`` and its message; the other runs go on. Traces are
     ``<out_dir>/run<i>_<field>-<value>....mcap``.
 
     Raises
@@ -467,7 +468,7 @@ def _points(scenario_path: str, vary, overrides: Sequence[str], signals: Sequenc
             check_controller_parameters(sc)
             plants = {}
             for p in sc.plants:
-                key = (p.fmu, sc.base_dir, tuple(sorted(dict(p.build).items())))
+                key = (p.fmu, sc.base_dir, p.build)
                 if key not in located:
                     located[key] = locate(p.fmu, base_dir=sc.base_dir, options=dict(p.build))
                 plants[p.name] = located[key]
