@@ -45,7 +45,7 @@ import time
 from pathlib import Path
 
 from . import __version__, stops
-from .errors import CosimError, os_problem
+from .errors import CosimError, os_problem, percent
 
 # One BLAS thread per process unless the user says otherwise: cosim's matrices are at most
 # about 6 x 6, and OpenBLAS's threads only contend with the run's own processes for the
@@ -110,7 +110,7 @@ def _realtime_lines(info: dict[str, str], steps: int) -> list[str]:
         lines.append(f"realtime {node + ':':9s} step lateness p50 {us(f'{node}.lateness_p50_s')}, "
                      f"p99 {us(f'{node}.lateness_p99_s')}, max {us(f'{node}.lateness_max_s')}; "
                      f"{misses} deadline miss{'' if misses == 1 else 'es'} in {paced} steps "
-                     f"({100 * misses / max(paced, 1):.2g} %)"
+                     f"({percent(misses / max(paced, 1))})"
                      + (f"; {info[f'{node}.scheduling']}" if info.get(f"{node}.scheduling", "normal") != "normal"
                         else ""))
     return lines

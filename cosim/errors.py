@@ -56,6 +56,12 @@ REALTIME_STATUS_KEYS = ("lateness_p50_s", "lateness_p99_s", "lateness_max_s", "d
                         "scheduling")
 
 
+def percent(share: float) -> str:
+    """A share as a percentage for messages, to 3 significant digits: '0.042 %', '100 %'
+    (``.2g`` printed a process that missed every deadline as '1e+02 %')."""
+    return f"{100 * share:.3g} %"
+
+
 def status_info(name: str) -> RunStatus:
     """The `RunStatus` called `name` (KeyError for a word that is not a status)."""
     for st in STATUSES:

@@ -66,7 +66,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from . import stops
-from .errors import REALTIME_STATUS_KEYS, CosimError, Diverged, Interrupted, PeerError
+from .errors import REALTIME_STATUS_KEYS, CosimError, Diverged, Interrupted, PeerError, percent
 from .links import Link, make_link, write_transport_channel
 from .orchestrator import Part, RunResult, make_run_state, run_loop, trace_metadata
 from .profile import Profile, activate, phase, process_age_s
@@ -1480,15 +1480,18 @@ def _late_processes(scenario: Scenario, done: dict[str, dict], own: "PartResult 
     figures = {n: d for n, d in done.items() if "deadline_misses" in d}
     if own is not None and own.realtime:
         figures[ORCHESTRATOR] = own.realtime
-    late = []
+    late, normal = [], False
     for node, d in sorted(figures.items()):
         misses, paced = int(d["deadline_misses"]), max(int(d.get("paced_steps", 0)), 1)
         if misses / paced > scenario.run.max_miss_share:
-            late.append(f"{node!r} missed {misses} of {paced} step deadlines ({100 * misses / paced:.2g} %)")
+            late.append(f"{node!r} missed {misses} of {paced} step deadlines ({percent(misses / paced)})")
+            normal = normal or not d.get("scheduling", "normal").startswith("SCHED_FIFO")
     if not late:
         return ""
+    hint = (f"; with normal scheduling, {RT_PRIORITY_ENV}=50 runs the step loops SCHED_FIFO (root or "
+            "CAP_SYS_NICE; docs/distributed.md)") if normal else ""
     return ("; ".join(late) + f": more than run.max_miss_share = {scenario.run.max_miss_share:g} "
-            "of its steps, so the run did not keep real time")
+            "of its steps, so the run did not keep real time" + hint)
 
 
 def _node_args(scenario: Scenario, node: str, run_id: str, endpoints: Sequence[str], *,

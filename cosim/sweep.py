@@ -37,7 +37,7 @@ from typing import Callable, Sequence
 
 import yaml
 
-from .errors import CosimError, Interrupted
+from .errors import CosimError, Interrupted, percent
 
 
 @dataclass
@@ -606,7 +606,7 @@ def format_table(rows: Sequence[SweepRow], signals: Sequence[str]) -> str:
         if rt:
             f = r.realtime
             cells += ([f"{1e3 * f['lateness_p99_s']:.3g} ms", f"{f['deadline_misses']:.0f}",
-                       f"{100 * f['miss_share']:.2g} %"] if f else ["-", "-", "-"])
+                       percent(f['miss_share'])] if f else ["-", "-", "-"])
         cells.append(os.path.basename(r.trace))
         lines.append(cells)
     widths = [max(len(str(line[i])) for line in lines) for i in range(len(header))]

@@ -240,6 +240,12 @@ def test_a_realtime_run_that_misses_deadlines_ends_late(tmp_path, write_scenario
     res = run(load_scenario(path))
     assert res.status == "late"
     assert "'s' missed" in res.message and "run.max_miss_share = 0.05" in res.message
+    # the share to 3 digits (.2g printed every deadline missed as '1e+02 %'), and, with normal
+    # scheduling, what to do about it
+    share = re.search(r"'s' missed (\d+) of (\d+) step deadlines \((\S+) %\)", res.message)
+    assert share and float(share[3]) == pytest.approx(100 * int(share[1]) / int(share[2]), rel=5e-3), res.message
+    assert "e+" not in share[3]
+    assert "COSIM_RT_PRIORITY=50 runs the step loops SCHED_FIFO" in res.message
     assert trace_info(tmp_path / "late.mcap").status == "late"
     assert main(["run", str(path), "--no-progress"]) == 0
     assert main(["run", str(path), "--no-progress", "--strict-realtime"]) == 4
