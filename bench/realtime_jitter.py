@@ -15,11 +15,17 @@ each process's misses per minute <= max(1.5 x the bare loop's, the bare loop's +
 its p99 lateness <= 1.5 x the bare loop's. bench/cpu_gaps.c measures the floor under that:
 how often the machine takes the CPU from a program that never sleeps.
 
+``--pair-work-us W`` adds an informative row, not a target: two such loops at once, in two
+processes, each spinning W us a step (give the stations' work a step, printed last), for the
+same time after the scenario: the floor of two stations on this host without cosim or Zenoh
+(on 2 vCPUs a kernel thread that takes one CPU leaves both loops the other; a single loop
+just moves; docs/BENCHMARKS.md, "Where the misses come from").
+
 With ``$COSIM_RT_PRIORITY`` set (1..99, root or CAP_SYS_NICE) the stations' step loops run
 SCHED_FIFO (`cosim.node.fifo_scheduling`), and so does the bare loop, so the two stay
 comparable; the first line says which scheduling each got.
 
-    python bench/realtime_jitter.py [--scenario S.yaml] [--stop-time 60]
+    python bench/realtime_jitter.py [--scenario S.yaml] [--stop-time 60] [--pair-work-us 200]
     COSIM_RT_PRIORITY=50 python bench/realtime_jitter.py --scenario scenarios/seed001_teleop_trocar.yaml
 """
 
@@ -44,8 +50,13 @@ from cosim.trace import read_trace  # noqa: E402
 TELEOP = Path(__file__).resolve().parents[1] / "scenarios" / "teleop_1dof.yaml"
 
 
-def bare_loop(seconds: float, h_ns: int = 1_000_000) -> tuple[np.ndarray, bool]:
-    """Lateness (s) of a plain paced loop, the machine's own floor, and whether it ran SCHED_FIFO."""
+def bare_loop(seconds: float, h_ns: int = 1_000_000, *, work_ns: int = 0,
+              t0_ns: int | None = None) -> tuple[np.ndarray, bool]:
+    """Lateness (s) of a plain paced loop, the machine's own floor, and whether it ran SCHED_FIFO.
+
+    Each step does about 30 us of arithmetic, or with `work_ns` spins that long; `t0_ns`
+    (time.monotonic_ns) is the first step's instant, 10 ms from now by default.
+    """
     import time
 
     from cosim.node import _reduce_timer_slack, fifo_scheduling, realtime_priority
@@ -54,7 +65,7 @@ def bare_loop(seconds: float, h_ns: int = 1_000_000) -> tuple[np.ndarray, bool]:
     n = int(seconds * 1e9 / h_ns)
     lat = np.zeros(n)
     with fifo_scheduling(realtime_priority()) as fifo:
-        t0 = time.monotonic_ns() + 10_000_000
+        t0 = time.monotonic_ns() + 10_000_000 if t0_ns is None else t0_ns
         for k in range(n):
             target = t0 + k * h_ns
             now = time.monotonic_ns()
@@ -62,8 +73,27 @@ def bare_loop(seconds: float, h_ns: int = 1_000_000) -> tuple[np.ndarray, bool]:
                 time.sleep((target - now) * 1e-9)
                 now = time.monotonic_ns()
             lat[k] = (now - target) * 1e-9
-            sum(range(2000))  # about 30 us of work
+            if work_ns:
+                while time.monotonic_ns() - now < work_ns:
+                    pass
+            else:
+                sum(range(2000))  # about 30 us of work
     return lat, fifo
+
+
+def _pair_member(args: tuple[float, int, int, int]) -> np.ndarray:
+    seconds, h_ns, work_ns, t0_ns = args
+    return bare_loop(seconds, h_ns, work_ns=work_ns, t0_ns=t0_ns)[0]
+
+
+def bare_pair(seconds: float, h_ns: int, work_ns: int) -> list[np.ndarray]:
+    """Lateness (s) of two bare loops run at once in two processes, steps due at the same instants."""
+    import multiprocessing
+    import time
+
+    t0 = time.monotonic_ns() + 500_000_000      # both processes started and imported by then
+    with multiprocessing.get_context("spawn").Pool(2) as pool:
+        return pool.map(_pair_member, [(seconds, h_ns, work_ns, t0)] * 2)
 
 
 def _work_per_step(trace: str, nodes: list[str]) -> dict[str, tuple[float, float]]:
@@ -85,6 +115,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenario", default=str(TELEOP))
     parser.add_argument("--stop-time", type=float, default=60.0)
+    parser.add_argument("--pair-work-us", type=float, default=None,
+                        help="also two bare loops at once, each spinning this long a step (informative)")
     args = parser.parse_args()
     base_sc = load_scenario(args.scenario)
     h_ns = base_sc.run.h_ns
@@ -101,6 +133,9 @@ def main() -> None:
         work = _work_per_step(f"{tmp}/rt.mcap", nodes)
     lat, fifo_after = bare_loop(seconds, h_ns)
     after = _figures(lat, h, seconds)
+    pair = None
+    if args.pair_work_us is not None:
+        pair = [_figures(p, h, seconds) for p in bare_pair(seconds, h_ns, int(args.pair_work_us * 1e3))]
     ref = tuple(max(a, b) for a, b in zip(before, after))
     name = Path(args.scenario).stem
     sched = (f"SCHED_FIFO {realtime_priority()} (${RT_PRIORITY_ENV})" if fifo and fifo_after else
@@ -111,6 +146,10 @@ def main() -> None:
           "  (work a step p50/p99)")
     for label, fig in (("bare before", before), ("bare after", after)):
         print(f"{label:>14} {fig[0]:>7.3f} {fig[1]:>7.3f} {fig[2]:>7.3f} {fig[3]:>9.1f}")
+    if pair is not None:
+        for k, fig in enumerate(pair):
+            print(f"{'bare pair ' + str(k + 1):>14} {fig[0]:>7.3f} {fig[1]:>7.3f} {fig[2]:>7.3f} {fig[3]:>9.1f}"
+                  f"  (two at once, {args.pair_work_us:g} us a step each: informative)")
     miss_limit = max(1.5 * ref[3], ref[3] + 10)
     i = res.info
     for node in nodes:
