@@ -18,8 +18,7 @@ how often the machine takes the CPU from a program that never sleeps.
 ``--pair-work-us W`` adds an informative row, not a target: two such loops at once, in two
 processes, each spinning W us a step (give the stations' work a step, printed last), for the
 same time after the scenario: the floor of two stations on this host without cosim or Zenoh
-(on 2 vCPUs a kernel thread that takes one CPU leaves both loops the other; a single loop
-just moves; docs/BENCHMARKS.md, "Where the misses come from").
+(docs/BENCHMARKS.md, "Where the misses come from").
 
 With ``$COSIM_RT_PRIORITY`` set (1..99, root or CAP_SYS_NICE) the stations' step loops run
 SCHED_FIFO (`cosim.node.fifo_scheduling`), and so does the bare loop, so the two stay
