@@ -17,14 +17,15 @@ how often the machine takes the CPU from a program that never sleeps.
 
 ``--pair-work-us W`` adds an informative row, not a target: two such loops at once, in two
 processes, each spinning W us a step (give the stations' work a step, printed last), for the
-same time after the scenario: the floor of two stations on this host without cosim or Zenoh
-(docs/BENCHMARKS.md, "Where the misses come from").
+same time after the scenario: the floor of two stations on this host without cosim or Zenoh;
+``--pair-zenoh`` adds a Zenoh poll and a sample put a step between them (docs/BENCHMARKS.md, "Where
+the misses come from").
 
 With ``$COSIM_RT_PRIORITY`` set (1..99, root or CAP_SYS_NICE) the stations' step loops run
 SCHED_FIFO (`cosim.node.fifo_scheduling`), and so does the bare loop, so the two stay
 comparable; the first line says which scheduling each got.
 
-    python bench/realtime_jitter.py [--scenario S.yaml] [--stop-time 60] [--pair-work-us 200]
+    python bench/realtime_jitter.py [--scenario S.yaml] [--stop-time 60] [--pair-work-us 200 [--pair-zenoh]]
     COSIM_RT_PRIORITY=50 python bench/realtime_jitter.py --scenario scenarios/seed001_teleop_trocar.yaml
 """
 
@@ -49,12 +50,13 @@ from cosim.trace import read_trace  # noqa: E402
 TELEOP = Path(__file__).resolve().parents[1] / "scenarios" / "teleop_1dof.yaml"
 
 
-def bare_loop(seconds: float, h_ns: int = 1_000_000, *, work_ns: int = 0,
-              t0_ns: int | None = None) -> tuple[np.ndarray, bool]:
+def bare_loop(seconds: float, h_ns: int = 1_000_000, *, work_ns: int = 0, t0_ns: int | None = None,
+              mid_step=None) -> tuple[np.ndarray, bool]:
     """Lateness (s) of a plain paced loop, the machine's own floor, and whether it ran SCHED_FIFO.
 
-    Each step does about 30 us of arithmetic, or with `work_ns` spins that long; `t0_ns`
-    (time.monotonic_ns) is the first step's instant, 10 ms from now by default.
+    Each step does about 30 us of arithmetic, or with `work_ns` spins that long, calling
+    `mid_step()` (if given) halfway; `t0_ns` (time.monotonic_ns) is the first step's
+    instant, 10 ms from now by default.
     """
     import time
 
@@ -72,27 +74,68 @@ def bare_loop(seconds: float, h_ns: int = 1_000_000, *, work_ns: int = 0,
                 time.sleep((target - now) * 1e-9)
                 now = time.monotonic_ns()
             lat[k] = (now - target) * 1e-9
-            if work_ns:
-                while time.monotonic_ns() - now < work_ns:
-                    pass
-            else:
+            if not work_ns:
                 sum(range(2000))  # about 30 us of work
+                continue
+            while time.monotonic_ns() - now < work_ns // 2:
+                pass
+            if mid_step is not None:
+                mid_step()
+            while time.monotonic_ns() - now < work_ns:
+                pass
     return lat, fifo
 
 
-def _pair_member(args: tuple[float, int, int, int]) -> np.ndarray:
-    seconds, h_ns, work_ns, t0_ns = args
-    return bare_loop(seconds, h_ns, work_ns=work_ns, t0_ns=t0_ns)[0]
+def _pair_member(args: tuple[int, float, int, int, int, str]) -> np.ndarray:
+    """One loop of `bare_pair`; with an endpoint, a Zenoh session connected to it that each step
+    reads what the other loop sent and sends it a 3-value sample (cosim's transport and message
+    codec, a station's QoS: what a seed 001 station sends a step)."""
+    me, seconds, h_ns, work_ns, t0_ns, endpoint = args
+    if not endpoint:
+        return bare_loop(seconds, h_ns, work_ns=work_ns, t0_ns=t0_ns)[0]
+    from cosim import transport as T
+
+    session = T.open_session(connect=[endpoint])
+    pub = T.declare_sample_publisher(session, f"cosim/pair/{me}")
+    inbox = T.SampleQueue(session, f"cosim/pair/{1 - me}", run="pair", capacity=64)
+    value, sent, got = np.zeros(3), [0], [0]
+
+    def mid_step() -> None:
+        import time
+
+        got[0] += len(inbox.poll())
+        k = sent[0]
+        pub.put(T.encode_sample("pair", k=k, t_ns=k * h_ns, seq=k, value=value, wall_ns=time.time_ns()))
+        sent[0] = k + 1
+
+    try:
+        lat = bare_loop(seconds, h_ns, work_ns=work_ns, t0_ns=t0_ns, mid_step=mid_step)[0]
+    finally:
+        session.close()
+    if got[0] < len(lat) // 2:      # the two never met: the row would measure no transport at all
+        raise RuntimeError(f"pair loop {me} received {got[0]} of the other's {len(lat)} samples")
+    return lat
 
 
-def bare_pair(seconds: float, h_ns: int, work_ns: int) -> list[np.ndarray]:
-    """Lateness (s) of two bare loops run at once in two processes, steps due at the same instants."""
+def bare_pair(seconds: float, h_ns: int, work_ns: int, *, zenoh: bool = False) -> list[np.ndarray]:
+    """Lateness (s) of two bare loops run at once in two processes, steps due at the same instants;
+    with `zenoh`, each also polls and puts a sample a step to the other (`_pair_member`)."""
     import multiprocessing
     import time
 
-    t0 = time.monotonic_ns() + 500_000_000      # both processes started and imported by then
-    with multiprocessing.get_context("spawn").Pool(2) as pool:
-        return pool.map(_pair_member, [(seconds, h_ns, work_ns, t0)] * 2)
+    hub = endpoint = None
+    if zenoh:                    # the loops' sessions meet through this one, as the stations through the orchestrator's
+        from cosim import transport as T
+
+        hub = T.open_session()
+        endpoint = T.listening_endpoints(hub)[0]
+    t0 = time.monotonic_ns() + 3_000_000_000      # both processes started, imported and connected by then
+    try:
+        with multiprocessing.get_context("spawn").Pool(2) as pool:
+            return pool.map(_pair_member, [(me, seconds, h_ns, work_ns, t0, endpoint or "") for me in (0, 1)])
+    finally:
+        if hub is not None:
+            hub.close()
 
 
 def _work_per_step(trace: str, nodes: list[str]) -> dict[str, tuple[float, float]]:
@@ -116,6 +159,8 @@ def main() -> None:
     parser.add_argument("--stop-time", type=float, default=60.0)
     parser.add_argument("--pair-work-us", type=float, default=None,
                         help="also two bare loops at once, each spinning this long a step (informative)")
+    parser.add_argument("--pair-zenoh", action="store_true",
+                        help="the pair's loops also poll and put a sample a step to each other over Zenoh")
     args = parser.parse_args()
     base_sc = load_scenario(args.scenario)
     h_ns = base_sc.run.h_ns
@@ -134,7 +179,8 @@ def main() -> None:
     after = _figures(lat, h, seconds)
     pair = None
     if args.pair_work_us is not None:
-        pair = [_figures(p, h, seconds) for p in bare_pair(seconds, h_ns, int(args.pair_work_us * 1e3))]
+        pair = [_figures(p, h, seconds)
+                for p in bare_pair(seconds, h_ns, int(args.pair_work_us * 1e3), zenoh=args.pair_zenoh)]
     ref = tuple(max(a, b) for a, b in zip(before, after))
     name = Path(args.scenario).stem
     sched = (f"SCHED_FIFO {realtime_priority()} (${RT_PRIORITY_ENV})" if fifo and fifo_after else
@@ -148,7 +194,8 @@ def main() -> None:
     if pair is not None:
         for k, fig in enumerate(pair):
             print(f"{'bare pair ' + str(k + 1):>14} {fig[0]:>7.3f} {fig[1]:>7.3f} {fig[2]:>7.3f} {fig[3]:>9.1f}"
-                  f"  (two at once, {args.pair_work_us:g} us a step each: informative)")
+                  f"  (two at once, {args.pair_work_us:g} us a step each{', a Zenoh put and poll' if args.pair_zenoh else ''}"
+                  ": informative)")
     miss_limit = max(1.5 * ref[3], ref[3] + 10)
     i = res.info
     for node in nodes:
