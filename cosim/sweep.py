@@ -436,7 +436,6 @@ def _points(scenario_path: str, vary, overrides: Sequence[str], signals: Sequenc
             samples: int | None, sample_seed: int, sampling: str) -> tuple[list[tuple], list]:
     """The sweep's points as `_run_one` arguments, and their loaded (so checked) scenarios."""
     from .scenario import load_scenario
-    from .fmu import locate
     from .wiring import build_wiring, check_controller_parameters, check_plant_parameters, resolve_system
 
     ranges = [",".join(paths) for paths, values in vary if isinstance(values, Range)]
@@ -456,7 +455,7 @@ def _points(scenario_path: str, vary, overrides: Sequence[str], signals: Sequenc
     else:
         grid = list(itertools.product(*[values for _, values in vary]))
     jobs_args, scenarios = [], []
-    located: dict[tuple, object] = {}     # (fmu, folder, build options) -> FMUInfo: each FMU located once
+    located: dict = {}       # the FMUs located so far (`check_plant_parameters`): each once
     for i, combo in enumerate(grid):
         sets = list(overrides)
         values = {}
@@ -466,13 +465,7 @@ def _points(scenario_path: str, vary, overrides: Sequence[str], signals: Sequenc
         try:
             sc = load_scenario(scenario_path, overrides=sets)
             check_controller_parameters(sc)
-            plants = {}
-            for p in sc.plants:
-                key = (p.fmu, sc.base_dir, p.build)
-                if key not in located:
-                    located[key] = locate(p.fmu, base_dir=sc.base_dir, options=dict(p.build))
-                plants[p.name] = located[key]
-            check_plant_parameters(sc, plants)
+            check_plant_parameters(sc, located=located)
         except CosimError as exc:
             if len(grid) == 1:
                 raise

@@ -68,15 +68,8 @@ def resolve_system(scenario: Scenario) -> System:
     """
     problems: list[CosimError] = []
     cause: BaseException | None = None
-    plants: dict[str, FMUInfo] = {}
     with phase("FMUs (build or cache)"):
-        for pi, p in enumerate(scenario.plants):
-            try:
-                plants[p.name] = locate(p.fmu, base_dir=scenario.base_dir, options=dict(p.build))
-            except CacheError:      # not this plant's: one message for the run
-                raise
-            except CosimError as exc:
-                problems.append(CosimError(exc.what, where=scenario.where("plants", pi, "fmu"), fix=exc.fix))
+        plants = _locate_plants(scenario, problems)
     controllers: dict[str, Controller] = {}
     for ci, c in enumerate(scenario.controllers):
         with phase(f"controller {c.name} (import, reset)"):
@@ -155,17 +148,42 @@ def check_controller_parameters(scenario: Scenario) -> None:
         raise ScenarioError(problems)
 
 
-def check_plant_parameters(scenario: Scenario, plants: dict[str, FMUInfo]) -> None:
+def _locate_plants(scenario: Scenario, problems: list[CosimError],
+                   located: dict[tuple, FMUInfo] | None = None) -> dict[str, FMUInfo]:
+    """Each plant's FMU, built or from the cache (`cosim.fmu.locate`), by plant name; one that
+    fails is a problem at its ``fmu:`` line (a CacheError, nobody's plant, is raised).
+    `located`, kept by the caller, holds what was located by (fmu, folder, build options)."""
+    plants: dict[str, FMUInfo] = {}
+    for pi, p in enumerate(scenario.plants):
+        key = (p.fmu, scenario.base_dir, p.build)
+        try:
+            info = located[key] if located is not None and key in located else \
+                locate(p.fmu, base_dir=scenario.base_dir, options=dict(p.build))
+        except CacheError:      # not this plant's: one message for the run
+            raise
+        except CosimError as exc:
+            problems.append(CosimError(exc.what, where=scenario.where("plants", pi, "fmu"), fix=exc.fix))
+            continue
+        if located is not None:
+            located[key] = info
+        plants[p.name] = info
+    return plants
+
+
+def check_plant_parameters(scenario: Scenario, *, located: dict[tuple, FMUInfo] | None = None) -> None:
     """Check every plant's parameters against its FMU's variables (`cosim.fmu.value_problem`:
     the name, the type, the declared min/max) without instantiating anything: what
-    `build_wiring` checks of them, cheap enough for each point of a sweep. `plants` maps a
-    plant's name to its located FMU (`cosim.fmu.locate`); ScenarioError with every problem."""
+    `build_wiring` checks of them, cheap enough for each point of a sweep, which passes one
+    `located` dict for all its points so that each FMU is located once (`_locate_plants`).
+    ScenarioError with every problem."""
+    problems: list[CosimError] = []
+    plants = _locate_plants(scenario, problems, located)
     b = _Builder(scenario, System(plants=plants, controllers={}))
     for pi, p in enumerate(scenario.plants):
         if p.name in plants:
             _start_values(b, plants[p.name], p, scenario.where, pi)
-    if b.problems:
-        raise ScenarioError(b.problems)
+    if problems or b.problems:
+        raise ScenarioError(problems + b.problems)
 
 
 def _reset(ctrl: Controller, params: dict[str, Any], *, dt: float) -> None:
