@@ -22,7 +22,7 @@ same time after the scenario: the floor of two stations on this host without cos
 the misses come from").
 
 With ``$COSIM_RT_PRIORITY`` set (1..99, root or CAP_SYS_NICE) the stations' step loops run
-SCHED_FIFO (`cosim.node.fifo_scheduling`), and so does the bare loop, so the two stay
+SCHED_FIFO (`cosim.node.realtime_scheduling`), and so does the bare loop, so the two stay
 comparable; the first line says which scheduling each got.
 
     python bench/realtime_jitter.py [--scenario S.yaml] [--stop-time 60] [--pair-work-us 200 [--pair-zenoh]]
@@ -60,12 +60,12 @@ def bare_loop(seconds: float, h_ns: int = 1_000_000, *, work_ns: int = 0, t0_ns:
     """
     import time
 
-    from cosim.node import _reduce_timer_slack, fifo_scheduling, realtime_priority
+    from cosim.node import _reduce_timer_slack, realtime_priority, realtime_scheduling
 
     _reduce_timer_slack()
     n = int(seconds * 1e9 / h_ns)
     lat = np.zeros(n)
-    with fifo_scheduling(realtime_priority()) as fifo:
+    with realtime_scheduling(realtime_priority()) as fifo:
         t0 = time.monotonic_ns() + 10_000_000 if t0_ns is None else t0_ns
         for k in range(n):
             target = t0 + k * h_ns

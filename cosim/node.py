@@ -79,7 +79,8 @@ from .wiring import System, Wiring, build_wiring, resolve_system
 log = logging.getLogger("cosim.node")
 
 #: The interpreter's thread switch interval in node processes (Python's default is 5 ms):
-#: Zenoh delivers samples on its own threads, which must get the GIL from the step loop.
+#: Zenoh runs the control and liveliness callbacks on its own threads, which must get the GIL
+#: from the step loop (the samples the step loop reads itself, `cosim.transport.SampleQueue`).
 _SWITCH_INTERVAL_S = 0.0002
 
 #: After a fault, how long the orchestrator waits for the nodes still alive to stop and report
@@ -324,6 +325,7 @@ class Network:
         self.clock_offsets_ns: dict[str, int] = {}
         self._waiting: tuple[float, _Incoming] | None = None   # (deadline, link) of a lockstep wait
         self._watchdog: threading.Thread | None = None
+        self._watchdog_lock = threading.Lock()   # the watchdog's start and its end in realtime
         self._closed = threading.Event()
         h_ns = scenario.run.h_ns
         periods = {c.name: c.period for c in scenario.controllers}
@@ -403,9 +405,10 @@ class Network:
             self._waiting = None
 
     def _start_watchdog(self) -> None:
-        if self._watchdog is None:
-            self._watchdog = threading.Thread(target=self._watch, name="cosim-watchdog", daemon=True)
-            self._watchdog.start()
+        with self._watchdog_lock:
+            if self._watchdog is None:
+                self._watchdog = threading.Thread(target=self._watch, name="cosim-watchdog", daemon=True)
+                self._watchdog.start()
 
     def _watch(self) -> None:
         """Wake a lockstep wait every 50-100 ms while it lasts.
@@ -413,10 +416,18 @@ class Network:
         The woken loop re-checks the fault and the deadline, and Python gets
         the chance to raise a pending KeyboardInterrupt, which it cannot do
         while blocked in Zenoh's ``recv``. Short waits (most) are never woken.
+        In realtime the only waits are for each link's first sample, before the
+        paced steps: the watchdog ends once none is waiting (a later wait starts
+        it again), so that for the rest of the run no thread of this process
+        wakes 20 times a second to take the GIL from the step loop.
         """
         seen = None
         while not self._closed.wait(0.05):
-            waiting = self._waiting
+            with self._watchdog_lock:
+                waiting = self._waiting
+                if waiting is None and self.realtime:
+                    self._watchdog = None
+                    return
             if waiting is not None and waiting is seen:
                 waiting[1].samples.wake()
             seen = waiting
@@ -491,26 +502,55 @@ def _set_threads_policy(policy: int, main_priority: int) -> bool:
     return True
 
 
-@contextlib.contextmanager
-def fifo_scheduling(priority: int):
-    """While in the block, this process's threads run SCHED_FIFO (`_set_threads_policy`), if
-    `priority` > 0 and the kernel allows it; back to SCHED_OTHER on exit. Yields whether it
-    took effect (a refusal is logged once, and the run goes on with normal scheduling).
+def _set_helper_threads_policy(policy: int) -> list[int]:
+    """Give every thread of this process but the calling one `policy` (SCHED_BATCH or
+    SCHED_OTHER, priority 0: no privilege needed); the threads changed."""
+    me = threading.get_native_id()
+    try:
+        tids = sorted(int(t) for t in os.listdir("/proc/self/task"))
+    except OSError:
+        return []
+    done = []
+    for tid in tids:
+        if tid != me:
+            with contextlib.suppress(OSError):      # a thread that ended meanwhile
+                os.sched_setscheduler(tid, policy, os.sched_param(0))
+                done.append(tid)
+    return done
 
-    Opt-in (``$COSIM_RT_PRIORITY``): on a shared machine a FIFO step loop is not preempted by
-    other programs' CPU-bound work, which otherwise wakes it late and stretches its steps
-    (docs/distributed.md, "Realtime"). Linux's real-time throttling (95 % of each second by
-    default) keeps a runaway FIFO thread from locking a CPU.
+
+@contextlib.contextmanager
+def realtime_scheduling(priority: int):
+    """While in the block, this process's step loop (the calling thread) comes before its
+    helper threads (Zenoh's runtime, its callbacks) on a CPU; back to SCHED_OTHER on exit.
+    Yields whether SCHED_FIFO took effect.
+
+    - `priority` > 0 (opt-in, ``$COSIM_RT_PRIORITY``) and the kernel allows it: every thread
+      runs SCHED_FIFO (`_set_threads_policy`), the step loop at `priority`, the others one
+      less. On a shared machine a FIFO step loop is not preempted by other programs'
+      CPU-bound work either (docs/distributed.md, "Realtime"). Linux's real-time throttling
+      (95 % of each second by default) keeps a runaway FIFO thread from locking a CPU. A
+      refusal is logged once, and the run goes on as below.
+    - Otherwise (normal scheduling, no privilege needed): the helper threads run SCHED_BATCH,
+      which Linux never lets preempt a running thread when it wakes. A Zenoh put wakes the
+      session's tx thread, which otherwise took the CPU from the step loop that woke it:
+      seed 001's master spent a median 89 us in a put that took 28 us of CPU (docs/
+      BENCHMARKS.md, "realtime_jitter with seed001"). The helpers keep their share of the
+      CPU (SCHED_BATCH has normal weight), so samples and liveliness still flow on a
+      loaded machine.
     """
     on = priority > 0 and _set_threads_policy(os.SCHED_FIFO, priority)
     if priority > 0 and not on:
         log.warning("%s=%d: the kernel refused SCHED_FIFO (run as root or with CAP_SYS_NICE); "
                     "running with normal scheduling", RT_PRIORITY_ENV, priority)
+    batch = not on and bool(_set_helper_threads_policy(os.SCHED_BATCH))
     try:
         yield on
     finally:
         if on:
             _set_threads_policy(os.SCHED_OTHER, 0)
+        if batch:
+            _set_helper_threads_policy(os.SCHED_OTHER)
 
 
 def settle_heap() -> None:
@@ -635,10 +675,11 @@ def _run_part(scenario: Scenario, system: System, wiring: Wiring, part: Part, ne
     Never raises a CosimError (it is returned). The error's fix names no part file
     (merged into the run's trace, then removed).
     """
-    # realtime, opted in ($COSIM_RT_PRIORITY): SCHED_FIFO from START to the last step
+    # realtime: the step loop before its helper threads from START to the last step (SCHED_FIFO
+    # if opted in with $COSIM_RT_PRIORITY, else the helpers SCHED_BATCH: `realtime_scheduling`)
     fifo = contextlib.ExitStack()
     priority = realtime_priority() if net.realtime else 0
-    fifo_on = fifo.enter_context(fifo_scheduling(priority))
+    fifo_on = fifo.enter_context(realtime_scheduling(priority)) if net.realtime else False
     state = writer = None
     result, error = None, None
     try:

@@ -132,7 +132,7 @@ def test_rt_priority_is_1_to_99_or_unset_and_anything_else_is_refused_naming_the
 # thread stands for Zenoh's; each policy is read back from the kernel for every thread
 _SCHEDULING_PROBE = r"""
 import json, os, sys, threading
-from cosim.node import fifo_scheduling
+from cosim.node import realtime_scheduling
 if sys.argv[1] == "nobody":
     os.setuid(65534)            # an unprivileged user: the kernel refuses SCHED_FIFO (RLIMIT_RTPRIO 0)
 stop = threading.Event()
@@ -141,7 +141,7 @@ helper.start()
 def policies():
     return [(os.sched_getscheduler(t), os.sched_getparam(t).sched_priority)
             for t in (threading.get_native_id(), helper.native_id)]
-with fifo_scheduling(20) as on:
+with realtime_scheduling(int(sys.argv[2])) as on:
     inside = policies()
 after = policies()
 stop.set()
@@ -149,8 +149,8 @@ print(json.dumps({"on": on, "inside": inside, "after": after}))
 """
 
 
-@pytest.mark.parametrize("user", ["self", "nobody"])
-def test_fifo_scheduling_gives_the_loop_its_priority_and_helpers_one_less_then_restores(user):
+@pytest.mark.parametrize("user,priority", [("self", 20), ("nobody", 20), ("self", 0), ("nobody", 0)])
+def test_realtime_scheduling_puts_the_loop_before_its_helpers_then_restores(user, priority):
     import json
     import os
     import subprocess
@@ -158,18 +158,20 @@ def test_fifo_scheduling_gives_the_loop_its_priority_and_helpers_one_less_then_r
 
     if user == "nobody" and os.geteuid() != 0:
         pytest.skip("dropping to an unprivileged user needs root")
-    if user == "self" and os.geteuid() != 0:
+    if user == "self" and priority and os.geteuid() != 0:
         pytest.skip("SCHED_FIFO needs root (or CAP_SYS_NICE) here")
-    proc = subprocess.run([sys.executable, "-c", _SCHEDULING_PROBE, user], capture_output=True, text=True,
-                          timeout=60)
+    proc = subprocess.run([sys.executable, "-c", _SCHEDULING_PROBE, user, str(priority)], capture_output=True,
+                          text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     got = json.loads(proc.stdout)
     normal = [[os.SCHED_OTHER, 0], [os.SCHED_OTHER, 0]]
+    helpers_batch = [[os.SCHED_OTHER, 0], [os.SCHED_BATCH, 0]]
     assert got["after"] == normal
-    if user == "self":       # root: the step loop's thread at 20, every other thread at 19
+    if user == "self" and priority:      # root: the step loop's thread at 20, every other thread at 19
         if not got["on"]:
             pytest.skip("the kernel refuses SCHED_FIFO to root here (a container without real-time bandwidth)")
         assert got["inside"] == [[os.SCHED_FIFO, 20], [os.SCHED_FIFO, 19]]
-    else:                    # refused: said once, and the run goes on with normal scheduling
-        assert not got["on"] and got["inside"] == normal
+    else:    # normal scheduling, asked for or FIFO refused: the helpers SCHED_BATCH (no privilege needed)
+        assert not got["on"] and got["inside"] == helpers_batch
+    if user == "nobody" and priority:    # refused: said once, and the run goes on with normal scheduling
         assert "refused SCHED_FIFO" in proc.stderr and "COSIM_RT_PRIORITY=20" in proc.stderr
