@@ -175,3 +175,36 @@ def test_realtime_scheduling_puts_the_loop_before_its_helpers_then_restores(user
         assert not got["on"] and got["inside"] == helpers_batch
     if user == "nobody" and priority:    # refused: said once, and the run goes on with normal scheduling
         assert "refused SCHED_FIFO" in proc.stderr and "COSIM_RT_PRIORITY=20" in proc.stderr
+
+
+def test_the_watchdog_of_a_realtime_process_ends_once_no_wait_is_left_and_comes_back_for_the_next():
+    # realtime waits only for each link's first sample; a watchdog left running woke 20 times a
+    # second for the whole run, taking the GIL from the step loop
+    import threading
+
+    from cosim.node import Network
+
+    class Samples:                      # what the watchdog calls on a wait's link
+        def __init__(self) -> None:
+            self.woken = threading.Event()
+
+        def wake(self) -> None:
+            self.woken.set()
+
+    class Waiting:
+        def __init__(self) -> None:
+            self.samples = Samples()
+
+    net = Network.__new__(Network)      # the watchdog's state alone: no session
+    net.realtime, net._waiting, net._watchdog = True, None, None
+    net._watchdog_lock, net._closed = threading.Lock(), threading.Event()
+    for _ in range(2):                  # the second wait starts it again
+        link = Waiting()
+        net._waiting = (0.0, link)      # a wait, as wait_for_sample sets it before starting the watchdog
+        net._start_watchdog()
+        thread = net._watchdog
+        assert link.samples.woken.wait(10.0)     # a wait that lasts is woken (after 50-100 ms)
+        net._waiting = None
+        thread.join(timeout=10.0)
+        assert not thread.is_alive() and net._watchdog is None
+    net._closed.set()
