@@ -290,8 +290,15 @@ _pack_message_head = struct.Struct("<BQHIQQ").pack
 _MAGIC = b"\x89MCAP0\r\n"
 _COMPRESSION = "zstd"
 # a Chunk record's head: opcode 0x06, its length, message start and end time, uncompressed
-# size and CRC, the compression's name, the compressed size (then the compressed records)
-_pack_chunk_head = struct.Struct(f"<BQQQQII{len(_COMPRESSION)}sQ").pack
+# size and CRC, the compression's name, the compressed size (then the compressed records);
+# by compression: zstd, or none (a realtime process's part, `StepRecorder`)
+_CHUNK_HEADS = {name: struct.Struct(f"<BQQQQII{len(name)}sQ") for name in (_COMPRESSION, "")}
+
+
+def _pack_chunk_head(compression: str, first: int, last: int, raw_size: int, crc: int, data_size: int) -> bytes:
+    """The head of a Chunk record whose data (`data_size` bytes, compressed with `compression`) follow."""
+    return _CHUNK_HEADS[compression].pack(Opcode.CHUNK, 40 + len(compression) + data_size, first, last, raw_size,
+                                          crc, len(compression), compression.encode(), data_size)
 # level 1: as small as level 3 on cosim's chunks, in 45 to 70 % of its time (measured on JSON
 # numbers; on CDR docs/BENCHMARKS.md gives the sizes)
 _ZSTD_LEVEL = 1
@@ -483,6 +490,9 @@ class TraceWriter:
 
     #: compress and write closed chunks in the writer's thread (False: in the caller's, at once)
     background = True
+    #: the chunks' compression: zstd, or "" (none: a realtime process's part, whose chunks
+    #: `copy_chunk` compresses when the parts are merged)
+    compression = _COMPRESSION
 
     def __init__(self, path: str | os.PathLike, *, metadata: dict[str, str], id_base: int = 0) -> None:
         self.path = Path(path)
@@ -698,12 +708,12 @@ class TraceWriter:
         out = []
         records = [chunk[0] for chunk in chunks]
         crcs = _crc32s(records)
-        compressed_all = self._compress(records)
+        name = self.compression
+        compressed_all = self._compress(records) if name else records
         start = self._file.tell()
         for (data, indexes, cids, sizes, first, last), crc, compressed in zip(chunks, crcs, compressed_all):
             size = len(compressed)
-            head = _pack_chunk_head(Opcode.CHUNK, 40 + len(_COMPRESSION) + size, first, last, len(data), crc,
-                                    len(_COMPRESSION), _COMPRESSION.encode(), size)
+            head = _pack_chunk_head(name, first, last, len(data), crc, size)
             at = start + len(head) + size
             offsets = {}
             for cid, record_size in zip(cids, sizes):
@@ -711,8 +721,7 @@ class TraceWriter:
                 at += record_size
                 self._counts[cid] = self._counts.get(cid, 0) + (record_size - 15) // 16
             out += [head, compressed, indexes]
-            self._index_chunk(first, last, start, len(head) + size, offsets, len(indexes), _COMPRESSION, size,
-                              len(data))
+            self._index_chunk(first, last, start, len(head) + size, offsets, len(indexes), name, size, len(data))
             start = at
         # one write (one system call, the file unbuffered past 8 KiB): a killed run's file
         # ends at a record's end, after whole chunks and their indexes
@@ -750,9 +759,17 @@ class TraceWriter:
 
         `record` is the whole Chunk record (opcode to data), `indexes` each channel's
         Message Index record as (channel id, record bytes). The schemas and channels its
-        messages use are registered with `adopt`; their ids must be this file's.
+        messages use are registered with `adopt`; their ids must be this file's. An
+        uncompressed chunk (a realtime process's part) is compressed on the way, as this
+        writer's own are (the Message Index records point into the records, unchanged).
         """
         self._wait()
+        if not compression and self.compression:
+            head = chunk_head(record)
+            packed = self._compress([record[head.data_at:head.data_at + head.data_size]])[0]
+            record = _pack_chunk_head(self.compression, start_ns, end_ns, uncompressed_size, head.uncompressed_crc,
+                                      len(packed)) + bytes(packed)
+            compression, compressed_size = self.compression, len(packed)
         start = self._file.tell()
         at, offsets = start + len(record), {}
         for cid, index in indexes:
@@ -844,25 +861,30 @@ class TraceWriter:
         self.close()
 
 
-#: A deferred recorder closes chunks at 16 KiB, starting a flush only with this much
-#: slack left (16 KiB take about 0.2 ms to compress and index), and writes rows at once
-#: rather than let more than this many steps wait (an overloaded realtime run: memory
-#: stays bounded). Seed 001's stations at h = 0.7 ms never have that slack, so their parts
-#: close chunks only when the backlog is full or the run ends (docs/BENCHMARKS.md,
-#: "realtime_jitter with seed001": flushing in a shorter slack or in the writer's thread
-#: both cost the slave its deadlines).
+#: A deferred recorder closes a chunk at 16 KiB (or a couple of seconds old) in a slack that
+#: holds the flush (`StepRecorder.drain`), and in any slack at 4 x that: its memory is bounded
+#: and a killed run keeps all but the last chunk's steps
 _DEFERRED_CHUNK_BYTES = 1 << 14
-_FLUSH_BUDGET_NS = 400_000
+_FORCED_FLUSH_BYTES = 4 * _DEFERRED_CHUNK_BYTES
 _MAX_BACKLOG = 4096
-#: a direct recorder formats its steps this many at a time; a deferred one, at most
-#: this many between two looks at the clock
+#: a direct recorder formats its steps this many at a time; a deferred one's blocks are at
+#: most `_DRAIN_BATCH` rows, and it writes that many at once when its backlog is full
 _BATCH = 256
 _DRAIN_BATCH = 64
-#: a deferred recorder's drain writes rows once this many bytes of them wait: seed 001's
-#: master (rows of about 320 bytes) four at a time; its slave (1.4 KB) one at a time, as
-#: before. 4 KiB, three rows of the slave's a call, made the slave miss 2-5 x more deadlines
-#: (a block started near the end of the slack ran past it; docs/BENCHMARKS.md)
-_DRAIN_MIN_BYTES = 1024
+#: a deferred recorder's drain writes rows once this many bytes of them wait (seed 001's
+#: master, rows of about 320 bytes: 13 at a time; its slave, 1.4 KB: 3), and only in a slack
+#: that holds the block: a block's fixed cost in a realtime station was 0.2-0.3 ms of Python
+#: (measured in the stations: the same code inline is several times faster), its rows a few
+#: us each, so one row a call cost the slave 0.2 ms of every 0.7 ms step (docs/BENCHMARKS.md, "realtime_jitter with seed001"). 4 KiB
+#: blocks once ran past the step's wall time when started late in the slack; `drain` now
+#: starts one only where its measured cost fits
+_DRAIN_MIN_BYTES = 4096
+#: a block's cost estimate before the first is measured, ns; and how fast an estimate that no
+#: slack holds comes down (per slack it did not fit), so one slow block cannot stop the drain
+_BLOCK_NS_FIRST = 250_000
+_BLOCK_NS_DECAY = 0.98
+#: a flush's cost estimate before the first (an uncompressed 16 KiB chunk), ns
+_FLUSH_NS_FIRST = 150_000
 
 
 class StepRecorder:
@@ -880,10 +902,9 @@ class StepRecorder:
         writes their messages (inline and lockstep runs), closing a chunk every 32 KiB
         and every couple of seconds. True (realtime): `record` only copies the values
         (about 1 us) and `drain` writes them when the step loop would otherwise sleep,
-        chunk flushes included, so a step never pays for compression (a 1 MiB chunk
-        took 15 ms); the writer then compresses in the caller's thread (no
-        `TraceWriter.background`), in that slack, where no other thread can hold the
-        GIL when a step is due.
+        chunk flushes included, in the caller's thread (no `TraceWriter.background`:
+        no other thread can then hold the GIL when a step is due), its chunks not
+        compressed (`TraceWriter.compression`; the merge of the parts compresses them).
 
     Notes
     -----
@@ -898,6 +919,7 @@ class StepRecorder:
         self.deferred = deferred
         if deferred:
             writer.background = False
+            writer.compression = ""
         idx = [np.asarray(i, dtype=np.intp) for _, _, i in channels]
         self._all = np.concatenate(idx) if idx else np.zeros(0, dtype=np.intp)
         self._ids = np.array([cid for cid, _, _ in channels], dtype=np.int64)
@@ -910,9 +932,10 @@ class StepRecorder:
                                         self._values, self._t, self._wall, rows=_BATCH)
         self._first = 0          # the oldest waiting row's slot
         self._waiting = 0
-        self._ns_per_row = 100_000.0     # drain's estimate, updated as it writes
+        self._block_ns = float(_BLOCK_NS_FIRST)   # drain's estimates of a block of _drain_rows rows, ns,
+        self._flush_ns = float(_FLUSH_NS_FIRST)   # and of a flush
         row_bytes = self._format_rows.row_bytes
-        self._drain_rows = -(-_DRAIN_MIN_BYTES // row_bytes) if row_bytes else 1    # rows of _DRAIN_MIN_BYTES
+        self._drain_rows = min(-(-_DRAIN_MIN_BYTES // row_bytes), _DRAIN_BATCH) if row_bytes else 1
         #: callables given every block of rows as it is written: (log times, wall times, rows),
         #: the rows' columns as `columns` says (Foxglove's frames take their joint positions)
         self.taps: list = []
@@ -937,7 +960,7 @@ class StepRecorder:
             self.writer.maybe_flush()
             return
         self._write(_DRAIN_BATCH, chunk_bytes=None)       # the backlog is full: write the oldest now
-        if self.writer.pending_bytes >= 4 * _DEFERRED_CHUNK_BYTES:
+        if self.writer.pending_bytes >= _FORCED_FLUSH_BYTES:
             self.writer.flush()
 
     def _write(self, n: int, *, chunk_bytes: int | None) -> None:
@@ -962,25 +985,38 @@ class StepRecorder:
                                   chunk_bytes=chunk_bytes)
 
     def drain(self, until_ns: int) -> None:
-        """Write waiting steps, and close a due chunk, until `time.monotonic_ns()` reaches `until_ns`.
+        """Write waiting steps, and close a due chunk, in the time left before `until_ns`.
 
-        Rows are written once `_DRAIN_MIN_BYTES` of them wait: a block's fixed cost (about a
-        tenth of a millisecond of Python) is then paid for several small rows, not for each
-        (one row a call cost seed 001's master 137 us of each 0.7 ms step). Rows are written
-        whether or not a due chunk can be closed (see `_DEFERRED_CHUNK_BYTES` for a station
-        whose slack never holds a flush): gating them on the flush kept seed 001's slave
-        from writing until its backlog was full, which then wrote 64 rows in a step.
+        Rows are written in blocks of `_DRAIN_MIN_BYTES` (`_drain_rows` rows), each only
+        if the time left holds a block as measured so far (`_block_ns`, a moving
+        estimate; lowered a little each time no slack held it, so that it is tried
+        again). A block's fixed cost (0.2-0.3 ms of Python in a realtime station) is
+        then paid for several rows, not for each: one row a call cost seed 001's slave
+        0.2 ms of each 0.7 ms step. A due chunk (`_DEFERRED_CHUNK_BYTES`, or a couple of
+        seconds old) is closed the same way (`_flush_ns`), and in any slack once it holds
+        `_FORCED_FLUSH_BYTES`. Its chunks are not compressed (the merge of the parts
+        compresses them, `TraceWriter.copy_chunk`): zstd and its bookkeeping took about
+        0.5 ms a 16 KiB chunk here, which seed 001's slave never had, so until 2026-12-24
+        it closed no chunk before the run's end (1.6 MB of memory a second, and nothing
+        on disk for a killed run).
         """
         clock = time.monotonic_ns
-        while self._waiting >= self._drain_rows:
+        rows = self._drain_rows
+        while self._waiting >= rows:
             now = clock()
-            if now >= until_ns:
+            if until_ns - now < self._block_ns:
+                self._block_ns *= _BLOCK_NS_DECAY
                 break
-            n = min(self._waiting, _DRAIN_BATCH, max(1, int((until_ns - now) / self._ns_per_row)))
-            self._write(n, chunk_bytes=None)
-            self._ns_per_row = 0.5 * self._ns_per_row + 0.5 * (clock() - now) / n
-        if self.writer.flush_due(_DEFERRED_CHUNK_BYTES) and until_ns - clock() >= _FLUSH_BUDGET_NS:
-            self.writer.flush()
+            self._write(rows, chunk_bytes=None)
+            self._block_ns = 0.75 * self._block_ns + 0.25 * min(clock() - now, 2.0 * self._block_ns)
+        writer = self.writer
+        if writer.flush_due(_DEFERRED_CHUNK_BYTES):
+            now = clock()
+            if until_ns - now >= self._flush_ns or writer.pending_bytes >= _FORCED_FLUSH_BYTES:
+                writer.flush()
+                self._flush_ns = 0.75 * self._flush_ns + 0.25 * min(clock() - now, 2.0 * self._flush_ns)
+            else:
+                self._flush_ns *= _BLOCK_NS_DECAY
 
     def finish(self) -> None:
         """Write every waiting step (the run ended or stopped)."""

@@ -39,9 +39,12 @@ def messages(path) -> list[tuple[str, int, bytes]]:
         return [(c.topic, m.log_time, m.data) for _, c, m in make_reader(f).iter_messages(log_time_order=True)]
 
 
-def write_part(path: Path, process: str, id_base: int, steps: int) -> list[tuple[str, int, bytes]]:
-    """A part as a process of a run writes it: its own channel ids, chunks closed as it goes."""
+def write_part(path: Path, process: str, id_base: int, steps: int, *,
+               compression: str = "zstd") -> list[tuple[str, int, bytes]]:
+    """A part as a process of a run writes it: its own channel ids, chunks closed as it goes
+    (a realtime process's are not compressed: `compression` "")."""
     w = TraceWriter(path, metadata={"h_ns": "1000000", "process": process}, id_base=id_base)
+    w.compression = compression
     cid, layout = w.add_channel(f"/plants/{process}", ["x", "v"], [1, 1], ["m", "m/s"])
     written = []
     for k in range(steps):
@@ -89,6 +92,32 @@ def test_parts_are_merged_by_copying_their_chunks_and_read_back_whole(tmp_path):
     assert os.path.getsize(tmp_path / "m.mcap") < size + 4096
     info = trace_info(tmp_path / "m.mcap")
     assert info.readable_to_end and info.channels["/plants/slave"].count == 5000
+
+
+@pytest.mark.parametrize("cut", [False, True])
+def test_a_realtime_parts_uncompressed_chunks_are_compressed_by_the_merge(tmp_path, cut):
+    # a realtime station writes its chunks uncompressed (zstd did not fit its steps' slack);
+    # the merged trace has every message of them, in zstd chunks, whether the part finished
+    # or was cut by a kill (then indexed from its records)
+    from mcap.reader import make_reader
+
+    part = tmp_path / "p" / "slave.mcap"
+    written = write_part(part, "slave", 1000, 6000, compression="")
+    with open(part, "rb") as f:
+        assert {c.compression for c in make_reader(f).get_summary().chunk_indexes} == {""}
+    if cut:
+        data = part.read_bytes()
+        part.write_bytes(data[:len(data) // 2])
+    status, _ = merge_parts({"slave": part}, out=tmp_path / "m.mcap")
+    got = messages(tmp_path / "m.mcap")
+    if cut:
+        assert status != "complete" and 0 < len(got) < 6000 and got == sorted(written)[:len(got)]
+    else:
+        assert status == "complete" and got == sorted(written)
+    with open(tmp_path / "m.mcap", "rb") as f:
+        assert {c.compression for c in make_reader(f).get_summary().chunk_indexes} == {"zstd"}
+    assert os.path.getsize(tmp_path / "m.mcap") < part.stat().st_size / 2    # compressed: not a copy
+    assert trace_info(tmp_path / "m.mcap").readable_to_end
 
 
 def test_the_chunk_index_records_the_writer_packs_are_mcaps_own(tmp_path):

@@ -79,31 +79,60 @@ def test_a_deferred_recorder_never_drained_keeps_a_bounded_backlog_and_loses_not
     assert len(direct) == 3 * 12_000
 
 
-def test_drain_writes_blocks_of_steps_and_goes_on_when_no_flush_fits(tmp_path, monkeypatch):
+def test_drain_writes_blocks_of_steps_and_closes_chunks_as_they_fill(tmp_path):
     # a realtime step's slack comes every step, one new row at a time: writing one row a call cost
-    # seed 001's master 137 us of each 700 us step (a block's fixed cost, for one row), so drain
-    # writes once _DRAIN_MIN_BYTES of rows wait. A station whose slack never holds a flush (seed
-    # 001's slave) must still have its rows written: a version that wrote only after closing a
-    # due chunk let the slave's backlog fill, and then record wrote 64 rows inside a step
+    # seed 001's slave 0.2 ms of each 0.7 ms step (a block's fixed cost, for one row), so drain
+    # writes once _DRAIN_MIN_BYTES of rows wait. And its chunks close as they fill, the writer's
+    # thread compressing them: a version that compressed in the slack closed none of the slave's
+    # chunks before the run's end (its slack never held a flush), 1.6 MB of memory a second and
+    # nothing on disk for a killed run
     import cosim.trace as trace
 
-    monkeypatch.setattr(trace, "_FLUSH_BUDGET_NS", 10 ** 15)     # no slack ever holds a flush
-    with TraceWriter(tmp_path / "t.mcap", metadata={}) as writer:
+    path = tmp_path / "t.mcap"
+    with TraceWriter(path, metadata={}) as writer:
         cid, template = writer.add_channel("/plants/a", [f"x{i}" for i in range(40)], [1] * 40, ["m"] * 40)
         recorder = StepRecorder(writer, [(cid, template, np.arange(40))], deferred=True)
         block = recorder._drain_rows
-        assert (block - 1) * recorder._format_rows.row_bytes < trace._DRAIN_MIN_BYTES \
-            <= block * recorder._format_rows.row_bytes           # the fewest rows of that many bytes
+        row_bytes = recorder._format_rows.row_bytes
+        assert (block - 1) * row_bytes < trace._DRAIN_MIN_BYTES <= block * row_bytes   # the fewest rows of that many bytes
         assert 1 < block < trace._DRAIN_BATCH
         Y = np.zeros(40)
-        written = []
+        written, pending = [], []
         for k in range(3000):
             recorder.record(k, Y, 0)
             before = writer.n_messages
             recorder.drain(time.monotonic_ns() + 10_000_000_000)
             written.append(writer.n_messages - before)
+            pending.append(writer.pending_bytes)
         assert written[:block - 1] == [0] * (block - 1) and written[block - 1] == block
-        assert writer.pending_bytes > 4 * trace._DEFERRED_CHUNK_BYTES     # no chunk was closed ...
-        assert 3000 - writer.n_messages < block                           # ... and every block was written
+        assert set(written) == {0, block}                                  # blocks of one size, nothing else
+        assert 3000 - writer.n_messages < block                            # every block was written
+        assert max(pending) < trace._DEFERRED_CHUNK_BYTES + block * row_bytes     # chunks close as they fill
+        writer._wait()                                   # the writer's thread has written what it was given
+        on_disk = path.stat().st_size
+        assert on_disk > 3000 * row_bytes // 20          # zstd of zeros: the chunks are there before the end
         recorder.finish()
         assert writer.n_messages == 3000
+        writer.set_status("complete")
+    assert len(list(read_trace(path))) == 3000
+
+
+def test_drain_starts_no_block_its_slack_cannot_hold_and_tries_again_later(tmp_path):
+    # the block estimate decides: a slack shorter than it writes nothing (a block started late in
+    # the slack once ran past the step's wall time); each refusal lowers it a little, so an
+    # estimate one slow block made too high for every slack is tried again
+    with TraceWriter(tmp_path / "t.mcap", metadata={}) as writer:
+        cid, template = writer.add_channel("/plants/a", [f"x{i}" for i in range(40)], [1] * 40, ["m"] * 40)
+        recorder = StepRecorder(writer, [(cid, template, np.arange(40))], deferred=True)
+        Y = np.zeros(40)
+        for k in range(recorder._drain_rows):
+            recorder.record(k, Y, 0)
+        recorder._block_ns = 1e6
+        tries = 0
+        while writer.n_messages == 0:
+            recorder.drain(time.monotonic_ns() + 500_000)      # 0.5 ms: less than the 1 ms estimate
+            tries += 1
+            assert tries < 300            # a loaded machine may eat some of the slack: more tries
+        assert tries > 30                 # 0.98 a refusal: about 35 before 1 ms comes under 0.5 ms
+        assert writer.n_messages == recorder._drain_rows
+        recorder.finish()
