@@ -26,6 +26,7 @@ from cosim.trace_merge import merge_parts, part_end_ns, parts_dir
 from test_distributed import _run_with_a_remote_slave, node_pids, wait_for
 
 TELEOP = ROOT / "scenarios" / "teleop_1dof.yaml"
+SEED001 = ROOT / "scenarios" / "seed001_teleop_trocar.yaml"
 ADMITTANCE = ROOT / "scenarios" / "admittance_1dof.yaml"
 #: admittance_1dof with its controller in a process of its own
 SEPARATE = ["--set", "controllers[0].process=separate"]
@@ -444,6 +445,25 @@ def test_kill_9_of_a_node_names_it_with_the_time_and_merges_its_part(tmp_path, c
     assert any(t.endswith(f"/{station}") and c.count > 200 for t, c in info.channels.items()), \
         "the killed node's part up to its death is merged"
     assert not parts_dir(out).exists() and list(private_tmp(out).iterdir()) == []
+
+
+@pytest.mark.slow
+def test_kill_9_of_a_realtime_station_keeps_its_part_up_to_the_kill(tmp_path, cosim_env):
+    # seed 001's slave at h = 0.7 ms never had the slack to compress a chunk, so until 2974bb0
+    # it closed none before the run's end: killed, its whole part was lost (no /plants/robot)
+    out = tmp_path / "rt.mcap"
+    run_id = f"kill-rt-{os.getpid()}"
+    proc = start_run(out, run_id, cosim_env, scenario=SEED001, mode="realtime",
+                     extra=("--set", "run.stop_time=600.0001"))    # a whole number of 0.7 ms steps
+    wait_recording(out, ["slave"], proc, past_ns=1_000_000_000)
+    os.kill(pid_of(run_id, "slave"), signal.SIGKILL)
+    stderr = proc.communicate(timeout=60)[1]
+    assert proc.returncode == 2, stderr
+    assert "node 'slave' vanished" in stderr and "is kept" in stderr, stderr
+    info = trace_info(out)
+    assert info.status == "incomplete" and info.readable_to_end
+    assert info.channels["/plants/robot"].count > 1000          # the slave's steps up to its kill
+    assert not parts_dir(out).exists()
 
 
 def _mass1d_with_a_bug(tmp_path, private_mass1d, function: str, condition: str = "1") -> Path:
