@@ -474,6 +474,15 @@ def realtime_priority() -> int:
     return prio
 
 
+def _other_threads() -> list[int]:
+    """The thread ids of this process but the calling thread's ([] if /proc cannot say)."""
+    me = threading.get_native_id()
+    try:
+        return sorted(int(t) for t in os.listdir("/proc/self/task") if int(t) != me)
+    except OSError:
+        return []
+
+
 def _set_threads_policy(policy: int, main_priority: int) -> bool:
     """Give this process's threads a scheduling policy: the calling thread `main_priority`,
     every other thread (Zenoh's runtime, its callbacks) one less, so no helper thread of
@@ -481,13 +490,9 @@ def _set_threads_policy(policy: int, main_priority: int) -> bool:
     CAP_SYS_NICE, or a container without real-time bandwidth): nothing is changed then.
     """
     me = threading.get_native_id()
-    try:
-        tids = sorted(int(t) for t in os.listdir("/proc/self/task"))
-    except OSError:
-        tids = [me]
     done = []
     try:
-        for tid in [me] + [t for t in tids if t != me]:
+        for tid in [me] + _other_threads():
             prio = main_priority if tid == me or policy != os.SCHED_FIFO else max(main_priority - 1, 1)
             try:
                 os.sched_setscheduler(tid, policy, os.sched_param(prio))
@@ -505,17 +510,11 @@ def _set_threads_policy(policy: int, main_priority: int) -> bool:
 def _set_helper_threads_policy(policy: int) -> list[int]:
     """Give every thread of this process but the calling one `policy` (SCHED_BATCH or
     SCHED_OTHER, priority 0: no privilege needed); the threads changed."""
-    me = threading.get_native_id()
-    try:
-        tids = sorted(int(t) for t in os.listdir("/proc/self/task"))
-    except OSError:
-        return []
     done = []
-    for tid in tids:
-        if tid != me:
-            with contextlib.suppress(OSError):      # a thread that ended meanwhile
-                os.sched_setscheduler(tid, policy, os.sched_param(0))
-                done.append(tid)
+    for tid in _other_threads():
+        with contextlib.suppress(OSError):      # a thread that ended meanwhile
+            os.sched_setscheduler(tid, policy, os.sched_param(0))
+            done.append(tid)
     return done
 
 

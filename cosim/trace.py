@@ -875,16 +875,37 @@ _DRAIN_BATCH = 64
 #: master, rows of about 320 bytes: 13 at a time; its slave, 1.4 KB: 3), and only in a slack
 #: that holds the block: a block's fixed cost in a realtime station was 0.2-0.3 ms of Python
 #: (measured in the stations: the same code inline is several times faster), its rows a few
-#: us each, so one row a call cost the slave 0.2 ms of every 0.7 ms step (docs/BENCHMARKS.md, "realtime_jitter with seed001"). 4 KiB
-#: blocks once ran past the step's wall time when started late in the slack; `drain` now
-#: starts one only where its measured cost fits
+#: us each, so one row a call cost the slave 0.2 ms of every 0.7 ms step (docs/BENCHMARKS.md,
+#: "realtime_jitter with seed001"). 4 KiB blocks once ran past the step's wall time when
+#: started late in the slack; `drain` now starts one only where its measured cost fits
 _DRAIN_MIN_BYTES = 4096
-#: a block's cost estimate before the first is measured, ns; and how fast an estimate that no
-#: slack holds comes down (per slack it did not fit), so one slow block cannot stop the drain
+#: a block's and a flush's (an uncompressed 16 KiB chunk) cost estimates before the first is
+#: measured, ns (`_SlackCost`)
 _BLOCK_NS_FIRST = 250_000
-_BLOCK_NS_DECAY = 0.98
-#: a flush's cost estimate before the first (an uncompressed 16 KiB chunk), ns
 _FLUSH_NS_FIRST = 150_000
+#: how fast an estimate that no slack holds comes down (per slack it did not fit), so that one
+#: slow block cannot stop the drain
+_COST_DECAY = 0.98
+
+
+class _SlackCost:
+    """A moving estimate (`ns`) of what one piece of a deferred recorder's idle work costs:
+    `fits` says whether the time left holds it (lowering the estimate a little when not, so
+    that it is tried again), `measured` takes in what it took (at most twice the estimate)."""
+
+    __slots__ = ("ns",)
+
+    def __init__(self, first_ns: float) -> None:
+        self.ns = float(first_ns)
+
+    def fits(self, left_ns: int) -> bool:
+        if left_ns >= self.ns:
+            return True
+        self.ns *= _COST_DECAY
+        return False
+
+    def measured(self, took_ns: int) -> None:
+        self.ns = 0.75 * self.ns + 0.25 * min(took_ns, 2.0 * self.ns)
 
 
 class StepRecorder:
@@ -932,8 +953,8 @@ class StepRecorder:
                                         self._values, self._t, self._wall, rows=_BATCH)
         self._first = 0          # the oldest waiting row's slot
         self._waiting = 0
-        self._block_ns = float(_BLOCK_NS_FIRST)   # drain's estimates of a block of _drain_rows rows, ns,
-        self._flush_ns = float(_FLUSH_NS_FIRST)   # and of a flush
+        self._block = _SlackCost(_BLOCK_NS_FIRST)   # drain's estimates of a block of _drain_rows rows
+        self._flush = _SlackCost(_FLUSH_NS_FIRST)   # and of a flush
         row_bytes = self._format_rows.row_bytes
         self._drain_rows = min(-(-_DRAIN_MIN_BYTES // row_bytes), _DRAIN_BATCH) if row_bytes else 1
         #: callables given every block of rows as it is written: (log times, wall times, rows),
@@ -988,12 +1009,12 @@ class StepRecorder:
         """Write waiting steps, and close a due chunk, in the time left before `until_ns`.
 
         Rows are written in blocks of `_DRAIN_MIN_BYTES` (`_drain_rows` rows), each only
-        if the time left holds a block as measured so far (`_block_ns`, a moving
-        estimate; lowered a little each time no slack held it, so that it is tried
+        if the time left holds a block as measured so far (`_SlackCost`: a moving
+        estimate, lowered a little each time no slack held it, so that it is tried
         again). A block's fixed cost (0.2-0.3 ms of Python in a realtime station) is
         then paid for several rows, not for each: one row a call cost seed 001's slave
         0.2 ms of each 0.7 ms step. A due chunk (`_DEFERRED_CHUNK_BYTES`, or a couple of
-        seconds old) is closed the same way (`_flush_ns`), and in any slack once it holds
+        seconds old) is closed the same way, and in any slack once it holds
         `_FORCED_FLUSH_BYTES`. Its chunks are not compressed (the merge of the parts
         compresses them, `TraceWriter.copy_chunk`): zstd and its bookkeeping took about
         0.5 ms a 16 KiB chunk here, which seed 001's slave never had, so until 2026-12-24
@@ -1004,19 +1025,16 @@ class StepRecorder:
         rows = self._drain_rows
         while self._waiting >= rows:
             now = clock()
-            if until_ns - now < self._block_ns:
-                self._block_ns *= _BLOCK_NS_DECAY
+            if not self._block.fits(until_ns - now):
                 break
             self._write(rows, chunk_bytes=None)
-            self._block_ns = 0.75 * self._block_ns + 0.25 * min(clock() - now, 2.0 * self._block_ns)
+            self._block.measured(clock() - now)
         writer = self.writer
         if writer.flush_due(_DEFERRED_CHUNK_BYTES):
             now = clock()
-            if until_ns - now >= self._flush_ns or writer.pending_bytes >= _FORCED_FLUSH_BYTES:
+            if writer.pending_bytes >= _FORCED_FLUSH_BYTES or self._flush.fits(until_ns - now):
                 writer.flush()
-                self._flush_ns = 0.75 * self._flush_ns + 0.25 * min(clock() - now, 2.0 * self._flush_ns)
-            else:
-                self._flush_ns *= _BLOCK_NS_DECAY
+                self._flush.measured(clock() - now)
 
     def finish(self) -> None:
         """Write every waiting step (the run ended or stopped)."""

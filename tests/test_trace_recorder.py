@@ -127,7 +127,7 @@ def test_drain_starts_no_block_its_slack_cannot_hold_and_tries_again_later(tmp_p
         Y = np.zeros(40)
         for k in range(recorder._drain_rows):
             recorder.record(k, Y, 0)
-        recorder._block_ns = 1e6
+        recorder._block.ns = 1e6
         tries = 0
         while writer.n_messages == 0:
             recorder.drain(time.monotonic_ns() + 500_000)      # 0.5 ms: less than the 1 ms estimate
