@@ -21,12 +21,13 @@ same time after the scenario: the floor of two stations on this host without cos
 ``--pair-zenoh`` adds a Zenoh poll and a sample put a step between them (docs/BENCHMARKS.md, "Where
 the misses come from").
 
-With ``$COSIM_RT_PRIORITY`` set (1..99, root or CAP_SYS_NICE) the stations' step loops run
-SCHED_FIFO (`cosim.node.realtime_scheduling`), and so does the bare loop, so the two stay
-comparable; the first line says which scheduling each got.
+The stations' step loops run SCHED_FIFO where the kernel allows it (root, CAP_SYS_NICE or an
+rtprio limit; priority 50, or ``$COSIM_RT_PRIORITY``), as a realtime run does, and so does the
+bare loop, so the two stay comparable; ``COSIM_RT_PRIORITY=0`` runs them all with normal
+scheduling. The first line says which scheduling they got.
 
     python bench/realtime_jitter.py [--scenario S.yaml] [--stop-time 60] [--pair-work-us 200 [--pair-zenoh]]
-    COSIM_RT_PRIORITY=50 python bench/realtime_jitter.py --scenario scenarios/seed001_teleop_trocar.yaml
+    COSIM_RT_PRIORITY=0 python bench/realtime_jitter.py --scenario scenarios/seed001_teleop_trocar.yaml
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cosim.node import RT_PRIORITY_ENV, realtime_priority  # noqa: E402
+from cosim.node import RT_PRIORITY_ENV, realtime_priority, realtime_priority_asked  # noqa: E402
 from cosim.runner import run  # noqa: E402
 from cosim.scenario import load_scenario  # noqa: E402
 from cosim.trace import read_trace  # noqa: E402
@@ -60,12 +61,12 @@ def bare_loop(seconds: float, h_ns: int = 1_000_000, *, work_ns: int = 0, t0_ns:
     """
     import time
 
-    from cosim.node import _reduce_timer_slack, realtime_priority, realtime_scheduling
+    from cosim.node import _reduce_timer_slack, realtime_priority, realtime_priority_asked, realtime_scheduling
 
     _reduce_timer_slack()
     n = int(seconds * 1e9 / h_ns)
     lat = np.zeros(n)
-    with realtime_scheduling(realtime_priority()) as fifo:
+    with realtime_scheduling(realtime_priority(), warn_refusal=realtime_priority_asked()) as fifo:
         t0 = time.monotonic_ns() + 10_000_000 if t0_ns is None else t0_ns
         for k in range(n):
             target = t0 + k * h_ns
@@ -147,6 +148,18 @@ def _work_per_step(trace: str, nodes: list[str]) -> dict[str, tuple[float, float
             for node, w in work.items() if len(w) > 2}
 
 
+def _steal_s() -> float:
+    """CPU time (s, all CPUs) the hypervisor has given other guests since boot (/proc/stat's
+    steal; 0 where there is none): what a virtual machine's loops lose, which no scheduling
+    of the guest's can win back."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
 def _figures(lat: np.ndarray, h: float, seconds: float) -> tuple[float, float, float, float]:
     """p50/h, p99/h, max/h and misses per minute."""
     return (np.percentile(lat, 50) / h, np.percentile(lat, 99) / h, lat.max() / h,
@@ -168,25 +181,35 @@ def main() -> None:
     stop = math.floor(args.stop_time * 1e9 / h_ns) * h_ns / 1e9
     seconds = stop
 
+    steal = [_steal_s()]
     lat, fifo = bare_loop(seconds, h_ns)
     before = _figures(lat, h, seconds)
+    steal.append(_steal_s())
     with tempfile.TemporaryDirectory() as tmp:
         res = run(load_scenario(args.scenario, overrides=[f"run.stop_time={stop!r}", "run.mode=realtime"]),
                   out=f"{tmp}/rt.mcap")
+        steal.append(_steal_s())
         nodes = sorted({k.rpartition(".")[0] for k in res.info if k.endswith(".deadline_misses")})
         work = _work_per_step(f"{tmp}/rt.mcap", nodes)
+    steal.append(_steal_s())
     lat, fifo_after = bare_loop(seconds, h_ns)
     after = _figures(lat, h, seconds)
+    steal.append(_steal_s())
+    stolen = {"bare before": steal[1] - steal[0], "scenario": steal[2] - steal[1], "bare after": steal[4] - steal[3]}
     pair = None
     if args.pair_work_us is not None:
         pair = [_figures(p, h, seconds)
                 for p in bare_pair(seconds, h_ns, int(args.pair_work_us * 1e3), zenoh=args.pair_zenoh)]
     ref = tuple(max(a, b) for a, b in zip(before, after))
     name = Path(args.scenario).stem
-    sched = (f"SCHED_FIFO {realtime_priority()} (${RT_PRIORITY_ENV})" if fifo and fifo_after else
-             f"normal scheduling{' ($' + RT_PRIORITY_ENV + ' refused by the kernel)' if realtime_priority() else ''}")
+    source = f"${RT_PRIORITY_ENV}" if realtime_priority_asked() else "the default"
+    sched = (f"SCHED_FIFO {realtime_priority()} ({source})" if fifo and fifo_after else
+             f"normal scheduling{' (SCHED_FIFO refused by the kernel)' if realtime_priority() else ''}")
     print(f"{name} realtime, {seconds:g} s at h = {h * 1e3:g} ms, {res.steps} steps, status {res.status}; "
           f"{sched}, load average {os.getloadavg()[0]:.1f}")
+    print("CPU time stolen by the hypervisor (both CPUs): "
+          + ", ".join(f"{phase} {s:.2f} s" for phase, s in stolen.items())
+          + " (a phase that lost far more than the others is not comparable with them)")
     print(f"{'process':>14} {'p50/h':>7} {'p99/h':>7} {'max/h':>7} {'miss/min':>9}  p99 ratio  misses target"
           "  (work a step p50/p99)")
     for label, fig in (("bare before", before), ("bare after", after)):
