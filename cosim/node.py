@@ -450,28 +450,40 @@ def _reduce_timer_slack() -> None:
         pass
 
 
-#: The environment variable that opts a realtime process into SCHED_FIFO (`realtime_priority`).
+#: The environment variable that sets a realtime process's SCHED_FIFO priority, or 0 for
+#: normal scheduling (`realtime_priority`).
 RT_PRIORITY_ENV = "COSIM_RT_PRIORITY"
+
+#: The SCHED_FIFO priority a realtime step loop asks for when ``$COSIM_RT_PRIORITY`` is unset:
+#: ros2_control's controller manager asks for the same, on any kernel.
+DEFAULT_RT_PRIORITY = 50
 
 
 def realtime_priority() -> int:
-    """The SCHED_FIFO priority ``$COSIM_RT_PRIORITY`` asks for (1..99), or 0 (unset: normal scheduling).
+    """The SCHED_FIFO priority of a realtime step loop: ``$COSIM_RT_PRIORITY`` (1..99), 0 for
+    normal scheduling (``COSIM_RT_PRIORITY=0``), `DEFAULT_RT_PRIORITY` when it is unset.
 
-    Raises a CosimError naming the variable for anything else (text, 0, 100, inf, nan).
+    Raises a CosimError naming the variable for anything else (text, -1, 100, inf, nan).
     """
     text = os.environ.get(RT_PRIORITY_ENV, "").strip()
     if not text:
-        return 0
+        return DEFAULT_RT_PRIORITY
     try:
         prio = int(text)
     except ValueError:
-        prio = 0
-    if not 1 <= prio <= 99:
+        prio = -1
+    if not 0 <= prio <= 99:
         raise CosimError(f"${RT_PRIORITY_ENV} = {text!r} is not a SCHED_FIFO priority",
                          where=f"the environment of process {os.getpid()}",
-                         fix=f"give an integer from 1 to 99 (e.g. {RT_PRIORITY_ENV}=50), or unset it "
-                             "for normal scheduling")
+                         fix=f"give an integer from 1 to 99 (e.g. {RT_PRIORITY_ENV}=50), 0 for normal "
+                             f"scheduling, or unset it for the default ({DEFAULT_RT_PRIORITY} where the "
+                             "kernel allows it)")
     return prio
+
+
+def realtime_priority_asked() -> bool:
+    """Whether ``$COSIM_RT_PRIORITY`` names the priority (a refusal is then worth a warning)."""
+    return bool(os.environ.get(RT_PRIORITY_ENV, "").strip())
 
 
 def _other_threads() -> list[int]:
@@ -519,17 +531,19 @@ def _set_helper_threads_policy(policy: int) -> list[int]:
 
 
 @contextlib.contextmanager
-def realtime_scheduling(priority: int):
+def realtime_scheduling(priority: int, *, warn_refusal: bool = True):
     """While in the block, this process's step loop (the calling thread) comes before its
     helper threads (Zenoh's runtime, its callbacks) on a CPU; back to SCHED_OTHER on exit.
     Yields whether SCHED_FIFO took effect.
 
-    - `priority` > 0 (opt-in, ``$COSIM_RT_PRIORITY``) and the kernel allows it: every thread
+    - `priority` > 0 (`realtime_priority`: by default `DEFAULT_RT_PRIORITY`) and the kernel
+      allows it (root, CAP_SYS_NICE, or an rtprio limit of at least `priority`): every thread
       runs SCHED_FIFO (`_set_threads_policy`), the step loop at `priority`, the others one
-      less. On a shared machine a FIFO step loop is not preempted by other programs'
-      CPU-bound work either (docs/distributed.md, "Realtime"). Linux's real-time throttling
-      (95 % of each second by default) keeps a runaway FIFO thread from locking a CPU. A
-      refusal is logged once, and the run goes on as below.
+      less. A FIFO step loop preempts whatever else runs when its step is due, other
+      programs' CPU-bound work included (docs/distributed.md, "Realtime"). Linux's real-time
+      throttling (95 % of each second by default) keeps a runaway FIFO thread from locking a
+      CPU. A refusal is logged once if `warn_refusal` (the priority was asked for), and the
+      run goes on as below.
     - Otherwise (normal scheduling, no privilege needed): the helper threads run SCHED_BATCH,
       which Linux never lets preempt a running thread when it wakes. A Zenoh put wakes the
       session's tx thread, which otherwise took the CPU from the step loop that woke it:
@@ -540,8 +554,9 @@ def realtime_scheduling(priority: int):
     """
     on = priority > 0 and _set_threads_policy(os.SCHED_FIFO, priority)
     if priority > 0 and not on:
-        log.warning("%s=%d: the kernel refused SCHED_FIFO (run as root or with CAP_SYS_NICE); "
-                    "running with normal scheduling", RT_PRIORITY_ENV, priority)
+        (log.warning if warn_refusal else log.debug)(
+            "%s=%d: the kernel refused SCHED_FIFO (run as root, with CAP_SYS_NICE or an rtprio limit); "
+            "running with normal scheduling", RT_PRIORITY_ENV, priority)
     batch = not on and bool(_set_helper_threads_policy(os.SCHED_BATCH))
     try:
         yield on
@@ -675,10 +690,12 @@ def _run_part(scenario: Scenario, system: System, wiring: Wiring, part: Part, ne
     (merged into the run's trace, then removed).
     """
     # realtime: the step loop before its helper threads from START to the last step (SCHED_FIFO
-    # if opted in with $COSIM_RT_PRIORITY, else the helpers SCHED_BATCH: `realtime_scheduling`)
+    # where the kernel allows it and $COSIM_RT_PRIORITY is not 0, else the helpers SCHED_BATCH:
+    # `realtime_scheduling`)
     fifo = contextlib.ExitStack()
     priority = realtime_priority() if net.realtime else 0
-    fifo_on = fifo.enter_context(realtime_scheduling(priority)) if net.realtime else False
+    fifo_on = (fifo.enter_context(realtime_scheduling(priority, warn_refusal=realtime_priority_asked()))
+               if net.realtime else False)
     state = writer = None
     result, error = None, None
     try:
@@ -1520,16 +1537,20 @@ def _late_processes(scenario: Scenario, done: dict[str, dict], own: "PartResult 
     figures = {n: d for n, d in done.items() if "deadline_misses" in d}
     if own is not None and own.realtime:
         figures[ORCHESTRATOR] = own.realtime
-    late, normal = [], False
+    late, refused, normal = [], False, False
     for node, d in sorted(figures.items()):
         misses, paced = int(d["deadline_misses"]), max(int(d.get("paced_steps", 0)), 1)
         if misses / paced > scenario.run.max_miss_share:
             late.append(f"{node!r} missed {misses} of {paced} step deadlines ({percent(misses / paced)})")
-            normal = normal or not d.get("scheduling", "normal").startswith("SCHED_FIFO")
+            scheduling = d.get("scheduling", "normal")
+            refused = refused or "refused" in scheduling
+            normal = normal or scheduling == "normal"
     if not late:
         return ""
-    hint = (f"; with normal scheduling, {RT_PRIORITY_ENV}=50 runs the step loops SCHED_FIFO (root or "
-            "CAP_SYS_NICE; docs/distributed.md)") if normal else ""
+    hint = ("; the kernel refused SCHED_FIFO, so the step loops ran with normal scheduling: run as root, with "
+            "CAP_SYS_NICE or an rtprio limit (docs/distributed.md, \"Realtime\")" if refused else
+            f"; {RT_PRIORITY_ENV}=0 ran the step loops with normal scheduling: unset it for SCHED_FIFO "
+            "(docs/distributed.md)" if normal else "")
     return ("; ".join(late) + f": more than run.max_miss_share = {scenario.run.max_miss_share:g} "
             "of its steps, so the run did not keep real time" + hint)
 

@@ -171,26 +171,54 @@ def test_realtime_run_records_lateness_and_latency(tmp_path, capsys):
     assert all(line in printed for line in lines), printed
 
 
-def test_realtime_with_rt_priority_runs_its_loops_fifo_where_allowed_and_refuses_a_bad_value(tmp_path, monkeypatch,
-                                                                                            capsys):
-    from cosim.cli import main
-
-    monkeypatch.setenv("COSIM_RT_PRIORITY", "20")
+@pytest.mark.parametrize("env, priority", [(None, 50), ("20", 20), ("0", 0)])
+def test_realtime_runs_its_loops_fifo_by_default_where_allowed_at_rt_priority_or_normal_at_0(tmp_path, monkeypatch,
+                                                                                           env, priority):
+    if env is None:
+        monkeypatch.delenv("COSIM_RT_PRIORITY", raising=False)
+    else:
+        monkeypatch.setenv("COSIM_RT_PRIORITY", env)
     res = run(load_scenario(TELEOP, overrides=["run.stop_time=0.3", "run.mode=realtime"]), out=str(tmp_path / "rt.mcap"))
     assert res.status in ("complete", "late")     # late: a loaded machine missed deadlines (reported)
     # where the kernel grants SCHED_FIFO (root, CAP_SYS_NICE; not in a container without real-time
-    # bandwidth) each station's step loop ran so at 20; else the run went on with normal scheduling
+    # bandwidth) each station's step loop ran so; else the run went on with normal scheduling
     probe = subprocess.run([sys.executable, "-c", "import os; os.sched_setscheduler(0, os.SCHED_FIFO, "
-                            "os.sched_param(20))"], capture_output=True, timeout=30)
-    expected = "SCHED_FIFO 20" if probe.returncode == 0 else "normal (SCHED_FIFO 20 refused)"
+                            f"os.sched_param({priority or 1}))"], capture_output=True, timeout=30)
+    expected = ("normal" if not priority else f"SCHED_FIFO {priority}" if probe.returncode == 0 else
+                f"normal (SCHED_FIFO {priority} refused)")
     assert res.info["master.scheduling"] == res.info["slave.scheduling"] == expected
-    for bad in ("abc", "0", "100", "nan"):
+
+
+def test_a_bad_rt_priority_is_refused_before_the_run_starts(tmp_path, monkeypatch, capsys):
+    from cosim.cli import main
+
+    for bad in ("abc", "-1", "100", "nan"):
         monkeypatch.setenv("COSIM_RT_PRIORITY", bad)
         assert main(["run", str(TELEOP), "--no-progress", "--set", "run.mode=realtime", "--set", "run.stop_time=0.1",
                      "--out", str(tmp_path / "bad.mcap")]) == 2
         err = capsys.readouterr().err
         assert "$COSIM_RT_PRIORITY" in err and "1 to 99" in err and "Traceback" not in err
     assert not (tmp_path / "bad.mcap").exists()
+
+
+def test_a_late_run_says_how_to_get_sched_fifo_only_when_a_late_process_ran_without_it():
+    from types import SimpleNamespace
+
+    from cosim.node import _late_processes
+
+    sc = SimpleNamespace(run=SimpleNamespace(max_miss_share=0.01))
+
+    def message(scheduling: str, misses: int = 50) -> str:
+        return _late_processes(sc, {"slave": {"deadline_misses": str(misses), "paced_steps": "1000",
+                                              "scheduling": scheduling},
+                                    "master": {"deadline_misses": "0", "paced_steps": "1000",
+                                               "scheduling": "normal (SCHED_FIFO 50 refused)"}}, None)
+
+    assert message("SCHED_FIFO 50").endswith("did not keep real time")       # nothing more to ask for
+    refused = message("normal (SCHED_FIFO 50 refused)")
+    assert "'slave' missed 50 of 1000" in refused and "root, with CAP_SYS_NICE or an rtprio limit" in refused
+    assert "unset it for SCHED_FIFO" in message("normal")
+    assert message("normal (SCHED_FIFO 50 refused)", misses=10) == ""     # 1 %: not late; the master never is
 
 
 def _first_link_values(path: Path, steps: int) -> dict[str, list]:
@@ -219,8 +247,10 @@ def test_realtime_links_start_from_the_senders_step_0_sample_as_inline(tmp_path)
     assert b == a
 
 
-def test_a_realtime_run_that_misses_deadlines_ends_late(tmp_path, write_scenario, nodes_import_tests):
-    # a station whose controller takes 1.5 ms of a 1 ms step misses nearly every deadline
+def test_a_realtime_run_that_misses_deadlines_ends_late(tmp_path, write_scenario, nodes_import_tests, monkeypatch):
+    # a station whose controller takes 1.5 ms of a 1 ms step misses nearly every deadline; normal
+    # scheduling asked for, so the message says how to get SCHED_FIFO
+    monkeypatch.setenv("COSIM_RT_PRIORITY", "0")
     path = write_scenario(f"""
         run: {{stop_time: 0.2, step: 0.001, mode: realtime, max_miss_share: 0.05}}
         plants:
@@ -245,7 +275,7 @@ def test_a_realtime_run_that_misses_deadlines_ends_late(tmp_path, write_scenario
     share = re.search(r"'s' missed (\d+) of (\d+) step deadlines \((\S+) %\)", res.message)
     assert share and float(share[3]) == pytest.approx(100 * int(share[1]) / int(share[2]), rel=5e-3), res.message
     assert "e+" not in share[3]
-    assert "COSIM_RT_PRIORITY=50 runs the step loops SCHED_FIFO" in res.message
+    assert "COSIM_RT_PRIORITY=0 ran the step loops with normal scheduling" in res.message
     assert trace_info(tmp_path / "late.mcap").status == "late"
     assert main(["run", str(path), "--no-progress"]) == 0
     assert main(["run", str(path), "--no-progress", "--strict-realtime"]) == 4

@@ -111,11 +111,11 @@ def test_lockstep_sender_batches_a_delayed_links_samples_no_later_than_needed(se
     raw.undeclare()
 
 
-@pytest.mark.parametrize("text, expected", [("", 0), ("  ", 0), ("1", 1), ("50", 50), ("99", 99),
-                                            ("0", None), ("100", None), ("-5", None), ("abc", None),
+@pytest.mark.parametrize("text, expected", [("", 50), ("  ", 50), ("0", 0), ("1", 1), ("50", 50), ("99", 99),
+                                            ("-1", None), ("100", None), ("-5", None), ("abc", None),
                                             ("inf", None), ("nan", None), ("1e300", None), ("50.5", None)])
-def test_rt_priority_is_1_to_99_or_unset_and_anything_else_is_refused_naming_the_variable(monkeypatch, text,
-                                                                                          expected):
+def test_rt_priority_is_0_to_99_or_unset_for_50_and_anything_else_is_refused_naming_the_variable(monkeypatch, text,
+                                                                                                 expected):
     from cosim.errors import CosimError
     from cosim.node import RT_PRIORITY_ENV, realtime_priority
 
@@ -141,7 +141,7 @@ helper.start()
 def policies():
     return [(os.sched_getscheduler(t), os.sched_getparam(t).sched_priority)
             for t in (threading.get_native_id(), helper.native_id)]
-with realtime_scheduling(int(sys.argv[2])) as on:
+with realtime_scheduling(int(sys.argv[2]), warn_refusal=sys.argv[3] == "asked") as on:
     inside = policies()
 after = policies()
 stop.set()
@@ -149,8 +149,10 @@ print(json.dumps({"on": on, "inside": inside, "after": after}))
 """
 
 
-@pytest.mark.parametrize("user,priority", [("self", 20), ("nobody", 20), ("self", 0), ("nobody", 0)])
-def test_realtime_scheduling_puts_the_loop_before_its_helpers_then_restores(user, priority):
+@pytest.mark.parametrize("user,priority,asked", [("self", 20, "asked"), ("nobody", 20, "asked"),
+                                                 ("nobody", 50, "default"), ("self", 0, "asked"),
+                                                 ("nobody", 0, "asked")])
+def test_realtime_scheduling_puts_the_loop_before_its_helpers_then_restores(user, priority, asked):
     import json
     import os
     import subprocess
@@ -160,8 +162,8 @@ def test_realtime_scheduling_puts_the_loop_before_its_helpers_then_restores(user
         pytest.skip("dropping to an unprivileged user needs root")
     if user == "self" and priority and os.geteuid() != 0:
         pytest.skip("SCHED_FIFO needs root (or CAP_SYS_NICE) here")
-    proc = subprocess.run([sys.executable, "-c", _SCHEDULING_PROBE, user, str(priority)], capture_output=True,
-                          text=True, timeout=60)
+    proc = subprocess.run([sys.executable, "-c", _SCHEDULING_PROBE, user, str(priority), asked],
+                          capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     got = json.loads(proc.stdout)
     normal = [[os.SCHED_OTHER, 0], [os.SCHED_OTHER, 0]]
@@ -173,8 +175,10 @@ def test_realtime_scheduling_puts_the_loop_before_its_helpers_then_restores(user
         assert got["inside"] == [[os.SCHED_FIFO, 20], [os.SCHED_FIFO, 19]]
     else:    # normal scheduling, asked for or FIFO refused: the helpers SCHED_BATCH (no privilege needed)
         assert not got["on"] and got["inside"] == helpers_batch
-    if user == "nobody" and priority:    # refused: said once, and the run goes on with normal scheduling
+    if user == "nobody" and asked == "asked" and priority:    # refused: said once, and the run goes on
         assert "refused SCHED_FIFO" in proc.stderr and "COSIM_RT_PRIORITY=20" in proc.stderr
+    if asked == "default":      # the default priority, refused: no warning (the summary says "refused")
+        assert "refused" not in proc.stderr, proc.stderr
 
 
 def test_the_watchdog_of_a_realtime_process_ends_once_no_wait_is_left_and_comes_back_for_the_next():
