@@ -581,6 +581,12 @@ def settle_heap() -> None:
 
 #: idle work (writing the trace) stops this long before the next step's wall time
 _IDLE_MARGIN_NS = 150_000
+#: A SCHED_FIFO step loop that has not slept for this long (it is behind: each step starts
+#: when the last ends) sleeps `_FIFO_BREATH_S` before its next step, so that its helper
+#: threads, one priority lower, run: without it Zenoh's keep-alives stopped and the peers
+#: declared the process gone once the lease (1 s) ran out (`Pacer`).
+_FIFO_MAX_BUSY_NS = 50_000_000
+_FIFO_BREATH_S = 0.001
 
 
 class Pacer:
@@ -592,7 +598,8 @@ class Pacer:
     t0 + k h. Before it sleeps it runs `idle_work(until_ns)` (set by the step loop: the
     trace writing of a deferred `cosim.trace.StepRecorder`) up to `_IDLE_MARGIN_NS`
     before the step's wall time, so that work fills the step's slack instead of the
-    step. `work` is the step's own work, without that.
+    step. `work` is the step's own work, without that. A SCHED_FIFO loop that is behind
+    takes a breath every `_FIFO_MAX_BUSY_NS` (`_FIFO_BREATH_S`), for its helper threads.
     """
 
     idle_work = None
@@ -608,11 +615,13 @@ class Pacer:
         self._done = None
         self.net = net
         self.scheduling = scheduling     # the step loop's: "normal", "SCHED_FIFO <priority>" or refused
+        self._fifo = scheduling.startswith("SCHED_FIFO")
+        self._slept = 0          # time.monotonic_ns() after the loop's last sleep
 
     def __call__(self, k: int) -> None:
         now = time.monotonic_ns()
         if k == 0:               # before the paced start: nothing to wait for, nobody is late
-            self._done = now
+            self._done = self._slept = now
             if self.net is not None:
                 self.net.check(k)
             return
@@ -623,7 +632,10 @@ class Pacer:
             now = time.monotonic_ns()
         if now < target:
             time.sleep((target - now) * 1e-9)
-            now = time.monotonic_ns()
+            now = self._slept = time.monotonic_ns()
+        elif self._fifo and now - self._slept > _FIFO_MAX_BUSY_NS:
+            time.sleep(_FIFO_BREATH_S)
+            now = self._slept = time.monotonic_ns()
         self.lateness[k] = (now - target) * 1e-9
         self._done = now
         if self.net is not None:

@@ -97,6 +97,25 @@ class Sleepy(Controller):
         return {"y": 0.0}
 
 
+class Busy(Controller):
+    """Keeps its CPU busy `busy` seconds per step (a controller too slow for its step)."""
+
+    parameters = (Param("busy", 0.001, "s"),)
+
+    def reset(self, params, *, dt):
+        import time
+
+        self._clock = time.perf_counter
+        self.busy = float(params["busy"])
+        self.outputs = (Port("y", 1, "N"),)
+
+    def step(self, t, inputs):
+        end = self._clock() + self.busy
+        while self._clock() < end:
+            pass
+        return {"y": 0.0}
+
+
 class MemorySnapshots(Controller):
     """Takes tracemalloc snapshots at the given steps (for the allocation test)."""
 

@@ -201,6 +201,42 @@ def test_a_bad_rt_priority_is_refused_before_the_run_starts(tmp_path, monkeypatc
     assert not (tmp_path / "bad.mcap").exists()
 
 
+@pytest.mark.slow
+def test_two_fifo_stations_that_cannot_keep_up_end_late_and_are_not_lost(tmp_path, write_scenario,
+                                                                        nodes_import_tests, monkeypatch):
+    # each station's controller keeps its CPU busy 1.5 ms of a 1 ms step, so both step loops
+    # run without a pause, SCHED_FIFO, one on each of the 2 CPUs. Their helper threads (one
+    # priority lower) ran only when a loop slept: Zenoh's keep-alives stopped, and after the
+    # 1 s lease the orchestrator declared a station vanished (status incomplete). A loop that
+    # has not slept for 50 ms now sleeps 1 ms.
+    monkeypatch.delenv("COSIM_RT_PRIORITY", raising=False)
+    probe = subprocess.run([sys.executable, "-c", "import os; os.sched_setscheduler(0, os.SCHED_FIFO, "
+                            "os.sched_param(50))"], capture_output=True, timeout=30)
+    if probe.returncode != 0:
+        pytest.skip("the kernel refuses SCHED_FIFO here (not root, no CAP_SYS_NICE)")
+    path = write_scenario(f"""
+        run: {{stop_time: 1.5, step: 0.001, mode: realtime}}
+        plants:
+          - {{name: m, fmu: mass1d}}
+          - {{name: n, fmu: mass1d}}
+        controllers:
+          - {{name: busy_s, type: "fixture_controllers:Busy", parameters: {{busy: 0.0015}}}}
+          - {{name: busy_t, type: "fixture_controllers:Busy", parameters: {{busy: 0.0015}}}}
+          - {{name: g, type: "fixture_controllers:Gain", parameters: {{k: -1.0, unit: m, out_unit: N}}}}
+        connections:
+          - {{from: m.x, to: g.u, delay: 0.002}}
+          - {{from: g.y, to: m.F}}
+        stations:
+          s: [busy_s, m]
+          t: [busy_t, n]
+        record: {{path: {tmp_path / "busy.mcap"}}}
+        """)
+    res = run(load_scenario(path))
+    assert res.status == "late", res.message
+    assert res.info["s.scheduling"] == res.info["t.scheduling"] == "SCHED_FIFO 50"
+    assert int(res.info["s.deadline_misses"]) > 1400 and int(res.info["t.deadline_misses"]) > 1400
+
+
 def test_a_late_run_says_how_to_get_sched_fifo_only_when_a_late_process_ran_without_it():
     from types import SimpleNamespace
 
