@@ -11,6 +11,10 @@
  * handler there was before (Python's faulthandler, if enabled) or the default
  * action, so the process ends with that signal as it would have.
  *
+ * A controller's step is marked the same way by cosim/_fast.c's controller_call (the
+ * controller's name and the step's time): a crash in it, or in a library it calls, names
+ * the controller.
+ *
  * cosim_crash_context() (called by cosim/stepper.py for each run's plants)
  * copies the plant names and the trace path and installs the handler once.
  * cosim_crash_mark() (cosim/native.py's crash_marked, around cosim/fmu.py's
@@ -25,6 +29,8 @@
 static volatile sig_atomic_t crash_plant = -1;  /* the plant whose FMU is being called, or -1 */
 static volatile sig_atomic_t crash_call;        /* CRASH_SET, CRASH_STEP, CRASH_GET */
 static volatile double crash_t;                 /* the step's start time, s */
+static const char *volatile crash_controller;   /* the name of the controller whose step runs, or NULL */
+static volatile double crash_controller_t;      /* that step's time, s */
 static char **crash_names;
 static size_t crash_n;
 static char *crash_trace;
@@ -84,6 +90,10 @@ static void crash_handler(int sig) {
     long plant = crash_plant;
     char b[CRASH_LINE];
     size_t at = 0;
+    const char *controller = crash_controller;
+    int in_loop = 0;       /* the step loop's own calls: the trace is being written */
+    const char *fix = "\n  fix: the FMU has a bug, or cannot take these inputs or parameters: run it alone "
+                      "(fmpy simulate), and report it to whoever made it\n";
     if (plant >= 0 && (size_t)plant < crash_n && which >= 0) {
         static const char *const calls[] = {"", "setting its inputs", "doStep", "getting its outputs"};
         at = crash_head(b, crash_names[plant], which);
@@ -91,22 +101,34 @@ static void crash_handler(int sig) {
         at = crash_put(b, at, ", in the step from t = ");
         at = crash_put_time(b, at, crash_t);
         at = crash_put(b, at, " s: the process ends here");
-        if (crash_trace && *crash_trace) {
-            at = crash_put(b, at, "; its trace up to the last closed chunk is kept: cosim trace info ");
-            at = crash_put(b, at, crash_trace);
-        }
+        in_loop = 1;
+    } else if (controller && which >= 0) {
+        at = crash_put(b, 0, "\nerror: controller '");
+        at = crash_put(b, at, controller);
+        at = crash_put(b, at, "' crashed (");
+        at = crash_put(b, at, crash_signal_names[which]);
+        at = crash_put(b, at, ") in its step at t = ");
+        at = crash_put_time(b, at, crash_controller_t);
+        at = crash_put(b, at, " s: the process ends here");
+        in_loop = 1;
+        fix = "\n  fix: the controller, or a library it calls, has a bug, or cannot take these inputs or "
+              "parameters: try its step alone on them, and report it to whoever made it\n";
     } else if (crash_marked && which >= 0) {
         at = crash_head(b, crash_marked_plant, which);
         at = crash_put(b, at, crash_marked_call);
         at = crash_put(b, at, ": the process ends here");
     }
+    if (in_loop && crash_trace && *crash_trace) {
+        at = crash_put(b, at, "; its trace up to the last closed chunk is kept: cosim trace info ");
+        at = crash_put(b, at, crash_trace);
+    }
     if (at) {
-        at = crash_put(b, at, "\n  fix: the FMU has a bug, or cannot take these inputs or parameters: run it alone "
-                              "(fmpy simulate), and report it to whoever made it\n");
+        at = crash_put(b, at, fix);
         ssize_t ignored = write(2, b, at);
         (void)ignored;
     }
     crash_plant = -1;
+    crash_controller = NULL;
     crash_marked = 0;
     sigaction(sig, &crash_previous[sig < 32 ? sig : 0], NULL);   /* faulthandler's, or the default */
     raise(sig);

@@ -107,6 +107,7 @@ typedef struct {
     Py_ssize_t n_at, n_scalars, n_outs;
     PyObject **scalar_names, **out_names;            /* held */
     Py_ssize_t *scalar_pos, *out_start, *out_size;
+    char name[256];                                  /* the controller's, for a crash report (_crash.c) */
 } ControllerCall;
 
 static const char CALL_CAPSULE[] = "cosim.controller_call";
@@ -172,11 +173,17 @@ static int names_and_ints(PyObject *names, PyObject *ints, Py_ssize_t *n, PyObje
 }
 
 /* controller_call_new(step, inputs, Y, idx or None, buf, scalar names, their positions, output names,
- * their Y starts, their sizes) -> a capsule for controller_call */
+ * their Y starts, their sizes, the controller's name) -> a capsule for controller_call */
 static PyObject *fast_controller_call_new(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (take_args(args, nargs, 10, "controller_call_new"))
+    if (take_args(args, nargs, 11, "controller_call_new"))
         return NULL;
+    const char *name = PyUnicode_Check(args[10]) ? PyUnicode_AsUTF8(args[10]) : NULL;
+    if (name == NULL) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_TypeError, "controller_call_new: the controller's name is a str");
+        return NULL;
+    }
     ControllerCall *c = PyMem_Calloc(1, sizeof(ControllerCall));
     if (c == NULL)
         return PyErr_NoMemory();
@@ -185,6 +192,7 @@ static PyObject *fast_controller_call_new(PyObject *self, PyObject *const *args,
         PyMem_Free(c);
         return NULL;
     }
+    crash_copy(c->name, sizeof c->name, name);
     c->step = Py_NewRef(args[0]);
     c->inputs = Py_NewRef(args[1]);
     c->Y = Py_NewRef(args[2]);
@@ -317,7 +325,13 @@ static PyObject *fast_controller_call(PyObject *self, PyObject *const *args, Py_
         Py_DECREF(v);
     }
     PyObject *call_args[2] = {args[1], c->inputs};
+    double t = PyFloat_AsDouble(args[1]);
+    if (t == -1.0 && PyErr_Occurred())
+        return NULL;
+    crash_controller_t = t;             /* a crash in the step names the controller (_crash.c) */
+    crash_controller = c->name;
     PyObject *result = PyObject_Vectorcall(c->step, call_args, 2, NULL);
+    crash_controller = NULL;
     if (result == NULL)
         return NULL;
     if (store_outputs(c, result) && !PyObject_IsTrue(args[2])) {
@@ -335,7 +349,8 @@ static PyMethodDef fast_methods[] = {
     {"links_release", (PyCFunction)(void (*)(void))fast_links_release, METH_FASTCALL,
      "cosim_links_release(table, n, k)"},
     {"controller_call_new", (PyCFunction)(void (*)(void))fast_controller_call_new, METH_FASTCALL,
-     "controller_call_new(step, inputs, Y, idx, buf, scalar_names, scalar_positions, out_names, out_starts, out_sizes)"},
+     "controller_call_new(step, inputs, Y, idx, buf, scalar_names, scalar_positions, out_names, out_starts, out_sizes, "
+     "name)"},
     {"controller_call", (PyCFunction)(void (*)(void))fast_controller_call, METH_FASTCALL,
      "controller_call(call, t, give_back)"},
     {NULL, NULL, 0, NULL},

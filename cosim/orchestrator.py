@@ -426,7 +426,7 @@ class StepPlan:
             call = fast.controller_call_new(step, inputs, Y, None if only_scalars else idx, buf, tuple(scalar_names),
                                             tuple(scalar_at), tuple(n for n, _, _ in outs),
                                             tuple(int(start) for _, start, _ in outs),
-                                            tuple(int(size) for _, _, size in outs))
+                                            tuple(int(size) for _, _, size in outs), cw.name)
             rows.append(_ControllerRow(
                 cw, ctrl, cw.period, call, outs,
                 [(release(li), y_view(link_w[li])) for li in cw.in_links],

@@ -116,6 +116,23 @@ class Busy(Controller):
         return {"y": 0.0}
 
 
+class CrashAt(Controller):
+    """Reads address 0 once t reaches t_crash (SIGSEGV): a controller whose C code has a bug."""
+
+    parameters = (Param("t_crash", 0.5, "s"),)
+
+    def reset(self, params, *, dt):
+        self.t_crash = float(params["t_crash"])
+        self.outputs = (Port("y", 1, "N"),)
+
+    def step(self, t, inputs):
+        if t >= self.t_crash:
+            import ctypes
+
+            ctypes.string_at(0)
+        return {"y": 0.0}
+
+
 class MemorySnapshots(Controller):
     """Takes tracemalloc snapshots at the given steps (for the allocation test)."""
 

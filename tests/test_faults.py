@@ -530,6 +530,23 @@ def test_a_plant_fmu_that_crashes_in_a_node_is_named_by_the_orchestrator(tmp_pat
     assert info.status == "incomplete" and CRASH_REPORT in info.metadata["cosim.status"]["message"]
 
 
+def test_a_controller_that_crashes_is_named_with_its_time_and_the_trace_kept(tmp_path, cosim_env):
+    # a crash in a controller's step (its C helper, or a library it calls) ends the process as a
+    # plant's does, and is named the same way: which controller, when, and where the trace is
+    scenario = tmp_path / "c.yaml"
+    scenario.write_text("run: {stop_time: 60.0, step: 0.001}\nplants:\n  - {name: m, fmu: mass1d}\n"
+                        "controllers:\n  - {name: boom, type: 'fixture_controllers:CrashAt', "
+                        "parameters: {t_crash: 2.5}}\n")
+    out = tmp_path / "c.mcap"
+    r = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(scenario), "--out", str(out), "--no-progress"],
+                       env=cosim_env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == -signal.SIGSEGV, r.stderr
+    assert ("error: controller 'boom' crashed (SIGSEGV) in its step at t = 2.5 s: the process ends here; its trace "
+            f"up to the last closed chunk is kept: cosim trace info {out}") in r.stderr, r.stderr
+    assert "fix: the controller, or a library it calls, has a bug" in r.stderr
+    assert trace_info(out).status == "unfinished"
+
+
 @pytest.mark.parametrize("function, call, status", [
     ("int model_init(ModelInstance *m) {", "exitInitializationMode", None),  # the common FMI layer's model_init
     ("void model_free(ModelInstance *m) {", "freeInstance", "complete"),      # after the trace was finished
