@@ -75,12 +75,16 @@ static size_t crash_put_time(char *b, size_t at, double t) {
 static char crash_marked_plant[256], crash_marked_call[128];
 static volatile sig_atomic_t crash_marked;
 
-static size_t crash_head(char *b, const char *plant, int which) {
-    size_t at = crash_put(b, 0, "\nerror: plant '");
-    at = crash_put(b, at, plant);
+/* "\nerror: <kind> '<name>' crashed (<signal>) <where>" */
+static size_t crash_head(char *b, const char *kind, const char *name, int which, const char *where) {
+    size_t at = crash_put(b, 0, "\nerror: ");
+    at = crash_put(b, at, kind);
+    at = crash_put(b, at, " '");
+    at = crash_put(b, at, name);
     at = crash_put(b, at, "' crashed (");
     at = crash_put(b, at, crash_signal_names[which]);
-    return crash_put(b, at, ") in its FMU, ");
+    at = crash_put(b, at, ") ");
+    return crash_put(b, at, where);
 }
 
 static void crash_handler(int sig) {
@@ -96,25 +100,21 @@ static void crash_handler(int sig) {
                       "(fmpy simulate), and report it to whoever made it\n";
     if (plant >= 0 && (size_t)plant < crash_n && which >= 0) {
         static const char *const calls[] = {"", "setting its inputs", "doStep", "getting its outputs"};
-        at = crash_head(b, crash_names[plant], which);
+        at = crash_head(b, "plant", crash_names[plant], which, "in its FMU, ");
         at = crash_put(b, at, calls[crash_call >= CRASH_SET && crash_call <= CRASH_GET ? crash_call : 0]);
         at = crash_put(b, at, ", in the step from t = ");
         at = crash_put_time(b, at, crash_t);
         at = crash_put(b, at, " s: the process ends here");
         in_loop = 1;
     } else if (controller && which >= 0) {
-        at = crash_put(b, 0, "\nerror: controller '");
-        at = crash_put(b, at, controller);
-        at = crash_put(b, at, "' crashed (");
-        at = crash_put(b, at, crash_signal_names[which]);
-        at = crash_put(b, at, ") in its step at t = ");
+        at = crash_head(b, "controller", controller, which, "in its step at t = ");
         at = crash_put_time(b, at, crash_controller_t);
         at = crash_put(b, at, " s: the process ends here");
         in_loop = 1;
         fix = "\n  fix: the controller, or a library it calls, has a bug, or cannot take these inputs or "
               "parameters: try its step alone on them, and report it to whoever made it\n";
     } else if (crash_marked && which >= 0) {
-        at = crash_head(b, crash_marked_plant, which);
+        at = crash_head(b, "plant", crash_marked_plant, which, "in its FMU, ");
         at = crash_put(b, at, crash_marked_call);
         at = crash_put(b, at, ": the process ends here");
     }

@@ -465,7 +465,7 @@ def realtime_priority() -> int:
 
     Raises a CosimError naming the variable for anything else (text, -1, 100, inf, nan).
     """
-    text = os.environ.get(RT_PRIORITY_ENV, "").strip()
+    text = _rt_priority_text()
     if not text:
         return DEFAULT_RT_PRIORITY
     try:
@@ -481,9 +481,14 @@ def realtime_priority() -> int:
     return prio
 
 
+def _rt_priority_text() -> str:
+    """``$COSIM_RT_PRIORITY`` as given, without surrounding blanks ("" if unset)."""
+    return os.environ.get(RT_PRIORITY_ENV, "").strip()
+
+
 def realtime_priority_asked() -> bool:
     """Whether ``$COSIM_RT_PRIORITY`` names the priority (a refusal is then worth a warning)."""
-    return bool(os.environ.get(RT_PRIORITY_ENV, "").strip())
+    return bool(_rt_priority_text())
 
 
 def _other_threads() -> list[int]:

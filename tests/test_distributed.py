@@ -171,6 +171,14 @@ def test_realtime_run_records_lateness_and_latency(tmp_path, capsys):
     assert all(line in printed for line in lines), printed
 
 
+def _fifo_allowed(priority: int) -> bool:
+    """Whether the kernel grants a process of this user SCHED_FIFO at `priority` (root, CAP_SYS_NICE;
+    not in a container without real-time bandwidth): asked in a child, so this one stays as it is."""
+    probe = subprocess.run([sys.executable, "-c", "import os; os.sched_setscheduler(0, os.SCHED_FIFO, "
+                            f"os.sched_param({priority}))"], capture_output=True, timeout=30)
+    return probe.returncode == 0
+
+
 @pytest.mark.parametrize("env, priority", [(None, 50), ("20", 20), ("0", 0)])
 def test_realtime_runs_its_loops_fifo_by_default_where_allowed_at_rt_priority_or_normal_at_0(tmp_path, monkeypatch,
                                                                                            env, priority):
@@ -182,9 +190,7 @@ def test_realtime_runs_its_loops_fifo_by_default_where_allowed_at_rt_priority_or
     assert res.status in ("complete", "late")     # late: a loaded machine missed deadlines (reported)
     # where the kernel grants SCHED_FIFO (root, CAP_SYS_NICE; not in a container without real-time
     # bandwidth) each station's step loop ran so; else the run went on with normal scheduling
-    probe = subprocess.run([sys.executable, "-c", "import os; os.sched_setscheduler(0, os.SCHED_FIFO, "
-                            f"os.sched_param({priority or 1}))"], capture_output=True, timeout=30)
-    expected = ("normal" if not priority else f"SCHED_FIFO {priority}" if probe.returncode == 0 else
+    expected = ("normal" if not priority else f"SCHED_FIFO {priority}" if _fifo_allowed(priority) else
                 f"normal (SCHED_FIFO {priority} refused)")
     assert res.info["master.scheduling"] == res.info["slave.scheduling"] == expected
 
@@ -210,9 +216,7 @@ def test_two_fifo_stations_that_cannot_keep_up_end_late_and_are_not_lost(tmp_pat
     # 1 s lease the orchestrator declared a station vanished (status incomplete). A loop that
     # has not slept for 50 ms now sleeps 1 ms.
     monkeypatch.delenv("COSIM_RT_PRIORITY", raising=False)
-    probe = subprocess.run([sys.executable, "-c", "import os; os.sched_setscheduler(0, os.SCHED_FIFO, "
-                            "os.sched_param(50))"], capture_output=True, timeout=30)
-    if probe.returncode != 0:
+    if not _fifo_allowed(50):
         pytest.skip("the kernel refuses SCHED_FIFO here (not root, no CAP_SYS_NICE)")
     path = write_scenario(f"""
         run: {{stop_time: 1.5, step: 0.001, mode: realtime}}
