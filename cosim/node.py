@@ -524,6 +524,15 @@ def _set_threads_policy(policy: int, main_priority: int) -> bool:
     return True
 
 
+def _set_own_policy(policy: int, priority: int) -> bool:
+    """Give the calling thread `policy` at `priority`; False if the kernel refused."""
+    try:
+        os.sched_setscheduler(0, policy, os.sched_param(priority))
+    except OSError:
+        return False
+    return True
+
+
 def _set_helper_threads_policy(policy: int) -> list[int]:
     """Give every thread of this process but the calling one `policy` (SCHED_BATCH or
     SCHED_OTHER, priority 0: no privilege needed); the threads changed."""
@@ -587,11 +596,11 @@ def settle_heap() -> None:
 #: idle work (writing the trace) stops this long before the next step's wall time
 _IDLE_MARGIN_NS = 150_000
 #: A SCHED_FIFO step loop that has not slept for this long (it is behind: each step starts
-#: when the last ends) sleeps `_FIFO_BREATH_S` before its next step, so that its helper
-#: threads, one priority lower, run: without it Zenoh's keep-alives stopped and the peers
-#: declared the process gone once the lease (1 s) ran out (`Pacer`).
+#: when the last ends) goes to normal scheduling until it has caught up and sleeps again
+#: (`Pacer`). Its helper threads, one priority lower, otherwise never ran: Zenoh's
+#: keep-alives stopped and the peers declared the process gone once the lease (1 s) ran out;
+#: and two such loops on two CPUs left every other program on the host 5 % of a CPU.
 _FIFO_MAX_BUSY_NS = 50_000_000
-_FIFO_BREATH_S = 0.001
 
 
 class Pacer:
@@ -603,14 +612,15 @@ class Pacer:
     t0 + k h. Before it sleeps it runs `idle_work(until_ns)` (set by the step loop: the
     trace writing of a deferred `cosim.trace.StepRecorder`) up to `_IDLE_MARGIN_NS`
     before the step's wall time, so that work fills the step's slack instead of the
-    step. `work` is the step's own work, without that. A SCHED_FIFO loop that is behind
-    takes a breath every `_FIFO_MAX_BUSY_NS` (`_FIFO_BREATH_S`), for its helper threads.
+    step. `work` is the step's own work, without that. A SCHED_FIFO loop (`fifo_priority`)
+    that has run `_FIFO_MAX_BUSY_NS` without sleeping is behind: it runs with normal
+    scheduling until it sleeps again, then at `fifo_priority` again.
     """
 
     idle_work = None
 
     def __init__(self, *, t0_wall_ns: int, h_ns: int, n_steps: int, net: Network | None,
-                 scheduling: str = "normal") -> None:
+                 scheduling: str = "normal", fifo_priority: int = 0) -> None:
         _reduce_timer_slack()
         settle_heap()       # cheap here: the process did it before READY (`settle_heap`)
         self.t0 = time.monotonic_ns() + (t0_wall_ns - time.time_ns())
@@ -620,7 +630,8 @@ class Pacer:
         self._done = None
         self.net = net
         self.scheduling = scheduling     # the step loop's: "normal", "SCHED_FIFO <priority>" or refused
-        self._fifo = scheduling.startswith("SCHED_FIFO")
+        self._fifo_priority = fifo_priority     # the step loop's SCHED_FIFO priority (0: normal scheduling)
+        self._behind = False     # a FIFO loop that stopped sleeping: normal scheduling until it sleeps
         self._slept = 0          # time.monotonic_ns() after the loop's last sleep
 
     def __call__(self, k: int) -> None:
@@ -636,11 +647,12 @@ class Pacer:
             self.idle_work(target - _IDLE_MARGIN_NS)
             now = time.monotonic_ns()
         if now < target:
+            if self._behind:     # caught up: back before the helpers
+                self._behind = not _set_own_policy(os.SCHED_FIFO, self._fifo_priority)
             time.sleep((target - now) * 1e-9)
             now = self._slept = time.monotonic_ns()
-        elif self._fifo and now - self._slept > _FIFO_MAX_BUSY_NS:
-            time.sleep(_FIFO_BREATH_S)
-            now = self._slept = time.monotonic_ns()
+        elif self._fifo_priority and not self._behind and now - self._slept > _FIFO_MAX_BUSY_NS:
+            self._behind = _set_own_policy(os.SCHED_OTHER, 0)
         self.lateness[k] = (now - target) * 1e-9
         self._done = now
         if self.net is not None:
@@ -719,7 +731,8 @@ def _run_part(scenario: Scenario, system: System, wiring: Wiring, part: Part, ne
         state = make_run_state(scenario, system, wiring, part=part, links=net.links)
         pacer = (Pacer(t0_wall_ns=t0_wall_ns, h_ns=scenario.run.h_ns, n_steps=scenario.run.n_steps, net=net,
                        scheduling=f"SCHED_FIFO {priority}" if fifo_on else
-                       f"normal (SCHED_FIFO {priority} refused)" if priority else "normal")
+                       f"normal (SCHED_FIFO {priority} refused)" if priority else "normal",
+                       fifo_priority=priority if fifo_on else 0)
                  if net.realtime else None)
         pace = pacer if pacer is not None else net.check
         writer = (TraceWriter(trace_file, metadata={**trace_metadata(scenario), "process": part.node,

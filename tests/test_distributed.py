@@ -208,14 +208,13 @@ def test_a_bad_rt_priority_is_refused_before_the_run_starts(tmp_path, monkeypatc
 
 
 @pytest.mark.slow
-def test_two_fifo_stations_that_cannot_keep_up_end_late_and_are_not_lost(tmp_path, write_scenario,
-                                                                        nodes_import_tests, monkeypatch):
-    # each station's controller keeps its CPU busy 1.5 ms of a 1 ms step, so both step loops
-    # run without a pause, SCHED_FIFO, one on each of the 2 CPUs. Their helper threads (one
-    # priority lower) ran only when a loop slept: Zenoh's keep-alives stopped, and after the
-    # 1 s lease the orchestrator declared a station vanished (status incomplete). A loop that
-    # has not slept for 50 ms now sleeps 1 ms.
-    monkeypatch.delenv("COSIM_RT_PRIORITY", raising=False)
+def test_two_fifo_stations_that_cannot_keep_up_end_late_and_are_not_lost(tmp_path, write_scenario, cosim_env):
+    # each station's controller keeps its CPU busy 1.5 ms of a 1 ms step, so the step loops run
+    # without a pause, SCHED_FIFO. Their helper threads (one priority lower) ran only when a loop
+    # slept: Zenoh's keep-alives stopped, and after the 1 s lease the orchestrator declared a
+    # station vanished (status incomplete). A loop that has not slept for 50 ms now sleeps 1 ms.
+    # The run is pinned to one CPU (its processes inherit it), so that the tests beside it keep
+    # the others: two such loops on two CPUs starve everything else on the machine.
     if not _fifo_allowed(50):
         pytest.skip("the kernel refuses SCHED_FIFO here (not root, no CAP_SYS_NICE)")
     path = write_scenario(f"""
@@ -235,10 +234,16 @@ def test_two_fifo_stations_that_cannot_keep_up_end_late_and_are_not_lost(tmp_pat
           t: [busy_t, n]
         record: {{path: {tmp_path / "busy.mcap"}}}
         """)
-    res = run(load_scenario(path))
-    assert res.status == "late", res.message
-    assert res.info["s.scheduling"] == res.info["t.scheduling"] == "SCHED_FIFO 50"
-    assert int(res.info["s.deadline_misses"]) > 1400 and int(res.info["t.deadline_misses"]) > 1400
+    cpu = max(os.sched_getaffinity(0))
+    env = {k: v for k, v in cosim_env.items() if k != "COSIM_RT_PRIORITY"}
+    r = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(path), "--no-progress"], env=env,
+                       capture_output=True, text=True, timeout=240, preexec_fn=lambda: os.sched_setaffinity(0, {cpu}))
+    assert r.returncode == 0, r.stderr
+    info = trace_info(tmp_path / "busy.mcap")
+    status = info.metadata["cosim.status"]
+    assert info.status == "late", status
+    assert status["s.scheduling"] == status["t.scheduling"] == "SCHED_FIFO 50", status
+    assert int(status["s.deadline_misses"]) > 1400 and int(status["t.deadline_misses"]) > 1400
 
 
 def test_a_late_run_says_how_to_get_sched_fifo_only_when_a_late_process_ran_without_it():
