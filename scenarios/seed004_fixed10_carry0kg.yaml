@@ -34,6 +34,8 @@ plants:
     parameters:
       q0: [0.0, 0.21108001, -0.45963042, 0.0, -1.57, 0.0]          # the tool at A (controller's Newton solution; joints 4-6 at (0, -1.57, 0))
       m_payload: 0.0      # kg, a point mass at the tool point (c_payload = 0)
+      substeps: 1         # one RK4 step per 0.1 ms step: the stiff modes are the actuators' (their own FMUs);
+                          # under held torques the arm alone agrees with 4 sub-steps to round-off (tests/test_seed004_scenarios.py)
   - name: act1
     fmu: hydraulic_vane
     parameters: {mode: 1, disp: 5.0e-5, B: 20.0, V_t: 2.5e-4, K_q: 0.0333, K_ce: 2.0e-12, u_max: 0.01, beta: 1.0e+9, p0: 0.0}

@@ -158,3 +158,41 @@ def test_regression_seed004_errors(runs):
     for name, (q2, q5) in found.items():
         err = _max_error(runs[name]) * 1e3
         assert err[1] == pytest.approx(q2, rel=0.1) and err[4] == pytest.approx(q5, rel=0.1), (name, err)
+
+
+def _fields(path: Path) -> dict[str, np.ndarray]:
+    """Every numeric field of the plants and controllers in a trace, by "topic.field", over time."""
+    from cosim.trace import read_trace
+
+    series: dict[str, list] = {}
+    for topic, _, msg in read_trace(path):
+        if topic.startswith(("/plants/", "/controllers/")):
+            for field, value in msg.items():
+                series.setdefault(f"{topic}.{field}", []).append(value)
+    return {k: np.asarray(v, dtype=float) for k, v in series.items()}
+
+
+def test_one_robot_substep_is_converged(tmp_path):
+    # The seed 004 scenarios step the robot with one RK4 step per 0.1 ms (substeps: 1), where the
+    # robot FMU's default is 4. The step is set by the actuators' hydraulic stiffness, which
+    # lives in their own FMUs; under torques held over the step the arm alone has no stiff
+    # mode, and RK4's local error ~ (h / T)^5 with T ~ 0.1 s is ~1e-15 of the state. So 1, 2 and
+    # 4 sub-steps must give the same run to round-off. Measured over the full 1 s (10 kg,
+    # adaptive): 1 vs 4 and 2 vs 4 both differ by at most 3.1e-12 of a field's largest |value|
+    # (the wrist joint 6, which moves 1.5e-6 rad), and 1 vs 2 by 2.1e-12: the same size, which
+    # is the round-off of a changed order of operations. A visible truncation error would grow
+    # 16 x from 2 to 1 sub-steps. Bound: 1e-10 of every field's largest |value| over 0.3 s.
+    from cosim.runner import run
+    from cosim.scenario import load_scenario
+
+    traces = {}
+    for n in (1, 4):
+        scenario = load_scenario(str(SCENARIOS / "seed004_adaptive_10kg.yaml"),
+                                 overrides=["run.stop_time=0.3", f"plants.robot.parameters.substeps={n}"])
+        traces[n] = tmp_path / f"n{n}.mcap"
+        assert run(scenario, out=str(traces[n])).status == "complete"
+    one, four = _fields(traces[1]), _fields(traces[4])
+    assert one.keys() == four.keys() and len(one) > 50
+    worst = {k: np.abs(one[k] - four[k]).max() / max(np.abs(four[k]).max(), 1e-300) for k in four}
+    assert max(worst.values()) < 1e-10, sorted(worst.items(), key=lambda kv: -kv[1])[:3]
+    assert not all(np.array_equal(one[k], four[k]) for k in four)  # the parameter reached the FMU
