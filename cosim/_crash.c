@@ -19,7 +19,8 @@
  * copies the plant names and the trace path and installs the handler once.
  * cosim_crash_mark() (cosim/native.py's crash_marked, around cosim/fmu.py's
  * calls through fmpy) names a plant's other FMU calls the same way:
- * instantiation, initialisation, start values, terminate and free.
+ * instantiation, initialisation, start values, terminate and free; and around a
+ * controller's reset (cosim/wiring.py), the controller.
  */
 #include <signal.h>
 #include <stdlib.h>
@@ -71,9 +72,14 @@ static size_t crash_put_time(char *b, size_t at, double t) {
 }
 
 /* A plant's FMU call outside the step loop (instantiation, initialisation, a start value,
- * terminate), marked by cosim_crash_mark: copies, so that the handler reads no Python memory. */
-static char crash_marked_plant[256], crash_marked_call[128];
-static volatile sig_atomic_t crash_marked;
+ * terminate) or a controller's reset, marked by cosim_crash_mark: copies, so that the handler
+ * reads no Python memory. */
+static char crash_marked_name[256], crash_marked_call[128];
+static volatile sig_atomic_t crash_marked;        /* 0, or CRASH_MARKED_PLANT or CRASH_MARKED_CONTROLLER */
+enum { CRASH_MARKED_PLANT = 1, CRASH_MARKED_CONTROLLER };
+static const char *const crash_controller_fix =
+    "\n  fix: the controller, or a library it calls, has a bug, or cannot take these inputs or "
+    "parameters: try its step alone on them, and report it to whoever made it\n";
 
 /* "\nerror: <kind> '<name>' crashed (<signal>) <where>" */
 static size_t crash_head(char *b, const char *kind, const char *name, int which, const char *where) {
@@ -111,12 +117,14 @@ static void crash_handler(int sig) {
         at = crash_put_time(b, at, crash_controller_t);
         at = crash_put(b, at, " s: the process ends here");
         in_loop = 1;
-        fix = "\n  fix: the controller, or a library it calls, has a bug, or cannot take these inputs or "
-              "parameters: try its step alone on them, and report it to whoever made it\n";
+        fix = crash_controller_fix;
     } else if (crash_marked && which >= 0) {
-        at = crash_head(b, "plant", crash_marked_plant, which, "in its FMU, ");
+        int plant_marked = crash_marked == CRASH_MARKED_PLANT;
+        at = crash_head(b, plant_marked ? "plant" : "controller", crash_marked_name, which,
+                        plant_marked ? "in its FMU, " : "in its ");
         at = crash_put(b, at, crash_marked_call);
         at = crash_put(b, at, ": the process ends here");
+        if (!plant_marked) fix = crash_controller_fix;
     }
     if (in_loop && crash_trace && *crash_trace) {
         at = crash_put(b, at, "; its trace up to the last closed chunk is kept: cosim trace info ");
@@ -157,15 +165,16 @@ static void crash_copy(char *to, size_t size, const char *from) {
     to[k] = '\0';
 }
 
-/* Mark a call of plant's FMU outside the step loop ("instantiating it", "in terminate"): a fatal
- * signal until the next mark names them. plant NULL: unmark. */
-void cosim_crash_mark(const char *plant, const char *call) {
+/* Mark a call of a plant's FMU outside the step loop (controller 0: "instantiate", "terminate") or
+ * of a controller's (controller 1: "reset"): a fatal signal until the next mark names them.
+ * name NULL: unmark. */
+void cosim_crash_mark(const char *name, const char *call, int controller) {
     crash_marked = 0;
-    if (!plant) return;
-    crash_copy(crash_marked_plant, sizeof crash_marked_plant, plant);
+    if (!name) return;
+    crash_copy(crash_marked_name, sizeof crash_marked_name, name);
     crash_copy(crash_marked_call, sizeof crash_marked_call, call);
     crash_install();
-    crash_marked = 1;
+    crash_marked = controller ? CRASH_MARKED_CONTROLLER : CRASH_MARKED_PLANT;
 }
 
 /* The names of this run's plants (in the stepper's order) and its trace ("" or NULL: none). Returns 0, or -1

@@ -2,7 +2,7 @@
 
 Index: `compiled_library` (loaded with ctypes), `checked_library` (its signatures set, a struct checked), `compiled_extension` (a CPython extension module, for
 calls made every step), `fast_module` (the step loop's own), `crash_marked` (a plant's FMU call outside the step
-loop, named if it crashes), `fmi_headers` (fmpy's FMI headers, which it includes).
+loop, or a controller's reset, named if it crashes), `fmi_headers` (fmpy's FMI headers, which it includes).
 """
 
 from __future__ import annotations
@@ -150,17 +150,18 @@ _crash_mark = None
 
 
 @contextlib.contextmanager
-def crash_marked(plant: str, call: str):
+def crash_marked(name: str, call: str, *, controller: bool = False):
     """Within the block, a fatal signal (SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT) is reported as
-    `plant`'s crash in its FMU, in `call` ("instantiate", "terminate"), before the process ends by it
-    (cosim/_crash.c's cosim_crash_mark: the step loop marks its own calls in C)."""
+    plant `name`'s crash in its FMU, in `call` ("instantiate", "terminate"), or with `controller`
+    as controller `name`'s, in `call` ("reset"), before the process ends by it (cosim/_crash.c's
+    cosim_crash_mark: the step loop marks its own calls in C)."""
     global _crash_mark
     if _crash_mark is None:
         mark = ctypes.CDLL(fast_module().__file__).cosim_crash_mark
-        mark.argtypes, mark.restype = [ctypes.c_char_p, ctypes.c_char_p], None
+        mark.argtypes, mark.restype = [ctypes.c_char_p, ctypes.c_char_p, ctypes.c_int], None
         _crash_mark = mark
-    _crash_mark(plant.encode(errors="replace"), call.encode(errors="replace"))
+    _crash_mark(name.encode(errors="replace"), call.encode(errors="replace"), int(controller))
     try:
         yield
     finally:
-        _crash_mark(None, None)
+        _crash_mark(None, None, 0)

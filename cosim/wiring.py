@@ -43,6 +43,7 @@ from .controller import Controller, ParameterError, Port, exception_text, resolv
 from .errors import CacheError, CosimError, ScenarioError, cut, suggest
 from .fmu import FLOAT64_TYPES, FMUInfo, Variable, kind_of, locate, parse_start, value_problem
 from .links import LinkSpec, link_seed, record_fields
+from .native import crash_marked
 from .profile import phase
 from .scenario import MEMORY_BUDGET_BYTES, Endpoint, Scenario, link_buffer_bytes
 
@@ -88,7 +89,8 @@ def resolve_system(scenario: Scenario) -> System:
                 continue
             try:
                 ctrl = cls()
-                _reset(ctrl, params, dt=c.period * scenario.h)
+                with crash_marked(c.name, "reset", controller=True):
+                    _reset(ctrl, params, dt=c.period * scenario.h)
             except Exception as exc:   # the user's reset(): name it, its line, and the parameters that may be why
                 cause = cause or exc
                 try:

@@ -117,11 +117,16 @@ class Busy(Controller):
 
 
 class CrashAt(Controller):
-    """Reads address 0 once t reaches t_crash (SIGSEGV): a controller whose C code has a bug."""
+    """Reads address 0 once t reaches t_crash, or in its reset with in_reset (SIGSEGV): a controller
+    whose C code has a bug."""
 
-    parameters = (Param("t_crash", 0.5, "s"),)
+    parameters = (Param("t_crash", 0.5, "s"), Param("in_reset", False))
 
     def reset(self, params, *, dt):
+        if params["in_reset"]:
+            import ctypes
+
+            ctypes.string_at(0)
         self.t_crash = float(params["t_crash"])
         self.outputs = (Port("y", 1, "N"),)
 

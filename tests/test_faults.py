@@ -547,6 +547,22 @@ def test_a_controller_that_crashes_is_named_with_its_time_and_the_trace_kept(tmp
     assert trace_info(out).status == "unfinished"
 
 
+def test_a_controller_that_crashes_in_its_reset_is_named(tmp_path, cosim_env):
+    # reset runs before the loop (a design, a library's solver): a crash there names the controller
+    # and its reset, and leaves no trace that looks complete
+    scenario = tmp_path / "c.yaml"
+    scenario.write_text("run: {stop_time: 1.0, step: 0.001}\nplants:\n  - {name: m, fmu: mass1d}\n"
+                        "controllers:\n  - {name: boom, type: 'fixture_controllers:CrashAt', "
+                        "parameters: {in_reset: true}}\n")
+    out = tmp_path / "c.mcap"
+    r = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(scenario), "--out", str(out), "--no-progress"],
+                       env=cosim_env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == -signal.SIGSEGV, r.stderr
+    assert "error: controller 'boom' crashed (SIGSEGV) in its reset: the process ends here\n" in r.stderr, r.stderr
+    assert "fix: the controller, or a library it calls, has a bug" in r.stderr
+    assert not out.exists() or trace_info(out).status != "complete"
+
+
 @pytest.mark.parametrize("function, call, status", [
     ("int model_init(ModelInstance *m) {", "exitInitializationMode", None),  # the common FMI layer's model_init
     ("void model_free(ModelInstance *m) {", "freeInstance", "complete"),      # after the trace was finished
