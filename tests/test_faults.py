@@ -530,17 +530,24 @@ def test_a_plant_fmu_that_crashes_in_a_node_is_named_by_the_orchestrator(tmp_pat
     assert info.status == "incomplete" and CRASH_REPORT in info.metadata["cosim.status"]["message"]
 
 
-def test_a_controller_that_crashes_is_named_with_its_time_and_the_trace_kept(tmp_path, cosim_env):
-    # a crash in a controller's step (its C helper, or a library it calls) ends the process as a
-    # plant's does, and is named the same way: which controller, when, and where the trace is
+def _run_crashing_controller(tmp_path, cosim_env, parameters: str):
+    """`cosim run` of a mass with controller 'boom' (fixture CrashAt with `parameters`), 60 s: the result
+    and the trace path."""
     scenario = tmp_path / "c.yaml"
     scenario.write_text("run: {stop_time: 60.0, step: 0.001}\nplants:\n  - {name: m, fmu: mass1d}\n"
                         "controllers:\n  - {name: boom, type: 'fixture_controllers:CrashAt', "
-                        "parameters: {t_crash: 2.5}}\n")
+                        f"parameters: {parameters}}}\n")
     out = tmp_path / "c.mcap"
     r = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(scenario), "--out", str(out), "--no-progress"],
                        env=cosim_env, capture_output=True, text=True, timeout=120)
     assert r.returncode == -signal.SIGSEGV, r.stderr
+    return r, out
+
+
+def test_a_controller_that_crashes_is_named_with_its_time_and_the_trace_kept(tmp_path, cosim_env):
+    # a crash in a controller's step (its C helper, or a library it calls) ends the process as a
+    # plant's does, and is named the same way: which controller, when, and where the trace is
+    r, out = _run_crashing_controller(tmp_path, cosim_env, "{t_crash: 2.5}")
     assert ("error: controller 'boom' crashed (SIGSEGV) in its step at t = 2.5 s: the process ends here; its trace "
             f"up to the last closed chunk is kept: cosim trace info {out}") in r.stderr, r.stderr
     assert "fix: the controller, or a library it calls, has a bug" in r.stderr
@@ -550,14 +557,7 @@ def test_a_controller_that_crashes_is_named_with_its_time_and_the_trace_kept(tmp
 def test_a_controller_that_crashes_in_its_reset_is_named(tmp_path, cosim_env):
     # reset runs before the loop (a design, a library's solver): a crash there names the controller
     # and its reset, and leaves no trace that looks complete
-    scenario = tmp_path / "c.yaml"
-    scenario.write_text("run: {stop_time: 1.0, step: 0.001}\nplants:\n  - {name: m, fmu: mass1d}\n"
-                        "controllers:\n  - {name: boom, type: 'fixture_controllers:CrashAt', "
-                        "parameters: {in_reset: true}}\n")
-    out = tmp_path / "c.mcap"
-    r = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(scenario), "--out", str(out), "--no-progress"],
-                       env=cosim_env, capture_output=True, text=True, timeout=120)
-    assert r.returncode == -signal.SIGSEGV, r.stderr
+    r, out = _run_crashing_controller(tmp_path, cosim_env, "{in_reset: true}")
     assert "error: controller 'boom' crashed (SIGSEGV) in its reset: the process ends here\n" in r.stderr, r.stderr
     assert "fix: the controller, or a library it calls, has a bug" in r.stderr
     assert not out.exists() or trace_info(out).status != "complete"
