@@ -87,21 +87,23 @@ def resolve_system(scenario: Scenario) -> System:
             if problem:
                 problems.append(problem)
                 continue
-            try:
-                ctrl = cls()
-                with crash_marked(c.name, "reset", controller=True):
-                    _reset(ctrl, params, dt=c.period * scenario.h)
-            except Exception as exc:   # the user's reset(): name it, its line, and the parameters that may be why
-                cause = cause or exc
+            # a fatal signal in the user's code names the controller; outside the try, so that a failure to
+            # set the mark (the step helper's build) is not reported as the reset's
+            with crash_marked(c.name, "reset", controller=True):
                 try:
-                    source = inspect.getsourcefile(cls) or ""
-                except TypeError:
-                    source = ""
-                problems.append(CosimError(f"controller {c.name!r} ({c.type}): reset() raised "
-                                           f"{user_frame(exc, prefer=source)}{exception_text(exc)}",
-                                           where=scenario.where("controllers", ci, "parameters"),
-                                           fix=_reset_fix(cls, c.params(), listing, exc)))
-                continue
+                    ctrl = cls()
+                    _reset(ctrl, params, dt=c.period * scenario.h)
+                except Exception as exc:   # the user's reset(): name it, its line, and the parameters that may be why
+                    cause = cause or exc
+                    try:
+                        source = inspect.getsourcefile(cls) or ""
+                    except TypeError:
+                        source = ""
+                    problems.append(CosimError(f"controller {c.name!r} ({c.type}): reset() raised "
+                                               f"{user_frame(exc, prefer=source)}{exception_text(exc)}",
+                                               where=scenario.where("controllers", ci, "parameters"),
+                                               fix=_reset_fix(cls, c.params(), listing, exc)))
+                    continue
             bad = _port_problem(ctrl) or _unused_ports(scenario, c.name, ctrl)
             if bad:
                 problems.append(CosimError(f"controller {c.name!r} ({c.type}): {bad}",
