@@ -2,11 +2,11 @@
 
 Plant: the robot FMU (hydraulic6) driven through its joint torques by six actuator FMUs in
 mode 1 (order-3 servovalve actuators of eq. 1, integrating their load pressures), macro step
-0.1 ms; controller `decentralized` every 1 ms. Motion: the tool along the straight line
-A = (0, 1.14, 1.342) m -> B = (-0.31, 1.14, 1.65) m in T = 0.8 s, triangular velocity
-profile, then 0.2 s of hold. Four scenarios: adaptive with 10 kg and with 0 kg (estimate
+0.1 ms (one RK4 step of the robot each); controller `decentralized` every 1 ms. Motion: the
+tool along the straight line A = (0, 1.14, 1.342) m -> B = (-0.31, 1.14, 1.65) m in T = 0.8 s,
+triangular velocity profile, then 0.2 s of hold. Four scenarios: adaptive with 10 kg and with 0 kg (estimate
 starting at 0 kg), fixed gains and nominal control for 0 kg carrying 10 kg, fixed for 10 kg
-carrying 0 kg. Each run is 10000 steps, 3-5 s with the controller's gain design.
+carrying 0 kg. Each run is 10000 steps, about 1 s with the controller's gain design.
 """
 
 from __future__ import annotations
