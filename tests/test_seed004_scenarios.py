@@ -160,18 +160,6 @@ def test_regression_seed004_errors(runs):
         assert err[1] == pytest.approx(q2, rel=0.1) and err[4] == pytest.approx(q5, rel=0.1), (name, err)
 
 
-def _fields(path: Path) -> dict[str, np.ndarray]:
-    """Every numeric field of the plants and controllers in a trace, by "topic.field", over time."""
-    from cosim.trace import read_trace
-
-    series: dict[str, list] = {}
-    for topic, _, msg in read_trace(path):
-        if topic.startswith(("/plants/", "/controllers/")):
-            for field, value in msg.items():
-                series.setdefault(f"{topic}.{field}", []).append(value)
-    return {k: np.asarray(v, dtype=float) for k, v in series.items()}
-
-
 def test_one_robot_substep_is_converged(tmp_path):
     # The seed 004 scenarios step the robot with one RK4 step per 0.1 ms (substeps: 1), where the
     # robot FMU's default is 4. The step is set by the actuators' hydraulic stiffness, which
@@ -182,6 +170,7 @@ def test_one_robot_substep_is_converged(tmp_path):
     # (the wrist joint 6, which moves 1.5e-6 rad), and 1 vs 2 by 2.1e-12: the same size, which
     # is the round-off of a changed order of operations. A visible truncation error would grow
     # 16 x from 2 to 1 sub-steps. Bound: 1e-10 of every field's largest |value| over 0.3 s.
+    from cosim.metrics import compare_traces
     from cosim.runner import run
     from cosim.scenario import load_scenario
 
@@ -191,8 +180,8 @@ def test_one_robot_substep_is_converged(tmp_path):
                                  overrides=["run.stop_time=0.3", f"plants.robot.parameters.substeps={n}"])
         traces[n] = tmp_path / f"n{n}.mcap"
         assert run(scenario, out=str(traces[n])).status == "complete"
-    one, four = _fields(traces[1]), _fields(traces[4])
-    assert one.keys() == four.keys() and len(one) > 50
-    worst = {k: np.abs(one[k] - four[k]).max() / max(np.abs(four[k]).max(), 1e-300) for k in four}
+    rows = [r for r in compare_traces(traces[1], traces[4]) if r["topic"].startswith(("/plants/", "/controllers/"))]
+    assert len(rows) > 50
+    worst = {f"{r['topic']}.{r['field']}": r["max_abs"] / max(r["scale"], 1e-300) for r in rows}
     assert max(worst.values()) < 1e-10, sorted(worst.items(), key=lambda kv: -kv[1])[:3]
-    assert not all(np.array_equal(one[k], four[k]) for k in four)  # the parameter reached the FMU
+    assert any(r["max_abs"] > 0.0 for r in rows)  # the parameter reached the FMU
