@@ -15,6 +15,15 @@ each process's misses per minute <= max(1.5 x the bare loop's, the bare loop's +
 its p99 lateness <= 1.5 x the bare loop's. bench/cpu_gaps.c measures the floor under that:
 how often the machine takes the CPU from a program that never sleeps.
 
+``--stall-ms S`` stalls the machine the same way in every phase: one process per CPU, at
+SCHED_FIFO 99, spins S ms at the same instants every ``--stall-every`` s (2 by default), so
+nothing else runs meanwhile, as when the hypervisor takes both virtual CPUs. The misses
+then come mostly from these stalls, the same in the bare loop and in the stations, and the
+table adds each one's misses per stall and its ratio to the bare loop's: what the software
+adds to a stall it cannot avoid (a stall of S costs the bare loop about (S - h) / h misses,
+a station whose steps take w about (S - h) / (h - w): docs/BENCHMARKS.md, "Injected stalls").
+The natural stalls of the machine fall in one minute and not in another; these do not.
+
 ``--pair-work-us W`` adds an informative row, not a target: two such loops at once, in two
 processes, each spinning W us a step (give the stations' work a step, printed last), for the
 same time after the scenario: the floor of two stations on this host without cosim or Zenoh;
@@ -27,12 +36,14 @@ bare loop, so the two stay comparable; ``COSIM_RT_PRIORITY=0`` runs them all wit
 scheduling. The first line says which scheduling they got.
 
     python bench/realtime_jitter.py [--scenario S.yaml] [--stop-time 60] [--pair-work-us 200 [--pair-zenoh]]
+    python bench/realtime_jitter.py --scenario scenarios/seed001_teleop_trocar.yaml --stall-ms 20
     COSIM_RT_PRIORITY=0 python bench/realtime_jitter.py --scenario scenarios/seed001_teleop_trocar.yaml
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import sys
@@ -139,13 +150,62 @@ def bare_pair(seconds: float, h_ns: int, work_ns: int, *, zenoh: bool = False) -
             hub.close()
 
 
-def _work_per_step(trace: str, nodes: list[str]) -> dict[str, tuple[float, float]]:
-    """node -> p50 and p99 (s) of its steps' own work (`/realtime/<node>`'s ``work``, paced steps only)."""
-    work: dict[str, list[float]] = {}
+_STALLER = """
+import os, sys, time
+cpu, first_ns, every_ns, stall_ns = (int(a) for a in sys.argv[1:])
+os.sched_setaffinity(0, {cpu})
+os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(99))
+print("ready", flush=True)
+k = 0
+while True:
+    start = first_ns + k * every_ns
+    k += 1
+    now = time.monotonic_ns()
+    if now >= start:
+        continue
+    time.sleep((start - now) * 1e-9)
+    while time.monotonic_ns() < start + stall_ns:
+        pass
+"""
+
+
+@contextlib.contextmanager
+def stalls(stall_ms: float, every_s: float):
+    """While in the block, every CPU of this process's set is taken for `stall_ms` ms every
+    `every_s` s, all at the same instants: one child per CPU, SCHED_FIFO 99, spinning."""
+    import subprocess
+    import time
+
+    first = time.monotonic_ns() + 1_000_000_000
+    args = [str(first), str(int(every_s * 1e9)), str(int(stall_ms * 1e6))]
+    children = [subprocess.Popen([sys.executable, "-c", _STALLER, str(cpu), *args], stdout=subprocess.PIPE,
+                                 stderr=subprocess.PIPE, text=True) for cpu in sorted(os.sched_getaffinity(0))]
+    try:
+        for child in children:
+            if child.stdout.readline().strip() != "ready":
+                raise SystemExit("error: --stall-ms needs SCHED_FIFO 99 (root, or CAP_SYS_NICE): "
+                                 + child.communicate()[1].strip().splitlines()[-1])
+        yield
+    finally:
+        for child in children:
+            child.kill()
+            child.wait()
+
+
+def _stall_count(lat: np.ndarray, stall_s: float) -> int:
+    """How many stalls of about `stall_s` a loop met: its lateness jumps by half a stall or more."""
+    jumps = np.diff(lat, prepend=0.0)
+    return int((jumps >= 0.5 * stall_s).sum())
+
+
+def _realtime_channels(trace: str, nodes: list[str]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """node -> lateness and own work (s) of its paced steps (`/realtime/<node>`)."""
+    rows: dict[str, list[tuple[float, float]]] = {}
     for topic, _, msg in read_trace(trace, topics=[f"/realtime/{n}" for n in nodes]):
-        work.setdefault(topic[len("/realtime/"):], []).append(msg["work"])
-    return {node: (float(np.percentile(w[2:], 50)), float(np.percentile(w[2:], 99)))
-            for node, w in work.items() if len(w) > 2}
+        rows.setdefault(topic[len("/realtime/"):], []).append((float(np.ravel(msg["lateness"])[0]),
+                                                              float(np.ravel(msg["work"])[0])))
+    return {node: (np.array([r[0] for r in rs[1:]]), np.array([r[1] for r in rs[2:]]))
+            for node, rs in rows.items() if len(rs) > 2}
 
 
 def _steal_s() -> float:
@@ -170,6 +230,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenario", default=str(TELEOP))
     parser.add_argument("--stop-time", type=float, default=60.0)
+    parser.add_argument("--stall-ms", type=float, default=None,
+                        help="stall every CPU this long at the same instants in every phase (SCHED_FIFO 99)")
+    parser.add_argument("--stall-every", type=float, default=2.0, help="s between two stalls (default 2)")
     parser.add_argument("--pair-work-us", type=float, default=None,
                         help="also two bare loops at once, each spinning this long a step (informative)")
     parser.add_argument("--pair-zenoh", action="store_true",
@@ -180,21 +243,25 @@ def main() -> None:
     h = h_ns * 1e-9
     stop = math.floor(args.stop_time * 1e9 / h_ns) * h_ns / 1e9
     seconds = stop
+    stall_s = args.stall_ms * 1e-3 if args.stall_ms else None
+    if stall_s is not None and not h < stall_s < args.stall_every:
+        parser.error(f"--stall-ms {args.stall_ms:g}: give more than h = {h * 1e3:g} ms and less than "
+                     f"--stall-every ({args.stall_every:g} s)")
 
-    steal = [_steal_s()]
-    lat, fifo = bare_loop(seconds, h_ns)
-    before = _figures(lat, h, seconds)
-    steal.append(_steal_s())
-    with tempfile.TemporaryDirectory() as tmp:
-        res = run(load_scenario(args.scenario, overrides=[f"run.stop_time={stop!r}", "run.mode=realtime"]),
-                  out=f"{tmp}/rt.mcap")
+    with stalls(args.stall_ms, args.stall_every) if stall_s else contextlib.nullcontext():
+        steal = [_steal_s()]
+        lat_before, fifo = bare_loop(seconds, h_ns)
         steal.append(_steal_s())
-        nodes = sorted({k.rpartition(".")[0] for k in res.info if k.endswith(".deadline_misses")})
-        work = _work_per_step(f"{tmp}/rt.mcap", nodes)
-    steal.append(_steal_s())
-    lat, fifo_after = bare_loop(seconds, h_ns)
-    after = _figures(lat, h, seconds)
-    steal.append(_steal_s())
+        with tempfile.TemporaryDirectory() as tmp:
+            res = run(load_scenario(args.scenario, overrides=[f"run.stop_time={stop!r}", "run.mode=realtime"]),
+                      out=f"{tmp}/rt.mcap")
+            steal.append(_steal_s())
+            nodes = sorted({k.rpartition(".")[0] for k in res.info if k.endswith(".deadline_misses")})
+            channels = _realtime_channels(f"{tmp}/rt.mcap", nodes)
+        steal.append(_steal_s())
+        lat_after, fifo_after = bare_loop(seconds, h_ns)
+        steal.append(_steal_s())
+    before, after = _figures(lat_before, h, seconds), _figures(lat_after, h, seconds)
     stolen = {"bare before": steal[1] - steal[0], "scenario": steal[2] - steal[1], "bare after": steal[4] - steal[3]}
     pair = None
     if args.pair_work_us is not None:
@@ -210,10 +277,18 @@ def main() -> None:
     print("CPU time stolen by the hypervisor (both CPUs): "
           + ", ".join(f"{phase} {s:.2f} s" for phase, s in stolen.items())
           + " (a phase that lost far more than the others is not comparable with them)")
+    per_stall = {}
+    if stall_s is not None:
+        print(f"stalls injected: {args.stall_ms:g} ms on every CPU every {args.stall_every:g} s")
+        per_stall = {label: (lat >= h).sum() / max(_stall_count(lat, stall_s), 1)
+                     for label, lat in (("bare before", lat_before), ("bare after", lat_after),
+                                        *((node, channels[node][0]) for node in channels))}
+        stall_ref = max(per_stall["bare before"], per_stall["bare after"])
     print(f"{'process':>14} {'p50/h':>7} {'p99/h':>7} {'max/h':>7} {'miss/min':>9}  p99 ratio  misses target"
           "  (work a step p50/p99)")
-    for label, fig in (("bare before", before), ("bare after", after)):
-        print(f"{label:>14} {fig[0]:>7.3f} {fig[1]:>7.3f} {fig[2]:>7.3f} {fig[3]:>9.1f}")
+    for label, fig, lat in (("bare before", before, lat_before), ("bare after", after, lat_after)):
+        print(f"{label:>14} {fig[0]:>7.3f} {fig[1]:>7.3f} {fig[2]:>7.3f} {fig[3]:>9.1f}"
+              + (f"  {per_stall[label]:.1f} misses a stall ({_stall_count(lat, stall_s)} stalls)" if per_stall else ""))
     if pair is not None:
         for k, fig in enumerate(pair):
             print(f"{'bare pair ' + str(k + 1):>14} {fig[0]:>7.3f} {fig[1]:>7.3f} {fig[2]:>7.3f} {fig[3]:>9.1f}"
@@ -226,10 +301,17 @@ def main() -> None:
         fig = (float(i[f"{node}.lateness_p50_s"]) / h, float(i[f"{node}.lateness_p99_s"]) / h,
                float(i[f"{node}.lateness_max_s"]) / h, int(i[f"{node}.deadline_misses"]) * 60.0 / (paced * h))
         ratio = fig[1] / ref[1] if ref[1] > 0 else float("inf")
-        print(f"{node:>14} {fig[0]:>7.3f} {fig[1]:>7.3f} {fig[2]:>7.3f} {fig[3]:>9.1f}  {ratio:9.2f}  "
-              f"<= {miss_limit:.1f}/min {'met' if fig[3] <= miss_limit else 'NOT met'}; "
-              f"p99 <= 1.5 x bare {'met' if ratio <= 1.5 else 'NOT met'}"
-              + (f"  ({work[node][0] * 1e6:.0f}/{work[node][1] * 1e6:.0f} us)" if node in work else ""))
+        work = channels[node][1] if node in channels else None
+        verdict = ("(the stalls' misses and p99: judged per stall, below)" if per_stall else
+                   f"<= {miss_limit:.1f}/min {'met' if fig[3] <= miss_limit else 'NOT met'}; "
+                   f"p99 <= 1.5 x bare {'met' if ratio <= 1.5 else 'NOT met'}")
+        print(f"{node:>14} {fig[0]:>7.3f} {fig[1]:>7.3f} {fig[2]:>7.3f} {fig[3]:>9.1f}  {ratio:9.2f}  {verdict}"
+              + (f"  ({np.percentile(work, 50) * 1e6:.0f}/{np.percentile(work, 99) * 1e6:.0f} us)"
+                 if work is not None and work.size else ""))
+        if node in per_stall:
+            amp = per_stall[node] / stall_ref if stall_ref > 0 else float("inf")
+            print(f"{'':>14} {per_stall[node]:.1f} misses a stall ({_stall_count(channels[node][0], stall_s)} "
+                  f"stalls), {amp:.2f} x the bare loop's: <= 1.5 x {'met' if amp <= 1.5 else 'NOT met'}")
 
 
 if __name__ == "__main__":
