@@ -600,7 +600,13 @@ _IDLE_MARGIN_NS = 150_000
 #: (`Pacer`). Its helper threads, one priority lower, otherwise never ran: Zenoh's
 #: keep-alives stopped and the peers declared the process gone once the lease (1 s) ran out;
 #: and two such loops on two CPUs left every other program on the host 5 % of a CPU.
-_FIFO_MAX_BUSY_NS = 50_000_000
+#: Long enough that the catch-up after a stall of the machine stays at FIFO (after a stall
+#: S the loop is behind about S h / (h - w): 140 ms for 100 ms at seed 001's slave). At
+#: 50 ms (until 2026-12-25) the slave went to normal scheduling right after such a stall,
+#: its helpers and the master then came first, and it missed 8-28 % more steps (docs/
+#: BENCHMARKS.md, "Injected stalls"). Short enough that a keep-alive (every lease / 4 =
+#: 250 ms) goes out within half the lease.
+_FIFO_MAX_BUSY_NS = 250_000_000
 
 
 class Pacer:

@@ -212,7 +212,8 @@ def test_two_fifo_stations_that_cannot_keep_up_end_late_and_are_not_lost(tmp_pat
     # each station's controller keeps its CPU busy 1.5 ms of a 1 ms step, so the step loops run
     # without a pause, SCHED_FIFO. Their helper threads (one priority lower) ran only when a loop
     # slept: Zenoh's keep-alives stopped, and after the 1 s lease the orchestrator declared a
-    # station vanished (status incomplete). A loop that has not slept for 50 ms now sleeps 1 ms.
+    # station vanished (status incomplete). A loop that has not slept for 250 ms now runs with
+    # normal scheduling until it sleeps again (`cosim.node._FIFO_MAX_BUSY_NS`).
     # The run is pinned to one CPU (its processes inherit it), so that the tests beside it keep
     # the others: two such loops on two CPUs starve everything else on the machine.
     if not _fifo_allowed(50):
@@ -244,6 +245,51 @@ def test_two_fifo_stations_that_cannot_keep_up_end_late_and_are_not_lost(tmp_pat
     assert info.status == "late", status
     assert status["s.scheduling"] == status["t.scheduling"] == "SCHED_FIFO 50", status
     assert int(status["s.deadline_misses"]) > 1400 and int(status["t.deadline_misses"]) > 1400
+
+
+_STALLED_PACER = """
+import os, sys, time
+from cosim.node import Pacer
+stall_s = float(sys.argv[1])
+os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+h_ns = 1_000_000
+pacer = Pacer(t0_wall_ns=time.time_ns() + 5 * h_ns, h_ns=h_ns, n_steps=2000, net=None, fifo_priority=50)
+policies = []
+for k in range(2000):
+    pacer(k)
+    if k == 20:
+        time.sleep(stall_s)    # the loop stalls: its steps after it start late, back to back
+    if k > 20:
+        late = pacer.lateness[k] >= h_ns * 1e-9
+        policies.append((late, os.sched_getscheduler(0) == os.SCHED_FIFO))
+behind = [fifo for late, fifo in policies if late]
+print(len(behind), sum(behind), int(policies[-1][1]))
+"""
+
+
+def _stalled_pacer(stall_s: float) -> tuple[int, int, bool]:
+    """(steps late after the stall, how many of them at FIFO, FIFO again at the end) of a
+    SCHED_FIFO `Pacer` loop at h = 1 ms whose step 20 stalls `stall_s`, in a child process."""
+    r = subprocess.run([sys.executable, "-c", _STALLED_PACER, str(stall_s)], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    late, at_fifo, fifo_at_end = (int(x) for x in r.stdout.split())
+    return late, at_fifo, bool(fifo_at_end)
+
+
+def test_a_fifo_loop_catches_up_after_a_100_ms_stall_at_fifo_and_gives_way_only_after_250_ms():
+    # After a stall of the machine the loop runs its late steps back to back. Until 2026-12-25 it
+    # went to normal scheduling after 50 ms without a sleep, so right after a 100 ms stall, and
+    # caught up behind its own helper threads and the other station (8-28 % more misses at seed
+    # 001's slave). Now that takes 250 ms; after a longer stall it still gives way, and goes back
+    # to FIFO once it has caught up and sleeps.
+    if not _fifo_allowed(50):
+        pytest.skip("the kernel refuses SCHED_FIFO here (not root, no CAP_SYS_NICE)")
+    late, at_fifo, fifo_at_end = _stalled_pacer(0.1)
+    assert late >= 90 and at_fifo == late, (late, at_fifo)    # every late step at FIFO
+    late, at_fifo, fifo_at_end = _stalled_pacer(0.4)
+    assert late >= 390 and at_fifo < late, (late, at_fifo)    # gave way while behind
+    assert fifo_at_end
 
 
 def test_a_late_run_says_how_to_get_sched_fifo_only_when_a_late_process_ran_without_it():
