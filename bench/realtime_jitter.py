@@ -13,7 +13,10 @@ allows. It is measured just before and just after the scenario, for the same tim
 worse of the two is the reference (the machine's noise drifts over minutes). Targets:
 each process's misses per minute <= max(1.5 x the bare loop's, the bare loop's + 10), and
 its p99 lateness <= 1.5 x the bare loop's. bench/cpu_gaps.c measures the floor under that:
-how often the machine takes the CPU from a program that never sleeps.
+how often the machine takes the CPU from a program that never sleeps. The CPU time the
+hypervisor stole is printed for each phase; where the scenario's phase lost far more than
+either bare loop's (twice as much and 0.3 s more), the bare loop did not measure the floor
+the stations ran on, and the run is reported as not comparable instead of judged.
 
 ``--stall-ms S`` stalls the machine the same way in every phase: one process per CPU, at
 SCHED_FIFO 99, spins S ms at the same instants every ``--stall-every`` s (2 by default), so
@@ -220,6 +223,15 @@ def _steal_s() -> float:
         return 0.0
 
 
+def _machine_changed(stolen: dict[str, float]) -> bool:
+    """Whether the hypervisor took far more CPU from the scenario's phase than from either bare
+    loop's (more than twice as much and 0.3 s more): the bare loop then did not measure the floor
+    the stations ran on. One such minute (0.85 s against 0.03 and 0.15 s) cost both stations
+    hundreds of misses; the phases of comparable runs differed by 0.2 s at most."""
+    bare = max(stolen["bare before"], stolen["bare after"])
+    return stolen["scenario"] > max(2.0 * bare, bare + 0.3)
+
+
 def _figures(lat: np.ndarray, h: float, seconds: float) -> tuple[float, float, float, float]:
     """p50/h, p99/h, max/h and misses per minute."""
     return (np.percentile(lat, 50) / h, np.percentile(lat, 99) / h, lat.max() / h,
@@ -277,6 +289,11 @@ def main() -> None:
     print("CPU time stolen by the hypervisor (both CPUs): "
           + ", ".join(f"{phase} {s:.2f} s" for phase, s in stolen.items())
           + " (a phase that lost far more than the others is not comparable with them)")
+    floor_changed = _machine_changed(stolen)
+    if floor_changed:
+        print(f"not comparable: the hypervisor stole {stolen['scenario']:.2f} s of CPU in the scenario's "
+              f"phase, at most {max(stolen['bare before'], stolen['bare after']):.2f} s in the bare loop's; "
+              "run it again")
     per_stall = {}
     if stall_s is not None:
         print(f"stalls injected: {args.stall_ms:g} ms on every CPU every {args.stall_every:g} s")
@@ -303,6 +320,7 @@ def main() -> None:
         ratio = fig[1] / ref[1] if ref[1] > 0 else float("inf")
         work = channels[node][1] if node in channels else None
         verdict = ("(the stalls' misses and p99: judged per stall, below)" if per_stall else
+                   "(not judged: not comparable)" if floor_changed else
                    f"<= {miss_limit:.1f}/min {'met' if fig[3] <= miss_limit else 'NOT met'}; "
                    f"p99 <= 1.5 x bare {'met' if ratio <= 1.5 else 'NOT met'}")
         print(f"{node:>14} {fig[0]:>7.3f} {fig[1]:>7.3f} {fig[2]:>7.3f} {fig[3]:>9.1f}  {ratio:9.2f}  {verdict}"
