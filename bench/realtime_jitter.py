@@ -159,8 +159,8 @@ cpu, first_ns, every_ns, stall_ns = (int(a) for a in sys.argv[1:])
 os.sched_setaffinity(0, {cpu})
 os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(99))
 print("ready", flush=True)
-k = 0
-while True:
+parent, k = os.getppid(), 0
+while os.getppid() == parent:      # ends with the benchmark, however it ends
     start = first_ns + k * every_ns
     k += 1
     now = time.monotonic_ns()
