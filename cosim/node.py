@@ -70,6 +70,7 @@ from .errors import REALTIME_STATUS_KEYS, CosimError, Diverged, Interrupted, Pee
 from .links import Link, make_link, write_transport_channel
 from .orchestrator import Part, RunResult, make_run_state, run_loop, trace_metadata
 from .profile import Profile, activate, phase, process_age_s
+from .profile import active as profile_active
 from .run_secret import child_environment, remote_node_args, session_credentials
 from .scenario import Scenario, key_safe
 from .trace import TraceWriter
@@ -620,7 +621,8 @@ class Pacer:
     before the step's wall time, so that work fills the step's slack instead of the
     step. `work` is the step's own work, without that. A SCHED_FIFO loop (`fifo_priority`)
     that has run `_FIFO_MAX_BUSY_NS` without sleeping is behind: it runs with normal
-    scheduling until it sleeps again, then at `fifo_priority` again.
+    scheduling until it sleeps again, then at `fifo_priority` again. `start_wait_s` is
+    what step 1's call waited of the margin before t0 (set-up, not a step's pacing).
     """
 
     idle_work = None
@@ -639,6 +641,7 @@ class Pacer:
         self._fifo_priority = fifo_priority     # the step loop's SCHED_FIFO priority (0: normal scheduling)
         self._behind = False     # a FIFO loop that stopped sleeping: normal scheduling until it sleeps
         self._slept = 0          # time.monotonic_ns() after the loop's last sleep
+        self.start_wait_s = 0.0  # s of step 1's wait that fell before t0
 
     def __call__(self, k: int) -> None:
         now = time.monotonic_ns()
@@ -649,6 +652,8 @@ class Pacer:
             return
         target = self.t0 + k * self.h_ns
         self.work[k] = (now - self._done) * 1e-9
+        if k == 1:
+            self.start_wait_s = max(self.t0 - now, 0) * 1e-9
         if self.idle_work is not None and now < target - _IDLE_MARGIN_NS:
             self.idle_work(target - _IDLE_MARGIN_NS)
             now = time.monotonic_ns()
@@ -758,6 +763,8 @@ def _run_part(scenario: Scenario, system: System, wiring: Wiring, part: Part, ne
                                   message=_located(exc))
         net.flush()
         rt = pacer.summary(state.k) if pacer is not None else {}
+        if pacer is not None and profile_active() is not None:    # the margin before t0 is set-up
+            profile_active().move_to_startup("pace", "realtime: wait for the common start t0", pacer.start_wait_s)
         if writer is not None and pacer is not None:
             _write_realtime_channels(writer, part.node, pacer, net, state.k, scenario.run.h_ns)
     finally:
@@ -1383,8 +1390,12 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
                                                   ready[node], on_refused=net.refused)
                     fetchers[node].start()
         t0 = time.time_ns() + _START_MARGIN_NS if scenario.run.mode == "realtime" else 0
-        t_wall0 = time.perf_counter()  # the run's wall time counts from START; set-up is reported apart
-        setup_s = t_wall0 - t_setup
+        t_start = time.perf_counter()
+        setup_s = t_start - t_setup
+        # the run's wall time counts from START, or in realtime from the common start instant t0
+        # (step k is due at t0 + k h), so that a realtime run that kept time has a real-time
+        # factor of 1; set-up and the margin before t0 are reported apart
+        t_wall0 = t_start + (_START_MARGIN_NS * 1e-9 if t0 else 0.0)
         own: PartResult | None = None
         try:    # from START on, a stop signal is a fault: the wait below sends STOP and the parts are merged
             control.put(T.encode_control(T.ControlMsg(run_id, T.ControlKind.START, ORCHESTRATOR,
@@ -1434,7 +1445,7 @@ def run_distributed(scenario: Scenario, *, out: str | None = None, record: bool 
                                                       text=net.fault)))
         if net.lost_peer in procs:     # a node of this host that vanished: how its process ended
             net.fault += _how_it_ended(procs[net.lost_peer])
-        wall = time.perf_counter() - t_wall0
+        wall = max(time.perf_counter() - t_wall0, 0.0)    # 0 for a run stopped before t0
         info_fetched: dict[str, dict[str, str]] = {}     # node -> how its part came from another host
         missing = []     # nodes that finished but whose part of the trace never arrived whole
         if record:

@@ -62,6 +62,15 @@ class Profile:
 
         return wrapper
 
+    def move_to_startup(self, loop_key: str, name: str, seconds: float) -> None:
+        """Count `seconds` of loop phase `loop_key` (and of the loop's wall time) as start-up
+        phase `name` instead: a realtime loop's first wait, until the common start instant."""
+        seconds = min(seconds, self.loop.get(loop_key, 0.0))
+        if seconds > 0:
+            self.loop[loop_key] -= seconds
+            self.loop_wall -= seconds
+            self.add_startup(name, seconds)
+
     def loop_table(self) -> dict[str, float]:
         """The loop phases with the remainder as ``loop`` (s)."""
         table = dict(self.loop)
@@ -134,6 +143,9 @@ def format_profile(node: str, prof: dict) -> list[str]:
     for name, s in startup.items():
         lines.append(f"  {name:40s} {s:8.3f} s")
     loop, wall = prof.get("loop", {}), prof.get("loop_wall", 0.0) or 0.0
+    if wall <= 0 and not any(loop.values()):
+        lines.append(f"profile {node}: no step loop (this process runs no plant or controller)")
+        return lines
     steps = max(int(prof.get("steps", 0)), 1)
     lines.append(f"profile {node}: step loop {wall:.3f} s, {steps} steps, {1e6 * wall / steps:.1f} us a step")
     for name, s in sorted(loop.items(), key=lambda kv: -kv[1]):

@@ -15,6 +15,7 @@ import pytest
 
 from conftest import ROOT
 from cosim.errors import PeerError
+from cosim.node import _START_MARGIN_NS
 from cosim.run_secret import SECRET_ENV, new_secret
 from cosim.runner import run
 from cosim.scenario import load_scenario
@@ -148,8 +149,11 @@ def test_realtime_run_records_lateness_and_latency(tmp_path, capsys):
     out = tmp_path / "rt.mcap"
     res = run(load_scenario(TELEOP, overrides=["run.stop_time=1.0", "run.mode=realtime"]), out=str(out))
     assert res.status in ("complete", "late")     # late: a loaded machine missed deadlines (reported)
-    # paced to the wall clock: 1 s of simulated time takes at least about 1 s
+    # paced to the wall clock: 1 s of simulated time takes at least about 1 s, counted from the
+    # common start instant t0, not from START half a second before it
     assert res.wall_time > 0.9
+    if res.status == "complete":
+        assert res.wall_time < 1.0 + 0.8 * _START_MARGIN_NS * 1e-9, res.wall_time
     lateness = [m["lateness"] for _, _, m in read_trace(out, topics=["/realtime/slave"])]
     assert len(lateness) == 1001 and min(lateness) >= 0.0
     # realtime writes the trace in each step's slack (StepRecorder deferred): every step is there
@@ -621,6 +625,24 @@ def test_profile_of_a_lockstep_run_has_every_node_and_its_transport(tmp_path):
         assert {"transport send", "transport wait", "plants", "recording"} <= set(p["loop"]), (node, p["loop"])
         assert p["steps"] == 200 and "transport: READY until START" in p["startup"]
         assert format_profile(node, p)[0].startswith(f"profile {node}: start-up")
+
+
+def test_profile_of_a_realtime_run_counts_the_wait_for_t0_as_start_up(tmp_path):
+    # step 0 runs at START, then each station waits for t0, 0.5 s after START: that wait is
+    # set-up, not pacing (it made "pace" 1.1 ms a step of a 1 ms step, and the loop 2.5 s for 2 s)
+    from cosim.profile import Profile, format_profile
+
+    prof = Profile()
+    res = run(load_scenario(TELEOP, overrides=["run.stop_time=0.2", "run.mode=realtime"]),
+              out=str(tmp_path / "p.mcap"), profile=prof)
+    assert res.status in ("complete", "late"), res.message
+    margin = _START_MARGIN_NS * 1e-9
+    for node, p in res.profiles.items():
+        assert 0 < p["startup"]["realtime: wait for the common start t0"] < margin, (node, p["startup"])
+        # the pacer sleeps at most until each step's due time, t0 + k h: at most the run's 0.2 s
+        assert p["loop"]["pace"] < 0.2 + 0.05 and p["loop_wall"] < 0.2 + margin / 2, (node, p)
+    assert format_profile("orchestrator", prof.as_dict())[-1] == (
+        "profile orchestrator: no step loop (this process runs no plant or controller)")
 
 
 def test_a_node_that_sees_a_peer_vanish_before_start_reports_the_orchestrators_stop_that_follows():
