@@ -396,7 +396,7 @@ def _link_lines(path: str, info) -> list[str]:
             if "loss_share" in r:
                 text += f"; lost {100 * r['loss_share']:.3g} %, longest burst {r['longest_burst']}"
         else:
-            text = (f"  {r['topic']}: {r['messages']} messages, latency p50/p99/max "
+            text = (f"  {r['topic']}: {r['messages']} messages, latency from step 1 p50/p99/max "
                     + "/".join(ms(r[f"latency_{q}_ns"]) for q in ("p50", "p99", "max")) + " ms")
         lines.append(text)
     return ["links:"] + lines if lines else []

@@ -403,8 +403,10 @@ def link_report(path: str | Path, *, info=None) -> list[dict[str, object]]:
         (None if none arrived); with loss ``loss_share`` (lost / sent at the last record)
         and ``longest_burst`` (most samples lost in a row, the largest ``dropped``).
         Then one per ``/transport/<link>`` channel (realtime runs): ``topic``,
-        ``messages`` and ``latency_p50_ns``, ``latency_p99_ns``, ``latency_max_ns``.
-        Steps a ``record.every`` > 1 skips are not seen.
+        ``messages`` and ``latency_p50_ns``, ``latency_p99_ns``, ``latency_max_ns`` over the
+        paced steps' messages: a step-0 sample is sent before the common start instant t0
+        and taken at the receiver's first paced step, so its latency is mostly the start
+        margin (about 0.5 s), not the transport's. Steps a ``record.every`` > 1 skips are not seen.
     """
     from .trace import read_columns, trace_info
 
@@ -415,13 +417,15 @@ def link_report(path: str | Path, *, info=None) -> list[dict[str, object]]:
                         if tp.startswith("/transport/") and {"latency_ns", "latency"} & set(ch.fields))
     wanted = {tp: [f for f in ("sent_step", "delay_ns", "dropped", "n_sent", "n_dropped") if f in info.channels[tp].fields]
               for tp in links}
-    wanted.update({tp: ["latency_ns" if "latency_ns" in info.channels[tp].fields else "latency"] for tp in transports})
+    wanted.update({tp: [f for f in ("sent_step", "latency_ns", "latency") if f in info.channels[tp].fields]
+                   for tp in transports})
     columns = read_columns(path, wanted)
     rows: dict[str, dict] = {}
     latency: dict[str, np.ndarray] = {}
     for topic in transports:   # latency_ns (integers); traces before it: latency in s
         _, values = columns[topic]
-        latency[topic] = values["latency_ns"] if "latency_ns" in values else values["latency"] * 1e9
+        lat = values["latency_ns"] if "latency_ns" in values else values["latency"] * 1e9
+        latency[topic] = lat[values["sent_step"] >= 1] if "sent_step" in values else lat  # step 0: before t0
     for topic in links:
         _, values = columns[topic]
         sent, delay = values["sent_step"], values["delay_ns"]
@@ -446,7 +450,7 @@ def link_report(path: str | Path, *, info=None) -> list[dict[str, object]]:
         out.append(row)
     for topic in transports:
         lat = np.asarray(latency[topic], dtype=float)
-        row = {"topic": topic, "messages": int(lat.size)}
+        row = {"topic": topic, "messages": len(columns[topic][0])}
         for name, q in (("p50", 50), ("p99", 99), ("max", 100)):
             row[f"latency_{name}_ns"] = float(np.percentile(lat, q)) if lat.size else None
         out.append(row)

@@ -117,3 +117,19 @@ def test_the_transport_channel_reads_back_as_integers(tmp_path):
                           "latency_ns": received - sent}
     (row, ) = link_report(path)
     assert row["messages"] == 2 and row["latency_max_ns"] == received - sent
+
+
+def test_transport_latency_leaves_out_step_0_sent_before_the_common_start(tmp_path):
+    # a realtime run's step-0 sample is sent in the margin before t0 and taken at the receiver's
+    # first paced step: its "latency" (here 474 ms) is the start margin's, not the transport's
+    from cosim.trace import TraceWriter
+
+    t, ms = 1_766_000_000_000_000_000, 1_000_000
+    path = tmp_path / "rt.mcap"
+    with TraceWriter(str(path), metadata={}) as writer:
+        write_transport_channel(writer, "coupling_s/f/coupling_m/f_s",
+                                [1, 0, t, t + 474 * ms, 2, 1, t + 475 * ms, t + 476 * ms, 3, 2, t + 476 * ms,
+                                 t + 477 * ms + 500], h_ns=ms)
+    (row, ) = link_report(path)
+    assert row["messages"] == 3
+    assert (row["latency_p50_ns"], row["latency_max_ns"]) == (1_000_250.0, 1_000_500.0)
