@@ -150,10 +150,11 @@ def test_realtime_run_records_lateness_and_latency(tmp_path, capsys):
     res = run(load_scenario(TELEOP, overrides=["run.stop_time=1.0", "run.mode=realtime"]), out=str(out))
     assert res.status in ("complete", "late")     # late: a loaded machine missed deadlines (reported)
     # paced to the wall clock: 1 s of simulated time takes at least about 1 s, counted from the
-    # common start instant t0, not from START half a second before it
+    # common start instant t0, not from START: counted from START it is the margin before t0,
+    # the paced second and the tail, so always more than the bound below
     assert res.wall_time > 0.9
     if res.status == "complete":
-        assert res.wall_time < 1.0 + 0.8 * _START_MARGIN_NS * 1e-9, res.wall_time
+        assert res.wall_time < res.sim_time + _START_MARGIN_NS * 1e-9, res.wall_time
     lateness = [m["lateness"] for _, _, m in read_trace(out, topics=["/realtime/slave"])]
     assert len(lateness) == 1001 and min(lateness) >= 0.0
     # realtime writes the trace in each step's slack (StepRecorder deferred): every step is there
