@@ -79,9 +79,8 @@ def _cache_folder(kind: str) -> Path:
     root = cache_dir() / kind
     try:
         root.mkdir(parents=True, exist_ok=True)
-        probe = root / f".probe-{os.getpid()}"
-        probe.touch()
-        probe.unlink()
+        with tempfile.NamedTemporaryFile(dir=root, prefix=".probe-"):   # one of its own per thread
+            pass
         os.fsencode(root).decode("utf-8")     # lxml and CMake take paths as text
     except (OSError, UnicodeError) as exc:
         chosen = ("$COSIM_CACHE" if os.environ.get("COSIM_CACHE") else

@@ -5,6 +5,7 @@ from __future__ import annotations
 import shutil
 import subprocess
 import sys
+import threading
 import zipfile
 
 import pytest
@@ -119,6 +120,31 @@ def test_two_processes_building_at_once_both_succeed(private_cache, tmp_path):
         names = zf.namelist()
     assert "modelDescription.xml" in names and any(n.startswith("binaries/linux64/") for n in names)
     assert not list((tmp_path / "cache" / "fmus").glob(".mass1d-*"))  # no staging folder left behind
+
+
+def test_threads_checking_the_cache_folder_at_once_all_succeed(tmp_path, monkeypatch):
+    # build_fmus builds in threads, and each checks that it can write the cache with a probe file.
+    # The probe was named by the process id alone, so one thread removed another's and that one's
+    # unlink failed: "cosim's cache cannot be kept in ...: No such file or directory" (seen in CI)
+    monkeypatch.setenv("COSIM_CACHE", str(tmp_path / "cache"))
+    errors, start = [], threading.Barrier(8)
+
+    def check():
+        start.wait()
+        for _ in range(300):
+            try:
+                build._cache_folder("fmus")
+            except build.CacheError as exc:
+                errors.append(exc)
+                return
+
+    threads = [threading.Thread(target=check) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=60)
+    assert not errors, errors[0].message()
+    assert not list((tmp_path / "cache" / "fmus").iterdir())     # no probe left behind
 
 
 def test_build_fmus_reconfigures_one_folder_and_goes_on_past_a_failure(private_cache, monkeypatch):
