@@ -60,7 +60,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from cosim.node import RT_PRIORITY_ENV, realtime_priority, realtime_priority_asked  # noqa: E402
 from cosim.runner import run  # noqa: E402
 from cosim.scenario import load_scenario  # noqa: E402
-from cosim.trace import read_trace  # noqa: E402
+from cosim.trace import read_columns  # noqa: E402
 
 TELEOP = Path(__file__).resolve().parents[1] / "scenarios" / "teleop_1dof.yaml"
 
@@ -203,12 +203,9 @@ def _stall_count(lat: np.ndarray, stall_s: float) -> int:
 
 def _realtime_channels(trace: str, nodes: list[str]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """node -> lateness and own work (s) of its paced steps (`/realtime/<node>`)."""
-    rows: dict[str, list[tuple[float, float]]] = {}
-    for topic, _, msg in read_trace(trace, topics=[f"/realtime/{n}" for n in nodes]):
-        rows.setdefault(topic[len("/realtime/"):], []).append((float(np.ravel(msg["lateness"])[0]),
-                                                              float(np.ravel(msg["work"])[0])))
-    return {node: (np.array([r[0] for r in rs[1:]]), np.array([r[1] for r in rs[2:]]))
-            for node, rs in rows.items() if len(rs) > 2}
+    columns = read_columns(trace, {f"/realtime/{n}": ["lateness", "work"] for n in nodes})
+    return {node: (values["lateness"][1:], values["work"][2:])
+            for node, (times, values) in ((n, columns[f"/realtime/{n}"]) for n in nodes) if len(times) > 2}
 
 
 def _steal_s() -> float:
@@ -227,7 +224,8 @@ def _machine_changed(stolen: dict[str, float]) -> bool:
     """Whether the hypervisor took far more CPU from the scenario's phase than from either bare
     loop's (more than twice as much and 0.3 s more): the bare loop then did not measure the floor
     the stations ran on. One such minute (0.85 s against 0.03 and 0.15 s) cost both stations
-    hundreds of misses; the phases of comparable runs differed by 0.2 s at most."""
+    hundreds of misses; in comparable runs the scenario's phase lost at most 0.05 s more than
+    the larger bare phase (docs/BENCHMARKS.md)."""
     bare = max(stolen["bare before"], stolen["bare after"])
     return stolen["scenario"] > max(2.0 * bare, bare + 0.3)
 
@@ -294,18 +292,19 @@ def main() -> None:
         print(f"not comparable: the hypervisor stole {stolen['scenario']:.2f} s of CPU in the scenario's "
               f"phase, at most {max(stolen['bare before'], stolen['bare after']):.2f} s in the bare loop's; "
               "run it again")
-    per_stall = {}
+    per_stall, stalls_met = {}, {}
     if stall_s is not None:
         print(f"stalls injected: {args.stall_ms:g} ms on every CPU every {args.stall_every:g} s")
-        per_stall = {label: (lat >= h).sum() / max(_stall_count(lat, stall_s), 1)
-                     for label, lat in (("bare before", lat_before), ("bare after", lat_after),
-                                        *((node, channels[node][0]) for node in channels))}
+        for label, lat in (("bare before", lat_before), ("bare after", lat_after),
+                           *((node, channels[node][0]) for node in channels)):
+            stalls_met[label] = _stall_count(lat, stall_s)
+            per_stall[label] = (lat >= h).sum() / max(stalls_met[label], 1)
         stall_ref = max(per_stall["bare before"], per_stall["bare after"])
     print(f"{'process':>14} {'p50/h':>7} {'p99/h':>7} {'max/h':>7} {'miss/min':>9}  p99 ratio  misses target"
           "  (work a step p50/p99)")
-    for label, fig, lat in (("bare before", before, lat_before), ("bare after", after, lat_after)):
+    for label, fig in (("bare before", before), ("bare after", after)):
         print(f"{label:>14} {fig[0]:>7.3f} {fig[1]:>7.3f} {fig[2]:>7.3f} {fig[3]:>9.1f}"
-              + (f"  {per_stall[label]:.1f} misses a stall ({_stall_count(lat, stall_s)} stalls)" if per_stall else ""))
+              + (f"  {per_stall[label]:.1f} misses a stall ({stalls_met[label]} stalls)" if per_stall else ""))
     if pair is not None:
         for k, fig in enumerate(pair):
             print(f"{'bare pair ' + str(k + 1):>14} {fig[0]:>7.3f} {fig[1]:>7.3f} {fig[2]:>7.3f} {fig[3]:>9.1f}"
@@ -328,7 +327,7 @@ def main() -> None:
                  if work is not None and work.size else ""))
         if node in per_stall:
             amp = per_stall[node] / stall_ref if stall_ref > 0 else float("inf")
-            print(f"{'':>14} {per_stall[node]:.1f} misses a stall ({_stall_count(channels[node][0], stall_s)} "
+            print(f"{'':>14} {per_stall[node]:.1f} misses a stall ({stalls_met[node]} "
                   f"stalls), {amp:.2f} x the bare loop's: <= 1.5 x {'met' if amp <= 1.5 else 'NOT met'}")
 
 

@@ -641,19 +641,17 @@ class Pacer:
         self._fifo_priority = fifo_priority     # the step loop's SCHED_FIFO priority (0: normal scheduling)
         self._behind = False     # a FIFO loop that stopped sleeping: normal scheduling until it sleeps
         self._slept = 0          # time.monotonic_ns() after the loop's last sleep
-        self.start_wait_s = 0.0  # s of step 1's wait that fell before t0
+        self._step0_ns = 0       # time.monotonic_ns() at step 0's call
 
     def __call__(self, k: int) -> None:
         now = time.monotonic_ns()
         if k == 0:               # before the paced start: nothing to wait for, nobody is late
-            self._done = self._slept = now
+            self._done = self._slept = self._step0_ns = now
             if self.net is not None:
                 self.net.check(k)
             return
         target = self.t0 + k * self.h_ns
         self.work[k] = (now - self._done) * 1e-9
-        if k == 1:
-            self.start_wait_s = max(self.t0 - now, 0) * 1e-9
         if self.idle_work is not None and now < target - _IDLE_MARGIN_NS:
             self.idle_work(target - _IDLE_MARGIN_NS)
             now = time.monotonic_ns()
@@ -668,6 +666,13 @@ class Pacer:
         self._done = now
         if self.net is not None:
             self.net.check(k)
+
+    def start_wait_s(self, steps: int) -> float:
+        """s that step 1's call waited before t0, once `steps` >= 1 steps ran (step 1 was
+        called at step 0's call plus step 0's work, `work[1]`)."""
+        if steps < 1:
+            return 0.0
+        return max(self.t0 - self._step0_ns - self.work[1] * 1e9, 0.0) * 1e-9
 
     def summary(self, steps: int) -> dict[str, str]:
         """Lateness percentiles and deadline misses over the paced steps 1..`steps`."""
@@ -763,8 +768,9 @@ def _run_part(scenario: Scenario, system: System, wiring: Wiring, part: Part, ne
                                   message=_located(exc))
         net.flush()
         rt = pacer.summary(state.k) if pacer is not None else {}
-        if pacer is not None and profile_active() is not None:    # the margin before t0 is set-up
-            profile_active().move_to_startup("pace", "realtime: wait for the common start t0", pacer.start_wait_s)
+        prof = profile_active()
+        if pacer is not None and prof is not None:    # the margin before t0 is set-up
+            prof.move_to_startup("pace", "realtime: wait for the common start t0", pacer.start_wait_s(state.k))
         if writer is not None and pacer is not None:
             _write_realtime_channels(writer, part.node, pacer, net, state.k, scenario.run.h_ns)
     finally:
